@@ -1,0 +1,76 @@
+"""The Zenoh session a flowcore process shares among its operators.
+
+Safe by default: a peer that listens on loopback only, with multicast scouting
+off and timestamping on. Gossip scouting stays on: without it, two processes that
+both met the rendezvous below cannot reach each other (Zenoh peers do not route
+for peers), and it only passes on the loopback locators of peers that already
+connected. Anything wider (other machines, TLS, access
+control) is the pipeline's ``zenoh:`` section, merged over these defaults and
+handed to Zenoh's own configuration unchanged.
+
+Local discovery without multicast: the first flowcore process on a machine
+listens on Zenoh's standard port, ``tcp/127.0.0.1:7447``; later ones find that
+port taken, listen on a free loopback port instead and connect to 7447. So
+``flow echo``, a second group or a plain zenoh-python client configured with
+``connect/endpoints: ["tcp/127.0.0.1:7447"]`` meets a running pipeline.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import orjson
+import zenoh
+
+from flowcore.wire import ENCODING_PREFIX
+
+RENDEZVOUS = "tcp/127.0.0.1:7447"
+DEFAULTS: dict[str, Any] = {
+    "mode": "peer",
+    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
+    "timestamping": {"enabled": {"router": True, "peer": True, "client": True}},
+}
+
+
+class BusError(RuntimeError):
+    """The Zenoh session could not be opened with this configuration."""
+
+
+def merge(base: dict, override: dict) -> dict:
+    """Deep-merge ``override`` into a copy of ``base`` (override wins, dicts merge)."""
+    merged = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = merge(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def open_session(overrides: dict | None = None) -> zenoh.Session:
+    """Open a Zenoh session: the safe defaults, the rendezvous, then ``overrides``.
+
+    When ``overrides`` sets its own ``listen`` or ``connect`` endpoints, the
+    rendezvous is left out: the pipeline has said where to meet.
+    """
+    overrides = overrides or {}
+    if "listen" in overrides or "connect" in overrides:
+        return _open(merge(DEFAULTS, overrides))
+    try:
+        return _open(merge(merge(DEFAULTS, {"listen": {"endpoints": [RENDEZVOUS]}}), overrides))
+    except BusError:
+        fallback = {"listen": {"endpoints": ["tcp/127.0.0.1:0"]}, "connect": {"endpoints": [RENDEZVOUS]}}
+        return _open(merge(merge(DEFAULTS, fallback), overrides))
+
+
+def _open(config: dict) -> zenoh.Session:
+    try:
+        return zenoh.open(zenoh.Config.from_json5(orjson.dumps(config).decode()))
+    except zenoh.ZError as error:
+        raise BusError(f"cannot open the Zenoh session ({error}); configuration: {orjson.dumps(config).decode()}") from None
+
+
+def encoding(type_name: str) -> zenoh.Encoding:
+    """The Zenoh encoding that names a flowcore message type."""
+    return zenoh.Encoding(ENCODING_PREFIX + type_name)

@@ -1,0 +1,216 @@
+"""The ``flow`` command line: run, validate, operators, echo, hz.
+
+Exit codes: 0 success, 1 runtime failure, 2 invalid pipeline or usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from collections import defaultdict
+
+import orjson
+import zenoh
+
+from flowcore import bus, messages, pipeline, registry
+from flowcore.wire import DATA, END, HEADER, type_of_encoding
+
+OK, FAILED, INVALID = 0, 1, 2
+
+
+def _load(path: str) -> pipeline.Pipeline | None:
+    try:
+        return pipeline.load(path)
+    except pipeline.PipelineError as error:
+        print(error, file=sys.stderr)
+        count = len(error.problems)
+        print(f"{path}: {count} problem{'s' * (count != 1)}; nothing was started", file=sys.stderr)
+        return None
+
+
+def cmd_run(args) -> int:
+    from flowcore.runtime import run_pipeline
+
+    loaded = _load(args.pipeline)
+    if loaded is None:
+        return INVALID
+    unknown = sorted(set(args.group or []) - set(loaded.groups))
+    if unknown:
+        print(f"{args.pipeline}: no group {', '.join(unknown)}; its groups: {', '.join(loaded.groups)}", file=sys.stderr)
+        return INVALID
+    try:
+        return run_pipeline(loaded, args.group, summary=not args.quiet)
+    except bus.BusError as error:
+        print(f"{args.pipeline}: {error}", file=sys.stderr)
+        return FAILED
+
+
+def cmd_validate(args) -> int:
+    bad = 0
+    for path in args.pipelines:
+        loaded = _load(path)
+        if loaded is None:
+            bad += 1
+        else:
+            print(f"{path}: ok ({len(loaded.nodes)} operators, groups {', '.join(loaded.groups)})")
+    return INVALID if bad else OK
+
+
+def cmd_operators(args) -> int:
+    if not args.name:
+        for name in registry.names():
+            try:
+                doc = (registry.resolve(name).__doc__ or "").strip().splitlines()[0]
+            except registry.UnknownOperator as error:
+                doc = f"(fails to load: {error})"
+            print(f"{name:16} {doc}")
+        return OK
+    try:
+        cls = registry.resolve(args.name)
+    except registry.UnknownOperator as error:
+        print(error, file=sys.stderr)
+        return INVALID
+    inputs, outputs = cls.ports(cls.Params())
+    print(f"{args.name}: {cls.__module__}.{cls.__qualname__}\n")
+    print((cls.__doc__ or "").strip().split("\n\n")[0] + "\n")
+    print("inputs:  " + (", ".join(f"{p} ({t})" for p, t in inputs.items()) or "none"))
+    print("outputs: " + (", ".join(f"{p} ({t})" for p, t in outputs.items()) or "none") + "\n")
+    print("parameters:")
+    for name, info in cls.Params.model_fields.items():
+        default = "required" if info.is_required() else f"default {info.default!r}"
+        print(f"  {name}: {_type_name(info.annotation)}, {default}\n      {info.description or ''}")
+    return OK
+
+
+def _type_name(annotation) -> str:
+    return getattr(annotation, "__name__", None) or str(annotation).replace("typing.", "")
+
+
+def _listen(args, on_sample) -> int:
+    """Subscribe to ``args.keyexpr`` until Ctrl-C, ``--count`` samples or ``--duration``."""
+    try:
+        session = bus.open_session()
+    except bus.BusError as error:
+        print(error, file=sys.stderr)
+        return FAILED
+    done = threading.Event()
+    seen = [0]
+
+    def callback(zsample: zenoh.Sample) -> None:
+        try:
+            if on_sample(zsample):
+                seen[0] += 1
+                if args.count and seen[0] >= args.count:
+                    done.set()
+        except Exception as error:  # Zenoh would print and swallow it
+            print(f"flow: {error!r}", file=sys.stderr)
+            done.set()
+
+    try:
+        key = zenoh.KeyExpr(args.keyexpr)
+    except zenoh.ZError as error:
+        print(f"'{args.keyexpr}' is not a valid key expression: {error}", file=sys.stderr)
+        return INVALID
+    subscriber = session.declare_subscriber(key, callback)
+    try:
+        done.wait(args.duration)
+    except KeyboardInterrupt:
+        pass
+    subscriber.undeclare()
+    session.close()
+    return OK
+
+
+def _header(zsample: zenoh.Sample):
+    attachment = zsample.attachment
+    return HEADER.unpack(attachment.to_bytes()) if attachment is not None else (DATA, None, None, None)
+
+
+def cmd_echo(args) -> int:
+    def show(zsample: zenoh.Sample) -> bool:
+        kind, time_ns, _, _ = _header(zsample)
+        key = str(zsample.key_expr)
+        if kind == END:
+            print(f"{key}: end of stream", flush=True)
+            return False
+        if kind != DATA:
+            return False
+        type_name = type_of_encoding(str(zsample.encoding))
+        payload = zsample.payload.to_bytes()
+        try:
+            text = orjson.dumps(messages.get(type_name).decode(payload)).decode() if type_name else payload.decode()
+        except (messages.InvalidPayload, KeyError, UnicodeDecodeError) as error:
+            text = f"<{error}> {payload[:80]!r}"
+        when = f" @ {time_ns / 1e9:.6f}" if time_ns is not None else ""
+        print(f"{key}{when} [{type_name or zsample.encoding}]: {text}", flush=True)
+        return True
+
+    return _listen(args, show)
+
+
+def cmd_hz(args) -> int:
+    arrivals: dict[str, list[float]] = defaultdict(list)
+    lock = threading.Lock()
+
+    def note(zsample: zenoh.Sample) -> bool:
+        if _header(zsample)[0] != DATA:
+            return False
+        with lock:
+            arrivals[str(zsample.key_expr)].append(time.monotonic())
+        return True
+
+    stop = threading.Event()
+
+    def report() -> None:
+        while not stop.wait(args.window):
+            now = time.monotonic()
+            with lock:
+                for key in sorted(arrivals):
+                    recent = [t for t in arrivals[key] if t > now - args.window]
+                    arrivals[key] = recent
+                    print(f"{key}: {len(recent) / args.window:.1f} Hz", flush=True)
+
+    threading.Thread(target=report, daemon=True).start()
+    code = _listen(args, note)
+    stop.set()
+    return code
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(prog="flow", description="flowcore: run, inspect and record streaming pipelines")
+    sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run a pipeline until its sources end (Ctrl-C stops it cleanly)")
+    run.add_argument("pipeline", help="pipeline YAML file")
+    run.add_argument("--group", action="append", help="run only this group's operators (repeatable)")
+    run.add_argument("--quiet", action="store_true", help="no summary table at the end")
+    run.set_defaults(func=cmd_run)
+
+    validate = sub.add_parser("validate", help="check pipelines without running them; lists every problem")
+    validate.add_argument("pipelines", nargs="+", metavar="pipeline")
+    validate.set_defaults(func=cmd_validate)
+
+    ops = sub.add_parser("operators", help="list operator types, or show one's ports and parameters")
+    ops.add_argument("name", nargs="?")
+    ops.set_defaults(func=cmd_operators)
+
+    for name, func, text in (("echo", cmd_echo, "print live samples, decoded"), ("hz", cmd_hz, "print sample rates")):
+        listen = sub.add_parser(name, help=text + " (meets pipelines on tcp/127.0.0.1:7447)")
+        listen.add_argument("keyexpr", help="Zenoh key expression, e.g. 'demo/**'")
+        listen.add_argument("--count", type=int, help="stop after this many samples")
+        listen.add_argument("--duration", type=float, help="stop after this many seconds")
+        if name == "hz":
+            listen.add_argument("--window", type=float, default=1.0, help="averaging window, s")
+        listen.set_defaults(func=func)
+    return top
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

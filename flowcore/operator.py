@@ -1,0 +1,104 @@
+"""The operator base class: declared ports, validated parameters, handlers, emit.
+
+An operator is a plain object. The runtime gives it an ``emit`` callback and a
+stop event and calls its handlers on one thread of its own; a test can do the
+same with a list::
+
+    >>> from flowcore.operator import Operator, Params, Field
+    >>> class Double(Operator):
+    ...     inputs = {"x": "Scalar"}
+    ...     outputs = {"y": "Scalar"}
+    ...     def on_sample(self, port, sample):
+    ...         self.emit("y", {"value": 2 * sample.data["value"]}, sample.time_ns)
+    >>> out = []
+    >>> op = Double(emit=lambda port, data, time_ns: out.append((port, data, time_ns)))
+    >>> from flowcore.wire import Sample
+    >>> op.on_sample("x", Sample("k", "x", 5, {"value": 1.5}, b""))
+    >>> out
+    [('y', {'value': 3.0}, 5)]
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+from typing import Any, Callable, ClassVar
+
+from pydantic import BaseModel, ConfigDict, Field  # noqa: F401  (Field is part of the operator API)
+
+from flowcore.wire import Sample
+
+EmitFn = Callable[[str, Any, "int | None"], None]
+
+
+class Params(BaseModel):
+    """Base of every operator's parameters: unknown names are refused."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _nowhere(port: str, data: Any, time_ns: int | None) -> None:
+    pass
+
+
+class Operator:
+    """Base class of flowcore operators.
+
+    Subclasses declare ``inputs`` and ``outputs`` (port name -> message type name,
+    ``"*"`` for an input that takes any type), a ``Params`` model, and implement
+    ``on_sample`` (operators with inputs) or ``run`` (sources). ``on_end`` is
+    called once every input has ended, before the outputs end.
+    """
+
+    inputs: ClassVar[dict[str, str]] = {}
+    outputs: ClassVar[dict[str, str]] = {}
+    Params: ClassVar[type[Params]] = Params
+
+    def __init__(self, params: Params | None = None, *, name: str | None = None,
+                 emit: EmitFn | None = None, stop: threading.Event | None = None):
+        self.params = params if params is not None else type(self).Params()
+        self.name = name or type(self).__name__
+        self.counters: Counter[str] = Counter()
+        self._emit = emit or _nowhere
+        self._stop = stop or threading.Event()
+
+    @classmethod
+    def ports(cls, params: Params) -> tuple[dict[str, str], dict[str, str]]:
+        """Input and output port types for these parameters (override when they depend on them)."""
+        return dict(cls.inputs), dict(cls.outputs)
+
+    @classmethod
+    def is_source(cls) -> bool:
+        return cls.run is not Operator.run
+
+    def setup(self) -> None:
+        """Load models, open files: called on the operator's thread before any sample."""
+
+    def on_sample(self, port: str, sample: Sample) -> None:
+        raise NotImplementedError(f"{type(self).__name__} has inputs but no on_sample")
+
+    def on_end(self) -> None:
+        """All inputs have ended (or a source's run returned): emit final results here."""
+
+    def run(self) -> None:
+        """A source's body: emit samples until done or until ``self.stopping``."""
+
+    def emit(self, port: str, data: Any, time_ns: int | None = None) -> None:
+        """Publish ``data`` (a JSON-able dict, or ready JSON bytes) on an output port.
+
+        ``time_ns`` is the event time; by default, that of the input sample being handled.
+        """
+        self._emit(port, data, time_ns)
+
+    def count(self, what: str, n: int = 1) -> None:
+        """Add ``n`` to a named counter reported in the run summary (``clipped``, ``refused``...)."""
+        self.counters[what] += n
+
+    @property
+    def stopping(self) -> bool:
+        """True once the pipeline is stopping: a source's ``run`` returns soon after."""
+        return self._stop.is_set()
+
+    def wait(self, seconds: float) -> bool:
+        """Sleep up to ``seconds``, waking early when stopping; returns ``self.stopping``."""
+        return self._stop.wait(seconds)

@@ -1,0 +1,361 @@
+"""Pipelines: YAML loaded safely, with line numbers, and validated before anything starts.
+
+Every problem names the file and line and says what to write instead, and
+:func:`load` reports all of them at once (``flow validate``), not only the first.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+import zenoh
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from flowcore import messages, registry
+from flowcore.operator import Operator, Params
+
+NAME_PATTERN = r"^[A-Za-z_][A-Za-z0-9_-]*$"
+
+
+class QueueSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    size: int = Field(1024, ge=32, le=1_000_000, description="samples buffered per input")
+    policy: Literal["block", "drop_oldest"] = Field(
+        "block", description="block: lossless backpressure (recorded sources); drop_oldest: keep the newest (live sensors)")
+
+
+class OperatorSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(pattern=NAME_PATTERN)
+    type: str
+    group: str = Field("main", pattern=NAME_PATTERN, description="process that runs it: flow run --group NAME")
+    params: dict[str, Any] = {}
+    inputs: dict[str, str] = {}
+    outputs: dict[str, str] = {}
+    queue: QueueSpec = QueueSpec()
+    order: Literal["event_time", "arrival"] = Field(
+        "event_time", description="event_time: inputs merged by event time (deterministic); arrival: as they come (live)")
+    on_error: Literal["stop", "skip"] = "stop"
+
+
+class RecordSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    path: str
+    keys: list[str] = ["**"]
+
+
+class PipelineSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(pattern=NAME_PATTERN)
+    description: str = ""
+    namespace: str = ""
+    zenoh: dict[str, Any] = {}
+    external: dict[str, str] = Field({}, description="keys published outside the pipeline: key -> message type")
+    record: RecordSpec | None = None
+    operators: list[OperatorSpec] = Field(min_length=1)
+
+
+@dataclass(frozen=True)
+class Problem:
+    file: str
+    line: int | None
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.file}:{self.line}: {self.message}" if self.line else f"{self.file}: {self.message}"
+
+
+class PipelineError(ValueError):
+    """The pipeline is invalid; ``problems`` lists every reason."""
+
+    def __init__(self, problems: list[Problem]):
+        self.problems = problems
+        super().__init__("\n".join(str(p) for p in problems))
+
+
+@dataclass
+class Node:
+    """One operator of a validated pipeline: its class, parameters and full keys."""
+
+    spec: OperatorSpec
+    cls: type[Operator]
+    params: Params
+    input_types: dict[str, str]
+    output_types: dict[str, str]
+    input_keys: dict[str, str] = field(default_factory=dict)
+    output_keys: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+
+@dataclass
+class Pipeline:
+    spec: PipelineSpec
+    nodes: list[Node]
+    source: str
+    path: str
+
+    @property
+    def groups(self) -> list[str]:
+        return sorted({node.spec.group for node in self.nodes})
+
+    def key(self, relative: str) -> str:
+        return full_key(self.spec.namespace, relative)
+
+    def key_types(self) -> dict[str, str]:
+        """Every full key that the pipeline's operators publish, with its message type."""
+        return {node.output_keys[port]: node.output_types[port] for node in self.nodes for port in node.output_keys}
+
+
+def full_key(namespace: str, key: str) -> str:
+    return f"{namespace}/{key}" if namespace else key
+
+
+# --- YAML with line numbers -------------------------------------------------------------
+
+class LineDict(dict):
+    line: int = 0
+    key_lines: dict
+
+
+class LineList(list):
+    line: int = 0
+    item_lines: list
+
+
+def _construct(loader: yaml.SafeLoader, node: yaml.Node, problems: list[str]) -> Any:
+    if isinstance(node, yaml.MappingNode):
+        loader.flatten_mapping(node)
+        result = LineDict()
+        result.line, result.key_lines = node.start_mark.line + 1, {}
+        for key_node, value_node in node.value:
+            key = loader.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            if key in result:
+                problems.append((line, f"duplicate key '{key}' (first at line {result.key_lines[key]}); keep one"))
+            result[key] = _construct(loader, value_node, problems)
+            result.key_lines[key] = line
+        return result
+    if isinstance(node, yaml.SequenceNode):
+        result = LineList(_construct(loader, item, problems) for item in node.value)
+        result.line, result.item_lines = node.start_mark.line + 1, [item.start_mark.line + 1 for item in node.value]
+        return result
+    return loader.construct_object(node, deep=True)
+
+
+def parse_yaml(text: str, file: str) -> tuple[Any, list[Problem]]:
+    """Safely parse YAML into dicts/lists that remember their line numbers."""
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None, [Problem(file, 1, "the file is empty; a pipeline needs 'name:' and 'operators:'")]
+        raw: list = []
+        data = _construct(loader, node, raw)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        what = getattr(error, "problem", None) or str(error)
+        return None, [Problem(file, mark.line + 1 if mark else None, f"YAML syntax error: {what}"
+                              + (f" ({error.context})" if getattr(error, "context", None) else ""))]
+    finally:
+        loader.dispose()
+    return data, [Problem(file, line, message) for line, message in raw]
+
+
+def line_of(data: Any, loc: tuple) -> int | None:
+    """The line of the deepest node along ``loc`` (a pydantic error location)."""
+    line = getattr(data, "line", None)
+    for part in loc:
+        if isinstance(data, LineDict) and part in data:
+            line, data = data.key_lines[part], data[part]
+        elif isinstance(data, LineList) and isinstance(part, int) and part < len(data):
+            line, data = data.item_lines[part], data[part]
+        else:
+            break
+    return line
+
+
+# --- validation ---------------------------------------------------------------------------
+
+def _describe(error: dict, fields: list[str] | None = None) -> str:
+    loc = ".".join(str(p) for p in error["loc"])
+    if error["type"] == "extra_forbidden":
+        name = str(error["loc"][-1])
+        close = difflib.get_close_matches(name, fields or [], n=1)
+        hint = f"did you mean '{close[0]}'?" if close else f"allowed: {', '.join(fields or [])}"
+        return f"unknown field '{name}'; {hint}"
+    if error["type"] == "missing":
+        return f"'{loc}' is required"
+    return f"'{loc}': {error['msg']} (got {error.get('input')!r:.60})"
+
+
+def _fields_at(model: type[BaseModel], loc: tuple) -> list[str]:
+    """Field names allowed where an unknown field was found, for the 'did you mean' hint."""
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
+        info = model.model_fields.get(part)
+        annotation = getattr(info, "annotation", None)
+        inner = getattr(annotation, "__args__", (annotation,))
+        nested = next((a for a in inner if isinstance(a, type) and issubclass(a, BaseModel)), None)
+        if nested is None:
+            return []
+        model = nested
+    return list(model.model_fields)
+
+
+def load(path: str | Path) -> Pipeline:
+    """Read and validate a pipeline file; raise :class:`PipelineError` with every problem."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise PipelineError([Problem(str(path), None, f"cannot read the pipeline: {error.strerror}")]) from None
+    return loads(text, str(path))
+
+
+def loads(text: str, file: str = "<pipeline>") -> Pipeline:
+    data, problems = parse_yaml(text, file)
+    if data is None:
+        raise PipelineError(problems)
+    if not isinstance(data, dict):
+        raise PipelineError([Problem(file, 1, "a pipeline is a mapping with 'name:' and 'operators:'")])
+    try:
+        spec = PipelineSpec.model_validate(data)
+    except ValidationError as error:
+        problems += [Problem(file, line_of(data, e["loc"]), _describe(e, _fields_at(PipelineSpec, e["loc"])))
+                     for e in error.errors()]
+        raise PipelineError(problems) from None
+    nodes = _resolve(spec, data, file, problems)
+    if problems:
+        raise PipelineError(problems)
+    return Pipeline(spec, nodes, text, file)
+
+
+def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Problem]) -> list[Node]:
+    """Resolve operator types and parameters, then check the graph of keys."""
+    nodes: list[Node] = []
+    seen: dict[str, int] = {}
+    for index, op in enumerate(spec.operators):
+        here = data["operators"][index]
+        at = lambda *loc: line_of(here, loc)  # noqa: E731
+        if op.name in seen:
+            problems.append(Problem(file, at("name"), f"duplicate operator name '{op.name}' (first at line "
+                                                      f"{seen[op.name]}); give each operator its own name"))
+        seen.setdefault(op.name, at("name"))
+        try:
+            cls = registry.resolve(op.type)
+        except registry.UnknownOperator as error:
+            problems.append(Problem(file, at("type"), f"operator '{op.name}': {error}"))
+            continue
+        try:
+            params = cls.Params.model_validate(op.params)
+        except ValidationError as error:
+            for e in error.errors():
+                detail = _describe(e, list(cls.Params.model_fields))
+                problems.append(Problem(file, line_of(here, ("params", *e["loc"])),
+                                        f"operator '{op.name}' ({op.type}) parameter {detail}; "
+                                        f"`flow operators {op.type}` lists its parameters"))
+            continue
+        input_types, output_types = cls.ports(params)
+        node = Node(op, cls, params, input_types, output_types)
+        for kind, wired, declared, keys in (("input", op.inputs, input_types, node.input_keys),
+                                            ("output", op.outputs, output_types, node.output_keys)):
+            for port, key in wired.items():
+                if port not in declared:
+                    problems.append(Problem(file, at(kind + "s", port), f"operator '{op.name}' ({op.type}) has no {kind} "
+                                            f"port '{port}'; its {kind}s: {', '.join(declared) or 'none'}"))
+                elif _bad_key(key, problems, file, at(kind + "s", port)):
+                    keys[port] = full_key(spec.namespace, key)
+        for port in input_types.keys() - op.inputs.keys():
+            problems.append(Problem(file, at("inputs") or at("type"),
+                                    f"operator '{op.name}' ({op.type}): input port '{port}' is not connected; "
+                                    f"add 'inputs: {{{port}: <key>}}'"))
+        nodes.append(node)
+    _check_keys(spec, data, nodes, file, problems)
+    return nodes
+
+
+def _bad_key(key: str, problems: list[Problem], file: str, line: int | None) -> bool:
+    """True when ``key`` is a usable exact Zenoh key; otherwise records why not."""
+    try:
+        expression = zenoh.KeyExpr(key)
+    except zenoh.ZError as error:
+        problems.append(Problem(file, line, f"'{key}' is not a valid Zenoh key ({error}); use a/b/c with no leading "
+                                            f"or trailing '/'"))
+        return False
+    if "*" in str(expression) or "$" in str(expression):
+        problems.append(Problem(file, line, f"'{key}' has a wildcard; operator ports take exact keys"))
+        return False
+    return True
+
+
+def _check_keys(spec: PipelineSpec, data: LineDict, nodes: list[Node], file: str, problems: list[Problem]) -> None:
+    producers: dict[str, tuple[Node, str]] = {}
+    for node in nodes:
+        here = data["operators"][spec.operators.index(node.spec)]
+        for port, key in node.output_keys.items():
+            if key in producers:
+                other, other_port = producers[key]
+                problems.append(Problem(file, line_of(here, ("outputs", port)),
+                                        f"key '{key}' is published by both '{other.name}.{other_port}' and "
+                                        f"'{node.name}.{port}'; give each output its own key"))
+            else:
+                producers[key] = (node, port)
+    external = {full_key(spec.namespace, k): v for k, v in spec.external.items()}
+    for key, type_name in spec.external.items():
+        if type_name not in messages.names():
+            problems.append(Problem(file, line_of(data, ("external", key)), f"external key '{key}': unknown message "
+                                    f"type '{type_name}'; known: {', '.join(messages.names())}"))
+    for node in nodes:
+        here = data["operators"][spec.operators.index(node.spec)]
+        for port, key in node.input_keys.items():
+            line = line_of(here, ("inputs", port))
+            wanted = node.input_types[port]
+            if key in producers:
+                producer, out_port = producers[key]
+                got = producer.output_types[out_port]
+            elif key in external:
+                got = external[key]
+            else:
+                close = difflib.get_close_matches(key, list(producers) + list(external), n=1)
+                hint = f"did you mean '{close[0]}'? " if close else ""
+                problems.append(Problem(file, line, f"operator '{node.name}' input '{port}': nothing publishes key "
+                                        f"'{key}'; {hint}or declare it under 'external: {{{key}: <type>}}'"))
+                continue
+            if wanted != "*" and got != wanted:
+                problems.append(Problem(file, line, f"operator '{node.name}' input '{port}' takes {wanted} but key "
+                                        f"'{key}' carries {got}; connect a {wanted} output"))
+    cycle = _find_cycle(nodes, producers)
+    if cycle:
+        problems.append(Problem(file, data.key_lines.get("operators"), "operators form a cycle: "
+                                + " -> ".join(cycle) + "; end of stream cannot propagate around a loop"))
+
+
+def _find_cycle(nodes: list[Node], producers: dict[str, tuple[Node, str]]) -> list[str] | None:
+    """Operator names around a loop of keys, or None for a DAG."""
+    downstream: dict[str, list[str]] = {node.name: [] for node in nodes}
+    for node in nodes:
+        for key in node.input_keys.values():
+            if key in producers:
+                downstream[producers[key][0].name].append(node.name)
+    done: set[str] = set()
+
+    def visit(name: str, path: list[str]) -> list[str] | None:
+        if name in path:
+            return path[path.index(name):] + [name]
+        if name in done:
+            return None
+        for after in downstream[name]:
+            if found := visit(after, path + [name]):
+                return found
+        done.add(name)
+        return None
+
+    return next((found for node in nodes if (found := visit(node.name, []))), None)

@@ -1,0 +1,717 @@
+"""Recordings: streams into MCAP files and back out, ours (JSON) and ROS 2 bags (CDR).
+
+:class:`RecordingWriter` stores each payload exactly as it came off the bus (message encoding ``json``, one
+``jsonschema`` schema per message type, topic ``"/" + key``, log time = publish time = event time, a sequence
+number per channel, zstd chunks), so every recording opens in any MCAP tool. It ends the open chunk and flushes
+the file at least once every ``flush_interval_s``: the mcap Writer otherwise holds a whole chunk (1 MiB) in
+memory, and a recorder killed with ``kill -9`` would leave a file without a single message.
+
+:func:`read` iterates a recording in log-time order, filtered by Zenoh key expressions and a time range. A file
+cut short (kill -9, a partial copy) has no summary; it is scanned record by record up to the cut and its summary
+is rebuilt, so it reads like a complete file, and :func:`recover` only has to write the intact part followed
+by that summary.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import mimetypes
+import platform
+import shutil
+import struct
+import time
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Callable, Iterator
+
+import zenoh
+import zstandard
+from mcap.data_stream import ReadDataStream, RecordBuilder
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.reader import SeekingReader
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+)
+from mcap.stream_reader import get_chunk_data_stream
+from mcap.summary import Summary
+from mcap.writer import CompressionType, Writer
+from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
+
+from flowcore import messages
+
+MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_BYTES = 9 + 20  # opcode, length, summary_start, summary_offset_start, summary_crc
+_DAMAGE = (McapError, struct.error, ValueError, RuntimeError, zstandard.ZstdError)  # what a broken record raises
+
+
+class RecordingError(ValueError):
+    """A recording that cannot be read: missing, not MCAP, or holding channels flowcore cannot decode."""
+
+
+def _version(package: str) -> str:
+    try:
+        return version(package)
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+def versions_metadata() -> dict[str, str]:
+    """The versions that made a recording, for its ``versions`` metadata record."""
+    return {
+        "flowcore": _version("flowcore"),
+        "zenoh": _version("eclipse-zenoh"),
+        "mcap": _version("mcap"),
+        "python": platform.python_version(),
+    }
+
+
+# ---------------------------------------------------------------------------------------------------- writing
+
+
+@dataclass(slots=True)
+class _OpenChannel:
+    id: int
+    type_name: str
+    sequence: int = 0
+
+
+class RecordingWriter:
+    """Write samples to an MCAP file, payload bytes as they are, flushed at least every ``flush_interval_s``.
+
+    Parameters: ``path`` of the file (overwritten); ``attachments`` name -> bytes (for example the pipeline
+    YAML); ``metadata`` name -> {key: value} records (for example :func:`versions_metadata`);
+    ``flush_interval_s`` the longest time written messages stay in memory, so what a kill -9 can lose.
+
+    >>> import os, tempfile
+    >>> path = os.path.join(tempfile.mkdtemp(), "demo.mcap")
+    >>> with RecordingWriter(path) as recording:
+    ...     recording.write("arm/cost", "Scalar", b'{"value":1.5}', time_ns=5)
+    >>> [(m.key, m.type_name, m.payload, m.time_ns) for m in read(path)]
+    [('arm/cost', 'Scalar', b'{"value":1.5}', 5)]
+    """
+
+    def __init__(
+        self,
+        path,
+        *,
+        attachments: dict[str, bytes] | None = None,
+        metadata: dict[str, dict[str, str]] | None = None,
+        flush_interval_s: float = 1.0,
+    ):
+        self.path = Path(path)
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(library=f"flowcore {_version('flowcore')}")
+        now = time.time_ns()
+        for name, data in (attachments or {}).items():
+            self._writer.add_attachment(now, now, name, _media_type(name), data)
+        for name, record in (metadata or {}).items():
+            self._writer.add_metadata(name, record)
+        self._schema_ids: dict[str, int] = {}
+        self._channels: dict[str, _OpenChannel] = {}
+        self._flush_interval_s = flush_interval_s
+        self._closed = False
+        self.flush()
+
+    def write(self, key: str, type_name: str, payload: bytes, time_ns: int) -> None:
+        """Add one sample: ``payload`` (JSON bytes of a ``type_name``) at event time ``time_ns`` on ``key``."""
+        channel = self._channels.get(key)
+        if channel is None or channel.type_name != type_name:
+            channel = self._open_channel(key, type_name)
+        sequence = channel.sequence
+        channel.sequence = sequence + 1
+        self._writer.add_message(channel.id, time_ns, payload, time_ns, sequence)
+        if time.monotonic() >= self._flush_due:
+            self.flush()
+
+    def flush(self) -> None:
+        """End the open chunk and push everything written so far to the file (no fsync)."""
+        self._writer.flush()
+        self._flush_due = time.monotonic() + self._flush_interval_s
+
+    def close(self) -> None:
+        """Write the summary and index and close the file; calling it again does nothing."""
+        if not self._closed:
+            self._closed = True
+            self._writer.finish()
+            self._file.close()
+
+    def _open_channel(self, key: str, type_name: str) -> _OpenChannel:
+        if key in self._channels:
+            raise RecordingError(
+                f"{self.path}: key {key!r} is recorded as {self._channels[key].type_name}, "
+                f"not {type_name}; one key carries one message type"
+            )
+        if type_name not in self._schema_ids:
+            schema = messages.get(type_name).schema_json()
+            self._schema_ids[type_name] = self._writer.register_schema(type_name, "jsonschema", schema)
+        channel_id = self._writer.register_channel("/" + key, "json", self._schema_ids[type_name])
+        self._channels[key] = _OpenChannel(channel_id, type_name)
+        return self._channels[key]
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+
+def _media_type(name: str) -> str:
+    if name.endswith((".yaml", ".yml")):
+        return "application/yaml"
+    return mimetypes.guess_type(name)[0] or "application/octet-stream"
+
+
+# ---------------------------------------------------------------------------------------------------- the index
+
+
+@dataclass
+class ReadReport:
+    """How a read went: ``complete`` is False for a file cut short, then ``stopped_at`` is the byte offset of
+    the cut and ``reason`` says what was found there; ``recovered`` counts the messages read."""
+
+    complete: bool = True
+    recovered: int = 0
+    stopped_at: int | None = None
+    reason: str = ""
+
+
+@dataclass
+class _Recording:
+    """What is known about a file before reading its messages: its summary, read from the file or rebuilt."""
+
+    path: Path
+    size: int
+    summary: Summary
+    complete: bool
+    intact: int  # bytes from the start that hold whole records
+    reason: str = ""
+    times: dict[int, list[int]] | None = None  # channel id -> [first log time, last log time, count], when scanned
+    metadata: list[Metadata] = field(default_factory=list)
+
+    @property
+    def stopped_at(self) -> int | None:
+        return None if self.complete else self.intact
+
+    def open(self):
+        """The file as a complete MCAP stream: as it is, or its intact part followed by a rebuilt summary."""
+        file = open(self.path, "rb")
+        if self.complete:
+            return file
+        has_header = self.intact > len(MAGIC)
+        return io.BufferedReader(_Spliced(file, self.intact, _summary_section(self.summary, self.intact, has_header)))
+
+
+def _index(path, scan: bool = False) -> _Recording:
+    """Summarise ``path``; ``scan`` walks all records even when the file has a summary (for per-channel times)."""
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such recording" + (" (it is a directory)" if path.is_dir() else ""))
+    size = path.stat().st_size
+    with open(path, "rb") as file:
+        if file.read(len(MAGIC)) != MAGIC:
+            raise RecordingError(
+                f"{path}: not an MCAP file ({'empty' if size == 0 else 'it does not start with the MCAP magic bytes'}); "
+                "flowcore records and replays MCAP files (.mcap)"
+            )
+        complete, summary = _footer_summary(file, size)
+        if complete and summary and summary.statistics and len(summary.channels) == summary.statistics.channel_count and not scan:
+            return _Recording(path, size, summary, True, size)
+        return _Scan(path, file, size, complete).result()
+
+
+def _footer_summary(file, size: int) -> tuple[bool, Summary | None]:
+    """Whether the file ends with a footer, and its summary if it has one."""
+    if size < 2 * len(MAGIC) + _FOOTER_BYTES:
+        return False, None
+    file.seek(size - len(MAGIC) - _FOOTER_BYTES)
+    tail = file.read(_FOOTER_BYTES + len(MAGIC))
+    if tail[-len(MAGIC) :] != MAGIC or tail[0] != Opcode.FOOTER:
+        return False, None
+    try:
+        file.seek(0)
+        return True, SeekingReader(file).get_summary()
+    except _DAMAGE:
+        return False, None
+
+
+class _Scan:
+    """Walk a file's data section record by record up to its end or the first cut record, rebuilding its summary."""
+
+    def __init__(self, path: Path, file, size: int, complete: bool):
+        self.path, self.file, self.size, self.complete = path, file, size, complete
+        self.summary = Summary()
+        self.times: dict[int, list[int]] = {}
+        self.metadata: list[Metadata] = []
+        self.chunk_count = 0
+        self.reason = ""
+        self.intact = self._walk()
+
+    def _walk(self) -> int:
+        position = len(MAGIC)
+        while True:
+            self.file.seek(position)
+            head = self.file.read(9)
+            if len(head) < 9:
+                self.reason = f"the file ends at byte {self.size}" + (" inside a record header" if head else "")
+                return position
+            opcode, length = struct.unpack("<BQ", head)
+            if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                self.reason = "end of the data section"
+                return position
+            if position + 9 + length > self.size:
+                self.reason = (
+                    f"{_opcode_name(opcode)} record at byte {position} is cut: "
+                    f"{self.size - position - 9} of its {length} bytes are in the file"
+                )
+                return position
+            try:
+                self._take(opcode, self.file.read(length), position)
+            except _DAMAGE as error:
+                self.reason = f"{_opcode_name(opcode)} record at byte {position} is damaged ({error})"
+                return position
+            position += 9 + length
+
+    def _take(self, opcode: int, body: bytes, position: int) -> None:
+        """Note one top-level record; chunks are opened for their schemas, channels and message times."""
+        if opcode == Opcode.CHUNK:
+            chunk = Chunk.read(_stream(body))
+            stream, length = get_chunk_data_stream(chunk, validate_crc=True)
+            data = stream.read(length)
+            offset = 0
+            while offset < length:
+                inner, inner_length = struct.unpack_from("<BQ", data, offset)
+                self._take(inner, data[offset + 9 : offset + 9 + inner_length], -1)
+                offset += 9 + inner_length
+            self.chunk_count += 1
+            self.summary.chunk_indexes.append(
+                ChunkIndex(
+                    message_start_time=chunk.message_start_time, message_end_time=chunk.message_end_time,
+                    chunk_start_offset=position, chunk_length=9 + len(body), message_index_offsets={},
+                    message_index_length=0, compression=chunk.compression, compressed_size=len(chunk.data),
+                    uncompressed_size=chunk.uncompressed_size,
+                )
+            )
+        elif opcode == Opcode.MESSAGE:
+            channel_id, _, log_time = struct.unpack_from("<HIQ", body)
+            times = self.times.get(channel_id)
+            if times is None:
+                self.times[channel_id] = [log_time, log_time, 1]
+            else:
+                times[0], times[1], times[2] = min(times[0], log_time), max(times[1], log_time), times[2] + 1
+        elif opcode == Opcode.SCHEMA:
+            schema = Schema.read(_stream(body))
+            self.summary.schemas[schema.id] = schema
+        elif opcode == Opcode.CHANNEL:
+            channel = Channel.read(_stream(body))
+            self.summary.channels[channel.id] = channel
+        elif opcode == Opcode.ATTACHMENT:
+            attachment = Attachment.read(_stream(body))
+            self.summary.attachment_indexes.append(
+                AttachmentIndex(
+                    position, 9 + len(body), attachment.log_time, attachment.create_time,
+                    len(attachment.data), attachment.name, attachment.media_type,
+                )
+            )
+        elif opcode == Opcode.METADATA:
+            metadata = Metadata.read(_stream(body))
+            self.metadata.append(metadata)
+            self.summary.metadata_indexes.append(MetadataIndex(position, 9 + len(body), metadata.name))
+
+    def result(self) -> _Recording:
+        counts = {channel_id: times[2] for channel_id, times in self.times.items()}
+        self.summary.statistics = Statistics(
+            attachment_count=len(self.summary.attachment_indexes),
+            channel_count=len(self.summary.channels),
+            channel_message_counts=counts,
+            chunk_count=self.chunk_count,
+            message_count=sum(counts.values()),
+            message_end_time=max((times[1] for times in self.times.values()), default=0),
+            message_start_time=min((times[0] for times in self.times.values()), default=0),
+            metadata_count=len(self.metadata),
+            schema_count=len(self.summary.schemas),
+        )
+        return _Recording(
+            self.path, self.size, self.summary, self.complete, self.size if self.complete else self.intact,
+            "" if self.complete else self.reason, self.times, self.metadata,
+        )
+
+
+def _stream(body: bytes) -> ReadDataStream:
+    return ReadDataStream(io.BytesIO(body))
+
+
+def _opcode_name(opcode: int) -> str:
+    try:
+        return Opcode(opcode).name
+    except ValueError:
+        return f"unknown (opcode {opcode:#x})"
+
+
+def _summary_section(summary: Summary, data_end: int, has_header: bool) -> bytes:
+    """DataEnd, the summary records, the footer and the closing magic that follow ``data_end`` bytes of data."""
+    builder = RecordBuilder()
+    if not has_header:
+        Header(profile="", library="flowcore recover").write(builder)
+    DataEnd(data_section_crc=0).write(builder)
+    summary_start = data_end + builder.count
+    for record in (
+        *summary.schemas.values(), *summary.channels.values(), summary.statistics,
+        *summary.chunk_indexes, *summary.attachment_indexes, *summary.metadata_indexes,
+    ):
+        record.write(builder)
+    Footer(summary_start=summary_start, summary_offset_start=0, summary_crc=0).write(builder)
+    builder.write(MAGIC)
+    return builder.end()
+
+
+class _Spliced(io.RawIOBase):
+    """The first ``intact`` bytes of a file followed by ``tail``, as one seekable read-only file."""
+
+    def __init__(self, file, intact: int, tail: bytes):
+        self._file, self._intact, self._tail, self._position = file, intact, tail, 0
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def tell(self) -> int:
+        return self._position
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        base = {io.SEEK_SET: 0, io.SEEK_CUR: self._position, io.SEEK_END: self._intact + len(self._tail)}[whence]
+        self._position = base + offset
+        return self._position
+
+    def readinto(self, buffer) -> int:
+        view = memoryview(buffer).cast("B")
+        if self._position < self._intact:
+            self._file.seek(self._position)
+            count = self._file.readinto(view[: self._intact - self._position])
+        else:
+            data = self._tail[self._position - self._intact : self._position - self._intact + len(view)]
+            count = len(data)
+            view[:count] = data
+        self._position += count
+        return count
+
+    def close(self) -> None:
+        self._file.close()
+        super().close()
+
+
+# ---------------------------------------------------------------------------------------------------- channels
+
+
+def _vector3(vector) -> dict:
+    return {"x": vector.x, "y": vector.y, "z": vector.z}
+
+
+def _quaternion(quaternion) -> dict:
+    return {"x": quaternion.x, "y": quaternion.y, "z": quaternion.z, "w": quaternion.w}
+
+
+def _with_frame(data: dict, header) -> dict:
+    if header.frame_id:
+        data["frame_id"] = header.frame_id
+    return data
+
+
+def _imu(message) -> dict:
+    """sensor_msgs/Imu -> Imu; a covariance starting with -1 marks a field the sensor does not provide (REP 145)."""
+    data = {"angular_velocity": _vector3(message.angular_velocity)}
+    if message.orientation_covariance[0] != -1:
+        data["orientation"] = _quaternion(message.orientation)
+    if message.linear_acceleration_covariance[0] != -1:
+        data["linear_acceleration"] = _vector3(message.linear_acceleration)
+    return _with_frame(data, message.header)
+
+
+# ROS 2 type (without "/msg/") -> (flowcore type, conversion of the decoded message to its payload dict).
+# An empty JointState array means "not measured" in ROS; here that field is left out.
+_FROM_ROS2: dict[str, tuple[str, Callable]] = {
+    "sensor_msgs/JointState": (
+        "JointState",
+        lambda m: {field: list(getattr(m, field)) for field in ("name", "position", "velocity", "effort") if len(getattr(m, field))},
+    ),
+    "sensor_msgs/Imu": ("Imu", _imu),
+    "geometry_msgs/PoseStamped": (
+        "Pose",
+        lambda m: _with_frame({"position": _vector3(m.pose.position), "orientation": _quaternion(m.pose.orientation)}, m.header),
+    ),
+    "geometry_msgs/TransformStamped": (
+        "Pose",
+        lambda m: _with_frame(
+            {"position": _vector3(m.transform.translation), "orientation": _quaternion(m.transform.rotation)}, m.header
+        ),
+    ),
+}
+
+
+def _key(channel: Channel) -> str:
+    return channel.topic[1:] if channel.topic.startswith("/") else channel.topic
+
+
+class _Unreadable(Exception):
+    """Why a channel cannot be read, without the file and channel (the caller adds them)."""
+
+
+def _reader_for(channel: Channel, schema: Schema | None, where: str) -> tuple[str, Callable[[bytes], bytes] | None]:
+    """The flowcore type of a channel and how to turn its message data into a payload (None: as it is)."""
+    if channel.message_encoding == "json":
+        if schema is None or schema.encoding != "jsonschema":
+            raise _Unreadable("a json channel needs a jsonschema schema named after its flowcore message type")
+        try:
+            ours = messages.get(schema.name)
+        except KeyError:
+            raise _Unreadable(
+                f"schema {schema.name!r} is not a flowcore message type; known: {', '.join(messages.names())}"
+            ) from None
+        recorded = json.loads(schema.data)
+        if recorded != ours.schema:
+            differing = sorted(set(recorded.get("properties", {})) ^ set(ours.schema.get("properties", {})))
+            raise _Unreadable(
+                f"its {schema.name} schema does not match flowcore's {schema.name}"
+                + (f" (fields not in both: {', '.join(differing)})" if differing else " (same fields, other constraints)")
+            )
+        return schema.name, None
+    if channel.message_encoding == "cdr":
+        if schema is None or schema.encoding != "ros2msg":
+            encoding = schema.encoding if schema else "none"
+            raise _Unreadable(f"ROS 2 schema encoding {encoding!r} is not supported; flowcore reads 'ros2msg'")
+        ros_type = schema.name.replace("/msg/", "/")
+        if ros_type not in _FROM_ROS2:
+            raise _Unreadable(f"ROS 2 type {schema.name!r} has no flowcore conversion; supported: {', '.join(_FROM_ROS2)}")
+        type_name, convert = _FROM_ROS2[ros_type]
+        decode = Ros2DecoderFactory().decoder_for("cdr", schema)
+        check = messages.get(type_name).check
+
+        def payload(data: bytes) -> bytes:
+            try:
+                return messages.encode(check(convert(decode(data))))
+            except messages.InvalidPayload as error:
+                raise RecordingError(f"{where}: {error}") from None
+
+        return type_name, payload
+    raise _Unreadable(
+        f"message encoding {channel.message_encoding!r} is not supported; "
+        "flowcore reads 'json' (its own recordings) and 'cdr' (ROS 2 bags)"
+    )
+
+
+def _readers(recording: _Recording, matches: Callable[[str], bool]) -> dict[int, tuple[str, str, Callable | None]]:
+    """Channel id -> (key, flowcore type, conversion) for the channels whose key ``matches``."""
+    readers = {}
+    for channel in recording.summary.channels.values():
+        if matches(_key(channel)):
+            where = f"{recording.path}: channel {channel.topic}"
+            try:
+                readers[channel.id] = (_key(channel), *_reader_for(channel, recording.summary.schemas.get(channel.schema_id), where))
+            except _Unreadable as problem:
+                raise RecordingError(f"{where}: {problem}") from None
+    return readers
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    """One channel of a recording. ``type_name`` is the flowcore type it reads as (None with a ``problem``
+    saying why it cannot be read); ``start_ns``/``end_ns`` are known when the file was scanned (:func:`inspect`)."""
+
+    key: str
+    topic: str
+    type_name: str | None
+    schema_name: str
+    message_encoding: str
+    count: int
+    start_ns: int | None = None
+    end_ns: int | None = None
+    problem: str | None = None
+
+    @property
+    def rate_hz(self) -> float | None:
+        if self.start_ns is None or self.count < 2 or self.end_ns == self.start_ns:
+            return None
+        return (self.count - 1) * 1e9 / (self.end_ns - self.start_ns)
+
+
+def _channel_infos(recording: _Recording) -> list[ChannelInfo]:
+    summary = recording.summary
+    infos = []
+    for channel in summary.channels.values():
+        schema = summary.schemas.get(channel.schema_id)
+        try:
+            type_name, problem = _reader_for(channel, schema, "")[0], None
+        except _Unreadable as error:
+            type_name, problem = None, str(error)
+        times = (recording.times or {}).get(channel.id, [None, None])
+        infos.append(
+            ChannelInfo(
+                _key(channel), channel.topic, type_name, schema.name if schema else "", channel.message_encoding,
+                summary.statistics.channel_message_counts.get(channel.id, 0), times[0], times[1], problem,
+            )
+        )
+    return infos
+
+
+def channels(path) -> list[ChannelInfo]:
+    """The channels of a recording with their flowcore types and message counts (from the summary when the file
+    has one, else by scanning it)."""
+    return _channel_infos(_index(path))
+
+
+# ---------------------------------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True)
+class RecordedMessage:
+    key: str
+    type_name: str
+    payload: bytes
+    time_ns: int
+    sequence: int
+
+
+def _matcher(keys: list[str] | None) -> Callable[[str], bool]:
+    if keys is None:
+        return lambda key: True
+    expressions = []
+    for expression in keys:
+        try:
+            expressions.append(zenoh.KeyExpr(expression))
+        except zenoh.ZError as error:
+            raise RecordingError(f"key expression {expression!r} is not valid: {str(error).split(' at ')[0]}") from None
+
+    def matches(key: str) -> bool:
+        try:
+            recorded = zenoh.KeyExpr(key)
+        except zenoh.ZError:
+            return False
+        return any(expression.includes(recorded) for expression in expressions)
+
+    return matches
+
+
+def read(
+    path,
+    keys: list[str] | None = None,
+    start_ns: int | None = None,
+    end_ns: int | None = None,
+    report: ReadReport | None = None,
+) -> Iterator[RecordedMessage]:
+    """The messages of a recording in log-time order: those on keys matched by the Zenoh key expressions
+    ``keys`` (all when None), logged in [``start_ns``, ``end_ns``). Bad input raises :class:`RecordingError`
+    here, before the first message; ``report`` (filled as messages are read) says whether the file was cut."""
+    recording = _index(path)
+    if start_ns is not None and end_ns is not None and start_ns > end_ns:
+        raise RecordingError(f"{recording.path}: start_ns {start_ns} is after end_ns {end_ns}")
+    summary = recording.summary
+    selected = _readers(recording, _matcher(keys))
+    if keys is not None and not selected:
+        known = ", ".join(_key(channel) for channel in summary.channels.values()) or "none"
+        raise RecordingError(f"{recording.path}: no channel matches {keys}; its keys: {known}")
+    if report is not None:
+        report.complete, report.stopped_at, report.reason = recording.complete, recording.stopped_at, recording.reason
+    topics = None if len(selected) == len(summary.channels) else {summary.channels[i].topic for i in selected}
+    return _messages(recording, selected, topics, start_ns, end_ns, report)
+
+
+def _messages(recording, selected, topics, start_ns, end_ns, report) -> Iterator[RecordedMessage]:
+    with recording.open() as stream:
+        for _, channel, message in SeekingReader(stream).iter_messages(
+            topics, starting_at=start_ns, ending_before=end_ns
+        ):
+            reading = selected.get(channel.id)
+            if reading is None:
+                continue
+            key, type_name, convert = reading
+            payload = message.data if convert is None else convert(message.data)
+            yield RecordedMessage(key, type_name, payload, message.log_time, message.sequence)
+            if report is not None:
+                report.recovered += 1
+
+
+def recover(src, dst) -> ReadReport:
+    """Write ``src`` (typically cut short) to ``dst`` as a complete file: its intact records as they are,
+    then a rebuilt summary and index. Returns what was saved."""
+    recording = _index(src)
+    if Path(dst).resolve() == recording.path.resolve():
+        raise RecordingError(f"{dst}: recover writes a new file; give an output path other than its input")
+    with recording.open() as stream, open(dst, "wb") as out:
+        shutil.copyfileobj(stream, out)
+    return ReadReport(recording.complete, recording.summary.statistics.message_count, recording.stopped_at, recording.reason)
+
+
+# ---------------------------------------------------------------------------------------------------- inspect
+
+
+@dataclass(frozen=True)
+class RecordingInfo:
+    """What :func:`inspect` finds in a recording; ``str()`` gives a table."""
+
+    path: Path
+    size: int
+    complete: bool
+    compression: str
+    start_ns: int
+    end_ns: int
+    message_count: int
+    channels: list[ChannelInfo]
+    attachments: list[str]
+    metadata: dict[str, dict[str, str]]
+    stopped_at: int | None = None
+    reason: str = ""
+
+    @property
+    def duration_s(self) -> float:
+        return (self.end_ns - self.start_ns) / 1e9
+
+    def __str__(self) -> str:
+        state = "complete" if self.complete else f"INCOMPLETE: cut at byte {self.stopped_at} ({self.reason})"
+        lines = [
+            f"{self.path}  {self.size / 1e6:.2f} MB  {state}",
+            f"{self.message_count} messages over {self.duration_s:.3f} s "
+            f"({self.start_ns / 1e9:.3f} .. {self.end_ns / 1e9:.3f}), compression {self.compression}",
+        ]
+        rows = [("key", "type", "schema", "encoding", "messages", "rate (Hz)")]
+        for info in self.channels:
+            rate = "" if info.rate_hz is None else f"{info.rate_hz:.1f}"
+            rows.append((info.key, info.type_name or f"unreadable: {info.problem}", info.schema_name,
+                         info.message_encoding, str(info.count), rate))
+        widths = [max(len(row[column]) for row in rows) for column in range(len(rows[0]))]
+        lines += ["  ".join(cell.rjust(w) if c >= 4 else cell.ljust(w) for c, (cell, w) in enumerate(zip(row, widths))).rstrip()
+                  for row in rows]
+        if self.attachments:
+            lines.append("attachments: " + ", ".join(self.attachments))
+        lines += [f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in record.items()) for name, record in self.metadata.items()]
+        return "\n".join(lines)
+
+
+def inspect(path) -> RecordingInfo:
+    """Channels with types, counts and rates, time range, size, compression and whether the file is complete."""
+    recording = _index(path, scan=True)
+    summary = recording.summary
+    statistics = summary.statistics
+    compression = ", ".join(sorted({chunk.compression or "none" for chunk in summary.chunk_indexes})) or "none (unchunked)"
+    return RecordingInfo(
+        recording.path, recording.size, recording.complete, compression, statistics.message_start_time,
+        statistics.message_end_time, statistics.message_count, _channel_infos(recording),
+        [attachment.name for attachment in summary.attachment_indexes],
+        {metadata.name: metadata.metadata for metadata in recording.metadata},
+        recording.stopped_at, recording.reason,
+    )

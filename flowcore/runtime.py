@@ -1,0 +1,415 @@
+"""The runtime: one thread per operator, wired over Zenoh keys, ended by end of stream.
+
+Each operator input is a Zenoh subscriber with a bounded channel (FifoChannel for
+``block``: a full queue blocks the publisher, so nothing is lost; RingChannel for
+``drop_oldest``: the newest win, gaps in sequence numbers count the drops). The
+operator's thread blocks on that channel: measured against a bare Zenoh callback
+this costs 1.0-1.4x in latency, where an asyncio loop costs 2.2-2.5x.
+
+Event-time order: an operator with several inputs gets their samples merged by
+event time, ties broken by port order. An input's watermark is the latest time
+it is known to have passed: its last sample, or a watermark punctuation that a
+producer sends on an output it has left idle for a while (so a merge never waits
+on a producer that is blocked behind it). The merge delivers the earliest head
+once every other input has a head or a watermark past it.
+"""
+
+from __future__ import annotations
+
+import queue
+import signal
+import sys
+import threading
+import time
+import traceback
+from array import array
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import zenoh
+
+from flowcore import bus, messages
+from flowcore.messages import InvalidPayload
+from flowcore.pipeline import Node, Pipeline
+from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, type_of_encoding
+
+PUNCTUATE_EVERY = 16  # handled samples between watermarks on idle outputs; queues hold >= 32
+TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
+REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
+NEVER = -(1 << 63)
+
+
+@dataclass
+class Fault:
+    operator: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"operator '{self.operator}': {self.message}"
+
+
+@dataclass
+class Stats:
+    """What one operator did: the rows of the run summary."""
+
+    received: int = 0
+    emitted: int = 0
+    dropped: int = 0
+    invalid: int = 0
+    errors: int = 0
+    handler_ns_total: int = 0
+    handler_ns: array = field(default_factory=lambda: array("q"))
+
+    def timed(self, nanoseconds: int) -> None:
+        self.handler_ns_total += nanoseconds
+        if len(self.handler_ns) < TIMING_WINDOW:
+            self.handler_ns.append(nanoseconds)
+        else:
+            self.handler_ns[self.received % TIMING_WINDOW] = nanoseconds
+
+    def mean_us(self) -> float:
+        calls = max(self.received, 1)
+        return self.handler_ns_total / calls / 1e3
+
+    def p99_us(self) -> float:
+        if not self.handler_ns:
+            return 0.0
+        ordered = sorted(self.handler_ns)
+        return ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] / 1e3
+
+
+class _Input:
+    """The state of one input port: its channel, watermark, head sample and end."""
+
+    __slots__ = ("port", "key", "type", "channel", "head", "watermark", "ended", "last_seq", "types")
+
+    def __init__(self, port: str, key: str, type_name: str, channel: Any):
+        self.port, self.key, self.type, self.channel = port, key, type_name, channel
+        self.head: Sample | None = None
+        self.watermark = NEVER
+        self.ended = False
+        self.last_seq = -1
+
+
+class Runner:
+    """Runs one operator on its own thread."""
+
+    def __init__(self, node: Node, session: zenoh.Session, stop: threading.Event, go: threading.Event,
+                 fail: Callable[[Fault], None], log: Callable[[str], None]):
+        self.node, self.name = node, node.name
+        self.stop, self.go, self.fail, self.log = stop, go, fail, log
+        self.stats = Stats()
+        self.operator = node.cls(node.params, name=node.name, emit=self._emit, stop=stop)
+        self.ready = threading.Event()
+        self.current_time = 0
+        self.watermark = NEVER
+        self._since_punctuation = 0
+        self._faults: dict[str, int] = {}
+        self._publishers = {
+            port: [session.declare_publisher(key, encoding=bus.encoding(node.output_types[port]),
+                                             congestion_control=zenoh.CongestionControl.BLOCK), 0, False]
+            for port, key in node.output_keys.items()}
+        make_channel = (zenoh.handlers.FifoChannel if node.spec.queue.policy == "block"
+                        else zenoh.handlers.RingChannel)
+        self.inputs = [
+            _Input(port, key, node.input_types[port],
+                   session.declare_subscriber(key, make_channel(node.spec.queue.size)))
+            for port, key in node.input_keys.items()]
+        self.thread = threading.Thread(target=self._main, name=f"flowcore:{self.name}", daemon=True)
+
+    # --- output -----------------------------------------------------------------------
+
+    def _emit(self, port: str, data: Any, time_ns: int | None) -> None:
+        entry = self._publishers.get(port)
+        if entry is None:
+            if port in self.node.output_types:
+                return  # declared but not wired in this pipeline
+            raise KeyError(f"operator '{self.name}' has no output port '{port}'; "
+                           f"its outputs: {', '.join(self.node.output_types) or 'none'}")
+        if self.stop.is_set():
+            return
+        if time_ns is None:
+            time_ns = self.current_time
+        payload = data if isinstance(data, bytes) else messages.encode(data)
+        publisher, seq, _ = entry
+        watermark = self.watermark if self.inputs else time_ns
+        publisher.put(payload, attachment=HEADER.pack(DATA, time_ns, seq, watermark))
+        entry[1], entry[2] = seq + 1, True
+        self.stats.emitted += 1
+        if not self.inputs:
+            self.watermark = time_ns
+            self._punctuate_idle()
+
+    def _punctuate_idle(self) -> None:
+        """Every few samples, tell idle outputs how far this operator has got."""
+        self._since_punctuation += 1
+        if self._since_punctuation < PUNCTUATE_EVERY:
+            return
+        self._since_punctuation = 0
+        for entry in self._publishers.values():
+            if not entry[2] and self.watermark != NEVER:
+                self._put_control(entry, WATERMARK, self.watermark)
+            entry[2] = False
+
+    def _put_control(self, entry: list, kind: int, time_ns: int) -> None:
+        publisher, seq, _ = entry
+        publisher.put(b"", attachment=HEADER.pack(kind, time_ns, seq, time_ns))
+        entry[1] = seq + 1
+
+    # --- input ------------------------------------------------------------------------
+
+    def _receive(self, source: _Input, zsample: zenoh.Sample) -> None:
+        """Fold one Zenoh sample into the input's state: a head, a watermark or the end."""
+        attachment = zsample.attachment
+        if attachment is None:  # a plain Zenoh publisher: event time = its timestamp or now
+            kind, seq = DATA, source.last_seq + 1
+            stamp = zsample.timestamp
+            time_ns = stamp.get_time().timestamp() * 1e9 if stamp is not None else time.time_ns()
+            time_ns, producer_watermark = int(time_ns), NEVER
+        else:
+            kind, time_ns, seq, producer_watermark = HEADER.unpack(attachment.to_bytes())
+        if source.last_seq >= 0 and seq > source.last_seq + 1:
+            self.stats.dropped += seq - source.last_seq - 1
+        source.last_seq = seq
+        if kind == DATA:
+            self.stats.received += 1
+            payload = zsample.payload.to_bytes()
+            type_name = source.type if source.type != "*" else type_of_encoding(str(zsample.encoding)) or "?"
+            try:
+                data = messages.get(type_name).decode(payload)
+            except (InvalidPayload, KeyError) as error:
+                self.stats.invalid += 1
+                self._report("invalid", f"input '{source.port}' key '{source.key}' at event time {time_ns}: "
+                                        f"{error}; sample counted and skipped")
+            else:
+                source.head = Sample(source.key, source.port, time_ns, data, payload)
+            source.watermark = max(source.watermark, time_ns)
+        elif kind == WATERMARK:
+            source.watermark = max(source.watermark, producer_watermark)
+        elif kind == END:
+            source.ended = True
+
+    def _next_in_time_order(self) -> Sample | None:
+        """The earliest head that no input can still undercut, pulling as needed; None at the end."""
+        inputs = self.inputs
+        while True:
+            best = None
+            for source in inputs:
+                if source.head is not None and (best is None or source.head.time_ns < best.head.time_ns):
+                    best = source
+            for index, source in enumerate(inputs):
+                if source.head is None and not source.ended and (
+                        best is None or source.watermark < best.head.time_ns
+                        or (source.watermark == best.head.time_ns and index < inputs.index(best))):
+                    self._receive(source, source.channel.recv())
+                    break
+            else:
+                if best is None:
+                    return None
+                sample, best.head = best.head, None
+                return sample
+
+    def _arrivals(self):
+        """Samples as they arrive, from all inputs (one reader thread each)."""
+        arrived: queue.SimpleQueue = queue.SimpleQueue()
+
+        def read(source: _Input) -> None:
+            try:
+                while not source.ended:
+                    zsample = source.channel.recv()
+                    arrived.put((source, zsample))
+                    if zsample.attachment is not None and zsample.attachment.to_bytes()[0] == END:
+                        return
+            except zenoh.ZError:
+                arrived.put((source, None))
+
+        for source in self.inputs:
+            threading.Thread(target=read, args=(source,), daemon=True, name=f"flowcore:{self.name}:{source.port}").start()
+        open_inputs = len(self.inputs)
+        while open_inputs:
+            source, zsample = arrived.get()
+            if zsample is None:
+                raise zenoh.ZError("session closed")
+            self._receive(source, zsample)
+            if source.ended:
+                open_inputs -= 1
+            if source.head is not None:
+                sample, source.head = source.head, None
+                yield sample
+
+    def _samples(self):
+        if self.node.spec.order == "arrival" and len(self.inputs) > 1:
+            yield from self._arrivals()
+            return
+        while (sample := self._next_in_time_order()) is not None:
+            yield sample
+
+    # --- the thread ---------------------------------------------------------------------
+
+    def _main(self) -> None:
+        operator = self.operator
+        try:
+            operator.setup()
+        except Exception as error:
+            self.fail(Fault(self.name, f"setup failed: {error!r}\n{traceback.format_exc()}"))
+            return
+        self.ready.set()
+        try:
+            if self.inputs:
+                self._consume()
+            else:
+                self.go.wait()
+                if not self.stop.is_set():
+                    operator.run()
+        except _Stopped:
+            return
+        except zenoh.ZError as error:
+            if not self.stop.is_set():
+                self.fail(Fault(self.name, f"lost its Zenoh session: {error}"))
+                return
+        except Exception as error:
+            self.fail(Fault(self.name, f"raised {error!r}\n{traceback.format_exc()}"))
+            return
+        self._finish()
+
+    def _consume(self) -> None:
+        operator, stats, skip = self.operator, self.stats, self.node.spec.on_error == "skip"
+        clock = time.perf_counter_ns
+        for sample in self._samples():
+            self.current_time = self.watermark = sample.time_ns
+            started = clock()
+            try:
+                operator.on_sample(sample.port, sample)
+            except Exception as error:
+                where = f"on input '{sample.port}' key '{sample.key}' at event time {sample.time_ns}"
+                if not skip:
+                    self.fail(Fault(self.name, f"raised {error!r} {where}\n{traceback.format_exc()}"))
+                    raise _Stopped from None
+                stats.errors += 1
+                self._report("error", f"raised {error!r} {where}; skipped (on_error: skip)")
+            stats.timed(clock() - started)
+            self._punctuate_idle()
+
+    def _finish(self) -> None:
+        try:
+            self.operator.on_end()
+        except Exception as error:
+            self.fail(Fault(self.name, f"on_end raised {error!r}\n{traceback.format_exc()}"))
+            return
+        if not self.stop.is_set():
+            for entry in self._publishers.values():
+                self._put_control(entry, END, self.watermark)
+
+    def _report(self, kind: str, message: str) -> None:
+        seen = self._faults.get(kind, 0)
+        self._faults[kind] = seen + 1
+        if seen < REPORT_FIRST:
+            self.log(f"operator '{self.name}': {message}")
+        elif seen == REPORT_FIRST:
+            self.log(f"operator '{self.name}': more {kind} samples; only counting them now")
+
+
+class _Stopped(Exception):
+    """An operator failed with on_error: stop; the pipeline is being stopped."""
+
+
+class Runtime:
+    """Runs the operators of one group (or all) of a pipeline until end of stream."""
+
+    def __init__(self, pipeline: Pipeline, groups: list[str] | None = None,
+                 log: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True)):
+        self.pipeline, self.log = pipeline, log
+        self.groups = groups or pipeline.groups
+        self.stop_event, self.go = threading.Event(), threading.Event()
+        self.faults: list[Fault] = []
+        self._lock = threading.Lock()
+        self.session = bus.open_session(pipeline.spec.zenoh)
+        self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log)
+                        for node in pipeline.nodes if node.spec.group in self.groups]
+        self._tokens: list = []
+
+    def _fail(self, fault: Fault) -> None:
+        with self._lock:
+            self.faults.append(fault)
+        self.log(str(fault))
+        self.stop()
+
+    def stop(self) -> None:
+        """Stop every operator: sources return, blocked inputs wake, recordings close."""
+        if not self.stop_event.is_set():
+            self.stop_event.set()
+            self.go.set()
+            self.session.close()
+
+    def run(self) -> int:
+        """Run to the end; return the exit code (0 done, 1 an operator failed)."""
+        for runner in self.runners:
+            runner.thread.start()
+        if not self._wait_ready():
+            return self._close()
+        self.go.set()
+        while any(runner.thread.is_alive() for runner in self.runners):
+            for runner in self.runners:
+                runner.thread.join(0.05)
+        return self._close()
+
+    def _wait_ready(self) -> bool:
+        """Wait until every operator, in this process and in the other groups, can take samples."""
+        while not all(runner.ready.wait(0.05) for runner in self.runners):
+            if self.stop_event.is_set() or not any(r.thread.is_alive() for r in self.runners if not r.ready.is_set()):
+                return False
+        local = {runner.name for runner in self.runners}
+        everyone = {node.name for node in self.pipeline.nodes}
+        if local == everyone:
+            return True
+        prefix = f"@flowcore/{self.pipeline.spec.namespace or '_'}/{self.pipeline.spec.name}/ready"
+        liveliness = self.session.liveliness()
+        self._tokens = [liveliness.declare_token(f"{prefix}/{name}") for name in local]
+        last_notice = time.monotonic()
+        while not self.stop_event.is_set():
+            present = {str(reply.ok.key_expr).rsplit("/", 1)[-1]
+                       for reply in liveliness.get(f"{prefix}/*", timeout=0.5) if reply.ok is not None}
+            missing = everyone - present - local
+            if not missing:
+                return True
+            if time.monotonic() - last_notice > 5:
+                groups = sorted({n.spec.group for n in self.pipeline.nodes if n.name in missing})
+                self.log(f"waiting for operators {', '.join(sorted(missing))}: start them with "
+                         + " and ".join(f"`flow run {self.pipeline.path} --group {g}`" for g in groups))
+                last_notice = time.monotonic()
+            time.sleep(0.1)
+        return False
+
+    def _close(self) -> int:
+        self.stop()
+        for runner in self.runners:
+            runner.thread.join(2.0)
+        return 1 if self.faults else 0
+
+    def summary(self) -> str:
+        """A table per operator: samples in and out, drops, invalid, errors, handler time."""
+        rows = [("operator", "type", "in", "out", "dropped", "invalid", "errors", "mean us", "p99 us", "counters")]
+        for runner in self.runners:
+            s = runner.stats
+            counters = ", ".join(f"{k}={v}" for k, v in sorted(runner.operator.counters.items()))
+            rows.append((runner.name, runner.node.spec.type, str(s.received), str(s.emitted), str(s.dropped),
+                         str(s.invalid), str(s.errors), f"{s.mean_us():.1f}", f"{s.p99_us():.1f}", counters))
+        widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+        return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows)
+
+
+def run_pipeline(pipeline: Pipeline, groups: list[str] | None = None, summary: bool = True) -> int:
+    """Run ``pipeline`` in this process with Ctrl-C and SIGTERM stopping it cleanly."""
+    runtime = Runtime(pipeline, groups)
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, lambda *_: runtime.stop())
+    try:
+        code = runtime.run()
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    if summary:
+        print(runtime.summary(), file=sys.stderr, flush=True)
+    return code

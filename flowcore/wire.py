@@ -1,0 +1,51 @@
+"""What a flowcore sample looks like on Zenoh.
+
+The payload is the message's JSON, exactly the bytes that go into MCAP. Everything
+else rides in the Zenoh attachment, a fixed 25-byte header:
+
+====== ======= ===========================================================
+offset type    meaning
+====== ======= ===========================================================
+0      uint8   kind: 0 data, 1 watermark (no payload), 2 end of stream
+1      int64   event time, ns: when the thing happened, not when it was sent
+9      uint64  sequence number per publisher: gaps count as drops
+17     int64   producer watermark, ns: the producer emits nothing earlier
+====== ======= ===========================================================
+
+The encoding is ``application/json;<MessageType>``, so any Zenoh client can tell
+the type of a sample without knowing the pipeline.
+"""
+
+from __future__ import annotations
+
+import struct
+
+DATA, WATERMARK, END = 0, 1, 2
+HEADER = struct.Struct("<BqQq")
+ENCODING_PREFIX = "application/json;"
+
+
+class Sample:
+    """One decoded sample as an operator's handler sees it.
+
+    ``data`` is the validated JSON payload (a dict), ``payload`` the raw bytes,
+    ``time_ns`` the event time, ``key`` the Zenoh key it arrived on, ``port`` the
+    operator's input port.
+    """
+
+    __slots__ = ("key", "port", "time_ns", "data", "payload")
+
+    def __init__(self, key: str, port: str, time_ns: int, data: dict, payload: bytes):
+        self.key = key
+        self.port = port
+        self.time_ns = time_ns
+        self.data = data
+        self.payload = payload
+
+    def __repr__(self) -> str:
+        return f"Sample(key={self.key!r}, port={self.port!r}, time_ns={self.time_ns}, data={self.data!r:.80})"
+
+
+def type_of_encoding(encoding: str) -> str | None:
+    """The message type named in a Zenoh encoding string, or None if it is not ours."""
+    return encoding[len(ENCODING_PREFIX):] if encoding.startswith(ENCODING_PREFIX) else None

@@ -1,0 +1,1 @@
+"""flowcore's own operators, registered under the ``flowcore.operators`` entry points."""

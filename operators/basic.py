@@ -1,0 +1,154 @@
+"""Operators for wiring and tests: a signal generator, a gain/offset map, a printing sink."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Literal
+
+import numpy as np
+import orjson
+
+from flowcore import Field, Operator, Params, Sample
+
+Message = Literal["Vector", "Scalar", "JointState"]
+
+
+class GeneratorParams(Params):
+    waveform: Literal["sine", "ramp", "noise"] = Field("sine", description="shape of every channel")
+    message: Message = Field("Vector", description="message type emitted on 'out'")
+    channels: int = Field(1, ge=1, le=4096, description="values per sample (ignored for Scalar)")
+    rate_hz: float = Field(100.0, gt=0, le=1e7, description="sample rate, Hz (event-time spacing)")
+    count: int | None = Field(None, ge=1, description="samples to emit; default: duration_s * rate_hz")
+    duration_s: float = Field(1.0, gt=0, description="length in event time, s (when count is not given)")
+    amplitude: float = Field(1.0, description="peak value (sine, noise std) or final value (ramp)")
+    frequency_hz: float = Field(1.0, ge=0, description="sine frequency, Hz; channel k is phase-shifted by k*pi/4")
+    seed: int = Field(0, description="noise seed: the same seed gives the same samples")
+    realtime: bool = Field(False, description="pace samples at rate_hz on the wall clock and stamp them with it; "
+                                              "false: as fast as the pipeline takes them, event time from 0")
+
+
+class Generator(Operator):
+    """Emits a sine, ramp or noise signal at a fixed rate for a number of samples.
+
+    As fast as possible (the default) the event times are ``i / rate_hz`` from
+    zero, so every run emits the same samples; ``realtime: true`` paces them on
+    the wall clock and stamps them with it, like a live sensor.
+
+    >>> out = []
+    >>> g = Generator(GeneratorParams(message="Scalar", count=3, rate_hz=10, waveform="ramp", amplitude=2.0),
+    ...               emit=lambda port, data, t: out.append((data["value"], t)))
+    >>> g.run(); out
+    [(0.0, 0), (1.0, 100000000), (2.0, 200000000)]
+    """
+
+    outputs = {"out": "Vector"}
+    Params = GeneratorParams
+
+    @classmethod
+    def ports(cls, params: GeneratorParams):
+        return {}, {"out": params.message}
+
+    def values(self, index: int, total: int, rng: np.random.Generator) -> np.ndarray:
+        p = self.params
+        width = 1 if p.message == "Scalar" else p.channels
+        if p.waveform == "sine":
+            phase = 2 * np.pi * p.frequency_hz * index / p.rate_hz + np.arange(width) * np.pi / 4
+            return p.amplitude * np.sin(phase)
+        if p.waveform == "ramp":
+            return np.full(width, p.amplitude * index / max(total - 1, 1))
+        return rng.normal(0.0, p.amplitude, width)
+
+    def message(self, values: np.ndarray) -> dict:
+        kind = self.params.message
+        if kind == "Scalar":
+            return {"value": float(values[0])}
+        if kind == "JointState":
+            return {"name": [f"joint{k + 1}" for k in range(len(values))], "position": values}
+        return {"values": values}
+
+    def run(self) -> None:
+        p = self.params
+        total = p.count or max(1, round(p.duration_s * p.rate_hz))
+        rng = np.random.default_rng(p.seed)
+        period_ns = 1e9 / p.rate_hz
+        started = time.monotonic()
+        for index in range(total):
+            if self.stopping:
+                return
+            if p.realtime:
+                if self.wait(max(0.0, started + index / p.rate_hz - time.monotonic())):
+                    return
+                stamp = time.time_ns()
+            else:
+                stamp = round(index * period_ns)
+            self.emit("out", self.message(self.values(index, total, rng)), stamp)
+
+
+class MapParams(Params):
+    message: Message = Field("Vector", description="message type on 'in' and 'out'")
+    gain: float = Field(1.0, description="multiplies every number")
+    offset: float = Field(0.0, description="added to every number after the gain")
+
+
+class Map(Operator):
+    """Passes samples through, applying ``gain * x + offset`` to every number.
+
+    With the defaults it is a passthrough: the payload bytes are forwarded as they came.
+
+    >>> from flowcore import Sample
+    >>> out = []
+    >>> m = Map(MapParams(message="Scalar", gain=2.0, offset=1.0), emit=lambda port, data, t: out.append(data))
+    >>> m.on_sample("in", Sample("k", "in", 0, {"value": 3.0}, b'{"value":3.0}'))
+    >>> out
+    [{'value': 7.0}]
+    """
+
+    inputs = {"in": "Vector"}
+    outputs = {"out": "Vector"}
+    Params = MapParams
+
+    @classmethod
+    def ports(cls, params: MapParams):
+        return {"in": params.message}, {"out": params.message}
+
+    def on_sample(self, port: str, sample: Sample) -> None:
+        p = self.params
+        if p.gain == 1.0 and p.offset == 0.0:
+            self.emit("out", sample.payload)
+        else:
+            self.emit("out", _affine(sample.data, p.gain, p.offset))
+
+
+def _affine(value, gain: float, offset: float):
+    """``gain * x + offset`` applied to every number in a JSON value; strings stay."""
+    if isinstance(value, dict):
+        return {k: _affine(v, gain, offset) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_affine(v, gain, offset) for v in value]
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return gain * value + offset
+    return value
+
+
+class PrintParams(Params):
+    every: int = Field(1, ge=1, description="print one sample in this many")
+    width: int = Field(100, ge=20, description="characters of payload shown per line")
+
+
+class Print(Operator):
+    """Prints samples as ``key @ event time: payload`` on standard output; takes any type."""
+
+    inputs = {"in": "*"}
+    Params = PrintParams
+
+    def setup(self) -> None:
+        self.seen = 0
+
+    def on_sample(self, port: str, sample: Sample) -> None:
+        if self.seen % self.params.every == 0:
+            text = orjson.dumps(sample.data).decode()
+            if len(text) > self.params.width:
+                text = text[: self.params.width - 3] + "..."
+            print(f"{sample.key} @ {sample.time_ns / 1e9:.3f} s: {text}", file=sys.stdout, flush=True)
+        self.seen += 1
