@@ -129,7 +129,11 @@ class LineList(list):
     item_lines: list
 
 
-def _construct(loader: yaml.SafeLoader, node: yaml.Node, problems: list[str]) -> Any:
+def _construct(loader: yaml.SafeLoader, node: yaml.Node, problems: list) -> Any:
+    if isinstance(node, yaml.CollectionNode) and node.tag not in (yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
+                                                                   yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG):
+        raise yaml.constructor.ConstructorError(None, None, f"tag {node.tag} is not allowed in a pipeline",
+                                                node.start_mark)
     if isinstance(node, yaml.MappingNode):
         loader.flatten_mapping(node)
         result = LineDict()
@@ -183,13 +187,13 @@ def line_of(data: Any, loc: tuple) -> int | None:
 
 # --- validation ---------------------------------------------------------------------------
 
-def _describe(error: dict, fields: list[str] | None = None) -> str:
+def _describe(error: dict, fields: list[str] | None = None, noun: str = "field") -> str:
     loc = ".".join(str(p) for p in error["loc"])
     if error["type"] == "extra_forbidden":
         name = str(error["loc"][-1])
         close = difflib.get_close_matches(name, fields or [], n=1)
-        hint = f"did you mean '{close[0]}'?" if close else f"allowed: {', '.join(fields or [])}"
-        return f"unknown field '{name}'; {hint}"
+        hint = f"did you mean '{close[0]}'?" if close else f"allowed: {', '.join(fields or []) or 'none'}"
+        return f"unknown {noun} '{name}'; {hint}"
     if error["type"] == "missing":
         return f"'{loc}' is required"
     return f"'{loc}': {error['msg']} (got {error.get('input')!r:.60})"
@@ -241,6 +245,7 @@ def loads(text: str, file: str = "<pipeline>") -> Pipeline:
 def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Problem]) -> list[Node]:
     """Resolve operator types and parameters, then check the graph of keys."""
     nodes: list[Node] = []
+    unresolved: set[str] = set()  # keys of operators that failed to resolve: no cascade of errors downstream
     seen: dict[str, int] = {}
     for index, op in enumerate(spec.operators):
         here = data["operators"][index]
@@ -249,6 +254,7 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
             problems.append(Problem(file, at("name"), f"duplicate operator name '{op.name}' (first at line "
                                                       f"{seen[op.name]}); give each operator its own name"))
         seen.setdefault(op.name, at("name"))
+        unresolved.update(full_key(spec.namespace, key) for key in op.outputs.values())
         try:
             cls = registry.resolve(op.type)
         except registry.UnknownOperator as error:
@@ -258,9 +264,9 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
             params = cls.Params.model_validate(op.params)
         except ValidationError as error:
             for e in error.errors():
-                detail = _describe(e, list(cls.Params.model_fields))
+                detail = _describe(e, list(cls.Params.model_fields), "parameter")
                 problems.append(Problem(file, line_of(here, ("params", *e["loc"])),
-                                        f"operator '{op.name}' ({op.type}) parameter {detail}; "
+                                        f"operator '{op.name}' ({op.type}): parameter {detail}; "
                                         f"`flow operators {op.type}` lists its parameters"))
             continue
         input_types, output_types = cls.ports(params)
@@ -278,7 +284,8 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
                                     f"operator '{op.name}' ({op.type}): input port '{port}' is not connected; "
                                     f"add 'inputs: {{{port}: <key>}}'"))
         nodes.append(node)
-    _check_keys(spec, data, nodes, file, problems)
+        unresolved.difference_update(node.output_keys.values())
+    _check_keys(spec, data, nodes, unresolved, file, problems)
     return nodes
 
 
@@ -296,7 +303,8 @@ def _bad_key(key: str, problems: list[Problem], file: str, line: int | None) -> 
     return True
 
 
-def _check_keys(spec: PipelineSpec, data: LineDict, nodes: list[Node], file: str, problems: list[Problem]) -> None:
+def _check_keys(spec: PipelineSpec, data: LineDict, nodes: list[Node], unresolved: set[str], file: str,
+                problems: list[Problem]) -> None:
     producers: dict[str, tuple[Node, str]] = {}
     for node in nodes:
         here = data["operators"][spec.operators.index(node.spec)]
@@ -323,6 +331,8 @@ def _check_keys(spec: PipelineSpec, data: LineDict, nodes: list[Node], file: str
                 got = producer.output_types[out_port]
             elif key in external:
                 got = external[key]
+            elif key in unresolved:
+                continue
             else:
                 close = difflib.get_close_matches(key, list(producers) + list(external), n=1)
                 hint = f"did you mean '{close[0]}'? " if close else ""

@@ -168,7 +168,7 @@ class Runner:
             time_ns, producer_watermark = int(time_ns), NEVER
         else:
             kind, time_ns, seq, producer_watermark = HEADER.unpack(attachment.to_bytes())
-        if source.last_seq >= 0 and seq > source.last_seq + 1:
+        if seq > source.last_seq + 1:
             self.stats.dropped += seq - source.last_seq - 1
         source.last_seq = seq
         if kind == DATA:
@@ -274,8 +274,10 @@ class Runner:
 
     def _consume(self) -> None:
         operator, stats, skip = self.operator, self.stats, self.node.spec.on_error == "skip"
-        clock = time.perf_counter_ns
+        clock, stopping = time.perf_counter_ns, self.stop.is_set
         for sample in self._samples():
+            if stopping():
+                return  # what is still queued after Ctrl-C is not worked through
             self.current_time = self.watermark = sample.time_ns
             started = clock()
             try:

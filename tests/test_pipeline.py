@@ -1,0 +1,144 @@
+"""Validation before anything starts: every mistake names file, line and the fix."""
+
+from __future__ import annotations
+
+import pytest
+
+from conftest import load_text
+from flowcore.pipeline import PipelineError
+
+GOOD = """\
+name: good
+operators:
+  - name: gen
+    type: generator
+    params: {count: 3}
+    outputs: {out: x}
+  - name: sink
+    type: print
+    inputs: {in: x}
+"""
+
+
+def problems(tmp_path, text: str) -> list[str]:
+    with pytest.raises(PipelineError) as caught:
+        load_text(tmp_path, text)
+    return [str(p) for p in caught.value.problems]
+
+
+def only(tmp_path, text: str) -> str:
+    found = problems(tmp_path, text)
+    assert len(found) == 1, found
+    return found[0]
+
+
+def test_good_pipeline_loads(tmp_path):
+    pipe = load_text(tmp_path, GOOD)
+    assert [n.name for n in pipe.nodes] == ["gen", "sink"]
+    assert pipe.nodes[0].output_keys == {"out": "x"}
+
+
+def test_namespace_prefixes_keys(tmp_path):
+    pipe = load_text(tmp_path, GOOD.replace("name: good", "name: good\nnamespace: lab/one"))
+    assert pipe.nodes[1].input_keys == {"in": "lab/one/x"}
+
+
+def test_yaml_syntax_error_names_the_line(tmp_path):
+    message = only(tmp_path, GOOD.replace("params: {count: 3}", "params: {count: 3"))
+    assert message.startswith(f"{tmp_path}/p.yaml:") and "YAML syntax error" in message
+
+
+def test_unknown_field_suggests_the_right_one(tmp_path):
+    message = only(tmp_path, GOOD.replace("outputs: {out: x}", "outptus: {out: x}"))
+    assert ":6:" in message and "unknown field 'outptus'" in message and "did you mean 'outputs'" in message
+
+
+def test_unknown_top_level_field(tmp_path):
+    message = only(tmp_path, GOOD.replace("name: good", "name: good\nnamspace: x"))
+    assert ":2:" in message and "did you mean 'namespace'" in message
+
+
+def test_unknown_operator_type_suggests_the_closest(tmp_path):
+    message = only(tmp_path, GOOD.replace("type: generator", "type: generatr"))
+    assert ":4:" in message and "unknown operator type 'generatr'" in message and "did you mean 'generator'" in message
+
+
+def test_bad_parameter_names_operator_parameter_and_range(tmp_path):
+    message = only(tmp_path, GOOD.replace("params: {count: 3}", "params: {count: 3, rate_hz: -5}"))
+    assert ":5:" in message and "operator 'gen' (generator): parameter 'rate_hz'" in message
+    assert "greater than 0" in message
+
+
+def test_unknown_parameter_suggests(tmp_path):
+    message = only(tmp_path, GOOD.replace("params: {count: 3}", "params: {cont: 3}"))
+    assert "unknown parameter 'cont'; did you mean 'count'" in message
+
+
+def test_key_nobody_publishes(tmp_path):
+    message = only(tmp_path, GOOD.replace("inputs: {in: x}", "inputs: {in: y}"))
+    assert ":9:" in message and "nothing publishes key 'y'" in message and "external" in message
+
+
+def test_external_key_is_accepted(tmp_path):
+    pipe = load_text(tmp_path, GOOD.replace("inputs: {in: x}", "inputs: {in: y}") + "external: {y: Scalar}\n")
+    assert pipe.nodes[1].input_keys == {"in": "y"}
+
+
+def test_type_mismatch_between_producer_and_consumer(tmp_path):
+    text = GOOD.replace("type: print\n    inputs: {in: x}", "type: map\n    params: {message: Scalar}\n    inputs: {in: x}")
+    message = only(tmp_path, text)
+    assert "input 'in' takes Scalar but key 'x' carries Vector" in message
+
+
+def test_two_outputs_on_one_key(tmp_path):
+    text = GOOD + "  - {name: gen2, type: generator, outputs: {out: x}}\n"
+    message = only(tmp_path, text)
+    assert ":10:" in message and "published by both 'gen.out' and 'gen2.out'" in message
+
+
+def test_duplicate_operator_names(tmp_path):
+    text = GOOD + "  - {name: gen, type: print, inputs: {in: x}}\n"
+    assert any("duplicate operator name 'gen'" in m and ":10:" in m for m in problems(tmp_path, text))
+
+
+def test_duplicate_yaml_key(tmp_path):
+    message = only(tmp_path, GOOD.replace("    params: {count: 3}\n", "    params: {count: 3}\n    params: {count: 4}\n"))
+    assert "duplicate key 'params'" in message and ":6:" in message
+
+
+def test_unconnected_input(tmp_path):
+    message = only(tmp_path, GOOD.replace("    inputs: {in: x}\n", ""))
+    assert "input port 'in' is not connected" in message
+
+
+def test_unknown_port(tmp_path):
+    message = only(tmp_path, GOOD.replace("outputs: {out: x}", "outputs: {out: x, extra: z}"))
+    assert "has no output port 'extra'; its outputs: out" in message
+
+
+def test_cycle_is_refused(tmp_path):
+    text = """\
+name: loop
+operators:
+  - {name: a, type: map, inputs: {in: y}, outputs: {out: x}}
+  - {name: b, type: map, inputs: {in: x}, outputs: {out: y}}
+"""
+    assert "cycle: a -> b -> a" in only(tmp_path, text)
+
+
+def test_all_problems_are_reported_at_once(tmp_path):
+    text = GOOD.replace("type: generator", "type: generatr").replace("inputs: {in: x}", "inputs: {in: x, other: q}")
+    text += "  - {name: sink, type: print, inputs: {in: nowhere}}\n"
+    found = problems(tmp_path, text)
+    assert len(found) >= 4, found
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(PipelineError, match="cannot read the pipeline"):
+        from flowcore.pipeline import load
+        load(tmp_path / "absent.yaml")
+
+
+def test_yaml_is_loaded_safely(tmp_path):
+    message = only(tmp_path, "name: !!python/object/apply:os.system ['echo hi']\noperators: []\n")
+    assert "YAML" in message

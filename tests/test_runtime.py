@@ -1,0 +1,151 @@
+"""The runtime against real Zenoh sessions: end of stream, order, loss, faults, concurrency."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from conftest import load_text, run
+from flowcore.runtime import Runtime
+
+
+def two_sources(namespace: str, rate_a: float, rate_b: float, count: int, queue: str = "") -> str:
+    return f"""
+name: merge
+namespace: {namespace}
+operators:
+  - {{name: a, type: generator, params: {{message: Scalar, rate_hz: {rate_a}, count: {count}, waveform: ramp}}, outputs: {{out: a}}}}
+  - {{name: b, type: generator, params: {{message: Scalar, rate_hz: {rate_b}, count: {count}, waveform: ramp}}, outputs: {{out: b}}}}
+  - {{name: sink, type: test_collect, params: {{ports: 2}}, inputs: {{a: a, b: b}} {queue}}}
+"""
+
+
+def test_hello_pipeline_runs_to_end_of_stream(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: hello
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{count: 50, channels: 3}}, outputs: {{out: x}}}}
+  - {{name: double, type: map, params: {{gain: 2.0}}, inputs: {{in: x}}, outputs: {{out: y}}}}
+  - {{name: sink, type: test_collect, inputs: {{a: y}}}}
+""")
+    code, ops, runtime = run(pipe)
+    assert code == 0
+    assert ops["sink"].ended
+    times = [t for _, t, _ in ops["sink"].seen]
+    assert times == [round(i * 1e7) for i in range(50)]
+    first = ops["sink"].seen[1][2]["values"]
+    assert first == pytest.approx([2 * v for v in ops["gen"].values(1, 50, None)])
+    table = runtime.summary()
+    assert "double" in table and "50" in table
+
+
+def test_two_inputs_arrive_in_event_time_order_with_ties_by_port(tmp_path, namespace):
+    # a at 100 Hz and b at 40 Hz share every 5th/2nd timestamp: 0, 50 ms, 100 ms ...
+    code, ops, _ = run(load_text(tmp_path, two_sources(namespace, 100, 40, 400)))
+    assert code == 0
+    seen = ops["sink"].seen
+    assert len(seen) == 800
+    order = [(t, port) for port, t, _ in seen]
+    assert order == sorted(order), "merged stream is not in (event time, port) order"
+    assert order[:3] == [(0, "a"), (0, "b"), (10_000_000, "a")]
+
+
+def test_merge_does_not_deadlock_when_one_input_runs_far_ahead(tmp_path, namespace):
+    # b's samples all come after a's last: the merge must hold b back with small queues and still finish.
+    pipe = load_text(tmp_path, two_sources(namespace, 1000, 1, 200, ", queue: {size: 32}"))
+    code, ops, _ = run(pipe)
+    assert code == 0 and len(ops["sink"].seen) == 400
+    order = [(t, port) for port, t, _ in ops["sink"].seen]
+    assert order == sorted(order)
+
+
+def test_block_policy_loses_nothing_at_full_speed(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: lossless
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 20000, rate_hz: 1000}}, outputs: {{out: x}}}}
+  - {{name: slow, type: map, inputs: {{in: x}}, outputs: {{out: y}}, params: {{message: Scalar, gain: 3}}, queue: {{size: 64}}}}
+  - {{name: sink, type: test_collect, inputs: {{a: y}}}}
+""")
+    code, ops, runtime = run(pipe)
+    assert code == 0
+    assert len(ops["sink"].seen) == 20000
+    assert all(r.stats.dropped == 0 for r in runtime.runners)
+
+
+def test_drop_oldest_counts_what_it_drops(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: lossy
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 400}}, outputs: {{out: x}}}}
+  - {{name: sink, type: test_sleepy, params: {{seconds: 0.002}}, inputs: {{in: x}}, queue: {{size: 32, policy: drop_oldest}}}}
+""")
+    code, ops, runtime = run(pipe)
+    sink = next(r for r in runtime.runners if r.name == "sink")
+    assert code == 0
+    assert sink.stats.dropped > 0
+    assert sink.stats.received + sink.stats.dropped == 400
+    assert ops["sink"].handled == sink.stats.received
+
+
+def test_operator_exception_names_operator_port_key_and_time(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: faulty
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 1000, rate_hz: 10}}, outputs: {{out: x}}}}
+  - {{name: fragile, type: test_boom, params: {{at: 3}}, inputs: {{in: x}}, outputs: {{out: y}}}}
+  - {{name: sink, type: test_collect, inputs: {{a: y}}}}
+""")
+    lines: list[str] = []
+    runtime = Runtime(pipe, log=lines.append)
+    started = time.monotonic()
+    assert runtime.run() == 1
+    assert time.monotonic() - started < 5
+    message = "\n".join(lines)
+    assert "operator 'fragile'" in message and "ValueError('boom')" in message
+    assert f"input 'in' key '{namespace}/x' at event time 300000000" in message
+
+
+def test_on_error_skip_counts_and_goes_on(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: skipping
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 10}}, outputs: {{out: x}}}}
+  - {{name: fragile, type: test_boom, params: {{at: 3}}, inputs: {{in: x}}, outputs: {{out: y}}, on_error: skip}}
+  - {{name: sink, type: test_collect, inputs: {{a: y}}}}
+""")
+    code, ops, runtime = run(pipe)
+    assert code == 0
+    assert len(ops["sink"].seen) == 9
+    assert next(r for r in runtime.runners if r.name == "fragile").stats.errors == 1
+
+
+def test_blocking_operator_does_not_stall_the_others(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: concurrent
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 200}}, outputs: {{out: x}}}}
+  - {{name: trainer, type: test_sleepy, params: {{seconds: 0.5}}, inputs: {{in: x}}, queue: {{size: 1000}}}}
+  - {{name: fast, type: test_collect, inputs: {{a: x}}}}
+""")
+    runtime = Runtime(pipe, log=lambda line: None)
+    thread = threading.Thread(target=runtime.run)
+    thread.start()
+    fast = next(r for r in runtime.runners if r.name == "fast")
+    deadline = time.monotonic() + 3
+    while len(fast.operator.__dict__.get("seen", [])) < 200 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert len(fast.operator.seen) == 200, "a fast operator waited on a blocking one"
+    trainer = next(r for r in runtime.runners if r.name == "trainer")
+    assert trainer.operator.handled < 200
+    runtime.stop()
+    thread.join(3)
+    assert not thread.is_alive()
