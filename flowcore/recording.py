@@ -96,12 +96,16 @@ class RecordingWriter:
     YAML); ``metadata`` name -> {key: value} records (for example :func:`versions_metadata`);
     ``flush_interval_s`` the longest time written messages stay in memory, so what a kill -9 can lose.
 
-    >>> import os, tempfile
-    >>> path = os.path.join(tempfile.mkdtemp(), "demo.mcap")
-    >>> with RecordingWriter(path) as recording:
+    >>> import tempfile
+    >>> folder = tempfile.TemporaryDirectory()
+    >>> with RecordingWriter(folder.name + "/demo.mcap") as recording:
     ...     recording.write("arm/cost", "Scalar", b'{"value":1.5}', time_ns=5)
-    >>> [(m.key, m.type_name, m.payload, m.time_ns) for m in read(path)]
+    >>> [(m.key, m.type_name, m.payload, m.time_ns) for m in read(folder.name + "/demo.mcap")]
     [('arm/cost', 'Scalar', b'{"value":1.5}', 5)]
+    >>> folder.cleanup()
+
+    Not thread-safe: one thread writes (the recorder's worker). The flush is checked on ``write``; a caller
+    whose samples can pause for long calls :meth:`flush` itself.
     """
 
     def __init__(
@@ -157,7 +161,10 @@ class RecordingWriter:
                 f"not {type_name}; one key carries one message type"
             )
         if type_name not in self._schema_ids:
-            schema = messages.get(type_name).schema_json()
+            try:
+                schema = messages.get(type_name).schema_json()
+            except KeyError as error:
+                raise RecordingError(f"{self.path}: key {key!r}: {error.args[0]}") from None
             self._schema_ids[type_name] = self._writer.register_schema(type_name, "jsonschema", schema)
         channel_id = self._writer.register_channel("/" + key, "json", self._schema_ids[type_name])
         self._channels[key] = _OpenChannel(channel_id, type_name)
@@ -224,12 +231,11 @@ def _index(path, scan: bool = False) -> _Recording:
     size = path.stat().st_size
     with open(path, "rb") as file:
         if file.read(len(MAGIC)) != MAGIC:
-            raise RecordingError(
-                f"{path}: not an MCAP file ({'empty' if size == 0 else 'it does not start with the MCAP magic bytes'}); "
-                "flowcore records and replays MCAP files (.mcap)"
-            )
+            found = "empty" if size == 0 else "it does not start with the MCAP magic bytes"
+            raise RecordingError(f"{path}: not an MCAP file ({found}); flowcore reads and writes MCAP files (.mcap)")
         complete, summary = _footer_summary(file, size)
-        if complete and summary and summary.statistics and len(summary.channels) == summary.statistics.channel_count and not scan:
+        has_index = summary and summary.statistics and len(summary.channels) == summary.statistics.channel_count
+        if complete and has_index and not scan:
             return _Recording(path, size, summary, True, size)
         return _Scan(path, file, size, complete).result()
 
@@ -271,7 +277,7 @@ class _Scan:
                 return position
             opcode, length = struct.unpack("<BQ", head)
             if opcode in (Opcode.DATA_END, Opcode.FOOTER):
-                self.reason = "end of the data section"
+                self.reason = f"the data section is whole; the summary or footer after byte {position} is cut"
                 return position
             if position + 9 + length > self.size:
                 self.reason = (
@@ -443,23 +449,23 @@ def _imu(message) -> dict:
     return _with_frame(data, message.header)
 
 
-# ROS 2 type (without "/msg/") -> (flowcore type, conversion of the decoded message to its payload dict).
-# An empty JointState array means "not measured" in ROS; here that field is left out.
+def _joint_state(message) -> dict:
+    """sensor_msgs/JointState -> JointState; an empty array means "not measured" in ROS: that field is left out."""
+    arrays = {name: list(getattr(message, name)) for name in ("name", "position", "velocity", "effort")}
+    return {name: values for name, values in arrays.items() if values}
+
+
+def _pose(position, orientation, header) -> dict:
+    return _with_frame({"position": _vector3(position), "orientation": _quaternion(orientation)}, header)
+
+
+# ROS 2 type (without "/msg/") -> (flowcore type, conversion of the decoded message to its payload dict)
 _FROM_ROS2: dict[str, tuple[str, Callable]] = {
-    "sensor_msgs/JointState": (
-        "JointState",
-        lambda m: {field: list(getattr(m, field)) for field in ("name", "position", "velocity", "effort") if len(getattr(m, field))},
-    ),
+    "sensor_msgs/JointState": ("JointState", _joint_state),
     "sensor_msgs/Imu": ("Imu", _imu),
-    "geometry_msgs/PoseStamped": (
-        "Pose",
-        lambda m: _with_frame({"position": _vector3(m.pose.position), "orientation": _quaternion(m.pose.orientation)}, m.header),
-    ),
+    "geometry_msgs/PoseStamped": ("Pose", lambda m: _pose(m.pose.position, m.pose.orientation, m.header)),
     "geometry_msgs/TransformStamped": (
-        "Pose",
-        lambda m: _with_frame(
-            {"position": _vector3(m.transform.translation), "orientation": _quaternion(m.transform.rotation)}, m.header
-        ),
+        "Pose", lambda m: _pose(m.transform.translation, m.transform.rotation, m.header)
     ),
 }
 
@@ -472,8 +478,9 @@ class _Unreadable(Exception):
     """Why a channel cannot be read, without the file and channel (the caller adds them)."""
 
 
-def _reader_for(channel: Channel, schema: Schema | None, where: str) -> tuple[str, Callable[[bytes], bytes] | None]:
-    """The flowcore type of a channel and how to turn its message data into a payload (None: as it is)."""
+def _reader_for(channel: Channel, schema: Schema | None, where: str) -> tuple[str, Callable | None]:
+    """The flowcore type of a channel and how to turn its message data into a payload (None: as it is);
+    ``where`` names the channel in errors raised while converting."""
     if channel.message_encoding == "json":
         if schema is None or schema.encoding != "jsonschema":
             raise _Unreadable("a json channel needs a jsonschema schema named after its flowcore message type")
@@ -485,10 +492,10 @@ def _reader_for(channel: Channel, schema: Schema | None, where: str) -> tuple[st
             ) from None
         recorded = json.loads(schema.data)
         if recorded != ours.schema:
-            differing = sorted(set(recorded.get("properties", {})) ^ set(ours.schema.get("properties", {})))
+            differing = ", ".join(sorted(set(recorded.get("properties", {})) ^ set(ours.schema["properties"])))
             raise _Unreadable(
-                f"its {schema.name} schema does not match flowcore's {schema.name}"
-                + (f" (fields not in both: {', '.join(differing)})" if differing else " (same fields, other constraints)")
+                f"its {schema.name} schema does not match flowcore's {schema.name} "
+                + (f"(fields not in both: {differing})" if differing else "(same fields, other constraints)")
             )
         return schema.name, None
     if channel.message_encoding == "cdr":
@@ -497,7 +504,8 @@ def _reader_for(channel: Channel, schema: Schema | None, where: str) -> tuple[st
             raise _Unreadable(f"ROS 2 schema encoding {encoding!r} is not supported; flowcore reads 'ros2msg'")
         ros_type = schema.name.replace("/msg/", "/")
         if ros_type not in _FROM_ROS2:
-            raise _Unreadable(f"ROS 2 type {schema.name!r} has no flowcore conversion; supported: {', '.join(_FROM_ROS2)}")
+            supported = ", ".join(_FROM_ROS2)
+            raise _Unreadable(f"ROS 2 type {schema.name!r} has no flowcore conversion; supported: {supported}")
         type_name, convert = _FROM_ROS2[ros_type]
         decode = Ros2DecoderFactory().decoder_for("cdr", schema)
         check = messages.get(type_name).check
@@ -522,9 +530,10 @@ def _readers(recording: _Recording, matches: Callable[[str], bool]) -> dict[int,
         if matches(_key(channel)):
             where = f"{recording.path}: channel {channel.topic}"
             try:
-                readers[channel.id] = (_key(channel), *_reader_for(channel, recording.summary.schemas.get(channel.schema_id), where))
+                type_name, convert = _reader_for(channel, recording.summary.schemas.get(channel.schema_id), where)
             except _Unreadable as problem:
                 raise RecordingError(f"{where}: {problem}") from None
+            readers[channel.id] = (_key(channel), type_name, convert)
     return readers
 
 
@@ -595,7 +604,8 @@ def _matcher(keys: list[str] | None) -> Callable[[str], bool]:
         try:
             expressions.append(zenoh.KeyExpr(expression))
         except zenoh.ZError as error:
-            raise RecordingError(f"key expression {expression!r} is not valid: {str(error).split(' at ')[0]}") from None
+            reason = str(error).split(" at ")[0]  # without the Rust source location
+            raise RecordingError(f"key expression {expression!r} is not valid: {reason}") from None
 
     def matches(key: str) -> bool:
         try:
@@ -654,7 +664,8 @@ def recover(src, dst) -> ReadReport:
         raise RecordingError(f"{dst}: recover writes a new file; give an output path other than its input")
     with recording.open() as stream, open(dst, "wb") as out:
         shutil.copyfileobj(stream, out)
-    return ReadReport(recording.complete, recording.summary.statistics.message_count, recording.stopped_at, recording.reason)
+    saved = recording.summary.statistics.message_count
+    return ReadReport(recording.complete, saved, recording.stopped_at, recording.reason)
 
 
 # ---------------------------------------------------------------------------------------------------- inspect
@@ -688,17 +699,20 @@ class RecordingInfo:
             f"{self.message_count} messages over {self.duration_s:.3f} s "
             f"({self.start_ns / 1e9:.3f} .. {self.end_ns / 1e9:.3f}), compression {self.compression}",
         ]
-        rows = [("key", "type", "schema", "encoding", "messages", "rate (Hz)")]
-        for info in self.channels:
-            rate = "" if info.rate_hz is None else f"{info.rate_hz:.1f}"
-            rows.append((info.key, info.type_name or f"unreadable: {info.problem}", info.schema_name,
-                         info.message_encoding, str(info.count), rate))
-        widths = [max(len(row[column]) for row in rows) for column in range(len(rows[0]))]
-        lines += ["  ".join(cell.rjust(w) if c >= 4 else cell.ljust(w) for c, (cell, w) in enumerate(zip(row, widths))).rstrip()
-                  for row in rows]
+        rows = [("key", "type", "schema", "encoding", "messages", "rate (Hz)")] + [
+            (c.key, c.type_name or f"unreadable: {c.problem}", c.schema_name, c.message_encoding, str(c.count),
+             "" if c.rate_hz is None else f"{c.rate_hz:.1f}")
+            for c in self.channels
+        ]
+        widths = [max(len(row[column]) for row in rows) for column in range(6)]
+        for row in rows:  # text columns to the left, numbers to the right
+            cells = [cell.ljust(width) for cell, width in zip(row[:4], widths)]
+            cells += [cell.rjust(width) for cell, width in zip(row[4:], widths[4:])]
+            lines.append("  ".join(cells).rstrip())
         if self.attachments:
             lines.append("attachments: " + ", ".join(self.attachments))
-        lines += [f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in record.items()) for name, record in self.metadata.items()]
+        for name, record in self.metadata.items():
+            lines.append(f"metadata {name}: " + ", ".join(f"{key}={value}" for key, value in record.items()))
         return "\n".join(lines)
 
 
@@ -707,7 +721,8 @@ def inspect(path) -> RecordingInfo:
     recording = _index(path, scan=True)
     summary = recording.summary
     statistics = summary.statistics
-    compression = ", ".join(sorted({chunk.compression or "none" for chunk in summary.chunk_indexes})) or "none (unchunked)"
+    compressions = sorted({chunk.compression or "none" for chunk in summary.chunk_indexes})
+    compression = ", ".join(compressions) or "none (unchunked)"
     return RecordingInfo(
         recording.path, recording.size, recording.complete, compression, statistics.message_start_time,
         statistics.message_end_time, statistics.message_count, _channel_infos(recording),
