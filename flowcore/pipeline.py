@@ -339,7 +339,9 @@ def _check_keys(spec: PipelineSpec, data: LineDict, nodes: list[Node], unresolve
                 problems.append(Problem(file, line, f"operator '{node.name}' input '{port}': nothing publishes key "
                                         f"'{key}'; {hint}or declare it under 'external: {{{key}: <type>}}'"))
                 continue
-            if wanted != "*" and got != wanted:
+            if wanted == "*":
+                node.input_types[port] = got  # an any-type port takes the type of what it is wired to
+            elif got != wanted:
                 problems.append(Problem(file, line, f"operator '{node.name}' input '{port}' takes {wanted} but key "
                                         f"'{key}' carries {got}; connect a {wanted} output"))
     cycle = _find_cycle(nodes, producers)

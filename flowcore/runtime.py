@@ -31,7 +31,7 @@ import zenoh
 from flowcore import bus, messages
 from flowcore.messages import InvalidPayload
 from flowcore.pipeline import Node, Pipeline
-from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, type_of_encoding
+from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample
 
 PUNCTUATE_EVERY = 16  # handled samples between watermarks on idle outputs; queues hold >= 32
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
@@ -81,10 +81,11 @@ class Stats:
 class _Input:
     """The state of one input port: its channel, watermark, head sample and end."""
 
-    __slots__ = ("port", "key", "type", "channel", "head", "watermark", "ended", "last_seq", "types")
+    __slots__ = ("port", "key", "type", "channel", "head", "watermark", "ended", "last_seq")
 
     def __init__(self, port: str, key: str, type_name: str, channel: Any):
-        self.port, self.key, self.type, self.channel = port, key, type_name, channel
+        self.port, self.key, self.channel = port, key, channel
+        self.type = messages.get(type_name)
         self.head: Sample | None = None
         self.watermark = NEVER
         self.ended = False
@@ -164,8 +165,12 @@ class Runner:
         if attachment is None:  # a plain Zenoh publisher: event time = its timestamp or now
             kind, seq = DATA, source.last_seq + 1
             stamp = zsample.timestamp
-            time_ns = stamp.get_time().timestamp() * 1e9 if stamp is not None else time.time_ns()
-            time_ns, producer_watermark = int(time_ns), NEVER
+            if stamp is not None:
+                ntp = stamp.get_time_as_ntp64()
+                time_ns = ntp.as_secs() * 1_000_000_000 + ntp.subsec_nanos()
+            else:
+                time_ns = time.time_ns()
+            producer_watermark = NEVER
         else:
             kind, time_ns, seq, producer_watermark = HEADER.unpack(attachment.to_bytes())
         if seq > source.last_seq + 1:
@@ -174,10 +179,9 @@ class Runner:
         if kind == DATA:
             self.stats.received += 1
             payload = zsample.payload.to_bytes()
-            type_name = source.type if source.type != "*" else type_of_encoding(str(zsample.encoding)) or "?"
             try:
-                data = messages.get(type_name).decode(payload)
-            except (InvalidPayload, KeyError) as error:
+                data = source.type.decode(payload)
+            except InvalidPayload as error:
                 self.stats.invalid += 1
                 self._report("invalid", f"input '{source.port}' key '{source.key}' at event time {time_ns}: "
                                         f"{error}; sample counted and skipped")

@@ -1,0 +1,90 @@
+"""Plain zenoh-python clients, with no flowcore API, meet a running pipeline."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import jsonschema
+import orjson
+import zenoh
+
+from conftest import load_text
+from flowcore import messages
+from flowcore.runtime import Runtime
+
+
+def plain_session() -> zenoh.Session:
+    config = zenoh.Config()
+    config.insert_json5("connect/endpoints", '["tcp/127.0.0.1:7447"]')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(config)
+
+
+def wait_for(condition, seconds: float = 5.0) -> bool:
+    deadline = time.monotonic() + seconds
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return condition()
+
+
+def test_plain_subscriber_receives_schema_valid_samples(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: interop
+namespace: {namespace}
+operators:
+  - {{name: joints, type: generator, params: {{message: JointState, channels: 7, count: 200, rate_hz: 200, realtime: true}}, outputs: {{out: arm/joints}}}}
+  - {{name: scalar, type: generator, params: {{message: Scalar, count: 200, rate_hz: 200, realtime: true}}, outputs: {{out: arm/scalar}}}}
+""")
+    runtime = Runtime(pipe, log=lambda line: None)
+    outside = plain_session()
+    received: list[tuple[str, str, bytes, bytes]] = []
+    lock = threading.Lock()
+
+    def keep(sample: zenoh.Sample) -> None:
+        with lock:
+            received.append((str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes(),
+                             sample.attachment.to_bytes() if sample.attachment else b""))
+
+    subscriber = outside.declare_subscriber(f"{namespace}/**", keep)
+    time.sleep(0.5)  # let the subscription reach the pipeline's session
+    assert runtime.run() == 0
+    assert wait_for(lambda: len([r for r in received if r[2]]) >= 300)
+    subscriber.undeclare()
+    outside.close()
+    data = [r for r in received if r[2]]
+    assert {key for key, *_ in data} == {f"{namespace}/arm/joints", f"{namespace}/arm/scalar"}
+    for key, encoding, payload, attachment in data:
+        type_name = encoding.split(";", 1)[1]
+        assert type_name == ("JointState" if key.endswith("joints") else "Scalar")
+        jsonschema.validate(orjson.loads(payload), messages.get(type_name).schema)
+        assert len(attachment) == 25
+
+
+def test_plain_publisher_feeds_an_external_input_and_bad_payloads_are_counted(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: fed
+namespace: {namespace}
+external: {{cmd: Scalar}}
+operators:
+  - {{name: sink, type: test_collect, inputs: {{a: cmd}}}}
+""")
+    lines: list[str] = []
+    runtime = Runtime(pipe, log=lines.append)
+    thread = threading.Thread(target=runtime.run)
+    thread.start()
+    outside = plain_session()
+    publisher = outside.declare_publisher(f"{namespace}/cmd")
+    assert wait_for(lambda: publisher.matching_status.matching)
+    for value in range(5):
+        publisher.put(orjson.dumps({"value": value}))
+    publisher.put(b'{"value": "not a number"}')
+    publisher.put(b"not json at all")
+    sink = runtime.runners[0]
+    assert wait_for(lambda: sink.stats.invalid == 2)
+    runtime.stop()
+    thread.join(3)
+    outside.close()
+    assert [data["value"] for _, _, data in sink.operator.seen] == [0, 1, 2, 3, 4]
+    assert all(t > 1_600_000_000 * 10**9 for _, t, _ in sink.operator.seen), "no event time from the Zenoh timestamp"
+    assert any(f"key '{namespace}/cmd'" in line and "not a valid Scalar" in line for line in lines)
