@@ -51,6 +51,7 @@ from mcap.summary import Summary
 from mcap.writer import CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
+import flowcore
 from flowcore import messages
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -72,7 +73,7 @@ def _version(package: str) -> str:
 def versions_metadata() -> dict[str, str]:
     """The versions that made a recording, for its ``versions`` metadata record."""
     return {
-        "flowcore": _version("flowcore"),
+        "flowcore": flowcore.__version__,
         "zenoh": _version("eclipse-zenoh"),
         "mcap": _version("mcap"),
         "python": platform.python_version(),
@@ -119,7 +120,7 @@ class RecordingWriter:
         self.path = Path(path)
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
-        self._writer.start(library=f"flowcore {_version('flowcore')}")
+        self._writer.start(library=f"flowcore {flowcore.__version__}")  # the source's version: same bytes installed or not
         now = time.time_ns()
         for name, data in (attachments or {}).items():
             self._writer.add_attachment(now, now, name, _media_type(name), data)
