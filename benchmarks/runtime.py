@@ -1,0 +1,264 @@
+"""flowcore's edge next to raw zenoh-python, in one run on one machine.
+
+Measures one-way latency (p50, p99; samples paced so nothing queues) and
+throughput (as fast as the sender can go) for 7-float64 and 1 MiB JSON payloads:
+
+- raw: a zenoh-python publisher's put to a subscriber callback (one session; two
+  processes over tcp loopback);
+- flowcore: an operator's emit to the next operator's handler (one process; two
+  groups in two processes), which includes decoding and validating the payload.
+
+Event time carries the send time (CLOCK_MONOTONIC is system-wide on Linux), so
+the receiver computes the one-way latency. Run: ``python benchmarks/runtime.py``
+(``--quick`` for fewer samples).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import orjson
+import zenoh
+
+from flowcore import Field, Operator, Params, bus, pipeline, registry
+from flowcore.runtime import Runtime
+from flowcore.wire import DATA, HEADER
+
+PAYLOADS = {"7 float64": 7, "1 MiB": 55_000}  # 55k floats print as ~1 MiB of JSON
+
+
+def payload_of(size: int) -> bytes:
+    return orjson.dumps({"values": np.random.default_rng(0).normal(size=size)}, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def summarize(latencies_ns: list[int], count: int, seconds: float) -> dict:
+    lat = np.array(latencies_ns) / 1e3
+    return {"p50_us": float(np.percentile(lat, 50)), "p99_us": float(np.percentile(lat, 99)),
+            "throughput": count / seconds, "received": count}
+
+
+def pace(index: int, started: float, period: float) -> None:
+    delay = started + index * period - time.perf_counter()
+    if delay > 0:
+        time.sleep(delay)
+
+
+# --- raw zenoh -----------------------------------------------------------------------------
+
+class RawReceiver:
+    """A subscriber callback that notes arrival times; the attachment carries the send time."""
+
+    def __init__(self, session: zenoh.Session, key: str, expected: int):
+        self.latencies: list[int] = []
+        self.count, self.expected, self.last = 0, expected, 0
+        self.done = threading.Event()
+        self.subscriber = session.declare_subscriber(key, self.on_sample)
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        now = time.monotonic_ns()
+        sent = HEADER.unpack(sample.attachment.to_bytes())[1]
+        self.latencies.append(now - sent)
+        self.count += 1
+        self.last = now
+        if self.count >= self.expected:
+            self.done.set()
+
+
+def raw_send(publisher: zenoh.Publisher, payload: bytes, count: int, period: float) -> int:
+    started, first = time.perf_counter(), time.monotonic_ns()
+    for index in range(count):
+        if period:
+            pace(index, started, period)
+        publisher.put(payload, attachment=HEADER.pack(DATA, time.monotonic_ns(), index, 0))
+    return first
+
+
+def raw_same_session(payload: bytes, latency_n: int, throughput_n: int) -> dict:
+    session = bus.open_session({"listen": {"endpoints": ["tcp/127.0.0.1:0"]}})
+    results = {}
+    for phase, count, period in (("latency", latency_n, 1e-3), ("throughput", throughput_n, 0)):
+        receiver = RawReceiver(session, f"bench/raw/{phase}", count)
+        publisher = session.declare_publisher(f"bench/raw/{phase}", congestion_control=zenoh.CongestionControl.BLOCK)
+        first = raw_send(publisher, payload, count, period)
+        receiver.done.wait(120)
+        results[phase] = summarize(receiver.latencies, receiver.count, (receiver.last - first) / 1e9)
+        receiver.subscriber.undeclare()
+        publisher.undeclare()
+    session.close()
+    return {"p50_us": results["latency"]["p50_us"], "p99_us": results["latency"]["p99_us"],
+            "throughput": results["throughput"]["throughput"], "received": results["throughput"]["received"]}
+
+
+def raw_subscriber_process(key: str, count: int, out: str, endpoint: str) -> None:
+    session = bus.open_session({"listen": {"endpoints": [endpoint]}})
+    receiver = RawReceiver(session, key, count)
+    Path(out + ".ready").write_text("1")
+    receiver.done.wait(120)
+    Path(out).write_text(json.dumps({"latencies": receiver.latencies, "count": receiver.count, "last": receiver.last}))
+    session.close()
+
+
+def raw_two_processes(payload: bytes, latency_n: int, throughput_n: int) -> dict:
+    results = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for phase, count, period in (("latency", latency_n, 1e-3), ("throughput", throughput_n, 0)):
+            out, endpoint = f"{folder}/{phase}.json", "tcp/127.0.0.1:7448"
+            child = subprocess.Popen([sys.executable, __file__, "--raw-subscriber", f"bench/raw2/{phase}", str(count),
+                                      out, endpoint])
+            wait_file(out + ".ready")
+            session = bus.open_session({"connect": {"endpoints": [endpoint]}, "listen": {"endpoints": []}})
+            publisher = session.declare_publisher(f"bench/raw2/{phase}", congestion_control=zenoh.CongestionControl.BLOCK)
+            while not publisher.matching_status.matching:
+                time.sleep(0.01)
+            first = raw_send(publisher, payload, count, period)
+            child.wait(180)
+            session.close()
+            got = json.loads(Path(out).read_text())
+            results[phase] = summarize(got["latencies"], got["count"], (got["last"] - first) / 1e9)
+    return {"p50_us": results["latency"]["p50_us"], "p99_us": results["latency"]["p99_us"],
+            "throughput": results["throughput"]["throughput"], "received": results["throughput"]["received"]}
+
+
+def wait_file(path: str, seconds: float = 30) -> None:
+    deadline = time.monotonic() + seconds
+    while not os.path.exists(path):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{path} did not appear")
+        time.sleep(0.01)
+
+
+# --- flowcore ------------------------------------------------------------------------------
+
+class SendParams(Params):
+    size: int = Field(7, description="floats per payload")
+    count: int = Field(1000, description="samples to send")
+    period_s: float = Field(0.0, description="pacing between samples; 0: as fast as possible")
+
+
+class Send(Operator):
+    """Emits one fixed payload ``count`` times, stamped with the send time."""
+
+    outputs = {"out": "Vector"}
+    Params = SendParams
+
+    def run(self) -> None:
+        payload, period = payload_of(self.params.size), self.params.period_s
+        started = time.perf_counter()
+        for index in range(self.params.count):
+            if period:
+                pace(index, started, period)
+            self.emit("out", payload, time.monotonic_ns())
+
+
+class Measure(Operator):
+    """Notes each sample's one-way latency; writes them to ``out`` at the end."""
+
+    inputs = {"in": "Vector"}
+
+    class Params(Params):
+        out: str = ""
+
+    def setup(self) -> None:
+        self.latencies: list[int] = []
+        self.first_sent = self.last = 0
+
+    def on_sample(self, port, sample) -> None:
+        self.last = time.monotonic_ns()
+        self.first_sent = self.first_sent or sample.time_ns
+        self.latencies.append(self.last - sample.time_ns)
+
+    def on_end(self) -> None:
+        if self.params.out:
+            Path(self.params.out).write_text(json.dumps({"latencies": self.latencies, "last": self.last,
+                                                         "first_sent": self.first_sent}))
+
+
+registry.register("bench_send", Send)
+registry.register("bench_measure", Measure)
+
+
+def bench_pipeline(folder: str, size: int, count: int, period: float, two_groups: bool, phase: str) -> pipeline.Pipeline:
+    out = f"{folder}/{phase}.json"
+    text = f"""
+name: bench_{phase}
+namespace: bench/{phase}/{os.getpid()}
+zenoh: {{listen: {{endpoints: ["tcp/127.0.0.1:0"]}}, connect: {{endpoints: ["tcp/127.0.0.1:7449"]}}}}
+operators:
+  - {{name: send, type: bench_send, params: {{size: {size}, count: {count}, period_s: {period}}}, outputs: {{out: x}}}}
+  - {{name: measure, type: bench_measure, group: {"far" if two_groups else "main"}, params: {{out: "{out}"}}, inputs: {{in: x}}}}
+"""
+    path = Path(folder) / f"{phase}.yaml"
+    path.write_text(text)
+    return pipeline.load(path)
+
+
+def flow_run(size: int, latency_n: int, throughput_n: int, two_groups: bool) -> dict:
+    results = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for phase, count, period in (("latency", latency_n, 1e-3), ("throughput", throughput_n, 0)):
+            pipe = bench_pipeline(folder, size, count, period, two_groups, phase)
+            child = None
+            if two_groups:
+                far = pipe.path.replace(".yaml", "_far.yaml")
+                Path(far).write_text(Path(pipe.path).read_text().replace("tcp/127.0.0.1:0", "tcp/127.0.0.1:7449")
+                                     .replace('connect: {endpoints: ["tcp/127.0.0.1:7449"]}', "connect: {endpoints: []}"))
+                child = subprocess.Popen([sys.executable, __file__, "--flow-group", far])
+            runtime = Runtime(pipe, groups=["main"], log=lambda line: None)
+            assert runtime.run() == 0
+            if child:
+                child.wait(180)
+            got = json.loads(Path(folder, f"{phase}.json").read_text())
+            seconds = (got["last"] - got["first_sent"]) / 1e9
+            results[phase] = summarize(got["latencies"], len(got["latencies"]), seconds)
+    return {"p50_us": results["latency"]["p50_us"], "p99_us": results["latency"]["p99_us"],
+            "throughput": results["throughput"]["throughput"], "received": results["throughput"]["received"]}
+
+
+def flow_group_process(path: str) -> None:
+    runtime = Runtime(pipeline.load(path), groups=["far"], log=print)
+    sys.exit(runtime.run())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer samples")
+    parser.add_argument("--raw-subscriber", nargs=4, help=argparse.SUPPRESS)
+    parser.add_argument("--flow-group", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.raw_subscriber:
+        key, count, out, endpoint = args.raw_subscriber
+        return raw_subscriber_process(key, int(count), out, endpoint)
+    if args.flow_group:
+        return flow_group_process(args.flow_group)
+    scale = 0.2 if args.quick else 1.0
+    counts = {"7 float64": (int(2000 * scale), int(50_000 * scale)), "1 MiB": (int(200 * scale), int(200 * scale))}
+    rows = []
+    for label, size in PAYLOADS.items():
+        latency_n, throughput_n = counts[label]
+        data = payload_of(size)
+        for where, raw, flow in (("one process", raw_same_session, lambda *a: flow_run(size, *a, two_groups=False)),
+                                 ("two processes", raw_two_processes, lambda *a: flow_run(size, *a, two_groups=True))):
+            r = raw(data, latency_n, throughput_n)
+            f = flow(latency_n, throughput_n)
+            rows.append((label, where, r, f, throughput_n))
+    print(f"\n{'payload':10} {'where':14} {'raw p50':>9} {'flow p50':>9} {'ratio':>6} {'raw p99':>9} {'flow p99':>9} "
+          f"{'raw msg/s':>10} {'flow msg/s':>10} {'ratio':>6} {'lost':>5}")
+    for label, where, r, f, sent in rows:
+        print(f"{label:10} {where:14} {r['p50_us']:8.0f}u {f['p50_us']:8.0f}u {f['p50_us'] / r['p50_us']:6.2f} "
+              f"{r['p99_us']:8.0f}u {f['p99_us']:8.0f}u {r['throughput']:10.0f} {f['throughput']:10.0f} "
+              f"{f['throughput'] / r['throughput']:6.2f} {sent - f['received']:5d}")
+    print("\nlatency in microseconds (u), one way; ratios are flowcore / raw zenoh-python; targets: p50 ratio <= 1.5, "
+          "small-sample throughput ratio >= 0.5, nothing lost under block")
+
+
+if __name__ == "__main__":
+    main()

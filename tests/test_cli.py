@@ -1,0 +1,179 @@
+"""The `flow` command as a user types it: exit codes, messages, signals, groups, plugins."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def flow(*args: str, timeout: float = 60, env: dict | None = None, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "flowcore.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT, env=env, **kwargs)
+
+
+def test_hello_pipeline_runs_and_prints_a_summary():
+    result = flow("run", "pipelines/hello.yaml")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.count("hello/doubled @") == 10
+    assert "operator" in result.stderr and "gain" in result.stderr and "p99 us" in result.stderr
+
+
+def test_validate_reports_every_problem_and_exits_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\noperators:\n  - {name: a, type: generatr}\n  - {name: b, type: print, inputs: {in: z}}\n")
+    result = flow("validate", str(bad), "pipelines/hello.yaml")
+    assert result.returncode == 2
+    assert f"{bad}:3: operator 'a': unknown operator type 'generatr'" in result.stderr
+    assert f"{bad}:4: operator 'b' input 'in': nothing publishes key 'z'" in result.stderr
+    assert "pipelines/hello.yaml: ok" in result.stdout
+
+
+def test_run_refuses_an_invalid_pipeline_with_exit_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\noperators: [{name: a, type: generator, params: {rate_hz: 0}}]\n")
+    result = flow("run", str(bad))
+    assert result.returncode == 2 and "parameter 'rate_hz'" in result.stderr and "nothing was started" in result.stderr
+
+
+def test_unknown_group_is_a_usage_error():
+    result = flow("run", "pipelines/hello.yaml", "--group", "nope")
+    assert result.returncode == 2 and "no group nope; its groups: main" in result.stderr
+
+
+def test_usage_error_exits_2():
+    assert flow("frobnicate").returncode == 2
+
+
+def test_operators_lists_and_describes():
+    listing = flow("operators")
+    assert listing.returncode == 0 and "generator" in listing.stdout and "print" in listing.stdout
+    detail = flow("operators", "generator")
+    assert detail.returncode == 0
+    assert "rate_hz" in detail.stdout and "default 100.0" in detail.stdout and "sample rate, Hz" in detail.stdout
+    assert "outputs: out (Vector)" in detail.stdout
+    missing = flow("operators", "generatr")
+    assert missing.returncode == 2 and "did you mean 'generator'" in missing.stderr
+
+
+def live_pipeline(tmp_path, namespace: str, count: int = 100000, extra: str = "") -> Path:
+    path = tmp_path / "live.yaml"
+    path.write_text(textwrap.dedent(f"""\
+        name: live
+        namespace: {namespace}
+        operators:
+          - {{name: gen, type: generator, params: {{message: Scalar, rate_hz: 50, count: {count}, realtime: true}}, outputs: {{out: x}}}}
+          - {{name: sink, type: print, params: {{every: 1000}}, inputs: {{in: x}} {extra}}}
+        """))
+    return path
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_a_run_cleanly_within_two_seconds(tmp_path, namespace, signum):
+    process = subprocess.Popen([sys.executable, "-m", "flowcore.cli", "run", str(live_pipeline(tmp_path, namespace))],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(2.0)
+    sent = time.monotonic()
+    process.send_signal(signum)
+    out, err = process.communicate(timeout=10)
+    assert time.monotonic() - sent < 2.0
+    assert process.returncode == 0, err
+    assert "sink" in err and "generator" in err  # the summary still prints
+
+
+def test_echo_and_hz_see_a_running_pipeline(tmp_path, namespace):
+    process = subprocess.Popen([sys.executable, "-m", "flowcore.cli", "run", str(live_pipeline(tmp_path, namespace))],
+                               cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(1.0)
+        echo = flow("echo", f"{namespace}/**", "--count", "5", timeout=30)
+        assert echo.returncode == 0, echo.stderr
+        lines = echo.stdout.strip().splitlines()
+        assert len(lines) == 5 and all(line.startswith(f"{namespace}/x @ ") and "[Scalar]" in line for line in lines)
+        hz = flow("hz", f"{namespace}/x", "--duration", "2.5", timeout=30)
+        rates = [float(line.split(": ")[1].split()[0]) for line in hz.stdout.splitlines() if line.startswith(namespace)]
+        assert rates and 35 < rates[-1] < 65, hz.stdout
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.communicate(timeout=10)
+
+
+def test_groups_split_a_pipeline_over_two_processes(tmp_path, namespace):
+    path = tmp_path / "split.yaml"
+    path.write_text(textwrap.dedent(f"""\
+        name: split
+        namespace: {namespace}
+        operators:
+          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 500, waveform: ramp}}, outputs: {{out: x}}}}
+          - {{name: triple, type: map, group: compute, params: {{message: Scalar, gain: 3}}, inputs: {{in: x}}, outputs: {{out: y}}}}
+          - {{name: sink, type: print, group: compute, params: {{every: 100}}, inputs: {{in: y}}}}
+        """))
+    # the consumer group starts second; the source group waits for it, so nothing is lost
+    sensors = subprocess.Popen([sys.executable, "-m", "flowcore.cli", "run", str(path), "--group", "sensors"],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)
+    compute = flow("run", str(path), "--group", "compute", timeout=60)
+    out, err = sensors.communicate(timeout=30)
+    assert sensors.returncode == 0, err
+    assert compute.returncode == 0, compute.stderr
+    values = [float(line.rsplit(":", 1)[1].rstrip("}")) for line in compute.stdout.splitlines()]
+    assert values == pytest.approx([3 * i / 499 for i in (0, 100, 200, 300, 400)])
+    summary = [line.split() for line in compute.stderr.splitlines() if line.startswith("triple")]
+    assert summary and summary[0][2:5] == ["500", "500", "0"]
+
+
+def test_a_third_party_package_adds_an_operator(tmp_path, namespace):
+    package = tmp_path / "src"
+    (package / "labops").mkdir(parents=True)
+    (package / "labops" / "__init__.py").write_text(textwrap.dedent("""\
+        from flowcore import Operator, Params, Field
+
+        class NegateParams(Params):
+            scale: float = Field(1.0, description="multiplies the negated value")
+
+        class Negate(Operator):
+            \"\"\"Negates a Scalar.\"\"\"
+            inputs = {"in": "Scalar"}
+            outputs = {"out": "Scalar"}
+            Params = NegateParams
+
+            def on_sample(self, port, sample):
+                self.emit("out", {"value": -self.params.scale * sample.data["value"]})
+        """))
+    (package / "pyproject.toml").write_text(textwrap.dedent("""\
+        [build-system]
+        requires = ["setuptools>=61"]
+        build-backend = "setuptools.build_meta"
+        [project]
+        name = "labops"
+        version = "0.0.1"
+        [project.entry-points."flowcore.operators"]
+        negate = "labops:Negate"
+        """))
+    target = tmp_path / "site"
+    install = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
+                              "--target", str(target), str(package)], capture_output=True, text=True, timeout=180)
+    assert install.returncode == 0, install.stderr
+    path = tmp_path / "plugin.yaml"
+    path.write_text(textwrap.dedent(f"""\
+        name: plugin
+        namespace: {namespace}
+        operators:
+          - {{name: gen, type: generator, params: {{message: Scalar, count: 3, waveform: ramp, amplitude: 2}}, outputs: {{out: x}}}}
+          - {{name: neg, type: negate, params: {{scale: 10}}, inputs: {{in: x}}, outputs: {{out: y}}}}
+          - {{name: sink, type: print, inputs: {{in: y}}}}
+        """))
+    env = {**os.environ, "PYTHONPATH": str(target)}
+    assert "negate" in flow("operators", env=env).stdout
+    result = flow("run", str(path), env=env)
+    assert result.returncode == 0, result.stderr
+    assert [line.split(": ", 1)[1] for line in result.stdout.splitlines()] == [
+        '{"value":-0.0}', '{"value":-10.0}', '{"value":-20.0}']
