@@ -1,0 +1,152 @@
+"""The viewer layout of a pipeline: declared in YAML (``rerun: blueprint:``) or derived from its keys and types.
+
+The default puts the 3-D scene (robots, poses, skeletons) beside a grid of plots, with the text logs below the
+scene. Plots are grouped so that predictions meet their ground truth: series with the same name on several keys
+(``position/a1`` of ``robot/command`` and ``robot/state``; ``swivel_angle`` of ``truth/swivel_angle`` and
+``predicted/swivel_angle``) share one plot, each line named after its key; every other key gets a plot of its own
+per field. The time panel follows the newest data (``play_state: following``), so a screenshot shows the end.
+
+>>> from flowcore.viewer.mapping import Layout, Series
+>>> layout = Layout(series=(Series("/cmd/position/a1", "cmd", "position/a1", "cmd position"),
+...                         Series("/state/position/a1", "state", "position/a1", "state position"),
+...                         Series("/state/velocity/a1", "state", "velocity/a1", "state velocity")))
+>>> [(plot.name, plot.entities) for plot in plots(layout)]
+[('position/a1', ['/cmd/position/a1', '/state/position/a1']), ('state velocity', ['/state/velocity/a1'])]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from flowcore.viewer.config import BlueprintSpec, ContainerSpec, ViewSpec, matches
+from flowcore.viewer.mapping import Extent, Layout, Series, entity_path
+
+_EYE_OFFSETS = {"+z": ((0.7, -0.7, 0.45), (0.0, 0.0, 1.0)), "+y": ((0.25, 0.25, -1.0), (0.0, 1.0, 0.0))}
+"""Camera offset from the centre of the scene (in scene sizes) and the up vector, per up axis."""
+
+
+class BlueprintError(ValueError):
+    """A declared blueprint that names keys the pipeline does not have."""
+
+
+@dataclass
+class Plot:
+    """One time-series view: its ``name``, its ``entities`` and the legend names that differ from the default."""
+
+    name: str
+    entities: list[str] = field(default_factory=list)
+    legend: dict[str, str] = field(default_factory=dict)
+
+    def view(self) -> rrb.TimeSeriesView:
+        overrides = {entity: rr.SeriesLines(names=name) for entity, name in self.legend.items()}
+        return rrb.TimeSeriesView(name=self.name, contents=self.entities, overrides=overrides or None)
+
+
+def _named_by_key(plot: Plot, series: list[Series]) -> Plot:
+    """``plot`` with each line named after its key where several keys share it (the last entity part otherwise)."""
+    per_key = {}
+    for one in series:
+        per_key.setdefault(one.key, []).append(one)
+    if len(per_key) > 1:
+        for key, ones in per_key.items():
+            for one in ones:
+                plot.legend[one.entity] = key if len(ones) == 1 else f"{key} {one.name}"
+    return plot
+
+
+def plots(layout: Layout) -> list[Plot]:
+    """The default plots: a name shared by several keys gets one plot, the rest one plot per key and field."""
+    by_name: dict[str, list[Series]] = {}
+    for one in layout.series:
+        by_name.setdefault(one.name, []).append(one)
+    shared = {name for name, series in by_name.items() if len({one.key for one in series}) > 1}
+    grouped: dict[str, list[Series]] = {}
+    for one in layout.series:
+        grouped.setdefault(one.name if one.name in shared else one.plot, []).append(one)
+    return [_named_by_key(Plot(name, [one.entity for one in series]), series) for name, series in grouped.items()]
+
+
+def _panels(spec: BlueprintSpec) -> list:
+    return [
+        rrb.TimePanel(state=spec.time_panel, timeline=spec.timeline, play_state=spec.play_state),
+        rrb.BlueprintPanel(state=spec.side_panels),
+        rrb.SelectionPanel(state=spec.side_panels),
+    ]
+
+
+def _scene(name: str, contents: list[str], spec: BlueprintSpec, extent: Extent | None) -> rrb.Spatial3DView:
+    """A 3-D view looking at everything drawn so far, from above and aside, with ``spec.up`` up."""
+    eye = None
+    if spec.up != "auto" and extent is not None and extent.low is not None:
+        centre, size = (extent.low + extent.high) / 2, max(float(np.linalg.norm(extent.high - extent.low)), 0.5)
+        offset, up = _EYE_OFFSETS[spec.up]
+        eye = rrb.EyeControls3D(position=centre + size * np.array(offset), look_target=centre, eye_up=up)
+    return rrb.Spatial3DView(name=name, contents=contents, eye_controls=eye)
+
+
+def default_layout(layout: Layout, spec: BlueprintSpec, extent: Extent | None = None):
+    """3-D scene and logs beside the plot grid (each part only when there is something to show)."""
+    left = []
+    if layout.scene:
+        left.append(_scene("scene", [f"{entity}/**" for entity in layout.scene], spec, extent))
+    if layout.logs:
+        left.append(rrb.TextLogView(name="events", contents=list(layout.logs)))
+    right = [plot.view() for plot in plots(layout)]
+    parts = []
+    if left:
+        parts.append(left[0] if len(left) == 1 else rrb.Vertical(*left, row_shares=[3, 1]))
+    if right:
+        parts.append(rrb.Grid(*right))
+    if not parts:
+        return rrb.Grid()
+    return parts[0] if len(parts) == 1 else rrb.Horizontal(*parts, column_shares=[1, 1.4])
+
+
+def _matching(view: ViewSpec, keys: list[str]) -> list[str]:
+    return [key for key in keys if matches(view.keys, key)]
+
+
+def check(spec: BlueprintSpec, keys: list[str]) -> None:
+    """Refuse a declared layout whose views name keys the pipeline (or recording) does not have."""
+    problems = []
+    for view in spec.views():
+        if not _matching(view, keys):
+            title = f"{view.view} view {view.name!r}" if view.name else f"{view.view} view"
+            problems.append(f"rerun.blueprint: {title}: keys {view.keys} match none of the keys ({', '.join(keys)})")
+    if problems:
+        raise BlueprintError("\n".join(problems))
+
+
+def _declared(part, keys: list[str], layout: Layout, spec: BlueprintSpec, extent: Extent | None):
+    if isinstance(part, ContainerSpec):
+        items = [_declared(item, keys, layout, spec, extent) for item in part.items]
+        if part.container == "horizontal":
+            return rrb.Horizontal(*items, column_shares=part.shares)
+        if part.container == "vertical":
+            return rrb.Vertical(*items, row_shares=part.shares)
+        return rrb.Grid(*items) if part.container == "grid" else rrb.Tabs(*items)
+    matched = _matching(part, keys)
+    name = part.name or ", ".join(part.keys)
+    if part.view == "3d":
+        return _scene(name, [f"{entity_path(key)}/**" for key in matched], spec, extent)
+    if part.view == "log":
+        return rrb.TextLogView(name=name, contents=[f"{entity_path(key)}/**" for key in matched])
+    if part.series is None:
+        return rrb.TimeSeriesView(name=name, contents=[f"{entity_path(key)}/**" for key in matched])
+    entities = [entity_path(key, *part.series.split("/")) for key in matched]
+    series = [one for one in layout.series if one.entity in entities]
+    return _named_by_key(Plot(name, entities), series).view()
+
+
+def blueprint(spec: BlueprintSpec, layout: Layout, keys: list[str], extent: Extent | None = None) -> rrb.Blueprint:
+    """The Rerun blueprint of ``spec`` (declared, or the default of ``layout``) for a stream of ``keys``;
+    3-D views look at ``extent``."""
+    if spec.layout is None:
+        root = default_layout(layout, spec, extent)
+    else:
+        root = _declared(spec.layout, keys, layout, spec, extent)
+    return rrb.Blueprint(root, *_panels(spec))

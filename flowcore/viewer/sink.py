@@ -1,0 +1,165 @@
+"""The live Rerun sink: pipeline samples fed from any thread, sent as columns every few tens of milliseconds.
+
+``feed`` only appends to a deque (about 0.1 us), so the pipeline's threads never wait on Rerun; a worker thread
+decodes, maps (:class:`~flowcore.viewer.mapping.Mapper`) and sends every ``flush_interval_s``, and re-sends the
+blueprint when new series appear. ``feed`` waits only when ``max_pending`` samples are queued (the viewer side
+is slower than the pipeline), so nothing is dropped.
+
+>>> import tempfile
+>>> folder = tempfile.TemporaryDirectory()
+>>> sink = RerunSink(RerunConfig(path=folder.name + "/demo.rrd"), {"arm/cost": "Scalar"}, name="demo")
+>>> for index in range(3):
+...     sink.feed("arm/cost", "Scalar", b'{"value": %d}' % index, time_ns=index)
+>>> sink.close()
+>>> sink.fed, sink.problems
+(3, {})
+>>> folder.cleanup()
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Mapping
+from urllib.parse import urlsplit
+
+import rerun as rr
+
+from flowcore.viewer.blueprint import blueprint, check
+from flowcore.viewer.config import RerunConfig
+from flowcore.viewer.mapping import Mapper, Problem
+
+DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
+class RerunError(RuntimeError):
+    """Rerun cannot be reached as configured (no display to spawn on, no path to save to), or the sink failed."""
+
+
+def open_stream(config: RerunConfig, name: str) -> tuple[rr.RecordingStream, str | None]:
+    """A recording stream named ``name`` sent where ``config`` says, and the URL a viewer opens (serve)."""
+    stream = rr.RecordingStream(name)
+    url = None
+    if config.mode == "save":
+        if config.path is None:
+            raise RerunError("rerun: mode save needs a path for the .rrd file (rerun: {path: out/NAME.rrd})")
+        Path(config.path).parent.mkdir(parents=True, exist_ok=True)
+        stream.save(config.path)
+    elif config.mode == "spawn":
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise RerunError(
+                "rerun spawn needs a display and neither DISPLAY nor WAYLAND_DISPLAY is set; use save PATH for an "
+                ".rrd file (open it later with `rerun FILE.rrd`), serve (then `rerun URL` on a machine with a "
+                "display) or connect URL"
+            )
+        stream.spawn()
+    elif config.mode == "serve":
+        url = stream.serve_grpc()
+    else:
+        url = config.url or DEFAULT_URL
+        _check_listening(url)
+        stream.connect_grpc(url)
+    stream.send_recording_name(name)
+    return stream, url
+
+
+def _check_listening(url: str) -> None:
+    """Refuse a viewer URL where nothing listens (Rerun itself would buffer, retry, and fail at the end)."""
+    parts = urlsplit(url)
+    if not parts.scheme.startswith("rerun") or parts.port is None:
+        raise RerunError(f"rerun connect: {url!r} is not a viewer URL like {DEFAULT_URL}")
+    try:
+        socket.create_connection((parts.hostname, parts.port), timeout=2.0).close()
+    except OSError as error:
+        raise RerunError(
+            f"rerun connect: no viewer listens at {url} ({error.strerror or error}); start one there with `rerun` "
+            "(it listens on port 9876), or use save PATH or serve"
+        ) from None
+
+
+class RerunSink:
+    """Shows samples in Rerun as they arrive, through the same mapping as ``flow view``.
+
+    Parameters: ``config`` (the pipeline's ``rerun:`` section, keys in full); ``keys_types`` the keys the pipeline
+    publishes with their message types (a declared blueprint is checked against them here, before any sample);
+    ``name`` the application id and recording name (the pipeline's name); ``max_pending`` the queued samples at
+    which ``feed`` waits for the worker. After :meth:`close`, ``fed`` counts the samples fed and ``problems``
+    (key -> :class:`Problem`) those that could not be shown. ``url`` is the address to open in mode serve.
+    """
+
+    def __init__(self, config: RerunConfig, keys_types: Mapping[str, str] | None = None, *, name: str = "flowcore",
+                 max_pending: int = 1_000_000):
+        self.config = config
+        self.keys = sorted(keys_types or {})
+        if keys_types is not None:
+            check(config.blueprint, self.keys)
+        self.mapper = Mapper(config)
+        self.stream, self.url = open_stream(config, name)
+        self.fed = 0
+        self._max_pending = max_pending
+        self._pending: deque = deque()
+        self._layout = None
+        self._error: BaseException | None = None
+        self._stop = threading.Event()
+        self._worker = threading.Thread(target=self._run, name=f"rerun-sink-{name}", daemon=True)
+        self._worker.start()
+
+    @property
+    def problems(self) -> dict[str, Problem]:
+        return self.mapper.problems
+
+    def feed(self, key: str, type_name: str, payload: bytes, time_ns: int) -> None:
+        """Queue one sample (thread-safe); raises RerunError once the worker has failed."""
+        if self._error is not None:
+            raise RerunError(f"the Rerun sink stopped: {self._error!r}") from self._error
+        while len(self._pending) >= self._max_pending and self._worker.is_alive():
+            time.sleep(0.001)
+        self._pending.append((key, type_name, payload, time_ns))
+        self.fed += 1
+
+    def close(self) -> None:
+        """Send everything queued, the final blueprint, and close the stream (the .rrd file is complete after)."""
+        if not self._stop.is_set():
+            self._stop.set()
+            self._worker.join()
+            if self._error is None:  # the 3-D views now look at everything that was drawn
+                self._send_blueprint()
+            try:
+                self.stream.flush()
+            except RuntimeError as error:  # the viewer went away
+                self._error = error
+            self.stream.disconnect()
+        if self._error is not None:
+            raise RerunError(f"the Rerun sink stopped: {self._error!r}") from self._error
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.wait(self.config.flush_interval_s):
+                self._flush()
+            self._flush()
+        except BaseException as error:  # reported by feed and close, in the caller's thread
+            self._error = error
+
+    def _flush(self) -> None:
+        blocks: dict[tuple[str, str], tuple[list[bytes], list[int]]] = {}
+        pending = self._pending
+        for _ in range(len(pending)):  # what is queued now: a busy pipeline must not keep the send waiting
+            key, type_name, payload, time_ns = pending.popleft()
+            payloads, times = blocks.setdefault((key, type_name), ([], []))
+            payloads.append(payload)
+            times.append(time_ns)
+        for (key, type_name), (payloads, times) in blocks.items():  # per key, in order: mapped a block at a time
+            self.mapper.add_many(key, type_name, payloads, times)
+        self.mapper.send(self.stream)
+        if self.mapper.layout() != self._layout:
+            self._send_blueprint()
+
+    def _send_blueprint(self) -> None:
+        self._layout = self.mapper.layout()
+        keys = self.keys or self.mapper.keys()
+        self.stream.send_blueprint(blueprint(self.config.blueprint, self._layout, keys, self.mapper.extent))
+

@@ -1,0 +1,493 @@
+"""Rerun views: real MCAP recordings converted to real .rrd files, read back with Rerun's own RrdReader."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pyarrow as pa
+import pytest
+from PIL import Image
+from pydantic import ValidationError
+from rerun.chunk import RrdReader
+
+from flowcore import messages
+from flowcore.recording import RecordingError, RecordingWriter
+from flowcore.viewer import (
+    BlueprintError, Mapper, RerunConfig, RerunError, RerunSink, RobotError, ScreenshotError, screenshot, view,
+)
+from flowcore.viewer.robot import GROUP, catalog
+from flowcore.viewer.screenshot import INSTALL_HINT, rerun_executable, vulkan_drivers
+from operators import robots
+from tests.test_recording import write_ros2_bag
+
+ROOT = Path(__file__).resolve().parents[1]
+LWR4 = str(ROOT / "operators/robots/kuka_lwr4.xml")
+T0 = 1_704_067_200_000_000_000
+N = 200
+DT = 10_000_000  # 100 Hz
+JOINTS = [f"a{i}" for i in range(1, 8)]
+SKELETON = ["torso", "neck", "shoulder", "elbow", "wrist", "hand"]
+
+
+def joint_positions(index: int) -> np.ndarray:
+    return 0.5 * np.sin(0.05 * index + np.arange(7))
+
+
+def write_lab(path: Path) -> Path:
+    """A recording with every message type: a commanded and a measured 7-joint arm, its hand pose, a skeleton,
+    a cost, a feature vector, an IMU and events."""
+    with RecordingWriter(path) as recording:
+        for i in range(N):
+            t = T0 + i * DT
+            q = joint_positions(i)
+
+            def write(key, type_name, data):
+                recording.write(key, type_name, messages.encode(messages.get(type_name).check(data)), t)
+
+            write("lab/arm/command", "JointState", {"name": JOINTS, "position": q})
+            write("lab/arm/state", "JointState", {"name": JOINTS, "position": q + 0.01, "velocity": q * 2,
+                                                  "effort": q * 3})
+            write("lab/arm/ee", "Pose", {"position": {"x": 0.001 * i, "y": 0.0, "z": 1.0},
+                                         "orientation": {"x": 0.0, "y": 0.0, "z": 0.6, "w": 0.8}})
+            skeleton = [[0.6 + 0.001 * i, 0.1 * j, 1.2 - 0.1 * j] for j in range(6)]
+            write("lab/human/skeleton", "Points3D", {"name": SKELETON, "points": skeleton})
+            write("lab/cost", "Scalar", {"value": float(i) ** 0.5})
+            write("lab/features", "Vector", {"values": [i, -i, 2 * i]})
+            write("lab/imu", "Imu", {"orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                                     "angular_velocity": {"x": 0.1, "y": 0.2, "z": 0.3 * i}})
+            if i % 50 == 0:
+                write("lab/events", "Event", {"kind": "phase", "text": "started", "data": {"index": i}})
+    return path
+
+
+def _columns(batch: pa.RecordBatch) -> dict[str, list]:
+    return {
+        field.name: (column.cast(pa.int64()) if pa.types.is_timestamp(field.type) else column).to_pylist()
+        for field, column in zip(batch.schema, batch.columns) if not field.name.startswith("rerun.controls")
+    }
+
+
+def read_rrd(path) -> tuple[dict[str, dict[str, list]], dict[str, dict[str, list]]]:
+    """(temporal, static) columns per entity path of the recording in ``path``, temporal rows in sequence order."""
+    temporal: dict[str, dict[str, list]] = {}
+    static: dict[str, dict[str, list]] = {}
+    for chunk in RrdReader(path).stream():
+        target = static if chunk.is_static else temporal
+        for name, values in _columns(chunk.to_record_batch()).items():
+            target.setdefault(chunk.entity_path, {}).setdefault(name, []).extend(values)
+    for columns in temporal.values():
+        order = np.argsort(columns["sequence"], kind="stable")
+        for name in columns:
+            columns[name] = [columns[name][i] for i in order]
+    return temporal, static
+
+
+def blueprint_views(path) -> dict[str, dict]:
+    """View name -> {class, query, legend: {entity: name}} from the last blueprint stored in ``path``."""
+    reader = RrdReader(path)
+    entities: dict[str, dict[str, list]] = {}
+    for chunk in reader.stream(store=reader.blueprints()[-1]):
+        for name, values in _columns(chunk.to_record_batch()).items():
+            entities.setdefault(chunk.entity_path, {}).setdefault(name, []).extend(values)
+    views = {}
+    for entity, columns in entities.items():
+        if "ViewBlueprint:display_name" in columns:
+            legend = {}
+            for other, values in entities.items():
+                if other.startswith(entity + "/ViewContents/overrides/") and "SeriesLines:names" in values:
+                    target = "/" + other.split("/overrides/")[1].rsplit("/visualizers", 1)[0]
+                    legend[target] = next(name for name in values["SeriesLines:names"] if name)[0]
+            views[columns["ViewBlueprint:display_name"][0][0]] = {
+                "class": columns["ViewBlueprint:class_identifier"][0][0],
+                "query": entities[entity + "/ViewContents"]["ViewContents:query"][0],
+                "legend": legend,
+            }
+    views["time panel"] = {name: value for columns in (entities["/time_panel"],) for name, value in columns.items()}
+    return views
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("lab")
+    mcap = write_lab(folder / "lab.mcap")
+    progress = []
+    report = view(mcap, RerunConfig(robots={"lab/arm/state": LWR4}), progress=lambda *done: progress.append(done))
+    temporal, static = read_rrd(report.rrd)
+    return {"mcap": mcap, "report": report, "progress": progress, "temporal": temporal, "static": static}
+
+
+def test_every_type_maps_to_its_entities_on_both_timelines(lab):
+    report, temporal = lab["report"], lab["temporal"]
+    assert report.rrd == lab["mcap"].with_suffix(".rrd") and report.samples == 7 * N + 4 and not report.problems
+    state = temporal["/lab/arm/state/position/a3"]
+    assert state["time"] == [T0 + i * DT for i in range(N)] and state["sequence"] == list(range(N))
+    assert np.allclose([row[0] for row in state["Scalars:scalars"]], [joint_positions(i)[2] + 0.01 for i in range(N)])
+    for field in ("position", "velocity", "effort"):
+        assert all(len(temporal[f"/lab/arm/state/{field}/{joint}"]["sequence"]) == N for joint in JOINTS)
+    assert [row[0] for row in temporal["/lab/cost"]["Scalars:scalars"]][:3] == [0.0, 1.0, 2.0 ** 0.5]
+    assert [row[0] for row in temporal["/lab/features/2"]["Scalars:scalars"]][-1] == 2 * (N - 1)
+    assert temporal["/lab/imu/angular_velocity/z"]["Scalars:scalars"][10] == [pytest.approx(3.0)]
+    assert temporal["/lab/imu/orientation"]["Transform3D:quaternion"][0] == [[0.0, 0.0, 0.0, 1.0]]
+    assert temporal["/lab/events"]["TextLog:text"] == [[f'phase: started {{"index":{i}}}'] for i in (0, 50, 100, 150)]
+    assert temporal["/lab/events"]["sequence"] == [0, 1, 2, 3]
+
+
+def test_pose_is_a_transform_with_axes(lab):
+    pose = lab["temporal"]["/lab/arm/ee"]
+    assert len(pose["sequence"]) == N
+    assert np.allclose(pose["Transform3D:translation"][5], [[0.005, 0.0, 1.0]])
+    assert np.allclose(pose["Transform3D:quaternion"][5], [[0.0, 0.0, 0.6, 0.8]])
+    assert lab["static"]["/lab/arm/ee"]["TransformAxes3D:axis_length"] == [[pytest.approx(0.1)]]
+
+
+def test_skeleton_points_with_bones_as_line_strips(lab):
+    temporal, static = lab["temporal"], lab["static"]
+    points = temporal["/lab/human/skeleton/points"]["Points3D:positions"]
+    assert len(points) == N and np.allclose(points[7], [[0.607, 0.1 * j, 1.2 - 0.1 * j] for j in range(6)])
+    assert static["/lab/human/skeleton/points"]["Points3D:labels"] == [SKELETON]
+    strips = temporal["/lab/human/skeleton/bones"]["LineStrips3D:strips"]
+    assert len(strips) == N and len(strips[0]) == 5  # torso-neck-shoulder-elbow-wrist-hand
+    assert np.allclose(strips[7][2], [[0.607, 0.2, 1.0], [0.607, 0.3, 0.9]])  # shoulder -> elbow
+
+
+def test_robot_bodies_follow_mujoco_fk_and_agree_with_pinocchio(lab):
+    temporal, static = lab["temporal"], lab["static"]
+    robot = robots.load("kuka_lwr4")
+    link7 = temporal["/lab/arm/state/robot/link7"]
+    for i in (0, 77, N - 1):
+        pin.forwardKinematics(robot.model, robot.data, joint_positions(i) + 0.01)
+        placement = pin.updateFramePlacement(robot.model, robot.data, robot.model.getFrameId("link7"))
+        assert np.allclose(link7["Transform3D:translation"][i], [placement.translation], atol=1e-6)
+        quaternion = pin.Quaternion(placement.rotation).coeffs()  # x, y, z, w
+        assert np.allclose(np.abs(np.dot(link7["Transform3D:quaternion"][i][0], quaternion)), 1.0, atol=1e-6)
+    capsule = static["/lab/arm/state/robot/link1"]  # fromto="0 0 0 0 0 0.2005": Rerun's capsule starts at its base
+    (length,), (radius,) = capsule["Capsules3D:lengths"][0], capsule["Capsules3D:radii"][0]
+    assert length == pytest.approx(0.2005) and radius == pytest.approx(0.06)
+    base, rotation = capsule["Capsules3D:translations"][0][0], capsule["Capsules3D:quaternions"][0][0]
+    tip = base + pin.Quaternion(np.array(rotation)).toRotationMatrix() @ [0.0, 0.0, length]  # Quaternion(x, y, z, w)
+    assert sorted([base[2], tip[2]]) == [pytest.approx(0.0, abs=1e-7), pytest.approx(0.2005)]
+    assert "Capsules3D:lengths" in static["/lab/arm/state/robot/world"]  # the fixed base
+
+
+def test_default_blueprint_scene_beside_grouped_plots_following_the_end(lab):
+    views = blueprint_views(lab["report"].rrd)
+    assert views["scene"]["class"] == "3D"
+    assert sorted(views["scene"]["query"]) == [
+        "/lab/arm/ee/**", "/lab/arm/state/robot/**", "/lab/human/skeleton/**", "/lab/imu/orientation/**",
+    ]
+    shared = views["position/a1"]  # command and measurement of the same joint in one plot, lines named by key
+    assert shared["query"] == ["/lab/arm/command/position/a1", "/lab/arm/state/position/a1"]
+    assert shared["legend"] == {"/lab/arm/command/position/a1": "lab/arm/command",
+                                "/lab/arm/state/position/a1": "lab/arm/state"}
+    assert views["lab/arm/state velocity"]["query"] == [f"/lab/arm/state/velocity/{joint}" for joint in JOINTS]
+    assert views["events"]["class"] == "TextLog" and views["events"]["query"] == ["/lab/events"]
+    assert views["time panel"]["TimePanelBlueprint:play_state"] == [[3]]  # following
+    assert views["time panel"]["TimePanelBlueprint:timeline"] == [["time"]]
+
+
+def test_progress_reaches_the_total(lab):
+    progress = lab["progress"]
+    assert progress[-1] == (7 * N + 4, 7 * N + 4)
+    assert [done for done, _ in progress] == sorted(done for done, _ in progress)
+
+
+def test_declared_blueprint_from_yaml_keys(tmp_path, lab):
+    config = RerunConfig.model_validate({"blueprint": {"timeline": "sequence", "layout": {
+        "container": "horizontal", "shares": [2, 1], "items": [
+            {"view": "3d", "name": "human", "keys": ["lab/human/*"]},
+            {"container": "vertical", "items": [
+                {"view": "plot", "name": "a4", "keys": ["lab/arm/*"], "series": "position/a4"},
+                {"view": "log", "keys": ["lab/events"]},
+            ]},
+        ]}}, "path": str(tmp_path / "declared.rrd")})
+    view(lab["mcap"], config)
+    views = blueprint_views(tmp_path / "declared.rrd")
+    assert set(views) == {"human", "a4", "lab/events", "time panel"}
+    assert views["human"]["query"] == ["/lab/human/skeleton/**"]
+    assert views["a4"]["legend"] == {"/lab/arm/command/position/a4": "lab/arm/command",
+                                     "/lab/arm/state/position/a4": "lab/arm/state"}
+    assert views["time panel"]["TimePanelBlueprint:timeline"] == [["sequence"]]
+
+
+def test_keys_select_what_is_shown(lab, tmp_path):
+    report = view(lab["mcap"], RerunConfig(path=str(tmp_path / "cost.rrd"), keys=["lab/cost", "lab/human/**"]))
+    assert report.keys == ["lab/cost", "lab/human/skeleton"] and report.samples == 2 * N
+    temporal, _ = read_rrd(report.rrd)
+    assert sorted(temporal) == ["/lab/cost", "/lab/human/skeleton/bones", "/lab/human/skeleton/points"]
+
+
+def test_declared_blueprint_naming_no_key_is_refused(lab, tmp_path):
+    config = RerunConfig(path=str(tmp_path / "x.rrd"), blueprint={"layout": {"view": "plot", "keys": ["lab/nope/**"]}})
+    with pytest.raises(BlueprintError, match=r"plot view: keys \['lab/nope/\*\*'\] match none of the keys \(lab/arm"):
+        view(lab["mcap"], config)
+    assert not (tmp_path / "x.rrd").exists()
+
+
+@pytest.mark.parametrize("section, message", [
+    ({"mode": "spawn", "path": "x.rrd"}, "path is for mode save; mode spawn writes no file"),
+    ({"url": "rerun+http://h:9876/proxy"}, "url is for mode connect"),
+    ({"robots": {"arm/*": "kuka_lwr4"}}, "robot key 'arm/\\*' has a wildcard"),
+    ({"keys": ["a//b"]}, "'a//b' is not a valid Zenoh key expression"),
+    ({"flush_interval_s": 0}, "greater than 0"),
+    ({"blueprint": {"layout": {"name": "x"}}}, "a layout item needs `view:` or `container:`"),
+    ({"blueprint": {"layout": {"view": "3d", "keys": ["a"], "series": "position/a1"}}}, "series is for plot views"),
+    ({"blueprint": {"layout": {"container": "grid", "items": [{"view": "log", "keys": ["a"]}], "shares": [1, 2]}}},
+     "shares has 2 values for 1 items"),
+    ({"blueprint": {"up": "-z"}}, "'\\+z', '\\+y' or 'auto'"),
+])
+def test_bad_rerun_section_is_refused_with_the_fix(section, message):
+    with pytest.raises(ValidationError, match=message):
+        RerunConfig.model_validate(section)
+
+
+def test_destination_namespace_and_key_helpers():
+    config = RerunConfig(robots={"arm/state": "kuka_lwr4"}, blueprint={"layout": {"view": "3d", "keys": ["arm/*"]}})
+    assert config.with_destination("save", "out/x.rrd").path == "out/x.rrd"
+    assert config.with_destination("serve").mode == "serve"
+    with pytest.raises(ValueError, match="rerun serve takes no path or URL"):
+        config.with_destination("serve", "x.rrd")
+    placed = config.in_namespace("demo")
+    assert placed.keys == ["demo/**"] and placed.robots == {"demo/arm/state": "kuka_lwr4"}
+    assert placed.blueprint.views()[0].keys == ["demo/arm/*"]
+    assert placed.shows("demo/arm/state") and not placed.shows("other/arm/state")
+
+
+def test_samples_that_cannot_be_shown_are_counted_with_the_reason():
+    mapper = Mapper(RerunConfig(robots={"arm": LWR4}))
+    mapper.add("arm", "JointState", b'{"name": ["x"], "position": [1.0]}', 5)
+    mapper.add("arm", "JointState", b'{"position": [1.0, 2.0]}', 6)
+    mapper.add("arm", "Pose", b'{}', 7)
+    mapper.add("legs", "JointState", b'{"name": ["k"], "position": [1.0, 2.0]}', 8)
+    mapper.add("hand", "Pose", b'{"position": {"x": 0, "y": 0, "z": 0}, "orientation": {"x": 0, "y": 0, "z": 0, '
+                               b'"w": 0}}', 9)
+    mapper.add("skeleton", "Points3D", b'{"name": ["a", "b"], "points": [[0, 0, 0]]}', 10)
+    mapper.add("cost", "Scalar", b'{"value": 1}', 11)
+    mapper.add("cost", "Vector", b'{"values": [1]}', 12)
+    problems = {key: str(problem) for key, problem in mapper.problems.items()}
+    assert problems == {
+        "arm": "arm: 3 samples not shown; the first, at 5 ns: robot kuka_lwr4 has no joint 'x'; its joints: a1, a2, "
+               "a3, a4, a5, a6, a7",
+        "legs": "legs: 1 sample not shown; the first, at 8 ns: position has 2 values for 1 names",
+        "hand": "hand: 1 sample not shown; the first, at 9 ns: orientation is the zero quaternion; give a unit "
+                "quaternion (x, y, z, w)",
+        "skeleton": "skeleton: 1 sample not shown; the first, at 10 ns: 1 points for 2 names",
+        "cost": "cost: 1 sample not shown; the first, at 12 ns: the key carries Scalar; a Vector sample cannot join it",
+    }
+    mapper.add("odd", "Imu", b'{"angular_velocity": {"x": 1, "y": 2}}', 13)
+    assert "not a valid Imu: angular_velocity.z: Field required" in str(mapper.problems["odd"])
+    assert [one.entity for one in mapper.layout().series] == ["/cost"]
+
+
+def test_unnamed_joints_and_types_without_a_view():
+    mapper = Mapper(RerunConfig(robots={"arm": LWR4}))
+    mapper.add("arm", "JointState", b'{"position": [1, 2, 3]}', 1)
+    assert "3 positions without names for robot kuka_lwr4, which has 7 joints" in str(mapper.problems["arm"])
+    messages.register("Odometry4Test", dict)
+    mapper.add("odometry", "Odometry4Test", b'{}', 2)
+    assert "no Rerun view for message type 'Odometry4Test'; views exist for JointState, Pose" in str(
+        mapper.problems["odometry"])
+    plain = Mapper()
+    plain.add("legs", "JointState", b'{"position": [1, 2]}', 3)
+    assert [one.entity for one in plain.layout().series] == ["/legs/position/0", "/legs/position/1"]
+
+
+def test_robot_bindings_are_checked_before_any_sample(tmp_path):
+    with pytest.raises(RobotError, match="rerun.robots: key 'arm': unknown robot 'kuka'; known robots: .*or give the "
+                                         r"path of an MJCF file \(.xml\)"):
+        Mapper(RerunConfig(robots={"arm": "kuka"}))
+    with pytest.raises(RobotError, match="robot MJCF file 'nowhere/arm.xml' does not exist"):
+        Mapper(RerunConfig(robots={"arm": "nowhere/arm.xml"}))
+    broken = tmp_path / "broken.xml"
+    broken.write_text("<mujoco><worldbody><body>")
+    with pytest.raises(RobotError, match="broken.xml: MuJoCo cannot load it"):
+        Mapper(RerunConfig(robots={"arm": str(broken)}))
+
+
+def test_robot_names_come_from_flowcore_robots_entry_points(tmp_path, monkeypatch):
+    """A package registers a catalog in the entry-point group; flowcore finds its robots by name."""
+    (tmp_path / "lab_robots.py").write_text(f"def catalog():\n    return {{'lab_arm': {LWR4!r}}}\n")
+    info = tmp_path / "lab_robots-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: lab-robots\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text(f"[{GROUP}]\nlab = lab_robots:catalog\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert catalog()["lab_arm"] == Path(LWR4)
+    mapper = Mapper(RerunConfig(robots={"arm": "lab_arm"}))
+    assert mapper.robots["arm"].name == "kuka_lwr4"
+
+
+def test_live_sink_fed_from_threads_writes_the_same_views(tmp_path):
+    path = tmp_path / "live.rrd"
+    sink = RerunSink(RerunConfig(path=str(path), robots={"arm/state": LWR4}, flush_interval_s=0.01),
+                     {"arm/state": "JointState", "arm/cost": "Scalar"}, name="live")
+
+    def feed(key, type_name, make):
+        for i in range(500):
+            sink.feed(key, type_name, messages.encode(make(i)), T0 + i * DT)
+
+    threads = [
+        threading.Thread(target=feed, args=("arm/state", "JointState",
+                                            lambda i: {"name": JOINTS, "position": joint_positions(i)})),
+        threading.Thread(target=feed, args=("arm/cost", "Scalar", lambda i: {"value": i})),
+    ]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    sink.close()
+    assert sink.fed == 1000 and sink.problems == {}
+    temporal, static = read_rrd(path)
+    assert [row[0] for row in temporal["/arm/cost"]["Scalars:scalars"]] == list(range(500))
+    assert temporal["/arm/state/position/a7"]["sequence"] == list(range(500))
+    assert len(temporal["/arm/state/robot/link7"]["Transform3D:translation"]) == 500
+    assert "Capsules3D:radii" in static["/arm/state/robot/link3"]
+    views = blueprint_views(path)
+    assert views["scene"]["query"] == ["/arm/state/robot/**"] and "arm/cost" in views
+
+
+def wait_for(condition, seconds: float) -> None:
+    deadline = time.monotonic() + seconds
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.1)
+
+
+def listening(port: int) -> bool:
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+        return True
+    except OSError:
+        return False
+
+
+def rows_arrived(path: Path, entity: str) -> bool:
+    try:
+        return entity in read_rrd(path)[0]
+    except (OSError, RuntimeError, ValueError):  # not there yet, or cut in the middle of a message
+        return False
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the receiving viewer is stopped, not closed
+def test_sink_connects_to_a_running_viewer(tmp_path):
+    """`rerun --save FILE` is a viewer that writes what it receives: connect mode, without a display."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    received = tmp_path / "received.rrd"
+    viewer = subprocess.Popen([rerun_executable(), "--port", str(port), "--save", str(received)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        wait_for(lambda: listening(port), 20)
+        sink = RerunSink(RerunConfig(mode="connect", url=f"rerun+http://127.0.0.1:{port}/proxy"), {"a": "Scalar"})
+        for i in range(100):
+            sink.feed("a", "Scalar", b'{"value": %d}' % i, T0 + i)
+        sink.close()
+        wait_for(lambda: rows_arrived(received, "/a"), 10)
+    finally:
+        os.killpg(viewer.pid, signal.SIGTERM)
+        viewer.wait(10)
+    assert [row[0] for row in read_rrd(received)[0]["/a"]["Scalars:scalars"]] == list(range(100))
+
+
+def test_sink_refuses_destinations_it_cannot_reach(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(RerunError, match="rerun spawn needs a display and neither DISPLAY nor WAYLAND_DISPLAY is set; "
+                                         "use save PATH"):
+        RerunSink(RerunConfig(mode="spawn"))
+    with pytest.raises(RerunError, match="mode save needs a path"):
+        RerunSink(RerunConfig())
+    with socket.socket() as unused:  # a port nothing listens on
+        unused.bind(("127.0.0.1", 0))
+        url = f"rerun+http://127.0.0.1:{unused.getsockname()[1]}/proxy"
+    with pytest.raises(RerunError, match=f"rerun connect: no viewer listens at {re.escape(url)} .*start one there"):
+        RerunSink(RerunConfig(mode="connect", url=url))
+    with pytest.raises(RerunError, match="'http://x' is not a viewer URL like rerun\\+http://127.0.0.1:9876/proxy"):
+        RerunSink(RerunConfig(mode="connect", url="http://x"))
+    with pytest.raises(BlueprintError, match="log view: keys"):
+        RerunSink(RerunConfig(mode="serve", blueprint={"layout": {"view": "log", "keys": ["x"]}}), {"y": "Event"})
+
+
+def test_ros2_bag_converts_through_the_same_mapping(tmp_path):
+    report = view(write_ros2_bag(tmp_path / "bag.mcap"))
+    temporal, _ = read_rrd(report.rrd)
+    assert temporal["/joint_states/velocity/elbow"]["Scalars:scalars"] == [[2.0]]
+    assert temporal["/imu/angular_velocity/y"]["time"] == [2000]
+    assert np.allclose(temporal["/tf/hand"]["Transform3D:translation"], [[[0.5, 0.0, 0.25]]])
+
+
+def test_cut_recording_converts_its_intact_part(tmp_path):
+    whole = tmp_path / "whole.mcap"
+    with RecordingWriter(whole, flush_interval_s=0.0) as recording:  # a chunk per sample, as a kill -9 leaves them
+        for i in range(300):
+            recording.write("lab/cost", "Scalar", messages.encode({"value": i}), T0 + i * DT)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole.read_bytes()[: whole.stat().st_size // 2])
+    report = view(cut)
+    assert 50 < report.samples < 300 and report.cut.startswith("at byte ")
+    temporal, _ = read_rrd(report.rrd)
+    assert [row[0] for row in temporal["/lab/cost"]["Scalars:scalars"]] == list(range(report.samples))
+
+
+def test_view_refuses_a_file_that_is_not_a_recording(tmp_path):
+    text = tmp_path / "notes.mcap"
+    text.write_text("not mcap")
+    with pytest.raises(RecordingError, match="not an MCAP file"):
+        view(text)
+
+
+DEMOS = sorted((ROOT / "recordings").glob("*.mcap"))
+
+
+@pytest.mark.skipif(not DEMOS, reason="no demo recordings (python -m recordings.generate)")
+def test_demo_recordings_convert_sample_for_sample(tmp_path):
+    from flowcore.recording import channels, read
+
+    for mcap in DEMOS:
+        report = view(mcap, RerunConfig(path=str(tmp_path / f"{mcap.stem}.rrd")))
+        counts = {channel.key: channel.count for channel in channels(mcap)}
+        assert report.samples == sum(counts.values()) and not report.problems and not report.skipped
+        temporal, _ = read_rrd(report.rrd)
+        first = {}
+        for message in read(mcap):
+            first.setdefault(message.key, messages.get(message.type_name).decode(message.payload))
+            if len(first) == len(counts):
+                break
+        for key, data in first.items():
+            if "value" in data:
+                assert temporal[f"/{key}"]["Scalars:scalars"][0] == [data["value"]]
+                assert len(temporal[f"/{key}"]["sequence"]) == counts[key]
+            if "position" in data and "name" in data and isinstance(data["position"], list):
+                column = temporal[f"/{key}/position/{data['name'][-1]}"]
+                assert column["Scalars:scalars"][0] == [data["position"][-1]] and len(column["sequence"]) == counts[key]
+            if "points" in data:
+                assert len(temporal[f"/{key}/points"]["Points3D:positions"]) == counts[key]
+
+
+def test_screenshot_shows_the_robot_and_the_plots(lab, tmp_path):
+    if not vulkan_drivers():
+        pytest.skip(f"no Vulkan driver for the headless viewer; {INSTALL_HINT}")
+    png = screenshot(lab["report"].rrd, tmp_path / "lab.png")
+    pixels = np.asarray(Image.open(png).convert("RGB")).reshape(-1, 3).astype(int)
+    assert len(pixels) >= 1600 * 900
+    colours, counts = np.unique(pixels @ [1 << 16, 1 << 8, 1], return_counts=True)
+    assert len(colours) > 200 and counts.max() < 0.9 * len(pixels)  # not one flat background
+    red, green, blue = pixels.T
+    orange = (red > 180) & (green > 50) & (green < 170) & (blue < 60)  # the arm's capsules (rgba 1 0.45 0)
+    assert orange.sum() > 2000
+
+
+def test_screenshot_without_vulkan_says_what_to_install(lab, tmp_path, monkeypatch):
+    monkeypatch.setenv("VK_DRIVER_FILES", str(tmp_path / "missing_icd.json"))
+    with pytest.raises(ScreenshotError, match="no Vulkan driver .*apt-get install mesa-vulkan-drivers"):
+        screenshot(lab["report"].rrd, tmp_path / "x.png")
+    with pytest.raises(ScreenshotError, match="no such .rrd file"):
+        screenshot(tmp_path / "missing.rrd", tmp_path / "x.png")
