@@ -1,0 +1,124 @@
+"""``flow view``'s conversion rate next to a bare ``send_columns`` loop over the same data, in one run.
+
+The recording holds ``samples`` messages on four keys, as a robot-learning run produces them: a commanded and a
+measured 7-joint JointState (positions, velocities), a Scalar cost and a 6-element Vector, round-robin at 1 kHz.
+
+- flowcore: :func:`flowcore.viewer.view`, MCAP to .rrd, everything included (reading, JSON decoding and
+  validation, mapping, batching, writing).
+- bare: the same entities and values, already decoded into numpy arrays (decoding not timed), sent by one
+  ``send_columns`` call per entity into an .rrd: the floor of what any converter pays Rerun.
+
+Each side runs ROUNDS times, alternating, and the best round counts. The pipeline-with-sink measurement (a
+pipeline at rate max with and without the live sink) comes with the runtime's ``rerun:`` section.
+
+    python benchmarks/rerun.py [samples]
+"""
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# This file is named after the package it measures: with its folder first on the path, `import rerun` finds it.
+sys.path[:] = [entry for entry in sys.path if Path(entry or ".").resolve() != Path(__file__).resolve().parent]
+
+import numpy as np  # noqa: E402
+import rerun as rr  # noqa: E402
+
+from flowcore import messages  # noqa: E402
+from flowcore.recording import RecordingWriter  # noqa: E402
+from flowcore.viewer import RerunConfig, view  # noqa: E402
+from flowcore.viewer.mapping import SEQUENCE, TIME  # noqa: E402
+
+ROUNDS = 3
+JOINTS = [f"a{i}" for i in range(1, 8)]
+FEATURES = ["x", "y", "z", "roll", "pitch", "yaw"]
+T0 = 1_704_067_200_000_000_000
+
+
+def columns(count: int) -> dict[str, dict[str, np.ndarray]]:
+    """Key -> field -> values (samples x series): what the recording holds, as arrays."""
+    per_key = count // 4
+    phase = np.arange(per_key)[:, None] * 1e-3 + np.arange(7)
+    return {
+        "arm/command": {"position": np.sin(phase), "velocity": np.cos(phase)},
+        "arm/state": {"position": np.sin(phase) + 0.01, "velocity": np.cos(phase) - 0.01},
+        "arm/cost": {"value": np.abs(np.sin(phase[:, :1]))},
+        "arm/features": {"values": np.tanh(np.hstack([phase[:, :3], -phase[:, :3]]))},
+    }
+
+
+def payload(key: str, fields: dict[str, np.ndarray], index: int) -> tuple[str, dict]:
+    if key == "arm/cost":
+        return "Scalar", {"value": float(fields["value"][index, 0])}
+    if key == "arm/features":
+        return "Vector", {"values": fields["values"][index], "name": FEATURES}
+    return "JointState", {"name": JOINTS, **{name: values[index] for name, values in fields.items()}}
+
+
+def write_recording(path: Path, data: dict) -> int:
+    per_key = len(next(iter(data.values()))["position"])
+    with RecordingWriter(path) as recording:
+        for index in range(per_key):
+            for key, fields in data.items():
+                type_name, body = payload(key, fields, index)
+                recording.write(key, type_name, messages.encode(body), T0 + (index * len(data)) * 250_000)
+    return per_key * len(data)
+
+
+def entity_columns(data: dict) -> list[tuple[str, np.ndarray]]:
+    """(entity path, values) per series, the entities :mod:`flowcore.viewer.mapping` gives the same data."""
+    series = []
+    for key, fields in data.items():
+        for field, values in fields.items():
+            names = FEATURES if field == "values" else [None] if field == "value" else JOINTS
+            for column, name in enumerate(names):
+                parts = [key] if name is None else [key, name] if field == "values" else [key, field, name]
+                series.append(("/" + "/".join(parts), values[:, column]))
+    return series
+
+
+def bare(path: Path, data: dict, count: int) -> float:
+    series = entity_columns(data)
+    per_key = len(series[0][1])
+    times = (T0 + np.arange(per_key, dtype=np.int64) * 1_000_000).view("datetime64[ns]")
+    start = time.perf_counter()
+    stream = rr.RecordingStream("bare")
+    stream.save(path)
+    indexes = [rr.TimeColumn(TIME, timestamp=times), rr.TimeColumn(SEQUENCE, sequence=np.arange(per_key))]
+    for entity, values in series:
+        stream.send_columns(entity, indexes, rr.Scalars.columns(scalars=values))
+    stream.flush()
+    stream.disconnect()
+    return count / (time.perf_counter() - start)
+
+
+def flowcore_view(mcap: Path, rrd: Path, count: int) -> float:
+    start = time.perf_counter()
+    report = view(mcap, RerunConfig(path=str(rrd)))
+    assert report.samples == count and not report.problems, report
+    return count / (time.perf_counter() - start)
+
+
+def main(samples: int) -> None:
+    with tempfile.TemporaryDirectory() as folder:
+        folder = Path(folder)
+        data = columns(samples)
+        count = write_recording(folder / "run.mcap", data)
+        scalars = sum(values.shape[1] for fields in data.values() for values in fields.values()) * count // 4
+        best = {"flowcore view": 0.0, "bare send_columns": 0.0}
+        for _ in range(ROUNDS):
+            converted = flowcore_view(folder / "run.mcap", folder / "a.rrd", count)
+            best["flowcore view"] = max(best["flowcore view"], converted)
+            best["bare send_columns"] = max(best["bare send_columns"], bare(folder / "b.rrd", data, count))
+        size = (folder / "run.mcap").stat().st_size / 1e6
+        print(f"{count} samples ({scalars} scalars) on 4 keys, {size:.1f} MB MCAP")
+        for name, rate in best.items():
+            print(f"  {name:18s} {rate / 1e3:8.0f} k samples/s  ({count / rate:.2f} s)")
+        ratio = best["flowcore view"] / best["bare send_columns"]
+        print(f"  flowcore view runs at {ratio:.3f}x the bare send_columns loop "
+              f"(it also reads, decodes and validates the MCAP)")
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 1_000_000)
