@@ -15,6 +15,7 @@ import numpy as np
 import pinocchio as pin
 import pyarrow as pa
 import pytest
+import rerun as rr
 from PIL import Image
 from pydantic import ValidationError
 from rerun.chunk import RrdReader
@@ -285,6 +286,21 @@ def test_samples_that_cannot_be_shown_are_counted_with_the_reason():
     mapper.add("odd", "Imu", b'{"angular_velocity": {"x": 1, "y": 2}}', 13)
     assert "not a valid Imu: angular_velocity.z: Field required" in str(mapper.problems["odd"])
     assert [one.entity for one in mapper.layout().series] == ["/cost"]
+
+
+def test_a_block_with_a_bad_or_differently_shaped_sample_keeps_the_others(tmp_path):
+    mapper = Mapper()
+    payloads = [b'{"name": ["a"], "position": [0.0]}', b'{"name": ["a"], "position": [1.0], "velocity": [9.0]}',
+                b'{"name": ["a"], "position": "two"}', b'{"name": ["a"], "position": [3.0]}']
+    mapper.add_many("arm", "JointState", payloads, [10, 11, 12, 13])
+    stream = rr.RecordingStream("block")
+    stream.save(tmp_path / "block.rrd")
+    mapper.send(stream)
+    stream.disconnect()
+    temporal, _ = read_rrd(tmp_path / "block.rrd")
+    assert temporal["/arm/position/a"]["sequence"] == [0, 1, 3] and temporal["/arm/velocity/a"]["sequence"] == [1]
+    assert [row[0] for row in temporal["/arm/position/a"]["Scalars:scalars"]] == [0.0, 1.0, 3.0]
+    assert mapper.problems["arm"].count == 1 and mapper.problems["arm"].first_time_ns == 12
 
 
 def test_unnamed_joints_and_types_without_a_view():

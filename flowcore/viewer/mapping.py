@@ -45,6 +45,9 @@ from flowcore.viewer.config import RerunConfig
 from flowcore.viewer.robot import RobotError, RobotShapes, mjcf_path
 
 TIME, SEQUENCE = "time", "sequence"
+_BLOCK = 1024
+"""Samples decoded and mapped at once: enough to amortise the per-call costs, few enough that the decoded
+payloads never pile up (a block of 200 k costs 2.5 times as much per sample, in garbage collection)."""
 
 
 def entity_path(key: str, *parts: str) -> str:
@@ -530,7 +533,9 @@ class Mapper:
         unusable one is counted alone."""
         first = self._sequences.get(key, 0)
         self._sequences[key] = first + len(payloads)
-        self._add(key, type_name, payloads, times, first)
+        for start in range(0, len(payloads), _BLOCK):  # decoded samples are short-lived: the GC stays cheap
+            end = start + _BLOCK
+            self._add(key, type_name, payloads[start:end], times[start:end], first + start)
 
     def _add(self, key: str, type_name: str, payloads, times, first: int) -> None:
         """:meth:`add_many` of samples whose sequence numbers start at ``first``."""
