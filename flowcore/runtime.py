@@ -201,17 +201,20 @@ class Runner:
             for source in inputs:
                 if source.head is not None and (best is None or source.head.time_ns < best.head.time_ns):
                     best = source
+            lagging = None  # of the inputs that could still undercut, the one furthest behind
             for index, source in enumerate(inputs):
                 if source.head is None and not source.ended and (
                         best is None or source.watermark < best.head.time_ns
-                        or (source.watermark == best.head.time_ns and index < inputs.index(best))):
-                    self._receive(source, source.channel.recv())
-                    break
-            else:
-                if best is None:
-                    return None
-                sample, best.head = best.head, None
-                return sample
+                        or (source.watermark == best.head.time_ns and index < inputs.index(best))) and (
+                        lagging is None or source.watermark < lagging.watermark):
+                    lagging = source
+            if lagging is not None:  # pulling another would wait on a producer blocked on this one's full queue
+                self._receive(lagging, lagging.channel.recv())
+                continue
+            if best is None:
+                return None
+            sample, best.head = best.head, None
+            return sample
 
     def _arrivals(self):
         """Samples as they arrive, from all inputs (one reader thread each)."""
@@ -361,8 +364,8 @@ class Runtime:
 
     def _wait_ready(self) -> bool:
         """Wait until every operator, in this process and in the other groups, can take samples."""
-        while not all(runner.ready.wait(0.05) for runner in self.runners):
-            if self.stop_event.is_set() or not any(r.thread.is_alive() for r in self.runners if not r.ready.is_set()):
+        while pending := [runner for runner in self.runners if not runner.ready.wait(0.05)]:
+            if self.stop_event.is_set() or not any(runner.thread.is_alive() for runner in pending):
                 return False
         local = {runner.name for runner in self.runners}
         everyone = {node.name for node in self.pipeline.nodes}
