@@ -1,4 +1,4 @@
-"""The ``flow`` command line: run, validate, operators, echo, hz.
+"""The ``flow`` command line: run, validate, operators, echo, hz, record, replay, inspect, recover.
 
 Exit codes: 0 success, 1 runtime failure, 2 invalid pipeline or usage.
 """
@@ -14,7 +14,8 @@ from collections import defaultdict
 import orjson
 import zenoh
 
-from flowcore import bus, messages, pipeline, registry
+from flowcore import bus, messages, pipeline, recording, registry
+from flowcore.recording import RecordingError
 from flowcore.wire import DATA, END, HEADER, type_of_encoding
 
 OK, FAILED, INVALID = 0, 1, 2
@@ -40,11 +41,18 @@ def cmd_run(args) -> int:
     if unknown:
         print(f"{args.pipeline}: no group {', '.join(unknown)}; its groups: {', '.join(loaded.groups)}", file=sys.stderr)
         return INVALID
+    overwritten = args.record and pipeline.record_overwrites(loaded.spec, args.record)
+    if overwritten:
+        print(f"flow run --record: {overwritten}", file=sys.stderr)
+        return INVALID
     try:
-        return run_pipeline(loaded, args.group, summary=not args.quiet)
+        return run_pipeline(loaded, args.group, summary=not args.quiet, record_path=args.record)
     except bus.BusError as error:
         print(f"{args.pipeline}: {error}", file=sys.stderr)
         return FAILED
+    except RecordingError as error:
+        print(f"{args.pipeline}: {error}", file=sys.stderr)
+        return INVALID
 
 
 def cmd_validate(args) -> int:
@@ -72,11 +80,15 @@ def cmd_operators(args) -> int:
     except registry.UnknownOperator as error:
         print(error, file=sys.stderr)
         return INVALID
-    inputs, outputs = cls.ports(cls.Params())
     print(f"{args.name}: {cls.__module__}.{cls.__qualname__}\n")
     print((cls.__doc__ or "").strip().split("\n\n")[0] + "\n")
-    print("inputs:  " + (", ".join(f"{p} ({t})" for p, t in inputs.items()) or "none"))
-    print("outputs: " + (", ".join(f"{p} ({t})" for p, t in outputs.items()) or "none") + "\n")
+    try:
+        inputs, outputs = cls.ports(cls.Params())
+    except Exception:  # required parameters (a replay's path): its ports depend on them
+        print("inputs, outputs: set by its parameters\n")
+    else:
+        print("inputs:  " + (", ".join(f"{p} ({t})" for p, t in inputs.items()) or "none"))
+        print("outputs: " + (", ".join(f"{p} ({t})" for p, t in outputs.items()) or "none") + "\n")
     print("parameters:")
     for name, info in cls.Params.model_fields.items():
         default = "required" if info.is_required() else f"default {info.default!r}"
@@ -85,7 +97,7 @@ def cmd_operators(args) -> int:
 
 
 def _type_name(annotation) -> str:
-    return getattr(annotation, "__name__", None) or str(annotation).replace("typing.", "")
+    return annotation.__name__ if isinstance(annotation, type) else str(annotation).replace("typing.", "")
 
 
 def _listen(args, on_sample) -> int:
@@ -178,6 +190,91 @@ def cmd_hz(args) -> int:
     return code
 
 
+def cmd_record(args) -> int:
+    from flowcore.recorder import Recorder
+    from flowcore.runtime import stopped_by_signals
+
+    try:
+        session = bus.open_session()
+    except bus.BusError as error:
+        print(error, file=sys.stderr)
+        return FAILED
+    metadata = {"versions": recording.versions_metadata(),
+                "recorder": {"command": "flow record", "keys": " ".join(args.keyexpr)}}
+    try:
+        recorder = Recorder(session, args.output, args.keyexpr, limit=args.count, metadata=metadata)
+    except RecordingError as error:
+        print(f"flow record: {error}", file=sys.stderr)
+        session.close()
+        return INVALID
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    with stopped_by_signals(recorder.stop):
+        recorder.start()
+        print(f"recording {' '.join(args.keyexpr)} to {args.output}; Ctrl-C stops", file=sys.stderr, flush=True)
+        while not recorder.done.wait(0.1):
+            if deadline is not None and time.monotonic() >= deadline:
+                recorder.stop()
+    recorder.close()
+    session.close()
+    print(recorder.report(), file=sys.stderr)
+    return OK
+
+
+def cmd_replay(args) -> int:
+    from flowcore.runtime import run_pipeline
+
+    params = {"path": args.file, "rate": args.rate, "loop": args.loop, "start_s": args.start}
+    if args.keys:
+        params["keys"] = args.keys
+    if args.end is not None:
+        params["end_s"] = args.end
+    text = orjson.dumps({"name": "replay", "operators": [{"name": "replay", "type": "replay", "params": params}]})
+    try:
+        loaded = pipeline.loads(text.decode(), "flow replay")  # JSON is YAML
+    except pipeline.PipelineError as error:
+        for problem in error.problems:
+            print(f"flow replay: {problem.message}", file=sys.stderr)
+        return INVALID
+    try:
+        return run_pipeline(loaded, summary=not args.quiet)
+    except bus.BusError as error:
+        print(error, file=sys.stderr)
+        return FAILED
+
+
+def _rate(text: str) -> float | str:
+    if text == "max":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is no rate: give a factor of real time (1.0) or max") from None
+
+
+def cmd_inspect(args) -> int:
+    try:
+        print(recording.inspect(args.file))
+    except RecordingError as error:
+        print(f"flow inspect: {error}", file=sys.stderr)
+        return INVALID
+    return OK
+
+
+def cmd_recover(args) -> int:
+    try:
+        report = recording.recover(args.input, args.output)
+    except RecordingError as error:
+        print(f"flow recover: {error}", file=sys.stderr)
+        return INVALID
+    except OSError as error:
+        print(f"flow recover: {args.output}: cannot write: {error.strerror}", file=sys.stderr)
+        return INVALID
+    state = ("it was complete" if report.complete
+             else f"it was cut at byte {report.stopped_at}: {report.reason}")
+    print(f"{args.output}: {report.recovered} messages recovered from {args.input}; {state}")
+    return OK
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="flow", description="flowcore: run, inspect and record streaming pipelines")
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -186,6 +283,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("pipeline", help="pipeline YAML file")
     run.add_argument("--group", action="append", help="run only this group's operators (repeatable)")
     run.add_argument("--quiet", action="store_true", help="no summary table at the end")
+    run.add_argument("--record", metavar="PATH", help="record every key of the pipeline to this MCAP file "
+                                                       "(in place of its record: section)")
     run.set_defaults(func=cmd_run)
 
     validate = sub.add_parser("validate", help="check pipelines without running them; lists every problem")
@@ -204,6 +303,32 @@ def parser() -> argparse.ArgumentParser:
         if name == "hz":
             listen.add_argument("--window", type=float, default=1.0, help="averaging window, s")
         listen.set_defaults(func=func)
+
+    record = sub.add_parser("record", help="record live samples to MCAP until Ctrl-C, --count or --duration")
+    record.add_argument("keyexpr", nargs="+", help="Zenoh key expressions, e.g. 'demo/**'")
+    record.add_argument("-o", "--output", required=True, metavar="FILE.mcap", help="the recording to write")
+    record.add_argument("--count", type=int, help="stop after this many samples")
+    record.add_argument("--duration", type=float, help="stop after this many seconds")
+    record.set_defaults(func=cmd_record)
+
+    replay = sub.add_parser("replay", help="publish a recording onto Zenoh, on its recorded keys")
+    replay.add_argument("file", help="MCAP recording (flowcore's or a ROS 2 bag)")
+    replay.add_argument("--rate", type=_rate, default=1.0, help="1.0 real time (default), any factor, or max")
+    replay.add_argument("--keys", nargs="+", metavar="KEYEXPR", help="play only these recorded keys")
+    replay.add_argument("--loop", action="store_true", help="play again and again until Ctrl-C")
+    replay.add_argument("--start", type=float, default=0.0, help="skip this many seconds of the recording")
+    replay.add_argument("--end", type=float, help="stop this many seconds after its start")
+    replay.add_argument("--quiet", action="store_true", help="no summary table at the end")
+    replay.set_defaults(func=cmd_replay)
+
+    inspect = sub.add_parser("inspect", help="channels, types, counts, rates, time range; complete or cut")
+    inspect.add_argument("file")
+    inspect.set_defaults(func=cmd_inspect)
+
+    recover = sub.add_parser("recover", help="rewrite a cut recording (kill -9, partial copy) as a complete file")
+    recover.add_argument("input")
+    recover.add_argument("output")
+    recover.set_defaults(func=cmd_recover)
     return top
 
 

@@ -19,6 +19,7 @@ from flowcore import messages, registry
 from flowcore.operator import Operator, Params
 
 NAME_PATTERN = r"^[A-Za-z_][A-Za-z0-9_-]*$"
+ANY_KEY = "**"  # in the keys of unresolved operators: one whose keys are unknown
 
 
 class QueueSpec(BaseModel):
@@ -43,9 +44,13 @@ class OperatorSpec(BaseModel):
 
 
 class RecordSpec(BaseModel):
+    """What a run records: the MCAP file (created with its folder) and the key expressions, within the namespace.
+
+    In a pipeline split into groups, the process that runs group 'main' records (else its first group)."""
+
     model_config = ConfigDict(extra="forbid")
-    path: str
-    keys: list[str] = ["**"]
+    path: str = Field(min_length=1, description="MCAP file to write, relative to the working directory")
+    keys: list[str] = Field(["**"], min_length=1, description="Zenoh key expressions to record, within the namespace")
 
 
 class PipelineSpec(BaseModel):
@@ -189,6 +194,8 @@ def line_of(data: Any, loc: tuple) -> int | None:
 
 def _describe(error: dict, fields: list[str] | None = None, noun: str = "field") -> str:
     loc = ".".join(str(p) for p in error["loc"])
+    if not loc:  # a check across fields
+        return error["msg"].removeprefix("Value error, ")
     if error["type"] == "extra_forbidden":
         name = str(error["loc"][-1])
         close = difflib.get_close_matches(name, fields or [], n=1)
@@ -266,13 +273,22 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
             for e in error.errors():
                 detail = _describe(e, list(cls.Params.model_fields), "parameter")
                 problems.append(Problem(file, line_of(here, ("params", *e["loc"])),
-                                        f"operator '{op.name}' ({op.type}): parameter {detail}; "
+                                        f"operator '{op.name}' ({op.type}): {'parameter ' * bool(e['loc'])}{detail}; "
                                         f"`flow operators {op.type}` lists its parameters"))
+            if not op.outputs and hasattr(cls, "default_output_keys"):
+                unresolved.add(ANY_KEY)  # its keys are unknown: what reads them is not refused as well
             continue
-        input_types, output_types = cls.ports(params)
+        try:
+            input_types, output_types = cls.ports(params)
+            outputs = op.outputs or _default_output_keys(cls, params)
+        except Exception as error:  # ports that depend on a file (replay) fail here with the file's name
+            problems.append(Problem(file, at(), f"operator '{op.name}' ({op.type}): {error}"))
+            if not op.outputs:
+                unresolved.add(ANY_KEY)
+            continue
         node = Node(op, cls, params, input_types, output_types)
         for kind, wired, declared, keys in (("input", op.inputs, input_types, node.input_keys),
-                                            ("output", op.outputs, output_types, node.output_keys)):
+                                            ("output", outputs, output_types, node.output_keys)):
             for port, key in wired.items():
                 if port not in declared:
                     problems.append(Problem(file, at(kind + "s", port), f"operator '{op.name}' ({op.type}) has no {kind} "
@@ -286,7 +302,48 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
         nodes.append(node)
         unresolved.difference_update(node.output_keys.values())
     _check_keys(spec, data, nodes, unresolved, file, problems)
+    if spec.record is not None and not unresolved:
+        _check_record(spec, data, nodes, file, problems)
     return nodes
+
+
+def _default_output_keys(cls: type[Operator], params: Params) -> dict[str, str]:
+    """Where an operator publishes when its YAML wires no outputs: nowhere, unless its class defines
+    ``default_output_keys(params) -> {port: key}`` (replay: each recorded channel on its recorded key)."""
+    default = getattr(cls, "default_output_keys", None)
+    return default(params) if default is not None else {}
+
+
+def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], file: str, problems: list[Problem]) -> None:
+    """Every recorded key expression is valid and matches a key of the pipeline; the file is no input."""
+    keys = [zenoh.KeyExpr(key) for node in nodes for key in node.output_keys.values()]
+    keys += [zenoh.KeyExpr(full_key(spec.namespace, key)) for key in spec.external]
+    for index, key in enumerate(spec.record.keys):
+        line = line_of(data, ("record", "keys", index))
+        try:
+            expression = zenoh.KeyExpr(full_key(spec.namespace, key))
+        except zenoh.ZError as error:
+            problems.append(Problem(file, line, f"record key '{key}' is not a valid key expression ({error}); "
+                                                f"write a/b, a/* or a/**"))
+            continue
+        if not any(expression.intersects(k) for k in keys):
+            known = ", ".join(sorted(str(k) for k in keys))
+            problems.append(Problem(file, line, f"record key '{key}' matches none of the pipeline's keys "
+                                                f"({known}); record one of them"))
+    overwritten = record_overwrites(spec, spec.record.path)
+    if overwritten:
+        problems.append(Problem(file, line_of(data, ("record", "path")), overwritten))
+
+
+def record_overwrites(spec: PipelineSpec, path: str) -> str | None:
+    """Why recording to ``path`` would overwrite a file an operator reads (a replayed recording), or None."""
+    target = Path(path).resolve()
+    for op in spec.operators:
+        for name, value in op.params.items():
+            if isinstance(value, str) and value and Path(value).resolve() == target:
+                return (f"the recording '{path}' is also parameter '{name}' of operator '{op.name}': recording "
+                        f"would overwrite it; record to another file")
+    return None
 
 
 def _bad_key(key: str, problems: list[Problem], file: str, line: int | None) -> bool:
@@ -331,7 +388,7 @@ def _check_keys(spec: PipelineSpec, data: LineDict, nodes: list[Node], unresolve
                 got = producer.output_types[out_port]
             elif key in external:
                 got = external[key]
-            elif key in unresolved:
+            elif key in unresolved or ANY_KEY in unresolved:
                 continue
             else:
                 close = difflib.get_close_matches(key, list(producers) + list(external), n=1)

@@ -6,6 +6,10 @@ Each operator input is a Zenoh subscriber with a bounded channel (FifoChannel fo
 operator's thread blocks on that channel: measured against a bare Zenoh callback
 this costs 1.0-1.4x in latency, where an asyncio loop costs 2.2-2.5x.
 
+A run that records (``record:`` or ``flow run --record``) subscribes its :mod:`~flowcore.recorder` before
+any operator exists, and ends once the recorder has seen the end of every pipeline key it records and has
+closed the file.
+
 Event-time order: an operator with several inputs gets their samples merged by
 event time, ties broken by port order. An input's watermark is the latest time
 it is known to have passed: its last sample, or a watermark punctuation that a
@@ -23,14 +27,16 @@ import threading
 import time
 import traceback
 from array import array
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import zenoh
 
-from flowcore import bus, messages
+from flowcore import bus, messages, recorder
 from flowcore.messages import InvalidPayload
 from flowcore.pipeline import Node, Pipeline
+from flowcore.recording import RecordingError
 from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample
 
 PUNCTUATE_EVERY = 16  # handled samples between watermarks on idle outputs; queues hold >= 32
@@ -326,13 +332,20 @@ class Runtime:
     """Runs the operators of one group (or all) of a pipeline until end of stream."""
 
     def __init__(self, pipeline: Pipeline, groups: list[str] | None = None,
-                 log: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True)):
+                 log: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
+                 record_path: str | None = None):
+        """``record_path`` records every key of the pipeline there, in place of its ``record:`` section."""
         self.pipeline, self.log = pipeline, log
         self.groups = groups or pipeline.groups
         self.stop_event, self.go = threading.Event(), threading.Event()
         self.faults: list[Fault] = []
         self._lock = threading.Lock()
         self.session = bus.open_session(pipeline.spec.zenoh)
+        try:  # subscribed before any operator exists, so it sees every sample from the first
+            self.recorder = recorder.for_run(pipeline, self.session, self.groups, record_path, log)
+        except RecordingError:
+            self.session.close()
+            raise
         self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log)
                         for node in pipeline.nodes if node.spec.group in self.groups]
         self._tokens: list = []
@@ -354,12 +367,16 @@ class Runtime:
         """Run to the end; return the exit code (0 done, 1 an operator failed)."""
         for runner in self.runners:
             runner.thread.start()
+        if self.recorder:
+            self.recorder.start()
         if not self._wait_ready():
             return self._close()
         self.go.set()
         while any(runner.thread.is_alive() for runner in self.runners):
             for runner in self.runners:
                 runner.thread.join(0.05)
+        while self.recorder and self.recorder.awaiting_ends and not self.stop_event.is_set():
+            self.recorder.done.wait(0.05)  # until every recorded key, also of other groups, has ended
         return self._close()
 
     def _wait_ready(self) -> bool:
@@ -393,6 +410,8 @@ class Runtime:
         self.stop()
         for runner in self.runners:
             runner.thread.join(2.0)
+        if self.recorder:
+            self.recorder.close()
         return 1 if self.faults else 0
 
     def summary(self) -> str:
@@ -404,21 +423,30 @@ class Runtime:
             rows.append((runner.name, runner.node.spec.type, str(s.received), str(s.emitted), str(s.dropped),
                          str(s.invalid), str(s.errors), f"{s.mean_us():.1f}", f"{s.p99_us():.1f}", counters))
         widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-        return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows)
+        table = "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows)
+        return table + ("\n" + self.recorder.report() if self.recorder else "")
 
 
-def run_pipeline(pipeline: Pipeline, groups: list[str] | None = None, summary: bool = True) -> int:
-    """Run ``pipeline`` in this process with Ctrl-C and SIGTERM stopping it cleanly."""
-    runtime = Runtime(pipeline, groups)
+@contextmanager
+def stopped_by_signals(stop: Callable[[], None]):
+    """Within the block, Ctrl-C and SIGTERM call ``stop`` (in the main thread; elsewhere nothing changes)."""
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for signum in (signal.SIGINT, signal.SIGTERM):
-            previous[signum] = signal.signal(signum, lambda *_: runtime.stop())
+            previous[signum] = signal.signal(signum, lambda *_: stop())
     try:
-        code = runtime.run()
+        yield
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+
+
+def run_pipeline(pipeline: Pipeline, groups: list[str] | None = None, summary: bool = True,
+                 record_path: str | None = None) -> int:
+    """Run ``pipeline`` in this process with Ctrl-C and SIGTERM stopping it cleanly."""
+    runtime = Runtime(pipeline, groups, record_path=record_path)
+    with stopped_by_signals(runtime.stop):
+        code = runtime.run()
     if summary:
         print(runtime.summary(), file=sys.stderr, flush=True)
     return code

@@ -1,0 +1,292 @@
+"""The recorder: live Zenoh samples into an MCAP file, payload bytes as they came, without loss.
+
+One :class:`Recorder` subscribes to key expressions, each subscription with a bounded FifoChannel: a full
+channel blocks the publisher (``CongestionControl.BLOCK``, as the runtime publishes), so a recorder that
+falls behind slows the pipeline down instead of dropping samples. One thread reads all the channels and is
+the only one to touch the :class:`~flowcore.recording.RecordingWriter` (it is not thread-safe). Zenoh's
+channels have no receive with a timeout, so that thread polls them, sleeping a little longer each time it
+finds them all empty (up to ``IDLE_MAX_S``); when traffic stops it still flushes the file within
+``flush_interval_s``, so a kill -9 loses at most about a second.
+
+Each sample's type comes from its encoding (``application/json;<Type>``, see :mod:`flowcore.wire`), or for a
+plain Zenoh client from the types the pipeline declares; its event time from the 25-byte attachment header
+(a plain client's: its Zenoh timestamp). Watermarks are not recorded; an end of stream marks its key done, and
+a pipeline's recorder finishes the file once every pipeline key it records has ended. A gap in a key's
+sequence numbers counts samples lost before they reached the recorder (a publisher that drops); the first
+sample seen on a key sets its sequence, so joining a live stream late is no loss.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from itertools import islice
+from pathlib import Path
+from typing import Callable, Iterable
+
+import zenoh
+
+from flowcore.pipeline import Pipeline
+from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
+from flowcore.wire import DATA, END, HEADER, type_of_encoding
+
+QUEUE_SIZE = 4096  # samples buffered per subscription before the publisher blocks
+BATCH = 256  # samples taken from one channel before looking at the next
+IDLE_MIN_S, IDLE_MAX_S = 0.0002, 0.01  # sleep when every channel is empty, doubling up to the max
+PIPELINE_ATTACHMENT = "pipeline.yaml"
+_UNSEEN = zenoh.Encoding("flowcore/unseen")  # unequal to any sample's (None would equal the default encoding)
+
+
+class _Track:
+    """What the recorder knows about one key: which subscription records it, its type, sequence and counts."""
+
+    __slots__ = ("key", "subscription", "encoding", "type_name", "next_seq", "recorded", "lost", "skipped", "why")
+
+    def __init__(self, key: str, subscription: int):
+        self.key, self.subscription = key, subscription
+        self.encoding = _UNSEEN  # the last encoding seen, and the type it names
+        self.type_name = ""
+        self.next_seq: int | None = None
+        self.recorded = self.lost = self.skipped = 0
+        self.why = ""
+
+    def follow(self, seq: int) -> None:
+        """A sequence number off the expected one: count the gap (the first sample sets it)."""
+        if self.next_seq is not None and seq > self.next_seq:
+            self.lost += seq - self.next_seq
+        self.next_seq = seq + 1
+
+    def skip(self, why: str) -> None:
+        self.skipped += 1
+        self.why = why
+
+
+def plain_time_ns(zsample: zenoh.Sample) -> int:
+    """Event time of a sample without our header: its Zenoh timestamp, else the time it arrived."""
+    stamp = zsample.timestamp
+    if stamp is None:
+        return time.time_ns()
+    ntp = stamp.get_time_as_ntp64()
+    return ntp.as_secs() * 1_000_000_000 + ntp.subsec_nanos()
+
+
+class Recorder:
+    """Record the samples on ``key_exprs`` to the MCAP file ``path`` until stopped.
+
+    ``types`` gives the message type of keys whose samples carry no flowcore encoding (a pipeline's external
+    keys); ``until_ended`` lists keys after whose end of stream the recorder finishes by itself; ``limit``
+    stops it after that many samples. It is subscribed when the constructor returns; :meth:`start` starts
+    its thread, :meth:`close` stops it (what is queued is still written) and finishes the file.
+    """
+
+    def __init__(self, session: zenoh.Session, path, key_exprs: Iterable[str], *,
+                 types: dict[str, str] | None = None, until_ended: Iterable[str] = (), limit: int | None = None,
+                 attachments: dict[str, bytes] | None = None, metadata: dict[str, dict[str, str]] | None = None,
+                 queue_size: int = QUEUE_SIZE, flush_interval_s: float = 1.0):
+        self.path = Path(path)
+        expressions = [_key_expr(expression) for expression in key_exprs]
+        self._types = types or {}
+        self._open = set(until_ended)
+        self._waits = bool(self._open)
+        self._limit = limit
+        self._flush_interval_s = flush_interval_s
+        self._tracks: dict[str, _Track] = {}
+        self._expressions = expressions
+        self._exact = [None if "*" in str(e) else str(e) for e in expressions]  # the one key it can deliver
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._writer = RecordingWriter(self.path, attachments=attachments, metadata=metadata,
+                                           flush_interval_s=flush_interval_s)
+        except OSError as error:
+            raise RecordingError(f"{self.path}: cannot write the recording: {error.strerror}") from None
+        self._subscribers = [session.declare_subscriber(expression, zenoh.handlers.FifoChannel(queue_size))
+                             for expression in expressions]
+        self.recorded = 0
+        self._stop = threading.Event()
+        self.done = threading.Event()
+        self._thread = threading.Thread(target=self._main, name="flowcore:recorder", daemon=True)
+
+    # --- control ----------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Ask the recorder to write what is queued and finish the file (from any thread)."""
+        self._stop.set()
+
+    def close(self, timeout: float | None = 10.0) -> None:
+        """Stop, and wait until the file is finished with its summary and index."""
+        self.stop()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+        elif not self.done.is_set():  # never started: finish the file here
+            self._finish()
+
+    @property
+    def awaiting_ends(self) -> bool:
+        """True while it runs waiting for the end of stream of some of the keys it records."""
+        return self._waits and self._thread.is_alive()
+
+    # --- the thread -------------------------------------------------------------------------------
+
+    def _main(self) -> None:
+        try:
+            self._record()
+        except zenoh.ZError:  # the session closed: its channels are closed, what they hold is still read
+            pass
+        finally:
+            if not self._full():
+                self._drain()
+            self._finish()
+
+    def _record(self) -> None:
+        subscribers = list(enumerate(self._subscribers))
+        idle, flushed, flush_due = IDLE_MIN_S, 0, 0.0
+        while not self._stop.is_set():
+            got = 0
+            for index, subscriber in subscribers:
+                got += self._take(index, subscriber)
+            if self._full() or (self._waits and not self._open):
+                return
+            if got:
+                idle = IDLE_MIN_S
+                continue
+            now = time.monotonic()  # traffic has paused: the writer flushes on write only, so flush here
+            if self.recorded != flushed and now >= flush_due:
+                self._writer.flush()
+                flushed, flush_due = self.recorded, now + self._flush_interval_s
+            time.sleep(idle)
+            idle = min(2 * idle, IDLE_MAX_S)
+
+    def _drain(self) -> None:
+        """Write what the channels still hold (after a stop, or once the session has closed them)."""
+        for index, subscriber in enumerate(self._subscribers):
+            try:
+                while not self._full() and self._take(index, subscriber):
+                    pass
+            except zenoh.ZError:
+                continue
+
+    def _finish(self) -> None:
+        self._writer.close()
+        self.done.set()
+
+    def _full(self) -> bool:
+        return self._limit is not None and self.recorded >= self._limit
+
+    def _take(self, subscription: int, subscriber) -> int:
+        """Write up to BATCH queued samples of one subscription (never past the limit); how many it took.
+
+        The hot path: a sample is a key lookup, the header, an encoding comparison and the write."""
+        room = BATCH if self._limit is None else min(BATCH, self._limit - self.recorded)
+        tracks, write, unpack = self._tracks, self._writer.write, HEADER.unpack
+        exact = self._exact[subscription]
+        taken = written = 0
+        for zsample in islice(iter(subscriber.try_recv, None), room):
+            taken += 1
+            key = exact or str(zsample.key_expr)
+            track = tracks.get(key) or self._track(key)
+            if track.subscription != subscription:
+                continue  # another of our key expressions matches it too: that subscription records it
+            attachment = zsample.attachment
+            if attachment is None:
+                kind, time_ns = DATA, plain_time_ns(zsample)
+            else:
+                kind, time_ns, seq, _ = unpack(attachment.to_bytes())
+                if seq != track.next_seq:
+                    track.follow(seq)
+                else:
+                    track.next_seq = seq + 1
+            if kind != DATA:
+                if kind == END:
+                    self._open.discard(key)
+                continue
+            encoding = zsample.encoding
+            if encoding != track.encoding and not self._typed(track, encoding):
+                continue
+            try:
+                write(key, track.type_name, zsample.payload.to_bytes(), time_ns)
+            except RecordingError as error:
+                track.skip(str(error))
+                continue
+            track.recorded += 1
+            written += 1
+        self.recorded += written
+        return taken
+
+    def _track(self, key: str) -> _Track:
+        recorded = zenoh.KeyExpr(key)
+        first = next(index for index, expression in enumerate(self._expressions) if expression.intersects(recorded))
+        self._tracks[key] = _Track(key, first)
+        return self._tracks[key]
+
+    def _typed(self, track: _Track, encoding: zenoh.Encoding) -> bool:
+        """Note the type a new encoding names (or the pipeline declares); False when there is none."""
+        type_name = type_of_encoding(str(encoding)) or self._types.get(track.key)
+        if type_name is None:
+            track.skip(f"its samples carry no flowcore message type (encoding {encoding})")
+            return False
+        track.encoding, track.type_name = encoding, type_name
+        return True
+
+    # --- what happened ----------------------------------------------------------------------------
+
+    @property
+    def lost(self) -> int:
+        """Samples that never reached the recorder (sequence gaps); 0 when every publisher blocks."""
+        return sum(track.lost for track in self._tracks.values())
+
+    def counts(self) -> dict[str, int]:
+        """Samples recorded per key."""
+        return {key: track.recorded for key, track in self._tracks.items() if track.recorded}
+
+    def report(self) -> str:
+        """What was recorded, lost and refused, for the end of a run."""
+        keys = sum(1 for track in self._tracks.values() if track.recorded)
+        lines = [f"recorder: {self.recorded} samples on {keys} keys to {self.path}, {self.lost} lost"]
+        lines += [f"recorder: not recorded: {track.skipped} samples on '{track.key}': {track.why}"
+                  for track in self._tracks.values() if track.skipped]
+        if self._open:
+            lines.append(f"recorder: stopped before the end of stream of {', '.join(sorted(self._open))}")
+        return "\n".join(lines)
+
+
+def _key_expr(expression: str) -> zenoh.KeyExpr:
+    try:
+        return zenoh.KeyExpr(expression)
+    except zenoh.ZError as error:
+        reason = str(error).split(" at ")[0]
+        raise RecordingError(f"'{expression}' is not a valid key expression to record: {reason}") from None
+
+
+def recording_group(pipeline: Pipeline) -> str:
+    """The group whose process records a pipeline's ``record:`` section: 'main' if it has one, else its first."""
+    return "main" if "main" in pipeline.groups else pipeline.groups[0]
+
+
+def for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str], record_path: str | None,
+            log: Callable[[str], None]) -> Recorder | None:
+    """The recorder of one ``flow run`` process, subscribed on ``session``, or None.
+
+    ``record_path`` (``flow run --record PATH``) records every key of the pipeline there; otherwise the
+    pipeline's ``record:`` section is recorded by the process of :func:`recording_group` (its keys relative
+    to the namespace). It finishes once every pipeline key it records has ended.
+    """
+    spec = pipeline.spec
+    external = {pipeline.key(key): type_name for key, type_name in spec.external.items()}
+    published = pipeline.key_types()
+    if record_path is not None:
+        path, expressions = record_path, sorted(published.keys() | external.keys())
+    elif spec.record is not None and recording_group(pipeline) in groups:
+        path, expressions = spec.record.path, [pipeline.key(key) for key in spec.record.keys]
+    else:
+        return None
+    matches = [zenoh.KeyExpr(expression) for expression in expressions]
+    until_ended = [key for key in published if any(m.intersects(zenoh.KeyExpr(key)) for m in matches)]
+    metadata = {"versions": versions_metadata(),
+                "recorder": {"pipeline": spec.name, "file": pipeline.path, "keys": " ".join(expressions)}}
+    recorder = Recorder(session, path, expressions, types={**external, **published}, until_ended=until_ended,
+                        attachments={PIPELINE_ATTACHMENT: pipeline.source.encode()}, metadata=metadata)
+    log(f"recording {', '.join(expressions)} to {path}")
+    return recorder

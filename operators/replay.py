@@ -1,0 +1,254 @@
+"""Replay: a recording played back into a pipeline, as it was recorded, at any speed.
+
+:class:`RecordingPlayer` is the reading part (no runtime): the messages of an MCAP recording (flowcore's own,
+or a ROS 2 bag, which :func:`flowcore.recording.read` converts) in log-time order, cut to a time range,
+repeated, each with the moment it is due at a given rate. :class:`Replay` is the operator that emits them,
+and :class:`ProgressBar` the line it draws on a terminal.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from typing import Iterator, Literal, TextIO
+
+import zenoh
+from pydantic import field_validator, model_validator
+
+from flowcore import Field, Operator, Params
+from flowcore.recording import RecordingError, channels, inspect, read
+
+NS = 1_000_000_000
+
+
+class RecordingPlayer:
+    """Plays the messages of an MCAP recording in log-time order, paced for a rate, cut and looped.
+
+    Parameters: ``path`` of the recording; ``keys`` Zenoh key expressions choosing its channels (None: all);
+    ``rate`` 1.0 for real time, 2.0 twice as fast, None as fast as possible; ``loop`` plays it again and again,
+    each pass later by the span played plus one mean message interval, so event times keep increasing;
+    ``start_s`` and ``end_s`` cut it to [start, end) seconds after its first message.
+
+    Iterating gives ``(due_s, key, payload, time_ns)``: the message is due ``due_s`` after the start (None at
+    rate max), its payload is the recorded bytes, its event time the recorded log time plus the loop shift.
+
+    >>> import tempfile
+    >>> from flowcore.recording import RecordingWriter
+    >>> folder = tempfile.TemporaryDirectory()
+    >>> with RecordingWriter(folder.name + "/x.mcap") as recording:
+    ...     for i in range(3):
+    ...         recording.write("arm/cost", "Scalar", b'{"value":%d}' % i, time_ns=i * 500_000_000)
+    >>> player = RecordingPlayer(folder.name + "/x.mcap", rate=2.0, start_s=0.5, loop=True)
+    >>> player.types
+    {'arm/cost': 'Scalar'}
+    >>> [(due_s, payload, time_ns) for _, (due_s, key, payload, time_ns) in zip(range(3), player)]
+    [(0.0, b'{"value":1}', 500000000), (0.25, b'{"value":2}', 1000000000), (0.5, b'{"value":1}', 1500000000)]
+    >>> folder.cleanup()
+    """
+
+    def __init__(self, path, keys: list[str] | None = None, rate: float | None = 1.0, loop: bool = False,
+                 start_s: float = 0.0, end_s: float | None = None):
+        self.path, self.keys, self.rate, self.loop = str(path), keys, rate, loop
+        self.types = played_types(path, keys)
+        first = next(read(path), None)  # offsets count from the recording's first message, whatever is played
+        self.origin_ns = first.time_ns if first is not None else 0
+        self.start_ns = self.origin_ns + round(start_s * NS)
+        self.end_ns = None if end_s is None else self.origin_ns + round(end_s * NS)
+        self.passes = self.shift_ns = 0  # passes completed, and how much later the current one is played
+
+    def __iter__(self) -> Iterator[tuple[float | None, str, bytes, int]]:
+        self.passes = self.shift_ns = 0
+        first = next(self._read(), None)
+        if first is None:
+            return
+        origin, per_ns = first.time_ns, None if self.rate is None else 1.0 / (self.rate * NS)
+        while True:
+            shift = self.shift_ns
+            if per_ns is None:
+                cues = ((None, m.key, m.payload, m.time_ns + shift) for m in self._read())
+            else:
+                cues = (((m.time_ns + shift - origin) * per_ns, m.key, m.payload, m.time_ns + shift)
+                        for m in self._read())
+            if not self.loop:
+                yield from cues
+                return
+            count = 0
+            for cue in cues:
+                yield cue
+                count += 1
+            span = cue[3] - shift - origin  # from the first message of a pass to its last
+            self.passes += 1
+            self.shift_ns = shift + span + (span // (count - 1) if count > 1 else NS)
+
+    def _read(self):
+        return read(self.path, self.keys, self.start_ns, self.end_ns)
+
+
+def played_types(path, keys: list[str] | None) -> dict[str, str]:
+    """Recorded key -> message type of the channels of ``path`` that ``keys`` choose; bad input raises a
+    :class:`RecordingError` naming the file (missing, not MCAP, no channel matching, unreadable channel)."""
+    read(path, keys)  # refuses what cannot be played, before anything is read
+    expressions = None if keys is None else [zenoh.KeyExpr(key) for key in keys]
+    return {info.key: info.type_name for info in channels(path)
+            if expressions is None or _matched(expressions, info.key)}
+
+
+def _matched(expressions: list[zenoh.KeyExpr], key: str) -> bool:
+    try:
+        recorded = zenoh.KeyExpr(key)
+    except zenoh.ZError:  # a ROS topic that is no Zenoh key: it cannot be published
+        return False
+    return any(expression.intersects(recorded) for expression in expressions)
+
+
+class ProgressBar:
+    """One line on a terminal: position in the recording, samples per second and time left, redrawn at most
+    every ``every_s`` seconds. Time left extrapolates the pace so far, so it holds at any rate.
+
+    >>> import io
+    >>> out = io.StringIO()
+    >>> bar = ProgressBar(out, "demo.mcap", start_ns=0, end_ns=10 * NS, every_s=0)
+    >>> bar.update(time_ns=4 * NS, count=400, now=bar.started + 2.0)
+    >>> print(out.getvalue().strip())
+    demo.mcap  40% |#########             | 4.0/10.0 s  200 samples/s  0:03 left
+    """
+
+    WIDTH = 22
+
+    def __init__(self, stream: TextIO, label: str, start_ns: int, end_ns: int, every_s: float = 0.2):
+        self.stream, self.label, self.every_s = stream, label, every_s
+        self.start_ns, self.span_ns = start_ns, max(end_ns - start_ns, 1)
+        self.started = time.monotonic()
+        self._drawn, self._width = 0.0, 0
+        self._last: tuple[int, int] | None = None
+        self.passes = 0
+
+    @staticmethod
+    def wanted(stream: TextIO) -> bool:
+        """Only on a terminal, and not in CI (which sets ``CI``)."""
+        return stream.isatty() and not os.environ.get("CI")
+
+    def update(self, time_ns: int, count: int, now: float) -> None:
+        self._last = (time_ns, count)
+        if now - self._drawn < self.every_s:
+            return
+        self._drawn = now
+        fraction = min(max((time_ns - self.start_ns) / self.span_ns, 0.0), 1.0)
+        elapsed = max(now - self.started, 1e-9)
+        filled = round(fraction * self.WIDTH)
+        left = elapsed * (1 - fraction) / fraction if fraction > 0 else None
+        line = (f"{self.label} {fraction:4.0%} |{'#' * filled}{' ' * (self.WIDTH - filled)}| "
+                f"{(time_ns - self.start_ns) / NS:.1f}/{self.span_ns / NS:.1f} s  {count / elapsed:.0f} samples/s  ")
+        if self.passes:
+            line += f"pass {self.passes + 1}"
+        else:
+            line += "--:-- left" if left is None else f"{round(left) // 60}:{round(left) % 60:02d} left"
+        self.stream.write("\r" + line.ljust(self._width))  # spaces cover what is left of a longer line
+        self._width = len(line)
+        self.stream.flush()
+
+    def close(self) -> None:
+        """Draw where it stopped, and end the line."""
+        if self._last is not None:
+            self._drawn = -self.every_s
+            self.update(*self._last, time.monotonic())
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+class ReplayParams(Params):
+    path: str = Field(description="MCAP recording: flowcore's own or a ROS 2 bag; relative to the working directory")
+    keys: list[str] | None = Field(None, min_length=1, description="Zenoh key expressions of the recorded keys to "
+                                                                   "play; default: every channel")
+    remap: dict[str, str] = Field({}, description="recorded key -> key it is published on, within the namespace, "
+                                                  "when the YAML wires no outputs; default: the recorded key")
+    rate: float | Literal["max"] = Field(1.0, description="1.0 real time, 0.5 half speed, 10 ten times as fast; "
+                                                          "max: as fast as the pipeline takes them (lossless)")
+    loop: bool = Field(False, description="play again from the start until the pipeline is stopped")
+    start_s: float = Field(0.0, ge=0, description="skip this much of the recording, s after its first message")
+    end_s: float | None = Field(None, gt=0, description="stop this long after its first message, s; default: its end")
+
+    @field_validator("rate", mode="before")
+    @classmethod
+    def _positive_or_max(cls, rate):
+        if rate == "max" or (isinstance(rate, (int, float)) and not isinstance(rate, bool) and rate > 0):
+            return rate
+        raise ValueError("rate is a factor of real time greater than 0 (1.0 = real time) or 'max'")
+
+    @model_validator(mode="after")
+    def _range(self):
+        if self.end_s is not None and self.end_s <= self.start_s:
+            raise ValueError(f"end_s ({self.end_s}) must come after start_s ({self.start_s})")
+        return self
+
+
+class Replay(Operator):
+    """Plays an MCAP recording into the pipeline: each chosen channel on its own output, recorded bytes as
+    they are, recorded times as event times, then end of stream.
+
+    Its outputs are the recorded keys of ``path`` that ``keys`` choose, read from the file when the pipeline is
+    validated. With no ``outputs:`` in the YAML each is published on its recorded key (or ``remap``'s), within
+    the namespace; ``outputs: {recorded/key: other/key}`` wires chosen ones instead. At ``rate: max`` the
+    pipeline is lossless and deterministic. On a terminal it draws a :class:`ProgressBar` on stderr.
+
+    >>> import tempfile
+    >>> from flowcore.recording import RecordingWriter
+    >>> folder = tempfile.TemporaryDirectory()
+    >>> with RecordingWriter(folder.name + "/x.mcap") as recording:
+    ...     recording.write("arm/cost", "Scalar", b'{"value":1}', time_ns=7)
+    >>> params = ReplayParams(path=folder.name + "/x.mcap", rate="max", remap={"arm/cost": "cost"})
+    >>> Replay.ports(params), Replay.default_output_keys(params)
+    (({}, {'arm/cost': 'Scalar'}), {'arm/cost': 'cost'})
+    >>> out = []
+    >>> replay = Replay(params, emit=lambda port, data, t: out.append((port, data, t)))
+    >>> replay.setup(); replay.run(); out
+    [('arm/cost', b'{"value":1}', 7)]
+    >>> folder.cleanup()
+    """
+
+    Params = ReplayParams
+
+    @classmethod
+    def ports(cls, params: ReplayParams) -> tuple[dict[str, str], dict[str, str]]:
+        types = played_types(params.path, params.keys)
+        unknown = sorted(set(params.remap) - types.keys())
+        if unknown:
+            raise RecordingError(f"{params.path}: remap names {', '.join(unknown)}, which it does not play; "
+                                 f"keys played: {', '.join(types)}")
+        return {}, types
+
+    @classmethod
+    def default_output_keys(cls, params: ReplayParams) -> dict[str, str]:
+        return {key: params.remap.get(key, key) for key in played_types(params.path, params.keys)}
+
+    def setup(self) -> None:
+        p = self.params
+        self.player = RecordingPlayer(p.path, p.keys, None if p.rate == "max" else p.rate, p.loop, p.start_s,
+                                      p.end_s)
+
+    def run(self) -> None:
+        bar = self._progress_bar()
+        started, emit = time.monotonic(), self.emit
+        for count, (due_s, key, payload, time_ns) in enumerate(self.player, 1):
+            if due_s is not None and (delay := started + due_s - time.monotonic()) > 0:
+                if self.wait(delay):
+                    break
+            elif not count & 63 and self.stopping:  # not waiting (max rate, or late): a few more are not published
+                break
+            emit(key, payload, time_ns)
+            if bar is not None:
+                bar.passes = self.player.passes
+                bar.update(time_ns - self.player.shift_ns, count, time.monotonic())
+        if bar is not None:
+            bar.close()
+
+    def _progress_bar(self) -> ProgressBar | None:
+        if not ProgressBar.wanted(sys.stderr):
+            return None
+        player = self.player
+        ends = [c.end_ns for c in inspect(player.path).channels if c.key in player.types and c.end_ns is not None]
+        end_ns = max(ends, default=player.start_ns) + 1
+        if player.end_ns is not None:
+            end_ns = min(end_ns, player.end_ns)
+        return ProgressBar(sys.stderr, f"{self.name} {os.path.basename(player.path)}", player.start_ns, end_ns)

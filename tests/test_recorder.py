@@ -1,0 +1,288 @@
+"""The recorder against real Zenoh sessions and real files: pipelines, `flow record`, signals, kill -9."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from conftest import load_text
+from flowcore import bus, cli, messages
+from flowcore.pipeline import PipelineError
+from flowcore.recorder import Recorder
+from flowcore.recording import ReadReport, RecordingWriter, inspect, read, versions_metadata
+from flowcore.runtime import Runtime
+from flowcore.wire import DATA, END, HEADER, WATERMARK
+
+REPO = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": str(REPO)}
+
+
+def wait_for(condition, seconds: float = 5.0) -> bool:
+    deadline = time.monotonic() + seconds
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return condition()
+
+
+def generator_pipeline(namespace: str, record: str = "", count: int = 2000, realtime: str = "") -> str:
+    return f"""
+name: recorded
+namespace: {namespace}
+{record}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: {count}, rate_hz: 1000, waveform: ramp {realtime}}}, outputs: {{out: x}}}}
+  - {{name: double, type: map, params: {{message: Scalar, gain: 2}}, inputs: {{in: x}}, outputs: {{out: y}}}}
+"""
+
+
+def scalar_publisher(session: zenoh.Session, key: str, type_name: str = "Scalar"):
+    return session.declare_publisher(key, encoding=bus.encoding(type_name),
+                                     congestion_control=zenoh.CongestionControl.BLOCK)
+
+
+def put(publisher, seq: int, kind: int = DATA, value: float | None = None) -> None:
+    payload = b"" if kind != DATA else messages.encode({"value": seq if value is None else value})
+    publisher.put(payload, attachment=HEADER.pack(kind, seq * 1000, seq, seq * 1000))
+
+
+def flow(*args: str, **popen) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "flowcore.cli", *args], env=ENV, text=True, **popen)
+
+
+def started(process: subprocess.Popen) -> None:
+    """Wait for the line `flow record` (or a recording `flow run`) prints once it is subscribed."""
+    line = process.stderr.readline()
+    assert line.startswith("recording "), line
+
+
+def flow_record(namespace: str, out: Path, *options: str):
+    """A running `flow record` of the namespace, and a publisher on its key x that it has matched."""
+    session = bus.open_session()
+    process = flow("record", f"{namespace}/**", "-o", str(out), *options, stderr=subprocess.PIPE)
+    started(process)
+    publisher = scalar_publisher(session, f"{namespace}/x")
+    assert wait_for(lambda: publisher.matching_status.matching)
+    return session, process, publisher
+
+
+# --- in a pipeline ----------------------------------------------------------------------------------
+
+
+def test_record_section_records_every_key_as_published_and_the_run_ends_with_the_file(tmp_path, namespace):
+    path = tmp_path / "out" / "run.mcap"  # its folder is created
+    pipe = load_text(tmp_path, generator_pipeline(namespace, f"record: {{path: '{path}'}}"))
+    runtime = Runtime(pipe, log=lambda line: None)
+    assert runtime.run() == 0
+    assert runtime.recorder.done.is_set() and runtime.recorder.lost == 0
+    info = inspect(path)
+    assert info.complete and {c.key: c.count for c in info.channels} == {f"{namespace}/x": 2000, f"{namespace}/y": 2000}
+    doubled = [m for m in read(path) if m.key == f"{namespace}/y"]
+    assert [m.payload for m in doubled] == [messages.encode({"value": 2 * i / 1999}) for i in range(2000)]
+    assert [m.time_ns for m in doubled] == [i * 1_000_000 for i in range(2000)]
+    assert [m.sequence for m in doubled] == list(range(2000))
+    assert info.attachments == ["pipeline.yaml"] and info.metadata["versions"] == versions_metadata()
+    assert info.metadata["recorder"]["keys"] == f"{namespace}/**"
+    with open(path, "rb") as file:
+        from mcap.reader import make_reader
+        assert [a.data for a in make_reader(file).iter_attachments()] == [pipe.source.encode()]
+    assert "recorder: 4000 samples on 2 keys" in runtime.summary()
+
+
+def test_flow_run_record_takes_every_pipeline_key(tmp_path, namespace):
+    pipe = tmp_path / "p.yaml"
+    pipe.write_text(generator_pipeline(namespace, count=300))
+    out = tmp_path / "all.mcap"
+    assert cli.main(["run", str(pipe), "--record", str(out), "--quiet"]) == 0
+    counts = {c.key: c.count for c in inspect(out).channels}
+    assert counts == {f"{namespace}/x": 300, f"{namespace}/y": 300}
+
+
+def test_overlapping_key_expressions_record_each_sample_once(tmp_path, namespace):
+    path = tmp_path / "once.mcap"
+    pipe = load_text(tmp_path, generator_pipeline(namespace, f"record: {{path: '{path}', keys: [x, '*', '**']}}", 500))
+    runtime = Runtime(pipe, log=lambda line: None)
+    assert runtime.run() == 0
+    assert {c.key: c.count for c in inspect(path).channels} == {f"{namespace}/x": 500, f"{namespace}/y": 500}
+
+
+@pytest.mark.parametrize("record, line, message", [
+    ("record: {path: a.mcap, keys: [x, nothing/here]}", 4, "record key 'nothing/here' matches none of the pipeline's keys"),
+    ("record: {path: a.mcap, keys: ['a//b']}", 4, "record key 'a//b' is not a valid key expression"),
+    ("record: {path: a.mcap, keys: []}", 4, "'record.keys'"),
+])
+def test_record_section_problems_name_the_line(tmp_path, namespace, record, line, message):
+    with pytest.raises(PipelineError) as caught:
+        load_text(tmp_path, generator_pipeline(namespace, record))
+    found = [str(p) for p in caught.value.problems]
+    assert len(found) == 1 and f"p.yaml:{line}:" in found[0] and message in found[0], found
+
+
+def test_recording_onto_a_replayed_file_is_refused(tmp_path, namespace, capsys):
+    source = tmp_path / "source.mcap"
+    with RecordingWriter(source) as recording:
+        recording.write("x", "Scalar", b'{"value":1}', 0)
+    text = f"""
+name: loop
+namespace: {namespace}
+record: {{path: '{source}'}}
+operators:
+  - {{name: replay, type: replay, params: {{path: '{source}', rate: max}}}}
+"""
+    with pytest.raises(PipelineError, match=r"p.yaml:4: the recording '.*source.mcap' is also parameter 'path' of "
+                                            r"operator 'replay': recording would overwrite it"):
+        load_text(tmp_path, text)
+    (tmp_path / "ok.yaml").write_text(text.replace(f"record: {{path: '{source}'}}\n", ""))
+    assert cli.main(["run", str(tmp_path / "ok.yaml"), "--record", str(source)]) == 2
+    assert "flow run --record: the recording" in capsys.readouterr().err
+    assert len(list(read(source))) == 1  # untouched
+
+
+def test_unwritable_record_path_exits_2_naming_it(tmp_path, namespace, capsys):
+    pipe = tmp_path / "p.yaml"
+    pipe.write_text(generator_pipeline(namespace, count=10))
+    assert cli.main(["run", str(pipe), "--record", str(tmp_path)]) == 2  # a directory
+    assert f"{tmp_path}: cannot write the recording: Is a directory" in capsys.readouterr().err
+
+
+def test_only_the_main_group_process_records(tmp_path, namespace):
+    text = generator_pipeline(namespace, f"record: {{path: '{tmp_path / 'g.mcap'}'}}").replace(
+        "outputs: {out: y}}", "outputs: {out: y}, group: gpu}")
+    pipe = load_text(tmp_path, text)
+    for groups, records in ((["gpu"], False), (["main"], True)):
+        runtime = Runtime(pipe, groups, log=lambda line: None)
+        assert (runtime.recorder is not None) == records
+        runtime.stop()
+        if records:
+            runtime.recorder.close()
+            assert inspect(tmp_path / "g.mcap").complete
+
+
+# --- the Recorder on live traffic --------------------------------------------------------------------
+
+
+def test_recorder_counts_gaps_skips_watermarks_and_names_what_it_cannot_record(tmp_path, namespace):
+    session = bus.open_session()
+    recorder = Recorder(session, tmp_path / "live.mcap", [f"{namespace}/**"], types={f"{namespace}/plain": "Scalar"},
+                        until_ended=[f"{namespace}/typed"])
+    recorder.start()
+    typed = scalar_publisher(session, f"{namespace}/typed")
+    for seq in (0, 1, 5, 6):  # 2, 3 and 4 never arrive
+        put(typed, seq)
+    put(typed, 7, WATERMARK)
+    session.put(f"{namespace}/plain", messages.encode({"value": 3.5}))  # no header, no encoding: a declared type
+    session.put(f"{namespace}/raw", b"123")  # no type anywhere
+    unknown = scalar_publisher(session, f"{namespace}/odd", "Nope")
+    put(unknown, 0)
+    put(typed, 8, END)
+    assert recorder.done.wait(5)  # it ends by itself with the end of stream of typed, the last sample sent
+    session.close()
+    got = list(read(tmp_path / "live.mcap"))
+    assert [(m.key.rsplit("/", 1)[1], m.payload) for m in got if m.key.endswith("typed")] == [
+        ("typed", messages.encode({"value": v})) for v in (0, 1, 5, 6)]
+    plain = next(m for m in got if m.key.endswith("plain"))
+    assert plain.payload == b'{"value":3.5}' and plain.time_ns > 1_600_000_000 * 10**9  # its Zenoh timestamp
+    assert recorder.lost == 3 and recorder.counts() == {f"{namespace}/typed": 4, f"{namespace}/plain": 1}
+    report = recorder.report()
+    assert "5 samples on 2 keys" in report and "3 lost" in report
+    assert f"1 samples on '{namespace}/raw': its samples carry no flowcore message type" in report
+    assert f"'{namespace}/odd'" in report and "unknown message type 'Nope'" in report
+
+
+def test_recorder_flushes_within_a_second_when_traffic_stops(tmp_path, namespace):
+    session = bus.open_session()
+    recorder = Recorder(session, tmp_path / "idle.mcap", [f"{namespace}/**"])
+    recorder.start()
+    publisher = scalar_publisher(session, f"{namespace}/x")
+    for seq in range(20):
+        put(publisher, seq)
+    time.sleep(1.3)  # nothing else arrives: only the idle timer can flush
+    report = ReadReport()
+    assert len(list(read(tmp_path / "idle.mcap", report=report))) == 20 and not report.complete
+    recorder.close()
+    session.close()
+    assert inspect(tmp_path / "idle.mcap").complete
+
+
+# --- flow record -------------------------------------------------------------------------------------
+
+
+def test_flow_record_stops_after_count_with_a_complete_file(tmp_path, namespace):
+    out = tmp_path / "count.mcap"
+    session, process, publisher = flow_record(namespace, out, "--count", "30")
+    for seq in range(100):
+        put(publisher, seq)
+    assert process.wait(10) == 0
+    session.close()
+    info = inspect(out)
+    assert info.complete and info.message_count == 30
+    assert [m.payload for m in read(out)] == [messages.encode({"value": v}) for v in range(30)]
+    assert info.metadata["recorder"] == {"command": "flow record", "keys": f"{namespace}/**"}
+
+
+def test_flow_record_duration_without_traffic_and_bad_key_expression(tmp_path, namespace):
+    out = tmp_path / "empty.mcap"
+    assert flow("record", f"{namespace}/**", "-o", str(out), "--duration", "0.3").wait(10) == 0
+    assert inspect(out).complete and inspect(out).message_count == 0
+    process = flow("record", "a//b", "-o", str(tmp_path / "bad.mcap"), stderr=subprocess.PIPE)
+    assert process.wait(10) == 2
+    assert "flow record: 'a//b' is not a valid key expression to record" in process.stderr.read()
+    assert not (tmp_path / "bad.mcap").exists()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_flow_record_finishes_the_file_on_sigterm_and_ctrl_c(tmp_path, namespace, signum):
+    out = tmp_path / "signalled.mcap"
+    session, process, publisher = flow_record(namespace, out)
+    for seq in range(50):
+        put(publisher, seq)
+    time.sleep(0.2)
+    process.send_signal(signum)
+    assert process.wait(10) == 0
+    session.close()
+    assert "recorder: 50 samples on 1 keys" in process.stderr.read()
+    info = inspect(out)
+    assert info.complete and info.message_count == 50
+
+
+def test_kill_9_of_flow_record_keeps_everything_flushed_before(tmp_path, namespace):
+    out = tmp_path / "killed.mcap"
+    session, process, publisher = flow_record(namespace, out)
+    for seq in range(300):
+        put(publisher, seq)
+        time.sleep(0.001)
+    time.sleep(1.5)  # traffic stopped: the recorder's timer flushes within a second
+    process.kill()
+    process.wait(10)
+    session.close()
+    report = ReadReport()
+    survived = list(read(out, report=report))
+    assert not report.complete and report.recovered == 300
+    assert [m.payload for m in survived] == [messages.encode({"value": v}) for v in range(300)]
+
+
+def test_kill_9_of_a_recording_pipeline_loses_at_most_about_a_second(tmp_path, namespace):
+    out = tmp_path / "pipeline.mcap"
+    pipe = tmp_path / "p.yaml"
+    pipe.write_text(generator_pipeline(namespace, f"record: {{path: '{out}', keys: [x]}}", count=100_000,
+                                       realtime=", realtime: true"))  # stamped with the wall clock, 1 kHz
+    process = flow("run", str(pipe), stderr=subprocess.PIPE)
+    started(process)
+    assert wait_for(lambda: out.exists() and len(list(read(out))) > 0, 10)
+    time.sleep(1.0)
+    killed_at = time.time_ns()
+    process.kill()
+    process.wait(10)
+    report = ReadReport()
+    survived = list(read(out, report=report))
+    assert not report.complete and report.recovered == len(survived) > 500
+    assert [m.sequence for m in survived] == list(range(len(survived)))  # a gapless prefix
+    assert survived[-1].payload == messages.encode({"value": (len(survived) - 1) / 99_999})
+    lost_s = (killed_at - survived[-1].time_ns) / 1e9
+    assert 0 <= lost_s < 1.6, f"the last {lost_s:.2f} s were lost"

@@ -1,0 +1,310 @@
+"""Replay on real MCAP files through real pipelines: bytes and times as recorded, rates, determinism, bad input."""
+
+from __future__ import annotations
+
+import os
+import pty
+import select
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from conftest import load_text, run
+from flowcore import Field, Operator, Params, bus, cli, messages, registry
+from flowcore.pipeline import PipelineError
+from flowcore.recording import RecordingWriter, inspect, read
+from flowcore.runtime import Runtime
+from operators.replay import RecordingPlayer
+from test_recording import write_ros2_bag
+
+REPO = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": str(REPO)}
+MS = 1_000_000
+
+
+def write_two_channels(path, count: int = 100) -> Path:
+    """arm/a every 2 ms from 0, arm/b every 3 ms from 1 ms (ties with a at 4, 10, 16 ... ms)."""
+    with RecordingWriter(path) as recording:
+        samples = [(2 * i * MS, "arm/a", i) for i in range(count)] + [((3 * i + 1) * MS, "arm/b", i) for i in range(count)]
+        for time_ns, key, i in sorted(samples):
+            recording.write(key, "Scalar", messages.encode({"value": i / 7}), time_ns)
+    return Path(path)
+
+
+def recorded(path, keys=None) -> list[tuple[str, bytes, int]]:
+    return [(m.key, m.payload, m.time_ns) for m in read(path, keys)]
+
+
+class Pair(Operator):
+    """On every sample, emits the latest value of each input: the output depends on the order of arrival."""
+
+    inputs = {"a": "Scalar", "b": "Scalar"}
+    outputs = {"out": "Vector"}
+
+    class Params(Params):
+        pass
+
+    def setup(self) -> None:
+        self.latest = {"a": 0.0, "b": 0.0}
+
+    def on_sample(self, port, sample) -> None:
+        self.latest[port] = sample.data["value"]
+        self.emit("out", {"values": [self.latest["a"], self.latest["b"]]})
+
+
+registry.register("test_pair", Pair)
+
+
+def replay_pipeline(namespace: str, params: str, rest: str = "", record: str = "") -> str:
+    return f"""
+name: replayed
+namespace: {namespace}
+{record}
+operators:
+  - {{name: replay, type: replay, params: {{{params}}}{rest}}}
+"""
+
+
+# --- the player ---------------------------------------------------------------------------------------
+
+
+def test_player_cuts_paces_and_loops_with_increasing_times(tmp_path):
+    path = write_two_channels(tmp_path / "two.mcap", count=10)  # a: 0..18 ms, b: 1..28 ms
+    player = RecordingPlayer(path, keys=["arm/b"], rate=0.5, start_s=0.004, end_s=0.0101)
+    assert player.types == {"arm/b": "Scalar"}
+    assert [(due, key, t) for due, key, _, t in player] == [
+        (0.0, "arm/b", 4 * MS), (pytest.approx(0.006), "arm/b", 7 * MS), (pytest.approx(0.012), "arm/b", 10 * MS)]
+    looped = [t for _, (_, _, _, t) in zip(range(60), RecordingPlayer(path, rate=None, loop=True))]
+    assert looped == sorted(looped) and len(set(looped)) > 50
+    span, gap = 28 * MS, 28 * MS // 19  # the pass's span and its mean interval between the 20 messages
+    assert looped[20:40] == [t + span + gap for t in looped[:20]]
+    assert [m.payload for m in read(path)] == [payload for _, (_, _, payload, _) in
+                                               zip(range(20), RecordingPlayer(path, rate=None, loop=True))]
+
+
+# --- in a pipeline ------------------------------------------------------------------------------------
+
+
+def test_replay_publishes_the_recorded_bytes_and_times_on_the_recorded_keys(tmp_path, namespace):
+    source = write_two_channels(tmp_path / "in.mcap")
+    out = tmp_path / "out.mcap"
+    pipe = load_text(tmp_path, replay_pipeline(namespace, f"path: '{source}', rate: max", record=f"record: {{path: '{out}'}}"))
+    assert pipe.nodes[0].output_keys == {"arm/a": f"{namespace}/arm/a", "arm/b": f"{namespace}/arm/b"}
+    code, _, runtime = run(pipe)
+    assert code == 0 and runtime.runners[0].stats.emitted == 200
+    assert recorded(out) == [(f"{namespace}/{key}", payload, t) for key, payload, t in recorded(source)]
+
+
+def test_remap_and_outputs_declared_per_channel(tmp_path, namespace):
+    source = write_two_channels(tmp_path / "in.mcap", count=20)
+    out = tmp_path / "remapped.mcap"
+    pipe = load_text(tmp_path, replay_pipeline(namespace, f"path: '{source}', rate: max, remap: {{arm/a: left}}",
+                                               record=f"record: {{path: '{out}'}}"))
+    assert run(pipe)[0] == 0
+    assert {c.key: c.count for c in inspect(out).channels} == {f"{namespace}/left": 20, f"{namespace}/arm/b": 20}
+    declared = load_text(tmp_path, replay_pipeline(namespace, f"path: '{source}', rate: max",
+                                                   ", outputs: {arm/b: only/b}", record=f"record: {{path: '{out}'}}"))
+    assert declared.nodes[0].output_keys == {"arm/b": f"{namespace}/only/b"}
+    assert run(declared)[0] == 0
+    assert {c.key: c.count for c in inspect(out).channels} == {f"{namespace}/only/b": 20}
+
+
+def test_max_rate_through_a_two_input_operator_gives_identical_recordings(tmp_path, namespace):
+    source = write_two_channels(tmp_path / "in.mcap", count=3000)
+    outputs = []
+    for attempt in range(2):
+        out = tmp_path / f"run{attempt}.mcap"
+        pipe = load_text(tmp_path, f"""
+name: merged
+namespace: {namespace}x{attempt}
+record: {{path: '{out}', keys: [pair]}}
+operators:
+  - {{name: replay, type: replay, params: {{path: '{source}', rate: max}}}}
+  - {{name: pair, type: test_pair, inputs: {{a: arm/a, b: arm/b}}, outputs: {{out: pair}}, queue: {{size: 32}}}}
+""")
+        assert run(pipe)[0] == 0
+        outputs.append([(m.payload, m.time_ns, m.sequence) for m in read(out)])
+    assert len(outputs[0]) == 6000
+    assert outputs[0] == outputs[1]
+    times = [t for _, t, _ in outputs[0]]
+    assert times == sorted(times)
+    assert outputs[0][:3] == [(b'{"values":[0.0,0.0]}', 0, 0), (b'{"values":[0.0,0.0]}', MS, 1),
+                              (b'{"values":[0.14285714285714285,0.0]}', 2 * MS, 2)]
+
+
+def test_100k_samples_at_max_rate_all_come_out(tmp_path, namespace):
+    source = tmp_path / "big.mcap"
+    payload = messages.encode({"values": [0.5] * 7})
+    with RecordingWriter(source) as recording:
+        for i in range(100_000):
+            recording.write("big/a" if i % 2 else "big/b", "Vector", payload, i * 1000)
+    out = tmp_path / "out.mcap"
+    pipe = load_text(tmp_path, replay_pipeline(namespace, f"path: '{source}', rate: max",
+                                               record=f"record: {{path: '{out}'}}"))
+    code, _, runtime = run(pipe)
+    assert code == 0 and runtime.recorder.lost == 0
+    counts = {c.key: c.count for c in inspect(out).channels}
+    assert counts == {f"{namespace}/big/a": 50_000, f"{namespace}/big/b": 50_000}
+
+
+@pytest.mark.parametrize("rate, seconds", [(1.0, 0.6), (4.0, 0.15)])
+def test_rate_paces_the_recording_in_wall_time(tmp_path, namespace, rate, seconds):
+    source = tmp_path / "slow.mcap"
+    with RecordingWriter(source) as recording:
+        for i in range(31):
+            recording.write("tick", "Scalar", messages.encode({"value": i}), 10**12 + i * 20 * MS)  # 0.6 s
+    pipe = load_text(tmp_path, replay_pipeline(namespace, f"path: '{source}', rate: {rate}") + """
+  - {name: sink, type: test_collect, inputs: {a: tick}}
+""")
+    started = time.monotonic()
+    code, ops, _ = run(pipe)
+    elapsed = time.monotonic() - started
+    assert code == 0 and len(ops["sink"].seen) == 31
+    assert seconds <= elapsed < seconds + 0.5
+    assert [t for _, t, _ in ops["sink"].seen] == [10**12 + i * 20 * MS for i in range(31)]
+
+
+@pytest.mark.parametrize("rate", ["max", 1000])
+def test_a_looping_replay_goes_on_with_increasing_times_until_stopped(tmp_path, namespace, rate):
+    source = write_two_channels(tmp_path / "in.mcap", count=10)
+    pipe = load_text(tmp_path, replay_pipeline(namespace, f"path: '{source}', rate: {rate}, loop: true") + """
+  - {name: sink, type: test_collect, inputs: {a: arm/a}}
+""")
+    runtime = Runtime(pipe, log=lambda line: None)
+    threading.Timer(0.5, runtime.stop).start()
+    started = time.monotonic()
+    assert runtime.run() == 0
+    assert time.monotonic() - started < 2.5
+    times = [t for _, t, _ in next(r for r in runtime.runners if r.name == "sink").operator.seen]
+    assert len(times) >= 60 and times == sorted(times) and len(set(times)) == len(times)
+    assert times[10:20] == [t + 28 * MS + 28 * MS // 19 for t in times[:10]]  # pass 2, after pass 1's span and a gap
+
+
+def test_ros2_bag_is_replayed_as_flowcore_messages(tmp_path, namespace):
+    bag = write_ros2_bag(tmp_path / "bag.mcap")
+    out = tmp_path / "out.mcap"
+    pipe = load_text(tmp_path, replay_pipeline(namespace, f"path: '{bag}', rate: max, keys: [joint_states, imu]",
+                                               record=f"record: {{path: '{out}'}}"))
+    assert {port: t for port, t in pipe.nodes[0].output_types.items()} == {"joint_states": "JointState", "imu": "Imu"}
+    assert run(pipe)[0] == 0
+    assert recorded(out) == [(f"{namespace}/{key}", payload, t) for key, payload, t in recorded(bag, ["joint_states", "imu"])]
+
+
+# --- bad input ----------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("params, message", [
+    ("path: '{tmp}/none.mcap'", "operator 'replay' (replay): {tmp}/none.mcap: no such recording"),
+    ("path: '{tmp}/p.yaml'", "{tmp}/p.yaml: not an MCAP file"),
+    ("path: '{tmp}/in.mcap', keys: [leg/*]", "{tmp}/in.mcap: no channel matches ['leg/*']; its keys: arm/a, arm/b"),
+    ("path: '{tmp}/in.mcap', remap: {arm/c: c}", "{tmp}/in.mcap: remap names arm/c, which it does not play"),
+    ("path: '{tmp}/in.mcap', rate: 0", "parameter 'rate': Value error, rate is a factor of real time greater than 0"),
+    ("path: '{tmp}/in.mcap', rate: fast", "parameter 'rate': Value error, rate is a factor"),
+    ("path: '{tmp}/in.mcap', start_s: 2, end_s: 1", "end_s (1.0) must come after start_s (2.0)"),
+])
+def test_bad_replay_input_is_one_problem_at_the_operators_line(tmp_path, namespace, params, message):
+    write_two_channels(tmp_path / "in.mcap", count=5)
+    text = replay_pipeline(namespace, params.replace("{tmp}", str(tmp_path))) + """
+  - {name: sink, type: test_collect, inputs: {a: arm/a}}
+"""
+    with pytest.raises(PipelineError) as caught:
+        load_text(tmp_path, text)
+    found = [str(p) for p in caught.value.problems]
+    assert len(found) == 1, found  # what reads the replayed keys is not refused as well
+    assert message.replace("{tmp}", str(tmp_path)) in found[0] and ":6:" in found[0], found
+
+
+# --- the command line ---------------------------------------------------------------------------------
+
+
+def flow(*args: str, **popen) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "flowcore.cli", *args], env=popen.pop("env", ENV), text=True, **popen)
+
+
+def test_flow_replay_publishes_the_recording_for_outside_subscribers(tmp_path, namespace):
+    source = tmp_path / "out.mcap"
+    with RecordingWriter(source) as recording:
+        for i in range(500):
+            recording.write(f"{namespace}/arm/{'ab'[i % 2]}", "Scalar", messages.encode({"value": i}), i * MS)
+    session = bus.open_session()
+    got, lock = [], threading.Lock()
+
+    def keep(zsample: zenoh.Sample) -> None:
+        if zsample.payload.to_bytes():
+            with lock:
+                got.append((str(zsample.key_expr), str(zsample.encoding), zsample.payload.to_bytes()))
+
+    subscriber = session.declare_subscriber(f"{namespace}/**", keep)
+    assert flow("replay", str(source), "--rate", "max", "--keys", f"{namespace}/arm/a", "--quiet").wait(20) == 0
+    deadline = time.monotonic() + 3
+    while len(got) < 250 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    subscriber.undeclare()
+    session.close()
+    assert got == [(m.key, "application/json;Scalar", m.payload) for m in read(source, [f"{namespace}/arm/a"])]
+
+
+def test_flow_replay_inspect_and_recover_refuse_bad_files_with_exit_2(tmp_path):
+    text = tmp_path / "notes.txt"
+    text.write_text("not a recording")
+    for command in (["replay", str(text)], ["inspect", str(text)], ["recover", str(text), str(tmp_path / "x.mcap")]):
+        process = flow(*command, stderr=subprocess.PIPE)
+        assert process.wait(20) == 2, command
+        assert f"{text}: not an MCAP file" in process.stderr.read(), command
+
+
+def test_flow_inspect_and_recover_a_cut_recording(tmp_path, capsys):
+    source = tmp_path / "in.mcap"
+    with RecordingWriter(source, flush_interval_s=0) as recording:  # a chunk per message
+        for i in range(200):
+            recording.write("arm/a", "Scalar", messages.encode({"value": i}), i * MS)
+    data = source.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 3])
+    assert cli.main(["inspect", str(source)]) == 0
+    shown = capsys.readouterr().out
+    assert "complete" in shown and "arm/a  Scalar" in shown and "200 messages" in shown
+    assert cli.main(["recover", str(cut), str(tmp_path / "fixed.mcap")]) == 0
+    said = capsys.readouterr().out
+    info = inspect(tmp_path / "fixed.mcap")
+    assert info.complete and 0 < info.message_count < 200
+    assert f"{info.message_count} messages recovered" in said and "it was cut at byte" in said
+    assert recorded(tmp_path / "fixed.mcap") == recorded(source)[: info.message_count]
+
+
+def progress_output(source: Path, env: dict) -> str:
+    """What `flow replay` writes on stderr when stderr is a terminal."""
+    leader, follower = pty.openpty()
+    process = flow("replay", str(source), "--rate", "4", "--quiet", stderr=follower, env=env)
+    os.close(follower)
+    chunks = []
+    while True:
+        ready, _, _ = select.select([leader], [], [], 20)
+        try:
+            chunk = os.read(leader, 4096) if ready else b""
+        except OSError:  # the terminal closed with the process
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
+    os.close(leader)
+    assert process.wait(20) == 0
+    return b"".join(chunks).decode()
+
+
+def test_progress_bar_only_on_a_terminal_and_not_in_ci(tmp_path):
+    source = tmp_path / "bar.mcap"
+    with RecordingWriter(source) as recording:
+        for i in range(120):
+            recording.write("bar/x", "Scalar", messages.encode({"value": i}), i * 20 * MS)  # 2.4 s, played in 0.6 s
+    terminal = progress_output(source, {k: v for k, v in ENV.items() if k != "CI"})
+    assert "replay bar.mcap" in terminal and "samples/s" in terminal and "left" in terminal and "\r" in terminal
+    assert "100%" in terminal or " 9" in terminal  # it got near the end
+    assert "samples/s" not in progress_output(source, {**ENV, "CI": "true"})
+    piped = flow("replay", str(source), "--rate", "max", "--quiet", stderr=subprocess.PIPE)
+    assert piped.wait(20) == 0 and piped.stderr.read() == ""
