@@ -68,6 +68,11 @@ class Operator:
         return dict(cls.inputs), dict(cls.outputs)
 
     @classmethod
+    def default_output_keys(cls, params: Params) -> dict[str, str]:
+        """Port -> key where the operator publishes when its YAML wires no outputs (replay: the recorded keys)."""
+        return {}
+
+    @classmethod
     def is_source(cls) -> bool:
         return cls.run is not Operator.run
 

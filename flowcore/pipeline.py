@@ -275,12 +275,12 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
                 problems.append(Problem(file, line_of(here, ("params", *e["loc"])),
                                         f"operator '{op.name}' ({op.type}): {'parameter ' * bool(e['loc'])}{detail}; "
                                         f"`flow operators {op.type}` lists its parameters"))
-            if not op.outputs and hasattr(cls, "default_output_keys"):
+            if not op.outputs and cls.default_output_keys is not Operator.default_output_keys:
                 unresolved.add(ANY_KEY)  # its keys are unknown: what reads them is not refused as well
             continue
         try:
             input_types, output_types = cls.ports(params)
-            outputs = op.outputs or _default_output_keys(cls, params)
+            outputs = op.outputs or cls.default_output_keys(params)
         except Exception as error:  # ports that depend on a file (replay) fail here with the file's name
             problems.append(Problem(file, at(), f"operator '{op.name}' ({op.type}): {error}"))
             if not op.outputs:
@@ -305,13 +305,6 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
     if spec.record is not None and not unresolved:
         _check_record(spec, data, nodes, file, problems)
     return nodes
-
-
-def _default_output_keys(cls: type[Operator], params: Params) -> dict[str, str]:
-    """Where an operator publishes when its YAML wires no outputs: nowhere, unless its class defines
-    ``default_output_keys(params) -> {port: key}`` (replay: each recorded channel on its recorded key)."""
-    default = getattr(cls, "default_output_keys", None)
-    return default(params) if default is not None else {}
 
 
 def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], file: str, problems: list[Problem]) -> None:

@@ -28,7 +28,7 @@ import zenoh
 
 from flowcore.pipeline import Pipeline
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
-from flowcore.wire import DATA, END, HEADER, type_of_encoding
+from flowcore.wire import DATA, END, HEADER, type_of_encoding, zenoh_time_ns
 
 QUEUE_SIZE = 4096  # samples buffered per subscription before the publisher blocks
 BATCH = 256  # samples taken from one channel before looking at the next
@@ -59,15 +59,6 @@ class _Track:
     def skip(self, why: str) -> None:
         self.skipped += 1
         self.why = why
-
-
-def plain_time_ns(zsample: zenoh.Sample) -> int:
-    """Event time of a sample without our header: its Zenoh timestamp, else the time it arrived."""
-    stamp = zsample.timestamp
-    if stamp is None:
-        return time.time_ns()
-    ntp = stamp.get_time_as_ntp64()
-    return ntp.as_secs() * 1_000_000_000 + ntp.subsec_nanos()
 
 
 class Recorder:
@@ -191,7 +182,7 @@ class Recorder:
                 continue  # another of our key expressions matches it too: that subscription records it
             attachment = zsample.attachment
             if attachment is None:
-                kind, time_ns = DATA, plain_time_ns(zsample)
+                kind, time_ns = DATA, zenoh_time_ns(zsample)
             else:
                 kind, time_ns, seq, _ = unpack(attachment.to_bytes())
                 if seq != track.next_seq:

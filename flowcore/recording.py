@@ -588,7 +588,7 @@ def channels(path) -> list[ChannelInfo]:
 # ---------------------------------------------------------------------------------------------------- reading
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # not frozen: a frozen dataclass costs 1.2 us to build, this 0.2 us, per message replayed
 class RecordedMessage:
     key: str
     type_name: str

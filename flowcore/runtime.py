@@ -37,7 +37,7 @@ from flowcore import bus, messages, recorder
 from flowcore.messages import InvalidPayload
 from flowcore.pipeline import Node, Pipeline
 from flowcore.recording import RecordingError
-from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample
+from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, zenoh_time_ns
 
 PUNCTUATE_EVERY = 16  # handled samples between watermarks on idle outputs; queues hold >= 32
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
@@ -112,6 +112,7 @@ class Runner:
         self.watermark = NEVER
         self._since_punctuation = 0
         self._faults: dict[str, int] = {}
+        self._emitting = threading.Lock()
         self._publishers = {
             port: [session.declare_publisher(key, encoding=bus.encoding(node.output_types[port]),
                                              congestion_control=zenoh.CongestionControl.BLOCK), 0, False]
@@ -138,14 +139,15 @@ class Runner:
         if time_ns is None:
             time_ns = self.current_time
         payload = data if isinstance(data, bytes) else messages.encode(data)
-        publisher, seq, _ = entry
-        watermark = self.watermark if self.inputs else time_ns
-        publisher.put(payload, attachment=HEADER.pack(DATA, time_ns, seq, watermark))
-        entry[1], entry[2] = seq + 1, True
-        self.stats.emitted += 1
-        if not self.inputs:
-            self.watermark = time_ns
-            self._punctuate_idle()
+        with self._emitting:  # an operator may emit from a thread of its own (a wall-clock simulation)
+            publisher, seq, _ = entry
+            watermark = self.watermark if self.inputs else time_ns
+            publisher.put(payload, attachment=HEADER.pack(DATA, time_ns, seq, watermark))
+            entry[1], entry[2] = seq + 1, True
+            self.stats.emitted += 1
+            if not self.inputs:
+                self.watermark = time_ns
+                self._punctuate_idle()
 
     def _punctuate_idle(self) -> None:
         """Every few samples, tell idle outputs how far this operator has got."""
@@ -169,14 +171,7 @@ class Runner:
         """Fold one Zenoh sample into the input's state: a head, a watermark or the end."""
         attachment = zsample.attachment
         if attachment is None:  # a plain Zenoh publisher: event time = its timestamp or now
-            kind, seq = DATA, source.last_seq + 1
-            stamp = zsample.timestamp
-            if stamp is not None:
-                ntp = stamp.get_time_as_ntp64()
-                time_ns = ntp.as_secs() * 1_000_000_000 + ntp.subsec_nanos()
-            else:
-                time_ns = time.time_ns()
-            producer_watermark = NEVER
+            kind, seq, time_ns, producer_watermark = DATA, source.last_seq + 1, zenoh_time_ns(zsample), NEVER
         else:
             kind, time_ns, seq, producer_watermark = HEADER.unpack(attachment.to_bytes())
         if seq > source.last_seq + 1:
@@ -303,7 +298,8 @@ class Runner:
                 stats.errors += 1
                 self._report("error", f"raised {error!r} {where}; skipped (on_error: skip)")
             stats.timed(clock() - started)
-            self._punctuate_idle()
+            with self._emitting:
+                self._punctuate_idle()
 
     def _finish(self) -> None:
         try:

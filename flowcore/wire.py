@@ -19,6 +19,7 @@ the type of a sample without knowing the pipeline.
 from __future__ import annotations
 
 import struct
+import time
 
 DATA, WATERMARK, END = 0, 1, 2
 HEADER = struct.Struct("<BqQq")
@@ -44,6 +45,15 @@ class Sample:
 
     def __repr__(self) -> str:
         return f"Sample(key={self.key!r}, port={self.port!r}, time_ns={self.time_ns}, data={self.data!r:.80})"
+
+
+def zenoh_time_ns(zsample) -> int:
+    """Event time of a sample without our header (a plain Zenoh client's): its Zenoh timestamp, else now."""
+    stamp = zsample.timestamp
+    if stamp is None:
+        return time.time_ns()
+    ntp = stamp.get_time_as_ntp64()
+    return ntp.as_secs() * 1_000_000_000 + ntp.subsec_nanos()
 
 
 def type_of_encoding(encoding: str) -> str | None:
