@@ -27,7 +27,8 @@ import rerun as rr  # noqa: E402
 
 from flowcore import messages  # noqa: E402
 from flowcore.recording import RecordingWriter  # noqa: E402
-from flowcore.viewer import RerunConfig, view  # noqa: E402
+from flowcore.viewer import RerunConfig  # noqa: E402
+from flowcore.viewer.convert import view  # noqa: E402
 from flowcore.viewer.mapping import SEQUENCE, TIME  # noqa: E402
 
 ROUNDS = 3

@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 from collections import defaultdict
+from pathlib import Path
 
 import orjson
 import zenoh
@@ -45,14 +46,107 @@ def cmd_run(args) -> int:
     if overwritten:
         print(f"flow run --record: {overwritten}", file=sys.stderr)
         return INVALID
+    destination = _rerun_destination(args.rerun)
+    if isinstance(destination, str):
+        print(f"flow run --rerun: {destination}", file=sys.stderr)
+        return INVALID
     try:
-        return run_pipeline(loaded, args.group, summary=not args.quiet, record_path=args.record)
+        return run_pipeline(loaded, args.group, summary=not args.quiet, record_path=args.record, rerun=destination)
+    except _view_errors() as error:
+        print(f"{args.pipeline}: rerun: {error}", file=sys.stderr)
+        return INVALID
     except bus.BusError as error:
         print(f"{args.pipeline}: {error}", file=sys.stderr)
         return FAILED
     except RecordingError as error:
         print(f"{args.pipeline}: {error}", file=sys.stderr)
         return INVALID
+
+
+def _view_errors() -> tuple[type[Exception], ...]:
+    from flowcore.viewer import BlueprintError, RerunError, RobotError
+
+    return BlueprintError, RerunError, RobotError
+
+
+def _rerun_destination(words: list[str] | None) -> tuple[str, str | None] | str | None:
+    """``--rerun save PATH | spawn | serve | connect URL`` as (mode, target), or what is wrong with it."""
+    if not words:
+        return None
+    mode, target = words[0], (words[1] if len(words) > 1 else None)
+    if mode not in ("save", "spawn", "serve", "connect") or len(words) > 2:
+        return f"expected save [PATH] | spawn | serve | connect [URL], got {' '.join(words)}"
+    if target is not None and mode in ("spawn", "serve"):
+        return f"{mode} takes no path or URL (got {target})"
+    return mode, target
+
+
+def cmd_view(args) -> int:
+    from flowcore.progress import ProgressBar
+    from flowcore.viewer.config import RerunConfig
+    from flowcore.viewer.convert import view
+    from flowcore.viewer.screenshot import ScreenshotError, screenshot
+
+    source = Path(args.file)
+    if source.suffix == ".rrd":
+        rrd = source
+        if not rrd.exists():
+            print(f"{rrd}: no such file", file=sys.stderr)
+            return INVALID
+    else:
+        config = _recorded_rerun_config(source) or RerunConfig()
+        if args.spawn:
+            config = config.with_destination("spawn")
+        elif args.connect:
+            config = config.with_destination("connect", args.connect)
+        else:
+            config = config.with_destination("save", args.output or str(source.with_suffix(".rrd")))
+        bar = [None]
+
+        def progress(done: int, total: int) -> None:
+            if bar[0] is None and ProgressBar.wanted(sys.stderr):
+                bar[0] = ProgressBar(sys.stderr, source.name, 0, total, scale=1, unit="samples")
+            if bar[0] is not None:
+                bar[0].update(done, done, time.monotonic())
+
+        try:
+            report = view(source, config, progress=progress)
+        except (RecordingError, *_view_errors()) as error:
+            print(error, file=sys.stderr)
+            return INVALID
+        if bar[0] is not None:
+            bar[0].close()
+        print(report)
+        rrd = report.rrd
+    if args.screenshot:
+        if rrd is None:
+            print("flow view --screenshot needs an .rrd: leave out --spawn/--connect", file=sys.stderr)
+            return INVALID
+        try:
+            print(f"screenshot: {screenshot(rrd, args.screenshot)}")
+        except ScreenshotError as error:
+            print(error, file=sys.stderr)
+            return FAILED
+    return OK
+
+
+def _recorded_rerun_config(path: Path):
+    """The ``rerun:`` section of the pipeline a recording was made by (its pipeline.yaml attachment), in full
+    keys, so ``flow view`` draws the robots that run drew; None when there is none."""
+    import yaml
+
+    from flowcore.recorder import PIPELINE_ATTACHMENT
+    from flowcore.viewer import RerunConfig
+
+    try:
+        text = recording.attachment(path, PIPELINE_ATTACHMENT)
+        section = yaml.safe_load(text) if text else None
+    except (RecordingError, yaml.YAMLError):
+        return None
+    if not isinstance(section, dict) or not isinstance(section.get("rerun"), dict):
+        return None
+    config = RerunConfig.model_validate({**section["rerun"], "mode": "save", "path": None, "url": None})
+    return config.in_namespace(section.get("namespace") or "")
 
 
 def cmd_validate(args) -> int:
@@ -285,6 +379,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no summary table at the end")
     run.add_argument("--record", metavar="PATH", help="record every key of the pipeline to this MCAP file "
                                                        "(in place of its record: section)")
+    run.add_argument("--rerun", nargs="+", metavar="MODE", help="Rerun views: save [PATH] (default beside the "
+                     "recording) | spawn | serve | connect [URL] (in place of its rerun: destination)")
     run.set_defaults(func=cmd_run)
 
     validate = sub.add_parser("validate", help="check pipelines without running them; lists every problem")
@@ -324,6 +420,15 @@ def parser() -> argparse.ArgumentParser:
     inspect = sub.add_parser("inspect", help="channels, types, counts, rates, time range; complete or cut")
     inspect.add_argument("file")
     inspect.set_defaults(func=cmd_inspect)
+
+    show = sub.add_parser("view", help="a recording (.mcap) as Rerun views: an .rrd, a viewer, a screenshot")
+    show.add_argument("file", help="MCAP recording, or an .rrd to screenshot")
+    show.add_argument("-o", "--output", metavar="FILE.rrd", help="the .rrd to write (default: beside the recording)")
+    where = show.add_mutually_exclusive_group()
+    where.add_argument("--spawn", action="store_true", help="open a viewer (needs a display)")
+    where.add_argument("--connect", metavar="URL", help="send to a running viewer")
+    show.add_argument("--screenshot", metavar="PNG", help="render the views to an image, headless (needs Vulkan)")
+    show.set_defaults(func=cmd_view)
 
     recover = sub.add_parser("recover", help="rewrite a cut recording (kill -9, partial copy) as a complete file")
     recover.add_argument("input")

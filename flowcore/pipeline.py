@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from flowcore import messages, registry
 from flowcore.operator import Operator, Params
+from flowcore.viewer.config import RerunConfig
 
 NAME_PATTERN = r"^[A-Za-z_][A-Za-z0-9_-]*$"
 ANY_KEY = "**"  # in the keys of unresolved operators: one whose keys are unknown
@@ -61,6 +62,7 @@ class PipelineSpec(BaseModel):
     zenoh: dict[str, Any] = {}
     external: dict[str, str] = Field({}, description="keys published outside the pipeline: key -> message type")
     record: RecordSpec | None = None
+    rerun: RerunConfig | None = Field(None, description="Rerun views of the run: see flowcore.viewer.config")
     operators: list[OperatorSpec] = Field(min_length=1)
 
 

@@ -64,6 +64,9 @@ class _Track:
 class Recorder:
     """Record the samples on ``key_exprs`` to the MCAP file ``path`` until stopped.
 
+    ``writer`` replaces the MCAP file by anything with ``write(key, type_name, payload, time_ns)``, ``flush()``
+    and ``close()``: the live Rerun sink (then ``path`` is its .rrd), fed by the same lossless subscriptions.
+
     ``types`` gives the message type of keys whose samples carry no flowcore encoding (a pipeline's external
     keys); ``until_ended`` lists keys after whose end of stream the recorder finishes by itself; ``limit``
     stops it after that many samples. It is subscribed when the constructor returns; :meth:`start` starts
@@ -73,7 +76,7 @@ class Recorder:
     def __init__(self, session: zenoh.Session, path, key_exprs: Iterable[str], *,
                  types: dict[str, str] | None = None, until_ended: Iterable[str] = (), limit: int | None = None,
                  attachments: dict[str, bytes] | None = None, metadata: dict[str, dict[str, str]] | None = None,
-                 queue_size: int = QUEUE_SIZE, flush_interval_s: float = 1.0):
+                 queue_size: int = QUEUE_SIZE, flush_interval_s: float = 1.0, writer=None):
         self.path = Path(path)
         expressions = [_key_expr(expression) for expression in key_exprs]
         self._types = types or {}
@@ -86,8 +89,8 @@ class Recorder:
         self._exact = [None if "*" in str(e) else str(e) for e in expressions]  # the one key it can deliver
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._writer = RecordingWriter(self.path, attachments=attachments, metadata=metadata,
-                                           flush_interval_s=flush_interval_s)
+            self._writer = writer or RecordingWriter(self.path, attachments=attachments, metadata=metadata,
+                                                     flush_interval_s=flush_interval_s)
         except OSError as error:
             raise RecordingError(f"{self.path}: cannot write the recording: {error.strerror}") from None
         self._subscribers = [session.declare_subscriber(expression, zenoh.handlers.FifoChannel(queue_size))
@@ -256,6 +259,14 @@ def recording_group(pipeline: Pipeline) -> str:
     return "main" if "main" in pipeline.groups else pipeline.groups[0]
 
 
+def pipeline_keys(pipeline: Pipeline, expressions: list[str]) -> list[str]:
+    """The pipeline's own keys (published or external) that ``expressions`` match: a run records and shows
+    its own streams, never another pipeline's that happens to share the network (``**`` with no namespace)."""
+    matches = [zenoh.KeyExpr(expression) for expression in expressions]
+    known = pipeline.key_types().keys() | {pipeline.key(key) for key in pipeline.spec.external}
+    return sorted(key for key in known if any(m.intersects(zenoh.KeyExpr(key)) for m in matches))
+
+
 def for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str], record_path: str | None,
             log: Callable[[str], None]) -> Recorder | None:
     """The recorder of one ``flow run`` process, subscribed on ``session``, or None.
@@ -273,11 +284,42 @@ def for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str], recor
         path, expressions = spec.record.path, [pipeline.key(key) for key in spec.record.keys]
     else:
         return None
-    matches = [zenoh.KeyExpr(expression) for expression in expressions]
-    until_ended = [key for key in published if any(m.intersects(zenoh.KeyExpr(key)) for m in matches)]
+    keys = pipeline_keys(pipeline, expressions)
     metadata = {"versions": versions_metadata(),
                 "recorder": {"pipeline": spec.name, "file": pipeline.path, "keys": " ".join(expressions)}}
-    recorder = Recorder(session, path, expressions, types={**external, **published}, until_ended=until_ended,
+    recorder = Recorder(session, path, keys, types={**external, **published},
+                        until_ended=[key for key in keys if key in published],
                         attachments={PIPELINE_ATTACHMENT: pipeline.source.encode()}, metadata=metadata)
     log(f"recording {', '.join(expressions)} to {path}")
     return recorder
+
+
+def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str],
+                   destination: tuple[str, str | None] | None, record_path: str | None,
+                   log: Callable[[str], None]) -> Recorder | None:
+    """The live Rerun views of one ``flow run`` process, fed losslessly like a recording, or None.
+
+    The pipeline's ``rerun:`` section, sent to ``destination`` (``flow run --rerun MODE [PATH|URL]``) when
+    given. Saved by default beside the recording, with the suffix .rrd. The recording group's process shows it.
+    """
+    from flowcore.viewer.config import RerunConfig  # rerun-sdk loads only for runs that show something
+    from flowcore.viewer.sink import RerunSink
+
+    spec = pipeline.spec
+    config = spec.rerun
+    if destination is not None:
+        config = (config or RerunConfig()).with_destination(*destination)
+    if config is None or recording_group(pipeline) not in groups:
+        return None
+    config = config.in_namespace(spec.namespace)
+    if config.mode == "save" and config.path is None:
+        beside = record_path or (spec.record.path if spec.record else f"out/{spec.name}.mcap")
+        config = config.with_destination("save", str(Path(beside).with_suffix(".rrd")))
+    published = pipeline.key_types()
+    types = {**{pipeline.key(key): type_name for key, type_name in spec.external.items()}, **published}
+    shown = {key: type_name for key, type_name in types.items() if config.shows(key)}
+    sink = RerunSink(config, shown, name=spec.name)
+    where = config.path or sink.url or config.url or config.mode
+    log(f"showing {', '.join(config.keys)} in Rerun ({config.mode} {where})")
+    return Recorder(session, config.path or ".", sorted(shown), types=types,
+                    until_ended=[key for key in published if key in shown], writer=sink)

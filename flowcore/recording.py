@@ -717,6 +717,18 @@ class RecordingInfo:
         return "\n".join(lines)
 
 
+def attachment(path, name: str) -> str | None:
+    """The text of attachment ``name`` (the recorder's ``pipeline.yaml``), or None when the file has none."""
+    try:
+        with open(path, "rb") as stream:
+            for record in SeekingReader(stream).iter_attachments():
+                if record.name == name:
+                    return bytes(record.data).decode()
+    except (OSError, McapError, ValueError) as error:
+        raise RecordingError(f"{path}: cannot read its attachments: {error}") from None
+    return None
+
+
 def inspect(path) -> RecordingInfo:
     """Channels with types, counts and rates, time range, size, compression and whether the file is complete."""
     recording = _index(path, scan=True)

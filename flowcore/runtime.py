@@ -36,7 +36,6 @@ import zenoh
 from flowcore import bus, messages, recorder
 from flowcore.messages import InvalidPayload
 from flowcore.pipeline import Node, Pipeline
-from flowcore.recording import RecordingError
 from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, zenoh_time_ns
 
 PUNCTUATE_EVERY = 16  # handled samples between watermarks on idle outputs; queues hold >= 32
@@ -329,17 +328,20 @@ class Runtime:
 
     def __init__(self, pipeline: Pipeline, groups: list[str] | None = None,
                  log: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
-                 record_path: str | None = None):
-        """``record_path`` records every key of the pipeline there, in place of its ``record:`` section."""
+                 record_path: str | None = None, rerun: tuple[str, str | None] | None = None):
+        """``record_path`` records every key of the pipeline there, in place of its ``record:`` section;
+        ``rerun`` (mode, path or URL) sends its Rerun views there, in place of its ``rerun:`` destination."""
         self.pipeline, self.log = pipeline, log
         self.groups = groups or pipeline.groups
         self.stop_event, self.go = threading.Event(), threading.Event()
         self.faults: list[Fault] = []
         self._lock = threading.Lock()
         self.session = bus.open_session(pipeline.spec.zenoh)
-        try:  # subscribed before any operator exists, so it sees every sample from the first
-            self.recorder = recorder.for_run(pipeline, self.session, self.groups, record_path, log)
-        except RecordingError:
+        try:  # subscribed before any operator exists, so they see every sample from the first
+            self.recorders = [tap for tap in (
+                recorder.for_run(pipeline, self.session, self.groups, record_path, log),
+                recorder.viewer_for_run(pipeline, self.session, self.groups, rerun, record_path, log)) if tap]
+        except Exception:
             self.session.close()
             raise
         self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log)
@@ -363,16 +365,17 @@ class Runtime:
         """Run to the end; return the exit code (0 done, 1 an operator failed)."""
         for runner in self.runners:
             runner.thread.start()
-        if self.recorder:
-            self.recorder.start()
+        for tap in self.recorders:
+            tap.start()
         if not self._wait_ready():
             return self._close()
         self.go.set()
         while any(runner.thread.is_alive() for runner in self.runners):
             for runner in self.runners:
                 runner.thread.join(0.05)
-        while self.recorder and self.recorder.awaiting_ends and not self.stop_event.is_set():
-            self.recorder.done.wait(0.05)  # until every recorded key, also of other groups, has ended
+        for tap in self.recorders:  # until every recorded key, also of other groups, has ended
+            while tap.awaiting_ends and not self.stop_event.is_set():
+                tap.done.wait(0.05)
         return self._close()
 
     def _wait_ready(self) -> bool:
@@ -406,8 +409,8 @@ class Runtime:
         self.stop()
         for runner in self.runners:
             runner.thread.join(2.0)
-        if self.recorder:
-            self.recorder.close()
+        for tap in self.recorders:
+            tap.close()
         return 1 if self.faults else 0
 
     def summary(self) -> str:
@@ -420,7 +423,7 @@ class Runtime:
                          str(s.invalid), str(s.errors), f"{s.mean_us():.1f}", f"{s.p99_us():.1f}", counters))
         widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
         table = "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows)
-        return table + ("\n" + self.recorder.report() if self.recorder else "")
+        return "\n".join([table] + [tap.report() for tap in self.recorders])
 
 
 @contextmanager
@@ -438,9 +441,9 @@ def stopped_by_signals(stop: Callable[[], None]):
 
 
 def run_pipeline(pipeline: Pipeline, groups: list[str] | None = None, summary: bool = True,
-                 record_path: str | None = None) -> int:
+                 record_path: str | None = None, rerun: tuple[str, str | None] | None = None) -> int:
     """Run ``pipeline`` in this process with Ctrl-C and SIGTERM stopping it cleanly."""
-    runtime = Runtime(pipeline, groups, record_path=record_path)
+    runtime = Runtime(pipeline, groups, record_path=record_path, rerun=rerun)
     with stopped_by_signals(runtime.stop):
         code = runtime.run()
     if summary:

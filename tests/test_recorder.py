@@ -80,7 +80,8 @@ def test_record_section_records_every_key_as_published_and_the_run_ends_with_the
     pipe = load_text(tmp_path, generator_pipeline(namespace, f"record: {{path: '{path}'}}"))
     runtime = Runtime(pipe, log=lambda line: None)
     assert runtime.run() == 0
-    assert runtime.recorder.done.is_set() and runtime.recorder.lost == 0
+    recorder, = runtime.recorders
+    assert recorder.done.is_set() and recorder.lost == 0
     info = inspect(path)
     assert info.complete and {c.key: c.count for c in info.channels} == {f"{namespace}/x": 2000, f"{namespace}/y": 2000}
     doubled = [m for m in read(path) if m.key == f"{namespace}/y"]
@@ -157,10 +158,10 @@ def test_only_the_main_group_process_records(tmp_path, namespace):
     pipe = load_text(tmp_path, text)
     for groups, records in ((["gpu"], False), (["main"], True)):
         runtime = Runtime(pipe, groups, log=lambda line: None)
-        assert (runtime.recorder is not None) == records
+        assert len(runtime.recorders) == records
         runtime.stop()
-        if records:
-            runtime.recorder.close()
+        for recorder in runtime.recorders:
+            recorder.close()
             assert inspect(tmp_path / "g.mcap").complete
 
 

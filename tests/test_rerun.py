@@ -22,9 +22,9 @@ from rerun.chunk import RrdReader
 
 from flowcore import messages
 from flowcore.recording import RecordingError, RecordingWriter
-from flowcore.viewer import (
-    BlueprintError, Mapper, RerunConfig, RerunError, RerunSink, RobotError, ScreenshotError, screenshot, view,
-)
+from flowcore.viewer import BlueprintError, Mapper, RerunConfig, RerunError, RerunSink, RobotError, ScreenshotError
+from flowcore.viewer.convert import view
+from flowcore.viewer.screenshot import screenshot
 from flowcore.viewer.robot import GROUP, catalog
 from flowcore.viewer.screenshot import INSTALL_HINT, rerun_executable, vulkan_drivers
 from operators import robots

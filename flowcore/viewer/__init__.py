@@ -2,20 +2,26 @@
 
 - :class:`RerunSink` (live): ``RerunSink(config, keys_types, name=...)``, ``.feed(key, type_name, payload,
   time_ns)`` from any thread, ``.close()``.
-- :func:`view` (``flow view``): a recording converted into an .rrd (or sent to a viewer), with progress.
-- :func:`screenshot`: an .rrd rendered to PNG by the viewer's headless mode, no display needed.
+- :func:`flowcore.viewer.convert.view` (``flow view``): a recording into an .rrd (or a viewer), with progress.
+- :func:`flowcore.viewer.screenshot.screenshot`: an .rrd rendered to PNG headless, no display needed.
 - :class:`RerunConfig`: the pipeline's ``rerun:`` section (destination, robots, bones, blueprint).
+
+The names load on first use: importing rerun-sdk takes most of a second, which ``flow validate`` and a run
+without views should not pay. The functions ``view`` and ``screenshot`` come from their modules
+(``flowcore.viewer.convert``, ``flowcore.viewer.screenshot``): a module of the same name would shadow them here.
 """
 
-from flowcore.viewer.blueprint import BlueprintError
-from flowcore.viewer.config import BlueprintSpec, RerunConfig
-from flowcore.viewer.convert import ViewReport, view
-from flowcore.viewer.mapping import Mapper
-from flowcore.viewer.robot import RobotError
-from flowcore.viewer.screenshot import ScreenshotError, screenshot
-from flowcore.viewer.sink import RerunError, RerunSink
+from importlib import import_module
 
-__all__ = [
-    "BlueprintError", "BlueprintSpec", "Mapper", "RerunConfig", "RerunError", "RerunSink", "RobotError",
-    "ScreenshotError", "ViewReport", "screenshot", "view",
-]
+_HOMES = {
+    "BlueprintError": "blueprint", "BlueprintSpec": "config", "RerunConfig": "config", "ViewReport": "convert",
+    "Mapper": "mapping", "RobotError": "robot", "ScreenshotError": "screenshot", "RerunError": "sink",
+    "RerunSink": "sink",
+}
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str):
+    if name not in _HOMES:
+        raise AttributeError(f"module 'flowcore.viewer' has no attribute {name!r}")
+    return getattr(import_module(f"flowcore.viewer.{_HOMES[name]}"), name)

@@ -33,7 +33,7 @@ arm/cost: 1 sample not shown; the first, at 5 ns: not a valid Scalar: value: Inp
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np

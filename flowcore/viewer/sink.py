@@ -121,6 +121,11 @@ class RerunSink:
         self._pending.append((key, type_name, payload, time_ns))
         self.fed += 1
 
+    write = feed  # the recorder's writer protocol: the runtime feeds the sink like a recording
+
+    def flush(self) -> None:
+        """Nothing to do: the worker sends columns every ``flush_interval_s`` by itself."""
+
     def close(self) -> None:
         """Send everything queued, the final blueprint, and close the stream (the .rrd file is complete after)."""
         if not self._stop.is_set():

@@ -1,0 +1,50 @@
+"""The README's first command: a demo recording replayed onto a robot, leaving an MCAP recording and an .rrd."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from test_rerun import read_rrd
+
+from flowcore import recording
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def flow(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "flowcore.cli", *args], capture_output=True, text=True, timeout=120,
+                          cwd=ROOT)
+
+
+def test_swivel_demo_records_and_shows_the_robot_following_the_human(tmp_path):
+    mcap, rrd = tmp_path / "demo.mcap", tmp_path / "demo.rrd"
+    result = flow("run", "pipelines/swivel_demo.yaml", "--record", str(mcap), "--rerun", "save", str(rrd))
+    assert result.returncode == 0, result.stderr
+    assert "0 lost" in result.stderr
+    counts = {channel.key: channel.count for channel in recording.channels(mcap)}
+    assert counts["swivel/train/joints"] == 2000 and counts["robot/command"] == 2000
+    assert counts["robot/state"] == counts["robot/ee_pose"] > 1900  # 30 Hz of simulated time
+    temporal, static = read_rrd(rrd)
+    assert any(path.startswith("/robot/state/robot/") for path in temporal), "the robot is not drawn in 3-D"
+    assert "/swivel/train/arm/points" in temporal and "/swivel/train/swivel_angle" in temporal
+    assert len(temporal["/swivel/train/swivel_angle"]["sequence"]) == 2000
+
+    converted = tmp_path / "again.rrd"
+    view = flow("view", str(mcap), "-o", str(converted))
+    assert view.returncode == 0, view.stderr
+    again, _ = read_rrd(converted)
+    assert set(again) == set(temporal), "flow view and the live sink disagree on what they show"
+
+
+def test_flow_view_refuses_what_is_not_a_recording(tmp_path):
+    bogus = tmp_path / "notes.mcap"
+    bogus.write_text("not a recording")
+    result = flow("view", str(bogus))
+    assert result.returncode == 2 and "not an MCAP file" in result.stderr
+
+
+def test_run_refuses_a_bad_rerun_destination():
+    result = flow("run", "pipelines/hello.yaml", "--rerun", "teleport")
+    assert result.returncode == 2 and "expected save [PATH] | spawn | serve | connect [URL]" in result.stderr
