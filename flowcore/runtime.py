@@ -151,8 +151,10 @@ class Runner:
     def _punctuate_idle(self) -> None:
         """Every few samples, tell idle outputs how far this operator has got."""
         self._since_punctuation += 1
-        if self._since_punctuation < PUNCTUATE_EVERY:
-            return
+        if self._since_punctuation >= PUNCTUATE_EVERY:
+            self._punctuate()
+
+    def _punctuate(self) -> None:
         self._since_punctuation = 0
         for entry in self._publishers.values():
             if not entry[2] and self.watermark != NEVER:
@@ -245,7 +247,16 @@ class Runner:
                 yield sample
 
     def _samples(self):
-        if self.node.spec.order == "arrival" and len(self.inputs) > 1:
+        if len(self.inputs) == 1:  # nothing to merge: the fast path
+            source = self.inputs[0]
+            receive, recv = self._receive, source.channel.recv
+            while not source.ended:
+                receive(source, recv())
+                if source.head is not None:
+                    sample, source.head = source.head, None
+                    yield sample
+            return
+        if self.node.spec.order == "arrival":
             yield from self._arrivals()
             return
         while (sample := self._next_in_time_order()) is not None:
@@ -297,8 +308,10 @@ class Runner:
                 stats.errors += 1
                 self._report("error", f"raised {error!r} {where}; skipped (on_error: skip)")
             stats.timed(clock() - started)
-            with self._emitting:
-                self._punctuate_idle()
+            self._since_punctuation += 1
+            if self._since_punctuation >= PUNCTUATE_EVERY:
+                with self._emitting:
+                    self._punctuate()
 
     def _finish(self) -> None:
         try:
