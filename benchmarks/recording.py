@@ -13,7 +13,7 @@ Zenoh with a flowcore header. Nothing subscribes, so both measure the sending si
 
 Each side runs ROUNDS times, alternating, and the best round counts.
 
-    python benchmarks/recording.py [samples]
+    python -m benchmarks.recording [samples]
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def produce(count: int) -> None:
 
 
 def start_producer(count: int) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, __file__, "--produce", str(count)], stdout=subprocess.PIPE, text=True)
+    return subprocess.Popen([sys.executable, "-m", "benchmarks.recording", "--produce", str(count)], stdout=subprocess.PIPE, text=True)
 
 
 def started_at(producer: subprocess.Popen) -> float:

@@ -4,7 +4,7 @@ Writing: RecordingWriter.write (channel lookup, sequence numbers, flush check) v
 Reading: flowcore.recording.read (key filter, payload as RecordedMessage) vs SeekingReader.iter_messages, both in
 log-time order. Each side runs ROUNDS times, alternating, and the best round counts.
 
-    python benchmarks/recording_io.py [samples]
+    python -m benchmarks.recording_io [samples]
 """
 
 import sys

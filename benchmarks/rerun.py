@@ -11,7 +11,7 @@ measured 7-joint JointState (positions, velocities), a Scalar cost and a 6-eleme
 Each side runs ROUNDS times, alternating, and the best round counts. The pipeline-with-sink measurement (a
 pipeline at rate max with and without the live sink) comes with the runtime's ``rerun:`` section.
 
-    python benchmarks/rerun.py [samples]
+    python -m benchmarks.rerun [samples]
 """
 
 import sys

@@ -9,7 +9,7 @@ throughput (as fast as the sender can go) for 7-float64 and 1 MiB JSON payloads:
   groups in two processes), which includes decoding and validating the payload.
 
 Event time carries the send time (CLOCK_MONOTONIC is system-wide on Linux), so
-the receiver computes the one-way latency. Run: ``python benchmarks/runtime.py``
+the receiver computes the one-way latency. Run: ``python -m benchmarks.runtime``
 (``--quick`` for fewer samples).
 """
 
@@ -112,7 +112,7 @@ def raw_two_processes(payload: bytes, latency_n: int, throughput_n: int) -> dict
     with tempfile.TemporaryDirectory() as folder:
         for phase, count, period in (("latency", latency_n, 1e-3), ("throughput", throughput_n, 0)):
             out, endpoint = f"{folder}/{phase}.json", "tcp/127.0.0.1:7448"
-            child = subprocess.Popen([sys.executable, __file__, "--raw-subscriber", f"bench/raw2/{phase}", str(count),
+            child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--raw-subscriber", f"bench/raw2/{phase}", str(count),
                                       out, endpoint])
             wait_file(out + ".ready")
             session = bus.open_session({"connect": {"endpoints": [endpoint]}, "listen": {"endpoints": []}})
@@ -211,7 +211,7 @@ def flow_run(size: int, latency_n: int, throughput_n: int, two_groups: bool) -> 
                 far = pipe.path.replace(".yaml", "_far.yaml")
                 Path(far).write_text(Path(pipe.path).read_text().replace("tcp/127.0.0.1:0", "tcp/127.0.0.1:7449")
                                      .replace('connect: {endpoints: ["tcp/127.0.0.1:7449"]}', "connect: {endpoints: []}"))
-                child = subprocess.Popen([sys.executable, __file__, "--flow-group", far])
+                child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--flow-group", far])
             runtime = Runtime(pipe, groups=["main"], log=lambda line: None)
             assert runtime.run() == 0
             if child:

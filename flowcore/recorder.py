@@ -302,15 +302,16 @@ def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str]
     The pipeline's ``rerun:`` section, sent to ``destination`` (``flow run --rerun MODE [PATH|URL]``) when
     given. Saved by default beside the recording, with the suffix .rrd. The recording group's process shows it.
     """
-    from flowcore.viewer.config import RerunConfig  # rerun-sdk loads only for runs that show something
-    from flowcore.viewer.sink import RerunSink
-
     spec = pipeline.spec
     config = spec.rerun
     if destination is not None:
+        from flowcore.viewer.config import RerunConfig
+
         config = (config or RerunConfig()).with_destination(*destination)
     if config is None or recording_group(pipeline) not in groups:
         return None
+    from flowcore.viewer.sink import RerunSink  # rerun-sdk loads only for runs that show something
+
     config = config.in_namespace(spec.namespace)
     if config.mode == "save" and config.path is None:
         beside = record_path or (spec.record.path if spec.record else f"out/{spec.name}.mcap")
