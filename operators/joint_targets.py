@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from flowcore import Field, Operator, Params
@@ -35,6 +37,9 @@ class JointTargetsParams(Params):
     amplitude: float = Field(0.25, gt=0, description="largest swing of a joint, rad (at most a quarter of its range)")
     frequency_hz: float = Field(0.3, gt=0, description="frequency of the first joint, Hz")
     spread_hz: float = Field(0.2, ge=0, description="the last joint moves this much faster, Hz")
+    realtime: bool = Field(False, description="pace the commands at rate_hz on the wall clock, stamped with the wall "
+                                              "time each is for (for a mujoco arm in wallclock mode); false: as "
+                                              "fast as the pipeline takes them, event time from 0")
 
 
 class JointTargets(Operator):
@@ -42,10 +47,12 @@ class JointTargets(Operator):
 
     Sinusoids around the robot's home posture, inside its joint limits (:func:`sinusoid_targets`), stamped
     ``i / rate_hz`` from zero and emitted as fast as the pipeline takes them: every run emits the same commands.
+    With ``realtime`` the i-th command is the target for, stamped with and emitted at the wall time
+    ``t0 + i / rate_hz`` (``t0`` when the stream starts), like a live teleoperation stream.
 
     Parameters
     ----------
-    robot, rate_hz, duration_s, amplitude, frequency_hz, spread_hz
+    robot, rate_hz, duration_s, amplitude, frequency_hz, spread_hz, realtime
         See :class:`JointTargetsParams`.
 
     Examples
@@ -72,7 +79,12 @@ class JointTargets(Operator):
         positions, velocities = sinusoid_targets(robot, np.arange(count) / p.rate_hz, p.amplitude, p.frequency_hz,
                                                  p.spread_hz)
         names = list(robot.joint_names)
+        started_ns = time.time_ns()
         for stamp, position, velocity in zip(stamps, positions, velocities):
-            if self.stopping:
+            if p.realtime:
+                stamp += started_ns
+                if self.wait(max(0, stamp - time.time_ns()) / 1e9):
+                    return
+            elif self.stopping:
                 return
             self.emit("out", {"name": names, "position": position, "velocity": velocity}, stamp)

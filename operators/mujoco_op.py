@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+import time
 from typing import Literal
 
 import mujoco
@@ -13,14 +15,22 @@ from operators import robots
 from operators.mujoco_sim import ArmSimulator
 from operators.robots import RobotName
 
+WALLCLOCK_BATCH_S = 0.002  # wallclock mode steps this much (at least a step) at a time: 500 wake-ups a second
+
 
 class MujocoParams(Params):
     robot: RobotName = Field("kuka_lwr4", description="robot model, one of operators/robots/*.xml")
     rate_hz: float = Field(
-        100.0, gt=0, description="publish rate of state and ee_pose, Hz of simulated time (rounded to whole steps)"
+        100.0,
+        gt=0,
+        description="publish rate of state and ee_pose, Hz of simulated time (in wallclock mode, of wall time); "
+        "rounded to whole steps",
     )
-    mode: Literal["lockstep"] = Field(
-        "lockstep", description="lockstep: each command advances the simulation to its event time (deterministic)"
+    mode: Literal["lockstep", "wallclock"] = Field(
+        "lockstep",
+        description="lockstep: each command advances the simulation to its event time (deterministic, as fast as "
+        "possible); wallclock: the simulation runs in real time from the first command, each command is the "
+        "target from its arrival",
     )
     frame_id: str = Field("world", description="frame_id of the published ee_pose")
 
@@ -45,11 +55,19 @@ class MujocoOperator(Operator):
     joint state and the end-effector pose are published every ``1 / rate_hz`` of simulated time, stamped with
     simulated time. How the joints are driven: :class:`operators.mujoco_sim.ArmSimulator`.
 
+    In wallclock mode the simulation starts the same way on the first command, at the wall time it arrives, and
+    a stepping thread of the operator's own advances it with the wall clock, in batches of about 2 ms of steps; each
+    command becomes the target when it arrives, whatever its event time. State and pose are stamped with the
+    wall time (ns since the epoch) that the simulated instant stands for, ``1 / rate_hz`` apart. A batch that
+    finishes after the next one is due counts an ``overrun``; the simulation then catches up, so it falls
+    behind the wall clock only on a machine that cannot step the model in real time. At the end of the command
+    stream the simulation is brought up to the wall time it ended at, and stops; when the pipeline stops, at once.
+
     A command is a JointState with ``position`` and optionally ``velocity`` (zero when absent) for every joint;
     with ``name`` the values may come in any order. Counted in the run summary: ``clipped_position`` and
     ``clipped_velocity`` (clipped into the limits), ``refused_nan`` (a NaN or infinity: not applied),
     ``refused_malformed`` (missing or unknown joints, wrong lengths: not applied), ``late`` (an event time before
-    the simulated time: applied at once).
+    the simulated time, lockstep: applied at once), ``overrun`` (wallclock).
 
     Parameters
     ----------
@@ -87,19 +105,40 @@ class MujocoOperator(Operator):
         self.start_ns: int | None = None
         self.steps = 0
         self._reported = dict(self.sim.counts)
+        self._lockstep = self.params.mode == "lockstep"
+        self._lock = threading.Lock()  # the simulation, between on_sample and the wallclock stepping thread
+        self._stepper: threading.Thread | None = None
+        self._ended = threading.Event()
+        self._stepper_error: Exception | None = None
+        self._wall_minus_monotonic_ns = time.time_ns() - time.monotonic_ns()
+
+    def _now_ns(self) -> int:
+        """Wall time (ns since the epoch) read off the monotonic clock, so a clock adjustment cannot stall the arm."""
+        return time.monotonic_ns() + self._wall_minus_monotonic_ns
 
     def on_sample(self, port: str, sample: Sample) -> None:
+        self._raise_if_the_stepper_failed()
         command = self._command(sample.data)
         if command is None:
             self.count("refused_malformed")
             return
         position, velocity = command
-        if self.start_ns is None:
-            self._start(position, sample.time_ns)
-        else:
-            self._advance_to(sample.time_ns)
-        self.sim.command(position, velocity)
-        self._report_counts()
+        with self._lock:
+            if self.start_ns is None:
+                self._start(position, sample.time_ns if self._lockstep else self._now_ns())
+            elif self._lockstep:
+                self._advance_to(sample.time_ns)
+            self.sim.command(position, velocity)
+            self._report_counts()
+
+    def on_end(self) -> None:
+        """Wallclock: stop the stepping thread, and simulate up to now, when the command stream ended."""
+        if self._stepper is not None:
+            self._ended.set()
+            self._stepper.join()
+            self._raise_if_the_stepper_failed()
+            if not self.stopping:
+                self._advance_to(self._now_ns())
 
     def _command(self, data: dict) -> tuple[np.ndarray, np.ndarray | None] | None:
         """(position, velocity) in the robot's joint order, or None when the command does not fit the robot.
@@ -123,6 +162,32 @@ class MujocoOperator(Operator):
             self.sim.reset(np.clip(position, self.sim.robot.lower, self.sim.robot.upper))
             self.start_ns = time_ns
             self._publish()
+            if not self._lockstep:
+                self._stepper = threading.Thread(target=self._step_with_the_wall_clock, daemon=True,
+                                                 name=f"{self.name}:wallclock")
+                self._stepper.start()
+
+    def _step_with_the_wall_clock(self) -> None:
+        """The wallclock stepping thread: advance a batch of steps each time the wall clock passes one."""
+        batch_ns = max(1, round(WALLCLOCK_BATCH_S * 1e9 / self.step_ns)) * self.step_ns
+        due_ns = self.start_ns
+        try:
+            while not self._ended.is_set():
+                due_ns += batch_ns
+                if self.wait(max(0, due_ns - self._now_ns()) / 1e9):
+                    return
+                with self._lock:
+                    self._advance_to(due_ns)
+                    if self._now_ns() > due_ns + batch_ns:
+                        self.count("overrun")
+        except Exception as error:
+            if not self.stopping:  # while stopping, a publish may meet the closed session: not a fault
+                self._stepper_error = error
+
+    def _raise_if_the_stepper_failed(self) -> None:
+        if self._stepper_error is not None:
+            raise RuntimeError(f"the wallclock stepping thread failed: {self._stepper_error!r}; the simulation "
+                               f"stopped") from self._stepper_error
 
     def _advance_to(self, time_ns: int) -> None:
         target = (time_ns - self.start_ns) // self.step_ns
