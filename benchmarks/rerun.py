@@ -22,11 +22,15 @@ from pathlib import Path
 # This file is named after the package it measures: with its folder first on the path, `import rerun` finds it.
 sys.path[:] = [entry for entry in sys.path if Path(entry or ".").resolve() != Path(__file__).resolve().parent]
 
+import os  # noqa: E402
+
 import numpy as np  # noqa: E402
 import rerun as rr  # noqa: E402
 
 from flowcore import messages  # noqa: E402
 from flowcore.recording import RecordingWriter  # noqa: E402
+from flowcore import pipeline  # noqa: E402
+from flowcore.runtime import Runtime  # noqa: E402
 from flowcore.viewer import RerunConfig  # noqa: E402
 from flowcore.viewer.convert import view  # noqa: E402
 from flowcore.viewer.mapping import SEQUENCE, TIME  # noqa: E402
@@ -101,6 +105,18 @@ def flowcore_view(mcap: Path, rrd: Path, count: int) -> float:
     return count / (time.perf_counter() - start)
 
 
+def pipeline_rate(folder: Path, mcap: Path, count: int, rrd: Path | None) -> float:
+    """Samples per second through a pipeline replaying ``mcap`` at rate max, with the Rerun sink when ``rrd``."""
+    path = folder / "replay.yaml"
+    path.write_text(f"name: bench_sink\nnamespace: bench/sink/{os.getpid()}\n"
+                    f"zenoh: {{listen: {{endpoints: ['tcp/127.0.0.1:0']}}}}\n"
+                    f"operators:\n  - {{name: play, type: replay, params: {{path: '{mcap}', rate: max}}}}\n")
+    runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(rrd)) if rrd else None)
+    start = time.perf_counter()
+    assert runtime.run() == 0
+    return count / (time.perf_counter() - start)
+
+
 def main(samples: int) -> None:
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
@@ -119,6 +135,10 @@ def main(samples: int) -> None:
         ratio = best["flowcore view"] / best["bare send_columns"]
         print(f"  flowcore view runs at {ratio:.3f}x the bare send_columns loop "
               f"(it also reads, decodes and validates the MCAP)")
+        plain = max(pipeline_rate(folder, folder / "run.mcap", count, None) for _ in range(ROUNDS))
+        shown = max(pipeline_rate(folder, folder / "run.mcap", count, folder / "live.rrd") for _ in range(ROUNDS))
+        print(f"  replay pipeline at rate max: {plain / 1e3:.0f} k samples/s alone, {shown / 1e3:.0f} k samples/s with "
+              f"the Rerun sink attached: {shown / plain:.2f}x (target >= 0.8)")
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ from flowcore.runtime import Runtime
 from flowcore.wire import DATA, HEADER
 
 PAYLOADS = {"7 float64": 7, "1 MiB": 55_000}  # 55k floats print as ~1 MiB of JSON
+PACING_S = {7: 1e-3, 55_000: 20e-3}  # latency samples are spaced wider than the slowest receiver takes, so none queue
 
 
 def payload_of(size: int) -> bytes:
@@ -82,10 +83,14 @@ def raw_send(publisher: zenoh.Publisher, payload: bytes, count: int, period: flo
     return first
 
 
+def pacing(payload: bytes) -> float:
+    return PACING_S[7] if len(payload) < 10_000 else PACING_S[55_000]
+
+
 def raw_same_session(payload: bytes, latency_n: int, throughput_n: int) -> dict:
     session = bus.open_session({"listen": {"endpoints": ["tcp/127.0.0.1:0"]}})
     results = {}
-    for phase, count, period in (("latency", latency_n, 1e-3), ("throughput", throughput_n, 0)):
+    for phase, count, period in (("latency", latency_n, pacing(payload)), ("throughput", throughput_n, 0)):
         receiver = RawReceiver(session, f"bench/raw/{phase}", count)
         publisher = session.declare_publisher(f"bench/raw/{phase}", congestion_control=zenoh.CongestionControl.BLOCK)
         first = raw_send(publisher, payload, count, period)
@@ -110,7 +115,7 @@ def raw_subscriber_process(key: str, count: int, out: str, endpoint: str) -> Non
 def raw_two_processes(payload: bytes, latency_n: int, throughput_n: int) -> dict:
     results = {}
     with tempfile.TemporaryDirectory() as folder:
-        for phase, count, period in (("latency", latency_n, 1e-3), ("throughput", throughput_n, 0)):
+        for phase, count, period in (("latency", latency_n, pacing(payload)), ("throughput", throughput_n, 0)):
             out, endpoint = f"{folder}/{phase}.json", "tcp/127.0.0.1:7448"
             child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--raw-subscriber", f"bench/raw2/{phase}", str(count),
                                       out, endpoint])
@@ -204,7 +209,7 @@ operators:
 def flow_run(size: int, latency_n: int, throughput_n: int, two_groups: bool) -> dict:
     results = {}
     with tempfile.TemporaryDirectory() as folder:
-        for phase, count, period in (("latency", latency_n, 1e-3), ("throughput", throughput_n, 0)):
+        for phase, count, period in (("latency", latency_n, PACING_S[size]), ("throughput", throughput_n, 0)):
             pipe = bench_pipeline(folder, size, count, period, two_groups, phase)
             child = None
             if two_groups:
