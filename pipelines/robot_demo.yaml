@@ -1,9 +1,10 @@
 # A KUKA LWR4+ in MuJoCo following smooth joint targets, in lockstep: the same run gives the same recording.
 # Change `robot` (both operators) to kuka_iiwa14, baxter_arm or zeno_arm for the other arms.
 name: robot_demo
-description: joint targets -> simulated arm -> measured joint state and end-effector pose, recorded
+description: joint targets -> simulated arm -> measured joint state and end-effector pose, recorded and viewable
 namespace: robot_demo
 record: {path: out/robot_demo.mcap}
+rerun: {robots: {robot/state: kuka_lwr4}}   # out/robot_demo.rrd beside the recording: `rerun out/robot_demo.rrd`
 operators:
   - name: targets
     type: joint_targets
