@@ -140,21 +140,19 @@ class Runner:
         payload = data if isinstance(data, bytes) else messages.encode(data)
         with self._emitting:  # an operator may emit from a thread of its own (a wall-clock simulation)
             publisher, seq, _ = entry
-            watermark = self.watermark if self.inputs else time_ns
-            publisher.put(payload, attachment=HEADER.pack(DATA, time_ns, seq, watermark))
+            if self.inputs:
+                publisher.put(payload, attachment=HEADER.pack(DATA, time_ns, seq, self.watermark))
+            else:  # a source's own time is its watermark
+                publisher.put(payload, attachment=HEADER.pack(DATA, time_ns, seq, time_ns))
+                self.watermark = time_ns
+                self._since_punctuation += 1
+                if self._since_punctuation >= PUNCTUATE_EVERY:
+                    self._punctuate()
             entry[1], entry[2] = seq + 1, True
             self.stats.emitted += 1
-            if not self.inputs:
-                self.watermark = time_ns
-                self._punctuate_idle()
-
-    def _punctuate_idle(self) -> None:
-        """Every few samples, tell idle outputs how far this operator has got."""
-        self._since_punctuation += 1
-        if self._since_punctuation >= PUNCTUATE_EVERY:
-            self._punctuate()
 
     def _punctuate(self) -> None:
+        """Every PUNCTUATE_EVERY samples handled or emitted, tell idle outputs how far this operator has got."""
         self._since_punctuation = 0
         for entry in self._publishers.values():
             if not entry[2] and self.watermark != NEVER:
