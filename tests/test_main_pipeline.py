@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,9 +14,9 @@ from flowcore import recording
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def flow(*args: str) -> subprocess.CompletedProcess:
+def flow(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "flowcore.cli", *args], capture_output=True, text=True, timeout=120,
-                          cwd=ROOT)
+                          cwd=ROOT, env=env)
 
 
 def test_swivel_demo_records_and_shows_the_robot_following_the_human(tmp_path):
@@ -48,3 +49,11 @@ def test_flow_view_refuses_what_is_not_a_recording(tmp_path):
 def test_run_refuses_a_bad_rerun_destination():
     result = flow("run", "pipelines/hello.yaml", "--rerun", "teleport")
     assert result.returncode == 2 and "expected save [PATH] | spawn | serve | connect [URL]" in result.stderr
+
+
+def test_spawn_without_a_display_is_refused_before_anything_starts():
+    headless = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    result = flow("run", "pipelines/hello.yaml", "--rerun", "spawn", env=headless)
+    assert result.returncode == 2
+    assert "neither DISPLAY nor WAYLAND_DISPLAY is set; use save PATH" in result.stderr
+    assert "hello/doubled @" not in result.stdout
