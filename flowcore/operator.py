@@ -72,10 +72,6 @@ class Operator:
         """Port -> key where the operator publishes when its YAML wires no outputs (replay: the recorded keys)."""
         return {}
 
-    @classmethod
-    def is_source(cls) -> bool:
-        return cls.run is not Operator.run
-
     def setup(self) -> None:
         """Load models, open files: called on the operator's thread before any sample."""
 

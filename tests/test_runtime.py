@@ -149,3 +149,13 @@ operators:
     runtime.stop()
     thread.join(3)
     assert not thread.is_alive()
+
+
+def test_arrival_order_takes_every_input_as_it_comes_and_ends(tmp_path, namespace):
+    text = two_sources(namespace, 100, 40, 300).replace("inputs: {a: a, b: b}", "inputs: {a: a, b: b}, order: arrival")
+    code, ops, _ = run(load_text(tmp_path, text))
+    assert code == 0 and ops["sink"].ended
+    seen = ops["sink"].seen
+    for port in ("a", "b"):
+        times = [t for p, t, _ in seen if p == port]
+        assert len(times) == 300 and times == sorted(times), f"input {port} lost or reordered samples"
