@@ -106,6 +106,7 @@ class Runner:
         self.stop, self.go, self.fail, self.log = stop, go, fail, log
         self.stats = Stats()
         self.operator = node.cls(node.params, name=node.name, emit=self._emit, stop=stop)
+        self.operator.emit = self._emit  # the hot path: one Python call per sample less than Operator.emit
         self.ready = threading.Event()
         self.current_time = 0
         self.watermark = NEVER
@@ -126,7 +127,7 @@ class Runner:
 
     # --- output -----------------------------------------------------------------------
 
-    def _emit(self, port: str, data: Any, time_ns: int | None) -> None:
+    def _emit(self, port: str, data: Any, time_ns: int | None = None) -> None:
         entry = self._publishers.get(port)
         if entry is None:
             if port in self.node.output_types:
