@@ -142,3 +142,18 @@ def test_missing_file(tmp_path):
 def test_yaml_is_loaded_safely(tmp_path):
     message = only(tmp_path, "name: !!python/object/apply:os.system ['echo hi']\noperators: []\n")
     assert "YAML" in message
+
+
+def test_cross_field_parameter_error_names_the_fix(tmp_path):
+    text = """\
+name: retarget
+external: {human: JointState}
+operators:
+  - name: map
+    type: joint_map
+    params: {targets: [a1, a2], sources: [shoulder]}
+    inputs: {in: human}
+"""
+    message = only(tmp_path, text)
+    assert ":6:" in message and "operator 'map' (joint_map)" in message
+    assert "sources has 1 values for 2 targets; give one per target" in message
