@@ -490,6 +490,8 @@ def test_demo_recordings_convert_sample_for_sample(tmp_path):
 
 def test_screenshot_shows_the_robot_and_the_plots(lab, tmp_path):
     if not vulkan_drivers():
+        if os.environ.get("CI"):  # .ci/run installs the driver: missing there is a failure, not a skip
+            pytest.fail(f"CI has no Vulkan driver for the headless viewer; {INSTALL_HINT}")
         pytest.skip(f"no Vulkan driver for the headless viewer; {INSTALL_HINT}")
     png = screenshot(lab["report"].rrd, tmp_path / "lab.png")
     pixels = np.asarray(Image.open(png).convert("RGB")).reshape(-1, 3).astype(int)
