@@ -5,12 +5,17 @@ throughput (as fast as the sender can go) for 7-float64 and 1 MiB JSON payloads:
 
 - raw: a zenoh-python publisher's put to a subscriber callback (one session; two
   processes over tcp loopback);
-- flowcore: an operator's emit to the next operator's handler (one process; two
-  groups in two processes), which includes decoding and validating the payload.
+- flowcore: an operator's emit of the same JSON bytes to the next operator's
+  handler (one process; two groups in two processes), which includes decoding
+  and validating the payload.
+
+The shared machine's load moves every number, so each comparison runs ROUNDS
+times, raw and flowcore alternating, and the table shows the medians: the ratio
+is the median of the rounds' ratios.
 
 Event time carries the send time (CLOCK_MONOTONIC is system-wide on Linux), so
 the receiver computes the one-way latency. Run: ``python -m benchmarks.runtime``
-(``--quick`` for fewer samples).
+(``--quick`` for fewer samples and rounds).
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from flowcore.runtime import Runtime
 from flowcore.wire import DATA, HEADER
 
 PAYLOADS = {"7 float64": 7, "1 MiB": 55_000}  # 55k floats print as ~1 MiB of JSON
+ROUNDS = 3
 PACING_S = {7: 1e-3, 55_000: 20e-3}  # latency samples are spaced wider than the slowest receiver takes, so none queue
 
 
@@ -228,6 +234,35 @@ def flow_run(size: int, latency_n: int, throughput_n: int, two_groups: bool) -> 
             "throughput": results["throughput"]["throughput"], "received": results["throughput"]["received"]}
 
 
+def row(label: str, where: str, runs: list[tuple[dict, dict]], sent: int) -> str:
+    """One table line: medians over the rounds (raw, flowcore), ratios as the median of the rounds' ratios."""
+    def median(side: int, name: str) -> float:
+        return float(np.median([run[side][name] for run in runs]))
+
+    def ratio(name: str) -> float:
+        return float(np.median([flow[name] / raw[name] for raw, flow in runs]))
+
+    lost = max(sent - flow["received"] for _, flow in runs)
+    return (f"{label:10} {where:14} {median(0, 'p50_us'):8.0f}u {median(1, 'p50_us'):8.0f}u {ratio('p50_us'):6.2f} "
+            f"{median(0, 'p99_us'):8.0f}u {median(1, 'p99_us'):8.0f}u {median(0, 'throughput'):10.0f} "
+            f"{median(1, 'throughput'):10.0f} {ratio('throughput'):6.2f} {lost:5d}")
+
+
+def one_cpu(latency_n: int, throughput_n: int, rounds: int) -> list[tuple[dict, dict]]:
+    """The one-process comparison in a child pinned to one CPU (threads made after the pinning inherit it)."""
+    child = subprocess.run([sys.executable, "-m", "benchmarks.runtime", "--one-cpu", str(latency_n), str(throughput_n),
+                            str(rounds)], capture_output=True, text=True, check=True)
+    return json.loads(child.stdout.splitlines()[-1])
+
+
+def one_cpu_process(latency_n: int, throughput_n: int, rounds: int) -> None:
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    data = payload_of(7)
+    runs = [(raw_same_session(data, latency_n, throughput_n), flow_run(7, latency_n, throughput_n, False))
+            for _ in range(rounds)]
+    print(json.dumps(runs))
+
+
 def flow_group_process(path: str) -> None:
     runtime = Runtime(pipeline.load(path), groups=["far"], log=print)
     sys.exit(runtime.run())
@@ -235,34 +270,34 @@ def flow_group_process(path: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="fewer samples")
+    parser.add_argument("--quick", action="store_true", help="fewer samples, one round")
     parser.add_argument("--raw-subscriber", nargs=4, help=argparse.SUPPRESS)
     parser.add_argument("--flow-group", help=argparse.SUPPRESS)
+    parser.add_argument("--one-cpu", nargs=3, type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.one_cpu:
+        return one_cpu_process(*args.one_cpu)
     if args.raw_subscriber:
         key, count, out, endpoint = args.raw_subscriber
         return raw_subscriber_process(key, int(count), out, endpoint)
     if args.flow_group:
         return flow_group_process(args.flow_group)
-    scale = 0.2 if args.quick else 1.0
-    counts = {"7 float64": (int(2000 * scale), int(50_000 * scale)), "1 MiB": (int(200 * scale), int(200 * scale))}
-    rows = []
+    scale, rounds = (0.2, 1) if args.quick else (1.0, ROUNDS)
+    counts = {"7 float64": (int(1500 * scale), int(30_000 * scale)), "1 MiB": (int(100 * scale), int(100 * scale))}
+    print(f"\n{'payload':10} {'where':14} {'raw p50':>9} {'flow p50':>9} {'ratio':>6} {'raw p99':>9} {'flow p99':>9} "
+          f"{'raw msg/s':>10} {'flow msg/s':>10} {'ratio':>6} {'lost':>5}")
     for label, size in PAYLOADS.items():
         latency_n, throughput_n = counts[label]
         data = payload_of(size)
-        for where, raw, flow in (("one process", raw_same_session, lambda *a: flow_run(size, *a, two_groups=False)),
-                                 ("two processes", raw_two_processes, lambda *a: flow_run(size, *a, two_groups=True))):
-            r = raw(data, latency_n, throughput_n)
-            f = flow(latency_n, throughput_n)
-            rows.append((label, where, r, f, throughput_n))
-    print(f"\n{'payload':10} {'where':14} {'raw p50':>9} {'flow p50':>9} {'ratio':>6} {'raw p99':>9} {'flow p99':>9} "
-          f"{'raw msg/s':>10} {'flow msg/s':>10} {'ratio':>6} {'lost':>5}")
-    for label, where, r, f, sent in rows:
-        print(f"{label:10} {where:14} {r['p50_us']:8.0f}u {f['p50_us']:8.0f}u {f['p50_us'] / r['p50_us']:6.2f} "
-              f"{r['p99_us']:8.0f}u {f['p99_us']:8.0f}u {r['throughput']:10.0f} {f['throughput']:10.0f} "
-              f"{f['throughput'] / r['throughput']:6.2f} {sent - f['received']:5d}")
+        for where, two_groups, raw in (("one process", False, raw_same_session), ("two processes", True, raw_two_processes)):
+            runs = [(raw(data, latency_n, throughput_n), flow_run(size, latency_n, throughput_n, two_groups))
+                    for _ in range(rounds)]
+            print(row(label, where, runs, throughput_n), flush=True)
+        if size == 7:
+            print(row(label, "one CPU", one_cpu(latency_n, throughput_n, rounds), throughput_n), flush=True)
     print("\nlatency in microseconds (u), one way; ratios are flowcore / raw zenoh-python; targets: p50 ratio <= 1.5, "
-          "small-sample throughput ratio >= 0.5, nothing lost under block")
+          "small-sample throughput ratio >= 0.5, nothing lost under block\n"
+          "one CPU: one process pinned to one core, as `taskset -c 0 flow run ...` does")
 
 
 if __name__ == "__main__":

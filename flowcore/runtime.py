@@ -67,10 +67,11 @@ class Stats:
 
     def timed(self, nanoseconds: int) -> None:
         self.handler_ns_total += nanoseconds
-        if len(self.handler_ns) < TIMING_WINDOW:
-            self.handler_ns.append(nanoseconds)
+        window = self.handler_ns
+        if len(window) < TIMING_WINDOW:
+            window.append(nanoseconds)
         else:
-            self.handler_ns[self.received % TIMING_WINDOW] = nanoseconds
+            window[self.received % TIMING_WINDOW] = nanoseconds
 
     def mean_us(self) -> float:
         calls = max(self.received, 1)
@@ -188,7 +189,8 @@ class Runner:
                                         f"{error}; sample counted and skipped")
             else:
                 source.head = Sample(source.key, source.port, time_ns, data, payload)
-            source.watermark = max(source.watermark, time_ns)
+            if time_ns > source.watermark:
+                source.watermark = time_ns
         elif kind == WATERMARK:
             source.watermark = max(source.watermark, producer_watermark)
         elif kind == END:
@@ -248,9 +250,10 @@ class Runner:
     def _samples(self):
         if len(self.inputs) == 1:  # nothing to merge: the fast path
             source = self.inputs[0]
-            receive, recv = self._receive, source.channel.recv
+            receive, recv, try_recv = self._receive, source.channel.recv, source.channel.try_recv
             while not source.ended:
-                receive(source, recv())
+                zsample = try_recv()  # what is queued is taken without giving up the GIL; recv blocks (and gives it up)
+                receive(source, zsample if zsample is not None else recv())
                 if source.head is not None:
                     sample, source.head = source.head, None
                     yield sample
