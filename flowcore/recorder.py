@@ -294,10 +294,9 @@ def for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str], recor
     return recorder
 
 
-def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str],
-                   destination: tuple[str, str | None] | None, record_path: str | None,
-                   log: Callable[[str], None]) -> Recorder | None:
-    """The live Rerun views of one ``flow run`` process, fed losslessly like a recording, or None.
+def view_config(pipeline: Pipeline, groups: list[str], destination: tuple[str, str | None] | None,
+                record_path: str | None):
+    """The Rerun views one ``flow run`` process shows (a RerunConfig, keys in full), or None.
 
     The pipeline's ``rerun:`` section, sent to ``destination`` (``flow run --rerun MODE [PATH|URL]``) when
     given. Saved by default beside the recording, with the suffix .rrd. The recording group's process shows it.
@@ -310,17 +309,24 @@ def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str]
         config = (config or RerunConfig()).with_destination(*destination)
     if config is None or recording_group(pipeline) not in groups:
         return None
-    from flowcore.viewer.sink import RerunSink  # rerun-sdk loads only for runs that show something
-
     config = config.in_namespace(spec.namespace)
     if config.mode == "save" and config.path is None:
         beside = record_path or (spec.record.path if spec.record else f"out/{spec.name}.mcap")
         config = config.with_destination("save", str(Path(beside).with_suffix(".rrd")))
+    return config
+
+
+def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, config, endpoint: str, log: Callable[[str], None]):
+    """The live Rerun views of :func:`view_config`, in a process of their own that connects to ``session`` at
+    ``endpoint`` and is fed losslessly like a recording (:class:`~flowcore.viewer.process.ViewerProcess`)."""
+    from flowcore.viewer.process import ViewerProcess
+
+    spec = pipeline.spec
     published = pipeline.key_types()
     types = {**{pipeline.key(key): type_name for key, type_name in spec.external.items()}, **published}
     shown = {key: type_name for key, type_name in types.items() if config.shows(key)}
-    sink = RerunSink(config, shown, name=spec.name)
-    where = config.path or sink.url or config.url or config.mode
+    viewer = ViewerProcess(session, endpoint, config, shown, types=types, name=spec.name,
+                           until_ended=[key for key in published if key in shown])
+    where = config.path or viewer.url or config.url or config.mode
     log(f"showing {', '.join(config.keys)} in Rerun ({config.mode} {where})")
-    return Recorder(session, config.path or ".", sorted(shown), types=types,
-                    until_ended=[key for key in published if key in shown], writer=sink)
+    return viewer

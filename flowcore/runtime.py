@@ -36,6 +36,7 @@ import zenoh
 from flowcore import bus, messages, recorder
 from flowcore.messages import InvalidPayload
 from flowcore.pipeline import Node, Pipeline
+from flowcore.viewer.process import free_loopback_endpoint
 from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, zenoh_time_ns
 
 PUNCTUATE_EVERY = 16  # handled samples between watermarks on idle outputs; queues hold >= 32
@@ -351,12 +352,18 @@ class Runtime:
         self.stop_event, self.go = threading.Event(), threading.Event()
         self.faults: list[Fault] = []
         self._lock = threading.Lock()
-        self.session = bus.open_session(pipeline.spec.zenoh)
-        try:  # subscribed before any operator exists, so they see every sample from the first
-            self.recorders = [tap for tap in (
-                recorder.for_run(pipeline, self.session, self.groups, record_path, log),
-                recorder.viewer_for_run(pipeline, self.session, self.groups, rerun, record_path, log)) if tap]
+        views = recorder.view_config(pipeline, self.groups, rerun, record_path)
+        endpoint = free_loopback_endpoint() if views else None  # where the views' own process connects
+        self.session = bus.open_session(pipeline.spec.zenoh, also_listen=(endpoint,) if endpoint else ())
+        self.recorders: list = []  # taps: the recorder and the views, subscribed before any operator exists
+        try:
+            if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, log):
+                self.recorders.append(tap)
+            if views:
+                self.recorders.append(recorder.viewer_for_run(pipeline, self.session, views, endpoint, log))
         except Exception:
+            for tap in self.recorders:
+                tap.close()
             self.session.close()
             raise
         self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log)

@@ -1,0 +1,92 @@
+"""The live Rerun views in their own process: fed losslessly over Zenoh, finished however the run ends."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from test_rerun import read_rrd
+
+from flowcore import pipeline
+from flowcore.runtime import Runtime
+from flowcore.viewer import RerunError
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def generator_pipeline(tmp_path: Path, namespace: str, count: int, realtime: bool, zenoh: str = "") -> Path:
+    """A sine generator: as fast as it goes, or at 200 Hz of wall-clock time."""
+    path = tmp_path / "shown.yaml"
+    path.write_text(f"""
+name: shown
+namespace: {namespace}
+{zenoh}
+operators:
+  - {{name: wave, type: generator, params: {{message: Scalar, count: {count}, rate_hz: 200, realtime: {str(realtime).lower()}}}, outputs: {{out: wave}}}}
+""")
+    return path
+
+
+def children_of(pid: int) -> list[int]:
+    tasks = Path(f"/proc/{pid}/task")
+    return [int(child) for task in tasks.iterdir() for child in (task / "children").read_text().split()]
+
+
+def test_views_of_a_pipeline_with_its_own_zenoh_endpoints_get_every_sample(tmp_path, namespace):
+    path = generator_pipeline(tmp_path, namespace, 500, False, "zenoh: {listen: {endpoints: ['tcp/127.0.0.1:0']}}")
+    rrd = tmp_path / "shown.rrd"
+    runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(rrd)))
+    viewer = runtime.recorders[-1]
+    assert runtime.run() == 0
+    assert viewer._child.poll() is not None, "the views' process outlived the run"
+    temporal, _ = read_rrd(rrd)
+    assert temporal[f"/{namespace}/wave"]["sequence"] == list(range(500))
+    assert "500 samples on 1 keys" in runtime.summary()
+
+
+def test_a_stopped_run_leaves_complete_views_and_no_process(tmp_path, namespace):
+    path = generator_pipeline(tmp_path, namespace, 100_000, True)
+    rrd = tmp_path / "stopped.rrd"
+    runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(rrd)))
+    viewer = runtime.recorders[-1]
+    threading.Timer(1.0, runtime.stop).start()
+    started = time.monotonic()
+    assert runtime.run() == 0
+    assert time.monotonic() - started < 5, "stopping waited on the views"
+    assert viewer._child.poll() is not None
+    rows = read_rrd(rrd)[0][f"/{namespace}/wave"]["sequence"]
+    assert 50 < len(rows) < 1000 and rows == list(range(len(rows)))
+
+
+def test_views_finish_their_file_when_the_pipeline_is_killed(tmp_path, namespace):
+    path = generator_pipeline(tmp_path, namespace, 100_000, True)
+    rrd = tmp_path / "killed.rrd"
+    run = subprocess.Popen([sys.executable, "-m", "flowcore.cli", "run", str(path), "--rerun", "save", str(rrd)],
+                           cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    for line in run.stderr:
+        if "showing" in line:
+            break
+    time.sleep(1.0)
+    child, = children_of(run.pid)
+    os.kill(run.pid, signal.SIGKILL)
+    run.wait()
+    deadline = time.monotonic() + 10
+    while Path(f"/proc/{child}").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not Path(f"/proc/{child}").exists(), "the views' process outlived its pipeline"
+    rows = read_rrd(rrd)[0][f"/{namespace}/wave"]["sequence"]
+    assert len(rows) > 50 and rows == list(range(len(rows)))
+
+
+def test_views_that_cannot_start_say_why_before_any_operator(tmp_path, namespace, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    path = generator_pipeline(tmp_path, namespace, 10, False)
+    with pytest.raises(RerunError, match="rerun spawn needs a display"):
+        Runtime(pipeline.load(path), log=lambda line: None, rerun=("spawn", None))
