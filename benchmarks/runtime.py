@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import socket
 import subprocess
 import sys
 import tempfile
@@ -122,7 +123,7 @@ def raw_two_processes(payload: bytes, latency_n: int, throughput_n: int) -> dict
     results = {}
     with tempfile.TemporaryDirectory() as folder:
         for phase, count, period in (("latency", latency_n, pacing(payload)), ("throughput", throughput_n, 0)):
-            out, endpoint = f"{folder}/{phase}.json", "tcp/127.0.0.1:7448"
+            out, endpoint = f"{folder}/{phase}.json", bus.free_loopback_endpoint()
             child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--raw-subscriber", f"bench/raw2/{phase}", str(count),
                                       out, endpoint])
             wait_file(out + ".ready")
@@ -137,6 +138,19 @@ def raw_two_processes(payload: bytes, latency_n: int, throughput_n: int) -> dict
             results[phase] = summarize(got["latencies"], got["count"], (got["last"] - first) / 1e9)
     return {"p50_us": results["latency"]["p50_us"], "p99_us": results["latency"]["p99_us"],
             "throughput": results["throughput"]["throughput"], "received": results["throughput"]["received"]}
+
+
+def wait_listening(endpoint: str, seconds: float = 30) -> None:
+    port = int(endpoint.rsplit(":", 1)[1])
+    deadline = time.monotonic() + seconds
+    while True:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            return
+        except OSError:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"nothing listens on 127.0.0.1:{port}") from None
+            time.sleep(0.01)
 
 
 def wait_file(path: str, seconds: float = 30) -> None:
@@ -197,36 +211,40 @@ registry.register("bench_send", Send)
 registry.register("bench_measure", Measure)
 
 
-def bench_pipeline(folder: str, size: int, count: int, period: float, two_groups: bool, phase: str) -> pipeline.Pipeline:
-    out = f"{folder}/{phase}.json"
+def bench_pipeline(path: Path, size: int, count: int, period: float, two_groups: bool,
+                   listen: str = "tcp/127.0.0.1:0", connect: str | None = None) -> Path:
+    """The two-operator pipeline, written for a process that listens on ``listen`` and connects to ``connect``."""
+    phase = path.stem.removesuffix("_far")
+    out = path.parent / f"{phase}.json"
     text = f"""
 name: bench_{phase}
 namespace: bench/{phase}/{os.getpid()}
-zenoh: {{listen: {{endpoints: ["tcp/127.0.0.1:0"]}}, connect: {{endpoints: ["tcp/127.0.0.1:7449"]}}}}
+zenoh: {{listen: {{endpoints: ["{listen}"]}}, connect: {{endpoints: [{f'"{connect}"' if connect else ""}]}}}}
 operators:
   - {{name: send, type: bench_send, params: {{size: {size}, count: {count}, period_s: {period}}}, outputs: {{out: x}}}}
   - {{name: measure, type: bench_measure, group: {"far" if two_groups else "main"}, params: {{out: "{out}"}}, inputs: {{in: x}}}}
 """
-    path = Path(folder) / f"{phase}.yaml"
     path.write_text(text)
-    return pipeline.load(path)
+    return path
 
 
 def flow_run(size: int, latency_n: int, throughput_n: int, two_groups: bool) -> dict:
     results = {}
     with tempfile.TemporaryDirectory() as folder:
         for phase, count, period in (("latency", latency_n, PACING_S[size]), ("throughput", throughput_n, 0)):
-            pipe = bench_pipeline(folder, size, count, period, two_groups, phase)
-            child = None
-            if two_groups:
-                far = pipe.path.replace(".yaml", "_far.yaml")
-                Path(far).write_text(Path(pipe.path).read_text().replace("tcp/127.0.0.1:0", "tcp/127.0.0.1:7449")
-                                     .replace('connect: {endpoints: ["tcp/127.0.0.1:7449"]}', "connect: {endpoints: []}"))
-                child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--flow-group", far])
-            runtime = Runtime(pipe, groups=["main"], log=lambda line: None)
+            main_yaml, child = Path(folder) / f"{phase}.yaml", None
+            if two_groups:  # the far group listens on a port of its own; this process connects to it
+                endpoint = bus.free_loopback_endpoint()
+                far = bench_pipeline(Path(folder) / f"{phase}_far.yaml", size, count, period, True, listen=endpoint)
+                child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--flow-group", str(far)])
+                wait_listening(endpoint)  # else this session's first connect fails and Zenoh retries it seconds later
+            bench_pipeline(main_yaml, size, count, period, two_groups, connect=endpoint if two_groups else None)
+            runtime = Runtime(pipeline.load(main_yaml), groups=["main"], log=lambda line: None)
+            if child:  # a far group that fails must not leave this one waiting for it
+                threading.Thread(target=lambda: child.wait() and runtime.stop(), daemon=True).start()
             assert runtime.run() == 0
             if child:
-                child.wait(180)
+                assert child.wait(180) == 0, "the far group failed"
             got = json.loads(Path(folder, f"{phase}.json").read_text())
             seconds = (got["last"] - got["first_sent"]) / 1e9
             results[phase] = summarize(got["latencies"], len(got["latencies"]), seconds)

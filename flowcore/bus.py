@@ -18,6 +18,7 @@ port taken, listen on a free loopback port instead and connect to 7447. So
 from __future__ import annotations
 
 import copy
+import socket
 from typing import Any
 
 import orjson
@@ -75,6 +76,13 @@ def _open(config: dict, also_listen: tuple[str, ...] = ()) -> zenoh.Session:
         return zenoh.open(zenoh.Config.from_json5(orjson.dumps(config).decode()))
     except zenoh.ZError as error:
         raise BusError(f"cannot open the Zenoh session ({error}); configuration: {orjson.dumps(config).decode()}") from None
+
+
+def free_loopback_endpoint() -> str:
+    """A Zenoh endpoint on a loopback port that is free right now (for a helper process to meet this one)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
 def encoding(type_name: str) -> zenoh.Encoding:

@@ -36,7 +36,6 @@ import zenoh
 from flowcore import bus, messages, recorder
 from flowcore.messages import InvalidPayload
 from flowcore.pipeline import Node, Pipeline
-from flowcore.viewer.process import free_loopback_endpoint
 from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, zenoh_time_ns
 
 PUNCTUATE_EVERY = 16  # handled samples between watermarks on idle outputs; queues hold >= 32
@@ -353,7 +352,7 @@ class Runtime:
         self.faults: list[Fault] = []
         self._lock = threading.Lock()
         views = recorder.view_config(pipeline, self.groups, rerun, record_path)
-        endpoint = free_loopback_endpoint() if views else None  # where the views' own process connects
+        endpoint = bus.free_loopback_endpoint() if views else None  # where the views' own process connects
         self.session = bus.open_session(pipeline.spec.zenoh, also_listen=(endpoint,) if endpoint else ())
         self.recorders: list = []  # taps: the recorder and the views, subscribed before any operator exists
         try:
@@ -417,8 +416,8 @@ class Runtime:
             present = {str(reply.ok.key_expr).rsplit("/", 1)[-1]
                        for reply in liveliness.get(f"{prefix}/*", timeout=0.5) if reply.ok is not None}
             missing = everyone - present - local
-            if not missing:
-                return True
+            if not missing or not any(runner.thread.is_alive() for runner in self.runners):
+                return True  # all here; or the others came and went, and this group has already run to its end
             if time.monotonic() - last_notice > 5:
                 groups = sorted({n.spec.group for n in self.pipeline.nodes if n.name in missing})
                 self.log(f"waiting for operators {', '.join(sorted(missing))}: start them with "

@@ -8,7 +8,9 @@ import time
 import pytest
 
 from conftest import load_text, run
+from flowcore import bus, messages
 from flowcore.runtime import Runtime
+from flowcore.wire import DATA, END, HEADER
 
 
 def two_sources(namespace: str, rate_a: float, rate_b: float, count: int, queue: str = "") -> str:
@@ -159,3 +161,27 @@ def test_arrival_order_takes_every_input_as_it_comes_and_ends(tmp_path, namespac
     for port in ("a", "b"):
         times = [t for p, t, _ in seen if p == port]
         assert len(times) == 300 and times == sorted(times), f"input {port} lost or reordered samples"
+
+
+def test_a_group_whose_partner_came_and_went_ends_instead_of_waiting(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: quick
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 3}}, outputs: {{out: x}}}}
+  - {{name: sink, type: test_collect, group: compute, inputs: {{a: x}}}}
+""")
+    # what a partner group that ran and exited before this one looked for it leaves: its samples and end of stream
+    compute = Runtime(pipe, groups=["compute"], log=lambda line: None)
+    partner = compute.session.declare_publisher(f"{namespace}/x", encoding=bus.encoding("Scalar"))
+    for seq in range(3):
+        partner.put(messages.encode({"value": seq}), attachment=HEADER.pack(DATA, seq, seq, seq))
+    partner.put(b"", attachment=HEADER.pack(END, 3, 3, 3))
+    codes = []
+    thread = threading.Thread(target=lambda: codes.append(compute.run()))
+    thread.start()
+    thread.join(10)
+    if thread.is_alive():
+        compute.stop()
+        pytest.fail("the group waited for a partner that had already come and gone")
+    assert codes == [0] and [data["value"] for _, _, data in compute.runners[0].operator.seen] == [0, 1, 2]

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -26,13 +25,6 @@ import time
 import zenoh
 
 READY_TIMEOUT_S = 60.0  # importing rerun and opening a session take about 1-2 s; a loaded machine more
-
-
-def free_loopback_endpoint() -> str:
-    """A Zenoh endpoint on a loopback port free right now, where the pipeline's session also listens for the child."""
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
 def _token_key(session: zenoh.Session) -> str:
