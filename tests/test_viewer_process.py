@@ -90,3 +90,27 @@ def test_views_that_cannot_start_say_why_before_any_operator(tmp_path, namespace
     path = generator_pipeline(tmp_path, namespace, 10, False)
     with pytest.raises(RerunError, match="rerun spawn needs a display"):
         Runtime(pipeline.load(path), log=lambda line: None, rerun=("spawn", None))
+
+
+def test_views_show_the_keys_of_a_group_in_another_process(tmp_path, namespace):
+    path = tmp_path / "split.yaml"
+    path.write_text(f"""
+name: split
+namespace: {namespace}
+operators:
+  - {{name: wave, type: generator, group: sensors, params: {{message: Scalar, count: 300}}, outputs: {{out: wave}}}}
+  - {{name: triple, type: map, params: {{message: Scalar, gain: 3}}, inputs: {{in: wave}}, outputs: {{out: tripled}}}}
+""")
+    rrd = tmp_path / "split.rrd"
+    main = subprocess.Popen([sys.executable, "-m", "flowcore.cli", "run", str(path), "--group", "main", "--rerun",
+                             "save", str(rrd)], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    for line in main.stderr:
+        if "showing" in line:
+            break
+    sensors = subprocess.run([sys.executable, "-m", "flowcore.cli", "run", str(path), "--group", "sensors"], cwd=ROOT,
+                             capture_output=True, text=True, timeout=60)
+    assert sensors.returncode == 0, sensors.stderr
+    assert main.wait(60) == 0
+    temporal, _ = read_rrd(rrd)
+    assert temporal[f"/{namespace}/wave"]["sequence"] == list(range(300)), "the other group's samples are missing"
+    assert len(temporal[f"/{namespace}/tripled"]["sequence"]) == 300
