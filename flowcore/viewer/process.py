@@ -5,18 +5,19 @@ pipeline kept 0.42-0.49x its throughput with the views attached). Here a child p
 shown, over Zenoh on loopback, feeds them through the same lossless tap as a recording
 (:class:`~flowcore.recorder.Recorder`) into a :class:`~flowcore.viewer.sink.RerunSink`, and writes or sends the
 views; the pipeline's process only publishes to one more subscriber, which Zenoh serves from its own threads.
+Measured with ``python -m benchmarks.rerun``: a replay at rate max now keeps 0.55-0.70x with the views attached.
 
 The parent (:class:`ViewerProcess`) starts the child with a JSON line on its standard input and waits until the
 child's subscriptions have reached its own session. Its standard input is the child's lifeline: closing it (a
 finished or stopped run, or a parent that died) makes the child write what is queued, finish the views and
-exit, so nothing hangs and the .rrd is complete. A problem the sink finds at start (no display to spawn on, no
+exit, so nothing hangs and the .rrd is complete. The child runs in a session of its own, so a Ctrl-C at the
+terminal reaches only the parent, which then closes that lifeline. A problem the sink finds at start (no display to spawn on, no
 viewer at a URL, a blueprint naming unknown keys) comes back as the same exception, raised by the constructor.
 """
 
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import threading
@@ -49,7 +50,7 @@ class ViewerProcess:
         self._child = subprocess.Popen([sys.executable, "-m", "flowcore.viewer.process"], stdin=subprocess.PIPE,
                                        stdout=subprocess.PIPE, text=True, start_new_session=True)
         spec = {"endpoint": endpoint, "config": config.model_dump(mode="json"), "shown": shown, "types": types,
-                "until_ended": until_ended, "name": name, "parent": str(session.zid())}
+                "until_ended": until_ended, "name": name}
         self._child.stdin.write(json.dumps(spec) + "\n")
         self._child.stdin.flush()
         reply = self._reply()
@@ -123,7 +124,6 @@ def _error_class(name: str) -> type[Exception]:
 
 def main() -> None:
     """The child: show the keys of the JSON spec on standard input until they end or standard input closes."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C stops the parent, which closes our standard input
     spec = json.loads(sys.stdin.readline())
     from flowcore import bus, recorder
     from flowcore.viewer import BlueprintError, RerunConfig, RerunError, RobotError
@@ -135,6 +135,7 @@ def main() -> None:
         sink = RerunSink(config, spec["shown"], name=spec["name"])
     except (BlueprintError, RerunError, RobotError) as error:
         _say({"error": str(error), "kind": type(error).__name__})
+        session.close()
         return
     tap = recorder.Recorder(session, config.path or ".", sorted(spec["shown"]), types=spec["types"],
                             until_ended=spec["until_ended"], writer=sink)
