@@ -18,6 +18,7 @@ viewer at a URL, a blueprint naming unknown keys) comes back as the same excepti
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import threading
@@ -26,6 +27,10 @@ import time
 import zenoh
 
 READY_TIMEOUT_S = 60.0  # importing rerun and opening a session take about 1-2 s; a loaded machine more
+NICENESS = 10
+"""The views run below the pipeline's priority: where both want a core, the pipeline's operators get it and the
+views catch up after (a full queue still blocks the publisher, so nothing is lost). Measured: the replay at max
+kept 0.64-0.77x with the views at this niceness, 0.62-0.71x at the pipeline's own."""
 
 
 def _token_key(session: zenoh.Session) -> str:
@@ -125,6 +130,7 @@ def _error_class(name: str) -> type[Exception]:
 def main() -> None:
     """The child: show the keys of the JSON spec on standard input until they end or standard input closes."""
     spec = json.loads(sys.stdin.readline())
+    os.nice(NICENESS)
     from flowcore import bus, recorder
     from flowcore.viewer import BlueprintError, RerunConfig, RerunError, RobotError
     from flowcore.viewer.sink import RerunSink
