@@ -96,6 +96,7 @@ class Recorder:
         self._subscribers = [session.declare_subscriber(expression, zenoh.handlers.FifoChannel(queue_size))
                              for expression in expressions]
         self.recorded = 0
+        self.failure: str | None = None  # why the writer stopped, when it failed (a full disk, a viewer gone)
         self._stop = threading.Event()
         self.done = threading.Event()
         self._thread = threading.Thread(target=self._main, name="flowcore:recorder", daemon=True)
@@ -129,8 +130,12 @@ class Recorder:
             self._record()
         except zenoh.ZError:  # the session closed: its channels are closed, what they hold is still read
             pass
+        except Exception as error:  # the writer failed: let go of the keys, or full queues would block the pipeline
+            self.failure = f"{type(error).__name__}: {error}"
+            for subscriber in self._subscribers:
+                subscriber.undeclare()
         finally:
-            if not self._full():
+            if not self._full() and self.failure is None:
                 self._drain()
             self._finish()
 
@@ -163,8 +168,12 @@ class Recorder:
                 continue
 
     def _finish(self) -> None:
-        self._writer.close()
-        self.done.set()
+        try:
+            self._writer.close()
+        except Exception as error:
+            self.failure = self.failure or f"{type(error).__name__}: {error}"
+        finally:
+            self.done.set()
 
     def _full(self) -> bool:
         return self._limit is not None and self.recorded >= self._limit
@@ -241,7 +250,9 @@ class Recorder:
         lines = [f"recorder: {self.recorded} samples on {keys} keys to {self.path}, {self.lost} lost"]
         lines += [f"recorder: not recorded: {track.skipped} samples on '{track.key}': {track.why}"
                   for track in self._tracks.values() if track.skipped]
-        if self._open:
+        if self.failure:
+            lines.append(f"recorder: failed and stopped taking samples: {self.failure}")
+        elif self._open:
             lines.append(f"recorder: stopped before the end of stream of {', '.join(sorted(self._open))}")
         return "\n".join(lines)
 

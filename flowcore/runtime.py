@@ -383,7 +383,7 @@ class Runtime:
             self.session.close()
 
     def run(self) -> int:
-        """Run to the end; return the exit code (0 done, 1 an operator failed)."""
+        """Run to the end; return the exit code (0 done, 1 an operator, the recorder or the views failed)."""
         for runner in self.runners:
             runner.thread.start()
         for tap in self.recorders:
@@ -432,7 +432,7 @@ class Runtime:
             runner.thread.join(2.0)
         for tap in self.recorders:
             tap.close()
-        return 1 if self.faults else 0
+        return 1 if self.faults or any(tap.failure for tap in self.recorders) else 0
 
     def summary(self) -> str:
         """A table per operator: samples in and out, drops, invalid, errors, handler time."""

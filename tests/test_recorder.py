@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -287,3 +288,27 @@ def test_kill_9_of_a_recording_pipeline_loses_at_most_about_a_second(tmp_path, n
     assert survived[-1].payload == messages.encode({"value": (len(survived) - 1) / 99_999})
     lost_s = (killed_at - survived[-1].time_ns) / 1e9
     assert 0 <= lost_s < 1.6, f"the last {lost_s:.2f} s were lost"
+
+
+def test_a_failing_writer_lets_go_of_its_keys_and_says_why(tmp_path, namespace):
+    class FullDisk:
+        def write(self, key, type_name, payload, time_ns):
+            raise OSError(28, "No space left on device")
+
+        def flush(self):
+            pass
+
+        def close(self):
+            pass
+
+    session = bus.open_session()
+    recorder = Recorder(session, tmp_path / "full.mcap", [f"{namespace}/x"], writer=FullDisk(), queue_size=64)
+    recorder.start()
+    publisher = scalar_publisher(session, f"{namespace}/x")
+    sender = threading.Thread(target=lambda: [put(publisher, seq) for seq in range(1000)], daemon=True)
+    sender.start()
+    sender.join(10)
+    assert not sender.is_alive(), "the failed recorder's full queue blocked the publisher"
+    assert recorder.done.wait(5)
+    session.close()
+    assert "failed and stopped taking samples: OSError: [Errno 28] No space left on device" in recorder.report()

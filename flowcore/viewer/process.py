@@ -50,6 +50,7 @@ class ViewerProcess:
     def __init__(self, session: zenoh.Session, endpoint: str, config, shown: dict[str, str], *,
                  types: dict[str, str], until_ended: list[str], name: str):
         self.path = config.path or "."
+        self.failure: str | None = None  # why the views stopped early (a viewer that went away), if they did
         self._report = f"rerun: views of {len(shown)} keys ({config.mode} {config.path or config.url or ''})"
         self.done = threading.Event()
         self._child = subprocess.Popen([sys.executable, "-m", "flowcore.viewer.process"], stdin=subprocess.PIPE,
@@ -91,9 +92,12 @@ class ViewerProcess:
     def _watch(self) -> None:
         """Collect the child's report and note its end (it ends by itself once every shown key has ended)."""
         last = self._child.stdout.read().strip().splitlines()
-        self._child.wait()
+        code = self._child.wait()
         if last:
-            self._report = json.loads(last[-1])["report"]
+            reply = json.loads(last[-1])
+            self._report, self.failure = reply["report"], reply["failure"]
+        elif code:
+            self.failure = f"the views' process exited with code {code} (its error is above)"
         self.done.set()
 
     @property
@@ -152,7 +156,7 @@ def main() -> None:
     tap.done.wait()
     tap.close()
     token.undeclare()
-    _say({"report": tap.report()})
+    _say({"report": tap.report(), "failure": tap.failure})
     session.close()
 
 
