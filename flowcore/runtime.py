@@ -3,12 +3,14 @@
 Each operator input is a Zenoh subscriber with a bounded channel (FifoChannel for
 ``block``: a full queue blocks the publisher, so nothing is lost; RingChannel for
 ``drop_oldest``: the newest win, gaps in sequence numbers count the drops). The
-operator's thread blocks on that channel: measured against a bare Zenoh callback
-this costs 1.0-1.4x in latency, where an asyncio loop costs 2.2-2.5x.
+operator's thread takes what is queued with ``try_recv`` (which keeps the GIL) and
+blocks in ``recv`` when nothing is: measured against a bare Zenoh callback a bare
+thread costs 1.06-1.16x in latency, where an asyncio loop costs 2.2-2.5x.
 
 A run that records (``record:`` or ``flow run --record``) subscribes its :mod:`~flowcore.recorder` before
 any operator exists, and ends once the recorder has seen the end of every pipeline key it records and has
-closed the file.
+closed the file. Its Rerun views (:mod:`flowcore.viewer.process`) run in a child process that has
+subscribed, likewise, before any operator starts.
 
 Event-time order: an operator with several inputs gets their samples merged by
 event time, ties broken by port order. An input's watermark is the latest time
