@@ -9,7 +9,8 @@ measured 7-joint JointState (positions, velocities), a Scalar cost and a 6-eleme
   ``send_columns`` call per entity into an .rrd: the floor of what any converter pays Rerun.
 
 Each side runs ROUNDS times, alternating, and the best round counts. The pipeline-with-sink measurement (a
-pipeline at rate max with and without the live sink) comes with the runtime's ``rerun:`` section.
+pipeline at rate max with and without the live sink) comes with the runtime's ``rerun:`` section, twice: the replay
+alone (its keys have no subscriber until the views come) and with an operator taking each key.
 
     python -m benchmarks.rerun [samples]
 """
@@ -39,6 +40,7 @@ ROUNDS = 3
 JOINTS = [f"a{i}" for i in range(1, 8)]
 FEATURES = ["x", "y", "z", "roll", "pitch", "yaw"]
 T0 = 1_704_067_200_000_000_000
+KEYS = ("arm/command", "arm/state", "arm/cost", "arm/features")
 
 
 def columns(count: int) -> dict[str, dict[str, np.ndarray]]:
@@ -105,12 +107,15 @@ def flowcore_view(mcap: Path, rrd: Path, count: int) -> float:
     return count / (time.perf_counter() - start)
 
 
-def pipeline_rate(folder: Path, mcap: Path, count: int, rrd: Path | None) -> float:
-    """Samples per second through a pipeline replaying ``mcap`` at rate max, with the Rerun sink when ``rrd``."""
+def pipeline_rate(folder: Path, mcap: Path, count: int, rrd: Path | None, consumed: bool = False) -> float:
+    """Samples per second through a pipeline replaying ``mcap`` at rate max, with the Rerun sink when ``rrd``;
+    ``consumed``: an operator takes each key (a print sink that prints nothing), as in a pipeline that does work."""
     path = folder / "replay.yaml"
+    sinks = "".join(f"  - {{name: take{index}, type: print, params: {{every: 1000000000}}, inputs: {{in: {key}}}}}\n"
+                    for index, key in enumerate(KEYS)) if consumed else ""
     path.write_text(f"name: bench_sink\nnamespace: bench/sink/{os.getpid()}\n"
                     f"zenoh: {{listen: {{endpoints: ['tcp/127.0.0.1:0']}}}}\n"
-                    f"operators:\n  - {{name: play, type: replay, params: {{path: '{mcap}', rate: max}}}}\n")
+                    f"operators:\n  - {{name: play, type: replay, params: {{path: '{mcap}', rate: max}}}}\n{sinks}")
     runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(rrd)) if rrd else None)
     start = time.perf_counter()
     assert runtime.run() == 0
@@ -135,10 +140,12 @@ def main(samples: int) -> None:
         ratio = best["flowcore view"] / best["bare send_columns"]
         print(f"  flowcore view runs at {ratio:.3f}x the bare send_columns loop "
               f"(it also reads, decodes and validates the MCAP)")
-        plain = max(pipeline_rate(folder, folder / "run.mcap", count, None) for _ in range(ROUNDS))
-        shown = max(pipeline_rate(folder, folder / "run.mcap", count, folder / "live.rrd") for _ in range(ROUNDS))
-        print(f"  replay pipeline at rate max: {plain / 1e3:.0f} k samples/s alone, {shown / 1e3:.0f} k samples/s with "
-              f"the Rerun sink attached: {shown / plain:.2f}x (target >= 0.8)")
+        for consumed, what in ((False, "replay alone"), (True, "replay and an operator on each key")):
+            plain = max(pipeline_rate(folder, folder / "run.mcap", count, None, consumed) for _ in range(ROUNDS))
+            shown = max(pipeline_rate(folder, folder / "run.mcap", count, folder / "live.rrd", consumed)
+                        for _ in range(ROUNDS))
+            print(f"  pipeline at rate max, {what}: {plain / 1e3:.0f} k samples/s alone, {shown / 1e3:.0f} k "
+                  f"samples/s with the Rerun sink attached: {shown / plain:.2f}x (target >= 0.8)")
 
 
 if __name__ == "__main__":
