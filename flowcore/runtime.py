@@ -354,8 +354,7 @@ class Runtime:
         self.faults: list[Fault] = []
         self._lock = threading.Lock()
         views = recorder.view_config(pipeline, self.groups, rerun, record_path)
-        endpoint = bus.free_loopback_endpoint() if views else None  # where the views' own process connects
-        self.session = bus.open_session(pipeline.spec.zenoh, also_listen=(endpoint,) if endpoint else ())
+        self.session, endpoint = self._open_session(pipeline, views is not None)
         self.recorders: list = []  # taps: the recorder and the views, subscribed before any operator exists
         try:
             if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, log):
@@ -370,6 +369,19 @@ class Runtime:
         self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log)
                         for node in pipeline.nodes if node.spec.group in self.groups]
         self._tokens: list = []
+
+    @staticmethod
+    def _open_session(pipeline: Pipeline, for_views: bool) -> tuple[zenoh.Session, str | None]:
+        """The pipeline's session and, for views, the free loopback endpoint it also listens on for their process
+        (tried again on another port if another process took that one in the meantime)."""
+        attempts = 3 if for_views else 1
+        for attempt in range(1, attempts + 1):  # the last attempt returns or raises
+            endpoint = bus.free_loopback_endpoint() if for_views else None
+            try:
+                return bus.open_session(pipeline.spec.zenoh, also_listen=(endpoint,) if endpoint else ()), endpoint
+            except bus.BusError:
+                if attempt == attempts:
+                    raise
 
     def _fail(self, fault: Fault) -> None:
         with self._lock:

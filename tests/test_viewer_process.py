@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -13,7 +14,7 @@ from pathlib import Path
 import pytest
 from test_rerun import read_rrd
 
-from flowcore import pipeline
+from flowcore import bus, pipeline
 from flowcore.runtime import Runtime
 from flowcore.viewer import RerunError
 
@@ -114,3 +115,17 @@ operators:
     temporal, _ = read_rrd(rrd)
     assert temporal[f"/{namespace}/wave"]["sequence"] == list(range(300)), "the other group's samples are missing"
     assert len(temporal[f"/{namespace}/tripled"]["sequence"]) == 300
+
+
+def test_a_port_taken_between_picking_and_listening_is_picked_again(tmp_path, namespace, monkeypatch):
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    picks = iter([f"tcp/127.0.0.1:{taken.getsockname()[1]}"])
+    free = bus.free_loopback_endpoint
+    monkeypatch.setattr(bus, "free_loopback_endpoint", lambda: next(picks, None) or free())
+    path = generator_pipeline(tmp_path, namespace, 20, False)
+    runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(tmp_path / "again.rrd")))
+    assert runtime.run() == 0
+    taken.close()
+    assert read_rrd(tmp_path / "again.rrd")[0][f"/{namespace}/wave"]["sequence"] == list(range(20))
