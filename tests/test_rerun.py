@@ -460,10 +460,9 @@ def test_view_refuses_a_file_that_is_not_a_recording(tmp_path):
         view(text)
 
 
-DEMOS = sorted((ROOT / "recordings").glob("*.mcap"))
+DEMOS = [ROOT / "recordings" / f"{name}.mcap" for name in ("teaching", "swivel", "physio")]  # committed: never absent
 
 
-@pytest.mark.skipif(not DEMOS, reason="no demo recordings (python -m recordings.generate)")
 def test_demo_recordings_convert_sample_for_sample(tmp_path):
     from flowcore.recording import channels, read
 
