@@ -33,10 +33,6 @@ views catch up after (a full queue still blocks the publisher, so nothing is los
 kept 0.64-0.77x with the views at this niceness, 0.62-0.71x at the pipeline's own."""
 
 
-def _token_key(session: zenoh.Session) -> str:
-    return f"@flowcore/viewer/{session.zid()}"
-
-
 class ViewerProcess:
     """The parent's handle on the child that shows ``keys`` in Rerun; it behaves like a recorder tap.
 
@@ -49,7 +45,6 @@ class ViewerProcess:
 
     def __init__(self, session: zenoh.Session, endpoint: str, config, shown: dict[str, str], *,
                  types: dict[str, str], until_ended: list[str], name: str):
-        self.path = config.path or "."
         self.failure: str | None = None  # why the views stopped early (a viewer that went away), if they did
         self._report = f"rerun: views of {len(shown)} keys ({config.mode} {config.path or config.url or ''})"
         self.done = threading.Event()
@@ -149,8 +144,9 @@ def main() -> None:
         return
     tap = recorder.Recorder(session, config.path or ".", sorted(spec["shown"]), types=spec["types"],
                             until_ended=spec["until_ended"], writer=sink)
-    token = session.liveliness().declare_token(_token_key(session))
-    _say({"token": _token_key(session), "url": sink.url})
+    key = f"@flowcore/viewer/{session.zid()}"
+    token = session.liveliness().declare_token(key)
+    _say({"token": key, "url": sink.url})
     tap.start()
     threading.Thread(target=lambda: (sys.stdin.read(), tap.stop()), daemon=True).start()
     tap.done.wait()
