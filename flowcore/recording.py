@@ -597,7 +597,9 @@ class RecordedMessage:
     sequence: int
 
 
-def _matcher(keys: list[str] | None) -> Callable[[str], bool]:
+def key_matcher(keys: list[str] | None) -> Callable[[str], bool]:
+    """Whether a recorded key is one of the Zenoh key expressions ``keys`` (all keys when None); a ROS topic that
+    is no Zenoh key matches none. RecordingError names an invalid expression."""
     if keys is None:
         return lambda key: True
     expressions = []
@@ -632,7 +634,7 @@ def read(
     if start_ns is not None and end_ns is not None and start_ns > end_ns:
         raise RecordingError(f"{recording.path}: start_ns {start_ns} is after end_ns {end_ns}")
     summary = recording.summary
-    selected = _readers(recording, _matcher(keys))
+    selected = _readers(recording, key_matcher(keys))
     if keys is not None and not selected:
         known = ", ".join(_key(channel) for channel in summary.channels.values()) or "none"
         raise RecordingError(f"{recording.path}: no channel matches {keys}; its keys: {known}")

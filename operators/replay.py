@@ -13,12 +13,11 @@ import sys
 import time
 from typing import Iterator, Literal
 
-import zenoh
 from pydantic import field_validator, model_validator
 
 from flowcore import Field, Operator, Params
 from flowcore.progress import ProgressBar
-from flowcore.recording import RecordingError, channels, inspect, read
+from flowcore.recording import RecordingError, channels, inspect, key_matcher, read
 
 NS = 1_000_000_000
 
@@ -90,17 +89,8 @@ def played_types(path, keys: list[str] | None) -> dict[str, str]:
     """Recorded key -> message type of the channels of ``path`` that ``keys`` choose; bad input raises a
     :class:`RecordingError` naming the file (missing, not MCAP, no channel matching, unreadable channel)."""
     read(path, keys)  # refuses what cannot be played, before anything is read
-    expressions = None if keys is None else [zenoh.KeyExpr(key) for key in keys]
-    return {info.key: info.type_name for info in channels(path)
-            if expressions is None or _matched(expressions, info.key)}
-
-
-def _matched(expressions: list[zenoh.KeyExpr], key: str) -> bool:
-    try:
-        recorded = zenoh.KeyExpr(key)
-    except zenoh.ZError:  # a ROS topic that is no Zenoh key: it cannot be published
-        return False
-    return any(expression.intersects(recorded) for expression in expressions)
+    matches = key_matcher(keys)
+    return {info.key: info.type_name for info in channels(path) if matches(info.key)}
 
 
 class ReplayParams(Params):

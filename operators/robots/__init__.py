@@ -39,12 +39,12 @@ def names() -> list[str]:
 
 
 RobotName = Literal[tuple(names())]
+"""A robot name as a pydantic parameter type: validation lists the known robots."""
 
 
 def mjcf_files() -> dict[str, Path]:
     """Robot name -> MJCF file: the catalog flowcore's Rerun view finds through entry-point group flowcore.robots."""
     return {name: ROBOT_DIR / f"{name}.xml" for name in names()}
-"""A robot name as a pydantic parameter type: validation lists the known robots."""
 
 
 def load(name: str) -> "Robot":
