@@ -25,7 +25,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 import zenoh
 from mcap.reader import make_reader
 from mcap.writer import Writer
@@ -36,13 +35,11 @@ from flowcore.recording import RecordingWriter, read
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, END, HEADER
 
+from benchmarks.recording_io import payload
+
 ROUNDS = 5
 WAIT_S = 120  # for a producer's end of stream
 KEY = "bench/recording/arm/state"
-
-
-def payload() -> bytes:
-    return messages.encode({"position": np.random.default_rng(0).random(7)})
 
 
 def produce(count: int) -> None:

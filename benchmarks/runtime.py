@@ -90,14 +90,11 @@ def raw_send(publisher: zenoh.Publisher, payload: bytes, count: int, period: flo
     return first
 
 
-def pacing(payload: bytes) -> float:
-    return PACING_S[7] if len(payload) < 10_000 else PACING_S[55_000]
-
-
-def raw_same_session(payload: bytes, latency_n: int, throughput_n: int) -> dict:
+def raw_same_session(size: int, latency_n: int, throughput_n: int) -> dict:
+    payload = payload_of(size)
     session = bus.open_session({"listen": {"endpoints": ["tcp/127.0.0.1:0"]}})
     results = {}
-    for phase, count, period in (("latency", latency_n, pacing(payload)), ("throughput", throughput_n, 0)):
+    for phase, count, period in (("latency", latency_n, PACING_S[size]), ("throughput", throughput_n, 0)):
         receiver = RawReceiver(session, f"bench/raw/{phase}", count)
         publisher = session.declare_publisher(f"bench/raw/{phase}", congestion_control=zenoh.CongestionControl.BLOCK)
         first = raw_send(publisher, payload, count, period)
@@ -119,10 +116,11 @@ def raw_subscriber_process(key: str, count: int, out: str, endpoint: str) -> Non
     session.close()
 
 
-def raw_two_processes(payload: bytes, latency_n: int, throughput_n: int) -> dict:
+def raw_two_processes(size: int, latency_n: int, throughput_n: int) -> dict:
+    payload = payload_of(size)
     results = {}
     with tempfile.TemporaryDirectory() as folder:
-        for phase, count, period in (("latency", latency_n, pacing(payload)), ("throughput", throughput_n, 0)):
+        for phase, count, period in (("latency", latency_n, PACING_S[size]), ("throughput", throughput_n, 0)):
             out, endpoint = f"{folder}/{phase}.json", bus.free_loopback_endpoint()
             child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--raw-subscriber", f"bench/raw2/{phase}", str(count),
                                       out, endpoint])
@@ -275,8 +273,7 @@ def one_cpu(latency_n: int, throughput_n: int, rounds: int) -> list[tuple[dict, 
 
 def one_cpu_process(latency_n: int, throughput_n: int, rounds: int) -> None:
     os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    data = payload_of(7)
-    runs = [(raw_same_session(data, latency_n, throughput_n), flow_run(7, latency_n, throughput_n, False))
+    runs = [(raw_same_session(7, latency_n, throughput_n), flow_run(7, latency_n, throughput_n, False))
             for _ in range(rounds)]
     print(json.dumps(runs))
 
@@ -306,9 +303,8 @@ def main() -> None:
           f"{'raw msg/s':>10} {'flow msg/s':>10} {'ratio':>6} {'lost':>5}")
     for label, size in PAYLOADS.items():
         latency_n, throughput_n = counts[label]
-        data = payload_of(size)
         for where, two_groups, raw in (("one process", False, raw_same_session), ("two processes", True, raw_two_processes)):
-            runs = [(raw(data, latency_n, throughput_n), flow_run(size, latency_n, throughput_n, two_groups))
+            runs = [(raw(size, latency_n, throughput_n), flow_run(size, latency_n, throughput_n, two_groups))
                     for _ in range(rounds)]
             print(row(label, where, runs, throughput_n), flush=True)
         if size == 7:
