@@ -1,7 +1,7 @@
 """``flow view``'s conversion rate next to a bare ``send_columns`` loop over the same data, in one run.
 
 The recording holds ``samples`` messages on four keys, as a robot-learning run produces them: a commanded and a
-measured 7-joint JointState (positions, velocities), a Scalar cost and a 6-element Vector, round-robin at 1 kHz.
+measured 7-joint JointState (positions, velocities), a Scalar cost and a 6-element Vector, all four at each 1 ms tick.
 
 - flowcore: :func:`flowcore.viewer.view`, MCAP to .rrd, everything included (reading, JSON decoding and
   validation, mapping, batching, writing).
@@ -69,7 +69,7 @@ def write_recording(path: Path, data: dict) -> int:
         for index in range(per_key):
             for key, fields in data.items():
                 type_name, body = payload(key, fields, index)
-                recording.write(key, type_name, messages.encode(body), T0 + (index * len(data)) * 250_000)
+                recording.write(key, type_name, messages.encode(body), T0 + index * 1_000_000)
     return per_key * len(data)
 
 
@@ -141,9 +141,10 @@ def main(samples: int) -> None:
         print(f"  flowcore view runs at {ratio:.3f}x the bare send_columns loop "
               f"(it also reads, decodes and validates the MCAP)")
         for consumed, what in ((False, "replay alone"), (True, "replay and an operator on each key")):
-            plain = max(pipeline_rate(folder, folder / "run.mcap", count, None, consumed) for _ in range(ROUNDS))
-            shown = max(pipeline_rate(folder, folder / "run.mcap", count, folder / "live.rrd", consumed)
-                        for _ in range(ROUNDS))
+            plain = shown = 0.0
+            for _ in range(ROUNDS):  # alternating, so a change in the machine's load hits both sides
+                plain = max(plain, pipeline_rate(folder, folder / "run.mcap", count, None, consumed))
+                shown = max(shown, pipeline_rate(folder, folder / "run.mcap", count, folder / "live.rrd", consumed))
             print(f"  pipeline at rate max, {what}: {plain / 1e3:.0f} k samples/s alone, {shown / 1e3:.0f} k "
                   f"samples/s with the Rerun sink attached: {shown / plain:.2f}x (target >= 0.8)")
 
