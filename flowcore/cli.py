@@ -91,7 +91,7 @@ def cmd_view(args) -> int:
     if source.suffix == ".rrd":
         rrd = source
         if not rrd.exists():
-            print(f"{rrd}: no such file", file=sys.stderr)
+            print(f"{rrd}: no such file; give an existing .rrd, or the .mcap recording to convert", file=sys.stderr)
             return INVALID
     else:
         config = _recorded_rerun_config(source) or RerunConfig()
@@ -134,6 +134,7 @@ def _recorded_rerun_config(path: Path):
     """The ``rerun:`` section of the pipeline a recording was made by (its pipeline.yaml attachment), in full
     keys, so ``flow view`` draws the robots that run drew; None when there is none."""
     import yaml
+    from pydantic import ValidationError
 
     from flowcore.recorder import PIPELINE_ATTACHMENT
     from flowcore.viewer import RerunConfig
@@ -145,7 +146,10 @@ def _recorded_rerun_config(path: Path):
         return None
     if not isinstance(section, dict) or not isinstance(section.get("rerun"), dict):
         return None
-    config = RerunConfig.model_validate({**section["rerun"], "mode": "save", "path": None, "url": None})
+    try:  # the destination is flow view's to choose; the rest is what the run showed
+        config = RerunConfig.model_validate({**section["rerun"], "mode": "save", "path": None, "url": None})
+    except ValidationError:  # an attachment edited by hand: the default views, as without one
+        return None
     return config.in_namespace(section.get("namespace") or "")
 
 

@@ -77,8 +77,10 @@ class ViewerProcess:
             if time.monotonic() > deadline or self._child.poll() is not None:
                 self._child.kill()
                 self._child.wait()
-                raise _error_class("RerunError")(f"the Rerun views' process did not reach the pipeline's session "
-                                                 f"within {READY_TIMEOUT_S:.0f} s")
+                raise _error_class("RerunError")(
+                    f"the Rerun views' process did not reach the pipeline's session within {READY_TIMEOUT_S:.0f} s; "
+                    "check that loopback TCP is allowed and that the pipeline's zenoh: section does not forbid it, "
+                    "or run without views and convert the recording later with `flow view FILE.mcap`")
             time.sleep(0.01)
 
     def start(self) -> None:

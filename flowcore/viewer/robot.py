@@ -147,7 +147,8 @@ class RobotShapes:
         addresses = self.addresses(names)
         positions = np.asarray(positions, dtype=float)
         if positions.shape != addresses.shape:
-            raise RobotError(f"robot {self.name}: {len(addresses)} joint names but {positions.size} positions")
+            raise RobotError(f"robot {self.name}: {len(addresses)} joint names but {positions.size} positions; "
+                             "send one position per joint name")
         self.data.qpos[:] = self.model.qpos0
         self.data.qpos[addresses] = positions
         mujoco.mj_kinematics(self.model, self.data)

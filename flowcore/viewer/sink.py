@@ -160,11 +160,12 @@ class RerunSink:
         for (key, type_name), (payloads, times) in blocks.items():  # per key, in order: mapped a block at a time
             self.mapper.add_many(key, type_name, payloads, times)
         self.mapper.send(self.stream)
-        if self.mapper.layout() != self._layout:
-            self._send_blueprint()
+        layout = self.mapper.layout()
+        if layout != self._layout:
+            self._send_blueprint(layout)
 
-    def _send_blueprint(self) -> None:
-        self._layout = self.mapper.layout()
+    def _send_blueprint(self, layout=None) -> None:
+        self._layout = layout or self.mapper.layout()
         keys = self.keys or self.mapper.keys()
         self.stream.send_blueprint(blueprint(self.config.blueprint, self._layout, keys, self.mapper.extent))
 
