@@ -119,6 +119,10 @@ class Pipeline:
         """Every full key that the pipeline's operators publish, with its message type."""
         return {node.output_keys[port]: node.output_types[port] for node in self.nodes for port in node.output_keys}
 
+    def all_key_types(self) -> dict[str, str]:
+        """Every full key of the pipeline, published or external, with its message type."""
+        return {**{self.key(key): type_name for key, type_name in self.spec.external.items()}, **self.key_types()}
+
 
 def full_key(namespace: str, key: str) -> str:
     return f"{namespace}/{key}" if namespace else key

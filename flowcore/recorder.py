@@ -274,7 +274,7 @@ def pipeline_keys(pipeline: Pipeline, expressions: list[str]) -> list[str]:
     """The pipeline's own keys (published or external) that ``expressions`` match: a run records and shows
     its own streams, never another pipeline's that happens to share the network (``**`` with no namespace)."""
     matches = [zenoh.KeyExpr(expression) for expression in expressions]
-    known = pipeline.key_types().keys() | {pipeline.key(key) for key in pipeline.spec.external}
+    known = pipeline.all_key_types().keys()
     return sorted(key for key in known if any(m.intersects(zenoh.KeyExpr(key)) for m in matches))
 
 
@@ -287,10 +287,9 @@ def for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str], recor
     to the namespace). It finishes once every pipeline key it records has ended.
     """
     spec = pipeline.spec
-    external = {pipeline.key(key): type_name for key, type_name in spec.external.items()}
-    published = pipeline.key_types()
+    types, published = pipeline.all_key_types(), pipeline.key_types()
     if record_path is not None:
-        path, expressions = record_path, sorted(published.keys() | external.keys())
+        path, expressions = record_path, sorted(types)
     elif spec.record is not None and recording_group(pipeline) in groups:
         path, expressions = spec.record.path, [pipeline.key(key) for key in spec.record.keys]
     else:
@@ -298,7 +297,7 @@ def for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str], recor
     keys = pipeline_keys(pipeline, expressions)
     metadata = {"versions": versions_metadata(),
                 "recorder": {"pipeline": spec.name, "file": pipeline.path, "keys": " ".join(expressions)}}
-    recorder = Recorder(session, path, keys, types={**external, **published},
+    recorder = Recorder(session, path, keys, types=types,
                         until_ended=[key for key in keys if key in published],
                         attachments={PIPELINE_ATTACHMENT: pipeline.source.encode()}, metadata=metadata)
     log(f"recording {', '.join(expressions)} to {path}")
@@ -334,7 +333,7 @@ def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, config, endpoint:
 
     spec = pipeline.spec
     published = pipeline.key_types()
-    types = {**{pipeline.key(key): type_name for key, type_name in spec.external.items()}, **published}
+    types = pipeline.all_key_types()
     shown = {key: type_name for key, type_name in types.items() if config.shows(key)}
     viewer = ViewerProcess(session, endpoint, config, shown, types=types, name=spec.name,
                            until_ended=[key for key in published if key in shown])
