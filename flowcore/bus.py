@@ -49,29 +49,23 @@ def merge(base: dict, override: dict) -> dict:
     return merged
 
 
-def open_session(overrides: dict | None = None, also_listen: tuple[str, ...] = ()) -> zenoh.Session:
+def open_session(overrides: dict | None = None) -> zenoh.Session:
     """Open a Zenoh session: the safe defaults, the rendezvous, then ``overrides``.
 
     When ``overrides`` sets its own ``listen`` or ``connect`` endpoints, the
-    rendezvous is left out: the pipeline has said where to meet. ``also_listen``
-    adds endpoints to listen on besides (where this process's helpers connect).
+    rendezvous is left out: the pipeline has said where to meet.
     """
     overrides = overrides or {}
     if "listen" in overrides or "connect" in overrides:
-        return _open(merge(DEFAULTS, overrides), also_listen)
+        return _open(merge(DEFAULTS, overrides))
     try:
-        return _open(merge(merge(DEFAULTS, {"listen": {"endpoints": [RENDEZVOUS]}}), overrides), also_listen)
+        return _open(merge(merge(DEFAULTS, {"listen": {"endpoints": [RENDEZVOUS]}}), overrides))
     except BusError:
         fallback = {"listen": {"endpoints": ["tcp/127.0.0.1:0"]}, "connect": {"endpoints": [RENDEZVOUS]}}
-        return _open(merge(merge(DEFAULTS, fallback), overrides), also_listen)
+        return _open(merge(merge(DEFAULTS, fallback), overrides))
 
 
-def _open(config: dict, also_listen: tuple[str, ...] = ()) -> zenoh.Session:
-    if also_listen:
-        listen = config.setdefault("listen", {})
-        endpoints = listen.get("endpoints", [])
-        listen["endpoints"] = ({mode: [*each, *also_listen] for mode, each in endpoints.items()}
-                               if isinstance(endpoints, dict) else [*endpoints, *also_listen])
+def _open(config: dict) -> zenoh.Session:
     try:
         return zenoh.open(zenoh.Config.from_json5(orjson.dumps(config).decode()))
     except zenoh.ZError as error:

@@ -64,9 +64,6 @@ class _Track:
 class Recorder:
     """Record the samples on ``key_exprs`` to the MCAP file ``path`` until stopped.
 
-    ``writer`` replaces the MCAP file by anything with ``write(key, type_name, payload, time_ns)``, ``flush()``
-    and ``close()``: the live Rerun sink (then ``path`` is its .rrd), fed by the same lossless subscriptions.
-
     ``types`` gives the message type of keys whose samples carry no flowcore encoding (a pipeline's external
     keys); ``until_ended`` lists keys after whose end of stream the recorder finishes by itself; ``limit``
     stops it after that many samples. It is subscribed when the constructor returns; :meth:`start` starts
@@ -76,7 +73,7 @@ class Recorder:
     def __init__(self, session: zenoh.Session, path, key_exprs: Iterable[str], *,
                  types: dict[str, str] | None = None, until_ended: Iterable[str] = (), limit: int | None = None,
                  attachments: dict[str, bytes] | None = None, metadata: dict[str, dict[str, str]] | None = None,
-                 queue_size: int = QUEUE_SIZE, flush_interval_s: float = 1.0, writer=None):
+                 queue_size: int = QUEUE_SIZE, flush_interval_s: float = 1.0):
         self.path = Path(path)
         expressions = [_key_expr(expression) for expression in key_exprs]
         self._types = types or {}
@@ -89,8 +86,8 @@ class Recorder:
         self._exact = [None if "*" in str(e) else str(e) for e in expressions]  # the one key it can deliver
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._writer = writer or RecordingWriter(self.path, attachments=attachments, metadata=metadata,
-                                                     flush_interval_s=flush_interval_s)
+            self._writer = RecordingWriter(self.path, attachments=attachments, metadata=metadata,
+                                           flush_interval_s=flush_interval_s)
         except OSError as error:
             raise RecordingError(f"{self.path}: cannot write the recording: {error.strerror}") from None
         self._subscribers = [session.declare_subscriber(expression, zenoh.handlers.FifoChannel(queue_size))
@@ -326,16 +323,14 @@ def view_config(pipeline: Pipeline, groups: list[str], destination: tuple[str, s
     return config
 
 
-def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, config, endpoint: str, log: Callable[[str], None]):
-    """The live Rerun views of :func:`view_config`, in a process of their own that connects to ``session`` at
-    ``endpoint`` and is fed losslessly like a recording (:class:`~flowcore.viewer.process.ViewerProcess`)."""
+def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, config, log: Callable[[str], None]):
+    """The live Rerun views of :func:`view_config`, in a process of their own fed from ``session`` losslessly,
+    like a recording (:class:`~flowcore.viewer.process.ViewerProcess`)."""
     from flowcore.viewer.process import ViewerProcess
 
-    spec = pipeline.spec
     published = pipeline.key_types()
-    types = pipeline.all_key_types()
-    shown = {key: type_name for key, type_name in types.items() if config.shows(key)}
-    viewer = ViewerProcess(session, endpoint, config, shown, types=types, name=spec.name,
+    shown = {key: type_name for key, type_name in pipeline.all_key_types().items() if config.shows(key)}
+    viewer = ViewerProcess(session, config, shown, name=pipeline.spec.name,
                            until_ended=[key for key in published if key in shown])
     where = config.path or viewer.url or config.url or config.mode
     log(f"showing {', '.join(config.keys)} in Rerun ({config.mode} {where})")

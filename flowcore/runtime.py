@@ -9,8 +9,8 @@ thread costs 1.06-1.16x in latency, where an asyncio loop costs 2.2-2.5x.
 
 A run that records (``record:`` or ``flow run --record``) subscribes its :mod:`~flowcore.recorder` before
 any operator exists, and ends once the recorder has seen the end of every pipeline key it records and has
-closed the file. Its Rerun views (:mod:`flowcore.viewer.process`) run in a child process that has
-subscribed, likewise, before any operator starts.
+closed the file. Its Rerun views (:mod:`flowcore.viewer.process`) subscribe likewise, and map and send what
+they take in a child process.
 
 Event-time order: an operator with several inputs gets their samples merged by
 event time, ties broken by port order. An input's watermark is the latest time
@@ -354,13 +354,13 @@ class Runtime:
         self.faults: list[Fault] = []
         self._lock = threading.Lock()
         views = recorder.view_config(pipeline, self.groups, rerun, record_path)
-        self.session, endpoint = self._open_session(pipeline, views is not None)
+        self.session = bus.open_session(pipeline.spec.zenoh)
         self.recorders: list = []  # taps: the recorder and the views, subscribed before any operator exists
         try:
             if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, log):
                 self.recorders.append(tap)
             if views:
-                self.recorders.append(recorder.viewer_for_run(pipeline, self.session, views, endpoint, log))
+                self.recorders.append(recorder.viewer_for_run(pipeline, self.session, views, log))
         except Exception:
             for tap in self.recorders:
                 tap.close()
@@ -369,19 +369,6 @@ class Runtime:
         self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log)
                         for node in pipeline.nodes if node.spec.group in self.groups]
         self._tokens: list = []
-
-    @staticmethod
-    def _open_session(pipeline: Pipeline, for_views: bool) -> tuple[zenoh.Session, str | None]:
-        """The pipeline's session and, for views, the free loopback endpoint it also listens on for their process
-        (tried again on another port if another process took that one in the meantime)."""
-        attempts = 3 if for_views else 1
-        for attempt in range(1, attempts + 1):  # the last attempt returns or raises
-            endpoint = bus.free_loopback_endpoint() if for_views else None
-            try:
-                return bus.open_session(pipeline.spec.zenoh, also_listen=(endpoint,) if endpoint else ()), endpoint
-            except bus.BusError:
-                if attempt == attempts:
-                    raise
 
     def _fail(self, fault: Fault) -> None:
         with self._lock:

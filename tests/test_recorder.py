@@ -14,6 +14,7 @@ import pytest
 import zenoh
 
 from conftest import load_text
+import flowcore.recorder
 from flowcore import bus, cli, messages
 from flowcore.pipeline import PipelineError
 from flowcore.recorder import Recorder
@@ -290,19 +291,14 @@ def test_kill_9_of_a_recording_pipeline_loses_at_most_about_a_second(tmp_path, n
     assert 0 <= lost_s < 1.6, f"the last {lost_s:.2f} s were lost"
 
 
-def test_a_failing_writer_lets_go_of_its_keys_and_says_why(tmp_path, namespace):
-    class FullDisk:
+def test_a_failing_writer_lets_go_of_its_keys_and_says_why(tmp_path, namespace, monkeypatch):
+    class FullDisk(RecordingWriter):
         def write(self, key, type_name, payload, time_ns):
             raise OSError(28, "No space left on device")
 
-        def flush(self):
-            pass
-
-        def close(self):
-            pass
-
+    monkeypatch.setattr(flowcore.recorder, "RecordingWriter", FullDisk)
     session = bus.open_session()
-    recorder = Recorder(session, tmp_path / "full.mcap", [f"{namespace}/x"], writer=FullDisk(), queue_size=64)
+    recorder = Recorder(session, tmp_path / "full.mcap", [f"{namespace}/x"], queue_size=64)
     recorder.start()
     publisher = scalar_publisher(session, f"{namespace}/x")
     sender = threading.Thread(target=lambda: [put(publisher, seq) for seq in range(1000)], daemon=True)

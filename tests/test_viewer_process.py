@@ -1,10 +1,10 @@
-"""The live Rerun views in their own process: fed losslessly over Zenoh, finished however the run ends."""
+"""The live Rerun views in their own process: fed losslessly from the pipeline's session, finished however the
+run ends."""
 
 from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -12,9 +12,10 @@ import time
 from pathlib import Path
 
 import pytest
+from test_interop import plain_session
 from test_rerun import read_rrd
 
-from flowcore import bus, pipeline
+from flowcore import pipeline
 from flowcore.runtime import Runtime
 from flowcore.viewer import RerunError
 
@@ -117,15 +118,44 @@ operators:
     assert len(temporal[f"/{namespace}/tripled"]["sequence"]) == 300
 
 
-def test_a_port_taken_between_picking_and_listening_is_picked_again(tmp_path, namespace, monkeypatch):
-    taken = socket.socket()
-    taken.bind(("127.0.0.1", 0))
-    taken.listen()
-    picks = iter([f"tcp/127.0.0.1:{taken.getsockname()[1]}"])
-    free = bus.free_loopback_endpoint
-    monkeypatch.setattr(bus, "free_loopback_endpoint", lambda: next(picks, None) or free())
-    path = generator_pipeline(tmp_path, namespace, 20, False)
-    runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(tmp_path / "again.rrd")))
-    assert runtime.run() == 0
-    taken.close()
-    assert read_rrd(tmp_path / "again.rrd")[0][f"/{namespace}/wave"]["sequence"] == list(range(20))
+def test_views_show_a_plain_zenoh_clients_samples_stamped_by_zenoh(tmp_path, namespace):
+    path = tmp_path / "outside.yaml"
+    path.write_text(f"""
+name: outside
+namespace: {namespace}
+external: {{cmd: Scalar}}
+operators:
+  - {{name: show, type: print, inputs: {{in: cmd}}}}
+""")
+    rrd = tmp_path / "outside.rrd"
+    runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(rrd)))
+    run = threading.Thread(target=runtime.run)
+    run.start()
+    outside = plain_session()
+    publisher = outside.declare_publisher(f"{namespace}/cmd")
+    deadline = time.monotonic() + 10
+    while not publisher.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.01)
+    before = time.time_ns()
+    for value in range(5):  # an attachment that is not flowcore's header is no header
+        publisher.put(b'{"value": %d}' % value, attachment=b"theirs" if value % 2 else None)
+    time.sleep(0.5)
+    runtime.stop()
+    run.join(5)
+    outside.close()
+    temporal, _ = read_rrd(rrd)
+    shown = temporal[f"/{namespace}/cmd"]
+    assert shown["sequence"] == list(range(5))
+    assert all(before - 10**9 < t < time.time_ns() for t in shown["time"]), "a plain sample's event time is its Zenoh timestamp, or when it came"
+
+
+def test_a_views_process_that_dies_does_not_stall_the_pipeline(tmp_path, namespace):
+    path = generator_pipeline(tmp_path, namespace, 600, True)
+    runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(tmp_path / "died.rrd")))
+    viewer = runtime.recorders[-1]
+    threading.Timer(0.5, viewer._child.kill).start()
+    started = time.monotonic()
+    assert runtime.run() == 1
+    assert time.monotonic() - started < 10, "the pipeline waited on its dead views"
+    assert runtime.runners[0].stats.emitted == 600
+    assert "the views' process exited with code -9" in viewer.failure

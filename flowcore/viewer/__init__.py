@@ -1,8 +1,8 @@
 """Rerun views of pipelines, live and from recordings, through one mapping (see :mod:`flowcore.viewer.mapping`).
 
 - :class:`RerunSink` (live): ``RerunSink(config, keys_types, name=...)``, ``.feed(key, type_name, payload,
-  time_ns)`` from any thread, ``.close()``. ``flow run`` runs it in a process of its own
-  (:mod:`flowcore.viewer.process`), fed over Zenoh.
+  time_ns)`` or ``.feed_many(key, type_name, payloads, times)``, ``.close()``. ``flow run`` runs it in a process
+  of its own (:mod:`flowcore.viewer.process`), fed through a pipe from the pipeline's session.
 - :func:`flowcore.viewer.convert.view` (``flow view``): a recording into an .rrd (or a viewer), with progress.
 - :func:`flowcore.viewer.screenshot.screenshot`: an .rrd rendered to PNG headless, no display needed.
 - :class:`RerunConfig`: the pipeline's ``rerun:`` section (destination, robots, bones, blueprint).

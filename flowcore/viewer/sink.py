@@ -1,9 +1,9 @@
 """The live Rerun sink: pipeline samples fed from any thread, sent as columns every few tens of milliseconds.
 
-``feed`` only appends to a deque (about 0.1 us), so the pipeline's threads never wait on Rerun; a worker thread
-decodes, maps (:class:`~flowcore.viewer.mapping.Mapper`) and sends every ``flush_interval_s``, and re-sends the
-blueprint when new series appear. ``feed`` waits only when ``max_pending`` samples are queued (the viewer side
-is slower than the pipeline), so nothing is dropped.
+``feed`` and ``feed_many`` only append to a deque (about 0.1 us), so the feeding thread never waits on Rerun; a
+worker thread decodes, maps (:class:`~flowcore.viewer.mapping.Mapper`) and sends every ``flush_interval_s``, and
+re-sends the blueprint when new series appear. Feeding waits only when ``max_pending`` samples are queued (the
+viewer side is slower than the feeder), so nothing is dropped.
 
 >>> import tempfile
 >>> folder = tempfile.TemporaryDirectory()
@@ -87,7 +87,7 @@ class RerunSink:
     Parameters: ``config`` (the pipeline's ``rerun:`` section, keys in full); ``keys_types`` the keys the pipeline
     publishes with their message types (a declared blueprint is checked against them here, before any sample);
     ``name`` the application id and recording name (the pipeline's name); ``max_pending`` the queued samples at
-    which ``feed`` waits for the worker. After :meth:`close`, ``fed`` counts the samples fed and ``problems``
+    which feeding waits for the worker. After :meth:`close`, ``fed`` counts the samples fed and ``problems``
     (key -> :class:`Problem`) those that could not be shown. ``url`` is the address to open in mode serve.
     """
 
@@ -100,6 +100,7 @@ class RerunSink:
         self.mapper = Mapper(config)
         self.stream, self.url = open_stream(config, name)
         self.fed = 0
+        self._taken = 0  # samples the worker has taken from the queue (only it writes this)
         self._max_pending = max_pending
         self._pending: deque = deque()
         self._layout = None
@@ -113,18 +114,18 @@ class RerunSink:
         return self.mapper.problems
 
     def feed(self, key: str, type_name: str, payload: bytes, time_ns: int) -> None:
-        """Queue one sample (thread-safe); raises RerunError once the worker has failed."""
+        """Queue one sample; raises RerunError once the worker has failed."""
+        self.feed_many(key, type_name, [payload], [time_ns])
+
+    def feed_many(self, key: str, type_name: str, payloads: list[bytes], times: list[int]) -> None:
+        """Queue samples of one key in their order (from one feeding thread); raises RerunError once the worker
+        has failed."""
         if self._error is not None:
             raise RerunError(f"the Rerun sink stopped: {self._error!r}") from self._error
-        while len(self._pending) >= self._max_pending and self._worker.is_alive():
+        while self.fed - self._taken >= self._max_pending and self._worker.is_alive():
             time.sleep(0.001)
-        self._pending.append((key, type_name, payload, time_ns))
-        self.fed += 1
-
-    write = feed  # the recorder's writer protocol: the runtime feeds the sink like a recording
-
-    def flush(self) -> None:
-        """Nothing to do: the worker sends columns every ``flush_interval_s`` by itself."""
+        self._pending.append((key, type_name, payloads, times))
+        self.fed += len(payloads)
 
     def close(self) -> None:
         """Send everything queued, the final blueprint, and close the stream (the .rrd file is complete after)."""
@@ -152,11 +153,15 @@ class RerunSink:
     def _flush(self) -> None:
         blocks: dict[tuple[str, str], tuple[list[bytes], list[int]]] = {}
         pending = self._pending
-        for _ in range(len(pending)):  # what is queued now: a busy pipeline must not keep the send waiting
-            key, type_name, payload, time_ns = pending.popleft()
-            payloads, times = blocks.setdefault((key, type_name), ([], []))
-            payloads.append(payload)
-            times.append(time_ns)
+        for _ in range(len(pending)):  # what is queued now: a busy feeder must not keep the send waiting
+            key, type_name, payloads, times = pending.popleft()
+            block = blocks.get((key, type_name))
+            if block is None:
+                blocks[key, type_name] = (list(payloads), list(times))  # the feeder's lists stay its own
+            else:
+                block[0].extend(payloads)
+                block[1].extend(times)
+            self._taken += len(payloads)
         for (key, type_name), (payloads, times) in blocks.items():  # per key, in order: mapped a block at a time
             self.mapper.add_many(key, type_name, payloads, times)
         self.mapper.send(self.stream)
