@@ -323,14 +323,15 @@ def view_config(pipeline: Pipeline, groups: list[str], destination: tuple[str, s
     return config
 
 
-def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, config, log: Callable[[str], None]):
-    """The live Rerun views of :func:`view_config`, in a process of their own fed from ``session`` losslessly,
-    like a recording (:class:`~flowcore.viewer.process.ViewerProcess`)."""
+def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, config, local: set[str], log: Callable[[str], None]):
+    """The live Rerun views of :func:`view_config`, in a process of their own fed losslessly, like a recording:
+    from ``session``, and directly by this process's operators for the ``local`` keys they publish
+    (:class:`~flowcore.viewer.process.ViewerProcess`)."""
     from flowcore.viewer.process import ViewerProcess
 
     published = pipeline.key_types()
     shown = {key: type_name for key, type_name in pipeline.all_key_types().items() if config.shows(key)}
-    viewer = ViewerProcess(session, config, shown, name=pipeline.spec.name,
+    viewer = ViewerProcess(session, config, shown, local=local, name=pipeline.spec.name,
                            until_ended=[key for key in published if key in shown])
     where = config.path or viewer.url or config.url or config.mode
     log(f"showing {', '.join(config.keys)} in Rerun ({config.mode} {where})")

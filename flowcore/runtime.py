@@ -118,8 +118,8 @@ class Runner:
         self._emitting = threading.Lock()
         self._publishers = {
             port: [session.declare_publisher(key, encoding=bus.encoding(node.output_types[port]),
-                                             congestion_control=zenoh.CongestionControl.BLOCK), 0, False]
-            for port, key in node.output_keys.items()}
+                                             congestion_control=zenoh.CongestionControl.BLOCK), 0, False, ()]
+            for port, key in node.output_keys.items()}  # publisher, next sequence number, busy, observers
         make_channel = (zenoh.handlers.FifoChannel if node.spec.queue.policy == "block"
                         else zenoh.handlers.RingChannel)
         self.inputs = [
@@ -143,17 +143,26 @@ class Runner:
             time_ns = self.current_time
         payload = data if isinstance(data, bytes) else messages.encode(data)
         with self._emitting:  # an operator may emit from a thread of its own (a wall-clock simulation)
-            publisher, seq, _ = entry
-            if self.inputs:
-                publisher.put(payload, attachment=HEADER.pack(DATA, time_ns, seq, self.watermark))
-            else:  # a source's own time is its watermark
-                publisher.put(payload, attachment=HEADER.pack(DATA, time_ns, seq, time_ns))
+            publisher, seq, _, observers = entry
+            source = not self.inputs  # a source's own time is its watermark
+            header = HEADER.pack(DATA, time_ns, seq, time_ns if source else self.watermark)
+            publisher.put(payload, attachment=header)
+            for observe in observers:
+                observe(header, payload)
+            entry[1], entry[2] = seq + 1, True
+            self.stats.emitted += 1
+            if source:
                 self.watermark = time_ns
                 self._since_punctuation += 1
                 if self._since_punctuation >= PUNCTUATE_EVERY:
                     self._punctuate()
-            entry[1], entry[2] = seq + 1, True
-            self.stats.emitted += 1
+
+    def observe(self, observers: dict[str, Callable[[bytes, bytes], None]]) -> None:
+        """Also hand what this operator publishes on these keys (header, payload) to their observers: an
+        in-process tap then costs an append a sample instead of taking each one back from Zenoh."""
+        for port, key in self.node.output_keys.items():
+            if key in observers:
+                self._publishers[port][3] += (observers[key],)
 
     def _punctuate(self) -> None:
         """Every PUNCTUATE_EVERY samples handled or emitted, tell idle outputs how far this operator has got."""
@@ -164,9 +173,13 @@ class Runner:
             entry[2] = False
 
     def _put_control(self, entry: list, kind: int, time_ns: int) -> None:
-        publisher, seq, _ = entry
-        publisher.put(b"", attachment=HEADER.pack(kind, time_ns, seq, time_ns))
+        publisher, seq, _, observers = entry
+        header = HEADER.pack(kind, time_ns, seq, time_ns)
+        publisher.put(b"", attachment=header)
         entry[1] = seq + 1
+        if kind == END:
+            for observe in observers:
+                observe(header, b"")
 
     # --- input ------------------------------------------------------------------------
 
@@ -360,7 +373,8 @@ class Runtime:
             if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, log):
                 self.recorders.append(tap)
             if views:
-                self.recorders.append(recorder.viewer_for_run(pipeline, self.session, views, log))
+                viewer = recorder.viewer_for_run(pipeline, self.session, views, self._local_keys(), log)
+                self.recorders.append(viewer)
         except Exception:
             for tap in self.recorders:
                 tap.close()
@@ -368,7 +382,15 @@ class Runtime:
             raise
         self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log)
                         for node in pipeline.nodes if node.spec.group in self.groups]
+        if views:
+            for runner in self.runners:
+                runner.observe(viewer.local)
         self._tokens: list = []
+
+    def _local_keys(self) -> set[str]:
+        """The keys this process's operators publish."""
+        return {key for node in self.pipeline.nodes if node.spec.group in self.groups
+                for key in node.output_keys.values()}
 
     def _fail(self, fault: Fault) -> None:
         with self._lock:

@@ -17,7 +17,7 @@ from test_rerun import read_rrd
 
 from flowcore import pipeline
 from flowcore.runtime import Runtime
-from flowcore.viewer import RerunError
+from flowcore.viewer import RerunError, process
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -50,6 +50,16 @@ def test_views_of_a_pipeline_with_its_own_zenoh_endpoints_get_every_sample(tmp_p
     temporal, _ = read_rrd(rrd)
     assert temporal[f"/{namespace}/wave"]["sequence"] == list(range(500))
     assert "500 samples on 1 keys" in runtime.summary()
+
+
+def test_frames_written_by_the_operator_and_by_the_forwarder_keep_every_sample_in_order(tmp_path, namespace,
+                                                                                      monkeypatch):
+    monkeypatch.setattr(process, "FRAME_SAMPLES", 7)  # the operator writes a frame every 7 samples...
+    monkeypatch.setattr(process, "FORWARD_EVERY_S", 0.001)  # ...and the forwarder what is left, every millisecond
+    path = generator_pipeline(tmp_path, namespace, 3000, False)
+    rrd = tmp_path / "frames.rrd"
+    assert Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(rrd))).run() == 0
+    assert read_rrd(rrd)[0][f"/{namespace}/wave"]["sequence"] == list(range(3000))
 
 
 def test_a_stopped_run_leaves_complete_views_and_no_process(tmp_path, namespace):
