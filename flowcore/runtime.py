@@ -126,6 +126,7 @@ class Runner:
             _Input(port, key, node.input_types[port],
                    session.declare_subscriber(key, make_channel(node.spec.queue.size)))
             for port, key in node.input_keys.items()]
+        self.ended = threading.Event()  # its thread is done, however it ended
         self.thread = threading.Thread(target=self._main, name=f"flowcore:{self.name}", daemon=True)
 
     # --- output -----------------------------------------------------------------------
@@ -282,6 +283,12 @@ class Runner:
     # --- the thread ---------------------------------------------------------------------
 
     def _main(self) -> None:
+        try:
+            self._work()
+        finally:
+            self.ended.set()
+
+    def _work(self) -> None:
         operator = self.operator
         try:
             operator.setup()
@@ -414,9 +421,8 @@ class Runtime:
         if not self._wait_ready():
             return self._close()
         self.go.set()
-        while any(runner.thread.is_alive() for runner in self.runners):
-            for runner in self.runners:
-                runner.thread.join(0.05)
+        for runner in self.runners:  # no polling: the main thread stays off the GIL while operators run
+            runner.ended.wait()      # (a signal still interrupts the wait, so Ctrl-C stops the run)
         for tap in self.recorders:  # until every recorded key, also of other groups, has ended
             while tap.awaiting_ends and not self.stop_event.is_set():
                 tap.done.wait(0.05)
