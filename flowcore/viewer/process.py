@@ -75,6 +75,8 @@ class _Frames:
         """One frame; an end of stream, the last sample a key ever has, is told to ``ended(index)``."""
         if headers[-1][0] == END:
             self._ended(index)
+        if self.gone:
+            return
         frame = (FRAME.pack(index, len(headers)) + array("I", map(len, payloads)).tobytes() + b"".join(headers)
                  + b"".join(payloads))
         with self._lock:
