@@ -72,6 +72,17 @@ def _open(config: dict) -> zenoh.Session:
         raise BusError(f"cannot open the Zenoh session ({error}); configuration: {orjson.dumps(config).decode()}") from None
 
 
+def key_expr(expression: str) -> zenoh.KeyExpr:
+    """``expression`` as a Zenoh key expression; ValueError says why not (without Zenoh's Rust source location)
+    and what to write instead."""
+    try:
+        return zenoh.KeyExpr(expression)
+    except zenoh.ZError as error:
+        reason = str(error).split(" at ")[0]
+        raise ValueError(f"'{expression}' is not a valid Zenoh key expression ({reason}); write a/b, a/* or a/**") \
+            from None
+
+
 def free_loopback_endpoint() -> str:
     """A Zenoh endpoint on a loopback port that is free right now (for a helper process to meet this one)."""
     with socket.socket() as probe:

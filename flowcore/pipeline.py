@@ -15,7 +15,7 @@ import yaml
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from flowcore import messages, registry
+from flowcore import bus, messages, registry
 from flowcore.operator import Operator, Params
 from flowcore.viewer.config import RerunConfig
 
@@ -320,10 +320,9 @@ def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], file: s
     for index, key in enumerate(spec.record.keys):
         line = line_of(data, ("record", "keys", index))
         try:
-            expression = zenoh.KeyExpr(full_key(spec.namespace, key))
-        except zenoh.ZError as error:
-            problems.append(Problem(file, line, f"record key '{key}' is not a valid key expression ({error}); "
-                                                f"write a/b, a/* or a/**"))
+            expression = bus.key_expr(full_key(spec.namespace, key))
+        except ValueError as error:
+            problems.append(Problem(file, line, f"record key '{key}': {error}"))
             continue
         if not any(expression.intersects(k) for k in keys):
             known = ", ".join(sorted(str(k) for k in keys))

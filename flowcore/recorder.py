@@ -26,6 +26,7 @@ from typing import Callable, Iterable
 
 import zenoh
 
+from flowcore import bus
 from flowcore.pipeline import Pipeline
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
 from flowcore.wire import DATA, END, HEADER, type_of_encoding, zenoh_time_ns
@@ -256,10 +257,9 @@ class Recorder:
 
 def _key_expr(expression: str) -> zenoh.KeyExpr:
     try:
-        return zenoh.KeyExpr(expression)
-    except zenoh.ZError as error:
-        reason = str(error).split(" at ")[0]
-        raise RecordingError(f"'{expression}' is not a valid key expression to record: {reason}") from None
+        return bus.key_expr(expression)
+    except ValueError as error:
+        raise RecordingError(f"cannot record: {error}") from None
 
 
 def recording_group(pipeline: Pipeline) -> str:

@@ -52,7 +52,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 import flowcore
-from flowcore import messages
+from flowcore import bus, messages
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_BYTES = 9 + 20  # opcode, length, summary_start, summary_offset_start, summary_crc
@@ -602,13 +602,10 @@ def key_matcher(keys: list[str] | None) -> Callable[[str], bool]:
     is no Zenoh key matches none. RecordingError names an invalid expression."""
     if keys is None:
         return lambda key: True
-    expressions = []
-    for expression in keys:
-        try:
-            expressions.append(zenoh.KeyExpr(expression))
-        except zenoh.ZError as error:
-            reason = str(error).split(" at ")[0]  # without the Rust source location
-            raise RecordingError(f"key expression {expression!r} is not valid: {reason}") from None
+    try:
+        expressions = [bus.key_expr(expression) for expression in keys]
+    except ValueError as error:
+        raise RecordingError(str(error)) from None
 
     def matches(key: str) -> bool:
         try:

@@ -117,7 +117,7 @@ def test_overlapping_key_expressions_record_each_sample_once(tmp_path, namespace
 
 @pytest.mark.parametrize("record, line, message", [
     ("record: {path: a.mcap, keys: [x, nothing/here]}", 4, "record key 'nothing/here' matches none of the pipeline's keys"),
-    ("record: {path: a.mcap, keys: ['a//b']}", 4, "record key 'a//b' is not a valid key expression"),
+    ("record: {path: a.mcap, keys: ['a//b']}", 4, "record key 'a//b': "),
     ("record: {path: a.mcap, keys: []}", 4, "'record.keys'"),
 ])
 def test_record_section_problems_name_the_line(tmp_path, namespace, record, line, message):
@@ -235,7 +235,7 @@ def test_flow_record_duration_without_traffic_and_bad_key_expression(tmp_path, n
     assert inspect(out).complete and inspect(out).message_count == 0
     process = flow("record", "a//b", "-o", str(tmp_path / "bad.mcap"), stderr=subprocess.PIPE)
     assert process.wait(10) == 2
-    assert "flow record: 'a//b' is not a valid key expression to record" in process.stderr.read()
+    assert "flow record: cannot record: 'a//b' is not a valid Zenoh key expression" in process.stderr.read()
     assert not (tmp_path / "bad.mcap").exists()
 
 

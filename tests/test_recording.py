@@ -98,7 +98,7 @@ def test_key_filter_takes_zenoh_key_expressions(tmp_path):
     assert {m.key for m in read(path, keys=["**"])} == {"arm/state", "arm/cost", "hand/pose"}
     with pytest.raises(RecordingError, match=r"demo.mcap: no channel matches \['leg/\*'\]; its keys: arm/state"):
         read(path, keys=["leg/*"])
-    with pytest.raises(RecordingError, match="key expression 'arm//x' is not valid"):
+    with pytest.raises(RecordingError, match=r"'arm//x' is not a valid Zenoh key expression .*; write a/b, a/\* or a/\*\*"):
         read(path, keys=["arm//x"])
 
 

@@ -19,6 +19,8 @@ from typing import Annotated, Literal, Union
 import zenoh
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
 
+from flowcore import bus
+
 DEFAULT_BONES: tuple[tuple[str, str], ...] = (
     ("torso", "neck"),
     ("neck", "shoulder"),
@@ -34,11 +36,7 @@ PanelState = Literal["expanded", "collapsed", "hidden"]
 
 
 def _check_key_expression(expression: str) -> str:
-    try:
-        zenoh.KeyExpr(expression)
-    except zenoh.ZError as error:
-        reason = str(error).split(" at ")[0]
-        raise ValueError(f"{expression!r} is not a valid Zenoh key expression: {reason}") from None
+    bus.key_expr(expression)
     return expression
 
 
