@@ -133,9 +133,9 @@ def test_views_show_a_plain_zenoh_clients_samples_stamped_by_zenoh(tmp_path, nam
     path.write_text(f"""
 name: outside
 namespace: {namespace}
-external: {{cmd: Scalar}}
+external: {{cmd: Scalar, other: Scalar}}
 operators:
-  - {{name: show, type: print, inputs: {{in: cmd}}}}
+  - {{name: show, type: print, inputs: {{in: other}}}}
 """)
     rrd = tmp_path / "outside.rrd"
     runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(rrd)))
@@ -144,8 +144,8 @@ operators:
     outside = plain_session()
     publisher = outside.declare_publisher(f"{namespace}/cmd")
     deadline = time.monotonic() + 10
-    while not publisher.matching_status.matching and time.monotonic() < deadline:
-        time.sleep(0.01)
+    while not publisher.matching_status.matching and time.monotonic() < deadline:  # the views' subscription,
+        time.sleep(0.01)                                                           # cmd's only one
     before = time.time_ns()
     for value in range(5):  # an attachment that is not flowcore's header is no header
         publisher.put(b'{"value": %d}' % value, attachment=b"theirs" if value % 2 else None)
