@@ -17,7 +17,7 @@ import zenoh
 
 from flowcore import bus, messages, pipeline, recording, registry
 from flowcore.recording import RecordingError
-from flowcore.wire import DATA, END, HEADER, type_of_encoding
+from flowcore.wire import DATA, END, HEADER, header_of, type_of_encoding
 
 OK, FAILED, INVALID = 0, 1, 2
 
@@ -234,8 +234,8 @@ def _listen(args, on_sample) -> int:
 
 
 def _header(zsample: zenoh.Sample):
-    attachment = zsample.attachment
-    return HEADER.unpack(attachment.to_bytes()) if attachment is not None else (DATA, None, None, None)
+    header = header_of(zsample)
+    return HEADER.unpack(header) if header is not None else (DATA, None, None, None)
 
 
 def cmd_echo(args) -> int:

@@ -29,7 +29,7 @@ import zenoh
 from flowcore import bus
 from flowcore.pipeline import Pipeline
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
-from flowcore.wire import DATA, END, HEADER, type_of_encoding, zenoh_time_ns
+from flowcore.wire import DATA, END, HEADER, header_of, type_of_encoding, zenoh_time_ns
 
 QUEUE_SIZE = 4096  # samples buffered per subscription before the publisher blocks
 BATCH = 256  # samples taken from one channel before looking at the next
@@ -190,11 +190,11 @@ class Recorder:
             track = tracks.get(key) or self._track(key)
             if track.subscription != subscription:
                 continue  # another of our key expressions matches it too: that subscription records it
-            attachment = zsample.attachment
-            if attachment is None:
+            header = header_of(zsample)
+            if header is None:
                 kind, time_ns = DATA, zenoh_time_ns(zsample)
             else:
-                kind, time_ns, seq, _ = unpack(attachment.to_bytes())
+                kind, time_ns, seq, _ = unpack(header)
                 if seq != track.next_seq:
                     track.follow(seq)
                 else:

@@ -38,7 +38,7 @@ import zenoh
 from flowcore import bus, messages, recorder
 from flowcore.messages import InvalidPayload
 from flowcore.pipeline import Node, Pipeline
-from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, zenoh_time_ns
+from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, header_of, zenoh_time_ns
 
 PUNCTUATE_EVERY = 16  # handled samples between watermarks on idle outputs; queues hold >= 32
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
@@ -186,11 +186,11 @@ class Runner:
 
     def _receive(self, source: _Input, zsample: zenoh.Sample) -> None:
         """Fold one Zenoh sample into the input's state: a head, a watermark or the end."""
-        attachment = zsample.attachment
-        if attachment is None:  # a plain Zenoh publisher: event time = its timestamp or now
+        header = header_of(zsample)
+        if header is None:  # a plain Zenoh publisher: event time = its timestamp or now
             kind, seq, time_ns, producer_watermark = DATA, source.last_seq + 1, zenoh_time_ns(zsample), NEVER
         else:
-            kind, time_ns, seq, producer_watermark = HEADER.unpack(attachment.to_bytes())
+            kind, time_ns, seq, producer_watermark = HEADER.unpack(header)
         if seq > source.last_seq + 1:
             self.stats.dropped += seq - source.last_seq - 1
         source.last_seq = seq
@@ -244,7 +244,8 @@ class Runner:
                 while not source.ended:
                     zsample = source.channel.recv()
                     arrived.put((source, zsample))
-                    if zsample.attachment is not None and zsample.attachment.to_bytes()[0] == END:
+                    header = header_of(zsample)
+                    if header is not None and header[0] == END:
                         return
             except zenoh.ZError:
                 arrived.put((source, None))

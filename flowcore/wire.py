@@ -47,6 +47,16 @@ class Sample:
         return f"Sample(key={self.key!r}, port={self.port!r}, time_ns={self.time_ns}, data={self.data!r:.80})"
 
 
+def header_of(zsample) -> bytes | None:
+    """The sample's 25-byte header, or None for a plain Zenoh client's sample: no attachment, or one that is not
+    ours (any other length), which is then no header rather than a crash."""
+    attachment = zsample.attachment
+    if attachment is None:
+        return None
+    header = attachment.to_bytes()
+    return header if len(header) == HEADER.size else None
+
+
 def zenoh_time_ns(zsample) -> int:
     """Event time of a sample without our header (a plain Zenoh client's): its Zenoh timestamp, else now."""
     stamp = zsample.timestamp

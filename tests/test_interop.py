@@ -88,3 +88,29 @@ operators:
     assert [data["value"] for _, _, data in sink.operator.seen] == [0, 1, 2, 3, 4]
     assert all(t > 1_600_000_000 * 10**9 for _, t, _ in sink.operator.seen), "no event time from the Zenoh timestamp"
     assert any(f"key '{namespace}/cmd'" in line and "not a valid Scalar" in line for line in lines)
+
+
+def test_a_plain_publishers_own_attachment_is_no_header(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: attached
+namespace: {namespace}
+external: {{cmd: Scalar}}
+operators:
+  - {{name: sink, type: test_collect, inputs: {{a: cmd}}}}
+""")
+    lines: list[str] = []
+    runtime = Runtime(pipe, log=lines.append)
+    thread = threading.Thread(target=runtime.run)
+    thread.start()
+    outside = plain_session()
+    publisher = outside.declare_publisher(f"{namespace}/cmd")
+    assert wait_for(lambda: publisher.matching_status.matching)
+    for value in range(3):  # a client's attachment of its own, one byte or many, is not our 25-byte header
+        publisher.put(orjson.dumps({"value": value}), attachment=b"\x02" if value == 1 else b"their metadata")
+    sink = runtime.runners[0]
+    assert wait_for(lambda: len(sink.operator.seen) == 3)
+    runtime.stop()
+    thread.join(3)
+    outside.close()
+    assert [data["value"] for _, _, data in sink.operator.seen] == [0, 1, 2]
+    assert not runtime.faults, lines

@@ -49,7 +49,7 @@ from itertools import accumulate
 
 import zenoh
 
-from flowcore.wire import DATA, END, HEADER, zenoh_time_ns
+from flowcore.wire import DATA, END, HEADER, header_of, zenoh_time_ns
 
 NICENESS = 10
 """The views run below the pipeline's priority: where both want a core, the pipeline's operators get it and the
@@ -221,11 +221,7 @@ class ViewerProcess:
             headers, payloads = [], []
             try:
                 for zsample in iter(subscriber.try_recv, None):
-                    attachment = zsample.attachment
-                    header = None if attachment is None else attachment.to_bytes()
-                    if header is None or len(header) != HEADER.size:  # a plain Zenoh client's sample
-                        header = HEADER.pack(DATA, zenoh_time_ns(zsample), 0, 0)
-                    headers.append(header)
+                    headers.append(header_of(zsample) or HEADER.pack(DATA, zenoh_time_ns(zsample), 0, 0))
                     payloads.append(zsample.payload.to_bytes())
             except zenoh.ZError:  # closed with the session, and now empty
                 live = False
