@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from contextlib import contextmanager
 
 import jsonschema
 import orjson
@@ -61,7 +62,10 @@ operators:
         assert len(attachment) == 25
 
 
-def test_plain_publisher_feeds_an_external_input_and_bad_payloads_are_counted(tmp_path, namespace):
+@contextmanager
+def fed_by_a_plain_publisher(tmp_path, namespace):
+    """A running pipeline whose collecting operator takes the external key ``cmd``, and a plain zenoh-python
+    publisher on that key that it has matched: yields (publisher, runtime, the operator's runner, log lines)."""
     pipe = load_text(tmp_path, f"""
 name: fed
 namespace: {namespace}
@@ -75,42 +79,31 @@ operators:
     thread.start()
     outside = plain_session()
     publisher = outside.declare_publisher(f"{namespace}/cmd")
-    assert wait_for(lambda: publisher.matching_status.matching)
-    for value in range(5):
-        publisher.put(orjson.dumps({"value": value}))
-    publisher.put(b'{"value": "not a number"}')
-    publisher.put(b"not json at all")
-    sink = runtime.runners[0]
-    assert wait_for(lambda: sink.stats.invalid == 2)
-    runtime.stop()
-    thread.join(3)
-    outside.close()
+    try:
+        assert wait_for(lambda: publisher.matching_status.matching)
+        yield publisher, runtime, runtime.runners[0], lines
+    finally:
+        runtime.stop()
+        thread.join(3)
+        outside.close()
+
+
+def test_plain_publisher_feeds_an_external_input_and_bad_payloads_are_counted(tmp_path, namespace):
+    with fed_by_a_plain_publisher(tmp_path, namespace) as (publisher, runtime, sink, lines):
+        for value in range(5):
+            publisher.put(orjson.dumps({"value": value}))
+        publisher.put(b'{"value": "not a number"}')
+        publisher.put(b"not json at all")
+        assert wait_for(lambda: sink.stats.invalid == 2)
     assert [data["value"] for _, _, data in sink.operator.seen] == [0, 1, 2, 3, 4]
     assert all(t > 1_600_000_000 * 10**9 for _, t, _ in sink.operator.seen), "no event time from the Zenoh timestamp"
     assert any(f"key '{namespace}/cmd'" in line and "not a valid Scalar" in line for line in lines)
 
 
 def test_a_plain_publishers_own_attachment_is_no_header(tmp_path, namespace):
-    pipe = load_text(tmp_path, f"""
-name: attached
-namespace: {namespace}
-external: {{cmd: Scalar}}
-operators:
-  - {{name: sink, type: test_collect, inputs: {{a: cmd}}}}
-""")
-    lines: list[str] = []
-    runtime = Runtime(pipe, log=lines.append)
-    thread = threading.Thread(target=runtime.run)
-    thread.start()
-    outside = plain_session()
-    publisher = outside.declare_publisher(f"{namespace}/cmd")
-    assert wait_for(lambda: publisher.matching_status.matching)
-    for value in range(3):  # a client's attachment of its own, one byte or many, is not our 25-byte header
-        publisher.put(orjson.dumps({"value": value}), attachment=b"\x02" if value == 1 else b"their metadata")
-    sink = runtime.runners[0]
-    assert wait_for(lambda: len(sink.operator.seen) == 3)
-    runtime.stop()
-    thread.join(3)
-    outside.close()
+    with fed_by_a_plain_publisher(tmp_path, namespace) as (publisher, runtime, sink, lines):
+        for value in range(3):  # a client's attachment of its own, one byte or many, is not our 25-byte header
+            publisher.put(orjson.dumps({"value": value}), attachment=b"\x02" if value == 1 else b"their metadata")
+        assert wait_for(lambda: len(sink.operator.seen) == 3)
     assert [data["value"] for _, _, data in sink.operator.seen] == [0, 1, 2]
     assert not runtime.faults, lines
