@@ -121,7 +121,7 @@ def raw_two_processes(size: int, latency_n: int, throughput_n: int) -> dict:
     results = {}
     with tempfile.TemporaryDirectory() as folder:
         for phase, count, period in (("latency", latency_n, PACING_S[size]), ("throughput", throughput_n, 0)):
-            out, endpoint = f"{folder}/{phase}.json", bus.free_loopback_endpoint()
+            out, endpoint = f"{folder}/{phase}.json", free_loopback_endpoint()
             child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--raw-subscriber", f"bench/raw2/{phase}", str(count),
                                       out, endpoint])
             wait_file(out + ".ready")
@@ -136,6 +136,13 @@ def raw_two_processes(size: int, latency_n: int, throughput_n: int) -> dict:
             results[phase] = summarize(got["latencies"], got["count"], (got["last"] - first) / 1e9)
     return {"p50_us": results["latency"]["p50_us"], "p99_us": results["latency"]["p99_us"],
             "throughput": results["throughput"]["throughput"], "received": results["throughput"]["received"]}
+
+
+def free_loopback_endpoint() -> str:
+    """A Zenoh endpoint on a loopback port that is free right now, for the far side to listen on."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
 def wait_listening(endpoint: str, seconds: float = 30) -> None:
@@ -232,7 +239,7 @@ def flow_run(size: int, latency_n: int, throughput_n: int, two_groups: bool) -> 
         for phase, count, period in (("latency", latency_n, PACING_S[size]), ("throughput", throughput_n, 0)):
             main_yaml, child = Path(folder) / f"{phase}.yaml", None
             if two_groups:  # the far group listens on a port of its own; this process connects to it
-                endpoint = bus.free_loopback_endpoint()
+                endpoint = free_loopback_endpoint()
                 far = bench_pipeline(Path(folder) / f"{phase}_far.yaml", size, count, period, True, listen=endpoint)
                 child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--flow-group", str(far)])
                 wait_listening(endpoint)  # else this session's first connect fails and Zenoh retries it seconds later

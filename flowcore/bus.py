@@ -18,7 +18,6 @@ port taken, listen on a free loopback port instead and connect to 7447. So
 from __future__ import annotations
 
 import copy
-import socket
 from typing import Any
 
 import orjson
@@ -81,13 +80,6 @@ def key_expr(expression: str) -> zenoh.KeyExpr:
         reason = str(error).split(" at ")[0]
         raise ValueError(f"'{expression}' is not a valid Zenoh key expression ({reason}); write a/b, a/* or a/**") \
             from None
-
-
-def free_loopback_endpoint() -> str:
-    """A Zenoh endpoint on a loopback port that is free right now (for a helper process to meet this one)."""
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
 def encoding(type_name: str) -> zenoh.Encoding:
