@@ -94,7 +94,7 @@ class Recorder:
         self._subscribers = [session.declare_subscriber(expression, zenoh.handlers.FifoChannel(queue_size))
                              for expression in expressions]
         self.recorded = 0
-        self.failure: str | None = None  # why the writer stopped, when it failed (a full disk, a viewer gone)
+        self.failure: str | None = None  # why the writer stopped, when it failed (a full disk)
         self._stop = threading.Event()
         self.done = threading.Event()
         self._thread = threading.Thread(target=self._main, name="flowcore:recorder", daemon=True)

@@ -9,8 +9,8 @@ thread costs 1.06-1.16x in latency, where an asyncio loop costs 2.2-2.5x.
 
 A run that records (``record:`` or ``flow run --record``) subscribes its :mod:`~flowcore.recorder` before
 any operator exists, and ends once the recorder has seen the end of every pipeline key it records and has
-closed the file. Its Rerun views (:mod:`flowcore.viewer.process`) subscribe likewise, and map and send what
-they take in a child process.
+closed the file. Its Rerun views (:mod:`flowcore.viewer.process`) get every sample likewise, handed over by the
+operators that publish it here (:meth:`Runner.observe`) or subscribed to, and map and send them in a child process.
 
 Event-time order: an operator with several inputs gets their samples merged by
 event time, ties broken by port order. An input's watermark is the latest time
@@ -381,24 +381,23 @@ class Runtime:
             if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, log):
                 self.recorders.append(tap)
             if views:
-                viewer = recorder.viewer_for_run(pipeline, self.session, views, self._local_keys(), log)
+                local = {key for node in self._nodes() for key in node.output_keys.values()}
+                viewer = recorder.viewer_for_run(pipeline, self.session, views, local, log)
                 self.recorders.append(viewer)
         except Exception:
             for tap in self.recorders:
                 tap.close()
             self.session.close()
             raise
-        self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log)
-                        for node in pipeline.nodes if node.spec.group in self.groups]
+        self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log) for node in self._nodes()]
         if views:
             for runner in self.runners:
                 runner.observe(viewer.local)
         self._tokens: list = []
 
-    def _local_keys(self) -> set[str]:
-        """The keys this process's operators publish."""
-        return {key for node in self.pipeline.nodes if node.spec.group in self.groups
-                for key in node.output_keys.values()}
+    def _nodes(self) -> list[Node]:
+        """The operators this process runs: those of its groups."""
+        return [node for node in self.pipeline.nodes if node.spec.group in self.groups]
 
     def _fail(self, fault: Fault) -> None:
         with self._lock:

@@ -10,7 +10,7 @@ frame's write waits, as a full recording queue makes its publisher wait.
   its end of stream) the operator's thread writes the frame.
 - Keys published elsewhere (another group's process, a plain Zenoh client) come from a subscription of the
   pipeline's session.
-- A thread of its own writes what is left every ``forward_every_s``: the subscriptions' samples, and the
+- A thread of its own writes what is left every ``FORWARD_EVERY_S``: the subscriptions' samples, and the
   unfinished frames of keys that publish slowly.
 
 Why, measured on this 2-core machine (``python -m benchmarks.rerun`` and throwaway scripts, see the README):
@@ -132,15 +132,14 @@ class ViewerProcess:
     Parameters: ``session`` the pipeline's session; ``config`` the :class:`~flowcore.viewer.config.RerunConfig`
     (keys in full); ``local`` the keys this process's operators publish (they hand their samples over through
     :attr:`local`, key -> ``put(header, payload)``; the other keys are subscribed to); ``until_ended`` the keys
-    after whose end of stream the views are finished; ``name`` the recording's name; ``forward_every_s`` how often
-    the forwarder writes what is left (default ``FORWARD_EVERY_S``). ``url`` is where a viewer opens the views in mode serve.
+    after whose end of stream the views are finished; ``name`` the recording's name. ``url`` is where a viewer
+    opens the views in mode serve.
     """
 
     def __init__(self, session: zenoh.Session, config, shown: dict[str, str], *, local: set[str] = frozenset(),
-                 until_ended: list[str], name: str, forward_every_s: float | None = None):
+                 until_ended: list[str], name: str):
         self.failure: str | None = None  # why the views stopped early (a viewer that went away), if they did
         self._report = f"rerun: views of {len(shown)} keys ({config.mode} {config.path or config.url or ''})"
-        self._every = forward_every_s or FORWARD_EVERY_S
         self._keys = list(shown)
         self._open = set(until_ended)
         self._waits = bool(self._open)
@@ -196,11 +195,11 @@ class ViewerProcess:
         return self._waits and not self.done.is_set()
 
     def _forward(self) -> None:
-        """Write what is left every ``forward_every_s`` until stopped, every awaited key has ended, or the child
+        """Write what is left every ``FORWARD_EVERY_S`` until stopped, every awaited key has ended, or the child
         has gone (then let go of the keys, so that no publisher waits on a full queue)."""
         try:
             while True:
-                stopping = self._stop.wait(self._every)
+                stopping = self._stop.wait(FORWARD_EVERY_S)
                 live = self._take()
                 if not live or stopping or self._frames.gone or (self._waits and not self._open):
                     break

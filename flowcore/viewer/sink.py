@@ -1,4 +1,4 @@
-"""The live Rerun sink: pipeline samples fed from any thread, sent as columns every few tens of milliseconds.
+"""The live Rerun sink: pipeline samples fed from one thread, sent as columns every few tens of milliseconds.
 
 ``feed`` and ``feed_many`` only append to a deque (about 0.1 us), so the feeding thread never waits on Rerun; a
 worker thread decodes, maps (:class:`~flowcore.viewer.mapping.Mapper`) and sends every ``flush_interval_s``, and
