@@ -10,7 +10,8 @@ measured 7-joint JointState (positions, velocities), a Scalar cost and a 6-eleme
 
 Each side runs ROUNDS times, alternating, and the best round counts. The pipeline-with-sink measurement (a
 pipeline at rate max with and without the live sink) comes with the runtime's ``rerun:`` section, twice: the replay
-alone (its keys have no subscriber until the views come) and with an operator taking each key.
+alone (its keys have no subscriber: the views take them from the replay itself) and with an operator taking
+each key.
 
     python -m benchmarks.rerun [samples]
 """
