@@ -72,7 +72,7 @@ def bare_record(session: zenoh.Session, path: Path, count: int) -> tuple[float, 
     file = open(path, "wb")
     writer = Writer(file)
     writer.start()
-    schema = writer.register_schema("JointState", "jsonschema", messages.get("JointState").schema_json())
+    schema = writer.register_schema("JointState", *messages.get("JointState").mcap_schema())
     channel = writer.register_channel("/" + KEY, "json", schema)
 
     def write(zsample: zenoh.Sample) -> None:

@@ -32,7 +32,7 @@ def bare_write(path: Path, count: int, data: bytes) -> float:
     with open(path, "wb") as file:
         writer = Writer(file)
         writer.start()
-        schema = writer.register_schema("JointState", "jsonschema", messages.get("JointState").schema_json())
+        schema = writer.register_schema("JointState", *messages.get("JointState").mcap_schema())
         channel_ids = [writer.register_channel("/" + key, "json", schema) for key in KEYS]
         for i in range(count):
             writer.add_message(channel_ids[i & 1], i, data, i, i >> 1)

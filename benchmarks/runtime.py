@@ -1,13 +1,15 @@
 """flowcore's edge next to raw zenoh-python, in one run on one machine.
 
 Measures one-way latency (p50, p99; samples paced so nothing queues) and
-throughput (as fast as the sender can go) for 7-float64 and 1 MiB JSON payloads:
+throughput (as fast as the sender can go) for three payloads: 7 float64 as a JSON
+Vector; 1 MiB as a Tensor (131072 float64, .npy bytes); 1 MiB as a JSON Vector
+(55 k floats), to show what the Tensor type is for:
 
 - raw: a zenoh-python publisher's put to a subscriber callback (one session; two
   processes over tcp loopback);
-- flowcore: an operator's emit of the same JSON bytes to the next operator's
-  handler (one process; two groups in two processes), which includes decoding
-  and validating the payload.
+- flowcore: an operator's emit of the same bytes to the next operator's handler
+  (one process; two groups in two processes), which includes decoding and
+  validating the payload.
 
 The shared machine's load moves every number, so each comparison runs ROUNDS
 times, raw and flowcore alternating, and the table shows the medians: the ratio
@@ -32,20 +34,23 @@ import time
 from pathlib import Path
 
 import numpy as np
-import orjson
 import zenoh
 
-from flowcore import Field, Operator, Params, bus, pipeline, registry
+from flowcore import Field, Operator, Params, bus, messages, pipeline, registry
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, HEADER
 
-PAYLOADS = {"7 float64": 7, "1 MiB": 55_000}  # 55k floats print as ~1 MiB of JSON
+PAYLOADS = {"7 float64": ("Vector", 7), "1 MiB Tensor": ("Tensor", 131_072),
+            "1 MiB JSON": ("Vector", 55_000)}  # payload -> (message type, floats); 55 k floats print as ~1 MiB of JSON
 ROUNDS = 3
-PACING_S = {7: 1e-3, 55_000: 20e-3}  # latency samples are spaced wider than the slowest receiver takes, so none queue
+PACING_S = {"7 float64": 1e-3, "1 MiB Tensor": 5e-3, "1 MiB JSON": 20e-3}
+"""Latency samples are spaced wider than the slowest receiver takes, so none queue."""
 
 
-def payload_of(size: int) -> bytes:
-    return orjson.dumps({"values": np.random.default_rng(0).normal(size=size)}, option=orjson.OPT_SERIALIZE_NUMPY)
+def payload_of(label: str) -> bytes:
+    type_name, size = PAYLOADS[label]
+    values = np.random.default_rng(0).normal(size=size)
+    return messages.get(type_name).encode(values if type_name == "Tensor" else {"values": values})
 
 
 def summarize(latencies_ns: list[int], count: int, seconds: float) -> dict:
@@ -90,11 +95,11 @@ def raw_send(publisher: zenoh.Publisher, payload: bytes, count: int, period: flo
     return first
 
 
-def raw_same_session(size: int, latency_n: int, throughput_n: int) -> dict:
-    payload = payload_of(size)
+def raw_same_session(label: str, latency_n: int, throughput_n: int) -> dict:
+    payload = payload_of(label)
     session = bus.open_session({"listen": {"endpoints": ["tcp/127.0.0.1:0"]}})
     results = {}
-    for phase, count, period in (("latency", latency_n, PACING_S[size]), ("throughput", throughput_n, 0)):
+    for phase, count, period in (("latency", latency_n, PACING_S[label]), ("throughput", throughput_n, 0)):
         receiver = RawReceiver(session, f"bench/raw/{phase}", count)
         publisher = session.declare_publisher(f"bench/raw/{phase}", congestion_control=zenoh.CongestionControl.BLOCK)
         first = raw_send(publisher, payload, count, period)
@@ -116,11 +121,11 @@ def raw_subscriber_process(key: str, count: int, out: str, endpoint: str) -> Non
     session.close()
 
 
-def raw_two_processes(size: int, latency_n: int, throughput_n: int) -> dict:
-    payload = payload_of(size)
+def raw_two_processes(label: str, latency_n: int, throughput_n: int) -> dict:
+    payload = payload_of(label)
     results = {}
     with tempfile.TemporaryDirectory() as folder:
-        for phase, count, period in (("latency", latency_n, PACING_S[size]), ("throughput", throughput_n, 0)):
+        for phase, count, period in (("latency", latency_n, PACING_S[label]), ("throughput", throughput_n, 0)):
             out, endpoint = f"{folder}/{phase}.json", free_loopback_endpoint()
             child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--raw-subscriber", f"bench/raw2/{phase}", str(count),
                                       out, endpoint])
@@ -169,7 +174,7 @@ def wait_file(path: str, seconds: float = 30) -> None:
 # --- flowcore ------------------------------------------------------------------------------
 
 class SendParams(Params):
-    size: int = Field(7, description="floats per payload")
+    payload: str = Field("7 float64", description="one of PAYLOADS")
     count: int = Field(1000, description="samples to send")
     period_s: float = Field(0.0, description="pacing between samples; 0: as fast as possible")
 
@@ -180,8 +185,12 @@ class Send(Operator):
     outputs = {"out": "Vector"}
     Params = SendParams
 
+    @classmethod
+    def ports(cls, params: SendParams):
+        return {}, {"out": PAYLOADS[params.payload][0]}
+
     def run(self) -> None:
-        payload, period = payload_of(self.params.size), self.params.period_s
+        payload, period = payload_of(self.params.payload), self.params.period_s
         started = time.perf_counter()
         for index in range(self.params.count):
             if period:
@@ -192,7 +201,7 @@ class Send(Operator):
 class Measure(Operator):
     """Notes each sample's one-way latency; writes them to ``out`` at the end."""
 
-    inputs = {"in": "Vector"}
+    inputs = {"in": "*"}
 
     class Params(Params):
         out: str = ""
@@ -216,7 +225,7 @@ registry.register("bench_send", Send)
 registry.register("bench_measure", Measure)
 
 
-def bench_pipeline(path: Path, size: int, count: int, period: float, two_groups: bool,
+def bench_pipeline(path: Path, label: str, count: int, period: float, two_groups: bool,
                    listen: str = "tcp/127.0.0.1:0", connect: str | None = None) -> Path:
     """The two-operator pipeline, written for a process that listens on ``listen`` and connects to ``connect``."""
     phase = path.stem.removesuffix("_far")
@@ -226,24 +235,24 @@ name: bench_{phase}
 namespace: bench/{phase}/{os.getpid()}
 zenoh: {{listen: {{endpoints: ["{listen}"]}}, connect: {{endpoints: [{f'"{connect}"' if connect else ""}]}}}}
 operators:
-  - {{name: send, type: bench_send, params: {{size: {size}, count: {count}, period_s: {period}}}, outputs: {{out: x}}}}
+  - {{name: send, type: bench_send, params: {{payload: '{label}', count: {count}, period_s: {period}}}, outputs: {{out: x}}}}
   - {{name: measure, type: bench_measure, group: {"far" if two_groups else "main"}, params: {{out: "{out}"}}, inputs: {{in: x}}}}
 """
     path.write_text(text)
     return path
 
 
-def flow_run(size: int, latency_n: int, throughput_n: int, two_groups: bool) -> dict:
+def flow_run(label: str, latency_n: int, throughput_n: int, two_groups: bool) -> dict:
     results = {}
     with tempfile.TemporaryDirectory() as folder:
-        for phase, count, period in (("latency", latency_n, PACING_S[size]), ("throughput", throughput_n, 0)):
+        for phase, count, period in (("latency", latency_n, PACING_S[label]), ("throughput", throughput_n, 0)):
             main_yaml, child = Path(folder) / f"{phase}.yaml", None
             if two_groups:  # the far group listens on a port of its own; this process connects to it
                 endpoint = free_loopback_endpoint()
-                far = bench_pipeline(Path(folder) / f"{phase}_far.yaml", size, count, period, True, listen=endpoint)
+                far = bench_pipeline(Path(folder) / f"{phase}_far.yaml", label, count, period, True, listen=endpoint)
                 child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--flow-group", str(far)])
                 wait_listening(endpoint)  # else this session's first connect fails and Zenoh retries it seconds later
-            bench_pipeline(main_yaml, size, count, period, two_groups, connect=endpoint if two_groups else None)
+            bench_pipeline(main_yaml, label, count, period, two_groups, connect=endpoint if two_groups else None)
             runtime = Runtime(pipeline.load(main_yaml), groups=["main"], log=lambda line: None)
             if child:  # a far group that fails must not leave this one waiting for it
                 threading.Thread(target=lambda: child.wait() and runtime.stop(), daemon=True).start()
@@ -266,7 +275,7 @@ def row(label: str, where: str, runs: list[tuple[dict, dict]], sent: int) -> str
         return float(np.median([flow[name] / raw[name] for raw, flow in runs]))
 
     lost = max(sent - flow["received"] for _, flow in runs)
-    return (f"{label:10} {where:14} {median(0, 'p50_us'):8.0f}u {median(1, 'p50_us'):8.0f}u {ratio('p50_us'):6.2f} "
+    return (f"{label:12} {where:14} {median(0, 'p50_us'):8.0f}u {median(1, 'p50_us'):8.0f}u {ratio('p50_us'):6.2f} "
             f"{median(0, 'p99_us'):8.0f}u {median(1, 'p99_us'):8.0f}u {median(0, 'throughput'):10.0f} "
             f"{median(1, 'throughput'):10.0f} {ratio('throughput'):6.2f} {lost:5d}")
 
@@ -280,7 +289,8 @@ def one_cpu(latency_n: int, throughput_n: int, rounds: int) -> list[tuple[dict, 
 
 def one_cpu_process(latency_n: int, throughput_n: int, rounds: int) -> None:
     os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    runs = [(raw_same_session(7, latency_n, throughput_n), flow_run(7, latency_n, throughput_n, False))
+    small = "7 float64"
+    runs = [(raw_same_session(small, latency_n, throughput_n), flow_run(small, latency_n, throughput_n, False))
             for _ in range(rounds)]
     print(json.dumps(runs))
 
@@ -305,16 +315,17 @@ def main() -> None:
     if args.flow_group:
         return flow_group_process(args.flow_group)
     scale, rounds = (0.2, 1) if args.quick else (1.0, ROUNDS)
-    counts = {"7 float64": (int(1500 * scale), int(30_000 * scale)), "1 MiB": (int(100 * scale), int(100 * scale))}
-    print(f"\n{'payload':10} {'where':14} {'raw p50':>9} {'flow p50':>9} {'ratio':>6} {'raw p99':>9} {'flow p99':>9} "
+    large = (int(100 * scale), int(100 * scale))
+    counts = {"7 float64": (int(1500 * scale), int(30_000 * scale)), "1 MiB Tensor": large, "1 MiB JSON": large}
+    print(f"\n{'payload':12} {'where':14} {'raw p50':>9} {'flow p50':>9} {'ratio':>6} {'raw p99':>9} {'flow p99':>9} "
           f"{'raw msg/s':>10} {'flow msg/s':>10} {'ratio':>6} {'lost':>5}")
-    for label, size in PAYLOADS.items():
+    for label in PAYLOADS:
         latency_n, throughput_n = counts[label]
         for where, two_groups, raw in (("one process", False, raw_same_session), ("two processes", True, raw_two_processes)):
-            runs = [(raw(size, latency_n, throughput_n), flow_run(size, latency_n, throughput_n, two_groups))
+            runs = [(raw(label, latency_n, throughput_n), flow_run(label, latency_n, throughput_n, two_groups))
                     for _ in range(rounds)]
             print(row(label, where, runs, throughput_n), flush=True)
-        if size == 7:
+        if label == "7 float64":
             print(row(label, "one CPU", one_cpu(latency_n, throughput_n, rounds), throughput_n), flush=True)
     print("\nlatency in microseconds (u), one way; ratios are flowcore / raw zenoh-python; targets: p50 ratio <= 1.5, "
           "small-sample throughput ratio >= 0.5, nothing lost under block\n"

@@ -23,7 +23,7 @@ from typing import Any
 import orjson
 import zenoh
 
-from flowcore.wire import ENCODING_PREFIX
+from flowcore import messages
 
 RENDEZVOUS = "tcp/127.0.0.1:7447"
 DEFAULTS: dict[str, Any] = {
@@ -84,4 +84,4 @@ def key_expr(expression: str) -> zenoh.KeyExpr:
 
 def encoding(type_name: str) -> zenoh.Encoding:
     """The Zenoh encoding that names a flowcore message type."""
-    return zenoh.Encoding(ENCODING_PREFIX + type_name)
+    return zenoh.Encoding(f"{messages.get(type_name).media_type};{type_name}")

@@ -250,7 +250,7 @@ def cmd_echo(args) -> int:
         type_name = type_of_encoding(str(zsample.encoding))
         payload = zsample.payload.to_bytes()
         try:
-            text = orjson.dumps(messages.get(type_name).decode(payload)).decode() if type_name else payload.decode()
+            text = messages.text(messages.get(type_name).decode(payload)) if type_name else payload.decode()
         except (messages.InvalidPayload, KeyError, UnicodeDecodeError) as error:
             text = f"<{error}> {payload[:80]!r}"
         when = f" @ {time_ns / 1e9:.6f}" if time_ns is not None else ""

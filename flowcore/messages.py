@@ -1,17 +1,24 @@
-"""Message types: the JSON payloads that travel on Zenoh keys and into MCAP.
+"""Message types: the payloads that travel on Zenoh keys and into MCAP.
 
-Each type is a TypedDict validated by pydantic (in Rust, about 2 us for a 7-joint
-state) and published with its JSON Schema. Field names follow ROS/Foxglove
-conventions. NaN and infinity are refused: JSON has no spelling for them, and a
-sensor that produces one has a fault worth counting.
+Each structured type is a TypedDict validated by pydantic (in Rust, about 2 us for
+a 7-joint state) and published as JSON with its JSON Schema. Field names follow
+ROS/Foxglove conventions. NaN and infinity are refused: JSON has no spelling for
+them, and a sensor that produces one has a fault worth counting.
+
+Bulk arrays (images, depth maps, EMG windows, point clouds) travel as a
+:class:`TensorType` ("Tensor"): raw bytes in NumPy's ``.npy`` format, because JSON
+spells 55 k floats in 1 MiB that take 4-6 ms to parse, 20 times a raw Zenoh hop.
 
 Third-party packages add their own types with :func:`register`.
 """
 
 from __future__ import annotations
 
+import functools
+import io
 from typing import Any, List
 
+import numpy as np
 import orjson
 from pydantic import ConfigDict, Field, TypeAdapter, ValidationError
 from typing_extensions import Annotated, NotRequired, TypedDict
@@ -98,7 +105,14 @@ class Event(TypedDict):
 
 
 class MessageType:
-    """A named payload type: its validator and its JSON Schema."""
+    """A named JSON payload type: its validator and its JSON Schema.
+
+    ``media_type`` is what the Zenoh encoding says before the type's name; ``message_encoding`` is the MCAP
+    channel's message encoding.
+    """
+
+    media_type = "application/json"
+    message_encoding = "json"
 
     def __init__(self, name: str, typed_dict: type):
         self.name = name
@@ -121,8 +135,13 @@ class MessageType:
         except ValidationError as error:
             raise InvalidPayload(f"not a valid {self.name}: {_first_error(error)}") from None
 
-    def schema_json(self) -> bytes:
-        return orjson.dumps(self.schema, option=orjson.OPT_SORT_KEYS)
+    def encode(self, data: Any) -> bytes:
+        """The payload of ``data`` (a JSON-able dict; numpy arrays become lists)."""
+        return encode(data)
+
+    def mcap_schema(self) -> tuple[str, bytes] | None:
+        """The MCAP schema (encoding, data) of a channel of this type; None for a self-describing payload."""
+        return "jsonschema", orjson.dumps(self.schema, option=orjson.OPT_SORT_KEYS)
 
     def __repr__(self) -> str:
         return f"MessageType({self.name!r})"
@@ -138,15 +157,107 @@ def _first_error(error: ValidationError) -> str:
     return f"{where}: {first['msg']} (got {first.get('input')!r:.60})"
 
 
+class TensorType(MessageType):
+    """An n-dimensional array of numbers or booleans, carried as its bytes: the "Tensor" message type.
+
+    The payload is the array in NumPy's ``.npy`` format (version 1.0: a magic string, a short header that gives
+    dtype, order and shape, then the raw data), which any NumPy reads with ``np.load`` and which is simple to
+    read in other languages. A handler gets a read-only array that views the received bytes, so a megabyte
+    costs no parsing and no copy; copy it to change it. NaN and infinity are kept (a depth camera marks pixels
+    without a return so). Object, string and structured dtypes are refused: only numbers travel as bytes.
+
+    In MCAP the channel's message encoding is ``npy``, with no schema: the header describes every message.
+
+    >>> tensor = get("Tensor")
+    >>> payload = tensor.encode(np.arange(6, dtype=np.float32).reshape(2, 3))
+    >>> array = tensor.decode(payload)
+    >>> array.dtype, array.shape, float(array[1, 2]), array.flags.writeable
+    (dtype('float32'), (2, 3), 5.0, False)
+    >>> tensor.decode(payload[:-4])
+    Traceback (most recent call last):
+    ...
+    flowcore.messages.InvalidPayload: not a valid Tensor: its header announces 24 bytes of float32 data, 20 follow
+    >>> print(text(array))
+    float32 (2, 3): min 0, max 5
+    """
+
+    media_type = "application/x-npy"
+    message_encoding = "npy"
+
+    def __init__(self, name: str = "Tensor"):
+        self.name = name
+        self.schema = None
+
+    def decode(self, payload: bytes) -> np.ndarray:
+        try:
+            shape, order, dtype, offset = _npy_header(payload[:_NPY_PREAMBLE + int.from_bytes(payload[8:10], "little")])
+        except ValueError as error:
+            raise InvalidPayload(f"not a valid {self.name}: {error}") from None
+        count = int(np.prod(shape))
+        data = len(payload) - offset
+        if data != count * dtype.itemsize:
+            raise InvalidPayload(f"not a valid {self.name}: its header announces {count * dtype.itemsize} bytes "
+                                 f"of {dtype} data, {data} follow")
+        return np.frombuffer(payload, dtype, count, offset).reshape(shape, order=order)
+
+    def check(self, data: Any) -> np.ndarray:
+        array = np.asarray(data)
+        try:
+            _numeric(array.dtype)
+        except ValueError as error:
+            raise InvalidPayload(f"not a valid {self.name}: {error}") from None
+        return array
+
+    def encode(self, data: Any) -> bytes:
+        """The ``.npy`` bytes of ``data`` (an array, or what ``np.asarray`` makes one of)."""
+        stream = io.BytesIO()
+        np.lib.format.write_array(stream, self.check(data), version=(1, 0), allow_pickle=False)
+        return stream.getvalue()
+
+    def mcap_schema(self) -> None:
+        return None
+
+    def __repr__(self) -> str:
+        return f"TensorType({self.name!r})"
+
+
+_NPY_PREAMBLE = 10  # magic string (6 bytes), version (2), header length (uint16)
+
+
+@functools.lru_cache(maxsize=256)
+def _npy_header(preamble: bytes) -> tuple[tuple[int, ...], str, np.dtype, int]:
+    """Shape, order, dtype and data offset of an .npy version 1.0 preamble; ValueError says what is wrong. Cached:
+    NumPy parses the header as a Python literal (50 us), and a stream's tensors share a few headers."""
+    stream = io.BytesIO(preamble)
+    try:
+        if np.lib.format.read_magic(stream) != (1, 0):
+            raise ValueError("flowcore reads .npy version 1.0")
+        shape, fortran_order, dtype = np.lib.format.read_array_header_1_0(stream)
+    except ValueError as error:
+        raise ValueError(f"not an .npy array ({error})") from None
+    _numeric(dtype)
+    return shape, "F" if fortran_order else "C", dtype, len(preamble)
+
+
+def _numeric(dtype: np.dtype) -> None:
+    """ValueError unless ``dtype`` is a plain number or bool type (no objects, strings or records)."""
+    if dtype.kind not in "biufc" or dtype.fields is not None:  # numpy's kinds: bool, int, uint, float, complex
+        raise ValueError(f"dtype {dtype} is not a number or bool type")
+
+
 _TYPES: dict[str, MessageType] = {}
 
 
 def register(name: str, typed_dict: type) -> MessageType:
     """Make ``name`` usable as a port type; returns its :class:`MessageType`."""
-    if name in _TYPES:
-        raise ValueError(f"message type {name!r} is already registered")
-    _TYPES[name] = MessageType(name, typed_dict)
-    return _TYPES[name]
+    return _add(MessageType(name, typed_dict))
+
+
+def _add(message_type: MessageType) -> MessageType:
+    if message_type.name in _TYPES:
+        raise ValueError(f"message type {message_type.name!r} is already registered")
+    _TYPES[message_type.name] = message_type
+    return message_type
 
 
 def get(name: str) -> MessageType:
@@ -161,10 +272,27 @@ def names() -> list[str]:
     return sorted(_TYPES)
 
 
+def by_message_encoding(encoding: str) -> MessageType | None:
+    """The type of a self-describing MCAP message encoding (``npy``: Tensor), or None."""
+    return next((one for one in _TYPES.values() if one.mcap_schema() is None and one.message_encoding == encoding),
+                None)
+
+
 for _type in (JointState, Pose, Scalar, Vector, Points3D, Imu, Event):
     register(_type.__name__, _type)
+_add(TensorType())
 
 
 def encode(data: Any) -> bytes:
-    """JSON bytes of a payload; numpy arrays and scalars become lists and numbers."""
+    """JSON bytes of a structured payload; numpy arrays and scalars become lists and numbers."""
     return orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def text(data: Any) -> str:
+    """A decoded payload for a terminal (``flow echo``, the print sink): its JSON; a Tensor's dtype, shape and
+    range."""
+    if isinstance(data, np.ndarray):
+        if data.size == 0 or data.dtype.kind == "c":
+            return f"{data.dtype} {data.shape}"
+        return f"{data.dtype} {data.shape}: min {data.min():.6g}, max {data.max():.6g}"
+    return orjson.dumps(data).decode()

@@ -85,7 +85,7 @@ class Operator:
         """A source's body: emit samples until done or until ``self.stopping``."""
 
     def emit(self, port: str, data: Any, time_ns: int | None = None) -> None:
-        """Publish ``data`` (a JSON-able dict, or ready JSON bytes) on an output port.
+        """Publish ``data`` (a JSON-able dict; an array on a Tensor port; or the payload's bytes) on an output port.
 
         ``time_ns`` is the event time; by default, that of the input sample being handled.
         """

@@ -161,13 +161,15 @@ class RecordingWriter:
                 f"{self.path}: key {key!r} is recorded as {self._channels[key].type_name}, "
                 f"not {type_name}; one key carries one message type"
             )
+        try:
+            message_type = messages.get(type_name)
+        except KeyError as error:
+            raise RecordingError(f"{self.path}: key {key!r}: {error.args[0]}") from None
         if type_name not in self._schema_ids:
-            try:
-                schema = messages.get(type_name).schema_json()
-            except KeyError as error:
-                raise RecordingError(f"{self.path}: key {key!r}: {error.args[0]}") from None
-            self._schema_ids[type_name] = self._writer.register_schema(type_name, "jsonschema", schema)
-        channel_id = self._writer.register_channel("/" + key, "json", self._schema_ids[type_name])
+            schema = message_type.mcap_schema()  # none for a self-describing payload: schema id 0
+            self._schema_ids[type_name] = self._writer.register_schema(type_name, *schema) if schema else 0
+        channel_id = self._writer.register_channel("/" + key, message_type.message_encoding,
+                                                   self._schema_ids[type_name])
         self._channels[key] = _OpenChannel(channel_id, type_name)
         return self._channels[key]
 
@@ -499,6 +501,8 @@ def _reader_for(channel: Channel, schema: Schema | None, where: str) -> tuple[st
                 + (f"(fields not in both: {differing})" if differing else "(same fields, other constraints)")
             )
         return schema.name, None
+    if described := messages.by_message_encoding(channel.message_encoding):
+        return described.name, None
     if channel.message_encoding == "cdr":
         if schema is None or schema.encoding != "ros2msg":
             encoding = schema.encoding if schema else "none"
@@ -520,7 +524,7 @@ def _reader_for(channel: Channel, schema: Schema | None, where: str) -> tuple[st
         return type_name, payload
     raise _Unreadable(
         f"message encoding {channel.message_encoding!r} is not supported; "
-        "flowcore reads 'json' (its own recordings) and 'cdr' (ROS 2 bags)"
+        "flowcore reads 'json' and 'npy' (its own recordings) and 'cdr' (ROS 2 bags)"
     )
 
 

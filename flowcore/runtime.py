@@ -118,8 +118,9 @@ class Runner:
         self._emitting = threading.Lock()
         self._publishers = {
             port: [session.declare_publisher(key, encoding=bus.encoding(node.output_types[port]),
-                                             congestion_control=zenoh.CongestionControl.BLOCK), 0, False, ()]
-            for port, key in node.output_keys.items()}  # publisher, next sequence number, busy, observers
+                                             congestion_control=zenoh.CongestionControl.BLOCK), 0, False, (),
+                   messages.get(node.output_types[port]).encode]
+            for port, key in node.output_keys.items()}  # publisher, next sequence number, busy, observers, encode
         make_channel = (zenoh.handlers.FifoChannel if node.spec.queue.policy == "block"
                         else zenoh.handlers.RingChannel)
         self.inputs = [
@@ -142,9 +143,9 @@ class Runner:
             return
         if time_ns is None:
             time_ns = self.current_time
-        payload = data if isinstance(data, bytes) else messages.encode(data)
+        payload = data if isinstance(data, bytes) else entry[4](data)
         with self._emitting:  # an operator may emit from a thread of its own (a wall-clock simulation)
-            publisher, seq, _, observers = entry
+            publisher, seq, _, observers, _ = entry
             source = not self.inputs  # a source's own time is its watermark
             header = HEADER.pack(DATA, time_ns, seq, time_ns if source else self.watermark)
             publisher.put(payload, attachment=header)
@@ -174,7 +175,7 @@ class Runner:
             entry[2] = False
 
     def _put_control(self, entry: list, kind: int, time_ns: int) -> None:
-        publisher, seq, _, observers = entry
+        publisher, seq, _, observers, _ = entry
         header = HEADER.pack(kind, time_ns, seq, time_ns)
         publisher.put(b"", attachment=header)
         entry[1] = seq + 1

@@ -1,7 +1,7 @@
 """What a flowcore sample looks like on Zenoh.
 
-The payload is the message's JSON, exactly the bytes that go into MCAP. Everything
-else rides in the Zenoh attachment, a fixed 25-byte header:
+The payload is the message's JSON (a Tensor's ``.npy`` bytes), exactly the bytes that
+go into MCAP. Everything else rides in the Zenoh attachment, a fixed 25-byte header:
 
 ====== ======= ===========================================================
 offset type    meaning
@@ -12,8 +12,8 @@ offset type    meaning
 17     int64   producer watermark, ns: the producer emits nothing earlier
 ====== ======= ===========================================================
 
-The encoding is ``application/json;<MessageType>``, so any Zenoh client can tell
-the type of a sample without knowing the pipeline.
+The encoding is ``application/json;<MessageType>`` (``application/x-npy;Tensor``),
+so any Zenoh client can tell the type of a sample without knowing the pipeline.
 """
 
 from __future__ import annotations
@@ -23,13 +23,14 @@ import time
 
 DATA, WATERMARK, END = 0, 1, 2
 HEADER = struct.Struct("<BqQq")
-ENCODING_PREFIX = "application/json;"
+MEDIA_TYPES = ("application/json", "application/x-npy")  # what flowcore's encodings say before the type
 
 
 class Sample:
     """One decoded sample as an operator's handler sees it.
 
-    ``data`` is the validated JSON payload (a dict), ``payload`` the raw bytes,
+    ``data`` is the validated payload (a dict; a read-only numpy array for a
+    Tensor), ``payload`` the raw bytes,
     ``time_ns`` the event time, ``key`` the Zenoh key it arrived on, ``port`` the
     operator's input port.
     """
@@ -68,4 +69,5 @@ def zenoh_time_ns(zsample) -> int:
 
 def type_of_encoding(encoding: str) -> str | None:
     """The message type named in a Zenoh encoding string, or None if it is not ours."""
-    return encoding[len(ENCODING_PREFIX):] if encoding.startswith(ENCODING_PREFIX) else None
+    media_type, _, type_name = encoding.partition(";")
+    return type_name if media_type in MEDIA_TYPES and type_name else None

@@ -7,17 +7,17 @@ import time
 from typing import Literal
 
 import numpy as np
-import orjson
 
-from flowcore import Field, Operator, Params, Sample
+from flowcore import Field, Operator, Params, Sample, messages
 
-Message = Literal["Vector", "Scalar", "JointState"]
+Message = Literal["Vector", "Scalar", "JointState", "Tensor"]
 
 
 class GeneratorParams(Params):
     waveform: Literal["sine", "ramp", "noise"] = Field("sine", description="shape of every channel")
     message: Message = Field("Vector", description="message type emitted on 'out'")
-    channels: int = Field(1, ge=1, le=4096, description="values per sample (ignored for Scalar)")
+    channels: int = Field(1, ge=1, le=1 << 20, description="values per sample (ignored for Scalar); a Tensor's "
+                                                           "are float64, 131072 make 1 MiB")
     rate_hz: float = Field(100.0, gt=0, le=1e7, description="sample rate, Hz (event-time spacing)")
     count: int | None = Field(None, ge=1, description="samples to emit; default: duration_s * rate_hz")
     duration_s: float = Field(1.0, gt=0, description="length in event time, s (when count is not given)")
@@ -59,12 +59,14 @@ class Generator(Operator):
             return np.full(width, p.amplitude * index / max(total - 1, 1))
         return rng.normal(0.0, p.amplitude, width)
 
-    def message(self, values: np.ndarray) -> dict:
+    def message(self, values: np.ndarray) -> dict | np.ndarray:
         kind = self.params.message
         if kind == "Scalar":
             return {"value": float(values[0])}
         if kind == "JointState":
             return {"name": [f"joint{k + 1}" for k in range(len(values))], "position": values}
+        if kind == "Tensor":
+            return values
         return {"values": values}
 
     def run(self) -> None:
@@ -121,12 +123,13 @@ class Map(Operator):
 
 
 def _affine(value, gain: float, offset: float):
-    """``gain * x + offset`` applied to every number in a JSON value; strings stay."""
+    """``gain * x + offset`` applied to every number in a JSON value or a Tensor's array; strings stay."""
     if isinstance(value, dict):
         return {k: _affine(v, gain, offset) for k, v in value.items()}
     if isinstance(value, list):
         return [_affine(v, gain, offset) for v in value]
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
+    numeric = value.dtype.kind in "iufc" if isinstance(value, np.ndarray) else isinstance(value, (int, float))
+    if numeric and not isinstance(value, bool):
         return gain * value + offset
     return value
 
@@ -147,7 +150,7 @@ class Print(Operator):
 
     def on_sample(self, port: str, sample: Sample) -> None:
         if self.seen % self.params.every == 0:
-            text = orjson.dumps(sample.data).decode()
+            text = messages.text(sample.data)
             if len(text) > self.params.width:
                 text = text[: self.params.width - 3] + "..."
             print(f"{sample.key} @ {sample.time_ns / 1e9:.3f} s: {text}", file=sys.stdout, flush=True)

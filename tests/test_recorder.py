@@ -45,7 +45,8 @@ operators:
 
 
 def scalar_publisher(session: zenoh.Session, key: str, type_name: str = "Scalar"):
-    return session.declare_publisher(key, encoding=bus.encoding(type_name),
+    """A publisher whose encoding names ``type_name`` the way flowcore's do, registered or not."""
+    return session.declare_publisher(key, encoding=zenoh.Encoding(f"application/json;{type_name}"),
                                      congestion_control=zenoh.CongestionControl.BLOCK)
 
 

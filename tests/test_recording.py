@@ -68,7 +68,7 @@ def test_round_trip_keeps_payloads_and_follows_the_conventions(tmp_path):
             "/arm/state": "json", "/arm/cost": "json", "/hand/pose": "json"
         }
         assert {s.name: (s.encoding, s.data) for s in summary.schemas.values()} == {
-            name: ("jsonschema", messages.get(name).schema_json()) for name in ("JointState", "Scalar", "Pose")
+            name: messages.get(name).mcap_schema() for name in ("JointState", "Scalar", "Pose")
         }
         assert {chunk.compression for chunk in summary.chunk_indexes} == {"zstd"}
         assert all(m.publish_time == m.log_time for _, _, m in reader.iter_messages())
@@ -314,7 +314,7 @@ def write_foreign(path, message_encoding, schema_name, schema_encoding, schema_d
         odd = writer.register_channel(
             "/robot/odd", message_encoding, writer.register_schema(schema_name, schema_encoding, schema_data)
         )
-        scalar = writer.register_schema("Scalar", "jsonschema", messages.get("Scalar").schema_json())
+        scalar = writer.register_schema("Scalar", *messages.get("Scalar").mcap_schema())
         cost = writer.register_channel("/robot/cost", "json", scalar)
         writer.add_message(odd, 1, b"\x01\x02", 1)
         writer.add_message(cost, 2, b'{"value":1.0}', 2)
@@ -323,14 +323,14 @@ def write_foreign(path, message_encoding, schema_name, schema_encoding, schema_d
 
 
 def changed_joint_state_schema() -> bytes:
-    schema = json.loads(messages.get("JointState").schema_json())
+    schema = json.loads(messages.get("JointState").mcap_schema()[1])
     del schema["properties"]["effort"]
     return json.dumps(schema).encode()
 
 
 UNREADABLE = {  # (message encoding, schema name, schema encoding, schema data) -> what read() says
     ("protobuf", "robot.Odd", "protobuf", b""): "message encoding 'protobuf' is not supported; "
-    "flowcore reads 'json' (its own recordings) and 'cdr' (ROS 2 bags)",
+    "flowcore reads 'json' and 'npy' (its own recordings) and 'cdr' (ROS 2 bags)",
     ("json", "foxglove.PoseInFrame", "jsonschema", b"{}"): "schema 'foxglove.PoseInFrame' is not "
     "a flowcore message type; known: Event, Imu, JointState",
     ("json", "JointState", "jsonschema", changed_joint_state_schema()): "its JointState schema does "

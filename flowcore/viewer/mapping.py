@@ -13,6 +13,8 @@ Vector       ``/KEY/NAME`` (NAME the index without names)   Scalars
 Imu          ``/KEY/angular_velocity/X`` (and linear_       Scalars; Transform3D with axes
              acceleration), ``/KEY/orientation``
 Event        ``/KEY``                                       TextLog ("kind: text {data}")
+Tensor       ``/KEY``                                       Tensor (logged one by one: Rerun has no batches
+                                                            of tensors)
 ============ ============================================= ==================================================
 
 Every row is on two timelines: ``time`` (the event time as a timestamp) and ``sequence`` (the sample's index on
@@ -68,11 +70,12 @@ class Series:
 
 @dataclass(frozen=True)
 class Layout:
-    """What the views need to know of the data seen so far: plotted series, 3-D entities, text logs."""
+    """What the views need to know of the data seen so far: plotted series, 3-D entities, text logs, tensors."""
 
     series: tuple[Series, ...] = ()
     scene: tuple[str, ...] = ()
     logs: tuple[str, ...] = ()
+    tensors: tuple[str, ...] = ()
 
 
 class Extent:
@@ -183,6 +186,9 @@ class _Track:
         return []
 
     def logs(self) -> list[str]:
+        return []
+
+    def tensors(self) -> list[str]:
         return []
 
 
@@ -428,6 +434,25 @@ class _EventTrack(_Track):
         return [self.root]
 
 
+class _TensorTrack(_Track):
+    def __init__(self, key, type_name, config, extent):
+        super().__init__(key, type_name, config, extent)
+        self._rows: list[tuple[int, int, np.ndarray]] = []
+
+    def add(self, datas, times, sequences):
+        self._rows.extend(zip(times, sequences, datas))
+
+    def send(self, stream):
+        for time_ns, sequence, array in self._rows:
+            stream.set_time(TIME, timestamp=np.datetime64(time_ns, "ns"))
+            stream.set_time(SEQUENCE, sequence=sequence)
+            stream.log(self.root, rr.Tensor(array))
+        self._rows = []
+
+    def tensors(self):
+        return [self.root]
+
+
 class _RobotDrawing:
     """A robot at ``root``: its geoms static in body entities, the bodies moved by MuJoCo FK of each sample."""
 
@@ -497,6 +522,7 @@ _TRACKS: dict[str, type[_Track]] = {
     "Vector": _VectorTrack,
     "Imu": _ImuTrack,
     "Event": _EventTrack,
+    "Tensor": _TensorTrack,
 }
 
 
@@ -569,12 +595,13 @@ class Mapper:
         return sorted(self._tracks)
 
     def layout(self) -> Layout:
-        """The series, 3-D entities and logs of the keys seen so far, in key order."""
+        """The series, 3-D entities, logs and tensors of the keys seen so far, in key order."""
         tracks = [self._tracks[key] for key in sorted(self._tracks)]
         return Layout(
             tuple(one for track in tracks for one in track.series()),
             tuple(entity for track in tracks for entity in track.scene()),
             tuple(entity for track in tracks for entity in track.logs()),
+            tuple(entity for track in tracks for entity in track.tensors()),
         )
 
     def _new_track(self, key: str, type_name: str) -> _Track:
