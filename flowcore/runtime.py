@@ -424,6 +424,7 @@ class Runtime:
         self.go.set()
         for runner in self.runners:  # no polling: the main thread stays off the GIL while operators run
             runner.ended.wait()      # (a signal still interrupts the wait, so Ctrl-C stops the run)
+        self._wait_consumers()
         for tap in self.recorders:  # until every recorded key, also of other groups, has ended
             while tap.awaiting_ends and not self.stop_event.is_set():
                 tap.done.wait(0.05)
@@ -438,14 +439,11 @@ class Runtime:
         everyone = {node.name for node in self.pipeline.nodes}
         if local == everyone:
             return True
-        prefix = f"@flowcore/{self.pipeline.spec.namespace or '_'}/{self.pipeline.spec.name}/ready"
         liveliness = self.session.liveliness()
-        self._tokens = [liveliness.declare_token(f"{prefix}/{name}") for name in local]
+        self._tokens = [liveliness.declare_token(f"{self._presence}/{name}") for name in local]
         last_notice = time.monotonic()
         while not self.stop_event.is_set():
-            present = {str(reply.ok.key_expr).rsplit("/", 1)[-1]
-                       for reply in liveliness.get(f"{prefix}/*", timeout=0.5) if reply.ok is not None}
-            missing = everyone - present - local
+            missing = everyone - self._present() - local
             if not missing or not any(runner.thread.is_alive() for runner in self.runners):
                 return True  # all here; or the others came and went, and this group has already run to its end
             if time.monotonic() - last_notice > 5:
@@ -455,6 +453,39 @@ class Runtime:
                 last_notice = time.monotonic()
             time.sleep(0.1)
         return False
+
+    def _wait_consumers(self) -> None:
+        """Once this group's operators have ended, say so (their presence tokens go) and wait until the operators
+        of other groups that take this group's keys have ended too (theirs have gone: ended, or their process
+        died). Closing the session sooner could drop samples, and the end of stream, still on their way."""
+        if not self._tokens:
+            return  # the whole pipeline runs in this process
+        for token in self._tokens:
+            token.undeclare()
+        self._tokens = []
+        published = {key for node in self._nodes() for key in node.output_keys.values()}
+        consumers = {node.name for node in self.pipeline.nodes if node.spec.group not in self.groups
+                     and published & set(node.input_keys.values())}
+        last_notice = time.monotonic()
+        while consumers and not self.stop_event.is_set():
+            consumers &= self._present()
+            if not consumers:
+                return
+            if time.monotonic() - last_notice > 5:
+                self.log(f"waiting for operators {', '.join(sorted(consumers))} of other groups to take the end "
+                         "of stream of this group's keys (Ctrl-C stops)")
+                last_notice = time.monotonic()
+            time.sleep(0.1)
+
+    @property
+    def _presence(self) -> str:
+        """The liveliness key prefix under which each running operator of the pipeline has a token."""
+        return f"@flowcore/{self.pipeline.spec.namespace or '_'}/{self.pipeline.spec.name}/ready"
+
+    def _present(self) -> set[str]:
+        """The operators (of any group) whose presence tokens are up now."""
+        return {str(reply.ok.key_expr).rsplit("/", 1)[-1]
+                for reply in self.session.liveliness().get(f"{self._presence}/*", timeout=0.5) if reply.ok is not None}
 
     def _close(self) -> int:
         self.stop()

@@ -185,3 +185,32 @@ operators:
         compute.stop()
         pytest.fail("the group waited for a partner that had already come and gone")
     assert codes == [0] and [data["value"] for _, _, data in compute.runners[0].operator.seen] == [0, 1, 2]
+
+
+def test_a_group_stays_until_the_groups_that_take_its_keys_have_ended(tmp_path, namespace):
+    """Closing a session can drop what is still on its way, so the source group waits for its consumer."""
+    pipe = load_text(tmp_path, f"""
+name: linger
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 100}}, outputs: {{out: x}}}}
+  - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.01}}, inputs: {{in: x}}}}
+""")
+    compute = Runtime(pipe, groups=["compute"], log=lambda line: None)
+    sensors = Runtime(pipe, groups=["sensors"], log=lambda line: None)
+    returned: dict[str, tuple[int, float]] = {}
+
+    def run(name: str, runtime: Runtime) -> None:
+        code = runtime.run()
+        returned[name] = code, time.monotonic()
+
+    threads = [threading.Thread(target=run, args=item) for item in (("compute", compute), ("sensors", sensors))]
+    for thread in threads:
+        thread.start()
+    compute.runners[0].ended.wait(30)
+    consumer_ended = time.monotonic()
+    for thread in threads:
+        thread.join(30)
+    assert compute.runners[0].operator.handled == 100
+    assert returned["compute"][0] == returned["sensors"][0] == 0
+    assert returned["sensors"][1] > consumer_ended  # the source's emits were done a second before
