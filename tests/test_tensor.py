@@ -11,7 +11,7 @@ import zenoh
 from mcap.reader import make_reader
 from rerun.chunk import RrdReader
 
-from conftest import load_text
+from conftest import load_text, run
 from flowcore import messages, recording
 from flowcore.runtime import Runtime
 from flowcore.viewer import RerunConfig
@@ -115,6 +115,17 @@ operators:
     recorded = [m for m in recording.read(mcap) if m.key == f"{namespace}/doubled"]
     assert {m.type_name for m in recorded} == {"Tensor"}
     np.testing.assert_allclose([TENSOR.decode(m.payload)[0] for m in recorded], 2 * ramp)
+
+    replayed = load_text(tmp_path, f"""
+name: again
+namespace: {namespace}x
+operators:
+  - {{name: play, type: replay, params: {{path: '{mcap}', keys: ['{namespace}/doubled']}}, outputs: {{{namespace}/doubled: d}}}}
+  - {{name: sink, type: test_collect, inputs: {{a: d}}}}
+""", "again.yaml")
+    code, operators, _ = run(replayed)
+    assert code == 0
+    np.testing.assert_allclose([array[0] for _, _, array in operators["sink"].seen], 2 * ramp)
 
     converted = tmp_path / "view.rrd"
     report = view(mcap, RerunConfig(path=str(converted)))
