@@ -163,8 +163,9 @@ class TensorType(MessageType):
     The payload is the array in NumPy's ``.npy`` format (version 1.0: a magic string, a short header that gives
     dtype, order and shape, then the raw data), which any NumPy reads with ``np.load`` and which is simple to
     read in other languages. A handler gets a read-only array that views the received bytes (the one copy is
-    Zenoh's, out of its buffer), so a megabyte costs no parsing; copy the array to change it. NaN and infinity are kept (a depth camera marks pixels
-    without a return so). Object, string and structured dtypes are refused: only numbers travel as bytes.
+    Zenoh's, out of its buffer), so a megabyte costs no parsing; copy the array to change it. NaN and infinity
+    are kept (a depth camera marks pixels without a return so). Object, string and structured dtypes are
+    refused: only numbers travel as bytes.
 
     In MCAP the channel's message encoding is ``npy``, with no schema: the header describes every message.
 
