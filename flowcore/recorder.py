@@ -121,6 +121,11 @@ class Recorder:
         """True while it runs waiting for the end of stream of some of the keys it records."""
         return self._waits and self._thread.is_alive()
 
+    @property
+    def awaited(self) -> set[str]:
+        """The keys whose end of stream it still waits for."""
+        return set(self._open)
+
     # --- the thread -------------------------------------------------------------------------------
 
     def _main(self) -> None:

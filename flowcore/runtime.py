@@ -44,6 +44,7 @@ PUNCTUATE_EVERY = 16  # handled samples between watermarks on idle outputs; queu
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
 REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
 NEVER = -(1 << 63)
+GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before its missing end of stream fails the run
 
 
 @dataclass
@@ -422,13 +423,38 @@ class Runtime:
         if not self._wait_ready():
             return self._close()
         self.go.set()
-        for runner in self.runners:  # no polling: the main thread stays off the GIL while operators run
-            runner.ended.wait()      # (a signal still interrupts the wait, so Ctrl-C stops the run)
+        self._watch(lambda: next((runner.ended for runner in self.runners if not runner.ended.is_set()), None),
+                    lambda: {key for runner in self.runners if not runner.ended.is_set()
+                             for key in runner.node.input_keys.values()})
         self._wait_consumers()
-        for tap in self.recorders:  # until every recorded key, also of other groups, has ended
-            while tap.awaiting_ends and not self.stop_event.is_set():
-                tap.done.wait(0.05)
+        self._watch(lambda: next((tap.done for tap in self.recorders if tap.awaiting_ends), None),
+                    lambda: set().union(*(tap.awaited for tap in self.recorders if tap.awaiting_ends)))
         return self._close()
+
+    def _watch(self, pending: Callable[[], threading.Event | None], awaited: Callable[[], set[str]]) -> None:
+        """Wait until ``pending()`` (an event that will be set) is None: the operators have ended, or the taps.
+
+        In a pipeline split over processes it also fails the run when an operator of another group that publishes
+        one of the ``awaited()`` keys goes away before it has ended (its process died or was stopped): that key's
+        end of stream would never come, and the run would hang. In one process it only waits, on the events (a
+        signal still interrupts the wait, so Ctrl-C stops the run), and stays off the GIL."""
+        producers = {key: node.name for node in self.pipeline.nodes if node.spec.group not in self.groups
+                     for key in node.output_keys.values()}
+        watched = bool(self._tokens and producers)
+        ended: set[str] = set()
+        gone_since: dict[str, float] = {}
+        while (event := pending()) is not None and not self.stop_event.is_set():
+            if event.wait(0.5 if watched else None) or not watched:
+                continue
+            names = {producers[key] for key in awaited() if key in producers}
+            ended |= self._present("ended") & names
+            now = time.monotonic()
+            for name in sorted(names - ended - self._present("ready")):
+                if now - gone_since.setdefault(name, now) >= GONE_GRACE_S:
+                    keys = sorted(key for key in awaited() if producers.get(key) == name)
+                    self._fail(Fault(name, f"went away before the end of stream of {', '.join(keys)} (its process "
+                                           f"died or was stopped); this group's run stops"))
+                    return
 
     def _wait_ready(self) -> bool:
         """Wait until every operator, in this process and in the other groups, can take samples."""
@@ -440,10 +466,10 @@ class Runtime:
         if local == everyone:
             return True
         liveliness = self.session.liveliness()
-        self._tokens = [liveliness.declare_token(f"{self._presence}/{name}") for name in local]
+        self._tokens = [liveliness.declare_token(f"{self._presence}/ready/{name}") for name in local]
         last_notice = time.monotonic()
         while not self.stop_event.is_set():
-            missing = everyone - self._present() - local
+            missing = everyone - self._present("ready") - local
             if not missing or not any(runner.thread.is_alive() for runner in self.runners):
                 return True  # all here; or the others came and went, and this group has already run to its end
             if time.monotonic() - last_notice > 5:
@@ -455,20 +481,19 @@ class Runtime:
         return False
 
     def _wait_consumers(self) -> None:
-        """Once this group's operators have ended, say so (their presence tokens go) and wait until the operators
-        of other groups that take this group's keys have ended too (theirs have gone: ended, or their process
-        died). Closing the session sooner could drop samples, and the end of stream, still on their way."""
-        if not self._tokens:
-            return  # the whole pipeline runs in this process
-        for token in self._tokens:
-            token.undeclare()
-        self._tokens = []
+        """Once this group's operators have ended, say so (an "ended" token each) and wait until the operators of
+        other groups that take this group's keys have ended too (or their process has gone). Closing the session
+        sooner could drop samples, and the end of stream, still on their way."""
+        if not self._tokens or self.stop_event.is_set():
+            return  # the whole pipeline runs in this process, or the run is stopping (its session is closed)
+        liveliness = self.session.liveliness()
+        self._tokens += [liveliness.declare_token(f"{self._presence}/ended/{runner.name}") for runner in self.runners]
         published = {key for node in self._nodes() for key in node.output_keys.values()}
         consumers = {node.name for node in self.pipeline.nodes if node.spec.group not in self.groups
                      and published & set(node.input_keys.values())}
         last_notice = time.monotonic()
         while consumers and not self.stop_event.is_set():
-            consumers &= self._present()
+            consumers = (consumers - self._present("ended")) & self._present("ready")
             if not consumers:
                 return
             if time.monotonic() - last_notice > 5:
@@ -479,13 +504,18 @@ class Runtime:
 
     @property
     def _presence(self) -> str:
-        """The liveliness key prefix under which each running operator of the pipeline has a token."""
-        return f"@flowcore/{self.pipeline.spec.namespace or '_'}/{self.pipeline.spec.name}/ready"
+        """The liveliness key prefix of the pipeline's operators' tokens: ``ready/NAME`` from when the operator can
+        take samples until its process closes its session, ``ended/NAME`` once it has ended."""
+        return f"@flowcore/{self.pipeline.spec.namespace or '_'}/{self.pipeline.spec.name}"
 
-    def _present(self) -> set[str]:
-        """The operators (of any group) whose presence tokens are up now."""
-        return {str(reply.ok.key_expr).rsplit("/", 1)[-1]
-                for reply in self.session.liveliness().get(f"{self._presence}/*", timeout=0.5) if reply.ok is not None}
+    def _present(self, state: str) -> set[str]:
+        """The operators (of any group) whose ``state`` token (ready, ended) is up now; none once the run has
+        stopped (its session is closed)."""
+        try:
+            replies = self.session.liveliness().get(f"{self._presence}/{state}/*", timeout=0.5)
+            return {str(reply.ok.key_expr).rsplit("/", 1)[-1] for reply in replies if reply.ok is not None}
+        except zenoh.ZError:
+            return set()
 
     def _close(self) -> int:
         self.stop()

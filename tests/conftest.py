@@ -26,6 +26,14 @@ def load_text(tmp_path, text: str, name: str = "p.yaml") -> pipeline.Pipeline:
     return pipeline.load(path)
 
 
+def wait_for(condition, seconds: float = 5.0) -> bool:
+    """Whether ``condition()`` comes true within ``seconds`` (polled every 10 ms)."""
+    deadline = time.monotonic() + seconds
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return condition()
+
+
 def run(pipe: pipeline.Pipeline) -> tuple[int, dict[str, Operator], Runtime]:
     runtime = Runtime(pipe, log=lambda line: None)
     code = runtime.run()

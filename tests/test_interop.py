@@ -10,7 +10,7 @@ import jsonschema
 import orjson
 import zenoh
 
-from conftest import load_text
+from conftest import load_text, wait_for
 from flowcore import messages
 from flowcore.runtime import Runtime
 
@@ -20,13 +20,6 @@ def plain_session() -> zenoh.Session:
     config.insert_json5("connect/endpoints", '["tcp/127.0.0.1:7447"]')
     config.insert_json5("scouting/multicast/enabled", "false")
     return zenoh.open(config)
-
-
-def wait_for(condition, seconds: float = 5.0) -> bool:
-    deadline = time.monotonic() + seconds
-    while not condition() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    return condition()
 
 
 def test_plain_subscriber_receives_schema_valid_samples(tmp_path, namespace):

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from conftest import load_text
+from conftest import load_text, wait_for
 import flowcore.recorder
 from flowcore import bus, cli, messages
 from flowcore.pipeline import PipelineError
@@ -24,13 +24,6 @@ from flowcore.wire import DATA, END, HEADER, WATERMARK
 
 REPO = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(REPO)}
-
-
-def wait_for(condition, seconds: float = 5.0) -> bool:
-    deadline = time.monotonic() + seconds
-    while not condition() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    return condition()
 
 
 def generator_pipeline(namespace: str, record: str = "", count: int = 2000, realtime: str = "") -> str:

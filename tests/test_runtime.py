@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from conftest import load_text, run
+from conftest import load_text, run, wait_for
 from flowcore import bus, messages
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, END, HEADER
@@ -214,3 +214,29 @@ operators:
     assert compute.runners[0].operator.handled == 100
     assert returned["compute"][0] == returned["sensors"][0] == 0
     assert returned["sensors"][1] > consumer_ended  # the source's emits were done a second before
+
+
+def test_a_group_whose_producer_goes_away_before_its_end_fails_instead_of_hanging(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: orphan
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 1000, rate_hz: 20, realtime: true}}, outputs: {{out: x}}}}
+  - {{name: sink, type: test_collect, group: compute, inputs: {{a: x}}}}
+""")
+    lines: list[str] = []
+    compute = Runtime(pipe, groups=["compute"], log=lines.append)
+    sensors = Runtime(pipe, groups=["sensors"], log=lambda line: None)
+    codes = []
+    threads = [threading.Thread(target=lambda: codes.append(compute.run())),
+               threading.Thread(target=sensors.run, daemon=True)]
+    for thread in threads:
+        thread.start()
+    assert wait_for(lambda: len(compute.runners[0].operator.seen) >= 3)
+    sensors.session.close()  # as when its process is killed: no end of stream will come
+    threads[0].join(10)
+    if threads[0].is_alive():
+        compute.stop()
+        pytest.fail("the group waited for ever for a producer that had gone")
+    assert codes == [1]
+    assert any(line.startswith(f"operator 'gen': went away before the end of stream of {namespace}/x") for line in lines)

@@ -11,12 +11,12 @@ import zenoh
 from mcap.reader import make_reader
 from rerun.chunk import RrdReader
 
-from conftest import load_text, run
+from conftest import load_text, run, wait_for
 from flowcore import messages, recording
 from flowcore.runtime import Runtime
 from flowcore.viewer import RerunConfig
 from flowcore.viewer.convert import view
-from test_interop import plain_session, wait_for
+from test_interop import plain_session
 from test_rerun import blueprint_views
 
 TENSOR = messages.get("Tensor")

@@ -194,6 +194,11 @@ class ViewerProcess:
         """True while the views wait for the end of stream of some of the published keys they show."""
         return self._waits and not self.done.is_set()
 
+    @property
+    def awaited(self) -> set[str]:
+        """The keys whose end of stream the views still wait for."""
+        return set(self._open)
+
     def _forward(self) -> None:
         """Write what is left every ``FORWARD_EVERY_S`` until stopped, every awaited key has ended, or the child
         has gone (then let go of the keys, so that no publisher waits on a full queue)."""
