@@ -130,6 +130,30 @@ def test_groups_split_a_pipeline_over_two_processes(tmp_path, namespace):
     assert summary and summary[0][2:5] == ["500", "500", "0"]
 
 
+def test_a_group_whose_producer_is_killed_exits_1_saying_so(tmp_path, namespace):
+    path = tmp_path / "split.yaml"
+    path.write_text(textwrap.dedent(f"""\
+        name: killed
+        namespace: {namespace}
+        operators:
+          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 100000, rate_hz: 50, realtime: true}}, outputs: {{out: x}}}}
+          - {{name: sink, type: print, group: compute, inputs: {{in: x}}}}
+        """))
+    run = [sys.executable, "-m", "flowcore.cli", "run", str(path), "--group"]
+    sensors = subprocess.Popen(run + ["sensors"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    compute = subprocess.Popen(run + ["compute"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for _ in range(50):  # a second of samples: both groups are past their wait for each other
+            assert compute.stdout.readline().startswith(f"{namespace}/x @ ")
+        sensors.kill()
+        out, err = compute.communicate(timeout=20)
+    finally:
+        sensors.kill()
+        compute.kill()
+    assert compute.returncode == 1
+    assert f"operator 'gen': went away before the end of stream of {namespace}/x" in err
+
+
 def test_a_third_party_package_adds_an_operator(tmp_path, namespace):
     package = tmp_path / "src"
     (package / "labops").mkdir(parents=True)

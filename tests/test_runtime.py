@@ -232,7 +232,7 @@ operators:
                threading.Thread(target=sensors.run, daemon=True)]
     for thread in threads:
         thread.start()
-    assert wait_for(lambda: len(compute.runners[0].operator.seen) >= 3)
+    assert wait_for(lambda: compute.go.is_set() and len(compute.runners[0].operator.seen) >= 3)  # past start-up
     sensors.session.close()  # as when its process is killed: no end of stream will come
     threads[0].join(10)
     if threads[0].is_alive():
