@@ -17,7 +17,8 @@ from test_rerun import read_rrd
 
 from flowcore import pipeline
 from flowcore.runtime import Runtime
-from flowcore.viewer import RerunError, process
+from flowcore import tap
+from flowcore.viewer import RerunError
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -54,8 +55,8 @@ def test_views_of_a_pipeline_with_its_own_zenoh_endpoints_get_every_sample(tmp_p
 
 def test_frames_written_by_the_operator_and_by_the_forwarder_keep_every_sample_in_order(tmp_path, namespace,
                                                                                       monkeypatch):
-    monkeypatch.setattr(process, "FRAME_SAMPLES", 7)  # the operator writes a frame every 7 samples...
-    monkeypatch.setattr(process, "FORWARD_EVERY_S", 0.001)  # ...and the forwarder what is left, every millisecond
+    monkeypatch.setattr(tap, "FRAME_SAMPLES", 7)  # the operator writes a frame every 7 samples...
+    monkeypatch.setattr(tap, "FORWARD_EVERY_S", 0.001)  # ...and the forwarder what is left, every millisecond
     path = generator_pipeline(tmp_path, namespace, 3000, False)
     rrd = tmp_path / "frames.rrd"
     assert Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(rrd))).run() == 0
