@@ -11,6 +11,9 @@ Replay: the ``replay`` operator at ``rate: max`` in a one-operator pipeline run 
 loop that reads the same file with the mcap reader (log-time order, as replay must) and puts each payload on
 Zenoh with a flowcore header. Nothing subscribes, so both measure the sending side. Rate = N / wall time.
 
+Replay recorded: the same pipeline with a ``record:`` section, next to the replay alone: what recording a run
+costs it (the recorder runs in a process of its own, :mod:`flowcore.tap`).
+
 Each side runs ROUNDS times, alternating, and the best round counts.
 
     python -m benchmarks.recording [samples]
@@ -134,9 +137,10 @@ def bare_replay(session: zenoh.Session, path: Path, count: int) -> float:
     return count / (time.perf_counter() - start)
 
 
-def flowcore_replay(path: Path, count: int) -> float:
+def flowcore_replay(path: Path, count: int, record: Path | None = None) -> float:
     replaying = pipeline.loads(f"""
 name: bench
+{f"record: {{path: '{record}'}}" if record else ""}
 operators:
   - {{name: replay, type: replay, params: {{path: '{path}', rate: max}}}}
 """)
@@ -154,6 +158,7 @@ ROWS = {  # name -> what the table calls it
     "recorder **": "Recorder on 'bench/**'",
     "bare replay": "bare mcap reader + put",
     "replay": "replay operator, rate max",
+    "replay recorded": "the same, recording what it plays",
 }
 
 
@@ -173,11 +178,13 @@ def main(count: int) -> None:
                 drops[name] += dropped
             rates["bare replay"].append(bare_replay(session, source, count))
             rates["replay"].append(flowcore_replay(source, count))
+            rates["replay recorded"].append(flowcore_replay(source, count, path))
     session.close()
     best = {name: max(values) for name, values in rates.items()}
     print(f"{count} JointState samples of {len(payload())} bytes (7 floats), best of {ROUNDS} rounds")
     print(f"  {'':32s} {'k msgs/s':>9s} {'dropped':>8s} {'ratio':>6s}")
-    limits = {"recorder": "bare record", "recorder **": "bare record", "replay": "bare replay"}
+    limits = {"recorder": "bare record", "recorder **": "bare record", "replay": "bare replay",
+              "replay recorded": "replay"}
     for name, text in ROWS.items():
         dropped = f"{drops[name]:8d}" if name in drops else " " * 8
         ratio = f"{best[name] / best[limits[name]]:6.2f}" if name in limits else ""

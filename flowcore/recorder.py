@@ -1,6 +1,9 @@
 """The recorder: live Zenoh samples into an MCAP file, payload bytes as they came, without loss.
 
-One :class:`Recorder` subscribes to key expressions, each subscription with a bounded FifoChannel: a full
+Two ways to run it. A pipeline's (``record:``, ``flow run --record``) is a :class:`RecorderProcess`, a tap in a
+process of its own (:mod:`flowcore.tap`; this module's :func:`main` is its child): its MCAP writing stays off the
+pipeline's GIL, and a pipeline killed by kill -9 still leaves a complete file. ``flow record`` runs a
+:class:`Recorder` in its own process: it subscribes to key expressions, each subscription with a bounded FifoChannel: a full
 channel blocks the publisher (``CongestionControl.BLOCK``, as the runtime publishes), so a recorder that
 falls behind slows the pipeline down instead of dropping samples. One thread reads all the channels and is
 the only one to touch the :class:`~flowcore.recording.RecordingWriter` (it is not thread-safe). Zenoh's
@@ -10,14 +13,18 @@ finds them all empty (up to ``IDLE_MAX_S``); when traffic stops it still flushes
 
 Each sample's type comes from its encoding (``application/json;<Type>``, see :mod:`flowcore.wire`), or for a
 plain Zenoh client from the types the pipeline declares; its event time from the 25-byte attachment header
-(a plain client's: its Zenoh timestamp). Watermarks are not recorded; an end of stream marks its key done, and
-a pipeline's recorder finishes the file once every pipeline key it records has ended. A gap in a key's
+(a plain client's: its Zenoh timestamp); a pipeline's recorder knows the types of the pipeline's keys. Watermarks
+are not recorded; an end of stream marks its key done, and a pipeline's recorder finishes the file once every
+pipeline key it records has ended. A gap in a key's
 sequence numbers counts samples lost before they reached the recorder (a publisher that drops); the first
 sample seen on a key sets its sequence, so joining a live stream late is no loss.
 """
 
 from __future__ import annotations
 
+import base64
+import json
+import sys
 import threading
 import time
 from itertools import islice
@@ -29,6 +36,7 @@ import zenoh
 from flowcore import bus
 from flowcore.pipeline import Pipeline
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
+from flowcore.tap import TapProcess, frames, leave, say
 from flowcore.wire import DATA, END, HEADER, header_of, type_of_encoding, zenoh_time_ns
 
 QUEUE_SIZE = 4096  # samples buffered per subscription before the publisher blocks
@@ -43,10 +51,10 @@ class _Track:
 
     __slots__ = ("key", "subscription", "encoding", "type_name", "next_seq", "recorded", "lost", "skipped", "why")
 
-    def __init__(self, key: str, subscription: int):
+    def __init__(self, key: str, subscription: int, type_name: str = ""):
         self.key, self.subscription = key, subscription
         self.encoding = _UNSEEN  # the last encoding seen, and the type it names
-        self.type_name = ""
+        self.type_name = type_name
         self.next_seq: int | None = None
         self.recorded = self.lost = self.skipped = 0
         self.why = ""
@@ -249,15 +257,103 @@ class Recorder:
 
     def report(self) -> str:
         """What was recorded, lost and refused, for the end of a run."""
-        keys = sum(1 for track in self._tracks.values() if track.recorded)
-        lines = [f"recorder: {self.recorded} samples on {keys} keys to {self.path}, {self.lost} lost"]
-        lines += [f"recorder: not recorded: {track.skipped} samples on '{track.key}': {track.why}"
-                  for track in self._tracks.values() if track.skipped]
-        if self.failure:
-            lines.append(f"recorder: failed and stopped taking samples: {self.failure}")
-        elif self._open:
-            lines.append(f"recorder: stopped before the end of stream of {', '.join(sorted(self._open))}")
-        return "\n".join(lines)
+        return _report(self.path, self._tracks.values(), self.failure, self._open)
+
+
+def _report(path: Path, tracks: Iterable[_Track], failure: str | None, unended: set[str]) -> str:
+    """A recorder's report: what it recorded on how many keys, lost and refused; why it stopped early."""
+    tracks = list(tracks)
+    recorded, keys = sum(track.recorded for track in tracks), sum(1 for track in tracks if track.recorded)
+    lines = [f"recorder: {recorded} samples on {keys} keys to {path}, {sum(track.lost for track in tracks)} lost"]
+    lines += [f"recorder: not recorded: {track.skipped} samples on '{track.key}': {track.why}"
+              for track in tracks if track.skipped]
+    if failure:
+        lines.append(f"recorder: failed and stopped taking samples: {failure}")
+    elif unended:
+        lines.append(f"recorder: stopped before the end of stream of {', '.join(sorted(unended))}")
+    return "\n".join(lines)
+
+
+class RecorderProcess(TapProcess):
+    """The recorder of a run, in a process of its own fed like every tap (:mod:`flowcore.tap`): the MCAP writer,
+    Python, no longer shares the pipeline's GIL (in-process it halved a replay at max), and a pipeline killed,
+    even by kill -9, leaves a complete file (the child finishes it at end of file).
+
+    Parameters: ``session`` the pipeline's session; ``path`` the MCAP file; ``types`` the keys recorded ->
+    their message types; ``local`` the keys this process's operators publish; ``until_ended`` the keys after
+    whose end of stream the recording is finished; ``attachments``, ``metadata`` and ``flush_interval_s`` as
+    for :class:`~flowcore.recording.RecordingWriter`. A file that cannot be written raises RecordingError here.
+    """
+
+    def __init__(self, session: zenoh.Session, path, types: dict[str, str], *, local: set[str],
+                 until_ended: list[str], attachments: dict[str, bytes], metadata: dict[str, dict[str, str]],
+                 flush_interval_s: float = 1.0):
+        self.path = Path(path)
+        spec = {"path": str(self.path), "types": types, "until_ended": until_ended, "metadata": metadata,
+                "flush_interval_s": flush_interval_s,
+                "attachments": {name: base64.b64encode(data).decode() for name, data in attachments.items()}}
+        super().__init__(session, "flowcore.recorder", spec, list(types), local=local, until_ended=until_ended,
+                         what="the recorder's process", errors=lambda kind: RecordingError,
+                         report=f"recorder: {self.path}")
+
+    @property
+    def lost(self) -> int:
+        """Samples that never reached the recorder (sequence gaps), once it has finished."""
+        return self.final.get("lost", 0)
+
+
+def main() -> None:
+    """The child of a :class:`RecorderProcess`: write the frames on standard input to the MCAP file its first
+    line (a JSON spec) names, until end of file; flush at least every ``flush_interval_s`` even when idle."""
+    stdin = sys.stdin.buffer
+    spec = json.loads(stdin.readline())
+    path = Path(spec["path"])
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        writer = RecordingWriter(path, metadata=spec["metadata"], flush_interval_s=spec["flush_interval_s"],
+                                 attachments={name: base64.b64decode(data) for name, data in spec["attachments"].items()})
+    except OSError as error:
+        say({"error": f"{path}: cannot write the recording: {error.strerror}", "kind": "RecordingError"})
+        return
+    say({})
+    tracks = [_Track(key, index, type_name) for index, (key, type_name) in enumerate(spec["types"].items())]
+    unended = set(spec["until_ended"])
+    writing = threading.Lock()  # one frame at a time; the flusher waits in between
+    finished = threading.Event()
+    failure = None
+
+    def flush_when_idle() -> None:
+        while not finished.wait(spec["flush_interval_s"]):
+            with writing:
+                writer.flush()
+
+    threading.Thread(target=flush_when_idle, daemon=True).start()
+    try:
+        for index, headers, payloads in frames(stdin):
+            track = tracks[index]
+            with writing:
+                for (kind, time_ns, seq, _), payload in zip(headers, payloads):
+                    track.follow(seq)
+                    if kind == DATA:
+                        try:
+                            writer.write(track.key, track.type_name, payload, time_ns)
+                        except RecordingError as error:
+                            track.skip(str(error))
+                            continue
+                        track.recorded += 1
+                    elif kind == END:
+                        unended.discard(track.key)
+    except OSError as error:  # a full disk: stop reading, and the parent lets go of the keys
+        failure = f"{type(error).__name__}: {error}"
+    finished.set()
+    with writing:
+        try:
+            writer.close()
+        except OSError as error:
+            failure = failure or f"{type(error).__name__}: {error}"
+    say({"report": _report(path, tracks, failure, unended), "failure": failure,
+         "lost": sum(track.lost for track in tracks)})
+    leave()
 
 
 def _key_expr(expression: str) -> zenoh.KeyExpr:
@@ -281,12 +377,13 @@ def pipeline_keys(pipeline: Pipeline, expressions: list[str]) -> list[str]:
 
 
 def for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str], record_path: str | None,
-            log: Callable[[str], None]) -> Recorder | None:
-    """The recorder of one ``flow run`` process, subscribed on ``session``, or None.
+            local: set[str], log: Callable[[str], None]) -> RecorderProcess | None:
+    """The recorder of one ``flow run`` process, in a process of its own (:class:`RecorderProcess`), or None.
 
     ``record_path`` (``flow run --record PATH``) records every key of the pipeline there; otherwise the
     pipeline's ``record:`` section is recorded by the process of :func:`recording_group` (its keys relative
-    to the namespace). It finishes once every pipeline key it records has ended.
+    to the namespace). The ``local`` keys, published by this process's operators, are handed over by them; the
+    others come from ``session``. It finishes once every pipeline key it records has ended.
     """
     spec = pipeline.spec
     types, published = pipeline.all_key_types(), pipeline.key_types()
@@ -299,9 +396,9 @@ def for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str], recor
     keys = pipeline_keys(pipeline, expressions)
     metadata = {"versions": versions_metadata(),
                 "recorder": {"pipeline": spec.name, "file": pipeline.path, "keys": " ".join(expressions)}}
-    recorder = Recorder(session, path, keys, types=types,
-                        until_ended=[key for key in keys if key in published],
-                        attachments={PIPELINE_ATTACHMENT: pipeline.source.encode()}, metadata=metadata)
+    recorder = RecorderProcess(session, path, {key: types[key] for key in keys}, local=local,
+                               until_ended=[key for key in keys if key in published],
+                               attachments={PIPELINE_ATTACHMENT: pipeline.source.encode()}, metadata=metadata)
     log(f"recording {', '.join(expressions)} to {path}")
     return recorder
 
@@ -341,3 +438,7 @@ def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, config, local: se
     where = config.path or viewer.url or config.url or config.mode
     log(f"showing {', '.join(config.keys)} in Rerun ({config.mode} {where})")
     return viewer
+
+
+if __name__ == "__main__":
+    main()

@@ -7,10 +7,11 @@ operator's thread takes what is queued with ``try_recv`` (which keeps the GIL) a
 blocks in ``recv`` when nothing is: measured against a bare Zenoh callback a bare
 thread costs 1.06-1.16x in latency, where an asyncio loop costs 2.2-2.5x.
 
-A run that records (``record:`` or ``flow run --record``) subscribes its :mod:`~flowcore.recorder` before
-any operator exists, and ends once the recorder has seen the end of every pipeline key it records and has
-closed the file. Its Rerun views (:mod:`flowcore.viewer.process`) get every sample likewise, handed over by the
-operators that publish it here (:meth:`Runner.observe`) or subscribed to, and map and send them in a child process.
+A run that records (``record:`` or ``flow run --record``) starts its :mod:`~flowcore.recorder` before any
+operator exists, and ends once the recorder has seen the end of every pipeline key it records and has closed
+the file. The recorder and the Rerun views (:mod:`flowcore.viewer.process`) are taps in processes of their own
+(:mod:`flowcore.tap`), handed the samples published here by their operators (:meth:`Runner.observe`) and
+subscribed to the others.
 
 Event-time order: an operator with several inputs gets their samples merged by
 event time, ties broken by port order. An input's watermark is the latest time
@@ -180,9 +181,8 @@ class Runner:
         header = HEADER.pack(kind, time_ns, seq, time_ns)
         publisher.put(b"", attachment=header)
         entry[1] = seq + 1
-        if kind == END:
-            for observe in observers:
-                observe(header, b"")
+        for observe in observers:  # the recorder counts gaps in sequence numbers as losses: it sees watermarks too
+            observe(header, b"")
 
     # --- input ------------------------------------------------------------------------
 
@@ -378,23 +378,22 @@ class Runtime:
         self._lock = threading.Lock()
         views = recorder.view_config(pipeline, self.groups, rerun, record_path)
         self.session = bus.open_session(pipeline.spec.zenoh)
-        self.recorders: list = []  # taps: the recorder and the views, subscribed before any operator exists
+        self.recorders: list = []  # taps: the recorder and the views, ready before any operator exists
+        local = {key for node in self._nodes() for key in node.output_keys.values()}  # handed over by operators
         try:
-            if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, log):
+            if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, local, log):
                 self.recorders.append(tap)
             if views:
-                local = {key for node in self._nodes() for key in node.output_keys.values()}
-                viewer = recorder.viewer_for_run(pipeline, self.session, views, local, log)
-                self.recorders.append(viewer)
+                self.recorders.append(recorder.viewer_for_run(pipeline, self.session, views, local, log))
         except Exception:
             for tap in self.recorders:
                 tap.close()
             self.session.close()
             raise
         self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log) for node in self._nodes()]
-        if views:
-            for runner in self.runners:
-                runner.observe(viewer.local)
+        for runner in self.runners:
+            for tap in self.recorders:
+                runner.observe(tap.local)
         self._tokens: list = []
 
     def _nodes(self) -> list[Node]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -18,7 +19,7 @@ import flowcore.recorder
 from flowcore import bus, cli, messages
 from flowcore.pipeline import PipelineError
 from flowcore.recorder import Recorder
-from flowcore.recording import ReadReport, RecordingWriter, inspect, read, versions_metadata
+from flowcore.recording import ReadReport, RecordingError, RecordingWriter, inspect, read, versions_metadata
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, END, HEADER, WATERMARK
 
@@ -264,7 +265,9 @@ def test_kill_9_of_flow_record_keeps_everything_flushed_before(tmp_path, namespa
     assert [m.payload for m in survived] == [messages.encode({"value": v}) for v in range(300)]
 
 
-def test_kill_9_of_a_recording_pipeline_loses_at_most_about_a_second(tmp_path, namespace):
+def test_kill_9_of_a_recording_pipeline_still_leaves_a_complete_file(tmp_path, namespace):
+    """The recorder's own process finishes the file when the pipeline's dies; what is lost is what the operators
+    had handed over and not yet sent (at most a frame, 256 samples, or 0.1 s)."""
     out = tmp_path / "pipeline.mcap"
     pipe = tmp_path / "p.yaml"
     pipe.write_text(generator_pipeline(namespace, f"record: {{path: '{out}', keys: [x]}}", count=100_000,
@@ -276,13 +279,36 @@ def test_kill_9_of_a_recording_pipeline_loses_at_most_about_a_second(tmp_path, n
     killed_at = time.time_ns()
     process.kill()
     process.wait(10)
-    report = ReadReport()
-    survived = list(read(out, report=report))
-    assert not report.complete and report.recovered == len(survived) > 500
+    assert wait_for(lambda: inspect(out).complete, 10), "the recorder's process left the file unfinished"
+    survived = list(read(out))
+    assert len(survived) > 500
     assert [m.sequence for m in survived] == list(range(len(survived)))  # a gapless prefix
     assert survived[-1].payload == messages.encode({"value": (len(survived) - 1) / 99_999})
     lost_s = (killed_at - survived[-1].time_ns) / 1e9
-    assert 0 <= lost_s < 1.6, f"the last {lost_s:.2f} s were lost"
+    assert 0 <= lost_s < 0.5, f"the last {lost_s:.2f} s were lost"
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full, where every write fails: disk full")
+def test_a_recording_onto_a_full_disk_is_refused_before_any_operator_starts(tmp_path, namespace):
+    pipe = load_text(tmp_path, generator_pipeline(namespace, "record: {path: /dev/full}", count=10))
+    with pytest.raises(RecordingError, match="/dev/full: cannot write the recording: No space left on device"):
+        Runtime(pipe, log=lambda line: None)
+
+
+def test_a_recording_that_cannot_grow_lets_the_run_go_on_and_exits_1_saying_why(tmp_path, namespace):
+    """The recorder's process meets a full disk mid-run (a file size limit here): the operators run to the end."""
+    pipe = tmp_path / "p.yaml"
+    pipe.write_text(generator_pipeline(namespace, f"record: {{path: '{tmp_path / 'big.mcap'}'}}", count=50_000))
+
+    def small_files() -> None:  # inherited by the recorder's process; ignored SIGXFSZ makes writes fail instead
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    process = flow("run", str(pipe), stderr=subprocess.PIPE, preexec_fn=small_files)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 1, err
+    assert "recorder: failed and stopped taking samples: OSError: [Errno 27] File too large" in err
+    assert [line.split()[2:4] for line in err.splitlines() if line.startswith("double")] == [["50000"] * 2]
 
 
 def test_a_failing_writer_lets_go_of_its_keys_and_says_why(tmp_path, namespace, monkeypatch):
