@@ -437,8 +437,7 @@ class Runtime:
         one of the ``awaited()`` keys goes away before it has ended (its process died or was stopped): that key's
         end of stream would never come, and the run would hang. In one process it only waits, on the events (a
         signal still interrupts the wait, so Ctrl-C stops the run), and stays off the GIL."""
-        producers = {key: node.name for node in self.pipeline.nodes if node.spec.group not in self.groups
-                     for key in node.output_keys.values()}
+        producers = self._remote_producers()
         watched = bool(self._tokens and producers)
         ended: set[str] = set()
         gone_since: dict[str, float] = {}
@@ -468,7 +467,7 @@ class Runtime:
         self._tokens = [liveliness.declare_token(f"{self._presence}/ready/{name}") for name in local]
         last_notice = time.monotonic()
         while not self.stop_event.is_set():
-            missing = everyone - self._present("ready") - local
+            missing = everyone - self._present("ready") - local - self._heard_from()
             if not missing or not any(runner.thread.is_alive() for runner in self.runners):
                 return True  # all here; or the others came and went, and this group has already run to its end
             if time.monotonic() - last_notice > 5:
@@ -500,6 +499,18 @@ class Runtime:
                          "of stream of this group's keys (Ctrl-C stops)")
                 last_notice = time.monotonic()
             time.sleep(0.1)
+
+    def _remote_producers(self) -> dict[str, str]:
+        """Key -> the operator of another group that publishes it."""
+        return {key: node.name for node in self.pipeline.nodes if node.spec.group not in self.groups
+                for key in node.output_keys.values()}
+
+    def _heard_from(self) -> set[str]:
+        """The operators of other groups whose samples have reached an operator here: they were up, even if their
+        token has not been seen (or has gone since; then :meth:`_watch` finds them gone)."""
+        producers = self._remote_producers()
+        return {producers[source.key] for runner in self.runners for source in runner.inputs
+                if source.last_seq >= 0 and source.key in producers}
 
     @property
     def _presence(self) -> str:

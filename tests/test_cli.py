@@ -143,8 +143,7 @@ def test_a_group_whose_producer_is_killed_exits_1_saying_so(tmp_path, namespace)
     sensors = subprocess.Popen(run + ["sensors"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     compute = subprocess.Popen(run + ["compute"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        for _ in range(50):  # a second of samples: both groups are past their wait for each other
-            assert compute.stdout.readline().startswith(f"{namespace}/x @ ")
+        assert compute.stdout.readline().startswith(f"{namespace}/x @ ")  # (it may not have seen gen's token yet)
         sensors.kill()
         out, err = compute.communicate(timeout=20)
     finally:
