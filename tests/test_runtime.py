@@ -9,6 +9,7 @@ import pytest
 
 from conftest import load_text, run, wait_for
 from flowcore import bus, messages
+from flowcore.recording import inspect, read
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, END, HEADER
 
@@ -216,6 +217,23 @@ operators:
     assert returned["sensors"][1] > consumer_ended  # the source's emits were done a second before
 
 
+def codes_once_the_producer_goes(consumer: Runtime, producer: Runtime, ready) -> list[int]:
+    """Run both groups; once ``ready()``, close the producer's session, as its process dying would (no end of
+    stream will come); the consumer's exit code, which it must give within 10 s."""
+    codes = []
+    threads = [threading.Thread(target=lambda: codes.append(consumer.run())),
+               threading.Thread(target=producer.run, daemon=True)]
+    for thread in threads:
+        thread.start()
+    assert wait_for(ready)
+    producer.session.close()
+    threads[0].join(10)
+    if threads[0].is_alive():
+        consumer.stop()
+        pytest.fail("the group waited for ever for a producer that had gone")
+    return codes
+
+
 def test_a_group_whose_producer_goes_away_before_its_end_fails_instead_of_hanging(tmp_path, namespace):
     pipe = load_text(tmp_path, f"""
 name: orphan
@@ -227,16 +245,27 @@ operators:
     lines: list[str] = []
     compute = Runtime(pipe, groups=["compute"], log=lines.append)
     sensors = Runtime(pipe, groups=["sensors"], log=lambda line: None)
-    codes = []
-    threads = [threading.Thread(target=lambda: codes.append(compute.run())),
-               threading.Thread(target=sensors.run, daemon=True)]
-    for thread in threads:
-        thread.start()
-    assert wait_for(lambda: compute.go.is_set() and len(compute.runners[0].operator.seen) >= 3)  # past start-up
-    sensors.session.close()  # as when its process is killed: no end of stream will come
-    threads[0].join(10)
-    if threads[0].is_alive():
-        compute.stop()
-        pytest.fail("the group waited for ever for a producer that had gone")
-    assert codes == [1]
+    assert codes_once_the_producer_goes(compute, sensors, lambda: len(compute.runners[0].operator.seen) >= 3) == [1]
     assert any(line.startswith(f"operator 'gen': went away before the end of stream of {namespace}/x") for line in lines)
+
+
+def test_a_recording_of_a_key_whose_producer_goes_away_ends_with_what_it_has(tmp_path, namespace):
+    """The recorder (a tap) waits for the end of stream of another group's key: that group dies instead."""
+    path = tmp_path / "orphan.mcap"
+    pipe = load_text(tmp_path, f"""
+name: taped
+namespace: {namespace}
+record: {{path: '{path}', keys: [x]}}
+operators:
+  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 1000, rate_hz: 20, realtime: true}}, outputs: {{out: x}}}}
+  - {{name: tick, type: generator, params: {{message: Scalar, count: 3}}, outputs: {{out: y}}}}
+""")
+    lines: list[str] = []
+    main = Runtime(pipe, groups=["main"], log=lines.append)
+    sensors = Runtime(pipe, groups=["sensors"], log=lambda line: None)
+    def ready() -> bool:  # the main group's own operator is done: only its recorder waits, for x
+        return main.runners[0].ended.is_set() and sensors.runners[0].stats.emitted >= 5
+
+    assert codes_once_the_producer_goes(main, sensors, ready) == [1]
+    assert any(line.startswith(f"operator 'gen': went away before the end of stream of {namespace}/x") for line in lines)
+    assert inspect(path).complete and len(list(read(path))) >= 5
