@@ -41,7 +41,6 @@ report it; the pipeline runs on.
 
 from __future__ import annotations
 
-import fcntl
 import json
 import os
 import struct
@@ -152,8 +151,10 @@ class TapProcess:
         self._child = subprocess.Popen([sys.executable, "-m", module], stdin=subprocess.PIPE,
                                        stdout=subprocess.PIPE, start_new_session=True)
         try:
+            import fcntl  # not on Windows
+
             fcntl.fcntl(self._child.stdin.fileno(), _F_SETPIPE_SZ, PIPE_SIZE)
-        except OSError:
+        except (ImportError, OSError):
             pass
         self._child.stdin.write(json.dumps(spec).encode() + b"\n")
         self._child.stdin.flush()
