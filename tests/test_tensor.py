@@ -143,3 +143,27 @@ operators:
                            blueprint={"layout": {"view": "tensor", "name": "signal", "keys": [f"{namespace}/*"]}})
     view(mcap, declared)
     assert blueprint_views(declared.path)["signal"]["class"] == "Tensor"
+
+
+def test_pictures_show_as_images_and_other_tensors_as_tensors(tmp_path):
+    """uint8 height x width x 3 is a picture (a camera's frame): an Image in a 2-D view; a float map stays a
+    Tensor in a tensor view."""
+    mcap = tmp_path / "camera.mcap"
+    with recording.RecordingWriter(mcap) as writer:
+        for i in range(5):
+            frame = np.full((4, 6, 3), 10 * i, dtype=np.uint8)
+            writer.write("cam/rgb", "Tensor", TENSOR.encode(frame), i * 33_000_000)
+            writer.write("cam/depth", "Tensor", TENSOR.encode(np.full((4, 6), 0.5 * i)), i * 33_000_000)
+    report = view(mcap, RerunConfig(path=str(tmp_path / "camera.rrd")))
+    assert report.samples == 10 and not report.problems
+    columns = {}
+    for chunk in RrdReader(tmp_path / "camera.rrd").stream():
+        if not chunk.is_static:
+            columns.setdefault(chunk.entity_path, set()).update(chunk.to_record_batch().schema.names)
+    assert "Image:buffer" in columns["/cam/rgb"] and "Tensor:data" in columns["/cam/depth"]
+    views = blueprint_views(tmp_path / "camera.rrd")
+    assert views["cam/rgb"]["class"] == "2D" and views["cam/depth"]["class"] == "Tensor"
+    declared = RerunConfig(path=str(tmp_path / "declared.rrd"),
+                           blueprint={"layout": {"view": "image", "name": "camera", "keys": ["cam/rgb"]}})
+    view(mcap, declared)
+    assert blueprint_views(declared.path)["camera"]["class"] == "2D"

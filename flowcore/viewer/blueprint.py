@@ -1,7 +1,7 @@
 """The viewer layout of a pipeline: declared in YAML (``rerun: blueprint:``) or derived from its keys and types.
 
-The default puts the 3-D scene (robots, poses, skeletons) beside a grid of plots, with the tensors and the text
-logs below the scene. Plots are grouped so that predictions meet their ground truth: series with the same name on
+The default puts the 3-D scene (robots, poses, skeletons) beside a grid of plots, with the images, the tensors and
+the text logs below the scene. Plots are grouped so that predictions meet their ground truth: series with the same name on
 several keys (``position/a1`` of ``robot/command`` and ``robot/state``; ``swivel_angle`` of ``truth/swivel_angle`` and
 ``predicted/swivel_angle``) share one plot, each line named after its key; every other key gets a plot of its own
 per field. The time panel follows the newest data (``play_state: following``), so a screenshot shows the end.
@@ -89,11 +89,14 @@ def _scene(name: str, contents: list[str], spec: BlueprintSpec, extent: Extent |
 
 
 def default_layout(layout: Layout, spec: BlueprintSpec, extent: Extent | None = None):
-    """3-D scene, tensors and logs beside the plot grid (each part only when there is something to show)."""
+    """3-D scene, images, tensors and logs beside the plot grid (each part only when there is something to show)."""
     left, shares = [], []
     if layout.scene:
         left.append(_scene("scene", [f"{entity}/**" for entity in layout.scene], spec, extent))
         shares.append(3)
+    for entity in layout.images:
+        left.append(rrb.Spatial2DView(name=entity[1:], origin=entity))
+        shares.append(2)
     for entity in layout.tensors:
         left.append(rrb.TensorView(name=entity[1:], origin=entity))
         shares.append(2)
@@ -142,6 +145,8 @@ def _declared(part, keys: list[str], layout: Layout, spec: BlueprintSpec, extent
         return rrb.TextLogView(name=name, contents=[f"{entity_path(key)}/**" for key in matched])
     if part.view == "tensor":  # a tensor view shows one tensor: the first key matched
         return rrb.TensorView(name=name, origin=entity_path(matched[0]))
+    if part.view == "image":
+        return rrb.Spatial2DView(name=name, origin=entity_path(matched[0]))
     if part.series is None:
         return rrb.TimeSeriesView(name=name, contents=[f"{entity_path(key)}/**" for key in matched])
     entities = [entity_path(key, *part.series.split("/")) for key in matched]

@@ -51,10 +51,10 @@ class _Strict(BaseModel):
 
 
 class ViewSpec(_Strict):
-    """One view: a 3-D scene, a time-series plot or a text log of the keys matched by ``keys``, or a tensor view
-    of the first key matched."""
+    """One view: a 3-D scene, a time-series plot or a text log of the keys matched by ``keys``, or a tensor or
+    image view of the first key matched."""
 
-    view: Literal["3d", "plot", "log", "tensor"]
+    view: Literal["3d", "plot", "log", "tensor", "image"]
     name: str | None = Field(None, description="title shown above the view (default: derived from its keys)")
     keys: list[str] = Field(min_length=1, description="Zenoh key expressions of the keys shown")
     series: str | None = Field(

@@ -13,8 +13,8 @@ Vector       ``/KEY/NAME`` (NAME the index without names)   Scalars
 Imu          ``/KEY/angular_velocity/X`` (and linear_       Scalars; Transform3D with axes
              acceleration), ``/KEY/orientation``
 Event        ``/KEY``                                       TextLog ("kind: text {data}")
-Tensor       ``/KEY``                                       Tensor (logged one by one: Rerun has no batches
-                                                            of tensors)
+Tensor       ``/KEY``                                       Tensor; Image for uint8 H x W (x 1, 3 or 4):
+                                                            logged one by one (Rerun has no batches of them)
 ============ ============================================= ==================================================
 
 Every row is on two timelines: ``time`` (the event time as a timestamp) and ``sequence`` (the sample's index on
@@ -70,12 +70,14 @@ class Series:
 
 @dataclass(frozen=True)
 class Layout:
-    """What the views need to know of the data seen so far: plotted series, 3-D entities, text logs, tensors."""
+    """What the views need to know of the data seen so far: plotted series, 3-D entities, text logs, tensors,
+    images."""
 
     series: tuple[Series, ...] = ()
     scene: tuple[str, ...] = ()
     logs: tuple[str, ...] = ()
     tensors: tuple[str, ...] = ()
+    images: tuple[str, ...] = ()
 
 
 class Extent:
@@ -189,6 +191,9 @@ class _Track:
         return []
 
     def tensors(self) -> list[str]:
+        return []
+
+    def images(self) -> list[str]:
         return []
 
 
@@ -434,23 +439,36 @@ class _EventTrack(_Track):
         return [self.root]
 
 
+def _is_image(array: np.ndarray) -> bool:
+    """Whether a Tensor is a picture: uint8, height x width, grey or with 1, 3 (RGB) or 4 (RGBA) channels."""
+    return array.dtype == np.uint8 and (array.ndim == 2 or (array.ndim == 3 and array.shape[2] in (1, 3, 4)))
+
+
 class _TensorTrack(_Track):
+    """A Tensor key: each sample an Image when it is a picture, else a Tensor; the key's view follows its first."""
+
     def __init__(self, key, type_name, config, extent):
         super().__init__(key, type_name, config, extent)
         self._rows: list[tuple[int, int, np.ndarray]] = []
+        self._pictures: bool | None = None
 
     def add(self, datas, times, sequences):
+        if self._pictures is None:
+            self._pictures = _is_image(datas[0])
         self._rows.extend(zip(times, sequences, datas))
 
     def send(self, stream):
         for time_ns, sequence, array in self._rows:
             stream.set_time(TIME, timestamp=np.datetime64(time_ns, "ns"))
             stream.set_time(SEQUENCE, sequence=sequence)
-            stream.log(self.root, rr.Tensor(array))
+            stream.log(self.root, rr.Image(array) if _is_image(array) else rr.Tensor(array))
         self._rows = []
 
     def tensors(self):
-        return [self.root]
+        return [self.root] if self._pictures is False else []
+
+    def images(self):
+        return [self.root] if self._pictures else []
 
 
 class _RobotDrawing:
@@ -595,13 +613,14 @@ class Mapper:
         return sorted(self._tracks)
 
     def layout(self) -> Layout:
-        """The series, 3-D entities, logs and tensors of the keys seen so far, in key order."""
+        """The series, 3-D entities, logs, tensors and images of the keys seen so far, in key order."""
         tracks = [self._tracks[key] for key in sorted(self._tracks)]
         return Layout(
             tuple(one for track in tracks for one in track.series()),
             tuple(entity for track in tracks for entity in track.scene()),
             tuple(entity for track in tracks for entity in track.logs()),
             tuple(entity for track in tracks for entity in track.tensors()),
+            tuple(entity for track in tracks for entity in track.images()),
         )
 
     def _new_track(self, key: str, type_name: str) -> _Track:
