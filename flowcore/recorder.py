@@ -3,21 +3,21 @@
 Two ways to run it. A pipeline's (``record:``, ``flow run --record``) is a :class:`RecorderProcess`, a tap in a
 process of its own (:mod:`flowcore.tap`; this module's :func:`main` is its child): its MCAP writing stays off the
 pipeline's GIL, and a pipeline killed by kill -9 still leaves a complete file. ``flow record`` runs a
-:class:`Recorder` in its own process: it subscribes to key expressions, each subscription with a bounded FifoChannel: a full
-channel blocks the publisher (``CongestionControl.BLOCK``, as the runtime publishes), so a recorder that
-falls behind slows the pipeline down instead of dropping samples. One thread reads all the channels and is
-the only one to touch the :class:`~flowcore.recording.RecordingWriter` (it is not thread-safe). Zenoh's
-channels have no receive with a timeout, so that thread polls them, sleeping a little longer each time it
-finds them all empty (up to ``IDLE_MAX_S``); when traffic stops it still flushes the file within
-``flush_interval_s``, so a kill -9 loses at most about a second.
+:class:`Recorder` in its own process: it subscribes to key expressions, each subscription with a bounded
+FifoChannel: a full channel blocks the publisher (``CongestionControl.BLOCK``, as the runtime publishes), so a
+recorder that falls behind slows the pipeline down instead of dropping samples. One thread reads all the
+channels and is the only one to touch the :class:`~flowcore.recording.RecordingWriter` (it is not
+thread-safe). Zenoh's channels have no receive with a timeout, so that thread polls them, sleeping a little
+longer each time it finds them all empty (up to ``IDLE_MAX_S``); when traffic stops it still flushes the file
+within ``flush_interval_s``, so a kill -9 loses at most about a second.
 
 Each sample's type comes from its encoding (``application/json;<Type>``, see :mod:`flowcore.wire`), or for a
 plain Zenoh client from the types the pipeline declares; its event time from the 25-byte attachment header
-(a plain client's: its Zenoh timestamp); a pipeline's recorder knows the types of the pipeline's keys. Watermarks
-are not recorded; an end of stream marks its key done, and a pipeline's recorder finishes the file once every
-pipeline key it records has ended. A gap in a key's
-sequence numbers counts samples lost before they reached the recorder (a publisher that drops); the first
-sample seen on a key sets its sequence, so joining a live stream late is no loss.
+(a plain client's: its Zenoh timestamp); a pipeline's recorder knows the types of the pipeline's keys.
+Watermarks are not recorded; an end of stream marks its key done, and a pipeline's recorder finishes the file
+once every pipeline key it records has ended. A gap in a key's sequence numbers counts samples lost before they
+reached the recorder (a publisher that drops); the first sample seen on a key sets its sequence, so joining a
+live stream late is no loss.
 """
 
 from __future__ import annotations
@@ -93,12 +93,8 @@ class Recorder:
         self._tracks: dict[str, _Track] = {}
         self._expressions = expressions
         self._exact = [None if "*" in str(e) else str(e) for e in expressions]  # the one key it can deliver
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._writer = RecordingWriter(self.path, attachments=attachments, metadata=metadata,
-                                           flush_interval_s=flush_interval_s)
-        except OSError as error:
-            raise RecordingError(f"{self.path}: cannot write the recording: {error.strerror}") from None
+        self._writer = _open_writer(self.path, attachments=attachments, metadata=metadata,
+                                    flush_interval_s=flush_interval_s)
         self._subscribers = [session.declare_subscriber(expression, zenoh.handlers.FifoChannel(queue_size))
                              for expression in expressions]
         self.recorded = 0
@@ -123,16 +119,6 @@ class Recorder:
             self._thread.join(timeout)
         elif not self.done.is_set():  # never started: finish the file here
             self._finish()
-
-    @property
-    def awaiting_ends(self) -> bool:
-        """True while it runs waiting for the end of stream of some of the keys it records."""
-        return self._waits and self._thread.is_alive()
-
-    @property
-    def awaited(self) -> set[str]:
-        """The keys whose end of stream it still waits for."""
-        return set(self._open)
 
     # --- the thread -------------------------------------------------------------------------------
 
@@ -260,6 +246,16 @@ class Recorder:
         return _report(self.path, self._tracks.values(), self.failure, self._open)
 
 
+def _open_writer(path: Path, **options) -> RecordingWriter:
+    """A :class:`RecordingWriter` on ``path`` (its folder made); RecordingError says why the file cannot be
+    written."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return RecordingWriter(path, **options)
+    except OSError as error:
+        raise RecordingError(f"{path}: cannot write the recording: {error.strerror}") from None
+
+
 def _report(path: Path, tracks: Iterable[_Track], failure: str | None, unended: set[str]) -> str:
     """A recorder's report: what it recorded on how many keys, lost and refused; why it stopped early."""
     tracks = list(tracks)
@@ -309,11 +305,10 @@ def main() -> None:
     spec = json.loads(stdin.readline())
     path = Path(spec["path"])
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        writer = RecordingWriter(path, metadata=spec["metadata"], flush_interval_s=spec["flush_interval_s"],
-                                 attachments={name: base64.b64decode(data) for name, data in spec["attachments"].items()})
-    except OSError as error:
-        say({"error": f"{path}: cannot write the recording: {error.strerror}", "kind": "RecordingError"})
+        writer = _open_writer(path, metadata=spec["metadata"], flush_interval_s=spec["flush_interval_s"],
+                              attachments={name: base64.b64decode(data) for name, data in spec["attachments"].items()})
+    except RecordingError as error:
+        say({"error": str(error), "kind": "RecordingError"})
         return
     say({})
     tracks = [_Track(key, index, type_name) for index, (key, type_name) in enumerate(spec["types"].items())]

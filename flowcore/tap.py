@@ -99,7 +99,7 @@ class _Frames:
 
 
 class _Handover:
-    """The samples of one key that an operator of this process publishes, on their way to the views. ``put``
+    """The samples of one key that an operator of this process publishes, on their way to the tap. ``put``
     (the operator's thread) appends, and writes the frame once it holds ``FRAME_SAMPLES`` or the end of stream;
     ``flush`` (the forwarder) writes what a slow key has gathered."""
 
@@ -134,8 +134,9 @@ class TapProcess:
     ``spec`` what the child is told first; ``keys`` the keys tapped, in full; ``local`` the keys this process's
     operators publish (they hand their samples over through :attr:`local`, key -> ``put(header, payload)``; the
     other keys are subscribed to); ``until_ended`` the keys after whose end of stream the tap is finished;
-    ``what`` names the child in messages ("the views' process"); ``errors`` maps the kind of error a child answers with to the exception
-    raised. :attr:`ready` is the child's answer; :attr:`final` its last report once it has exited.
+    ``what`` names the child in messages ("the views' process"); ``errors`` maps the kind of error a child
+    answers with to the exception raised. :attr:`ready` is the child's answer; :attr:`final` its last report
+    once it has exited.
     """
 
     def __init__(self, session: zenoh.Session, module: str, spec: dict, keys: list[str], *, local: set[str],

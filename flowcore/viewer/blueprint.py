@@ -1,9 +1,9 @@
 """The viewer layout of a pipeline: declared in YAML (``rerun: blueprint:``) or derived from its keys and types.
 
 The default puts the 3-D scene (robots, poses, skeletons) beside a grid of plots, with the images, the tensors and
-the text logs below the scene. Plots are grouped so that predictions meet their ground truth: series with the same name on
-several keys (``position/a1`` of ``robot/command`` and ``robot/state``; ``swivel_angle`` of ``truth/swivel_angle`` and
-``predicted/swivel_angle``) share one plot, each line named after its key; every other key gets a plot of its own
+the text logs below the scene. Plots are grouped so that predictions meet their ground truth: series with the
+same name on several keys (``position/a1`` of ``robot/command`` and ``robot/state``; ``swivel_angle`` of
+``truth/swivel_angle`` and ``predicted/swivel_angle``) share one plot, each line named after its key; every other key gets a plot of its own
 per field. The time panel follows the newest data (``play_state: following``), so a screenshot shows the end.
 
 >>> from flowcore.viewer.mapping import Layout, Series
