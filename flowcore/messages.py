@@ -23,6 +23,8 @@ import orjson
 from pydantic import ConfigDict, Field, TypeAdapter, ValidationError
 from typing_extensions import Annotated, NotRequired, TypedDict
 
+from flowcore.wire import JSON_MEDIA, NPY_MEDIA
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 _STRICT = ConfigDict(extra="forbid")
 
@@ -111,7 +113,7 @@ class MessageType:
     channel's message encoding.
     """
 
-    media_type = "application/json"
+    media_type = JSON_MEDIA
     message_encoding = "json"
 
     def __init__(self, name: str, typed_dict: type):
@@ -182,7 +184,7 @@ class TensorType(MessageType):
     float32 (2, 3): min 0, max 5
     """
 
-    media_type = "application/x-npy"
+    media_type = NPY_MEDIA
     message_encoding = "npy"
 
     def __init__(self, name: str = "Tensor"):

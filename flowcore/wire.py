@@ -23,7 +23,8 @@ import time
 
 DATA, WATERMARK, END = 0, 1, 2
 HEADER = struct.Struct("<BqQq")
-MEDIA_TYPES = ("application/json", "application/x-npy")  # what flowcore's encodings say before the type
+JSON_MEDIA, NPY_MEDIA = "application/json", "application/x-npy"  # what flowcore's encodings say before the type
+MEDIA_TYPES = (JSON_MEDIA, NPY_MEDIA)
 
 
 class Sample:
