@@ -380,6 +380,9 @@ class Runtime:
         self.session = bus.open_session(pipeline.spec.zenoh)
         self.recorders: list = []  # taps: the recorder and the views, ready before any operator exists
         local = {key for node in self._nodes() for key in node.output_keys.values()}  # handed over by operators
+        self._published = local
+        self._producers = {key: node for node in pipeline.nodes if node.spec.group not in self.groups
+                           for key in node.output_keys.values()}  # key -> the other group's operator publishing it
         try:
             if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, local, log):
                 self.recorders.append(tap)
@@ -437,21 +440,23 @@ class Runtime:
         one of the ``awaited()`` keys goes away before it has ended (its process died or was stopped): that key's
         end of stream would never come, and the run would hang. In one process it only waits, on the events (a
         signal still interrupts the wait, so Ctrl-C stops the run), and stays off the GIL."""
-        producers = self._remote_producers()
-        watched = bool(self._tokens and producers)
+        watched = bool(self._tokens and self._producers)
         ended: set[str] = set()
         gone_since: dict[str, float] = {}
         while (event := pending()) is not None and not self.stop_event.is_set():
             if event.wait(0.5 if watched else None) or not watched:
                 continue
-            names = {producers[key] for key in awaited() if key in producers}
-            ended |= self._present("ended") & names
+            awaiting = {self._producers[key].name: self._producers[key] for key in awaited() if key in self._producers}
+            ended |= self._present("ended") & awaiting.keys()
             now = time.monotonic()
-            for name in sorted(names - ended - self._present("ready")):
+            for name in sorted(awaiting.keys() - ended - self._present("ready")):
                 if now - gone_since.setdefault(name, now) >= GONE_GRACE_S:
-                    keys = sorted(key for key in awaited() if producers.get(key) == name)
+                    node = awaiting[name]
+                    keys = sorted(key for key in awaited() if self._producers.get(key) is node)
                     self._fail(Fault(name, f"went away before the end of stream of {', '.join(keys)} (its process "
-                                           f"died or was stopped); this group's run stops"))
+                                           f"died or was stopped); this group's run stops: start group "
+                                           f"{node.spec.group} and this one again (`flow run {self.pipeline.path} "
+                                           f"--group {node.spec.group}`)"))
                     return
 
     def _wait_ready(self) -> bool:
@@ -486,9 +491,8 @@ class Runtime:
             return  # the whole pipeline runs in this process, or the run is stopping (its session is closed)
         liveliness = self.session.liveliness()
         self._tokens += [liveliness.declare_token(f"{self._presence}/ended/{runner.name}") for runner in self.runners]
-        published = {key for node in self._nodes() for key in node.output_keys.values()}
         consumers = {node.name for node in self.pipeline.nodes if node.spec.group not in self.groups
-                     and published & set(node.input_keys.values())}
+                     and self._published & set(node.input_keys.values())}
         last_notice = time.monotonic()
         while consumers and not self.stop_event.is_set():
             consumers = (consumers - self._present("ended")) & self._present("ready")
@@ -500,17 +504,11 @@ class Runtime:
                 last_notice = time.monotonic()
             time.sleep(0.1)
 
-    def _remote_producers(self) -> dict[str, str]:
-        """Key -> the operator of another group that publishes it."""
-        return {key: node.name for node in self.pipeline.nodes if node.spec.group not in self.groups
-                for key in node.output_keys.values()}
-
     def _heard_from(self) -> set[str]:
         """The operators of other groups whose samples have reached an operator here: they were up, even if their
         token has not been seen (or has gone since; then :meth:`_watch` finds them gone)."""
-        producers = self._remote_producers()
-        return {producers[source.key] for runner in self.runners for source in runner.inputs
-                if source.last_seq >= 0 and source.key in producers}
+        return {self._producers[source.key].name for runner in self.runners for source in runner.inputs
+                if source.last_seq >= 0 and source.key in self._producers}
 
     @property
     def _presence(self) -> str:
