@@ -187,9 +187,9 @@ class TensorType(MessageType):
     media_type = NPY_MEDIA
     message_encoding = "npy"
 
-    def __init__(self, name: str = "Tensor"):
-        self.name = name
-        self.schema = None
+    def __init__(self):
+        self.name = "Tensor"
+        self.schema = None  # no JSON Schema: the .npy header describes each payload
 
     def decode(self, payload: bytes) -> np.ndarray:
         try:
