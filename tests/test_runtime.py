@@ -245,7 +245,7 @@ operators:
     lines: list[str] = []
     compute = Runtime(pipe, groups=["compute"], log=lines.append)
     sensors = Runtime(pipe, groups=["sensors"], log=lambda line: None)
-    assert codes_once_the_producer_goes(compute, sensors, lambda: len(compute.runners[0].operator.seen) >= 3) == [1]
+    assert codes_once_the_producer_goes(compute, sensors, lambda: compute.runners[0].stats.received >= 3) == [1]
     assert any(line.startswith(f"operator 'gen': went away before the end of stream of {namespace}/x") for line in lines)
 
 
