@@ -233,6 +233,13 @@ def test_declared_blueprint_naming_no_key_is_refused(lab, tmp_path):
     assert not (tmp_path / "x.rrd").exists()
 
 
+def test_the_live_sink_sends_often_to_a_viewer_and_seldom_to_a_file():
+    assert RerunConfig().flush_every_s == 0.5
+    assert RerunConfig(mode="serve").flush_every_s == RerunConfig(mode="connect").flush_every_s == 0.05
+    assert RerunConfig(mode="serve", flush_interval_s=0.2).flush_every_s == 0.2
+    assert RerunConfig(flush_interval_s=0.01).flush_every_s == 0.01
+
+
 @pytest.mark.parametrize("section, message", [
     ({"mode": "spawn", "path": "x.rrd"}, "path is for mode save; mode spawn writes no file"),
     ({"url": "rerun+http://h:9876/proxy"}, "url is for mode connect"),
