@@ -5,8 +5,11 @@ throughput (as fast as the sender can go) for three payloads: 7 float64 as a JSO
 Vector; 1 MiB as a Tensor (131072 float64, .npy bytes); 1 MiB as a JSON Vector
 (55 k floats), to show what the Tensor type is for:
 
-- raw: a zenoh-python publisher's put to a subscriber callback (one session; two
-  processes over tcp loopback);
+- raw: a zenoh-python publisher's put to a subscriber callback that takes the
+  payload's bytes (one session; two processes over tcp loopback). A subscriber
+  that uses its data must: zenoh-python's ZBytes has no buffer protocol, so
+  ``to_bytes`` (a copy, 75-150 us a MiB) is the only way to them. The p50 of a
+  callback that never reads the payload is shown too, with its ratio ("unread");
 - flowcore: an operator's emit of the same bytes to the next operator's handler
   (one process; two groups in two processes), which includes decoding and
   validating the payload.
@@ -68,15 +71,18 @@ def pace(index: int, started: float, period: float) -> None:
 # --- raw zenoh -----------------------------------------------------------------------------
 
 class RawReceiver:
-    """A subscriber callback that notes arrival times; the attachment carries the send time."""
+    """A subscriber callback that notes arrival times, once it has the payload's bytes (``read``); the attachment
+    carries the send time."""
 
-    def __init__(self, session: zenoh.Session, key: str, expected: int):
+    def __init__(self, session: zenoh.Session, key: str, expected: int, read: bool = True):
         self.latencies: list[int] = []
-        self.count, self.expected, self.last = 0, expected, 0
+        self.count, self.expected, self.last, self.read = 0, expected, 0, read
         self.done = threading.Event()
         self.subscriber = session.declare_subscriber(key, self.on_sample)
 
     def on_sample(self, sample: zenoh.Sample) -> None:
+        if self.read:
+            sample.payload.to_bytes()
         now = time.monotonic_ns()
         sent = HEADER.unpack(sample.attachment.to_bytes())[1]
         self.latencies.append(now - sent)
@@ -95,12 +101,29 @@ def raw_send(publisher: zenoh.Publisher, payload: bytes, count: int, period: flo
     return first
 
 
+def phases(label: str, latency_n: int, throughput_n: int, raw: bool) -> list[tuple[str, int, float, bool]]:
+    """(phase, samples, pacing, whether the receiver reads the payload): latency, throughput and, for raw, the
+    latency of a callback that never reads the payload."""
+    paced = PACING_S[label]
+    unread = [("unread", latency_n, paced, False)] if raw else []
+    return [("latency", latency_n, paced, True), *unread, ("throughput", throughput_n, 0, True)]
+
+
+def combined(results: dict[str, dict]) -> dict:
+    """One side's numbers: latency from the paced phase, throughput from the unpaced one."""
+    out = {"p50_us": results["latency"]["p50_us"], "p99_us": results["latency"]["p99_us"],
+           "throughput": results["throughput"]["throughput"], "received": results["throughput"]["received"]}
+    if "unread" in results:
+        out["p50_unread_us"] = results["unread"]["p50_us"]
+    return out
+
+
 def raw_same_session(label: str, latency_n: int, throughput_n: int) -> dict:
     payload = payload_of(label)
     session = bus.open_session({"listen": {"endpoints": ["tcp/127.0.0.1:0"]}})
     results = {}
-    for phase, count, period in (("latency", latency_n, PACING_S[label]), ("throughput", throughput_n, 0)):
-        receiver = RawReceiver(session, f"bench/raw/{phase}", count)
+    for phase, count, period, read in phases(label, latency_n, throughput_n, raw=True):
+        receiver = RawReceiver(session, f"bench/raw/{phase}", count, read)
         publisher = session.declare_publisher(f"bench/raw/{phase}", congestion_control=zenoh.CongestionControl.BLOCK)
         first = raw_send(publisher, payload, count, period)
         receiver.done.wait(120)
@@ -108,13 +131,12 @@ def raw_same_session(label: str, latency_n: int, throughput_n: int) -> dict:
         receiver.subscriber.undeclare()
         publisher.undeclare()
     session.close()
-    return {"p50_us": results["latency"]["p50_us"], "p99_us": results["latency"]["p99_us"],
-            "throughput": results["throughput"]["throughput"], "received": results["throughput"]["received"]}
+    return combined(results)
 
 
-def raw_subscriber_process(key: str, count: int, out: str, endpoint: str) -> None:
+def raw_subscriber_process(key: str, count: int, out: str, endpoint: str, read: bool) -> None:
     session = bus.open_session({"listen": {"endpoints": [endpoint]}})
-    receiver = RawReceiver(session, key, count)
+    receiver = RawReceiver(session, key, count, read)
     Path(out + ".ready").write_text("1")
     receiver.done.wait(120)
     Path(out).write_text(json.dumps({"latencies": receiver.latencies, "count": receiver.count, "last": receiver.last}))
@@ -125,10 +147,10 @@ def raw_two_processes(label: str, latency_n: int, throughput_n: int) -> dict:
     payload = payload_of(label)
     results = {}
     with tempfile.TemporaryDirectory() as folder:
-        for phase, count, period in (("latency", latency_n, PACING_S[label]), ("throughput", throughput_n, 0)):
+        for phase, count, period, read in phases(label, latency_n, throughput_n, raw=True):
             out, endpoint = f"{folder}/{phase}.json", free_loopback_endpoint()
-            child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--raw-subscriber", f"bench/raw2/{phase}", str(count),
-                                      out, endpoint])
+            child = subprocess.Popen([sys.executable, "-m", "benchmarks.runtime", "--raw-subscriber", f"bench/raw2/{phase}",
+                                      str(count), out, endpoint, "read" if read else "unread"])
             wait_file(out + ".ready")
             session = bus.open_session({"connect": {"endpoints": [endpoint]}, "listen": {"endpoints": []}})
             publisher = session.declare_publisher(f"bench/raw2/{phase}", congestion_control=zenoh.CongestionControl.BLOCK)
@@ -139,8 +161,7 @@ def raw_two_processes(label: str, latency_n: int, throughput_n: int) -> dict:
             session.close()
             got = json.loads(Path(out).read_text())
             results[phase] = summarize(got["latencies"], got["count"], (got["last"] - first) / 1e9)
-    return {"p50_us": results["latency"]["p50_us"], "p99_us": results["latency"]["p99_us"],
-            "throughput": results["throughput"]["throughput"], "received": results["throughput"]["received"]}
+    return combined(results)
 
 
 def free_loopback_endpoint() -> str:
@@ -245,7 +266,7 @@ operators:
 def flow_run(label: str, latency_n: int, throughput_n: int, two_groups: bool) -> dict:
     results = {}
     with tempfile.TemporaryDirectory() as folder:
-        for phase, count, period in (("latency", latency_n, PACING_S[label]), ("throughput", throughput_n, 0)):
+        for phase, count, period, _ in phases(label, latency_n, throughput_n, raw=False):
             main_yaml, child = Path(folder) / f"{phase}.yaml", None
             if two_groups:  # the far group listens on a port of its own; this process connects to it
                 endpoint = free_loopback_endpoint()
@@ -262,8 +283,7 @@ def flow_run(label: str, latency_n: int, throughput_n: int, two_groups: bool) ->
             got = json.loads(Path(folder, f"{phase}.json").read_text())
             seconds = (got["last"] - got["first_sent"]) / 1e9
             results[phase] = summarize(got["latencies"], len(got["latencies"]), seconds)
-    return {"p50_us": results["latency"]["p50_us"], "p99_us": results["latency"]["p99_us"],
-            "throughput": results["throughput"]["throughput"], "received": results["throughput"]["received"]}
+    return combined(results)
 
 
 def row(label: str, where: str, runs: list[tuple[dict, dict]], sent: int) -> str:
@@ -271,12 +291,12 @@ def row(label: str, where: str, runs: list[tuple[dict, dict]], sent: int) -> str
     def median(side: int, name: str) -> float:
         return float(np.median([run[side][name] for run in runs]))
 
-    def ratio(name: str) -> float:
-        return float(np.median([flow[name] / raw[name] for raw, flow in runs]))
+    def ratio(name: str, raw_name: str | None = None) -> float:
+        return float(np.median([flow[name] / raw[raw_name or name] for raw, flow in runs]))
 
     lost = max(sent - flow["received"] for _, flow in runs)
     return (f"{label:12} {where:14} {median(0, 'p50_us'):8.0f}u {median(1, 'p50_us'):8.0f}u {ratio('p50_us'):6.2f} "
-            f"{median(0, 'p99_us'):8.0f}u {median(1, 'p99_us'):8.0f}u {median(0, 'throughput'):10.0f} "
+            f"{median(0, 'p50_unread_us'):8.0f}u {ratio('p50_us', 'p50_unread_us'):6.2f} {median(0, 'p99_us'):8.0f}u {median(1, 'p99_us'):8.0f}u {median(0, 'throughput'):10.0f} "
             f"{median(1, 'throughput'):10.0f} {ratio('throughput'):6.2f} {lost:5d}")
 
 
@@ -303,21 +323,22 @@ def flow_group_process(path: str) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer samples, one round")
-    parser.add_argument("--raw-subscriber", nargs=4, help=argparse.SUPPRESS)
+    parser.add_argument("--raw-subscriber", nargs=5, help=argparse.SUPPRESS)
     parser.add_argument("--flow-group", help=argparse.SUPPRESS)
     parser.add_argument("--one-cpu", nargs=3, type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one_cpu:
         return one_cpu_process(*args.one_cpu)
     if args.raw_subscriber:
-        key, count, out, endpoint = args.raw_subscriber
-        return raw_subscriber_process(key, int(count), out, endpoint)
+        key, count, out, endpoint, read = args.raw_subscriber
+        return raw_subscriber_process(key, int(count), out, endpoint, read == "read")
     if args.flow_group:
         return flow_group_process(args.flow_group)
     scale, rounds = (0.2, 1) if args.quick else (1.0, ROUNDS)
     large = (int(100 * scale), int(100 * scale))
     counts = {"7 float64": (int(1500 * scale), int(30_000 * scale)), "1 MiB Tensor": large, "1 MiB JSON": large}
-    print(f"\n{'payload':12} {'where':14} {'raw p50':>9} {'flow p50':>9} {'ratio':>6} {'raw p99':>9} {'flow p99':>9} "
+    print(f"\n{'payload':12} {'where':14} {'raw p50':>9} {'flow p50':>9} {'ratio':>6} {'unread':>9} {'ratio':>6} "
+          f"{'raw p99':>9} {'flow p99':>9} "
           f"{'raw msg/s':>10} {'flow msg/s':>10} {'ratio':>6} {'lost':>5}")
     for label in PAYLOADS:
         latency_n, throughput_n = counts[label]
@@ -327,7 +348,8 @@ def main() -> None:
             print(row(label, where, runs, throughput_n), flush=True)
         if label == "7 float64":
             print(row(label, "one CPU", one_cpu(latency_n, throughput_n, rounds), throughput_n), flush=True)
-    print("\nlatency in microseconds (u), one way; ratios are flowcore / raw zenoh-python; targets: p50 ratio <= 1.5, "
+    print("\nlatency in microseconds (u), one way; ratios are flowcore / raw zenoh-python, whose callback takes the "
+          "payload's bytes (unread: one that never reads them); targets: p50 ratio <= 1.5, "
           "small-sample throughput ratio >= 0.5, nothing lost under block\n"
           "one CPU: one process pinned to one core, as `taskset -c 0 flow run ...` does")
 
