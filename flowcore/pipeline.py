@@ -9,7 +9,7 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Callable, Literal
 
 import yaml
 import zenoh
@@ -41,7 +41,10 @@ class OperatorSpec(BaseModel):
     queue: QueueSpec = QueueSpec()
     order: Literal["event_time", "arrival"] = Field(
         "event_time", description="event_time: inputs merged by event time (deterministic); arrival: as they come (live)")
-    on_error: Literal["stop", "skip"] = "stop"
+    on_error: Literal["stop", "skip", "restart"] = Field(
+        "stop", description="a handler that raises: stop the run (exit 1), skip the sample, or restart: skip it and "
+        "make the operator anew (a new instance, set up again), up to max_restarts times in a run")
+    max_restarts: int = Field(3, ge=1, description="on_error: restart: the restarts a run allows, then it stops")
 
 
 class RecordSpec(BaseModel):
@@ -293,6 +296,7 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
                 unresolved.add(ANY_KEY)
             continue
         node = Node(op, cls, params, input_types, output_types)
+        _check_on_error(op, input_types, at, file, problems)
         for kind, wired, declared, keys in (("input", op.inputs, input_types, node.input_keys),
                                             ("output", outputs, output_types, node.output_keys)):
             for port, key in wired.items():
@@ -311,6 +315,17 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
     if spec.record is not None and not unresolved:
         _check_record(spec, data, nodes, file, problems)
     return nodes
+
+
+def _check_on_error(op: OperatorSpec, input_types: dict[str, str], at: Callable[..., int | None], file: str,
+                    problems: list[Problem]) -> None:
+    if op.on_error != "stop" and not input_types:
+        problems.append(Problem(file, at("on_error"), f"operator '{op.name}' ({op.type}) has no inputs: on_error is "
+                                f"for handling samples, and a source that raises stops the run; leave it out"))
+    if "max_restarts" in op.model_fields_set and op.on_error != "restart":
+        problems.append(Problem(file, at("max_restarts"), f"operator '{op.name}': max_restarts is for on_error: "
+                                f"restart (this one has on_error: {op.on_error}); add on_error: restart or leave "
+                                f"max_restarts out"))
 
 
 def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], file: str, problems: list[Problem]) -> None:

@@ -38,6 +38,7 @@ import zenoh
 
 from flowcore import bus, messages, recorder
 from flowcore.messages import InvalidPayload
+from flowcore.operator import Operator
 from flowcore.pipeline import Node, Pipeline
 from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, header_of, zenoh_time_ns
 
@@ -110,8 +111,7 @@ class Runner:
         self.node, self.name = node, node.name
         self.stop, self.go, self.fail, self.log = stop, go, fail, log
         self.stats = Stats()
-        self.operator = node.cls(node.params, name=node.name, emit=self._emit, stop=stop)
-        self.operator.emit = self._emit  # the hot path: one Python call per sample less than Operator.emit
+        self.operator = self._make_operator()
         self.ready = threading.Event()
         self.current_time = 0
         self.watermark = NEVER
@@ -131,6 +131,11 @@ class Runner:
             for port, key in node.input_keys.items()]
         self.ended = threading.Event()  # its thread is done, however it ended
         self.thread = threading.Thread(target=self._main, name=f"flowcore:{self.name}", daemon=True)
+
+    def _make_operator(self) -> Operator:
+        operator = self.node.cls(self.node.params, name=self.name, emit=self._emit, stop=self.stop)
+        operator.emit = self._emit  # the hot path: one Python call per sample less than Operator.emit
+        return operator
 
     # --- output -----------------------------------------------------------------------
 
@@ -318,7 +323,7 @@ class Runner:
         self._finish()
 
     def _consume(self) -> None:
-        operator, stats, skip = self.operator, self.stats, self.node.spec.on_error == "skip"
+        operator, stats = self.operator, self.stats
         clock, stopping = time.perf_counter_ns, self.stop.is_set
         for sample in self._samples():
             if stopping():
@@ -328,17 +333,45 @@ class Runner:
             try:
                 operator.on_sample(sample.port, sample)
             except Exception as error:
-                where = f"on input '{sample.port}' key '{sample.key}' at event time {sample.time_ns}"
-                if not skip:
-                    self.fail(Fault(self.name, f"raised {error!r} {where}\n{traceback.format_exc()}"))
-                    raise _Stopped from None
-                stats.errors += 1
-                self._report("error", f"raised {error!r} {where}; skipped (on_error: skip)")
+                operator = self._after_error(error, sample)
             stats.timed(clock() - started)
             self._since_punctuation += 1
             if self._since_punctuation >= PUNCTUATE_EVERY:
                 with self._emitting:
                     self._punctuate()
+
+    def _after_error(self, error: Exception, sample: Sample) -> Operator:
+        """Apply the operator's ``on_error`` to a handler that raised (from within its ``except``): the operator
+        that handles the next sample, or _Stopped once the run is stopping."""
+        where = f"on input '{sample.port}' key '{sample.key}' at event time {sample.time_ns}"
+        policy, most = self.node.spec.on_error, self.node.spec.max_restarts
+        restarts = self.operator.counters["restarts"]
+        if policy == "skip":
+            self.stats.errors += 1
+            self._report("error", f"raised {error!r} {where}; skipped (on_error: skip)")
+            return self.operator
+        if policy == "restart" and restarts < most:
+            self.stats.errors += 1
+            self._report("error", f"raised {error!r} {where}; skipped, and made anew (restart {restarts + 1} of "
+                                  f"{most}, on_error: restart)\n{traceback.format_exc()}")
+            return self._restart()
+        spent = f"; no restarts left (max_restarts: {most})" if policy == "restart" else ""
+        self.fail(Fault(self.name, f"raised {error!r} {where}{spent}\n{traceback.format_exc()}"))
+        raise _Stopped from None
+
+    def _restart(self) -> Operator:
+        """A new instance of the operator, set up, in place of one that raised; its counters carry over and count
+        the restart. The old instance is dropped: the operator keeps nothing of its state."""
+        operator = self._make_operator()
+        operator.counters = self.operator.counters
+        operator.count("restarts")
+        self.operator = operator
+        try:
+            operator.setup()
+        except Exception as error:
+            self.fail(Fault(self.name, f"setup failed on restart: {error!r}\n{traceback.format_exc()}"))
+            raise _Stopped from None
+        return operator
 
     def _finish(self) -> None:
         try:

@@ -111,6 +111,16 @@ def test_unconnected_input(tmp_path):
     assert "input port 'in' is not connected" in message
 
 
+def test_on_error_on_a_source_is_refused(tmp_path):
+    message = only(tmp_path, GOOD.replace("    outputs: {out: x}\n", "    outputs: {out: x}\n    on_error: restart\n"))
+    assert "operator 'gen' (generator) has no inputs: on_error is for handling samples" in message and ":7:" in message
+
+
+def test_max_restarts_without_restart_is_refused(tmp_path):
+    message = only(tmp_path, GOOD.replace("    inputs: {in: x}\n", "    inputs: {in: x}\n    max_restarts: 5\n"))
+    assert "max_restarts is for on_error: restart (this one has on_error: stop)" in message and ":10:" in message
+
+
 def test_unknown_port(tmp_path):
     message = only(tmp_path, GOOD.replace("outputs: {out: x}", "outputs: {out: x, extra: z}"))
     assert "has no output port 'extra'; its outputs: out" in message

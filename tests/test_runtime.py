@@ -130,6 +130,40 @@ operators:
     assert next(r for r in runtime.runners if r.name == "fragile").stats.errors == 1
 
 
+def restarting(namespace: str, max_restarts: int) -> str:
+    return f"""
+name: restarting
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 10}}, outputs: {{out: x}}}}
+  - {{name: fragile, type: test_boom, params: {{at: 3}}, inputs: {{in: x}}, outputs: {{out: y}}, on_error: restart,
+     max_restarts: {max_restarts}}}
+  - {{name: sink, type: test_collect, params: {{ports: 2}}, inputs: {{a: y, b: x}}}}
+"""
+
+
+def test_on_error_restart_makes_the_operator_anew_and_goes_on(tmp_path, namespace):
+    lines: list[str] = []
+    runtime = Runtime(load_text(tmp_path, restarting(namespace, 3)), log=lines.append)
+    assert runtime.run() == 0
+    fragile = next(r for r in runtime.runners if r.name == "fragile")
+    seen = runtime.runners[2].operator.seen
+    sent = [t for port, t, _ in seen if port == "b"]
+    passed = [sent.index(t) for port, t, _ in seen if port == "a"]
+    assert passed == [0, 1, 2, 4, 5, 6, 8, 9]  # 3 raised; the new instance counted from 0 again, so 7 raised too
+    assert fragile.stats.errors == 2 and fragile.operator.counters["restarts"] == 2
+    assert sum("made anew (restart 1 of 3, on_error: restart)" in line for line in lines) == 1
+    assert "restarts=2" in runtime.summary()
+
+
+def test_on_error_restart_stops_the_run_once_its_restarts_are_spent(tmp_path, namespace):
+    lines: list[str] = []
+    runtime = Runtime(load_text(tmp_path, restarting(namespace, 1)), log=lines.append)
+    assert runtime.run() == 1
+    assert any("raised ValueError('boom')" in line and "no restarts left (max_restarts: 1)" in line for line in lines)
+    assert len([port for port, _, _ in runtime.runners[2].operator.seen if port == "a"]) <= 6
+
+
 def test_blocking_operator_does_not_stall_the_others(tmp_path, namespace):
     pipe = load_text(tmp_path, f"""
 name: concurrent
