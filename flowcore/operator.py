@@ -37,8 +37,12 @@ class Params(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-def _nowhere(port: str, data: Any, time_ns: int | None) -> None:
+def _nowhere(port: str, data: Any, time_ns: int | None = None) -> None:
     pass
+
+
+_RETIRED = threading.Event()
+_RETIRED.set()
 
 
 class Operator:
@@ -103,3 +107,10 @@ class Operator:
     def wait(self, seconds: float) -> bool:
         """Sleep up to ``seconds``, waking early when stopping; returns ``self.stopping``."""
         return self._stop.wait(seconds)
+
+    def retire(self) -> None:
+        """The runtime's, when ``on_error: restart`` replaces this instance: from now on it is stopping (a thread
+        of its own sees that at its next look or wait), what it emits goes nowhere and what it counts is its own."""
+        self._stop = _RETIRED
+        self.emit = self._emit = _nowhere
+        self.counters = Counter()

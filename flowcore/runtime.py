@@ -46,6 +46,8 @@ PUNCTUATE_EVERY = 16  # handled samples between watermarks on idle outputs; queu
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
 REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
 NEVER = -(1 << 63)
+STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
+CLOSE_WAIT_S = 2.0  # how long a stopped run waits for its operators' threads to return
 GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before its missing end of stream fails the run
 
 
@@ -162,9 +164,9 @@ class Runner:
             self.stats.emitted += 1
             if source:
                 self.watermark = time_ns
-                self._since_punctuation += 1
-                if self._since_punctuation >= PUNCTUATE_EVERY:
-                    self._punctuate()
+            self._since_punctuation += 1  # a burst on one output must not leave a merge waiting on an idle one
+            if self._since_punctuation >= PUNCTUATE_EVERY:
+                self._punctuate()
 
     def observe(self, observers: dict[str, Callable[[bytes, bytes], None]]) -> None:
         """Also hand what this operator publishes on these keys (header, payload) to their observers: an
@@ -333,8 +335,10 @@ class Runner:
             try:
                 operator.on_sample(sample.port, sample)
             except Exception as error:
+                stats.timed(clock() - started)
                 operator = self._after_error(error, sample)
-            stats.timed(clock() - started)
+            else:
+                stats.timed(clock() - started)
             self._since_punctuation += 1
             if self._since_punctuation >= PUNCTUATE_EVERY:
                 with self._emitting:
@@ -343,6 +347,8 @@ class Runner:
     def _after_error(self, error: Exception, sample: Sample) -> Operator:
         """Apply the operator's ``on_error`` to a handler that raised (from within its ``except``): the operator
         that handles the next sample, or _Stopped once the run is stopping."""
+        if self.stop.is_set():  # the run stopped under the handler (its emit met the closed session): no fault
+            raise _Stopped from None
         where = f"on input '{sample.port}' key '{sample.key}' at event time {sample.time_ns}"
         policy, most = self.node.spec.on_error, self.node.spec.max_restarts
         restarts = self.operator.counters["restarts"]
@@ -352,8 +358,8 @@ class Runner:
             return self.operator
         if policy == "restart" and restarts < most:
             self.stats.errors += 1
-            self._report("error", f"raised {error!r} {where}; skipped, and made anew (restart {restarts + 1} of "
-                                  f"{most}, on_error: restart)\n{traceback.format_exc()}")
+            self.log(f"operator '{self.name}': raised {error!r} {where}; skipped, and made anew (restart "
+                     f"{restarts + 1} of {most}, on_error: restart)\n{traceback.format_exc()}")
             return self._restart()
         spent = f"; no restarts left (max_restarts: {most})" if policy == "restart" else ""
         self.fail(Fault(self.name, f"raised {error!r} {where}{spent}\n{traceback.format_exc()}"))
@@ -361,9 +367,12 @@ class Runner:
 
     def _restart(self) -> Operator:
         """A new instance of the operator, set up, in place of one that raised; its counters carry over and count
-        the restart. The old instance is dropped: the operator keeps nothing of its state."""
-        operator = self._make_operator()
-        operator.counters = self.operator.counters
+        the restart. The old instance is retired (:meth:`Operator.retire`): the operator keeps nothing of its
+        state, and threads of its own stop publishing."""
+        old, operator = self.operator, self._make_operator()
+        operator.counters = old.counters
+        with self._emitting:  # what its threads emit from now on goes nowhere (one emit already under way may not)
+            old.retire()
         operator.count("restarts")
         self.operator = operator
         try:
@@ -380,8 +389,9 @@ class Runner:
             self.fail(Fault(self.name, f"on_end raised {error!r}\n{traceback.format_exc()}"))
             return
         if not self.stop.is_set():
-            for entry in self._publishers.values():
-                self._put_control(entry, END, self.watermark)
+            with self._emitting:  # after a thread of the operator's own that still emits, never before it
+                for entry in self._publishers.values():
+                    self._put_control(entry, END, self.watermark)
 
     def _report(self, kind: str, message: str) -> None:
         seen = self._faults.get(kind, 0)
@@ -471,13 +481,14 @@ class Runtime:
 
         In a pipeline split over processes it also fails the run when an operator of another group that publishes
         one of the ``awaited()`` keys goes away before it has ended (its process died or was stopped): that key's
-        end of stream would never come, and the run would hang. In one process it only waits, on the events (a
-        signal still interrupts the wait, so Ctrl-C stops the run), and stays off the GIL."""
+        end of stream would never come, and the run would hang. In one process it only waits on the events, and
+        looks every ``STOP_LOOK_S`` whether the run was stopped (Ctrl-C, a fault), so that an operator busy in a
+        long handler, or a publisher blocked on a full queue, cannot keep the run from closing."""
         watched = bool(self._tokens and self._producers)
         ended: set[str] = set()
         gone_since: dict[str, float] = {}
         while (event := pending()) is not None and not self.stop_event.is_set():
-            if event.wait(0.5 if watched else None) or not watched:
+            if event.wait(0.5 if watched else STOP_LOOK_S) or not watched:
                 continue
             awaiting = {self._producers[key].name: self._producers[key] for key in awaited() if key in self._producers}
             ended |= self._present("ended") & awaiting.keys()
@@ -560,8 +571,9 @@ class Runtime:
 
     def _close(self) -> int:
         self.stop()
-        for runner in self.runners:
-            runner.thread.join(2.0)
+        deadline = time.monotonic() + CLOSE_WAIT_S
+        for runner in self.runners:  # one busy in a long handler is left behind (a daemon thread)
+            runner.thread.join(max(0.0, deadline - time.monotonic()))
         for tap in self.recorders:
             tap.close()
         return 1 if self.faults or any(tap.failure for tap in self.recorders) else 0

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import itertools
 import os
+import threading
 import time
 
 import pytest
+import zenoh
 
 from flowcore import Field, Operator, Params, pipeline, registry
 from flowcore.runtime import Runtime
@@ -24,6 +26,19 @@ def load_text(tmp_path, text: str, name: str = "p.yaml") -> pipeline.Pipeline:
     path = tmp_path / name
     path.write_text(text)
     return pipeline.load(path)
+
+
+def run_within(runtime: Runtime, seconds: float, hung: str) -> int:
+    """``runtime.run()``'s exit code; a run still going after ``seconds`` is stopped, and the test fails saying
+    ``hung``."""
+    codes = []
+    thread = threading.Thread(target=lambda: codes.append(runtime.run()))
+    thread.start()
+    thread.join(seconds)
+    if thread.is_alive():
+        runtime.stop()
+        pytest.fail(hung)
+    return codes[0]
 
 
 def wait_for(condition, seconds: float = 5.0) -> bool:
@@ -98,5 +113,59 @@ class Sleepy(Operator):
         self.handled += 1
 
 
-for _name, _cls in (("test_collect", Collect), ("test_boom", Boom), ("test_sleepy", Sleepy)):
+class Burst(Operator):
+    """Emits ``factor`` samples on ``fine`` for each one it takes, and nothing on ``idle``."""
+
+    inputs = {"in": "Scalar"}
+    outputs = {"fine": "Scalar", "idle": "Scalar"}
+
+    class Params(Params):
+        factor: int = 100
+
+    def on_sample(self, port, sample) -> None:
+        for _ in range(self.params.factor):
+            self.emit("fine", sample.data)
+
+
+class Ticker(Operator):
+    """A thread of its own emits the instance's number every 10 ms; the third sample it takes raises. Every
+    instance made is kept in ``Ticker.made``."""
+
+    inputs = {"in": "Scalar"}
+    outputs = {"out": "Scalar"}
+    made: list = []
+
+    def setup(self) -> None:
+        self.number, self.taken = len(Ticker.made), 0
+        Ticker.made.append(self)
+        self.thread = threading.Thread(target=self._tick, daemon=True)
+        self.thread.start()
+
+    def _tick(self) -> None:
+        while not self.wait(0.01):
+            self.emit("out", {"value": float(self.number)}, time.time_ns())
+
+    def on_sample(self, port, sample) -> None:
+        self.taken += 1
+        if self.taken == 3:
+            raise ValueError("tick")
+
+
+class Lingering(Operator):
+    """Holds the first sample until the run stops, then raises as an emit on the closed session does. Counts its
+    set-ups in ``Lingering.setups``."""
+
+    inputs = {"in": "*"}
+    setups: list = []
+
+    def setup(self) -> None:
+        Lingering.setups.append(self)
+
+    def on_sample(self, port, sample) -> None:
+        self.wait(30)
+        raise zenoh.ZError("session closed")
+
+
+for _name, _cls in (("test_collect", Collect), ("test_boom", Boom), ("test_sleepy", Sleepy), ("test_burst", Burst),
+                    ("test_ticker", Ticker), ("test_lingering", Lingering)):
     registry.register(_name, _cls)

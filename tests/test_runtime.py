@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from conftest import load_text, run, wait_for
+from conftest import Lingering, Ticker, load_text, run, run_within, wait_for
 from flowcore import bus, messages
 from flowcore.recording import inspect, read
 from flowcore.runtime import Runtime
@@ -130,13 +130,13 @@ operators:
     assert next(r for r in runtime.runners if r.name == "fragile").stats.errors == 1
 
 
-def restarting(namespace: str, max_restarts: int) -> str:
+def restarting(namespace: str, max_restarts: int, at: int = 3) -> str:
     return f"""
 name: restarting
 namespace: {namespace}
 operators:
   - {{name: gen, type: generator, params: {{message: Scalar, count: 10}}, outputs: {{out: x}}}}
-  - {{name: fragile, type: test_boom, params: {{at: 3}}, inputs: {{in: x}}, outputs: {{out: y}}, on_error: restart,
+  - {{name: fragile, type: test_boom, params: {{at: {at}}}, inputs: {{in: x}}, outputs: {{out: y}}, on_error: restart,
      max_restarts: {max_restarts}}}
   - {{name: sink, type: test_collect, params: {{ports: 2}}, inputs: {{a: y, b: x}}}}
 """
@@ -158,10 +158,89 @@ def test_on_error_restart_makes_the_operator_anew_and_goes_on(tmp_path, namespac
 
 def test_on_error_restart_stops_the_run_once_its_restarts_are_spent(tmp_path, namespace):
     lines: list[str] = []
-    runtime = Runtime(load_text(tmp_path, restarting(namespace, 1)), log=lines.append)
-    assert runtime.run() == 1
-    assert any("raised ValueError('boom')" in line and "no restarts left (max_restarts: 1)" in line for line in lines)
-    assert len([port for port, _, _ in runtime.runners[2].operator.seen if port == "a"]) <= 6
+    runtime = Runtime(load_text(tmp_path, restarting(namespace, 5, at=0)), log=lines.append)
+    assert runtime.run() == 1  # each instance raises on its first sample: five restarts, and the sixth stops the run
+    assert [line.split("; ")[1].split("\n")[0] for line in lines if "made anew" in line] == [
+        f"skipped, and made anew (restart {n} of 5, on_error: restart)" for n in range(1, 6)]  # each one told
+    assert any("raised ValueError('boom')" in line and "no restarts left (max_restarts: 5)" in line for line in lines)
+    assert not [port for port, _, _ in runtime.runners[2].operator.seen if port == "a"]
+
+
+def test_restart_retires_the_old_instance_and_its_own_thread(tmp_path, namespace):
+    Ticker.made.clear()
+    pipe = load_text(tmp_path, f"""
+name: ticking
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 5, rate_hz: 20, realtime: true}}, outputs: {{out: x}}}}
+  - {{name: tick, type: test_ticker, inputs: {{in: x}}, outputs: {{out: y}}, on_error: restart}}
+  - {{name: sink, type: test_collect, inputs: {{a: y}}, order: arrival}}
+""")
+    runtime = Runtime(pipe, log=lambda line: None)
+    assert runtime.run() == 0
+    old, new = Ticker.made  # the third sample raised; the new instance took three, and raised on none
+    assert not old.thread.is_alive() and old.stopping
+    numbers = [data["value"] for _, _, data in runtime.runners[2].operator.seen]
+    restarted = numbers.index(1.0)
+    assert numbers[restarted:].count(0.0) <= 1  # one emit may have been under way when it was retired
+    assert runtime.runners[1].operator.counters["restarts"] == 1
+
+
+def test_a_burst_on_one_output_does_not_leave_a_merge_waiting_on_the_idle_one(tmp_path, namespace):
+    """The producer fills the merge's queue for ``fine`` with one sample's burst: unless it tells ``idle``'s
+    watermark while emitting, the merge waits on ``idle`` and the producer on ``fine`` for ever."""
+    pipe = load_text(tmp_path, f"""
+name: bursting
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 20}}, outputs: {{out: x}}}}
+  - {{name: up, type: test_burst, params: {{factor: 100}}, inputs: {{in: x}}, outputs: {{fine: f, idle: e}}}}
+  - {{name: sink, type: test_collect, params: {{ports: 2}}, inputs: {{a: f, b: e}}, queue: {{size: 32}}}}
+""")
+    runtime = Runtime(pipe, log=lambda line: None)
+    assert run_within(runtime, 20, "the merge waited for ever on the idle output") == 0
+    assert len(runtime.runners[2].operator.seen) == 2000
+
+
+def stopped_once_busy(runtime: Runtime) -> tuple[int, float]:
+    """Run ``runtime`` and stop it (as Ctrl-C and SIGTERM do) once its second operator has a sample: the exit code,
+    and how long the run took to return after the stop."""
+    codes = []
+    thread = threading.Thread(target=lambda: codes.append(runtime.run()))
+    thread.start()
+    assert wait_for(lambda: runtime.runners[1].stats.received >= 1)
+    stopped = time.monotonic()
+    runtime.stop()
+    thread.join(10)
+    assert not thread.is_alive(), "the stopped run did not return"
+    return codes[0], time.monotonic() - stopped
+
+
+def test_a_stop_ends_the_run_within_2_s_though_an_operator_is_busy_in_its_handler(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: busy
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 5}}, outputs: {{out: x}}}}
+  - {{name: trainer, type: test_sleepy, params: {{seconds: 30}}, inputs: {{in: x}}}}
+""")
+    code, seconds = stopped_once_busy(Runtime(pipe, log=lambda line: None))
+    assert seconds < 3
+
+
+@pytest.mark.parametrize("on_error", ["stop", "restart"])
+def test_a_handler_that_fails_because_the_run_stopped_is_no_fault(tmp_path, namespace, on_error):
+    Lingering.setups.clear()
+    pipe = load_text(tmp_path, f"""
+name: lingering
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 5}}, outputs: {{out: x}}}}
+  - {{name: slow, type: test_lingering, inputs: {{in: x}}, on_error: {on_error}}}
+""")
+    lines: list[str] = []
+    code, _ = stopped_once_busy(Runtime(pipe, log=lines.append))
+    assert code == 0 and lines == [] and len(Lingering.setups) == 1  # no fault, no restart
 
 
 def test_blocking_operator_does_not_stall_the_others(tmp_path, namespace):
@@ -212,14 +291,8 @@ operators:
     for seq in range(3):
         partner.put(messages.encode({"value": seq}), attachment=HEADER.pack(DATA, seq, seq, seq))
     partner.put(b"", attachment=HEADER.pack(END, 3, 3, 3))
-    codes = []
-    thread = threading.Thread(target=lambda: codes.append(compute.run()))
-    thread.start()
-    thread.join(10)
-    if thread.is_alive():
-        compute.stop()
-        pytest.fail("the group waited for a partner that had already come and gone")
-    assert codes == [0] and [data["value"] for _, _, data in compute.runners[0].operator.seen] == [0, 1, 2]
+    assert run_within(compute, 10, "the group waited for a partner that had already come and gone") == 0
+    assert [data["value"] for _, _, data in compute.runners[0].operator.seen] == [0, 1, 2]
 
 
 def test_a_group_stays_until_the_groups_that_take_its_keys_have_ended(tmp_path, namespace):
