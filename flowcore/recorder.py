@@ -338,7 +338,7 @@ def main() -> None:
                         track.recorded += 1
                     elif kind == END:
                         unended.discard(track.key)
-    except OSError as error:  # a full disk: stop reading, and the parent lets go of the keys
+    except Exception as error:  # a full disk, or a fault: stop reading (the parent lets go of the keys), close the file
         failure = f"{type(error).__name__}: {error}"
     finished.set()
     with writing:

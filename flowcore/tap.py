@@ -73,21 +73,20 @@ class _Frames:
         self.gone = False
 
     def write(self, index: int, headers: list[bytes], payloads: list[bytes]) -> None:
-        """One frame; an end of stream, the last sample a key ever has, is told to ``ended(index)``."""
-        if headers[-1][0] == END:
-            self._ended(index)
-        if self.gone:
-            return
-        frame = (FRAME.pack(index, len(headers)) + array("I", map(len, payloads)).tobytes() + b"".join(headers)
-                 + b"".join(payloads))
+        """One frame; an end of stream, the last sample a key ever has, is told to ``ended(index)`` once its frame
+        is in the pipe (the forwarder closes the pipe when no key it awaits is left open)."""
+        if not self.gone:
+            frame = (FRAME.pack(index, len(headers)) + array("I", map(len, payloads)).tobytes() + b"".join(headers)
+                     + b"".join(payloads))
         with self._lock:
-            if self.gone:
-                return
-            try:
-                self._pipe.write(frame)
-                self._pipe.flush()
-            except (BrokenPipeError, ValueError):  # the child has gone: its report says why
-                self.gone = True
+            if not self.gone:
+                try:
+                    self._pipe.write(frame)
+                    self._pipe.flush()
+                except (BrokenPipeError, ValueError):  # the child has gone: its report says why
+                    self.gone = True
+            if headers[-1][0] == END:
+                self._ended(index)
 
     def close(self) -> None:
         with self._lock:
@@ -260,14 +259,19 @@ class TapProcess:
 
 def frames(stream) -> Iterator[tuple[int, list[tuple[int, int, int, int]], list[bytes]]]:
     """The frames on ``stream`` (the child's standard input, after the spec line) until end of file: key index,
-    unpacked headers (kind, event time, sequence number, producer watermark) and payloads."""
-    while head := stream.read(FRAME.size):
+    unpacked headers (kind, event time, sequence number, producer watermark) and payloads. A frame cut short (the
+    parent was killed while writing it) ends them as end of file does: the frames before it are whole."""
+    while len(head := stream.read(FRAME.size)) == FRAME.size:
         index, count = FRAME.unpack(head)
-        lengths = array("I")
-        lengths.frombytes(stream.read(4 * count))
-        headers = list(HEADER.iter_unpack(stream.read(HEADER.size * count)))
+        lengths, headers = stream.read(4 * count), stream.read(HEADER.size * count)
+        if len(lengths) < 4 * count or len(headers) < HEADER.size * count:
+            return
+        lengths = array("I", lengths)
         blob = stream.read(sum(lengths))
-        yield index, headers, [blob[end - length:end] for end, length in zip(accumulate(lengths), lengths)]
+        if len(blob) < sum(lengths):
+            return
+        yield index, list(HEADER.iter_unpack(headers)), [blob[end - length:end]
+                                                         for end, length in zip(accumulate(lengths), lengths)]
 
 
 def say(message: dict) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+import json
 import os
 import resource
 import signal
@@ -9,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from array import array
 from pathlib import Path
 
 import pytest
@@ -21,6 +24,8 @@ from flowcore.pipeline import PipelineError
 from flowcore.recorder import Recorder
 from flowcore.recording import ReadReport, RecordingError, RecordingWriter, inspect, read, versions_metadata
 from flowcore.runtime import Runtime
+from flowcore.tap import FRAME, _Frames
+from flowcore.tap import frames as tap_frames
 from flowcore.wire import DATA, END, HEADER, WATERMARK
 
 REPO = Path(__file__).resolve().parents[1]
@@ -328,3 +333,43 @@ def test_a_failing_writer_lets_go_of_its_keys_and_says_why(tmp_path, namespace, 
     assert recorder.done.wait(5)
     session.close()
     assert "failed and stopped taking samples: OSError: [Errno 28] No space left on device" in recorder.report()
+
+
+def frame_of(samples: range) -> bytes:
+    """A tap frame (:mod:`flowcore.tap`) of key 0's Scalar samples numbered ``samples``."""
+    payloads = [messages.encode({"value": float(i)}) for i in samples]
+    headers = [HEADER.pack(DATA, i * 1000, i, i * 1000) for i in samples]
+    return (FRAME.pack(0, len(headers)) + array("I", map(len, payloads)).tobytes() + b"".join(headers)
+            + b"".join(payloads))
+
+
+def test_a_frame_cut_short_by_a_killed_parent_ends_the_recording_with_the_whole_frames_before_it(tmp_path):
+    """kill -9 of the pipeline while it writes a frame larger than the pipe: the recorder's process gets half of
+    it, then end of file; it keeps the frames that came whole and finishes the file."""
+    path = tmp_path / "cut.mcap"
+    spec = {"path": str(path), "types": {"k/x": "Scalar"}, "until_ended": ["k/x"], "metadata": {},
+            "flush_interval_s": 1.0, "attachments": {}}
+    child = subprocess.Popen([sys.executable, "-m", "flowcore.recorder"], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, env=ENV)
+    child.stdin.write(json.dumps(spec).encode() + b"\n")
+    child.stdin.flush()
+    assert json.loads(child.stdout.readline()) == {}
+    cut = frame_of(range(100, 200))
+    child.stdin.write(frame_of(range(100)) + cut[:len(cut) // 2])
+    child.stdin.close()
+    report = json.loads(child.stdout.read().decode().splitlines()[-1])
+    assert child.wait(10) == 0 and report["failure"] is None
+    assert inspect(path).complete
+    assert [m.sequence for m in read(path)] == list(range(100))
+
+
+def test_a_tap_hears_of_an_end_of_stream_only_once_its_frame_is_in_the_pipe():
+    """The forwarder closes the pipe once no awaited key is open: told sooner, it could cut off the last frame."""
+    readable, writable = os.pipe()
+    os.set_blocking(readable, False)
+    in_pipe: list[bytes] = []
+    with open(writable, "wb") as pipe, open(readable, "rb", buffering=0) as reader:
+        frames = _Frames(pipe, lambda index: in_pipe.append(reader.read(1 << 16) or b""))
+        frames.write(3, [HEADER.pack(DATA, 5, 0, 5), HEADER.pack(END, 5, 1, 5)], [b'{"value": 1}', b""])
+    assert [(index, [kind for kind, *_ in headers], payloads) for index, headers, payloads in
+            tap_frames(io.BytesIO(in_pipe[0]))] == [(3, [DATA, END], [b'{"value": 1}', b""])]

@@ -73,9 +73,12 @@ def main() -> None:
             if data:  # not watermarks, ends
                 shown_payloads, times = zip(*data)
                 sink.feed_many(*keys[index], list(shown_payloads), list(times))
-        sink.close()
-    except RerunError as error:  # the viewer went away: the parent finds the pipe closed and lets go
-        failure = str(error)
+    except Exception as error:  # the viewer went away, or a fault: the parent finds the pipe closed and lets go
+        failure = str(error) if isinstance(error, RerunError) else f"{type(error).__name__}: {error}"
+    try:
+        sink.close()  # what came is shown, and the .rrd is complete
+    except RerunError as error:
+        failure = failure or str(error)
     where = config.path or sink.url or config.url or config.mode
     lines = [f"rerun: {sink.fed} samples on {len(keys)} keys shown ({config.mode} {where})"]
     lines += [f"rerun: {problem}" for problem in sink.problems.values()]
