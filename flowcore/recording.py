@@ -287,11 +287,13 @@ class _Scan:
                     f"{_opcode_name(opcode)} record at byte {position} is cut: "
                     f"{self.size - position - 9} of its {length} bytes are in the file"
                 )
+                self.complete = False  # a footer after a cut or a damaged record does not make the file whole
                 return position
             try:
                 self._take(opcode, self.file.read(length), position)
             except _DAMAGE as error:
                 self.reason = f"{_opcode_name(opcode)} record at byte {position} is damaged ({error})"
+                self.complete = False
                 return position
             position += 9 + length
 
@@ -647,23 +649,59 @@ def read(
 
 def _messages(recording, selected, topics, start_ns, end_ns, report) -> Iterator[RecordedMessage]:
     with recording.open() as stream:
-        for _, channel, message in SeekingReader(stream).iter_messages(
+        messages = SeekingReader(stream, validate_crcs=True).iter_messages(
             topics, starting_at=start_ns, ending_before=end_ns
-        ):
+        )
+        count = 0
+        while True:
+            try:
+                _, channel, message = next(messages)
+            except StopIteration:
+                return
+            except _DAMAGE + (KeyError,) as error:  # a record that its CRC, or its channel id, says is damaged
+                raise RecordingError(
+                    f"{recording.path}: damaged after {count} messages ({error!r}); `flow inspect` says where, "
+                    f"`flow recover` saves the whole records before it"
+                ) from None
             reading = selected.get(channel.id)
             if reading is None:
                 continue
             key, type_name, convert = reading
             payload = message.data if convert is None else convert(message.data)
             yield RecordedMessage(key, type_name, payload, message.log_time, message.sequence)
+            count += 1
             if report is not None:
                 report.recovered += 1
+
+
+def damage(path) -> str | None:
+    """Where a complete file's chunks fail their CRC (a record damaged on disk, under an intact footer), or None.
+    Decompresses every chunk once, without parsing its records; a reader that trusts the summary (Rerun's) must
+    not be given a damaged file."""
+    recording = _index(path)
+    if not recording.complete:
+        return None  # a cut file is read up to its cut, which the scan has found
+    with open(recording.path, "rb") as file:
+        for index in recording.summary.chunk_indexes:
+            file.seek(index.chunk_start_offset + 9)
+            try:
+                get_chunk_data_stream(Chunk.read(_stream(file.read(index.chunk_length - 9))), validate_crc=True)
+            except _DAMAGE as error:
+                return f"CHUNK record at byte {index.chunk_start_offset} is damaged ({error})"
+    return None
+
+
+def first_time_ns(path) -> int | None:
+    """The log time of the recording's first message on any channel (None when it has none), from its summary:
+    no payload is converted, so a channel flowcore cannot read does not stand in the way."""
+    statistics = _index(path).summary.statistics
+    return statistics.message_start_time if statistics.message_count else None
 
 
 def recover(src, dst) -> ReadReport:
     """Write ``src`` (typically cut short) to ``dst`` as a complete file: its intact records as they are,
     then a rebuilt summary and index. Returns what was saved."""
-    recording = _index(src)
+    recording = _index(src, scan=True)  # a file that ends with its footer may still hold a damaged record
     if Path(dst).resolve() == recording.path.resolve():
         raise RecordingError(f"{dst}: recover writes a new file; give an output path other than its input")
     with recording.open() as stream, open(dst, "wb") as out:
@@ -723,7 +761,7 @@ class RecordingInfo:
 def attachment(path, name: str) -> str | None:
     """The text of attachment ``name`` (the recorder's ``pipeline.yaml``), or None when the file has none."""
     try:
-        with open(path, "rb") as stream:
+        with _index(path).open() as stream:  # a cut file's attachments too, through its rebuilt summary
             for record in SeekingReader(stream).iter_attachments():
                 if record.name == name:
                     return bytes(record.data).decode()

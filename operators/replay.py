@@ -17,7 +17,7 @@ from pydantic import field_validator, model_validator
 
 from flowcore import Field, Operator, Params
 from flowcore.progress import ProgressBar
-from flowcore.recording import RecordingError, channels, inspect, key_matcher, read
+from flowcore.recording import RecordingError, channels, first_time_ns, inspect, key_matcher, read
 
 NS = 1_000_000_000
 
@@ -51,8 +51,7 @@ class RecordingPlayer:
                  start_s: float = 0.0, end_s: float | None = None):
         self.path, self.keys, self.rate, self.loop = str(path), keys, rate, loop
         self.types = played_types(path, keys)
-        first = next(read(path), None)  # offsets count from the recording's first message, whatever is played
-        self.origin_ns = first.time_ns if first is not None else 0
+        self.origin_ns = first_time_ns(path) or 0  # offsets count from the first message, whatever is played
         self.start_ns = self.origin_ns + round(start_s * NS)
         self.end_ns = None if end_s is None else self.origin_ns + round(end_s * NS)
         self.passes = self.shift_ns = 0  # passes completed, and how much later the current one is played

@@ -21,12 +21,18 @@ from flowcore.recording import (
     ReadReport,
     RecordingError,
     RecordingWriter,
+    attachment,
     channels,
+    damage,
     inspect,
     read,
     recover,
     versions_metadata,
 )
+from flowcore.recording import _index
+from flowcore.viewer import RerunConfig
+from flowcore.viewer.convert import view
+from operators.replay import RecordingPlayer
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -275,10 +281,35 @@ def test_a_truncated_copy_reads_up_to_the_cut(tmp_path):
         assert list(read(tmp_path / "fixed.mcap")) == got
     assert recovered == sorted(recovered) and recovered[0] == 0 and recovered[-1] == len(full)
     cut.write_bytes(data[: len(data) // 2])
+    assert attachment(cut, "pipeline.yaml") == "name: demo\n"  # written first: `flow view` finds the rerun: section
     info = inspect(cut)
     assert not info.complete and 0 < info.message_count < len(full)
     assert re.fullmatch(r"[A-Z_]+ record at byte \d+ is cut: \d+ of its \d+ bytes are in the file", info.reason)
     assert f"INCOMPLETE: cut at byte {info.stopped_at}" in str(info)
+
+
+def test_a_damaged_chunk_under_an_intact_footer_is_found_not_trusted(tmp_path):
+    """Bytes flipped on disk inside a chunk: the footer and summary still say the file is whole."""
+    path = write_demo(tmp_path / "demo.mcap", flush_interval_s=0, count=60)  # a chunk per message
+    full = list(read(path))
+    tenth = _index(path).summary.chunk_indexes[10]  # the eleventh message's chunk
+    data = bytearray(path.read_bytes())
+    end = tenth.chunk_start_offset + tenth.chunk_length
+    for offset in range(end - 24, end - 8):
+        data[offset] ^= 0x55  # in the chunk's compressed records
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    info = inspect(damaged)
+    assert not info.complete and info.message_count == 10 and info.stopped_at == tenth.chunk_start_offset
+    assert re.fullmatch(r"CHUNK record at byte \d+ is damaged \(.+\)", info.reason)
+    got = []
+    with pytest.raises(RecordingError, match=r"damaged.mcap: damaged after 10 messages .*`flow recover` saves"):
+        got.extend(read(damaged))
+    assert got == full[:10]
+    assert recover(damaged, tmp_path / "fixed.mcap").recovered == 10 and list(read(tmp_path / "fixed.mcap")) == got
+    assert damage(damaged) == info.reason and damage(path) is None
+    with pytest.raises(RecordingError, match=r"damaged.mcap: CHUNK record at byte \d+ is damaged"):
+        view(damaged, RerunConfig(path=str(tmp_path / "damaged.rrd")))  # Rerun's own reader would abort the process
 
 
 def test_inspect_reports_channels_rates_and_time_range(tmp_path):
@@ -349,6 +380,8 @@ def test_channels_flowcore_cannot_read_are_named(tmp_path, channel, message):
         read(path)
     assert str(refused.value).startswith(f"{path}: channel /robot/odd: {message}")
     assert [m.key for m in read(path, keys=["robot/cost"])] == ["robot/cost"]  # the rest stays readable
+    player = RecordingPlayer(path, keys=["robot/cost"], rate=None)  # and playable, its times from the first message
+    assert [(key, time_ns) for _, key, _, time_ns in player] == [("robot/cost", 2)] and player.origin_ns == 1
     odd = {c.key: c for c in channels(path)}["robot/odd"]
     assert odd.type_name is None and odd.problem.startswith(message)
     assert "unreadable: " in str(inspect(path))

@@ -102,6 +102,8 @@ def _blocks(path: Path, channels: list[ChannelInfo], report: recording.ReadRepor
         return
     everything = recording.read(path, keys=[channel.key for channel in channels], report=report)
     fast = [channel for channel in channels if channel.message_encoding == "json"] if report.complete else []
+    if fast and (damaged := recording.damage(path)):  # Rerun's reader trusts the summary, and aborts on damage
+        raise RecordingError(f"{path}: {damaged}; `flow recover` saves the whole records before it")
     if fast:
         yield from _json_blocks(path, fast)
     rest = [channel for channel in channels if channel not in fast]
