@@ -77,9 +77,13 @@ def key_expr(expression: str) -> zenoh.KeyExpr:
     try:
         return zenoh.KeyExpr(expression)
     except zenoh.ZError as error:
-        reason = str(error).split(" at ")[0]
-        raise ValueError(f"'{expression}' is not a valid Zenoh key expression ({reason}); write a/b, a/* or a/**") \
-            from None
+        raise ValueError(f"'{expression}' is not a valid Zenoh key expression ({reason(error)}); write a/b, a/* or "
+                         f"a/**") from None
+
+
+def reason(error: zenoh.ZError) -> str:
+    """Zenoh's error message without the Rust source location it ends with."""
+    return str(error).split(" at ")[0]
 
 
 def encoding(type_name: str) -> zenoh.Encoding:

@@ -6,6 +6,7 @@ Exit codes: 0 success, 1 runtime failure, 2 invalid pipeline or usage.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import threading
 import time
@@ -344,9 +345,31 @@ def _rate(text: str) -> float | str:
     if text == "max":
         return text
     try:
-        return float(text)
-    except ValueError:
+        return _seconds(text)
+    except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"'{text}' is no rate: give a factor of real time (1.0) or max") from None
+
+
+def _seconds(text: str) -> float:
+    """A positive, finite number (of seconds, or a factor)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"'{text}' is not a positive number")
+    return value
+
+
+def _count(text: str) -> int:
+    """A whole number of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number of at least 1")
+    return value
 
 
 def cmd_inspect(args) -> int:
@@ -398,17 +421,17 @@ def parser() -> argparse.ArgumentParser:
     for name, func, text in (("echo", cmd_echo, "print live samples, decoded"), ("hz", cmd_hz, "print sample rates")):
         listen = sub.add_parser(name, help=text + " (meets pipelines on tcp/127.0.0.1:7447)")
         listen.add_argument("keyexpr", help="Zenoh key expression, e.g. 'demo/**'")
-        listen.add_argument("--count", type=int, help="stop after this many samples")
-        listen.add_argument("--duration", type=float, help="stop after this many seconds")
+        listen.add_argument("--count", type=_count, help="stop after this many samples")
+        listen.add_argument("--duration", type=_seconds, help="stop after this many seconds")
         if name == "hz":
-            listen.add_argument("--window", type=float, default=1.0, help="averaging window, s")
+            listen.add_argument("--window", type=_seconds, default=1.0, help="averaging window, s")
         listen.set_defaults(func=func)
 
     record = sub.add_parser("record", help="record live samples to MCAP until Ctrl-C, --count or --duration")
     record.add_argument("keyexpr", nargs="+", help="Zenoh key expressions, e.g. 'demo/**'")
     record.add_argument("-o", "--output", required=True, metavar="FILE.mcap", help="the recording to write")
-    record.add_argument("--count", type=int, help="stop after this many samples")
-    record.add_argument("--duration", type=float, help="stop after this many seconds")
+    record.add_argument("--count", type=_count, help="stop after this many samples")
+    record.add_argument("--duration", type=_seconds, help="stop after this many seconds")
     record.set_defaults(func=cmd_record)
 
     replay = sub.add_parser("replay", help="publish a recording onto Zenoh, on its recorded keys")

@@ -153,6 +153,9 @@ def _construct(loader: yaml.SafeLoader, node: yaml.Node, problems: list) -> Any:
         result = LineDict()
         result.line, result.key_lines = node.start_mark.line + 1, {}
         for key_node, value_node in node.value:
+            if not isinstance(key_node, yaml.ScalarNode):
+                raise yaml.constructor.ConstructorError(None, None, "a key must be a name, not a list or a mapping",
+                                                        key_node.start_mark)
             key = loader.construct_object(key_node, deep=True)
             line = key_node.start_mark.line + 1
             if key in result:
@@ -234,9 +237,15 @@ def load(path: str | Path) -> Pipeline:
     """Read and validate a pipeline file; raise :class:`PipelineError` with every problem."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise PipelineError([Problem(str(path), None, f"cannot read the pipeline: {error.strerror}")]) from None
+    except UnicodeDecodeError as error:
+        hint = ("; a recording plays with `flow replay FILE` or in a pipeline's replay operator"
+                if path.suffix == ".mcap" else "")
+        raise PipelineError([Problem(str(path), None, f"not a pipeline: not UTF-8 text (byte {error.start} is "
+                                                      f"{error.object[error.start]:#04x}); a pipeline is a YAML file"
+                                                      f"{hint}")]) from None
     return loads(text, str(path))
 
 
@@ -262,6 +271,10 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
     """Resolve operator types and parameters, then check the graph of keys."""
     nodes: list[Node] = []
     unresolved: set[str] = set()  # keys of operators that failed to resolve: no cascade of errors downstream
+    keys_usable = not spec.namespace or _usable_key(spec.namespace, problems, file, line_of(data, ("namespace",)),
+                                                    "the namespace is the exact first part of every key")
+    for key in spec.external:
+        keys_usable &= _usable_key(key, problems, file, line_of(data, ("external", key)), "external keys are exact")
     seen: dict[str, int] = {}
     for index, op in enumerate(spec.operators):
         here = data["operators"][index]
@@ -303,7 +316,7 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
                 if port not in declared:
                     problems.append(Problem(file, at(kind + "s", port), f"operator '{op.name}' ({op.type}) has no {kind} "
                                             f"port '{port}'; its {kind}s: {', '.join(declared) or 'none'}"))
-                elif _bad_key(key, problems, file, at(kind + "s", port)):
+                elif _usable_key(key, problems, file, at(kind + "s", port)):
                     keys[port] = full_key(spec.namespace, key)
         for port in input_types.keys() - op.inputs.keys():
             problems.append(Problem(file, at("inputs") or at("type"),
@@ -312,7 +325,7 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
         nodes.append(node)
         unresolved.difference_update(node.output_keys.values())
     _check_keys(spec, data, nodes, unresolved, file, problems)
-    if spec.record is not None and not unresolved:
+    if spec.record is not None and not unresolved and keys_usable:
         _check_record(spec, data, nodes, file, problems)
     return nodes
 
@@ -359,16 +372,17 @@ def record_overwrites(spec: PipelineSpec, path: str) -> str | None:
     return None
 
 
-def _bad_key(key: str, problems: list[Problem], file: str, line: int | None) -> bool:
-    """True when ``key`` is a usable exact Zenoh key; otherwise records why not."""
+def _usable_key(key: str, problems: list[Problem], file: str, line: int | None,
+                exact: str = "operator ports take exact keys") -> bool:
+    """True when ``key`` is a usable exact Zenoh key; otherwise records why not (``exact`` says why it must be)."""
     try:
         expression = zenoh.KeyExpr(key)
     except zenoh.ZError as error:
-        problems.append(Problem(file, line, f"'{key}' is not a valid Zenoh key ({error}); use a/b/c with no leading "
-                                            f"or trailing '/'"))
+        problems.append(Problem(file, line, f"'{key}' is not a valid Zenoh key ({bus.reason(error)}); use a/b/c "
+                                            f"with no leading or trailing '/'"))
         return False
     if "*" in str(expression) or "$" in str(expression):
-        problems.append(Problem(file, line, f"'{key}' has a wildcard; operator ports take exact keys"))
+        problems.append(Problem(file, line, f"'{key}' has a wildcard; {exact}"))
         return False
     return True
 

@@ -483,9 +483,8 @@ class _Unreadable(Exception):
     """Why a channel cannot be read, without the file and channel (the caller adds them)."""
 
 
-def _reader_for(channel: Channel, schema: Schema | None, where: str) -> tuple[str, Callable | None]:
-    """The flowcore type of a channel and how to turn its message data into a payload (None: as it is);
-    ``where`` names the channel in errors raised while converting."""
+def _reader_for(channel: Channel, schema: Schema | None) -> tuple[str, Callable | None]:
+    """The flowcore type of a channel and how to turn its message data into a payload (None: as it is)."""
     if channel.message_encoding == "json":
         if schema is None or schema.encoding != "jsonschema":
             raise _Unreadable("a json channel needs a jsonschema schema named after its flowcore message type")
@@ -518,10 +517,11 @@ def _reader_for(channel: Channel, schema: Schema | None, where: str) -> tuple[st
         check = messages.get(type_name).check
 
         def payload(data: bytes) -> bytes:
+            converted = convert(decode(data))
             try:
-                return messages.encode(check(convert(decode(data))))
-            except messages.InvalidPayload as error:
-                raise RecordingError(f"{where}: {error}") from None
+                return messages.encode(check(converted))
+            except messages.InvalidPayload:  # a NaN position: as it is (NaN is null in JSON), so that every
+                return messages.encode(converted)  # operator that takes it counts it invalid, with key and time
 
         return type_name, payload
     raise _Unreadable(
@@ -537,7 +537,7 @@ def _readers(recording: _Recording, matches: Callable[[str], bool]) -> dict[int,
         if matches(_key(channel)):
             where = f"{recording.path}: channel {channel.topic}"
             try:
-                type_name, convert = _reader_for(channel, recording.summary.schemas.get(channel.schema_id), where)
+                type_name, convert = _reader_for(channel, recording.summary.schemas.get(channel.schema_id))
             except _Unreadable as problem:
                 raise RecordingError(f"{where}: {problem}") from None
             readers[channel.id] = (_key(channel), type_name, convert)
@@ -572,7 +572,7 @@ def _channel_infos(recording: _Recording) -> list[ChannelInfo]:
     for channel in summary.channels.values():
         schema = summary.schemas.get(channel.schema_id)
         try:
-            type_name, problem = _reader_for(channel, schema, "")[0], None
+            type_name, problem = _reader_for(channel, schema)[0], None
         except _Unreadable as error:
             type_name, problem = None, str(error)
         times = (recording.times or {}).get(channel.id, [None, None])

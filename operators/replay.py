@@ -78,7 +78,8 @@ class RecordingPlayer:
                 count += 1
             span = cue[3] - shift - origin  # from the first message of a pass to its last
             self.passes += 1
-            self.shift_ns = shift + span + (span // (count - 1) if count > 1 else NS)
+            gap = max(span // (count - 1), 1) if count > 1 and span else NS  # one mean interval; a second if none
+            self.shift_ns = shift + span + gap
 
     def _read(self):
         return read(self.path, self.keys, self.start_ns, self.end_ns)

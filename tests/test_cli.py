@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from flowcore import cli
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -51,6 +53,18 @@ def test_unknown_group_is_a_usage_error():
 
 def test_usage_error_exits_2():
     assert flow("frobnicate").returncode == 2
+
+
+@pytest.mark.parametrize("args, message", [
+    (["hz", "x/**", "--window", "0"], "argument --window: '0' is not a positive number"),
+    (["echo", "x/**", "--duration", "-1"], "argument --duration: '-1' is not a positive number"),
+    (["record", "x/**", "-o", "x.mcap", "--count", "0"], "argument --count: '0' is not a whole number of at least 1"),
+    (["replay", "x.mcap", "--rate", "nan"], "argument --rate: 'nan' is no rate: give a factor of real time (1.0) or max"),
+])
+def test_numbers_that_make_no_sense_are_usage_errors(args, message, capsys):
+    with pytest.raises(SystemExit) as exited:  # before: a ZeroDivisionError in a thread, a busy loop, no limit
+        cli.main(args)
+    assert exited.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_operators_lists_and_describes():

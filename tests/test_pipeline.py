@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from conftest import load_text
+from flowcore import pipeline
 from flowcore.pipeline import PipelineError
 
 GOOD = """\
@@ -119,6 +120,30 @@ def test_on_error_on_a_source_is_refused(tmp_path):
 def test_max_restarts_without_restart_is_refused(tmp_path):
     message = only(tmp_path, GOOD.replace("    inputs: {in: x}\n", "    inputs: {in: x}\n    max_restarts: 5\n"))
     assert "max_restarts is for on_error: restart (this one has on_error: stop)" in message and ":10:" in message
+
+
+@pytest.mark.parametrize("top, line, message", [
+    ("namespace: 'lab/'", 2, "'lab/' is not a valid Zenoh key (Invalid Key Expr `lab/`: empty chunks are forbidden, "
+                             "as well as leading and trailing slashes); use a/b/c"),
+    ("namespace: 'lab/*'", 2, "'lab/*' has a wildcard; the namespace is the exact first part of every key"),
+    ("external: {'cmd/**': Scalar}", 2, "'cmd/**' has a wildcard; external keys are exact"),
+])
+def test_namespace_and_external_keys_must_be_exact_keys(tmp_path, top, line, message):
+    text = GOOD.replace("operators:", f"{top}\nrecord: {{path: out.mcap}}\noperators:", 1)
+    found = only(tmp_path, text)  # checked before the record section, which would otherwise fail on them
+    assert f":{line}: {message}" in found
+
+
+def test_a_file_that_is_not_text_is_refused_and_a_recording_is_pointed_to_replay(tmp_path):
+    (tmp_path / "run.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)))
+    with pytest.raises(PipelineError, match=r"run.mcap: not a pipeline: not UTF-8 text \(byte 0 is 0x89\); .*"
+                                            r"`flow replay FILE`"):
+        pipeline.load(tmp_path / "run.mcap")
+
+
+def test_a_yaml_key_that_is_a_list_is_refused_with_its_line(tmp_path):
+    message = only(tmp_path, GOOD.replace("    params: {count: 3}\n", "    params: {count: 3}\n    ? [a, b]\n    : 1\n"))
+    assert ":6: YAML syntax error: a key must be a name, not a list or a mapping" in message
 
 
 def test_unknown_port(tmp_path):

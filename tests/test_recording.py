@@ -1,6 +1,7 @@
 """Recordings on real MCAP files: round trip, order, filters, ROS 2 bags, kill -9, cut files and bad input."""
 
 import json
+import math
 import os
 import re
 import signal
@@ -206,6 +207,22 @@ def test_ros2_bag_is_read_as_flowcore_messages(tmp_path):
     assert [m.key for m in read(path, keys=["tf/*"])] == ["tf/hand"]
     imu = {c.key: c for c in channels(path)}["imu"]
     assert (imu.type_name, imu.schema_name, imu.message_encoding, imu.count) == ("Imu", "sensor_msgs/msg/Imu", "cdr", 1)
+
+
+def test_a_ros2_message_that_converts_to_an_invalid_payload_goes_on_for_its_consumers_to_count(tmp_path):
+    """A NaN joint position in a bag: the replay does not stop there; the operators that take it count it."""
+    path = tmp_path / "nan.mcap"
+    with open(path, "wb") as file:
+        bag = Ros2Writer(file)
+        schema = ros2_schema(bag, "sensor_msgs/JointState")
+        for index, position in enumerate([0.1, math.nan, 0.3]):
+            bag.write_message("/joint_states", schema, {"header": header(), "name": ["a"], "position": [position],
+                                                        "velocity": [], "effort": []}, log_time=1000 * (index + 1))
+        bag.finish()
+    got = list(read(path))
+    assert [m.time_ns for m in got] == [1000, 2000, 3000]
+    with pytest.raises(messages.InvalidPayload, match=r"not a valid JointState: position.0: .*\(got None\)"):
+        messages.get("JointState").decode(got[1].payload)  # NaN is null in JSON
 
 
 def test_recordings_validate_against_their_own_json_schemas(tmp_path):

@@ -19,7 +19,7 @@ from flowcore import Field, Operator, Params, bus, cli, messages, registry
 from flowcore.pipeline import PipelineError
 from flowcore.recording import RecordingWriter, inspect, read
 from flowcore.runtime import Runtime
-from operators.replay import RecordingPlayer
+from operators.replay import NS, RecordingPlayer
 from test_recording import write_ros2_bag
 
 REPO = Path(__file__).resolve().parents[1]
@@ -85,6 +85,11 @@ def test_player_cuts_paces_and_loops_with_increasing_times(tmp_path):
     assert looped[20:40] == [t + span + gap for t in looped[:20]]
     assert [m.payload for m in read(path)] == [payload for _, (_, _, payload, _) in
                                                zip(range(20), RecordingPlayer(path, rate=None, loop=True))]
+    with RecordingWriter(tmp_path / "instant.mcap") as recording:  # every message at one time: a pass a second
+        for key in ("arm/a", "arm/b"):
+            recording.write(key, "Scalar", b'{"value": 1}', time_ns=MS)
+    cues = [(due, t) for _, (due, _, _, t) in zip(range(6), RecordingPlayer(tmp_path / "instant.mcap", loop=True))]
+    assert cues == [(0.0, MS), (0.0, MS), (1.0, MS + NS), (1.0, MS + NS), (2.0, MS + 2 * NS), (2.0, MS + 2 * NS)]
 
 
 # --- in a pipeline ------------------------------------------------------------------------------------
