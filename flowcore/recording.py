@@ -691,11 +691,11 @@ def damage(path) -> str | None:
     return None
 
 
-def first_time_ns(path) -> int | None:
-    """The log time of the recording's first message on any channel (None when it has none), from its summary:
-    no payload is converted, so a channel flowcore cannot read does not stand in the way."""
+def time_range(path) -> tuple[int, int] | None:
+    """The log times of the recording's first and last messages on any channel (None when it has none), from its
+    summary: no payload is converted, so a channel flowcore cannot read does not stand in the way."""
     statistics = _index(path).summary.statistics
-    return statistics.message_start_time if statistics.message_count else None
+    return (statistics.message_start_time, statistics.message_end_time) if statistics.message_count else None
 
 
 def recover(src, dst) -> ReadReport:

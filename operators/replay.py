@@ -17,7 +17,7 @@ from pydantic import field_validator, model_validator
 
 from flowcore import Field, Operator, Params
 from flowcore.progress import ProgressBar
-from flowcore.recording import RecordingError, channels, first_time_ns, inspect, key_matcher, read
+from flowcore.recording import RecordingError, channels, inspect, key_matcher, read, time_range
 
 NS = 1_000_000_000
 
@@ -51,8 +51,12 @@ class RecordingPlayer:
                  start_s: float = 0.0, end_s: float | None = None):
         self.path, self.keys, self.rate, self.loop = str(path), keys, rate, loop
         self.types = played_types(path, keys)
-        self.origin_ns = first_time_ns(path) or 0  # offsets count from the first message, whatever is played
+        span = time_range(path)
+        self.origin_ns = span[0] if span else 0  # offsets count from the first message, whatever is played
         self.start_ns = self.origin_ns + round(start_s * NS)
+        if span and self.start_ns > span[1]:
+            raise RecordingError(f"{path}: a start {start_s} s in is past its end: its messages span "
+                                 f"{(span[1] - span[0]) / NS:.3f} s")
         self.end_ns = None if end_s is None else self.origin_ns + round(end_s * NS)
         self.passes = self.shift_ns = 0  # passes completed, and how much later the current one is played
 
@@ -147,7 +151,7 @@ class Replay(Operator):
 
     @classmethod
     def ports(cls, params: ReplayParams) -> tuple[dict[str, str], dict[str, str]]:
-        types = played_types(params.path, params.keys)
+        types = RecordingPlayer(params.path, params.keys, start_s=params.start_s).types  # refuses what cannot play
         unknown = sorted(set(params.remap) - types.keys())
         if unknown:
             raise RecordingError(f"{params.path}: remap names {', '.join(unknown)}, which it does not play; "

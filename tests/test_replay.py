@@ -211,6 +211,7 @@ def test_ros2_bag_is_replayed_as_flowcore_messages(tmp_path, namespace):
     ("path: '{tmp}/in.mcap', rate: 0", "parameter 'rate': Value error, rate is a factor of real time greater than 0"),
     ("path: '{tmp}/in.mcap', rate: fast", "parameter 'rate': Value error, rate is a factor"),
     ("path: '{tmp}/in.mcap', start_s: 2, end_s: 1", "end_s (1.0) must come after start_s (2.0)"),
+    ("path: '{tmp}/in.mcap', start_s: 1", "{tmp}/in.mcap: a start 1.0 s in is past its end: its messages span 0.013 s"),
 ])
 def test_bad_replay_input_is_one_problem_at_the_operators_line(tmp_path, namespace, params, message):
     write_two_channels(tmp_path / "in.mcap", count=5)
