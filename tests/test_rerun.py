@@ -226,6 +226,31 @@ def test_keys_select_what_is_shown(lab, tmp_path):
     assert sorted(temporal) == ["/lab/cost", "/lab/human/skeleton/bones", "/lab/human/skeleton/points"]
 
 
+def test_empty_joint_lists_mean_not_measured_as_in_ros():
+    mapper = Mapper(RerunConfig(robots={"arm/state": "kuka_lwr4"}))
+    joints = [f"a{i}" for i in range(1, 8)]
+    payloads = [messages.encode({"name": joints, "position": [0.1 * index] * 7, "effort": [],
+                                 "velocity": [0.5] * 7 if index == 2 else []}) for index in range(3)]
+    mapper.add_many("arm/state", "JointState", payloads, [0, 1, 2])  # one block; the third has velocities too
+    mapper.add("arm/cmd", "JointState", b'{"name": [], "position": [0.1, 0.2]}', time_ns=1)
+    assert not mapper.problems
+    entities = [series.entity for series in mapper.layout().series]
+    assert entities[:2] == ["/arm/cmd/position/0", "/arm/cmd/position/1"]
+    assert [e for e in entities if e.startswith("/arm/state/")] == (
+        [f"/arm/state/position/{joint}" for joint in joints] + [f"/arm/state/velocity/{joint}" for joint in joints])
+    assert mapper.layout().scene == ("/arm/state/robot",)
+
+
+@pytest.mark.parametrize("robot_key, message", [
+    ("arm/stat", "rerun.robots: key 'arm/stat' is not one of the keys shown; its JointState keys: arm/state"),
+    ("arm/pose", "rerun.robots: key 'arm/pose' carries Pose; a robot is drawn from a JointState key"),
+])
+def test_a_robot_bound_to_a_key_it_cannot_be_drawn_from_is_refused_before_any_sample(tmp_path, robot_key, message):
+    config = RerunConfig(path=str(tmp_path / "x.rrd"), robots={robot_key: "kuka_lwr4"})
+    with pytest.raises(RobotError, match=re.escape(message)):
+        RerunSink(config, {"arm/state": "JointState", "arm/pose": "Pose"})
+
+
 def test_declared_blueprint_naming_no_key_is_refused(lab, tmp_path):
     config = RerunConfig(path=str(tmp_path / "x.rrd"), blueprint={"layout": {"view": "plot", "keys": ["lab/nope/**"]}})
     with pytest.raises(BlueprintError, match=r"plot view: keys \['lab/nope/\*\*'\] match none of the keys \(lab/arm"):

@@ -154,13 +154,18 @@ def test_pictures_show_as_images_and_other_tensors_as_tensors(tmp_path):
             frame = np.full((4, 6, 3), 10 * i, dtype=np.uint8)
             writer.write("cam/rgb", "Tensor", TENSOR.encode(frame), i * 33_000_000)
             writer.write("cam/depth", "Tensor", TENSOR.encode(np.full((4, 6), 0.5 * i)), i * 33_000_000)
+            writer.write("cam/valid", "Tensor", TENSOR.encode(np.eye(4, 6, dtype=bool)), i * 33_000_000)
+            writer.write("cam/phase", "Tensor", TENSOR.encode(np.full((2, 2), 1j)), i * 33_000_000)
     report = view(mcap, RerunConfig(path=str(tmp_path / "camera.rrd")))
-    assert report.samples == 10 and not report.problems
+    assert report.samples == 20 and list(report.problems) == ["cam/phase"]  # Rerun has no complex numbers
+    assert "5 samples not shown" in str(report.problems["cam/phase"]) and "send the magnitude" in str(
+        report.problems["cam/phase"])
     columns = {}
     for chunk in RrdReader(tmp_path / "camera.rrd").stream():
         if not chunk.is_static:
             columns.setdefault(chunk.entity_path, set()).update(chunk.to_record_batch().schema.names)
     assert "Image:buffer" in columns["/cam/rgb"] and "Tensor:data" in columns["/cam/depth"]
+    assert "Image:buffer" in columns["/cam/valid"]  # a mask: a black-and-white picture (Rerun drops bool tensors)
     views = blueprint_views(tmp_path / "camera.rrd")
     assert views["cam/rgb"]["class"] == "2D" and views["cam/depth"]["class"] == "Tensor"
     declared = RerunConfig(path=str(tmp_path / "declared.rrd"),

@@ -13,8 +13,9 @@ Vector       ``/KEY/NAME`` (NAME the index without names)   Scalars
 Imu          ``/KEY/angular_velocity/X`` (and linear_       Scalars; Transform3D with axes
              acceleration), ``/KEY/orientation``
 Event        ``/KEY``                                       TextLog ("kind: text {data}")
-Tensor       ``/KEY``                                       Tensor; Image for uint8 H x W (x 1, 3 or 4):
-                                                            logged one by one (Rerun has no batches of them)
+Tensor       ``/KEY``                                       Tensor; Image for uint8 H x W (x 1, 3 or 4), and
+                                                            for a bool mask (white where True): logged one
+                                                            by one (Rerun has no batches of them)
 ============ ============================================= ==================================================
 
 Every row is on two timelines: ``time`` (the event time as a timestamp) and ``sequence`` (the sample's index on
@@ -227,9 +228,10 @@ class _PlotTrack(_Track):
 
 
 def _names(first: dict, length: int) -> tuple[str, ...]:
-    """The ``name`` list of a sample, or the indexes "0", "1", ... (``length`` of them) without one."""
+    """The ``name`` list of a sample, or the indexes "0", "1", ... (``length`` of them) without one (or with an
+    empty one: ROS's "not given")."""
     names = first.get("name")
-    return tuple(names) if names is not None else tuple(str(index) for index in range(length))
+    return tuple(names) if names else tuple(str(index) for index in range(length))
 
 
 class _JointStateTrack(_PlotTrack):
@@ -241,14 +243,16 @@ class _JointStateTrack(_PlotTrack):
 
     def add(self, datas, times, sequences):
         first = _uniform(datas)
-        fields = [name for name in self.FIELDS if name in first]
+        fields = [name for name in self.FIELDS if first.get(name)]  # an empty list is ROS's "not measured"
+        if len(datas) > 1 and any([name for name in self.FIELDS if data.get(name)] != fields for data in datas):
+            raise ValueError("samples with other fields measured in one block")  # then they are added one by one
         lengths = {name: len(first[name]) for name in fields}
-        if "name" not in first and len(set(lengths.values())) > 1:
+        if not first.get("name") and len(set(lengths.values())) > 1:
             raise ValueError(f"joint arrays of different lengths {lengths} and no name list to tell the joints apart")
         names = _names(first, max(lengths.values(), default=0))
         arrays = {name: _array([data[name] for data in datas], (len(names),), name) for name in fields}
         if self.robot is not None and "position" in arrays:
-            self.robot.add(names if "name" in first else None, arrays["position"], times, sequences)
+            self.robot.add(names if first.get("name") else None, arrays["position"], times, sequences)
         for name, values in arrays.items():
             self._add_series((name, names), names, values, times, sequences, name)
 
@@ -453,6 +457,9 @@ class _TensorTrack(_Track):
         self._pictures: bool | None = None
 
     def add(self, datas, times, sequences):
+        if any(data.dtype.kind == "c" for data in datas):
+            raise ValueError("Rerun shows no complex numbers; send the magnitude, or the real and imaginary parts")
+        datas = [data.astype(np.uint8) * 255 if data.dtype == bool else data for data in datas]  # a mask: white
         if self._pictures is None:
             self._pictures = _is_image(datas[0])
         self._rows.extend(zip(times, sequences, datas))
@@ -542,6 +549,19 @@ _TRACKS: dict[str, type[_Track]] = {
     "Event": _EventTrack,
     "Tensor": _TensorTrack,
 }
+
+
+def check_robots(robots: dict[str, str], keys_types: dict[str, str]) -> None:
+    """Refuse, before any sample, a robot bound to a key that is not shown or that does not carry JointState:
+    it would never be drawn, or every sample of the key would be left out."""
+    for key in robots:
+        if key not in keys_types:
+            joint_states = ", ".join(sorted(k for k, t in keys_types.items() if t == "JointState")) or "none"
+            raise RobotError(f"rerun.robots: key {key!r} is not one of the keys shown; its JointState keys: "
+                             f"{joint_states}")
+        if keys_types[key] != "JointState":
+            raise RobotError(f"rerun.robots: key {key!r} carries {keys_types[key]}; a robot is drawn from a "
+                             f"JointState key")
 
 
 class Mapper:

@@ -31,7 +31,7 @@ import rerun as rr
 
 from flowcore.viewer.blueprint import blueprint, check
 from flowcore.viewer.config import RerunConfig
-from flowcore.viewer.mapping import Mapper, Problem
+from flowcore.viewer.mapping import Mapper, Problem, check_robots
 
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 
@@ -97,6 +97,7 @@ class RerunSink:
         self.keys = sorted(keys_types or {})
         if keys_types is not None:
             check(config.blueprint, self.keys)
+            check_robots(config.robots, keys_types)
         self.mapper = Mapper(config)
         self.stream, self.url = open_stream(config, name)
         self.fed = 0
