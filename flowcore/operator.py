@@ -32,9 +32,10 @@ EmitFn = Callable[[str, Any, "int | None"], None]
 
 
 class Params(BaseModel):
-    """Base of every operator's parameters: unknown names are refused."""
+    """Base of every operator's parameters: unknown names are refused, and so are NaN and infinity (a duration or
+    a gain of inf fails only later, without naming the parameter)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def _nowhere(port: str, data: Any, time_ns: int | None = None) -> None:

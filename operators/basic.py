@@ -7,6 +7,7 @@ import time
 from typing import Literal
 
 import numpy as np
+from pydantic import model_validator
 
 from flowcore import Field, Operator, Params, Sample, messages
 
@@ -21,11 +22,18 @@ class GeneratorParams(Params):
     rate_hz: float = Field(100.0, gt=0, le=1e7, description="sample rate, Hz (event-time spacing)")
     count: int | None = Field(None, ge=1, description="samples to emit; default: duration_s * rate_hz")
     duration_s: float = Field(1.0, gt=0, description="length in event time, s (when count is not given)")
-    amplitude: float = Field(1.0, description="peak value (sine, noise std) or final value (ramp)")
+    amplitude: float = Field(1.0, description="peak value (sine, noise std: not negative) or final value (ramp)")
     frequency_hz: float = Field(1.0, ge=0, description="sine frequency, Hz; channel k is phase-shifted by k*pi/4")
     seed: int = Field(0, description="noise seed: the same seed gives the same samples")
     realtime: bool = Field(False, description="pace samples at rate_hz on the wall clock and stamp them with it; "
                                               "false: as fast as the pipeline takes them, event time from 0")
+
+    @model_validator(mode="after")
+    def _noise_spreads(self) -> "GeneratorParams":
+        if self.waveform == "noise" and self.amplitude < 0:
+            raise ValueError(f"amplitude is the noise's standard deviation: give one of at least 0, not "
+                             f"{self.amplitude}")
+        return self
 
 
 class Generator(Operator):

@@ -35,6 +35,8 @@ class JointMap:
             raise ValueError(f"scale and offset need one value per target joint ({len(self.sources)})")
 
     def apply(self, names: list[str], positions: list[float]) -> np.ndarray:
+        if len(positions) != len(names):
+            raise ValueError(f"{len(positions)} positions for {len(names)} joint names")
         index = {name: i for i, name in enumerate(names)}
         missing = [name for name in self.sources if name not in index]
         if missing:
@@ -59,7 +61,8 @@ class JointMapParams(Params):
 
 
 class JointMapOperator(Operator):
-    """Retargets JointState samples by joint name (see :class:`JointMap`); samples lacking a joint are counted."""
+    """Retargets JointState samples by joint name (see :class:`JointMap`); samples lacking a joint, or without a
+    position per name, are counted (``missing_joint``, ``malformed``)."""
 
     inputs = {"in": "JointState"}
     outputs = {"out": "JointState"}
@@ -73,5 +76,8 @@ class JointMapOperator(Operator):
             position = self.map.apply(sample.data.get("name", []), sample.data.get("position", []))
         except KeyError:
             self.count("missing_joint")
+            return
+        except ValueError:  # a position per name is what a JointState promises, not what its schema checks
+            self.count("malformed")
             return
         self.emit("out", {"name": self.params.targets, "position": position})

@@ -1,0 +1,34 @@
+"""The wiring operators (generator, map, joint_map) on bad parameters and bad samples."""
+
+from __future__ import annotations
+
+import pytest
+
+from conftest import load_text
+from flowcore.pipeline import PipelineError
+from flowcore.wire import Sample
+from operators.joint_map import JointMapOperator, JointMapParams
+
+
+@pytest.mark.parametrize("params, message", [
+    ("{waveform: noise, amplitude: -0.5}", "amplitude is the noise's standard deviation: give one of at least 0"),
+    ("{duration_s: .inf}", "parameter 'duration_s': Input should be a finite number"),
+    ("{frequency_hz: .nan}", "parameter 'frequency_hz': Input should be a finite number"),
+])
+def test_parameters_that_would_fail_later_are_refused_naming_them(tmp_path, params, message):
+    with pytest.raises(PipelineError) as refused:
+        load_text(tmp_path, f"name: p\noperators:\n  - {{name: gen, type: generator, params: {params}, outputs: {{out: x}}}}\n")
+    assert message in str(refused.value) and "operator 'gen' (generator)" in str(refused.value)
+
+
+def test_joint_map_counts_samples_it_cannot_map_and_maps_the_rest():
+    out = []
+    operator = JointMapOperator(JointMapParams(targets=["a1", "a2"], sources=["elbow", "shoulder"]),
+                                emit=lambda port, data, time_ns: out.append(data["position"].tolist()))
+    operator.setup()
+    for data in ({"name": ["shoulder", "elbow"], "position": [0.2, 1.0]},
+                 {"name": ["shoulder", "elbow", "wrist"], "position": [0.2, 1.0]},  # a name without a position
+                 {"name": ["shoulder", "elbow"]},
+                 {"name": ["wrist"], "position": [0.3]}):
+        operator.on_sample("in", Sample("arm", "in", 0, data, b""))
+    assert out == [[1.0, 0.2]] and operator.counters == {"malformed": 2, "missing_joint": 1}
