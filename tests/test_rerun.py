@@ -154,10 +154,30 @@ def test_skeleton_points_with_bones_as_line_strips(lab):
     temporal, static = lab["temporal"], lab["static"]
     points = temporal["/lab/human/skeleton/points"]["Points3D:positions"]
     assert len(points) == N and np.allclose(points[7], [[0.607, 0.1 * j, 1.2 - 0.1 * j] for j in range(6)])
-    assert static["/lab/human/skeleton/points"]["Points3D:labels"] == [SKELETON]
+    labels = temporal["/lab/human/skeleton/points"]["Points3D:labels"]
+    assert len(labels) == N and all(row == SKELETON for row in labels)  # each row its own: names may change
     strips = temporal["/lab/human/skeleton/bones"]["LineStrips3D:strips"]
     assert len(strips) == N and len(strips[0]) == 5  # torso-neck-shoulder-elbow-wrist-hand
     assert np.allclose(strips[7][2], [[0.607, 0.2, 1.0], [0.607, 0.3, 0.9]])  # shoulder -> elbow
+
+
+def test_a_skeleton_whose_tracked_joints_change_is_drawn_as_each_sample_says(tmp_path):
+    """A joint lost, then others: each row has its own labels, and a row with no bone clears the bones."""
+    mapper = Mapper()
+    samples = [{"name": ["torso", "shoulder", "elbow", "wrist"], "points": [[0, 0, 0.4], [0, 0, 0], [0, 0, -0.3],
+                                                                           [0, 0, -0.57]]},
+               {"name": ["shoulder", "elbow", "wrist"], "points": [[0, 0, 0], [0, 0, -0.3], [0, 0, -0.57]]},
+               {"name": ["torso", "wrist"], "points": [[1, 0, 0.4], [1, 0, -0.57]]}]
+    mapper.add_many("human/skeleton", "Points3D", [messages.encode(sample) for sample in samples], [0, 1, 2])
+    stream = rr.RecordingStream("skeleton")
+    stream.save(tmp_path / "skeleton.rrd")
+    mapper.send(stream)
+    stream.flush()
+    stream.disconnect()
+    temporal, static = read_rrd(tmp_path / "skeleton.rrd")
+    assert temporal["/human/skeleton/points"]["Points3D:labels"] == [sample["name"] for sample in samples]
+    assert "/human/skeleton/points" not in static
+    assert [len(row) for row in temporal["/human/skeleton/bones"]["LineStrips3D:strips"]] == [2, 2, 0]
 
 
 def test_robot_bodies_follow_mujoco_fk_and_agree_with_pinocchio(lab):

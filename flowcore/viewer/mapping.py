@@ -7,7 +7,7 @@ JointState   ``/KEY/position/JOINT`` (and velocity, effort) Scalars, one series 
   + robot    ``/KEY/robot/BODY`` (key bound in ``robots``)  Transform3D per sample; static Capsules3D, Boxes3D,
                                                             Cylinders3D, Ellipsoids3D from the MJCF geoms
 Pose         ``/KEY``                                       Transform3D; static TransformAxes3D
-Points3D     ``/KEY/points``, ``/KEY/bones``                Points3D (static labels), LineStrips3D
+Points3D     ``/KEY/points``, ``/KEY/bones``                Points3D (labelled), LineStrips3D  
 Scalar       ``/KEY``                                       Scalars
 Vector       ``/KEY/NAME`` (NAME the index without names)   Scalars
 Imu          ``/KEY/angular_velocity/X`` (and linear_       Scalars; Transform3D with axes
@@ -378,13 +378,14 @@ class _ImuTrack(_PlotTrack):
 
 
 class _PointsTrack(_Track):
-    """Named points with bones (``config.bones`` pairs) as line strips; labels are static, per name list."""
+    """Named points with bones (``config.bones`` pairs) as line strips. Every row carries its labels, and a row
+    whose names make no bone clears the bones: a skeleton whose tracked joints change is drawn as each sample says
+    (static labels, or no row of bones, would show another sample's)."""
 
     def __init__(self, key, type_name, config, extent):
         super().__init__(key, type_name, config, extent)
         self.points_entity, self.bones_entity = entity_path(key, "points"), entity_path(key, "bones")
         self._groups = _Groups()
-        self._labelled: tuple[str, ...] | None = None
 
     def _bones(self, names: tuple[str, ...]) -> tuple[tuple[str, ...], np.ndarray]:
         index = {name: position for position, name in enumerate(names)}
@@ -400,21 +401,17 @@ class _PointsTrack(_Track):
 
     def send(self, stream):
         for (names, bones), rows in self._groups.pending():
-            if names != self._labelled:
-                stream.log(self.points_entity, rr.Points3D.from_fields(labels=list(names)), static=True)
-                self._labelled = names
             indexes, blocks = rows.take()
             points = np.concatenate(blocks)
             self.extent.include(points)
             count = len(points)
             stream.send_columns(self.points_entity, indexes, rr.Points3D.columns(
-                positions=points.reshape(-1, 3)
+                positions=points.reshape(-1, 3), labels=list(names) * count
             ).partition(np.full(count, len(names))))
-            if len(bones):
-                strips = points[:, bones]  # samples x bones x 2 x 3
-                stream.send_columns(self.bones_entity, indexes, rr.LineStrips3D.columns(
-                    strips=strips.reshape(-1, 2, 3)
-                ).partition(np.full(count, len(bones))))
+            strips = points[:, bones]  # samples x bones x 2 x 3
+            stream.send_columns(self.bones_entity, indexes, rr.LineStrips3D.columns(
+                strips=strips.reshape(-1, 2, 3)
+            ).partition(np.full(count, len(bones))))
 
     def scene(self):
         return [self.root]
