@@ -7,7 +7,7 @@ JointState   ``/KEY/position/JOINT`` (and velocity, effort) Scalars, one series 
   + robot    ``/KEY/robot/BODY`` (key bound in ``robots``)  Transform3D per sample; static Capsules3D, Boxes3D,
                                                             Cylinders3D, Ellipsoids3D from the MJCF geoms
 Pose         ``/KEY``                                       Transform3D; static TransformAxes3D
-Points3D     ``/KEY/points``, ``/KEY/bones``                Points3D (labelled), LineStrips3D  
+Points3D     ``/KEY/points``, ``/KEY/bones``                Points3D (labelled), LineStrips3D
 Scalar       ``/KEY``                                       Scalars
 Vector       ``/KEY/NAME`` (NAME the index without names)   Scalars
 Imu          ``/KEY/angular_velocity/X`` (and linear_       Scalars; Transform3D with axes
