@@ -138,7 +138,8 @@ def _recorded_rerun_config(path: Path):
     from pydantic import ValidationError
 
     from flowcore.recorder import PIPELINE_ATTACHMENT
-    from flowcore.viewer import RerunConfig
+    from flowcore.viewer import BlueprintError, RerunConfig
+    from flowcore.viewer.blueprint import check
 
     try:
         text = recording.attachment(path, PIPELINE_ATTACHMENT)
@@ -151,7 +152,15 @@ def _recorded_rerun_config(path: Path):
         config = RerunConfig.model_validate({**section["rerun"], "mode": "save", "path": None, "url": None})
     except ValidationError:  # an attachment edited by hand: the default views, as without one
         return None
-    return config.in_namespace(section.get("namespace") or "")
+    config = config.in_namespace(section.get("namespace") or "")
+    recorded = [channel.key for channel in recording.channels(path) if channel.type_name and config.shows(channel.key)]
+    try:
+        check(config.blueprint, recorded)
+    except BlueprintError as error:  # the run showed keys it did not record: the default layout, with the robots
+        print(f"{path}: the layout of the pipeline that recorded it shows keys it did not record; the default "
+              f"layout instead ({error})", file=sys.stderr)
+        return config.model_copy(update={"blueprint": config.blueprint.model_copy(update={"layout": None})})
+    return config
 
 
 def cmd_validate(args) -> int:

@@ -20,7 +20,9 @@ from PIL import Image
 from pydantic import ValidationError
 from rerun.chunk import RrdReader
 
-from flowcore import messages
+from conftest import load_text
+from flowcore import cli, messages
+from flowcore.runtime import Runtime
 from flowcore.recording import RecordingError, RecordingWriter
 from flowcore.viewer import BlueprintError, Mapper, RerunConfig, RerunError, RerunSink, RobotError, ScreenshotError
 from flowcore.viewer.convert import view
@@ -151,7 +153,7 @@ def test_pose_is_a_transform_with_axes(lab):
 
 
 def test_skeleton_points_with_bones_as_line_strips(lab):
-    temporal, static = lab["temporal"], lab["static"]
+    temporal = lab["temporal"]
     points = temporal["/lab/human/skeleton/points"]["Points3D:positions"]
     assert len(points) == N and np.allclose(points[7], [[0.607, 0.1 * j, 1.2 - 0.1 * j] for j in range(6)])
     labels = temporal["/lab/human/skeleton/points"]["Points3D:labels"]
@@ -269,6 +271,27 @@ def test_a_robot_bound_to_a_key_it_cannot_be_drawn_from_is_refused_before_any_sa
     config = RerunConfig(path=str(tmp_path / "x.rrd"), robots={robot_key: "kuka_lwr4"})
     with pytest.raises(RobotError, match=re.escape(message)):
         RerunSink(config, {"arm/state": "JointState", "arm/pose": "Pose"})
+
+
+def test_flow_view_of_a_recording_of_some_keys_draws_the_default_layout_when_the_run_showed_more(
+        tmp_path, namespace, capsys):
+    """The run showed a key live that it did not record: its declared layout does not fit the recording."""
+    pipe = load_text(tmp_path, f"""
+name: subset
+namespace: {namespace}
+record: {{path: '{tmp_path / "subset.mcap"}', keys: [recorded]}}
+rerun:
+  blueprint: {{layout: {{container: horizontal, items: [{{view: plot, keys: [recorded]}}, {{view: plot, keys: [live]}}]}}}}
+operators:
+  - {{name: a, type: generator, params: {{message: Scalar, count: 5}}, outputs: {{out: recorded}}}}
+  - {{name: b, type: generator, params: {{message: Scalar, count: 5}}, outputs: {{out: live}}}}
+""")
+    assert Runtime(pipe, log=lambda line: None).run() == 0
+    assert cli.main(["view", str(tmp_path / "subset.mcap"), "-o", str(tmp_path / "view.rrd")]) == 0
+    assert "the layout of the pipeline that recorded it shows keys it did not record; the default layout" in (
+        capsys.readouterr().err)
+    temporal, _ = read_rrd(tmp_path / "view.rrd")
+    assert f"/{namespace}/recorded" in temporal and f"/{namespace}/live" not in temporal
 
 
 def test_declared_blueprint_naming_no_key_is_refused(lab, tmp_path):
