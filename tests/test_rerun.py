@@ -229,12 +229,14 @@ def test_declared_blueprint_from_yaml_keys(tmp_path, lab):
             {"view": "3d", "name": "human", "keys": ["lab/human/*"]},
             {"container": "vertical", "items": [
                 {"view": "plot", "name": "a4", "keys": ["lab/arm/*"], "series": "position/a4"},
+                {"view": "plot", "name": "commanded", "keys": ["lab/arm/command"], "series": "position"},
                 {"view": "log", "keys": ["lab/events"]},
             ]},
         ]}}, "path": str(tmp_path / "declared.rrd")})
     view(lab["mcap"], config)
     views = blueprint_views(tmp_path / "declared.rrd")
-    assert set(views) == {"human", "a4", "lab/events", "time panel"}
+    assert set(views) == {"human", "a4", "commanded", "lab/events", "time panel"}
+    assert views["commanded"]["query"] == [f"/lab/arm/command/position/a{i}" for i in range(1, 8)]  # a field's all
     assert views["human"]["query"] == ["/lab/human/skeleton/**"]
     assert views["a4"]["legend"] == {"/lab/arm/command/position/a4": "lab/arm/command",
                                      "/lab/arm/state/position/a4": "lab/arm/state"}

@@ -149,9 +149,10 @@ def _declared(part, keys: list[str], layout: Layout, spec: BlueprintSpec, extent
         return rrb.Spatial2DView(name=name, origin=entity_path(matched[0]))
     if part.series is None:
         return rrb.TimeSeriesView(name=name, contents=[f"{entity_path(key)}/**" for key in matched])
-    entities = [entity_path(key, *part.series.split("/")) for key in matched]
-    series = [one for one in layout.series if one.entity in entities]
-    return _named_by_key(Plot(name, entities), series).view()
+    roots = [entity_path(key, *part.series.split("/")) for key in matched]  # a series, or a field's (position)
+    series = [one for one in layout.series if any(one.entity == root or one.entity.startswith(root + "/")
+                                                  for root in roots)]
+    return _named_by_key(Plot(name, [one.entity for one in series] or roots), series).view()
 
 
 def blueprint(spec: BlueprintSpec, layout: Layout, keys: list[str], extent: Extent | None = None) -> rrb.Blueprint:

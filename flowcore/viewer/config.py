@@ -60,7 +60,8 @@ class ViewSpec(_Strict):
     name: str | None = Field(None, description="title shown above the view (default: derived from its keys)")
     keys: list[str] = Field(min_length=1, description="Zenoh key expressions of the keys shown")
     series: str | None = Field(
-        None, description="plot only: the series under each key, for example position/a1 (default: all)"
+        None, description="plot only: the series under each key, for example position/a1, or all of a field's, "
+        "position (default: all)"
     )
 
     @field_validator("keys")
