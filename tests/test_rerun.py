@@ -365,6 +365,23 @@ def test_samples_that_cannot_be_shown_are_counted_with_the_reason():
     assert [one.entity for one in mapper.layout().series] == ["/cost"]
 
 
+def test_a_joint_the_robot_lacks_is_plotted_and_left_out_of_its_drawing(tmp_path):
+    """A gripper joint beside the arm's: the arm is drawn from the joints it has, every joint is plotted."""
+    mapper = Mapper(RerunConfig(robots={"robot/state": LWR4}))
+    joints = [f"a{i}" for i in range(1, 8)] + ["gripper"]
+    mapper.add_many("robot/state", "JointState", [messages.encode({"name": joints, "position": [0.1 * i] * 8})
+                                                  for i in range(3)], [0, 1, 2])
+    stream = rr.RecordingStream("gripper")
+    stream.save(tmp_path / "gripper.rrd")
+    mapper.send(stream)
+    stream.disconnect()
+    temporal, _ = read_rrd(tmp_path / "gripper.rrd")
+    assert not mapper.problems and mapper.notes == [
+        "robot/state: robot kuka_lwr4 has no joint 'gripper': drawn without it, plotted with it"]
+    assert len(temporal["/robot/state/position/gripper"]["sequence"]) == 3
+    assert len(temporal["/robot/state/robot/link7"]["Transform3D:translation"]) == 3
+
+
 def test_a_block_with_a_bad_or_differently_shaped_sample_keeps_the_others(tmp_path):
     mapper = Mapper()
     payloads = [b'{"name": ["a"], "position": [0.0]}', b'{"name": ["a"], "position": [1.0], "velocity": [9.0]}',

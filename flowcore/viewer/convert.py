@@ -46,6 +46,7 @@ class ViewReport:
     cut: str = ""
     skipped: dict[str, str] = field(default_factory=dict)
     problems: dict[str, Problem] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
 
     def __str__(self) -> str:
         where = self.rrd or self.url or "the viewer"
@@ -55,7 +56,7 @@ class ViewReport:
         if self.cut:
             lines.append(f"  the recording is cut short ({self.cut}); its intact part is shown")
         lines += [f"  skipped {key}: {reason}" for key, reason in self.skipped.items()]
-        lines += [f"  {problem}" for problem in self.problems.values()]
+        lines += [f"  {problem}" for problem in self.problems.values()] + [f"  {note}" for note in self.notes]
         return "\n".join(lines)
 
 
@@ -92,7 +93,7 @@ def view(mcap_path, config: RerunConfig | None = None, *, progress: Progress | N
     rrd = Path(config.path) if config.mode == "save" else None
     cut = "" if read_report.complete else f"at byte {read_report.stopped_at}: {read_report.reason}"
     seconds = time.perf_counter() - started
-    return ViewReport(mcap_path, rrd, url, done, seconds, keys, cut, skipped, mapper.problems)
+    return ViewReport(mcap_path, rrd, url, done, seconds, keys, cut, skipped, mapper.problems, mapper.notes)
 
 
 def _blocks(path: Path, channels: list[ChannelInfo], report: recording.ReadReport):

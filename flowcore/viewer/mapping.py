@@ -197,6 +197,9 @@ class _Track:
     def images(self) -> list[str]:
         return []
 
+    def notes(self) -> list[str]:
+        return []
+
 
 class _PlotTrack(_Track):
     """A key drawn as scalar series, in groups that share rows (the joints of one field, the elements of a vector)."""
@@ -263,6 +266,12 @@ class _JointStateTrack(_PlotTrack):
 
     def scene(self):
         return [] if self.robot is None else [self.robot.root]
+
+    def notes(self):
+        if self.robot is None or not self.robot.lacking:
+            return []
+        lacking = ", ".join(map(repr, sorted(self.robot.lacking)))
+        return [f"{self.key}: robot {self.robot.shapes.name} has no joint {lacking}: drawn without it, plotted with it"]
 
 
 class _ScalarTrack(_PlotTrack):
@@ -483,6 +492,7 @@ class _RobotDrawing:
         self._bodies = [f"{root}/{rr.escape_entity_path_part(body)}" for body in shapes.bodies]
         self._transforms = _Transforms(self._bodies, extent)
         self._drawn = False
+        self.lacking: set[str] = set()  # joints of the samples that the robot lacks (a gripper): drawn without
 
     def add(self, names, positions: np.ndarray, times, sequences) -> None:
         if names is None:
@@ -492,6 +502,12 @@ class _RobotDrawing:
                     f"{len(self.shapes.joint_names)} joints; send the names"
                 )
             names = self.shapes.joint_names
+        known = [index for index, name in enumerate(names) if name in self.shapes.qpos_address]
+        if len(known) < len(names):
+            if not known:
+                self.shapes.addresses(names)  # RobotError: none of them is the robot's
+            self.lacking.update(name for name in names if name not in self.shapes.qpos_address)
+            names, positions = [names[index] for index in known], positions[:, known]
         poses = [self.shapes.poses(names, row) for row in positions]
         translations = np.array([translation for translation, _ in poses])
         quaternions = np.array([quaternion for _, quaternion in poses])
@@ -624,6 +640,11 @@ class Mapper:
         for track in self._tracks.values():
             track.send(stream)
         self.pending = 0
+
+    @property
+    def notes(self) -> list[str]:
+        """What was shown other than the samples said (the joints a robot lacks, left out of its drawing)."""
+        return [note for key in sorted(self._tracks) for note in self._tracks[key].notes()]
 
     def keys(self) -> list[str]:
         """The keys seen so far that have a view."""
