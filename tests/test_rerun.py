@@ -230,12 +230,15 @@ def test_declared_blueprint_from_yaml_keys(tmp_path, lab):
             {"container": "vertical", "items": [
                 {"view": "plot", "name": "a4", "keys": ["lab/arm/*"], "series": "position/a4"},
                 {"view": "plot", "name": "commanded", "keys": ["lab/arm/command"], "series": "position"},
+                {"view": "plot", "name": "typo", "keys": ["lab/cost"], "series": "value"},
                 {"view": "log", "keys": ["lab/events"]},
             ]},
         ]}}, "path": str(tmp_path / "declared.rrd")})
-    view(lab["mcap"], config)
+    report = view(lab["mcap"], config)
+    assert report.notes == ["rerun.blueprint: plot view typo: no series 'value' under its keys, so it is empty; "
+                            "their series: cost"]
     views = blueprint_views(tmp_path / "declared.rrd")
-    assert set(views) == {"human", "a4", "commanded", "lab/events", "time panel"}
+    assert set(views) == {"human", "a4", "commanded", "typo", "lab/events", "time panel"}
     assert views["commanded"]["query"] == [f"/lab/arm/command/position/a{i}" for i in range(1, 8)]  # a field's all
     assert views["human"]["query"] == ["/lab/human/skeleton/**"]
     assert views["a4"]["legend"] == {"/lab/arm/command/position/a4": "lab/arm/command",

@@ -149,10 +149,28 @@ def _declared(part, keys: list[str], layout: Layout, spec: BlueprintSpec, extent
         return rrb.Spatial2DView(name=name, origin=entity_path(matched[0]))
     if part.series is None:
         return rrb.TimeSeriesView(name=name, contents=[f"{entity_path(key)}/**" for key in matched])
-    roots = [entity_path(key, *part.series.split("/")) for key in matched]  # a series, or a field's (position)
+    roots, series = _declared_series(part, keys, layout)
+    return _named_by_key(Plot(name, [one.entity for one in series] or roots), series).view()
+
+
+def _declared_series(view: ViewSpec, keys: list[str], layout: Layout) -> tuple[list[str], list[Series]]:
+    """The entities a plot's ``series`` names under each of its keys (a series, or a field's: position), and the
+    series drawn there."""
+    roots = [entity_path(key, *view.series.split("/")) for key in _matching(view, keys)]
     series = [one for one in layout.series if any(one.entity == root or one.entity.startswith(root + "/")
                                                   for root in roots)]
-    return _named_by_key(Plot(name, [one.entity for one in series] or roots), series).view()
+    return roots, series
+
+
+def unmatched_series(spec: BlueprintSpec, layout: Layout, keys: list[str]) -> list[str]:
+    """The declared plots whose ``series`` none of the series drawn matches (a misspelt joint): empty plots."""
+    notes = []
+    for view in spec.views():
+        if view.view == "plot" and view.series is not None and not _declared_series(view, keys, layout)[1]:
+            there = sorted({one.name for one in layout.series if one.key in _matching(view, keys)})
+            notes.append(f"rerun.blueprint: plot view {view.name or ', '.join(view.keys)}: no series "
+                         f"{view.series!r} under its keys, so it is empty; their series: {', '.join(there) or 'none'}")
+    return notes
 
 
 def blueprint(spec: BlueprintSpec, layout: Layout, keys: list[str], extent: Extent | None = None) -> rrb.Blueprint:

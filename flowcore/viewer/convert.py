@@ -24,7 +24,7 @@ from rerun.chunk import McapReader
 
 from flowcore import recording
 from flowcore.recording import ChannelInfo, RecordingError
-from flowcore.viewer.blueprint import blueprint, check
+from flowcore.viewer.blueprint import blueprint, check, unmatched_series
 from flowcore.viewer.config import RerunConfig
 from flowcore.viewer.mapping import Mapper, Problem
 from flowcore.viewer.sink import open_stream
@@ -93,7 +93,8 @@ def view(mcap_path, config: RerunConfig | None = None, *, progress: Progress | N
     rrd = Path(config.path) if config.mode == "save" else None
     cut = "" if read_report.complete else f"at byte {read_report.stopped_at}: {read_report.reason}"
     seconds = time.perf_counter() - started
-    return ViewReport(mcap_path, rrd, url, done, seconds, keys, cut, skipped, mapper.problems, mapper.notes)
+    notes = mapper.notes + unmatched_series(config.blueprint, mapper.layout(), keys)
+    return ViewReport(mcap_path, rrd, url, done, seconds, keys, cut, skipped, mapper.problems, notes)
 
 
 def _blocks(path: Path, channels: list[ChannelInfo], report: recording.ReadReport):

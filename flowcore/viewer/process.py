@@ -81,7 +81,7 @@ def main() -> None:
         failure = failure or str(error)
     where = config.path or sink.url or config.url or config.mode
     lines = [f"rerun: {sink.fed} samples on {len(keys)} keys shown ({config.mode} {where})"]
-    lines += [f"rerun: {problem}" for problem in sink.problems.values()] + [f"rerun: {note}" for note in sink.mapper.notes]
+    lines += [f"rerun: {problem}" for problem in sink.problems.values()] + [f"rerun: {note}" for note in sink.notes]
     say({"report": "\n".join(lines), "failure": failure})
     leave()  # the views are complete
 
