@@ -275,9 +275,12 @@ def frames(stream) -> Iterator[tuple[int, list[tuple[int, int, int, int]], list[
 
 
 def say(message: dict) -> None:
-    """One JSON line to the parent."""
-    sys.stdout.write(json.dumps(message) + "\n")
-    sys.stdout.flush()
+    """One JSON line to the parent; none when it has gone (killed: the file is finished all the same)."""
+    try:
+        sys.stdout.write(json.dumps(message) + "\n")
+        sys.stdout.flush()
+    except BrokenPipeError:
+        pass
 
 
 def leave() -> None:
