@@ -26,6 +26,7 @@ import zenoh
 from flowcore import messages
 
 RENDEZVOUS = "tcp/127.0.0.1:7447"
+LOOPBACK = "tcp/127.0.0.1:0"  # a free loopback port
 DEFAULTS: dict[str, Any] = {
     "mode": "peer",
     "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
@@ -51,16 +52,17 @@ def merge(base: dict, override: dict) -> dict:
 def open_session(overrides: dict | None = None) -> zenoh.Session:
     """Open a Zenoh session: the safe defaults, the rendezvous, then ``overrides``.
 
-    When ``overrides`` sets its own ``listen`` or ``connect`` endpoints, the
-    rendezvous is left out: the pipeline has said where to meet.
+    When ``overrides`` sets its own ``listen`` or ``connect`` endpoints, the rendezvous is left out: the pipeline
+    has said where to meet. It still listens on a loopback port only, unless it names its ``listen`` endpoints too
+    (Zenoh's own default would listen on every interface, and gossip would tell those addresses around).
     """
     overrides = overrides or {}
-    if "listen" in overrides or "connect" in overrides:
-        return _open(merge(DEFAULTS, overrides))
+    if any(isinstance(overrides.get(part), dict) and "endpoints" in overrides[part] for part in ("listen", "connect")):
+        return _open(merge(merge(DEFAULTS, {"listen": {"endpoints": [LOOPBACK]}}), overrides))
     try:
         return _open(merge(merge(DEFAULTS, {"listen": {"endpoints": [RENDEZVOUS]}}), overrides))
     except BusError:
-        fallback = {"listen": {"endpoints": ["tcp/127.0.0.1:0"]}, "connect": {"endpoints": [RENDEZVOUS]}}
+        fallback = {"listen": {"endpoints": [LOOPBACK]}, "connect": {"endpoints": [RENDEZVOUS]}}
         return _open(merge(merge(DEFAULTS, fallback), overrides))
 
 
