@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import functools
 import io
+import math
 from typing import Any, List
 
 import numpy as np
 import orjson
-from pydantic import ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic import AfterValidator, ConfigDict, Field, TypeAdapter, ValidationError
 from typing_extensions import Annotated, NotRequired, TypedDict
 
 from flowcore.wire import JSON_MEDIA, NPY_MEDIA
@@ -97,13 +98,23 @@ class Imu(TypedDict):
     frame_id: NotRequired[str]
 
 
+def _finite_everywhere(value: Any) -> Any:
+    """``value`` when every number in it is finite: a free-form field keeps the rule the typed fields have (JSON
+    cannot carry NaN, and pydantic's parser would take the literal NaN)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"{value} is not a finite number")
+    for part in value.values() if isinstance(value, dict) else value if isinstance(value, list) else ():
+        _finite_everywhere(part)
+    return value
+
+
 class Event(TypedDict):
     """Something that happened: a drift detection, a model update, a phase change."""
 
     __pydantic_config__ = _STRICT
     kind: str
     text: NotRequired[str]
-    data: NotRequired[dict[str, Any]]
+    data: NotRequired[Annotated[dict[str, Any], AfterValidator(_finite_everywhere)]]
 
 
 class MessageType:
@@ -196,7 +207,7 @@ class TensorType(MessageType):
             shape, order, dtype, offset = _npy_header(payload[:_NPY_PREAMBLE + int.from_bytes(payload[8:10], "little")])
         except ValueError as error:
             raise InvalidPayload(f"not a valid {self.name}: {error}") from None
-        count = int(np.prod(shape))
+        count = math.prod(shape)  # Python's ints: NumPy's product wraps around for a shape of (2**32, 2**32)
         data = len(payload) - offset
         if data != count * dtype.itemsize:
             raise InvalidPayload(f"not a valid {self.name}: its header announces {count * dtype.itemsize} bytes "
@@ -239,6 +250,8 @@ def _npy_header(preamble: bytes) -> tuple[tuple[int, ...], str, np.dtype, int]:
     except ValueError as error:
         raise ValueError(f"not an .npy array ({error})") from None
     _numeric(dtype)
+    if not all(type(size) is int and size >= 0 for size in shape):  # NumPy's reader lets -2, True through
+        raise ValueError(f"its shape {shape!r} is not whole numbers of at least 0")
     return shape, "F" if fortran_order else "C", dtype, len(preamble)
 
 

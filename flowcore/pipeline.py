@@ -133,6 +133,9 @@ def full_key(namespace: str, key: str) -> str:
 
 # --- YAML with line numbers -------------------------------------------------------------
 
+MAX_VALUES = 100_000  # values a pipeline may hold once its YAML aliases are expanded
+
+
 class LineDict(dict):
     line: int = 0
     key_lines: dict
@@ -143,9 +146,37 @@ class LineList(list):
     item_lines: list
 
 
-def _construct(loader: yaml.SafeLoader, node: yaml.Node, problems: list) -> Any:
-    if isinstance(node, yaml.CollectionNode) and node.tag not in (yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
-                                                                   yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG):
+def _construct(loader: yaml.SafeLoader, node: yaml.Node, problems: list, built: dict | None = None) -> Any:
+    """``node`` as LineDicts and LineLists; ``built`` holds what is made (id -> it, None while it is being made),
+    so an alias is made once, not again at every use (doubling aliases would grow exponentially), and one that
+    holds itself is refused."""
+    built = {} if built is None else built
+    if isinstance(node, yaml.CollectionNode):
+        if id(node) in built:
+            if built[id(node)] is None:
+                raise yaml.constructor.ConstructorError(None, None, "an alias refers to a mapping or list that "
+                                                                    "holds it", node.start_mark)
+            return built[id(node)]
+        built[id(node)] = None
+        built[id(node)] = result = _construct_collection(loader, node, problems, built)
+        return result
+    return loader.construct_object(node, deep=True)
+
+
+def _expanded(node: yaml.Node, sizes: dict) -> int:
+    """How many values ``node`` holds with every alias expanded (what a consumer of the data walks), each node
+    counted once (``sizes``: id -> its count)."""
+    if not isinstance(node, yaml.CollectionNode):
+        return 1
+    if id(node) not in sizes:
+        children = [part for pair in node.value for part in pair] if isinstance(node, yaml.MappingNode) else node.value
+        sizes[id(node)] = 1 + sum(_expanded(child, sizes) for child in children)
+    return sizes[id(node)]
+
+
+def _construct_collection(loader: yaml.SafeLoader, node: yaml.CollectionNode, problems: list, built: dict) -> Any:
+    plain = (yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG)
+    if node.tag not in plain:
         raise yaml.constructor.ConstructorError(None, None, f"tag {node.tag} is not allowed in a pipeline",
                                                 node.start_mark)
     if isinstance(node, yaml.MappingNode):
@@ -160,14 +191,12 @@ def _construct(loader: yaml.SafeLoader, node: yaml.Node, problems: list) -> Any:
             line = key_node.start_mark.line + 1
             if key in result:
                 problems.append((line, f"duplicate key '{key}' (first at line {result.key_lines[key]}); keep one"))
-            result[key] = _construct(loader, value_node, problems)
+            result[key] = _construct(loader, value_node, problems, built)
             result.key_lines[key] = line
         return result
-    if isinstance(node, yaml.SequenceNode):
-        result = LineList(_construct(loader, item, problems) for item in node.value)
-        result.line, result.item_lines = node.start_mark.line + 1, [item.start_mark.line + 1 for item in node.value]
-        return result
-    return loader.construct_object(node, deep=True)
+    result = LineList(_construct(loader, item, problems, built) for item in node.value)
+    result.line, result.item_lines = node.start_mark.line + 1, [item.start_mark.line + 1 for item in node.value]
+    return result
 
 
 def parse_yaml(text: str, file: str) -> tuple[Any, list[Problem]]:
@@ -179,6 +208,9 @@ def parse_yaml(text: str, file: str) -> tuple[Any, list[Problem]]:
             return None, [Problem(file, 1, "the file is empty; a pipeline needs 'name:' and 'operators:'")]
         raw: list = []
         data = _construct(loader, node, raw)
+        if (values := _expanded(node, {})) > MAX_VALUES:
+            raise yaml.constructor.ConstructorError(None, None, f"its aliases expand to {values} values, more than "
+                                                                f"{MAX_VALUES}; a pipeline is not that big", node.start_mark)
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         what = getattr(error, "problem", None) or str(error)

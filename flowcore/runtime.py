@@ -220,6 +220,11 @@ class Runner:
             source.watermark = max(source.watermark, producer_watermark)
         elif kind == END:
             source.ended = True
+        else:  # a 25-byte attachment of someone else's, or a newer flowcore's kind
+            self.stats.invalid += 1
+            self._report("invalid", f"input '{source.port}' key '{source.key}' at event time {time_ns}: a header "
+                                    f"of kind {kind}, which is none of data, watermark, end; sample counted and "
+                                    f"skipped")
 
     def _next_in_time_order(self) -> Sample | None:
         """The earliest head that no input can still undercut, pulling as needed; None at the end."""

@@ -13,6 +13,7 @@ import zenoh
 from conftest import load_text, wait_for
 from flowcore import messages
 from flowcore.runtime import Runtime
+from flowcore.wire import DATA, HEADER
 
 
 def plain_session() -> zenoh.Session:
@@ -100,3 +101,12 @@ def test_a_plain_publishers_own_attachment_is_no_header(tmp_path, namespace):
         assert wait_for(lambda: len(sink.operator.seen) == 3)
     assert [data["value"] for _, _, data in sink.operator.seen] == [0, 1, 2]
     assert not runtime.faults, lines
+
+
+def test_a_header_of_a_kind_flowcore_does_not_know_is_counted_not_lost(tmp_path, namespace):
+    with fed_by_a_plain_publisher(tmp_path, namespace) as (publisher, runtime, sink, lines):
+        publisher.put(orjson.dumps({"value": 1}), attachment=HEADER.pack(7, 5, 0, 5))
+        publisher.put(orjson.dumps({"value": 2}), attachment=HEADER.pack(DATA, 6, 1, 6))
+        assert wait_for(lambda: len(sink.operator.seen) == 1)
+    assert sink.stats.invalid == 1 and [data["value"] for _, _, data in sink.operator.seen] == [2]
+    assert any("a header of kind 7, which is none of data, watermark, end" in line for line in lines)

@@ -146,6 +146,17 @@ def test_a_yaml_key_that_is_a_list_is_refused_with_its_line(tmp_path):
     assert ":6: YAML syntax error: a key must be a name, not a list or a mapping" in message
 
 
+def test_aliases_share_parameters_and_cannot_hold_themselves_or_explode(tmp_path):
+    shared = GOOD.replace("    params: {count: 3}\n", "    params: &three {count: 3}\n") + (
+        "  - {name: again, type: generator, params: *three, outputs: {out: y}}\n")
+    assert load_text(tmp_path, shared).nodes[2].params.count == 3
+    message = only(tmp_path, GOOD.replace("name: good\n", "name: good\nzenoh: &z {x: *z}\n"))
+    assert ":2: YAML syntax error: an alias refers to a mapping or list that holds it" in message
+    bomb = ["a0: &a0 [x, x]"] + [f"a{i}: &a{i} [*a{i - 1}, *a{i - 1}]" for i in range(1, 20)]  # 400 bytes, 4 M values
+    message = only(tmp_path, GOOD.replace("name: good\n", "name: good\nzenoh: {" + ", ".join(bomb) + "}\n"))
+    assert "its aliases expand to 4194329 values, more than 100000" in message
+
+
 def test_unknown_port(tmp_path):
     message = only(tmp_path, GOOD.replace("outputs: {out: x}", "outputs: {out: x, extra: z}"))
     assert "has no output port 'extra'; its outputs: out" in message

@@ -54,6 +54,12 @@ def npy(header: bytes) -> bytes:
      "dtype [('a', '<f8')] is not a number or bool type"),
     (npy(b"{'descr': '<U3', 'fortran_order': False, 'shape': (1,), }\n") + bytes(12),
      "dtype <U3 is not a number or bool type"),
+    (npy(b"{'descr': '<f4', 'fortran_order': False, 'shape': (-2, -3), }\n") + bytes(24),  # NumPy's reader takes it
+     "its shape (-2, -3) is not whole numbers of at least 0"),
+    (npy(b"{'descr': '<f4', 'fortran_order': False, 'shape': (True,), }\n") + bytes(4),
+     "its shape (True,) is not whole numbers of at least 0"),
+    (npy(b"{'descr': '<f4', 'fortran_order': False, 'shape': (9223372036854775811, 2), }\n") + bytes(24),
+     "its header announces 73786976294838206488 bytes of float32 data, 24 follow"),  # NumPy's product wraps to 6
 ])
 def test_what_is_not_a_numeric_npy_array_is_refused_saying_why(payload, reason):
     with pytest.raises(messages.InvalidPayload) as error:

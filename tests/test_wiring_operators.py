@@ -1,10 +1,11 @@
-"""The wiring operators (generator, map, joint_map) on bad parameters and bad samples."""
+"""The wiring operators (generator, map, joint_map) on bad parameters and bad samples; the Event type's data."""
 
 from __future__ import annotations
 
 import pytest
 
 from conftest import load_text
+from flowcore import messages
 from flowcore.pipeline import PipelineError
 from flowcore.wire import Sample
 from operators.joint_map import JointMapOperator, JointMapParams
@@ -32,3 +33,11 @@ def test_joint_map_counts_samples_it_cannot_map_and_maps_the_rest():
                  {"name": ["wrist"], "position": [0.3]}):
         operator.on_sample("in", Sample("arm", "in", 0, data, b""))
     assert out == [[1.0, 0.2]] and operator.counters == {"malformed": 2, "missing_joint": 1}
+
+
+@pytest.mark.parametrize("payload", [b'{"kind": "drift", "data": {"score": NaN}}',
+                                     b'{"kind": "drift", "data": {"scores": [1, {"last": 1e400}]}}'])
+def test_an_event_keeps_the_finite_rule_in_its_free_form_data(payload):
+    with pytest.raises(messages.InvalidPayload, match=r"not a valid Event: data: Value error, (nan|inf) is not a finite"):
+        messages.get("Event").decode(payload)
+    assert messages.get("Event").decode(b'{"kind": "drift", "data": {"score": 0.5, "at": "here"}}')["data"]["at"] == "here"
