@@ -42,7 +42,7 @@ from flowcore.operator import Operator
 from flowcore.pipeline import Node, Pipeline
 from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, header_of, zenoh_time_ns
 
-PUNCTUATE_EVERY = 16  # handled samples between watermarks on idle outputs; queues hold >= 32
+PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs; queues >= 32
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
 REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
 NEVER = -(1 << 63)
@@ -336,6 +336,7 @@ class Runner:
             if stopping():
                 return  # what is still queued after Ctrl-C is not worked through
             self.current_time = self.watermark = sample.time_ns
+            emitted = stats.emitted
             started = clock()
             try:
                 operator.on_sample(sample.port, sample)
@@ -344,7 +345,8 @@ class Runner:
                 operator = self._after_error(error, sample)
             else:
                 stats.timed(clock() - started)
-            self._since_punctuation += 1
+            if stats.emitted == emitted:  # a sample that emitted was counted by its emits
+                self._since_punctuation += 1
             if self._since_punctuation >= PUNCTUATE_EVERY:
                 with self._emitting:
                     self._punctuate()
