@@ -153,9 +153,11 @@ def _recorded_rerun_config(path: Path):
     except ValidationError:  # an attachment edited by hand: the default views, as without one
         return None
     config = config.in_namespace(section.get("namespace") or "")
-    recorded = [channel.key for channel in recording.channels(path) if channel.type_name and config.shows(channel.key)]
     try:
-        check(config.blueprint, recorded)
+        check(config.blueprint, [channel.key for channel in recording.channels(path)
+                                 if channel.type_name and config.shows(channel.key)])
+    except RecordingError:
+        return config  # flow view says what is wrong with the file
     except BlueprintError as error:  # the run showed keys it did not record: the default layout, with the robots
         print(f"{path}: the layout of the pipeline that recorded it shows keys it did not record; the default "
               f"layout instead ({error})", file=sys.stderr)

@@ -169,9 +169,22 @@ def _expanded(node: yaml.Node, sizes: dict) -> int:
     if not isinstance(node, yaml.CollectionNode):
         return 1
     if id(node) not in sizes:
-        children = [part for pair in node.value for part in pair] if isinstance(node, yaml.MappingNode) else node.value
-        sizes[id(node)] = 1 + sum(_expanded(child, sizes) for child in children)
+        sizes[id(node)] = 1 + sum(_expanded(child, sizes) for child in _children(node))
     return sizes[id(node)]
+
+
+def _written(node: yaml.Node, seen: set) -> int:
+    """How many values the file writes out: each node once, however many aliases use it."""
+    if id(node) in seen:
+        return 0
+    seen.add(id(node))
+    if not isinstance(node, yaml.CollectionNode):
+        return 1
+    return 1 + sum(_written(child, seen) for child in _children(node))
+
+
+def _children(node: yaml.CollectionNode) -> list[yaml.Node]:
+    return [part for pair in node.value for part in pair] if isinstance(node, yaml.MappingNode) else node.value
 
 
 def _construct_collection(loader: yaml.SafeLoader, node: yaml.CollectionNode, problems: list, built: dict) -> Any:
@@ -208,9 +221,9 @@ def parse_yaml(text: str, file: str) -> tuple[Any, list[Problem]]:
             return None, [Problem(file, 1, "the file is empty; a pipeline needs 'name:' and 'operators:'")]
         raw: list = []
         data = _construct(loader, node, raw)
-        if (values := _expanded(node, {})) > MAX_VALUES:
-            raise yaml.constructor.ConstructorError(None, None, f"its aliases expand to {values} values, more than "
-                                                                f"{MAX_VALUES}; a pipeline is not that big", node.start_mark)
+        if (values := _expanded(node, {})) > MAX_VALUES and values > _written(node, set()):
+            return None, [Problem(file, 1, f"its aliases expand to {values} values, more than {MAX_VALUES}; a "
+                                           f"pipeline is not that big")]
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         what = getattr(error, "problem", None) or str(error)

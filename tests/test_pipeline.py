@@ -157,6 +157,16 @@ def test_aliases_share_parameters_and_cannot_hold_themselves_or_explode(tmp_path
     assert "its aliases expand to 4194329 values, more than 100000" in message
 
 
+def test_the_alias_limit_counts_what_aliases_add_not_what_a_file_writes(monkeypatch):
+    monkeypatch.setattr(pipeline, "MAX_VALUES", 10)
+    written = "values: [" + ", ".join(str(i) for i in range(20)) + "]\n"
+    assert pipeline.parse_yaml(written, "big.yaml")[1] == []  # 21 values, all written out: not the aliases' doing
+    aliased = "a: &a [1, 2, 3]\nb: [*a, *a, *a, *a]\n"
+    data, problems = pipeline.parse_yaml(aliased, "aliased.yaml")
+    assert data is None and [str(p) for p in problems] == [
+        "aliased.yaml:1: its aliases expand to 24 values, more than 10; a pipeline is not that big"]
+
+
 def test_unknown_port(tmp_path):
     message = only(tmp_path, GOOD.replace("outputs: {out: x}", "outputs: {out: x, extra: z}"))
     assert "has no output port 'extra'; its outputs: out" in message
