@@ -59,6 +59,10 @@ _FOOTER_BYTES = 9 + 20  # opcode, length, summary_start, summary_offset_start, s
 _DAMAGE = (McapError, struct.error, ValueError, RuntimeError, zstandard.ZstdError)  # what a broken record raises
 
 
+DAMAGED_FIX = "`flow inspect` says where, `flow recover` saves the whole records before it"
+"""What to do with a recording that holds a damaged record."""
+
+
 class RecordingError(ValueError):
     """A recording that cannot be read: missing, not MCAP, or holding channels flowcore cannot decode."""
 
@@ -292,7 +296,7 @@ class _Scan:
             try:
                 self._take(opcode, self.file.read(length), position)
             except _DAMAGE as error:
-                self.reason = f"{_opcode_name(opcode)} record at byte {position} is damaged ({error})"
+                self.reason = _damaged(opcode, position, error)
                 self.complete = False
                 return position
             position += 9 + length
@@ -300,11 +304,9 @@ class _Scan:
     def _take(self, opcode: int, body: bytes, position: int) -> None:
         """Note one top-level record; chunks are opened for their schemas, channels and message times."""
         if opcode == Opcode.CHUNK:
-            chunk = Chunk.read(_stream(body))
-            stream, length = get_chunk_data_stream(chunk, validate_crc=True)
-            data = stream.read(length)
+            chunk, data = _chunk_records(body)
             offset = 0
-            while offset < length:
+            while offset < len(data):
                 inner, inner_length = struct.unpack_from("<BQ", data, offset)
                 self._take(inner, data[offset + 9 : offset + 9 + inner_length], -1)
                 offset += 9 + inner_length
@@ -360,6 +362,17 @@ class _Scan:
             self.path, self.size, self.summary, self.complete, self.size if self.complete else self.intact,
             "" if self.complete else self.reason, self.times, self.metadata,
         )
+
+
+def _chunk_records(body: bytes) -> tuple[Chunk, bytes]:
+    """A chunk record's body: the chunk, and its records decompressed, their CRC checked."""
+    chunk = Chunk.read(_stream(body))
+    stream, length = get_chunk_data_stream(chunk, validate_crc=True)
+    return chunk, stream.read(length)
+
+
+def _damaged(opcode: int, position: int, error: Exception) -> str:
+    return f"{_opcode_name(opcode)} record at byte {position} is damaged ({error})"
 
 
 def _stream(body: bytes) -> ReadDataStream:
@@ -659,10 +672,8 @@ def _messages(recording, selected, topics, start_ns, end_ns, report) -> Iterator
             except StopIteration:
                 return
             except _DAMAGE + (KeyError,) as error:  # a record that its CRC, or its channel id, says is damaged
-                raise RecordingError(
-                    f"{recording.path}: damaged after {count} messages ({error!r}); `flow inspect` says where, "
-                    f"`flow recover` saves the whole records before it"
-                ) from None
+                raise RecordingError(f"{recording.path}: damaged after {count} messages ({error!r}); {DAMAGED_FIX}") \
+                    from None
             reading = selected.get(channel.id)
             if reading is None:
                 continue
@@ -685,9 +696,9 @@ def damage(path) -> str | None:
         for index in recording.summary.chunk_indexes:
             file.seek(index.chunk_start_offset + 9)
             try:
-                get_chunk_data_stream(Chunk.read(_stream(file.read(index.chunk_length - 9))), validate_crc=True)
+                _chunk_records(file.read(index.chunk_length - 9))
             except _DAMAGE as error:
-                return f"CHUNK record at byte {index.chunk_start_offset} is damaged ({error})"
+                return _damaged(Opcode.CHUNK, index.chunk_start_offset, error)
     return None
 
 

@@ -24,7 +24,7 @@ from rerun.chunk import McapReader
 
 from flowcore import recording
 from flowcore.recording import ChannelInfo, RecordingError
-from flowcore.viewer.blueprint import blueprint, check, unmatched_series
+from flowcore.viewer.blueprint import blueprint, check, view_notes
 from flowcore.viewer.config import RerunConfig
 from flowcore.viewer.mapping import Mapper, Problem
 from flowcore.viewer.sink import open_stream
@@ -93,8 +93,8 @@ def view(mcap_path, config: RerunConfig | None = None, *, progress: Progress | N
     rrd = Path(config.path) if config.mode == "save" else None
     cut = "" if read_report.complete else f"at byte {read_report.stopped_at}: {read_report.reason}"
     seconds = time.perf_counter() - started
-    notes = mapper.notes + unmatched_series(config.blueprint, mapper.layout(), keys)
-    return ViewReport(mcap_path, rrd, url, done, seconds, keys, cut, skipped, mapper.problems, notes)
+    return ViewReport(mcap_path, rrd, url, done, seconds, keys, cut, skipped, mapper.problems,
+                      view_notes(config.blueprint, mapper, keys))
 
 
 def _blocks(path: Path, channels: list[ChannelInfo], report: recording.ReadReport):
@@ -105,7 +105,7 @@ def _blocks(path: Path, channels: list[ChannelInfo], report: recording.ReadRepor
     everything = recording.read(path, keys=[channel.key for channel in channels], report=report)
     fast = [channel for channel in channels if channel.message_encoding == "json"] if report.complete else []
     if fast and (damaged := recording.damage(path)):  # Rerun's reader trusts the summary, and aborts on damage
-        raise RecordingError(f"{path}: {damaged}; `flow recover` saves the whole records before it")
+        raise RecordingError(f"{path}: {damaged}; {recording.DAMAGED_FIX}")
     if fast:
         yield from _json_blocks(path, fast)
     rest = [channel for channel in channels if channel not in fast]
