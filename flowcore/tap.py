@@ -75,9 +75,8 @@ class _Frames:
     def write(self, index: int, headers: list[bytes], payloads: list[bytes]) -> None:
         """One frame; an end of stream, the last sample a key ever has, is told to ``ended(index)`` once its frame
         is in the pipe (the forwarder closes the pipe when no key it awaits is left open)."""
-        if not self.gone:
-            frame = (FRAME.pack(index, len(headers)) + array("I", map(len, payloads)).tobytes() + b"".join(headers)
-                     + b"".join(payloads))
+        frame = (FRAME.pack(index, len(headers)) + array("I", map(len, payloads)).tobytes() + b"".join(headers)
+                 + b"".join(payloads))
         with self._lock:
             if not self.gone:
                 try:
