@@ -23,7 +23,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from flowcore.viewer.config import BlueprintSpec, ContainerSpec, ViewSpec, matches
-from flowcore.viewer.mapping import Extent, Layout, Series, entity_path
+from flowcore.viewer.mapping import Extent, Layout, Mapper, Series, entity_path
 
 _EYE_OFFSETS = {"+z": ((0.7, -0.7, 0.45), (0.0, 0.0, 1.0)), "+y": ((0.25, 0.25, -1.0), (0.0, 1.0, 0.0))}
 """Camera offset from the centre of the scene (in scene sizes) and the up vector, per up axis."""
@@ -162,9 +162,11 @@ def _declared_series(view: ViewSpec, keys: list[str], layout: Layout) -> tuple[l
     return roots, series
 
 
-def unmatched_series(spec: BlueprintSpec, layout: Layout, keys: list[str]) -> list[str]:
-    """The declared plots whose ``series`` none of the series drawn matches (a misspelt joint): empty plots."""
-    notes = []
+def view_notes(spec: BlueprintSpec, mapper: Mapper, keys: list[str]) -> list[str]:
+    """What the views' report says beside the samples not shown: what the mapper drew other than the samples said
+    (joints a robot lacks), and the declared plots whose ``series`` none of the series drawn matches (a misspelt
+    joint: an empty plot)."""
+    layout, notes = mapper.layout(), list(mapper.notes)
     for view in spec.views():
         if view.view == "plot" and view.series is not None and not _declared_series(view, keys, layout)[1]:
             there = sorted({one.name for one in layout.series if one.key in _matching(view, keys)})

@@ -29,7 +29,7 @@ from urllib.parse import urlsplit
 
 import rerun as rr
 
-from flowcore.viewer.blueprint import blueprint, check, unmatched_series
+from flowcore.viewer.blueprint import blueprint, check, view_notes
 from flowcore.viewer.config import RerunConfig
 from flowcore.viewer.mapping import Mapper, Problem, check_robots
 
@@ -117,8 +117,7 @@ class RerunSink:
     @property
     def notes(self) -> list[str]:
         """What was shown other than declared or sent: joints a robot lacks, declared series nothing matched."""
-        return self.mapper.notes + unmatched_series(self.config.blueprint, self.mapper.layout(),
-                                                    self.keys or self.mapper.keys())
+        return view_notes(self.config.blueprint, self.mapper, self.keys or self.mapper.keys())
 
     def feed(self, key: str, type_name: str, payload: bytes, time_ns: int) -> None:
         """Queue one sample; raises RerunError once the worker has failed."""
