@@ -246,8 +246,8 @@ class _JointStateTrack(_PlotTrack):
 
     def add(self, datas, times, sequences):
         first = _uniform(datas)
-        fields = [name for name in self.FIELDS if first.get(name)]  # an empty list is ROS's "not measured"
-        if len(datas) > 1 and any([name for name in self.FIELDS if data.get(name)] != fields for data in datas):
+        fields = self._measured(first)
+        if len(datas) > 1 and any(self._measured(data) != fields for data in datas):
             raise ValueError("samples with other fields measured in one block")  # then they are added one by one
         lengths = {name: len(first[name]) for name in fields}
         if not first.get("name") and len(set(lengths.values())) > 1:
@@ -258,6 +258,10 @@ class _JointStateTrack(_PlotTrack):
             self.robot.add(names if first.get("name") else None, arrays["position"], times, sequences)
         for name, values in arrays.items():
             self._add_series((name, names), names, values, times, sequences, name)
+
+    def _measured(self, data: dict) -> list[str]:
+        """The fields a sample measures: an empty list is ROS's "not measured"."""
+        return [name for name in self.FIELDS if data.get(name)]
 
     def send(self, stream):
         super().send(stream)
