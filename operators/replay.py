@@ -51,12 +51,12 @@ class RecordingPlayer:
                  start_s: float = 0.0, end_s: float | None = None):
         self.path, self.keys, self.rate, self.loop = str(path), keys, rate, loop
         self.types = played_types(path, keys)
-        span = time_range(path)
-        self.origin_ns = span[0] if span else 0  # offsets count from the first message, whatever is played
+        first_last = time_range(path)
+        self.origin_ns = first_last[0] if first_last else 0  # offsets count from the first message, whatever is played
         self.start_ns = self.origin_ns + round(start_s * NS)
-        if span and self.start_ns > span[1]:
+        if first_last and self.start_ns > first_last[1]:
             raise RecordingError(f"{path}: a start {start_s} s in is past its end: its messages span "
-                                 f"{(span[1] - span[0]) / NS:.3f} s")
+                                 f"{(first_last[1] - first_last[0]) / NS:.3f} s; give a start within that")
         self.end_ns = None if end_s is None else self.origin_ns + round(end_s * NS)
         self.passes = self.shift_ns = 0  # passes completed, and how much later the current one is played
 
