@@ -19,6 +19,13 @@ it is known to have passed: its last sample, or a watermark punctuation that a
 producer sends on an output it has left idle for a while (so a merge never waits
 on a producer that is blocked behind it). The merge delivers the earliest head
 once every other input has a head or a watermark past it.
+
+Demand (credit-based flow control): a ``block`` input whose key an operator of the pipeline publishes tells that
+producer how far it has taken the stream (the producer's sequence number, on a ``@flowcore/.../taken/...`` key,
+every quarter queue), and the producer sends at most a queue's worth past it. Its
+channel then never fills, so Zenoh's receiving thread never blocks on it: a full bounded channel wakes that thread
+for every sample taken out of it, which cost a saturated edge across processes a quarter of its throughput. Zenoh's
+own backpressure still bounds what plain Zenoh publishers send.
 """
 
 from __future__ import annotations
@@ -43,9 +50,16 @@ from flowcore.pipeline import Node, Pipeline
 from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, header_of, zenoh_time_ns
 
 PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs; queues >= 32
+ACKS_PER_QUEUE = 4  # how often a block input says how far it has taken its stream: every quarter queue
+"""A producer held back has a queue's worth not yet acknowledged, so more than three quarters of a queue (24 of
+the smallest, 32) waiting for the merge; of those, all but the last PUNCTUATE_EVERY come before the watermark it
+last told its idle outputs, so the merge can take a quarter queue more and say so: it never waits on a producer
+that waits on it."""
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
 REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
 NEVER = -(1 << 63)
+UNLIMITED = (1 << 63) - 1  # the sequence limit of an output no block input of the pipeline takes
+DEMAND_LOOK_S = (5e-5, 1e-3)  # a producer with no room looks again after 50 us, then twice as long, up to 1 ms
 STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
 CLOSE_WAIT_S = 2.0  # how long a stopped run waits for its operators' threads to return
 GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before its missing end of stream fails the run
@@ -94,22 +108,36 @@ class Stats:
 class _Input:
     """The state of one input port: its channel, watermark, head sample and end."""
 
-    __slots__ = ("port", "key", "type", "channel", "head", "watermark", "ended", "last_seq")
+    __slots__ = ("port", "key", "type", "channel", "head", "watermark", "ended", "last_seq", "acks", "ack_at",
+                 "ack_every")
 
-    def __init__(self, port: str, key: str, type_name: str, channel: Any):
+    def __init__(self, port: str, key: str, type_name: str, channel: Any, acks: zenoh.Publisher | None,
+                 queue_size: int):
         self.port, self.key, self.channel = port, key, channel
         self.type = messages.get(type_name)
         self.head: Sample | None = None
         self.watermark = NEVER
         self.ended = False
         self.last_seq = -1
+        self.acks = acks  # where its producer hears how far this input has taken the stream; None: no demand
+        self.ack_every = max(1, queue_size // ACKS_PER_QUEUE)
+        self.ack_at = self.ack_every - 1 if acks else UNLIMITED
+
+    def acknowledge(self) -> None:
+        """Tell the producer the sequence number taken last: it may send a queue's worth past it."""
+        self.acks.put(self.last_seq.to_bytes(8, "little", signed=True))
+        self.ack_at = self.last_seq + self.ack_every
 
 
 class Runner:
     """Runs one operator on its own thread."""
 
     def __init__(self, node: Node, session: zenoh.Session, stop: threading.Event, go: threading.Event,
-                 fail: Callable[[Fault], None], log: Callable[[str], None]):
+                 fail: Callable[[Fault], None], log: Callable[[str], None], demand: dict[str, dict[str, int]],
+                 presence: str):
+        """``demand``: full key -> {``operator/port``: queue size} of the block inputs that tell how far they have
+        taken that key's stream (:func:`demand_of`); ``presence``: the pipeline's liveliness prefix, under which
+        they tell it (``taken/operator/port``) and their operators' tokens are (``ready/operator``)."""
         self.node, self.name = node, node.name
         self.stop, self.go, self.fail, self.log = stop, go, fail, log
         self.stats = Stats()
@@ -120,16 +148,25 @@ class Runner:
         self._since_punctuation = 0
         self._faults: dict[str, int] = {}
         self._emitting = threading.Lock()
-        self._publishers = {
-            port: [session.declare_publisher(key, encoding=bus.encoding(node.output_types[port]),
-                                             congestion_control=zenoh.CongestionControl.BLOCK), 0, False, (),
-                   messages.get(node.output_types[port]).encode]
-            for port, key in node.output_keys.items()}  # publisher, next sequence number, busy, observers, encode
-        make_channel = (zenoh.handlers.FifoChannel if node.spec.queue.policy == "block"
-                        else zenoh.handlers.RingChannel)
+        self._publishers = {}  # port -> publisher, next sequence number, busy, observers, encode, limit, takers
+        for port, key in node.output_keys.items():
+            takers = _Takers(session, presence, demand[key]) if demand.get(key) else None
+            self._publishers[port] = [
+                session.declare_publisher(key, encoding=bus.encoding(node.output_types[port]),
+                                          congestion_control=zenoh.CongestionControl.BLOCK), 0, False, (),
+                messages.get(node.output_types[port]).encode, takers.limit() if takers else UNLIMITED, takers]
+        queue = node.spec.queue
+        make_channel = zenoh.handlers.FifoChannel if queue.policy == "block" else zenoh.handlers.RingChannel
+
+        def acks(port: str, key: str) -> zenoh.Publisher | None:
+            if f"{self.name}/{port}" not in demand.get(key, {}):
+                return None  # a drop_oldest input, or a key published outside the pipeline
+            return session.declare_publisher(f"{presence}/taken/{self.name}/{port}", express=True,
+                                             congestion_control=zenoh.CongestionControl.BLOCK)
+
         self.inputs = [
-            _Input(port, key, node.input_types[port],
-                   session.declare_subscriber(key, make_channel(node.spec.queue.size)))
+            _Input(port, key, node.input_types[port], session.declare_subscriber(key, make_channel(queue.size)),
+                   acks(port, key), queue.size)
             for port, key in node.input_keys.items()]
         self.ended = threading.Event()  # its thread is done, however it ended
         self.thread = threading.Thread(target=self._main, name=f"flowcore:{self.name}", daemon=True)
@@ -154,7 +191,9 @@ class Runner:
             time_ns = self.current_time
         payload = data if isinstance(data, bytes) else entry[4](data)
         with self._emitting:  # an operator may emit from a thread of its own (a wall-clock simulation)
-            publisher, seq, _, observers, _ = entry
+            publisher, seq, _, observers, _, limit, _ = entry
+            if seq > limit and not self._await_demand(entry):
+                return
             source = not self.inputs  # a source's own time is its watermark
             header = HEADER.pack(DATA, time_ns, seq, time_ns if source else self.watermark)
             publisher.put(payload, attachment=header)
@@ -184,12 +223,30 @@ class Runner:
             entry[2] = False
 
     def _put_control(self, entry: list, kind: int, time_ns: int) -> None:
-        publisher, seq, _, observers, _ = entry
+        publisher, seq, _, observers, _, limit, _ = entry
+        if seq > limit and not self._await_demand(entry):
+            return
         header = HEADER.pack(kind, time_ns, seq, time_ns)
         publisher.put(b"", attachment=header)
         entry[1] = seq + 1
         for observe in observers:  # the recorder counts gaps in sequence numbers as losses: it sees watermarks too
             observe(header, b"")
+
+    # --- demand -----------------------------------------------------------------------
+
+    def _await_demand(self, entry: list) -> bool:
+        """Wait until every block input that takes this output has room for its next sample; False if the run
+        stopped first. Only the emitting thread looks, so what the inputs say is polled, not called back: a
+        callback runs on a Python thread of Zenoh's, whose fight for the interpreter lock cost a saturated producer
+        a third more CPU."""
+        takers, delay = entry[6], DEMAND_LOOK_S[0]
+        while (limit := takers.hear()) < entry[1]:
+            if self.stop.is_set():
+                return False
+            time.sleep(delay)
+            delay = min(2 * delay, DEMAND_LOOK_S[1])
+        entry[5] = limit
+        return True
 
     # --- input ------------------------------------------------------------------------
 
@@ -203,6 +260,8 @@ class Runner:
         if seq > source.last_seq + 1:
             self.stats.dropped += seq - source.last_seq - 1
         source.last_seq = seq
+        if seq >= source.ack_at:
+            source.acknowledge()
         if kind == DATA:
             self.stats.received += 1
             payload = zsample.payload.to_bytes()
@@ -409,6 +468,47 @@ class Runner:
             self.log(f"operator '{self.name}': more {kind} samples; only counting them now")
 
 
+class _Takers:
+    """The block inputs that take one output's stream: how far each has taken it, from the newest acknowledgement of each
+    (a one-sample ring: what it says is cumulative, and a ring never blocks Zenoh's thread), and which have gone."""
+
+    def __init__(self, session: zenoh.Session, presence: str, windows: dict[str, int]):
+        self.windows = dict(windows)  # operator/port -> queue size
+        self.taken = dict.fromkeys(windows, -1)
+        self.acks = {consumer: session.declare_subscriber(f"{presence}/taken/{consumer}", zenoh.handlers.RingChannel(1))
+                     for consumer in windows}
+        self.tokens = {consumer: session.liveliness().declare_subscriber(
+            f"{presence}/ready/{consumer.partition('/')[0]}", zenoh.handlers.RingChannel(1)) for consumer in windows}
+
+    def limit(self) -> int:
+        """The last sequence number every one of them has room for."""
+        return min((self.taken[consumer] + self.windows[consumer] for consumer in self.windows), default=UNLIMITED)
+
+    def hear(self) -> int:
+        """Take in what they have said since, forget those whose operator has gone (its token was deleted: its
+        process died or was stopped); the new limit."""
+        for consumer in list(self.windows):
+            if (ack := self.acks[consumer].try_recv()) is not None:
+                self.taken[consumer] = max(self.taken[consumer],
+                                           int.from_bytes(ack.payload.to_bytes(), "little", signed=True))
+            if (token := self.tokens[consumer].try_recv()) is not None and token.kind == zenoh.SampleKind.DELETE:
+                del self.windows[consumer]
+        return self.limit()
+
+
+def demand_of(pipeline: Pipeline) -> dict[str, dict[str, int]]:
+    """Full key -> {``operator/port``: queue size} of the ``block`` inputs that take the key, for every key an
+    operator of the pipeline publishes: the consumers whose producers wait for room (see the module's Demand)."""
+    published = {key for node in pipeline.nodes for key in node.output_keys.values()}
+    demand: dict[str, dict[str, int]] = {}
+    for node in pipeline.nodes:
+        if node.spec.queue.policy == "block":
+            for port, key in node.input_keys.items():
+                if key in published:
+                    demand.setdefault(key, {})[f"{node.name}/{port}"] = node.spec.queue.size
+    return demand
+
+
 class _Stopped(Exception):
     """An operator failed with on_error: stop; the pipeline is being stopped."""
 
@@ -443,7 +543,9 @@ class Runtime:
                 tap.close()
             self.session.close()
             raise
-        self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log) for node in self._nodes()]
+        demand = demand_of(pipeline)
+        self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log, demand, self._presence)
+                        for node in self._nodes()]
         for runner in self.runners:
             for tap in self.recorders:
                 runner.observe(tap.local)

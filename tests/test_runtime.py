@@ -202,6 +202,94 @@ operators:
     assert len(runtime.runners[2].operator.seen) == 2000
 
 
+def run_groups(*runtimes: Runtime, seconds: float, hung: str) -> list[int]:
+    """Run the groups side by side (each its own Zenoh session, as in processes of their own); their exit codes,
+    which they must all give within ``seconds``."""
+    codes: dict[int, int] = {}
+    threads = [threading.Thread(target=lambda i=i, r=r: codes.__setitem__(i, r.run())) for i, r in enumerate(runtimes)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(seconds)
+    if any(thread.is_alive() for thread in threads):
+        for runtime in runtimes:
+            runtime.stop()
+        pytest.fail(hung)
+    return [codes[i] for i in range(len(runtimes))]
+
+
+def test_a_burst_into_a_merge_in_another_group_does_not_leave_it_waiting(tmp_path, namespace):
+    """As above, across sessions: the producer waits for the merge to take its samples, so the merge must say
+    how far it has taken ``fine`` before it waits on ``idle``."""
+    pipe = load_text(tmp_path, f"""
+name: bursting
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, group: work, params: {{message: Scalar, count: 20}}, outputs: {{out: x}}}}
+  - {{name: up, type: test_burst, group: work, params: {{factor: 100}}, inputs: {{in: x}}, outputs: {{fine: f, idle: e}}}}
+  - {{name: sink, type: test_collect, group: merge, params: {{ports: 2}}, inputs: {{a: f, b: e}}, queue: {{size: 32}}}}
+""")
+    merge = Runtime(pipe, groups=["merge"], log=lambda line: None)
+    work = Runtime(pipe, groups=["work"], log=lambda line: None)
+    assert run_groups(merge, work, seconds=30, hung="the merge and its producer waited on each other") == [0, 0]
+    times = [time_ns for _, time_ns, _ in merge.runners[0].operator.seen]
+    assert len(times) == 2000 and times == sorted(times)
+
+
+def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tmp_path, namespace):
+    """Zenoh's own buffers between sessions hold thousands of small samples: without the consumer's word the
+    producer would be done before the consumer had taken a tenth."""
+    pipe = load_text(tmp_path, f"""
+name: paced
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 5000}}, outputs: {{out: x}}}}
+  - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.002}}, inputs: {{in: x}}, queue: {{size: 32}}}}
+""")
+    compute = Runtime(pipe, groups=["compute"], log=lambda line: None)
+    sensors = Runtime(pipe, groups=["sensors"], log=lambda line: None)
+    threads = [threading.Thread(target=runtime.run) for runtime in (compute, sensors)]
+    for thread in threads:
+        thread.start()
+    try:
+        taken, sent = compute.runners[0].stats, sensors.runners[0].stats
+        assert wait_for(lambda: taken.received >= 50, 20)
+        ahead = []
+        for _ in range(50):
+            ahead.append(sent.emitted - taken.received)  # the producer's count read last: it can only be more
+            time.sleep(0.01)
+        assert 0 < max(ahead) <= 32, ahead
+    finally:
+        for runtime in (sensors, compute):
+            runtime.stop()
+        for thread in threads:
+            thread.join(10)
+
+
+def test_a_producer_held_back_by_a_consumer_whose_group_goes_away_goes_on(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: abandoned
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 300}}, outputs: {{out: x}}}}
+  - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.05}}, inputs: {{in: x}}, queue: {{size: 32}}}}
+""")
+    compute = Runtime(pipe, groups=["compute"], log=lambda line: None)
+    sensors = Runtime(pipe, groups=["sensors"], log=lambda line: None)
+    threading.Thread(target=compute.run, daemon=True).start()
+    codes = []
+    producer = threading.Thread(target=lambda: codes.append(sensors.run()))
+    producer.start()
+    assert wait_for(lambda: compute.runners[0].stats.received >= 3, 20)
+    assert sensors.runners[0].stats.emitted < 300  # held back by the slow consumer
+    compute.session.close()  # as its process dying would
+    producer.join(10)
+    if producer.is_alive():
+        sensors.stop()
+        pytest.fail("the producer waited for ever on a consumer that had gone")
+    assert codes == [0] and sensors.runners[0].stats.emitted == 300
+
+
 def stopped_once_busy(runtime: Runtime) -> tuple[int, float]:
     """Run ``runtime`` and stop it (as Ctrl-C and SIGTERM do) once its second operator has a sample: the exit code,
     and how long the run took to return after the stop."""
