@@ -236,18 +236,23 @@ operators:
     assert len(times) == 2000 and times == sorted(times)
 
 
-def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tmp_path, namespace):
-    """Zenoh's own buffers between sessions hold thousands of small samples: without the consumer's word the
-    producer would be done before the consumer had taken a tenth."""
+def slow_consumer_groups(tmp_path, namespace: str, count: int, seconds: float) -> tuple[Runtime, Runtime]:
+    """Group compute (a consumer that sleeps ``seconds`` a sample, queue 32) and group sensors (``count``
+    samples as fast as it may), each with a session of its own."""
     pipe = load_text(tmp_path, f"""
 name: paced
 namespace: {namespace}
 operators:
-  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 5000}}, outputs: {{out: x}}}}
-  - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.002}}, inputs: {{in: x}}, queue: {{size: 32}}}}
+  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: {count}}}, outputs: {{out: x}}}}
+  - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: {seconds}}}, inputs: {{in: x}}, queue: {{size: 32}}}}
 """)
-    compute = Runtime(pipe, groups=["compute"], log=lambda line: None)
-    sensors = Runtime(pipe, groups=["sensors"], log=lambda line: None)
+    return Runtime(pipe, groups=["compute"], log=lambda line: None), Runtime(pipe, groups=["sensors"], log=lambda line: None)
+
+
+def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tmp_path, namespace):
+    """Zenoh's own buffers between sessions hold thousands of small samples: without the consumer's word the
+    producer would be done before the consumer had taken a tenth."""
+    compute, sensors = slow_consumer_groups(tmp_path, namespace, count=5000, seconds=0.002)
     threads = [threading.Thread(target=runtime.run) for runtime in (compute, sensors)]
     for thread in threads:
         thread.start()
@@ -267,15 +272,7 @@ operators:
 
 
 def test_a_producer_held_back_by_a_consumer_whose_group_goes_away_goes_on(tmp_path, namespace):
-    pipe = load_text(tmp_path, f"""
-name: abandoned
-namespace: {namespace}
-operators:
-  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 300}}, outputs: {{out: x}}}}
-  - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.05}}, inputs: {{in: x}}, queue: {{size: 32}}}}
-""")
-    compute = Runtime(pipe, groups=["compute"], log=lambda line: None)
-    sensors = Runtime(pipe, groups=["sensors"], log=lambda line: None)
+    compute, sensors = slow_consumer_groups(tmp_path, namespace, count=300, seconds=0.05)
     threading.Thread(target=compute.run, daemon=True).start()
     codes = []
     producer = threading.Thread(target=lambda: codes.append(sensors.run()))
