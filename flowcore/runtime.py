@@ -106,7 +106,7 @@ class Stats:
 
 
 class _Input:
-    """The state of one input port: its channel, watermark, head sample and end."""
+    """The state of one input port: its channel, watermark, end and, in a merge, its head sample."""
 
     __slots__ = ("port", "key", "type", "channel", "head", "watermark", "ended", "last_seq", "acks", "ack_at",
                  "ack_every")
@@ -250,8 +250,8 @@ class Runner:
 
     # --- input ------------------------------------------------------------------------
 
-    def _receive(self, source: _Input, zsample: zenoh.Sample) -> None:
-        """Fold one Zenoh sample into the input's state: a head, a watermark or the end."""
+    def _receive(self, source: _Input, zsample: zenoh.Sample) -> Sample | None:
+        """Fold one Zenoh sample into the input's state (its watermark, its end); the sample it carries, if any."""
         header = header_of(zsample)
         if header is None:  # a plain Zenoh publisher: event time = its timestamp or now
             kind, seq, time_ns, producer_watermark = DATA, source.last_seq + 1, zenoh_time_ns(zsample), NEVER
@@ -265,16 +265,14 @@ class Runner:
         if kind == DATA:
             self.stats.received += 1
             payload = zsample.payload.to_bytes()
+            if time_ns > source.watermark:
+                source.watermark = time_ns
             try:
-                data = source.type.decode(payload)
+                return Sample(source.key, source.port, time_ns, source.type.decode(payload), payload)
             except InvalidPayload as error:
                 self.stats.invalid += 1
                 self._report("invalid", f"input '{source.port}' key '{source.key}' at event time {time_ns}: "
                                         f"{error}; sample counted and skipped")
-            else:
-                source.head = Sample(source.key, source.port, time_ns, data, payload)
-            if time_ns > source.watermark:
-                source.watermark = time_ns
         elif kind == WATERMARK:
             source.watermark = max(source.watermark, producer_watermark)
         elif kind == END:
@@ -284,6 +282,7 @@ class Runner:
             self._report("invalid", f"input '{source.port}' key '{source.key}' at event time {time_ns}: a header "
                                     f"of kind {kind}, which is none of data, watermark, end; sample counted and "
                                     f"skipped")
+        return None
 
     def _next_in_time_order(self) -> Sample | None:
         """The earliest head that no input can still undercut, pulling as needed; None at the end."""
@@ -301,7 +300,7 @@ class Runner:
                         lagging is None or source.watermark < lagging.watermark):
                     lagging = source
             if lagging is not None:  # pulling another would wait on a producer blocked on this one's full queue
-                self._receive(lagging, lagging.channel.recv())
+                lagging.head = self._receive(lagging, lagging.channel.recv())
                 continue
             if best is None:
                 return None
@@ -330,11 +329,10 @@ class Runner:
             source, zsample = arrived.get()
             if zsample is None:
                 raise zenoh.ZError("session closed")
-            self._receive(source, zsample)
+            sample = self._receive(source, zsample)
             if source.ended:
                 open_inputs -= 1
-            if source.head is not None:
-                sample, source.head = source.head, None
+            if sample is not None:
                 yield sample
 
     def _samples(self):
@@ -343,9 +341,7 @@ class Runner:
             receive, recv, try_recv = self._receive, source.channel.recv, source.channel.try_recv
             while not source.ended:
                 zsample = try_recv()  # what is queued is taken without giving up the GIL; recv blocks (and gives it up)
-                receive(source, zsample if zsample is not None else recv())
-                if source.head is not None:
-                    sample, source.head = source.head, None
+                if (sample := receive(source, zsample if zsample is not None else recv())) is not None:
                     yield sample
             return
         if self.node.spec.order == "arrival":
