@@ -134,6 +134,7 @@ def full_key(namespace: str, key: str) -> str:
 # --- YAML with line numbers -------------------------------------------------------------
 
 MAX_VALUES = 100_000  # values a pipeline may hold once its YAML aliases are expanded
+MERGE_TAG = "tag:yaml.org,2002:merge"  # the ``<<`` key
 
 
 class LineDict(dict):
@@ -193,17 +194,22 @@ def _construct_collection(loader: yaml.SafeLoader, node: yaml.CollectionNode, pr
         raise yaml.constructor.ConstructorError(None, None, f"tag {node.tag} is not allowed in a pipeline",
                                                 node.start_mark)
     if isinstance(node, yaml.MappingNode):
-        loader.flatten_mapping(node)
+        own = sum(key_node.tag != MERGE_TAG for key_node, _ in node.value)
+        loader.flatten_mapping(node)  # what ``<<: *base`` merges in comes first, the mapping's own keys after it
+        merged = len(node.value) - own
         result = LineDict()
         result.line, result.key_lines = node.start_mark.line + 1, {}
-        for key_node, value_node in node.value:
+        own_keys: set = set()
+        for index, (key_node, value_node) in enumerate(node.value):
             if not isinstance(key_node, yaml.ScalarNode):
                 raise yaml.constructor.ConstructorError(None, None, "a key must be a name, not a list or a mapping",
                                                         key_node.start_mark)
             key = loader.construct_object(key_node, deep=True)
             line = key_node.start_mark.line + 1
-            if key in result:
-                problems.append((line, f"duplicate key '{key}' (first at line {result.key_lines[key]}); keep one"))
+            if index >= merged:  # a key of its own overrides a merged one, as YAML says; twice its own is a slip
+                if key in own_keys:
+                    problems.append((line, f"duplicate key '{key}' (first at line {result.key_lines[key]}); keep one"))
+                own_keys.add(key)
             result[key] = _construct(loader, value_node, problems, built)
             result.key_lines[key] = line
         return result

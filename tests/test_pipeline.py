@@ -157,6 +157,16 @@ def test_aliases_share_parameters_and_cannot_hold_themselves_or_explode(tmp_path
     assert "its aliases expand to 4194329 values, more than 100000" in message
 
 
+def test_a_merged_mapping_is_overridden_by_the_keys_written_next_to_it(tmp_path):
+    text = GOOD.replace("  - name: gen\n", "  - &gen\n    name: gen\n") + (
+        "  - {<<: *gen, name: gen2, params: {count: 5}, outputs: {out: y}}\n")
+    second = load_text(tmp_path, text).nodes[2]
+    assert (second.name, second.spec.type, second.params.count) == ("gen2", "generator", 5)
+    assert second.output_keys == {"out": "y"}
+    twice = text.replace("name: gen2, params", "name: gen2, name: gen3, params")
+    assert ":11: duplicate key 'name' (first at line 11); keep one" in only(tmp_path, twice)
+
+
 def test_the_alias_limit_counts_what_aliases_add_not_what_a_file_writes(monkeypatch):
     monkeypatch.setattr(pipeline, "MAX_VALUES", 10)
     written = "values: [" + ", ".join(str(i) for i in range(20)) + "]\n"
