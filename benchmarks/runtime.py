@@ -336,7 +336,7 @@ def main() -> None:
         return flow_group_process(args.flow_group)
     scale, rounds = (0.2, 1) if args.quick else (1.0, ROUNDS)
     large = (int(100 * scale), int(100 * scale))
-    counts = {"7 float64": (int(1500 * scale), int(30_000 * scale)), "1 MiB Tensor": large, "1 MiB JSON": large}
+    counts = {"7 float64": (int(1500 * scale), int(100_000 * scale)), "1 MiB Tensor": large, "1 MiB JSON": large}
     print(f"\n{'payload':12} {'where':14} {'raw p50':>9} {'flow p50':>9} {'ratio':>6} {'unread':>9} {'ratio':>6} "
           f"{'raw p99':>9} {'flow p99':>9} "
           f"{'raw msg/s':>10} {'flow msg/s':>10} {'ratio':>6} {'lost':>5}")
