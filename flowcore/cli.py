@@ -343,13 +343,24 @@ def cmd_replay(args) -> int:
         loaded = pipeline.loads(text.decode(), "flow replay")  # JSON is YAML
     except pipeline.PipelineError as error:
         for problem in error.problems:
-            print(f"flow replay: {problem.message}", file=sys.stderr)
+            print(f"flow replay: {_in_flags(problem.message)}", file=sys.stderr)
         return INVALID
     try:
         return run_pipeline(loaded, summary=not args.quiet)
     except bus.BusError as error:
         print(error, file=sys.stderr)
         return FAILED
+
+
+REPLAY_FLAGS = {"start_s": "--start", "end_s": "--end", "parameter 'rate'": "--rate", "parameter 'keys'": "--keys",
+                "; `flow operators replay` lists its parameters": "; `flow replay --help` lists them"}
+
+
+def _in_flags(message: str) -> str:
+    """A problem of the replay operator's parameters in the words of `flow replay`'s flags, which set them."""
+    for parameter, flag in REPLAY_FLAGS.items():
+        message = message.replace(parameter, flag)
+    return message
 
 
 def _rate(text: str) -> float | str:

@@ -20,6 +20,7 @@ from flowcore.progress import ProgressBar
 from flowcore.recording import RecordingError, channels, inspect, key_matcher, read, time_range
 
 NS = 1_000_000_000
+SLOWEST_RATE = 0.001  # a thousandth of real time; far slower, the waits between messages overflow a timeout
 
 
 class RecordingPlayer:
@@ -112,9 +113,9 @@ class ReplayParams(Params):
     @field_validator("rate", mode="before")
     @classmethod
     def _positive_or_max(cls, rate):
-        if rate == "max" or (isinstance(rate, (int, float)) and not isinstance(rate, bool) and rate > 0):
+        if rate == "max" or (isinstance(rate, (int, float)) and not isinstance(rate, bool) and rate >= SLOWEST_RATE):
             return rate
-        raise ValueError("rate is a factor of real time greater than 0 (1.0 = real time) or 'max'")
+        raise ValueError(f"rate is a factor of real time of at least {SLOWEST_RATE} (1.0 = real time) or 'max'")
 
     @model_validator(mode="after")
     def _range(self):

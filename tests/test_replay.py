@@ -15,7 +15,7 @@ import pytest
 import zenoh
 
 from conftest import load_text, run
-from flowcore import Field, Operator, Params, bus, cli, messages, registry
+from flowcore import Operator, Params, bus, cli, messages, registry
 from flowcore.pipeline import PipelineError
 from flowcore.recording import RecordingWriter, inspect, read
 from flowcore.runtime import Runtime
@@ -208,7 +208,8 @@ def test_ros2_bag_is_replayed_as_flowcore_messages(tmp_path, namespace):
     ("path: '{tmp}/p.yaml'", "{tmp}/p.yaml: not an MCAP file"),
     ("path: '{tmp}/in.mcap', keys: [leg/*]", "{tmp}/in.mcap: no channel matches ['leg/*']; its keys: arm/a, arm/b"),
     ("path: '{tmp}/in.mcap', remap: {arm/c: c}", "{tmp}/in.mcap: remap names arm/c, which it does not play"),
-    ("path: '{tmp}/in.mcap', rate: 0", "parameter 'rate': Value error, rate is a factor of real time greater than 0"),
+    ("path: '{tmp}/in.mcap', rate: 0", "parameter 'rate': Value error, rate is a factor of real time of at least 0.001"),
+    ("path: '{tmp}/in.mcap', rate: 1.0e-300", "parameter 'rate': Value error, rate is a factor of real time of at least"),
     ("path: '{tmp}/in.mcap', rate: fast", "parameter 'rate': Value error, rate is a factor"),
     ("path: '{tmp}/in.mcap', start_s: 2, end_s: 1", "end_s (1.0) must come after start_s (2.0)"),
     ("path: '{tmp}/in.mcap', start_s: 1", "{tmp}/in.mcap: a start 1.0 s in is past its end: its messages span 0.013 s"),
@@ -262,6 +263,18 @@ def test_flow_replay_inspect_and_recover_refuse_bad_files_with_exit_2(tmp_path):
         process = flow(*command, stderr=subprocess.PIPE)
         assert process.wait(20) == 2, command
         assert f"{text}: not an MCAP file" in process.stderr.read(), command
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--start", "0.01", "--end", "0.005"], "--end (0.005) must come after --start (0.01); `flow replay --help` lists them"),
+    (["--rate", "1e-300"], "--rate: Value error, rate is a factor of real time of at least 0.001"),
+])
+def test_flow_replay_names_its_own_flags_in_what_it_refuses(tmp_path, flags, message):
+    write_two_channels(tmp_path / "in.mcap", count=5)
+    process = flow("replay", str(tmp_path / "in.mcap"), *flags, stderr=subprocess.PIPE)
+    assert process.wait(20) == 2
+    err = process.stderr.read()
+    assert message in err and "start_s" not in err and "flow operators" not in err, err
 
 
 def test_flow_inspect_and_recover_a_cut_recording(tmp_path, capsys):
