@@ -13,7 +13,7 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-import orjson
+import yaml
 import zenoh
 
 from flowcore import bus, messages, pipeline, recording, registry
@@ -338,9 +338,9 @@ def cmd_replay(args) -> int:
         params["keys"] = args.keys
     if args.end is not None:
         params["end_s"] = args.end
-    text = orjson.dumps({"name": "replay", "operators": [{"name": "replay", "type": "replay", "params": params}]})
+    text = yaml.safe_dump({"name": "replay", "operators": [{"name": "replay", "type": "replay", "params": params}]})
     try:
-        loaded = pipeline.loads(text.decode(), "flow replay")  # JSON is YAML
+        loaded = pipeline.loads(text, "flow replay")  # YAML's own writer: a float as JSON writes it (1e+20) reads as text
     except pipeline.PipelineError as error:
         for problem in error.problems:
             print(f"flow replay: {_in_flags(problem.message)}", file=sys.stderr)

@@ -265,6 +265,12 @@ def test_flow_replay_inspect_and_recover_refuse_bad_files_with_exit_2(tmp_path):
         assert f"{text}: not an MCAP file" in process.stderr.read(), command
 
 
+def test_flow_replay_takes_a_rate_written_with_an_exponent(tmp_path):
+    write_two_channels(tmp_path / "in.mcap", count=5)  # YAML 1.1 reads 1e+20, as JSON writes it, as text
+    process = flow("replay", str(tmp_path / "in.mcap"), "--rate", "1e20", "--quiet", stderr=subprocess.PIPE)
+    assert process.wait(20) == 0, process.stderr.read()
+
+
 @pytest.mark.parametrize("flags, message", [
     (["--start", "0.01", "--end", "0.005"], "--end (0.005) must come after --start (0.01); `flow replay --help` lists them"),
     (["--rate", "1e-300"], "--rate: Value error, rate is a factor of real time of at least 0.001"),
