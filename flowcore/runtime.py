@@ -63,6 +63,7 @@ UNLIMITED = (1 << 63) - 1  # the sequence limit of an output no block input of t
 DEMAND_LOOK_S = (5e-5, 1e-3)  # a producer with no room looks again after 50 us, then twice as long, up to 1 ms
 STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
 CLOSE_WAIT_S = 2.0  # how long a stopped run waits for its operators' threads to return
+DEADLOCK_S = 1.0  # how long a merge and the producer it waits on must wait on each other before the run fails
 GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before its missing end of stream fails the run
 
 
@@ -169,6 +170,8 @@ class Runner:
             _Input(port, key, node.input_types[port], session.declare_subscriber(key, make_channel(queue.size)),
                    acks(port, key), queue.size)
             for port, key in node.input_keys.items()]
+        self.awaiting: tuple[_Input, float] | None = None  # the input a merge blocks on, and since when
+        self.held_back: tuple[list, float] | None = None  # the output whose block inputs have no room, and since when
         self.ended = threading.Event()  # its thread is done, however it ended
         self.thread = threading.Thread(target=self._main, name=f"flowcore:{self.name}", daemon=True)
 
@@ -241,11 +244,15 @@ class Runner:
         callback runs on a Python thread of Zenoh's, whose fight for the interpreter lock cost a saturated producer
         a third more CPU."""
         takers, delay = entry[6], DEMAND_LOOK_S[0]
-        while (limit := takers.hear()) < entry[1]:
-            if self.stop.is_set():
-                return False
-            time.sleep(delay)
-            delay = min(2 * delay, DEMAND_LOOK_S[1])
+        try:
+            while (limit := takers.hear()) < entry[1]:
+                if self.stop.is_set():
+                    return False
+                self.held_back = self.held_back or (entry, time.monotonic())
+                time.sleep(delay)
+                delay = min(2 * delay, DEMAND_LOOK_S[1])
+        finally:
+            self.held_back = None
         entry[5] = limit
         return True
 
@@ -301,7 +308,14 @@ class Runner:
                         lagging is None or source.watermark < lagging.watermark):
                     lagging = source
             if lagging is not None:  # pulling another would wait on a producer blocked on this one's full queue
-                lagging.head = self._receive(lagging, lagging.channel.recv())
+                zsample = lagging.channel.try_recv()
+                if zsample is None:  # it blocks: the run looks whether that input's producer waits on this merge
+                    self.awaiting = lagging, time.monotonic()
+                    try:
+                        zsample = lagging.channel.recv()
+                    finally:
+                        self.awaiting = None
+                lagging.head = self._receive(lagging, zsample)
                 continue
             if best is None:
                 return None
@@ -594,6 +608,9 @@ class Runtime:
         ended: set[str] = set()
         gone_since: dict[str, float] = {}
         while (event := pending()) is not None and not self.stop_event.is_set():
+            if fault := self._deadlock():
+                self._fail(fault)
+                return
             if event.wait(0.5 if watched else STOP_LOOK_S) or not watched:
                 continue
             awaiting = {self._producers[key].name: self._producers[key] for key in awaited() if key in self._producers}
@@ -608,6 +625,35 @@ class Runtime:
                                            f"{node.spec.group} and this one again (`flow run {self.pipeline.path} "
                                            f"--group {node.spec.group}`)"))
                     return
+
+    def _deadlock(self) -> Fault | None:
+        """A merge that has blocked for DEADLOCK_S on an input whose producer, in this process, has waited as long
+        for that merge to take more of another of its outputs: neither can go on. It happens when the producer
+        emits more than the merge's queue on one output before it tells the other it has passed that time."""
+        now = time.monotonic()
+        publishers = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
+        for merge in self.runners:
+            if (awaiting := merge.awaiting) is None or now - awaiting[1] < DEADLOCK_S:
+                continue
+            waited = awaiting[0]
+            producer = publishers.get(waited.key)
+            if producer is None or (held := producer.held_back) is None or now - held[1] < DEADLOCK_S:
+                continue
+            entry = held[0]
+            takers = entry[6]
+            for source in merge.inputs:
+                consumer = f"{merge.name}/{source.port}"
+                if consumer in takers.windows and takers.taken[consumer] + takers.windows[consumer] < entry[1]:
+                    size = merge.node.spec.queue.size
+                    return Fault(merge.name, (
+                        f"waits for input '{waited.port}' (key {waited.key}) to pass event time "
+                        f"{source.head.time_ns if source.head else waited.watermark}, and '{producer.name}', which "
+                        f"publishes it, waits for '{merge.name}' to take more of input '{source.port}' (key "
+                        f"{source.key}), whose queue ({size}) is full: neither can go on. '{producer.name}' emits "
+                        f"more than {size} samples on {source.key} before it tells {waited.key} it has passed their "
+                        f"time; give '{merge.name}' a queue that holds them (queue: {{size: N}}), or order: arrival "
+                        f"if event-time order does not matter"))
+        return None
 
     def _wait_ready(self) -> bool:
         """Wait until every operator, in this process and in the other groups, can take samples."""

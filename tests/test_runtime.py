@@ -186,20 +186,35 @@ operators:
     assert runtime.runners[1].operator.counters["restarts"] == 1
 
 
-def test_a_burst_on_one_output_does_not_leave_a_merge_waiting_on_the_idle_one(tmp_path, namespace):
-    """The producer fills the merge's queue for ``fine`` with one sample's burst: unless it tells ``idle``'s
-    watermark while emitting, the merge waits on ``idle`` and the producer on ``fine`` for ever."""
-    pipe = load_text(tmp_path, f"""
+def bursting(tmp_path, namespace: str, inputs: str):
+    """20 samples, each made 100 on ``up``'s output f (e stays idle), into a merge with a queue of 32."""
+    return load_text(tmp_path, f"""
 name: bursting
 namespace: {namespace}
 operators:
   - {{name: gen, type: generator, params: {{message: Scalar, count: 20}}, outputs: {{out: x}}}}
   - {{name: up, type: test_burst, params: {{factor: 100}}, inputs: {{in: x}}, outputs: {{fine: f, idle: e}}}}
-  - {{name: sink, type: test_collect, params: {{ports: 2}}, inputs: {{a: f, b: e}}, queue: {{size: 32}}}}
+  - {{name: sink, type: test_collect, params: {{ports: 2}}, inputs: {inputs}, queue: {{size: 32}}}}
 """)
-    runtime = Runtime(pipe, log=lambda line: None)
+
+
+def test_a_burst_on_one_output_does_not_leave_a_merge_waiting_on_the_idle_one(tmp_path, namespace):
+    """The producer fills the merge's queue for ``fine`` with one sample's burst: unless it tells ``idle``'s
+    watermark while emitting, the merge waits on ``idle`` and the producer on ``fine`` for ever."""
+    runtime = Runtime(bursting(tmp_path, namespace, "{a: f, b: e}"), log=lambda line: None)
     assert run_within(runtime, 20, "the merge waited for ever on the idle output") == 0
     assert len(runtime.runners[2].operator.seen) == 2000
+
+
+def test_a_merge_and_its_producer_that_wait_on_each_other_fail_the_run_saying_why(tmp_path, namespace):
+    """With the idle output first in port order, the merge must see it pass the burst's time (a later sample on
+    it would come first); the producer cannot get there before the merge takes more of the burst."""
+    lines: list[str] = []
+    runtime = Runtime(bursting(tmp_path, namespace, "{a: e, b: f}"), log=lines.append)
+    assert run_within(runtime, 20, "the merge and its producer waited on each other for ever") == 1
+    assert any(line.startswith(f"operator 'sink': waits for input 'a' (key {namespace}/e) to pass event time 0, and "
+                               f"'up', which publishes it, waits for 'sink' to take more of input 'b'") and
+               "give 'sink' a queue that holds them (queue: {size: N})" in line for line in lines), lines
 
 
 def run_groups(*runtimes: Runtime, seconds: float, hung: str) -> list[int]:
