@@ -64,6 +64,7 @@ DEMAND_LOOK_S = (5e-5, 1e-3)  # a producer with no room looks again after 50 us,
 STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
 CLOSE_WAIT_S = 2.0  # how long a stopped run waits for its operators' threads to return
 DEADLOCK_S = 1.0  # how long a merge and the producer it waits on must wait on each other before the run fails
+STALL_NOTICE_S = 10.0  # how long a merge may wait on an operator of another group that feeds two of its inputs, unsaid
 GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before its missing end of stream fails the run
 
 
@@ -479,6 +480,13 @@ class Runner:
             self.log(f"operator '{self.name}': more {kind} samples; only counting them now")
 
 
+def _burst_fix(merge: Runner, waited: _Input, source: _Input) -> str:
+    """How a merge comes to wait on a producer that waits on it, and what undoes it."""
+    return (f"more than {merge.node.spec.queue.size} samples on {source.key} before it tells {waited.key} it has "
+            f"passed their time; give '{merge.name}' a queue that holds them (queue: {{size: N}}), or order: arrival "
+            f"if event-time order does not matter")
+
+
 class _Takers:
     """The block inputs that take one output's stream: how far each has taken it, from the newest acknowledgement of each
     (a one-sample ring: what it says is cumulative, and a ring never blocks Zenoh's thread), and which have gone."""
@@ -561,6 +569,7 @@ class Runtime:
             for tap in self.recorders:
                 runner.observe(tap.local)
         self._tokens: list = []
+        self._noticed: set[tuple[str, float]] = set()  # the merges' waits told of (merge, since)
 
     def _nodes(self) -> list[Node]:
         """The operators this process runs: those of its groups."""
@@ -629,30 +638,39 @@ class Runtime:
     def _deadlock(self) -> Fault | None:
         """A merge that has blocked for DEADLOCK_S on an input whose producer, in this process, has waited as long
         for that merge to take more of another of its outputs: neither can go on. It happens when the producer
-        emits more than the merge's queue on one output before it tells the other it has passed that time."""
+        emits more than the merge's queue on one output before it tells the other it has passed that time. When
+        that producer runs in another group, which this process cannot look into, a merge that has blocked for
+        STALL_NOTICE_S on it while holding the next sample of another of its outputs is told of once."""
         now = time.monotonic()
-        publishers = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
+        local = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
         for merge in self.runners:
-            if (awaiting := merge.awaiting) is None or now - awaiting[1] < DEADLOCK_S:
+            if (awaiting := merge.awaiting) is None:
                 continue
-            waited = awaiting[0]
-            producer = publishers.get(waited.key)
-            if producer is None or (held := producer.held_back) is None or now - held[1] < DEADLOCK_S:
-                continue
-            entry = held[0]
-            takers = entry[6]
-            for source in merge.inputs:
-                consumer = f"{merge.name}/{source.port}"
-                if consumer in takers.windows and takers.taken[consumer] + takers.windows[consumer] < entry[1]:
-                    size = merge.node.spec.queue.size
-                    return Fault(merge.name, (
-                        f"waits for input '{waited.port}' (key {waited.key}) to pass event time "
-                        f"{source.head.time_ns if source.head else waited.watermark}, and '{producer.name}', which "
-                        f"publishes it, waits for '{merge.name}' to take more of input '{source.port}' (key "
-                        f"{source.key}), whose queue ({size}) is full: neither can go on. '{producer.name}' emits "
-                        f"more than {size} samples on {source.key} before it tells {waited.key} it has passed their "
-                        f"time; give '{merge.name}' a queue that holds them (queue: {{size: N}}), or order: arrival "
-                        f"if event-time order does not matter"))
+            waited, since = awaiting
+            if (producer := local.get(waited.key)) is not None:
+                if now - since < DEADLOCK_S or (held := producer.held_back) is None or now - held[1] < DEADLOCK_S:
+                    continue
+                entry, takers = held[0], held[0][6]
+                for source in merge.inputs:
+                    consumer = f"{merge.name}/{source.port}"
+                    if consumer in takers.windows and takers.taken[consumer] + takers.windows[consumer] < entry[1]:
+                        return Fault(merge.name, (
+                            f"waits for input '{waited.port}' (key {waited.key}) to pass event time "
+                            f"{source.head.time_ns if source.head else waited.watermark}, and '{producer.name}', which "
+                            f"publishes it, waits for '{merge.name}' to take more of input '{source.port}' (key "
+                            f"{source.key}), whose queue is full: neither can go on. '{producer.name}' emits "
+                            + _burst_fix(merge, waited, source)))
+            elif (node := self._producers.get(waited.key)) and now - since >= STALL_NOTICE_S and \
+                    (merge.name, since) not in self._noticed:
+                for source in merge.inputs:
+                    if source.head is not None and source.key in node.output_keys.values():
+                        self._noticed.add((merge.name, since))
+                        self.log(f"operator '{merge.name}': has waited {now - since:.0f} s for input '{waited.port}' "
+                                 f"(key {waited.key}) to pass event time {source.head.time_ns}; '{node.name}' (group "
+                                 f"{node.spec.group}) publishes it and input '{source.port}''s key {source.key}. If "
+                                 f"'{node.name}' emits " + _burst_fix(merge, waited, source)
+                                 + "; the two wait on each other")
+                        break
         return None
 
     def _wait_ready(self) -> bool:

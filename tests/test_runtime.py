@@ -10,6 +10,7 @@ import pytest
 from conftest import Lingering, Ticker, load_text, run, run_within, wait_for
 from flowcore import bus, messages
 from flowcore.recording import inspect, read
+from flowcore import runtime as runtime_module
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, END, HEADER
 
@@ -262,6 +263,33 @@ operators:
   - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: {seconds}}}, inputs: {{in: x}}, queue: {{size: 32}}}}
 """)
     return Runtime(pipe, groups=["compute"], log=lambda line: None), Runtime(pipe, groups=["sensors"], log=lambda line: None)
+
+
+def test_a_merge_that_waits_on_a_producer_of_another_group_feeding_it_twice_is_told_why(tmp_path, namespace,
+                                                                                         monkeypatch):
+    """The wait of the test above, across groups: this process cannot see that the producer waits too, so the
+    merge's group says what it sees and what would undo it, once."""
+    monkeypatch.setattr(runtime_module, "STALL_NOTICE_S", 0.5)
+    text = bursting(tmp_path, namespace, "{a: e, b: f}").source
+    pipe = load_text(tmp_path, text.replace("outputs: {out: x}}", "outputs: {out: x}, group: work}").replace(
+        "outputs: {fine: f, idle: e}}", "outputs: {fine: f, idle: e}, group: work}"))
+    lines: list[str] = []
+    merge, work = Runtime(pipe, groups=["main"], log=lines.append), Runtime(pipe, groups=["work"], log=lambda l: None)
+    threads = [threading.Thread(target=runtime.run) for runtime in (merge, work)]
+    for thread in threads:
+        thread.start()
+    try:
+        assert wait_for(lambda: any("has waited" in line for line in lines), 20), lines
+    finally:
+        for runtime in (work, merge):
+            runtime.stop()
+        for thread in threads:
+            thread.join(10)
+    told = [line for line in lines if "has waited" in line]
+    assert len(told) == 1 and told[0].startswith("operator 'sink': has waited "), told
+    for part in (f"s for input 'a' (key {namespace}/e) to pass event time 0; 'up' (group work) publishes it and "
+                 f"input 'b''s key {namespace}/f", "give 'sink' a queue that holds them (queue: {size: N})"):
+        assert part in told[0], told
 
 
 def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tmp_path, namespace):
