@@ -22,11 +22,11 @@ once every other input has a head or a watermark past it.
 
 Demand (credit-based flow control): a ``block`` input whose key an operator of the pipeline publishes tells that
 producer how far it has taken the stream (the producer's sequence number, on a ``@flowcore/.../taken/...`` key,
-every quarter queue), and the producer sends at most a queue's worth past it, in this process or another (Zenoh's
-buffers between two processes let it run thousands of samples ahead). The channel then never fills, so Zenoh's
-receiving thread never blocks on it: a full bounded channel wakes that thread for every sample taken out of it,
-which on a saturated edge between processes took that thread 2.2-2.5 us of CPU a sample instead of 1.1-1.4. Zenoh's
-own backpressure still bounds what plain Zenoh publishers send.
+every quarter queue and when a merge blocks), and the producer sends at most a queue's worth past it, in this
+process or another (Zenoh's buffers between two processes let it run thousands of samples ahead). The channel
+then never fills, so Zenoh's receiving thread never blocks on it: a full bounded channel wakes that thread for
+every sample taken out of it, which on a saturated edge between processes took that thread 2.2-2.5 us of CPU a
+sample instead of 1.1-1.4. Zenoh's own backpressure still bounds what plain Zenoh publishers send.
 """
 
 from __future__ import annotations
@@ -52,10 +52,10 @@ from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, header_of, zenoh
 
 PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs; queues >= 32
 ACKS_PER_QUEUE = 4  # how often a block input says how far it has taken its stream: every quarter queue
-"""A producer held back has a queue's worth not yet acknowledged, so more than three quarters of a queue (24 of
-the smallest, 32) waiting for the merge; of those, all but the last PUNCTUATE_EVERY come before the watermark it
-last told its idle outputs, so the merge can take a quarter queue more and say so: it never waits on a producer
-that waits on it."""
+"""A merge about to block also says it, for every input: its producers then have exactly a queue's room, as a
+full FIFO channel gave them. With only the quarterly word they could be held back with up to a quarter queue
+less waiting, and the watermark a producer told an output that emitted lately can be two punctuations old: a
+merge of a busy and a sparse output of one producer, with the smallest queue, waited on it for ever."""
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
 REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
 NEVER = -(1 << 63)
@@ -130,6 +130,11 @@ class _Input:
         """Tell the producer the sequence number taken last: it may send a queue's worth past it."""
         self.acks.put(self.last_seq.to_bytes(8, "little", signed=True))
         self.ack_at = self.last_seq + self.ack_every
+
+    def acknowledge_all(self) -> None:
+        """Tell the producer of what has been taken since the last word, if anything."""
+        if self.acks and self.last_seq > self.ack_at - self.ack_every:
+            self.acknowledge()
 
 
 class Runner:
@@ -246,16 +251,21 @@ class Runner:
         a third more CPU."""
         takers, delay = entry[6], DEMAND_LOOK_S[0]
         try:
-            while (limit := takers.hear()) < entry[1]:
-                if self.stop.is_set():
-                    return False
+            while not self.stop.is_set():
+                try:
+                    if (limit := takers.hear()) >= entry[1]:
+                        entry[5] = limit
+                        return True
+                except zenoh.ZError:  # the run stopped while it looked: its session is closed
+                    if self.stop.is_set():
+                        return False
+                    raise
                 self.held_back = self.held_back or (entry, time.monotonic())
                 time.sleep(delay)
                 delay = min(2 * delay, DEMAND_LOOK_S[1])
+            return False
         finally:
             self.held_back = None
-        entry[5] = limit
-        return True
 
     # --- input ------------------------------------------------------------------------
 
@@ -266,10 +276,11 @@ class Runner:
             kind, seq, time_ns, producer_watermark = DATA, source.last_seq + 1, zenoh_time_ns(zsample), NEVER
         else:
             kind, time_ns, seq, producer_watermark = HEADER.unpack(header)
-        if seq > source.last_seq + 1:
-            self.stats.dropped += seq - source.last_seq - 1
+        last = source.last_seq
+        if seq > last + 1:
+            self.stats.dropped += seq - last - 1
         source.last_seq = seq
-        if seq >= source.ack_at:
+        if seq >= source.ack_at or seq <= last:  # back to where it was: its producer's group was started anew
             source.acknowledge()
         if kind == DATA:
             self.stats.received += 1
@@ -311,6 +322,8 @@ class Runner:
             if lagging is not None:  # pulling another would wait on a producer blocked on this one's full queue
                 zsample = lagging.channel.try_recv()
                 if zsample is None:  # it blocks: the run looks whether that input's producer waits on this merge
+                    for source in inputs:
+                        source.acknowledge_all()
                     self.awaiting = lagging, time.monotonic()
                     try:
                         zsample = lagging.channel.recv()
@@ -507,9 +520,8 @@ class _Takers:
         """Take in what they have said since, forget those whose operator has gone (its token was deleted: its
         process died or was stopped); the new limit."""
         for consumer in list(self.windows):
-            if (ack := self.acks[consumer].try_recv()) is not None:
-                self.taken[consumer] = max(self.taken[consumer],
-                                           int.from_bytes(ack.payload.to_bytes(), "little", signed=True))
+            if (ack := self.acks[consumer].try_recv()) is not None:  # the newest: it may be of a stream before this
+                self.taken[consumer] = int.from_bytes(ack.payload.to_bytes(), "little", signed=True)
             if (token := self.tokens[consumer].try_recv()) is not None and token.kind == zenoh.SampleKind.DELETE:
                 del self.windows[consumer]
         return self.limit()

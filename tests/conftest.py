@@ -127,6 +127,25 @@ class Burst(Operator):
             self.emit("fine", sample.data)
 
 
+class Split(Operator):
+    """Passes each sample on ``busy``, and every ``every``-th on ``sparse`` too."""
+
+    inputs = {"in": "Scalar"}
+    outputs = {"busy": "Scalar", "sparse": "Scalar"}
+
+    class Params(Params):
+        every: int = 50
+
+    def setup(self) -> None:
+        self.taken = 0
+
+    def on_sample(self, port, sample) -> None:
+        self.emit("busy", sample.data)
+        if self.taken % self.params.every == 0:
+            self.emit("sparse", sample.data)
+        self.taken += 1
+
+
 class Ticker(Operator):
     """A thread of its own emits the instance's number every 10 ms; the third sample it takes raises. Every
     instance made is kept in ``Ticker.made``."""
@@ -166,6 +185,6 @@ class Lingering(Operator):
         raise zenoh.ZError("session closed")
 
 
-for _name, _cls in (("test_collect", Collect), ("test_boom", Boom), ("test_sleepy", Sleepy), ("test_burst", Burst),
+for _name, _cls in (("test_collect", Collect), ("test_boom", Boom), ("test_sleepy", Sleepy), ("test_burst", Burst), ("test_split", Split),
                     ("test_ticker", Ticker), ("test_lingering", Lingering)):
     registry.register(_name, _cls)

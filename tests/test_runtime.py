@@ -207,6 +207,24 @@ def test_a_burst_on_one_output_does_not_leave_a_merge_waiting_on_the_idle_one(tm
     assert len(runtime.runners[2].operator.seen) == 2000
 
 
+@pytest.mark.parametrize("inputs", ["{a: sparse, b: busy}", "{a: busy, b: sparse}"])
+def test_a_merge_of_a_busy_and_a_sparse_output_of_one_producer_runs_with_the_smallest_queue(tmp_path, namespace,
+                                                                                           inputs):
+    """The sparse output's watermark lags up to two punctuations: the merge must say how far it has taken the busy
+    one whenever it waits, or the producer is held back with less than the merge's queue waiting."""
+    pipe = load_text(tmp_path, f"""
+name: sparse
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 2000}}, outputs: {{out: x}}}}
+  - {{name: split, type: test_split, params: {{every: 50}}, inputs: {{in: x}}, outputs: {{busy: busy, sparse: sparse}}}}
+  - {{name: sink, type: test_collect, params: {{ports: 2}}, inputs: {inputs}, queue: {{size: 32}}}}
+""")
+    runtime = Runtime(pipe, log=lambda line: None)
+    assert run_within(runtime, 20, "the merge waited for ever on the sparse output") == 0
+    assert len(runtime.runners[2].operator.seen) == 2040
+
+
 def test_a_merge_and_its_producer_that_wait_on_each_other_fail_the_run_saying_why(tmp_path, namespace):
     """With the idle output first in port order, the merge must see it pass the burst's time (a later sample on
     it would come first); the producer cannot get there before the merge takes more of the burst."""
@@ -312,6 +330,58 @@ def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tm
             runtime.stop()
         for thread in threads:
             thread.join(10)
+
+
+def test_a_producer_group_started_anew_feeds_the_consumer_group_that_ran_on(tmp_path, namespace):
+    """The new producer numbers its samples from 0 again: the consumer must say how far it has taken the new
+    stream, not wait to reach the old one's numbers (the producer would wait for ever after a queue)."""
+    def group(name: str, count: int) -> Runtime:
+        pipe = load_text(tmp_path, f"""
+name: restarted
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: {count}}}, outputs: {{out: x}}}}
+  - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.001}}, inputs: {{in: x}}, queue: {{size: 32}}}}
+""", f"{name}.yaml")
+        return Runtime(pipe, groups=[name.rstrip("0123456789")], log=lambda line: None)
+
+    compute, first = group("compute", 100_000), group("sensors1", 100_000)
+    codes = []
+    consumer = threading.Thread(target=lambda: codes.append(compute.run()))
+    consumer.start()
+    threading.Thread(target=first.run, daemon=True).start()
+    try:
+        assert wait_for(lambda: compute.runners[0].stats.received >= 100, 20)
+        first.stop()
+        time.sleep(0.2)  # what was on its way is taken; well within the consumer's grace for a producer gone
+        assert run_groups(group("sensors2", 300), seconds=20, hung="the new producer waited for ever") == [0]
+        consumer.join(20)
+    finally:
+        compute.stop()
+    assert codes == [0] and compute.runners[0].operator.handled >= 400
+
+
+def test_a_thread_of_an_operator_held_back_when_the_run_stops_ends_quietly(tmp_path, namespace, monkeypatch):
+    """It waits for room in its emit; the stop closes the session it looks at."""
+    raised: list = []
+    monkeypatch.setattr(threading, "excepthook", raised.append)
+    Ticker.made.clear()
+    pipe = load_text(tmp_path, f"""
+name: ticking
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 100, rate_hz: 1, realtime: true}}, outputs: {{out: x}}}}
+  - {{name: tick, type: test_ticker, inputs: {{in: x}}, outputs: {{out: y}}}}
+  - {{name: slow, type: test_sleepy, params: {{seconds: 5}}, inputs: {{in: y}}, queue: {{size: 32}}}}
+""")
+    runtime = Runtime(pipe, log=lambda line: None)
+    thread = threading.Thread(target=runtime.run)
+    thread.start()
+    assert wait_for(lambda: runtime.runners[1].held_back is not None, 10)
+    runtime.stop()
+    thread.join(10)
+    Ticker.made[0].thread.join(5)
+    assert not Ticker.made[0].thread.is_alive() and raised == []
 
 
 def test_a_producer_held_back_by_a_consumer_whose_group_goes_away_goes_on(tmp_path, namespace):
