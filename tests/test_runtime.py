@@ -187,16 +187,23 @@ operators:
     assert runtime.runners[1].operator.counters["restarts"] == 1
 
 
-def bursting(tmp_path, namespace: str, inputs: str):
-    """20 samples, each made 100 on ``up``'s output f (e stays idle), into a merge with a queue of 32."""
+def into_a_merge(tmp_path, namespace: str, count: int, producer: str, inputs: str):
+    """``count`` samples through ``producer`` (YAML of an operator taking x), two of whose outputs a merge with a
+    queue of 32 takes as ``inputs``."""
     return load_text(tmp_path, f"""
-name: bursting
+name: merging
 namespace: {namespace}
 operators:
-  - {{name: gen, type: generator, params: {{message: Scalar, count: 20}}, outputs: {{out: x}}}}
-  - {{name: up, type: test_burst, params: {{factor: 100}}, inputs: {{in: x}}, outputs: {{fine: f, idle: e}}}}
+  - {{name: gen, type: generator, params: {{message: Scalar, count: {count}}}, outputs: {{out: x}}}}
+  - {producer}
   - {{name: sink, type: test_collect, params: {{ports: 2}}, inputs: {inputs}, queue: {{size: 32}}}}
 """)
+
+
+def bursting(tmp_path, namespace: str, inputs: str):
+    """20 samples, each made 100 on ``up``'s output f (e stays idle), into the merge."""
+    return into_a_merge(tmp_path, namespace, 20, "{name: up, type: test_burst, params: {factor: 100}, inputs: {in: x}, "
+                                                 "outputs: {fine: f, idle: e}}", inputs)
 
 
 def test_a_burst_on_one_output_does_not_leave_a_merge_waiting_on_the_idle_one(tmp_path, namespace):
@@ -212,14 +219,8 @@ def test_a_merge_of_a_busy_and_a_sparse_output_of_one_producer_runs_with_the_sma
                                                                                            inputs):
     """The sparse output's watermark lags up to two punctuations: the merge must say how far it has taken the busy
     one whenever it waits, or the producer is held back with less than the merge's queue waiting."""
-    pipe = load_text(tmp_path, f"""
-name: sparse
-namespace: {namespace}
-operators:
-  - {{name: gen, type: generator, params: {{message: Scalar, count: 2000}}, outputs: {{out: x}}}}
-  - {{name: split, type: test_split, params: {{every: 50}}, inputs: {{in: x}}, outputs: {{busy: busy, sparse: sparse}}}}
-  - {{name: sink, type: test_collect, params: {{ports: 2}}, inputs: {inputs}, queue: {{size: 32}}}}
-""")
+    pipe = into_a_merge(tmp_path, namespace, 2000, "{name: split, type: test_split, params: {every: 50}, inputs: "
+                                                   "{in: x}, outputs: {busy: busy, sparse: sparse}}", inputs)
     runtime = Runtime(pipe, log=lambda line: None)
     assert run_within(runtime, 20, "the merge waited for ever on the sparse output") == 0
     assert len(runtime.runners[2].operator.seen) == 2040
