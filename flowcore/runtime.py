@@ -321,20 +321,25 @@ class Runner:
                     lagging = source
             if lagging is not None:  # pulling another would wait on a producer blocked on this one's full queue
                 zsample = lagging.channel.try_recv()
-                if zsample is None:  # it blocks: the run looks whether that input's producer waits on this merge
+                if zsample is None:  # it blocks: a producer held back by what this merge has taken may go on
                     for source in inputs:
                         source.acknowledge_all()
-                    self.awaiting = lagging, time.monotonic()
-                    try:
-                        zsample = lagging.channel.recv()
-                    finally:
-                        self.awaiting = None
+                    zsample = self._wait_for(lagging)
                 lagging.head = self._receive(lagging, zsample)
                 continue
             if best is None:
                 return None
             sample, best.head = best.head, None
             return sample
+
+    def _wait_for(self, source: _Input) -> zenoh.Sample:
+        """Block for the input's next sample, saying meanwhile what this operator waits on (the run looks for
+        operators that wait on each other)."""
+        self.awaiting = source, time.monotonic()
+        try:
+            return source.channel.recv()
+        finally:
+            self.awaiting = None
 
     def _arrivals(self):
         """Samples as they arrive, from all inputs (one reader thread each)."""
@@ -367,10 +372,10 @@ class Runner:
     def _samples(self):
         if len(self.inputs) == 1:  # nothing to merge: the fast path
             source = self.inputs[0]
-            receive, recv, try_recv = self._receive, source.channel.recv, source.channel.try_recv
+            receive, try_recv = self._receive, source.channel.try_recv
             while not source.ended:
                 zsample = try_recv()  # what is queued is taken without giving up the GIL; recv blocks (and gives it up)
-                if (sample := receive(source, zsample if zsample is not None else recv())) is not None:
+                if (sample := receive(source, zsample if zsample is not None else self._wait_for(source))) is not None:
                     yield sample
             return
         if self.node.spec.order == "arrival":
@@ -493,11 +498,20 @@ class Runner:
             self.log(f"operator '{self.name}': more {kind} samples; only counting them now")
 
 
-def _burst_fix(merge: Runner, waited: _Input, source: _Input) -> str:
-    """How a merge comes to wait on a producer that waits on it, and what undoes it."""
-    return (f"more than {merge.node.spec.queue.size} samples on {source.key} before it tells {waited.key} it has "
-            f"passed their time; give '{merge.name}' a queue that holds them (queue: {{size: N}}), or order: arrival "
-            f"if event-time order does not matter")
+def _ring(start: Runner, waits: dict[Runner, list[tuple[Runner, str]]]) -> list[tuple[Runner, str]] | None:
+    """Round a ring of waits from ``start`` back to it: each operator that waits, with what it waits for; None if
+    there is no such ring."""
+    path: list[tuple[Runner, str]] = []
+
+    def follow(runner: Runner) -> list[tuple[Runner, str]] | None:
+        for then, why in waits[runner]:
+            path.append((runner, why))
+            if then is start or (then not in (waiting for waiting, _ in path) and follow(then)):
+                return path
+            path.pop()
+        return None
+
+    return follow(start)
 
 
 class _Takers:
@@ -648,42 +662,66 @@ class Runtime:
                     return
 
     def _deadlock(self) -> Fault | None:
-        """A merge that has blocked for DEADLOCK_S on an input whose producer, in this process, has waited as long
-        for that merge to take more of another of its outputs: neither can go on. It happens when the producer
-        emits more than the merge's queue on one output before it tells the other it has passed that time. When
-        that producer runs in another group, which this process cannot look into, a merge that has blocked for
-        STALL_NOTICE_S on it while holding the next sample of another of its outputs is told of once."""
+        """Operators of this process that have waited on each other in a ring for DEADLOCK_S: an input that blocks
+        on the operator publishing it, an output held back by a block input that does not take, round to the first.
+        None can go on. It happens when an operator emits more than a merge's queue on one output before it tells
+        another output the merge takes, however indirectly, that it has passed their time. When the producer runs
+        in another group, which this process cannot look into, a merge that has blocked for STALL_NOTICE_S on it
+        while holding the next sample of another of its outputs is told of once."""
         now = time.monotonic()
-        local = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
+        publishers = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
+        waits = {runner: self._waits_of(runner, publishers, now) for runner in self.runners}
+        for runner in sorted(self.runners, key=lambda runner: len(runner.inputs) < 2):  # told from a merge
+            if ring := _ring(runner, waits):
+                merge = next((waiting for waiting, _ in ring if len(waiting.inputs) > 1), runner)
+                return Fault(merge.name, "; ".join(why for _, why in ring) + ": each waits on the next, so none can "
+                             "go on. An operator "
+                             "that emits more than a merge's queue on one output before it tells another, which the "
+                             "merge takes too, that it has passed their time does this; give the merge a queue that "
+                             "holds the burst (queue: {size: N}), or order: arrival if event-time order does not "
+                             "matter")
+        self._notice_stalls(now)
+        return None
+
+    def _waits_of(self, runner: Runner, publishers: dict[str, Runner], now: float) -> list[tuple[Runner, str]]:
+        """The operators of this process that ``runner`` has waited on for DEADLOCK_S, each with what it waits for."""
+        waits = []
+        if (awaiting := runner.awaiting) and now - awaiting[1] >= DEADLOCK_S:
+            source = awaiting[0]
+            if producer := publishers.get(source.key):
+                waits.append((producer, f"'{runner.name}' waits for input '{source.port}' (key {source.key}) from "
+                                        f"'{producer.name}'"))
+        if (held := runner.held_back) and now - held[1] >= DEADLOCK_S:
+            entry, takers = held[0], held[0][6]
+            for consumer in self.runners:
+                for source in consumer.inputs:
+                    taker = f"{consumer.name}/{source.port}"
+                    if taker in takers.windows and takers.taken[taker] + takers.windows[taker] < entry[1]:
+                        waits.append((consumer, f"'{runner.name}' waits for '{consumer.name}' to take more of "
+                                                f"{source.key} (input '{source.port}', queue "
+                                                f"{consumer.node.spec.queue.size})"))
+        return waits
+
+    def _notice_stalls(self, now: float) -> None:
+        """Tell of a merge blocked for STALL_NOTICE_S on an operator of another group that also feeds the input
+        holding its next sample (once a wait)."""
         for merge in self.runners:
-            if (awaiting := merge.awaiting) is None:
+            if (awaiting := merge.awaiting) is None or now - awaiting[1] < STALL_NOTICE_S:
                 continue
             waited, since = awaiting
-            if (producer := local.get(waited.key)) is not None:
-                if now - since < DEADLOCK_S or (held := producer.held_back) is None or now - held[1] < DEADLOCK_S:
-                    continue
-                entry, takers = held[0], held[0][6]
-                for source in merge.inputs:
-                    consumer = f"{merge.name}/{source.port}"
-                    if consumer in takers.windows and takers.taken[consumer] + takers.windows[consumer] < entry[1]:
-                        return Fault(merge.name, (
-                            f"waits for input '{waited.port}' (key {waited.key}) to pass event time "
-                            f"{source.head.time_ns if source.head else waited.watermark}, and '{producer.name}', which "
-                            f"publishes it, waits for '{merge.name}' to take more of input '{source.port}' (key "
-                            f"{source.key}), whose queue is full: neither can go on. '{producer.name}' emits "
-                            + _burst_fix(merge, waited, source)))
-            elif (node := self._producers.get(waited.key)) and now - since >= STALL_NOTICE_S and \
-                    (merge.name, since) not in self._noticed:
-                for source in merge.inputs:
-                    if source.head is not None and source.key in node.output_keys.values():
-                        self._noticed.add((merge.name, since))
-                        self.log(f"operator '{merge.name}': has waited {now - since:.0f} s for input '{waited.port}' "
-                                 f"(key {waited.key}) to pass event time {source.head.time_ns}; '{node.name}' (group "
-                                 f"{node.spec.group}) publishes it and input '{source.port}''s key {source.key}. If "
-                                 f"'{node.name}' emits " + _burst_fix(merge, waited, source)
-                                 + "; the two wait on each other")
-                        break
-        return None
+            if (node := self._producers.get(waited.key)) is None or (merge.name, since) in self._noticed:
+                continue
+            for source in merge.inputs:
+                if source.head is not None and source.key in node.output_keys.values():
+                    self._noticed.add((merge.name, since))
+                    self.log(f"operator '{merge.name}': has waited {now - since:.0f} s for input '{waited.port}' (key "
+                             f"{waited.key}) to pass event time {source.head.time_ns}; '{node.name}' (group "
+                             f"{node.spec.group}) publishes it and input '{source.port}''s key {source.key}. If "
+                             f"'{node.name}' emits more than {merge.node.spec.queue.size} samples on {source.key} "
+                             f"before it tells {waited.key} it has passed their time, the two wait on each other; "
+                             f"give '{merge.name}' a queue that holds them (queue: {{size: N}}), or order: arrival if "
+                             f"event-time order does not matter")
+                    break
 
     def _wait_ready(self) -> bool:
         """Wait until every operator, in this process and in the other groups, can take samples."""

@@ -187,9 +187,14 @@ operators:
     assert runtime.runners[1].operator.counters["restarts"] == 1
 
 
+BURST = "{name: up, type: test_burst, params: {factor: 100}, inputs: {in: x}, outputs: {fine: f, idle: e}}"
+"""Each sample made 100 on ``up``'s output f, while e stays idle."""
+RELAY = "{name: relay, type: map, params: {message: Scalar}, inputs: {in: f}, outputs: {out: g}, queue: {size: 32}}"
+
+
 def into_a_merge(tmp_path, namespace: str, count: int, producer: str, inputs: str):
-    """``count`` samples through ``producer`` (YAML of an operator taking x), two of whose outputs a merge with a
-    queue of 32 takes as ``inputs``."""
+    """``count`` samples through ``producer`` (YAML of the operators between, the first taking x) into a merge with
+    a queue of 32 that takes ``inputs``."""
     return load_text(tmp_path, f"""
 name: merging
 namespace: {namespace}
@@ -200,16 +205,12 @@ operators:
 """)
 
 
-def bursting(tmp_path, namespace: str, inputs: str):
-    """20 samples, each made 100 on ``up``'s output f (e stays idle), into the merge."""
-    return into_a_merge(tmp_path, namespace, 20, "{name: up, type: test_burst, params: {factor: 100}, inputs: {in: x}, "
-                                                 "outputs: {fine: f, idle: e}}", inputs)
 
 
 def test_a_burst_on_one_output_does_not_leave_a_merge_waiting_on_the_idle_one(tmp_path, namespace):
     """The producer fills the merge's queue for ``fine`` with one sample's burst: unless it tells ``idle``'s
     watermark while emitting, the merge waits on ``idle`` and the producer on ``fine`` for ever."""
-    runtime = Runtime(bursting(tmp_path, namespace, "{a: f, b: e}"), log=lambda line: None)
+    runtime = Runtime(into_a_merge(tmp_path, namespace, 20, BURST, "{a: f, b: e}"), log=lambda line: None)
     assert run_within(runtime, 20, "the merge waited for ever on the idle output") == 0
     assert len(runtime.runners[2].operator.seen) == 2000
 
@@ -226,15 +227,22 @@ def test_a_merge_of_a_busy_and_a_sparse_output_of_one_producer_runs_with_the_sma
     assert len(runtime.runners[2].operator.seen) == 2040
 
 
-def test_a_merge_and_its_producer_that_wait_on_each_other_fail_the_run_saying_why(tmp_path, namespace):
+@pytest.mark.parametrize("operators, inputs, ring", [
+    (BURST, "{a: e, b: f}", ["'sink' waits for input 'a' (key {ns}/e) from 'up'",
+                             "'up' waits for 'sink' to take more of {ns}/f (input 'b', queue 32)"]),
+    (BURST + "\n  - " + RELAY, "{a: e, b: g}", ["'sink' waits for input 'a' (key {ns}/e) from 'up'",
+                                                 "'up' waits for 'relay' to take more of {ns}/f (input 'in', queue 32)",
+                                                 "'relay' waits for 'sink' to take more of {ns}/g (input 'b', queue 32)"]),
+], ids=["direct", "through a relay"])
+def test_operators_that_wait_on_each_other_fail_the_run_saying_why(tmp_path, namespace, operators, inputs, ring):
     """With the idle output first in port order, the merge must see it pass the burst's time (a later sample on
     it would come first); the producer cannot get there before the merge takes more of the burst."""
     lines: list[str] = []
-    runtime = Runtime(bursting(tmp_path, namespace, "{a: e, b: f}"), log=lines.append)
-    assert run_within(runtime, 20, "the merge and its producer waited on each other for ever") == 1
-    assert any(line.startswith(f"operator 'sink': waits for input 'a' (key {namespace}/e) to pass event time 0, and "
-                               f"'up', which publishes it, waits for 'sink' to take more of input 'b'") and
-               "give 'sink' a queue that holds them (queue: {size: N})" in line for line in lines), lines
+    runtime = Runtime(into_a_merge(tmp_path, namespace, 20, operators, inputs), log=lines.append)
+    assert run_within(runtime, 20, "the operators waited on each other for ever") == 1
+    told = "operator 'sink': " + "; ".join(ring).replace("{ns}", namespace) + ": each waits on the next"
+    assert any(line.startswith(told) and "give the merge a queue that holds the burst (queue: {size: N})" in line
+               for line in lines), lines
 
 
 def run_groups(*runtimes: Runtime, seconds: float, hung: str) -> list[int]:
@@ -289,7 +297,7 @@ def test_a_merge_that_waits_on_a_producer_of_another_group_feeding_it_twice_is_t
     """The wait of the test above, across groups: this process cannot see that the producer waits too, so the
     merge's group says what it sees and what would undo it, once."""
     monkeypatch.setattr(runtime_module, "STALL_NOTICE_S", 0.5)
-    text = bursting(tmp_path, namespace, "{a: e, b: f}").source
+    text = into_a_merge(tmp_path, namespace, 20, BURST, "{a: e, b: f}").source
     pipe = load_text(tmp_path, text.replace("outputs: {out: x}}", "outputs: {out: x}, group: work}").replace(
         "outputs: {fine: f, idle: e}}", "outputs: {fine: f, idle: e}, group: work}"))
     lines: list[str] = []
