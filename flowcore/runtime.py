@@ -176,7 +176,8 @@ class Runner:
             _Input(port, key, node.input_types[port], session.declare_subscriber(key, make_channel(queue.size)),
                    acks(port, key), queue.size)
             for port, key in node.input_keys.items()]
-        self.awaiting: tuple[_Input, float] | None = None  # the input a merge blocks on, and since when
+        self.awaiting: tuple[_Input, float] | None = None  # the input its thread blocks on, and since when
+        self.emits_while_awaiting = False  # a thread of the operator's own emits: a wait for its outputs may end
         self.held_back: tuple[list, float] | None = None  # the output whose block inputs have no room, and since when
         self.ended = threading.Event()  # its thread is done, however it ended
         self.thread = threading.Thread(target=self._main, name=f"flowcore:{self.name}", daemon=True)
@@ -197,6 +198,8 @@ class Runner:
                            f"its outputs: {', '.join(self.node.output_types) or 'none'}")
         if self.stop.is_set():
             return
+        if self.awaiting is not None:
+            self.emits_while_awaiting = True
         if time_ns is None:
             time_ns = self.current_time
         payload = data if isinstance(data, bytes) else entry[4](data)
@@ -688,7 +691,7 @@ class Runtime:
         waits = []
         if (awaiting := runner.awaiting) and now - awaiting[1] >= DEADLOCK_S:
             source = awaiting[0]
-            if producer := publishers.get(source.key):
+            if (producer := publishers.get(source.key)) and not producer.emits_while_awaiting:
                 waits.append((producer, f"'{runner.name}' waits for input '{source.port}' (key {source.key}) from "
                                         f"'{producer.name}'"))
         if (held := runner.held_back) and now - held[1] >= DEADLOCK_S:

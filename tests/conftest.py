@@ -170,6 +170,27 @@ class Ticker(Operator):
             raise ValueError("tick")
 
 
+class Clock(Operator):
+    """Takes an input it never hears from; a thread of its own emits event times 0 s, 1 s, 2 s ... every
+    ``period_s`` of wall time, the first after ``first_s``."""
+
+    inputs = {"in": "Scalar"}
+    outputs = {"out": "Scalar"}
+
+    class Params(Params):
+        first_s: float = 0.3
+        period_s: float = 1.5
+
+    def setup(self) -> None:
+        threading.Thread(target=self._tick, daemon=True).start()
+
+    def _tick(self) -> None:
+        second, pause = 0, self.params.first_s
+        while not self.wait(pause):
+            self.emit("out", {"value": float(second)}, second * 1_000_000_000)
+            second, pause = second + 1, self.params.period_s
+
+
 class Lingering(Operator):
     """Holds the first sample until the run stops, then raises as an emit on the closed session does. Counts its
     set-ups in ``Lingering.setups``."""
@@ -186,5 +207,5 @@ class Lingering(Operator):
 
 
 for _name, _cls in (("test_collect", Collect), ("test_boom", Boom), ("test_sleepy", Sleepy), ("test_burst", Burst), ("test_split", Split),
-                    ("test_ticker", Ticker), ("test_lingering", Lingering)):
+                    ("test_ticker", Ticker), ("test_lingering", Lingering), ("test_clock", Clock)):
     registry.register(_name, _cls)

@@ -245,6 +245,16 @@ def test_operators_that_wait_on_each_other_fail_the_run_saying_why(tmp_path, nam
                for line in lines), lines
 
 
+def test_a_wait_on_an_operator_whose_own_thread_emits_is_no_deadlock(tmp_path, namespace):
+    """The merge waits on ``clock``, whose handler waits on ``up``, which the merge holds back: a ring, but the
+    clock's own thread ends the merge's wait (at event time 1 s, past the whole burst)."""
+    clock = "{name: clock, type: test_clock, inputs: {in: e}, outputs: {out: c}}"
+    runtime = Runtime(into_a_merge(tmp_path, namespace, 20, BURST + "\n  - " + clock, "{a: c, b: f}"),
+                      log=lambda line: None)
+    assert run_within(runtime, 20, "the merge waited for ever") == 0
+    assert [port for port, _, _ in runtime.runners[3].operator.seen].count("b") == 2000
+
+
 def run_groups(*runtimes: Runtime, seconds: float, hung: str) -> list[int]:
     """Run the groups side by side (each its own Zenoh session, as in processes of their own); their exit codes,
     which they must all give within ``seconds``."""
