@@ -177,7 +177,7 @@ class Runner:
                    acks(port, key), queue.size)
             for port, key in node.input_keys.items()]
         self.awaiting: tuple[_Input, float] | None = None  # the input its thread blocks on, and since when
-        self.emits_while_awaiting = False  # a thread of the operator's own emits: a wait for its outputs may end
+        self._own_threads: set[threading.Thread] = set()  # threads the operator started, or that emitted for it
         self.held_back: tuple[list, float] | None = None  # the output whose block inputs have no room, and since when
         self.ended = threading.Event()  # its thread is done, however it ended
         self.thread = threading.Thread(target=self._main, name=f"flowcore:{self.name}", daemon=True)
@@ -198,8 +198,8 @@ class Runner:
                            f"its outputs: {', '.join(self.node.output_types) or 'none'}")
         if self.stop.is_set():
             return
-        if self.awaiting is not None:
-            self.emits_while_awaiting = True
+        if self.awaiting is not None:  # its handler's thread waits: this is a thread of the operator's own
+            self._own_threads.add(threading.current_thread())
         if time_ns is None:
             time_ns = self.current_time
         payload = data if isinstance(data, bytes) else entry[4](data)
@@ -283,7 +283,7 @@ class Runner:
         if seq > last + 1:
             self.stats.dropped += seq - last - 1
         source.last_seq = seq
-        if seq >= source.ack_at or seq <= last:  # back to where it was: its producer's group was started anew
+        if seq >= source.ack_at or (seq <= last and source.acks):  # back: its producer's group was started anew
             source.acknowledge()
         if kind == DATA:
             self.stats.received += 1
@@ -398,7 +398,7 @@ class Runner:
     def _work(self) -> None:
         operator = self.operator
         try:
-            operator.setup()
+            self._set_up(operator)
         except Exception as error:
             self.fail(Fault(self.name, f"setup failed: {error!r}\n{traceback.format_exc()}"))
             return
@@ -464,6 +464,19 @@ class Runner:
         self.fail(Fault(self.name, f"raised {error!r} {where}{spent}\n{traceback.format_exc()}"))
         raise _Stopped from None
 
+    def _set_up(self, operator: Operator) -> None:
+        """``operator.setup()``, noting the threads it starts: while one lives, the operator may emit unprompted.
+        Threads another operator starts meanwhile may be taken for its own too; that only makes the deadlock
+        watch miss a ring through it, never see one that is not there."""
+        before = set(threading.enumerate())
+        operator.setup()
+        self._own_threads |= {thread for thread in set(threading.enumerate()) - before
+                              if not thread.name.startswith("flowcore:")}  # the engine's threads emit for no one
+
+    def may_emit_unprompted(self) -> bool:
+        """Whether a thread of the operator's own lives, which may emit while its handler's thread waits."""
+        return any(thread.is_alive() for thread in self._own_threads)
+
     def _restart(self) -> Operator:
         """A new instance of the operator, set up, in place of one that raised; its counters carry over and count
         the restart. The old instance is retired (:meth:`Operator.retire`): the operator keeps nothing of its
@@ -475,7 +488,7 @@ class Runner:
         operator.count("restarts")
         self.operator = operator
         try:
-            operator.setup()
+            self._set_up(operator)
         except Exception as error:
             self.fail(Fault(self.name, f"setup failed on restart: {error!r}\n{traceback.format_exc()}"))
             raise _Stopped from None
@@ -505,13 +518,16 @@ def _ring(start: Runner, waits: dict[Runner, list[tuple[Runner, str]]]) -> list[
     """Round a ring of waits from ``start`` back to it: each operator that waits, with what it waits for; None if
     there is no such ring."""
     path: list[tuple[Runner, str]] = []
+    dead_ends: set[Runner] = set()  # followed all the way: no way back to start from them
 
     def follow(runner: Runner) -> list[tuple[Runner, str]] | None:
         for then, why in waits[runner]:
             path.append((runner, why))
-            if then is start or (then not in (waiting for waiting, _ in path) and follow(then)):
+            if then is start or (then not in dead_ends and then not in (waiting for waiting, _ in path)
+                                 and follow(then)):
                 return path
             path.pop()
+        dead_ends.add(runner)
         return None
 
     return follow(start)
@@ -691,7 +707,7 @@ class Runtime:
         waits = []
         if (awaiting := runner.awaiting) and now - awaiting[1] >= DEADLOCK_S:
             source = awaiting[0]
-            if (producer := publishers.get(source.key)) and not producer.emits_while_awaiting:
+            if (producer := publishers.get(source.key)) and not producer.may_emit_unprompted():
                 waits.append((producer, f"'{runner.name}' waits for input '{source.port}' (key {source.key}) from "
                                         f"'{producer.name}'"))
         if (held := runner.held_back) and now - held[1] >= DEADLOCK_S:

@@ -172,7 +172,7 @@ class Ticker(Operator):
 
 class Clock(Operator):
     """Takes an input it never hears from; a thread of its own emits event times 0 s, 1 s, 2 s ... every
-    ``period_s`` of wall time, the first after ``first_s``."""
+    ``period_s`` of wall time, the first after ``first_s``, ``ticks`` times (default: until the run stops)."""
 
     inputs = {"in": "Scalar"}
     outputs = {"out": "Scalar"}
@@ -180,13 +180,14 @@ class Clock(Operator):
     class Params(Params):
         first_s: float = 0.3
         period_s: float = 1.5
+        ticks: int | None = None
 
     def setup(self) -> None:
         threading.Thread(target=self._tick, daemon=True).start()
 
     def _tick(self) -> None:
         second, pause = 0, self.params.first_s
-        while not self.wait(pause):
+        while second != self.params.ticks and not self.wait(pause):
             self.emit("out", {"value": float(second)}, second * 1_000_000_000)
             second, pause = second + 1, self.params.period_s
 

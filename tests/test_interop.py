@@ -103,6 +103,17 @@ def test_a_plain_publishers_own_attachment_is_no_header(tmp_path, namespace):
     assert not runtime.faults, lines
 
 
+def test_an_external_publisher_that_starts_anew_goes_on_feeding(tmp_path, namespace):
+    """Its sequence numbers go back to 0; an input that tells no producer how far it has taken (its key is
+    published outside the pipeline) has nothing to say about that."""
+    with fed_by_a_plain_publisher(tmp_path, namespace) as (publisher, runtime, sink, lines):
+        for seq in [*range(5), *range(5)]:
+            publisher.put(orjson.dumps({"value": seq}), attachment=HEADER.pack(DATA, seq, seq, seq))
+        assert wait_for(lambda: len(sink.operator.seen) == 10)
+    assert [data["value"] for _, _, data in sink.operator.seen] == [*range(5), *range(5)]
+    assert not runtime.faults, lines
+
+
 def test_a_header_of_a_kind_flowcore_does_not_know_is_counted_not_lost(tmp_path, namespace):
     with fed_by_a_plain_publisher(tmp_path, namespace) as (publisher, runtime, sink, lines):
         publisher.put(orjson.dumps({"value": 1}), attachment=HEADER.pack(7, 5, 0, 5))

@@ -245,14 +245,26 @@ def test_operators_that_wait_on_each_other_fail_the_run_saying_why(tmp_path, nam
                for line in lines), lines
 
 
-def test_a_wait_on_an_operator_whose_own_thread_emits_is_no_deadlock(tmp_path, namespace):
+@pytest.mark.parametrize("first_s", [0.3, 1.2], ids=["first tick early", "first tick after the watch's second"])
+def test_a_wait_on_an_operator_whose_own_thread_emits_is_no_deadlock(tmp_path, namespace, first_s):
     """The merge waits on ``clock``, whose handler waits on ``up``, which the merge holds back: a ring, but the
     clock's own thread ends the merge's wait (at event time 1 s, past the whole burst)."""
-    clock = "{name: clock, type: test_clock, inputs: {in: e}, outputs: {out: c}}"
+    clock = f"{{name: clock, type: test_clock, params: {{first_s: {first_s}}}, inputs: {{in: e}}, outputs: {{out: c}}}}"
     runtime = Runtime(into_a_merge(tmp_path, namespace, 20, BURST + "\n  - " + clock, "{a: c, b: f}"),
                       log=lambda line: None)
     assert run_within(runtime, 20, "the merge waited for ever") == 0
     assert [port for port, _, _ in runtime.runners[3].operator.seen].count("b") == 2000
+
+
+def test_a_ring_through_an_operator_whose_own_thread_has_ended_is_a_deadlock(tmp_path, namespace):
+    """Its one tick (event time 0) leaves the merge waiting on it for ever: nothing else will emit for it."""
+    clock = "{name: clock, type: test_clock, params: {first_s: 0.1, ticks: 1}, inputs: {in: e}, outputs: {out: c}}"
+    lines: list[str] = []
+    runtime = Runtime(into_a_merge(tmp_path, namespace, 20, BURST + "\n  - " + clock, "{a: c, b: f}"),
+                      log=lines.append)
+    assert run_within(runtime, 20, "the operators waited on each other for ever") == 1
+    assert any(line.startswith(f"operator 'sink': 'sink' waits for input 'a' (key {namespace}/c) from 'clock'; "
+                               f"'clock' waits for input 'in' (key {namespace}/e) from 'up'") for line in lines), lines
 
 
 def run_groups(*runtimes: Runtime, seconds: float, hung: str) -> list[int]:
