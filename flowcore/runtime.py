@@ -162,7 +162,7 @@ class Runner:
             self._publishers[port] = [
                 session.declare_publisher(key, encoding=bus.encoding(node.output_types[port]),
                                           congestion_control=zenoh.CongestionControl.BLOCK), 0, False, (),
-                messages.get(node.output_types[port]).encode, takers.limit() if takers else UNLIMITED, takers]
+                messages.get(node.output_types[port]).encode, takers.limit(0) if takers else UNLIMITED, takers]
         queue = node.spec.queue
         make_channel = zenoh.handlers.FifoChannel if queue.policy == "block" else zenoh.handlers.RingChannel
 
@@ -256,7 +256,7 @@ class Runner:
         try:
             while not self.stop.is_set():
                 try:
-                    if (limit := takers.hear()) >= entry[1]:
+                    if (limit := takers.hear(entry[1])) >= entry[1]:
                         entry[5] = limit
                         return True
                 except zenoh.ZError:  # the run stopped while it looked: its session is closed
@@ -534,30 +534,35 @@ def _ring(start: Runner, waits: dict[Runner, list[tuple[Runner, str]]]) -> list[
 
 
 class _Takers:
-    """The block inputs that take one output's stream: how far each has taken it, from the newest acknowledgement of each
-    (a one-sample ring: what it says is cumulative, and a ring never blocks Zenoh's thread), and which have gone."""
+    """The block inputs that take one output's stream: how far each has taken it, from the newest acknowledgement of
+    each (a one-sample ring: what it says is cumulative, and a ring never blocks Zenoh's thread), and which have
+    gone (not waited for until they speak again: a group started anew)."""
 
     def __init__(self, session: zenoh.Session, presence: str, windows: dict[str, int]):
-        self.windows = dict(windows)  # operator/port -> queue size
+        self.sizes = dict(windows)  # operator/port -> queue size
+        self.windows = dict(windows)  # those waited for
         self.taken = dict.fromkeys(windows, -1)
         self.acks = {consumer: session.declare_subscriber(f"{presence}/taken/{consumer}", zenoh.handlers.RingChannel(1))
                      for consumer in windows}
         self.tokens = {consumer: session.liveliness().declare_subscriber(
             f"{presence}/ready/{consumer.partition('/')[0]}", zenoh.handlers.RingChannel(1)) for consumer in windows}
 
-    def limit(self) -> int:
-        """The last sequence number every one of them has room for."""
-        return min((self.taken[consumer] + self.windows[consumer] for consumer in self.windows), default=UNLIMITED)
+    def limit(self, next_seq: int) -> int:
+        """The last sequence number every one of them has room for; with some gone, at most a queue past
+        ``next_seq``, to listen again for one that comes back."""
+        limit = min((self.taken[consumer] + self.windows[consumer] for consumer in self.windows), default=UNLIMITED)
+        return limit if len(self.windows) == len(self.sizes) else min(limit, next_seq + min(self.sizes.values()))
 
-    def hear(self) -> int:
-        """Take in what they have said since, forget those whose operator has gone (its token was deleted: its
-        process died or was stopped); the new limit."""
-        for consumer in list(self.windows):
+    def hear(self, next_seq: int) -> int:
+        """Take in what they have said since (one that speaks is waited for again), forget those whose operator has
+        gone (its token was deleted: its process died or was stopped); the new limit."""
+        for consumer, size in self.sizes.items():
             if (ack := self.acks[consumer].try_recv()) is not None:  # the newest: it may be of a stream before this
                 self.taken[consumer] = int.from_bytes(ack.payload.to_bytes(), "little", signed=True)
+                self.windows[consumer] = size
             if (token := self.tokens[consumer].try_recv()) is not None and token.kind == zenoh.SampleKind.DELETE:
-                del self.windows[consumer]
-        return self.limit()
+                self.windows.pop(consumer, None)
+        return self.limit(next_seq)
 
 
 def demand_of(pipeline: Pipeline) -> dict[str, dict[str, int]]:

@@ -301,14 +301,14 @@ operators:
     assert len(times) == 2000 and times == sorted(times)
 
 
-def slow_consumer_groups(tmp_path, namespace: str, count: int, seconds: float) -> tuple[Runtime, Runtime]:
+def slow_consumer_groups(tmp_path, namespace: str, count: int, seconds: float, pace: str = "") -> tuple[Runtime, Runtime]:
     """Group compute (a consumer that sleeps ``seconds`` a sample, queue 32) and group sensors (``count``
-    samples as fast as it may), each with a session of its own."""
+    samples as fast as it may, or as ``pace``'s generator parameters say), each with a session of its own."""
     pipe = load_text(tmp_path, f"""
 name: paced
 namespace: {namespace}
 operators:
-  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: {count}}}, outputs: {{out: x}}}}
+  - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: {count}{pace}}}, outputs: {{out: x}}}}
   - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: {seconds}}}, inputs: {{in: x}}, queue: {{size: 32}}}}
 """)
     return Runtime(pipe, groups=["compute"], log=lambda line: None), Runtime(pipe, groups=["sensors"], log=lambda line: None)
@@ -358,6 +358,30 @@ def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tm
         assert 0 < max(ahead) <= 32, ahead
     finally:
         for runtime in (sensors, compute):
+            runtime.stop()
+        for thread in threads:
+            thread.join(10)
+
+
+def test_a_producer_waits_again_for_a_consumer_group_started_anew(tmp_path, namespace):
+    """Once the first consumer's group has gone, the producer does not wait for it; the new one, once heard
+    from, holds it back again."""
+    compute, sensors = slow_consumer_groups(tmp_path, namespace, count=100_000, seconds=0.002,
+                                            pace=", rate_hz: 2000, realtime: true")
+    again = Runtime(compute.pipeline, groups=["compute"], log=lambda line: None)
+    producer = sensors.runners[0]
+    threads = [threading.Thread(target=runtime.run) for runtime in (compute, sensors)]
+    for thread in threads:
+        thread.start()
+    try:
+        assert wait_for(lambda: producer.held_back is not None, 20)
+        compute.session.close()  # as its process dying would: no word comes from it any more
+        assert wait_for(lambda: producer.held_back is None, 10)  # so it let go of the producer
+        threads.append(threading.Thread(target=again.run))
+        threads[-1].start()
+        assert wait_for(lambda: producer.held_back is not None, 20), "the new consumer did not hold it back"
+    finally:
+        for runtime in (sensors, compute, again):
             runtime.stop()
         for thread in threads:
             thread.join(10)
