@@ -63,7 +63,7 @@ UNLIMITED = (1 << 63) - 1  # the sequence limit of an output no block input of t
 DEMAND_LOOK_S = (5e-5, 1e-3)  # a producer with no room looks again after 50 us, then twice as long, up to 1 ms
 STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
 CLOSE_WAIT_S = 2.0  # how long a stopped run waits for its operators' threads to return
-DEADLOCK_S = 1.0  # how long a merge and the producer it waits on must wait on each other before the run fails
+DEADLOCK_S = 1.0  # how long operators must have waited on each other in a ring before the run fails
 STALL_NOTICE_S = 10.0  # how long a merge may wait on an operator of another group that feeds two of its inputs, unsaid
 GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before its missing end of stream fails the run
 
@@ -698,12 +698,11 @@ class Runtime:
         for runner in sorted(self.runners, key=lambda runner: len(runner.inputs) < 2):  # told from a merge
             if ring := _ring(runner, waits):
                 merge = next((waiting for waiting, _ in ring if len(waiting.inputs) > 1), runner)
-                return Fault(merge.name, "; ".join(why for _, why in ring) + ": each waits on the next, so none can "
-                             "go on. An operator "
-                             "that emits more than a merge's queue on one output before it tells another, which the "
-                             "merge takes too, that it has passed their time does this; give the merge a queue that "
-                             "holds the burst (queue: {size: N}), or order: arrival if event-time order does not "
-                             "matter")
+                return Fault(merge.name, "; ".join(why for _, why in ring) + (
+                    ": each waits on the next, so none can go on. An operator that emits more than a merge's queue "
+                    "on one output before it tells another, which the merge takes too, that it has passed their time "
+                    "does this; give the merge a queue that holds the burst (queue: {size: N}), or order: arrival if "
+                    "event-time order does not matter"))
         self._notice_stalls(now)
         return None
 
