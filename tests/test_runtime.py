@@ -353,7 +353,7 @@ def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tm
         assert wait_for(lambda: taken.received >= 50, 20)
         ahead = []
         for _ in range(50):
-            ahead.append(sent.emitted - taken.received)  # the producer's count read last: it can only be more
+            ahead.append(sent.emitted - taken.received)  # the producer's count read first: this can only be less
             time.sleep(0.01)
         assert 0 < max(ahead) <= 32, ahead
     finally:
