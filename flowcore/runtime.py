@@ -64,6 +64,7 @@ DEMAND_LOOK_S = (5e-5, 1e-3)  # a producer with no room looks again after 50 us,
 STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
 CLOSE_WAIT_S = 2.0  # how long a stopped run waits for its operators' threads to return
 DEADLOCK_S = 1.0  # how long operators must have waited on each other in a ring before the run fails
+UNDO_A_BURST = "(queue: {size: N}), or order: arrival if event-time order does not matter"  # ends what a deadlock says
 STALL_NOTICE_S = 10.0  # how long a merge may wait on an operator of another group that feeds two of its inputs, unsaid
 GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before its missing end of stream fails the run
 
@@ -620,6 +621,7 @@ class Runtime:
                 runner.observe(tap.local)
         self._tokens: list = []
         self._noticed: set[tuple[str, float]] = set()  # the merges' waits told of (merge, since)
+        self._publisher_of = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
 
     def _nodes(self) -> list[Node]:
         """The operators this process runs: those of its groups."""
@@ -693,25 +695,23 @@ class Runtime:
         in another group, which this process cannot look into, a merge that has blocked for STALL_NOTICE_S on it
         while holding the next sample of another of its outputs is told of once."""
         now = time.monotonic()
-        publishers = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
-        waits = {runner: self._waits_of(runner, publishers, now) for runner in self.runners}
+        waits = {runner: self._waits_of(runner, now) for runner in self.runners}
         for runner in sorted(self.runners, key=lambda runner: len(runner.inputs) < 2):  # told from a merge
             if ring := _ring(runner, waits):
                 merge = next((waiting for waiting, _ in ring if len(waiting.inputs) > 1), runner)
                 return Fault(merge.name, "; ".join(why for _, why in ring) + (
                     ": each waits on the next, so none can go on. An operator that emits more than a merge's queue "
                     "on one output before it tells another, which the merge takes too, that it has passed their time "
-                    "does this; give the merge a queue that holds the burst (queue: {size: N}), or order: arrival if "
-                    "event-time order does not matter"))
+                    "does this; give the merge a queue that holds the burst " + UNDO_A_BURST))
         self._notice_stalls(now)
         return None
 
-    def _waits_of(self, runner: Runner, publishers: dict[str, Runner], now: float) -> list[tuple[Runner, str]]:
+    def _waits_of(self, runner: Runner, now: float) -> list[tuple[Runner, str]]:
         """The operators of this process that ``runner`` has waited on for DEADLOCK_S, each with what it waits for."""
         waits = []
         if (awaiting := runner.awaiting) and now - awaiting[1] >= DEADLOCK_S:
             source = awaiting[0]
-            if (producer := publishers.get(source.key)) and not producer.may_emit_unprompted():
+            if (producer := self._publisher_of.get(source.key)) and not producer.may_emit_unprompted():
                 waits.append((producer, f"'{runner.name}' waits for input '{source.port}' (key {source.key}) from "
                                         f"'{producer.name}'"))
         if (held := runner.held_back) and now - held[1] >= DEADLOCK_S:
@@ -742,8 +742,7 @@ class Runtime:
                              f"{node.spec.group}) publishes it and input '{source.port}''s key {source.key}. If "
                              f"'{node.name}' emits more than {merge.node.spec.queue.size} samples on {source.key} "
                              f"before it tells {waited.key} it has passed their time, the two wait on each other; "
-                             f"give '{merge.name}' a queue that holds them (queue: {{size: N}}), or order: arrival if "
-                             f"event-time order does not matter")
+                             f"give '{merge.name}' a queue that holds them " + UNDO_A_BURST)
                     break
 
     def _wait_ready(self) -> bool:
