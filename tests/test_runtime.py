@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import threading
 import time
+from contextlib import contextmanager
 
 import pytest
 
 from conftest import Lingering, Ticker, load_text, run, run_within, wait_for
 from flowcore import bus, messages
-from flowcore.recording import inspect, read
 from flowcore import runtime as runtime_module
+from flowcore.recording import inspect, read
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, END, HEADER
 
@@ -267,6 +268,21 @@ def test_a_ring_through_an_operator_whose_own_thread_has_ended_is_a_deadlock(tmp
                                f"'clock' waits for input 'in' (key {namespace}/e) from 'up'") for line in lines), lines
 
 
+@contextmanager
+def running(*runtimes: Runtime):
+    """The runtimes running side by side, each on a thread, for the block; stopped and joined after it."""
+    threads = [threading.Thread(target=runtime.run) for runtime in runtimes]
+    for thread in threads:
+        thread.start()
+    try:
+        yield
+    finally:
+        for runtime in runtimes:
+            runtime.stop()
+        for thread in threads:
+            thread.join(10)
+
+
 def run_groups(*runtimes: Runtime, seconds: float, hung: str) -> list[int]:
     """Run the groups side by side (each its own Zenoh session, as in processes of their own); their exit codes,
     which they must all give within ``seconds``."""
@@ -324,16 +340,8 @@ def test_a_merge_that_waits_on_a_producer_of_another_group_feeding_it_twice_is_t
         "outputs: {fine: f, idle: e}}", "outputs: {fine: f, idle: e}, group: work}"))
     lines: list[str] = []
     merge, work = Runtime(pipe, groups=["main"], log=lines.append), Runtime(pipe, groups=["work"], log=lambda l: None)
-    threads = [threading.Thread(target=runtime.run) for runtime in (merge, work)]
-    for thread in threads:
-        thread.start()
-    try:
+    with running(merge, work):
         assert wait_for(lambda: any("has waited" in line for line in lines), 20), lines
-    finally:
-        for runtime in (work, merge):
-            runtime.stop()
-        for thread in threads:
-            thread.join(10)
     told = [line for line in lines if "has waited" in line]
     assert len(told) == 1 and told[0].startswith("operator 'sink': has waited "), told
     for part in (f"s for input 'a' (key {namespace}/e) to pass event time 0; 'up' (group work) publishes it and "
@@ -345,22 +353,14 @@ def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tm
     """Zenoh's own buffers between sessions hold thousands of small samples: without the consumer's word the
     producer would be done before the consumer had taken a tenth."""
     compute, sensors = slow_consumer_groups(tmp_path, namespace, count=5000, seconds=0.002)
-    threads = [threading.Thread(target=runtime.run) for runtime in (compute, sensors)]
-    for thread in threads:
-        thread.start()
-    try:
+    with running(compute, sensors):
         taken, sent = compute.runners[0].stats, sensors.runners[0].stats
         assert wait_for(lambda: taken.received >= 50, 20)
         ahead = []
         for _ in range(50):
             ahead.append(sent.emitted - taken.received)  # the producer's count read first: this can only be less
             time.sleep(0.01)
-        assert 0 < max(ahead) <= 32, ahead
-    finally:
-        for runtime in (sensors, compute):
-            runtime.stop()
-        for thread in threads:
-            thread.join(10)
+    assert 0 < max(ahead) <= 32, ahead
 
 
 def test_a_producer_waits_again_for_a_consumer_group_started_anew(tmp_path, namespace):
@@ -370,21 +370,12 @@ def test_a_producer_waits_again_for_a_consumer_group_started_anew(tmp_path, name
                                             pace=", rate_hz: 2000, realtime: true")
     again = Runtime(compute.pipeline, groups=["compute"], log=lambda line: None)
     producer = sensors.runners[0]
-    threads = [threading.Thread(target=runtime.run) for runtime in (compute, sensors)]
-    for thread in threads:
-        thread.start()
-    try:
+    with running(compute, sensors):
         assert wait_for(lambda: producer.held_back is not None, 20)
         compute.session.close()  # as its process dying would: no word comes from it any more
         assert wait_for(lambda: producer.held_back is None, 10)  # so it let go of the producer
-        threads.append(threading.Thread(target=again.run))
-        threads[-1].start()
-        assert wait_for(lambda: producer.held_back is not None, 20), "the new consumer did not hold it back"
-    finally:
-        for runtime in (sensors, compute, again):
-            runtime.stop()
-        for thread in threads:
-            thread.join(10)
+        with running(again):
+            assert wait_for(lambda: producer.held_back is not None, 20), "the new consumer did not hold it back"
 
 
 def test_a_producer_group_started_anew_feeds_the_consumer_group_that_ran_on(tmp_path, namespace):
