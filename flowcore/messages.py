@@ -3,7 +3,10 @@
 Each structured type is a TypedDict validated by pydantic (in Rust, about 2 us for
 a 7-joint state) and published as JSON with its JSON Schema. Field names follow
 ROS/Foxglove conventions. NaN and infinity are refused: JSON has no spelling for
-them, and a sensor that produces one has a fault worth counting.
+them, and a sensor that produces one has a fault worth counting. A received payload
+is read strictly: a number must be a JSON number (an integer will do for a float),
+not a string or a boolean; :meth:`MessageType.check` of what an operator is about
+to emit takes what converts (numpy arrays, tuples).
 
 Bulk arrays (images, depth maps, EMG windows, point clouds) travel as a
 :class:`TensorType` ("Tensor"): raw bytes in NumPy's ``.npy`` format, because JSON
@@ -26,23 +29,24 @@ from typing_extensions import Annotated, NotRequired, TypedDict
 
 from flowcore.wire import JSON_MEDIA, NPY_MEDIA
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-_STRICT = ConfigDict(extra="forbid")
+_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+"""Strict and finite for the whole type, not a constraint on each number: reading 7 floats cold (after 1 ms idle,
+as a paced stream is) took 18 against 20 us."""
 
 
 class Vector3(TypedDict):
     __pydantic_config__ = _STRICT
-    x: Finite
-    y: Finite
-    z: Finite
+    x: float
+    y: float
+    z: float
 
 
 class Quaternion(TypedDict):
     __pydantic_config__ = _STRICT
-    x: Finite
-    y: Finite
-    z: Finite
-    w: Finite
+    x: float
+    y: float
+    z: float
+    w: float
 
 
 class JointState(TypedDict):
@@ -50,9 +54,9 @@ class JointState(TypedDict):
 
     __pydantic_config__ = _STRICT
     name: NotRequired[List[str]]
-    position: NotRequired[List[Finite]]
-    velocity: NotRequired[List[Finite]]
-    effort: NotRequired[List[Finite]]
+    position: NotRequired[List[float]]
+    velocity: NotRequired[List[float]]
+    effort: NotRequired[List[float]]
 
 
 class Pose(TypedDict):
@@ -68,14 +72,14 @@ class Scalar(TypedDict):
     """One number, for example a cost or a predicted angle."""
 
     __pydantic_config__ = _STRICT
-    value: Finite
+    value: float
 
 
 class Vector(TypedDict):
     """A list of numbers with optional names, for example a feature vector."""
 
     __pydantic_config__ = _STRICT
-    values: List[Finite]
+    values: List[float]
     name: NotRequired[List[str]]
 
 
@@ -84,7 +88,7 @@ class Points3D(TypedDict):
 
     __pydantic_config__ = _STRICT
     name: List[str]
-    points: List[Annotated[List[Finite], Field(min_length=3, max_length=3)]]
+    points: List[Annotated[List[float], Field(min_length=3, max_length=3)]]
     frame_id: NotRequired[str]
 
 
@@ -144,7 +148,7 @@ class MessageType:
     def check(self, data: dict) -> dict:
         """Validate an already-decoded payload (what an operator is about to emit)."""
         try:
-            return self.adapter.validate_python(data)
+            return self.adapter.validate_python(data, strict=False)
         except ValidationError as error:
             raise InvalidPayload(f"not a valid {self.name}: {_first_error(error)}") from None
 
