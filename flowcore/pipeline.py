@@ -456,6 +456,10 @@ def _check_keys(spec: PipelineSpec, data: LineDict, nodes: list[Node], unresolve
         if type_name not in messages.names():
             problems.append(Problem(file, line_of(data, ("external", key)), f"external key '{key}': unknown message "
                                     f"type '{type_name}'; known: {', '.join(messages.names())}"))
+        if (producer := producers.get(full_key(spec.namespace, key))) is not None:
+            problems.append(Problem(file, line_of(data, ("external", key)), f"external key '{key}' is published by "
+                                    f"'{producer[0].name}.{producer[1]}' too; a key has one publisher: drop it "
+                                    f"from 'external' or give the output its own key"))
     for node in nodes:
         here = data["operators"][spec.operators.index(node.spec)]
         for port, key in node.input_keys.items():

@@ -97,6 +97,11 @@ def test_two_outputs_on_one_key(tmp_path):
     assert ":10:" in message and "published by both 'gen.out' and 'gen2.out'" in message
 
 
+def test_an_external_key_that_an_operator_publishes_too(tmp_path):
+    message = only(tmp_path, GOOD.replace("operators:\n", "external: {x: Vector}\noperators:\n"))
+    assert ":2:" in message and "external key 'x' is published by 'gen.out' too" in message
+
+
 def test_duplicate_operator_names(tmp_path):
     text = GOOD + "  - {name: gen, type: print, inputs: {in: x}}\n"
     assert any("duplicate operator name 'gen'" in m and ":10:" in m for m in problems(tmp_path, text))
