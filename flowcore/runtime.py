@@ -1,11 +1,15 @@
 """The runtime: one thread per operator, wired over Zenoh keys, ended by end of stream.
 
-Each operator input is a Zenoh subscriber with a bounded channel (FifoChannel for
-``block``: a full queue blocks the publisher, so nothing is lost; RingChannel for
-``drop_oldest``: the newest win, gaps in sequence numbers count the drops). The
-operator's thread takes what is queued with ``try_recv`` (which keeps the GIL) and
-blocks in ``recv`` when nothing is: measured against a bare Zenoh callback a bare
-thread costs 1.06-1.16x in latency, where an asyncio loop costs 2.2-2.5x.
+Each operator input of a key published in another process is a Zenoh subscriber with a
+bounded channel (FifoChannel for ``block``: a full queue blocks the publisher, so
+nothing is lost; RingChannel for ``drop_oldest``: the newest win, gaps in sequence
+numbers count the drops). An input of a key that an operator of this process publishes
+takes it from that operator directly (:class:`Handoff`), as ROS 2's intra-process
+communication does; every sample still goes out on Zenoh, for the other groups, taps,
+``flow echo`` and any Zenoh client. The operator's thread takes what is queued with
+``try_recv`` (which keeps the GIL) and blocks in ``recv`` when nothing is: measured
+against a bare Zenoh callback a bare thread costs 1.06-1.16x in latency, where an
+asyncio loop costs 2.2-2.5x.
 
 A run that records (``record:`` or ``flow run --record``) starts its :mod:`~flowcore.recorder` before any
 operator exists, and ends once the recorder has seen the end of every pipeline key it records and has closed
@@ -38,6 +42,7 @@ import threading
 import time
 import traceback
 from array import array
+from collections import deque
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -138,15 +143,64 @@ class _Input:
             self.acknowledge()
 
 
+class Handoff:
+    """An input's channel from an operator of the same process: the producer hands over each sample's header and
+    payload, the very bytes it publishes on Zenoh, without their trip through Zenoh's routing and its channel.
+
+    A thread blocked on an empty handoff waits on a SimpleQueue, which the producer rings only when it waits:
+    measured one way with 1 ms between samples, that wakes the taking thread in 39-41 us, Zenoh's FifoChannel in
+    58-64 us; and no payload is copied into Zenoh's buffers and out again. ``size`` bounds a drop_oldest input (the
+    oldest go, and the gap in sequence numbers counts them); a block input's producer keeps within its queue by
+    demand, as it would across processes. Closed when the run stops: a thread blocked on it then stops too.
+    """
+
+    __slots__ = ("_samples", "_bell", "_waiting", "_closed")
+
+    def __init__(self, size: int | None = None):
+        self._samples: deque = deque(maxlen=size)
+        self._bell: queue.SimpleQueue = queue.SimpleQueue()
+        self._waiting = self._closed = False
+
+    def put(self, header: bytes, payload: bytes) -> None:
+        """Hand over one sample (the producer's thread, under its emit lock)."""
+        self._samples.append((header, payload))
+        if self._waiting:
+            self._waiting = False
+            self._bell.put(None)
+
+    def try_recv(self) -> tuple[bytes, bytes] | None:
+        return self._samples.popleft() if self._samples else None
+
+    def recv(self) -> tuple[bytes, bytes]:
+        """The next sample, waiting for it; _Stopped once the run has stopped. Says it waits before it looks a last
+        time, so a sample handed over in between rings the bell (a ring for a sample taken anyway only makes one
+        wait return at once)."""
+        while not self._samples:
+            if self._closed:
+                raise _Stopped
+            self._waiting = True
+            if self._samples:
+                self._waiting = False
+                break
+            self._bell.get()
+        return self._samples.popleft()
+
+    def close(self) -> None:
+        self._closed = True
+        self._bell.put(None)
+
+
 class Runner:
     """Runs one operator on its own thread."""
 
     def __init__(self, node: Node, session: zenoh.Session, stop: threading.Event, go: threading.Event,
                  fail: Callable[[Fault], None], log: Callable[[str], None], demand: dict[str, dict[str, int]],
-                 presence: str):
+                 presence: str, local: set[str]):
         """``demand``: full key -> {``operator/port``: queue size} of the block inputs that tell how far they have
         taken that key's stream (:func:`demand_of`); ``presence``: the pipeline's liveliness prefix, under which
-        they tell it (``taken/operator/port``) and their operators' tokens are (``ready/operator``)."""
+        they tell it (``taken/operator/port``) and their operators' tokens are (``ready/operator``); ``local``: the
+        keys operators of this process publish, which its inputs take through a :class:`Handoff` (wired by the
+        runtime) rather than a Zenoh subscriber."""
         self.node, self.name = node, node.name
         self.stop, self.go, self.fail, self.log = stop, go, fail, log
         self.stats = Stats()
@@ -167,6 +221,11 @@ class Runner:
         queue = node.spec.queue
         make_channel = zenoh.handlers.FifoChannel if queue.policy == "block" else zenoh.handlers.RingChannel
 
+        def channel(key: str):
+            if key in local:
+                return Handoff(None if queue.policy == "block" else queue.size)
+            return session.declare_subscriber(key, make_channel(queue.size))
+
         def acks(port: str, key: str) -> zenoh.Publisher | None:
             if f"{self.name}/{port}" not in demand.get(key, {}):
                 return None  # a drop_oldest input, or a key published outside the pipeline
@@ -174,8 +233,7 @@ class Runner:
                                              congestion_control=zenoh.CongestionControl.BLOCK)
 
         self.inputs = [
-            _Input(port, key, node.input_types[port], session.declare_subscriber(key, make_channel(queue.size)),
-                   acks(port, key), queue.size)
+            _Input(port, key, node.input_types[port], channel(key), acks(port, key), queue.size)
             for port, key in node.input_keys.items()]
         self.awaiting: tuple[_Input, float] | None = None  # the input its thread blocks on, and since when
         self._own_threads: set[threading.Thread] = set()  # threads the operator started, or that emitted for it
@@ -210,9 +268,9 @@ class Runner:
                 return
             source = not self.inputs  # a source's own time is its watermark
             header = HEADER.pack(DATA, time_ns, seq, time_ns if source else self.watermark)
-            publisher.put(payload, attachment=header)
-            for observe in observers:
+            for observe in observers:  # the operators of this process that take it first: they wait for it
                 observe(header, payload)
+            publisher.put(payload, attachment=header)
             entry[1], entry[2] = seq + 1, True
             self.stats.emitted += 1
             if source:
@@ -222,8 +280,9 @@ class Runner:
                 self._punctuate()
 
     def observe(self, observers: dict[str, Callable[[bytes, bytes], None]]) -> None:
-        """Also hand what this operator publishes on these keys (header, payload) to their observers: an
-        in-process tap then costs an append a sample instead of taking each one back from Zenoh."""
+        """Also hand what this operator publishes on these keys (header, payload) to their observers, before it
+        goes to Zenoh: an input of this process (:class:`Handoff`) or an in-process tap then costs an append a
+        sample instead of taking each one back from Zenoh."""
         for port, key in self.node.output_keys.items():
             if key in observers:
                 self._publishers[port][3] += (observers[key],)
@@ -241,10 +300,10 @@ class Runner:
         if seq > limit and not self._await_demand(entry):
             return
         header = HEADER.pack(kind, time_ns, seq, time_ns)
-        publisher.put(b"", attachment=header)
-        entry[1] = seq + 1
         for observe in observers:  # the recorder counts gaps in sequence numbers as losses: it sees watermarks too
             observe(header, b"")
+        publisher.put(b"", attachment=header)
+        entry[1] = seq + 1
 
     # --- demand -----------------------------------------------------------------------
 
@@ -273,9 +332,13 @@ class Runner:
 
     # --- input ------------------------------------------------------------------------
 
-    def _receive(self, source: _Input, zsample: zenoh.Sample) -> Sample | None:
-        """Fold one Zenoh sample into the input's state (its watermark, its end); the sample it carries, if any."""
-        header = header_of(zsample)
+    def _receive(self, source: _Input, zsample: zenoh.Sample | tuple[bytes, bytes]) -> Sample | None:
+        """Fold one Zenoh sample, or one handed over (header, payload), into the input's state (its watermark, its
+        end); the sample it carries, if any."""
+        if type(zsample) is tuple:
+            header, payload = zsample
+        else:
+            header, payload = header_of(zsample), zsample.payload
         if header is None:  # a plain Zenoh publisher: event time = its timestamp or now
             kind, seq, time_ns, producer_watermark = DATA, source.last_seq + 1, zenoh_time_ns(zsample), NEVER
         else:
@@ -288,7 +351,8 @@ class Runner:
             source.acknowledge()
         if kind == DATA:
             self.stats.received += 1
-            payload = zsample.payload.to_bytes()
+            if type(payload) is not bytes:
+                payload = payload.to_bytes()
             if time_ns > source.watermark:
                 source.watermark = time_ns
             try:
@@ -354,10 +418,10 @@ class Runner:
                 while not source.ended:
                     zsample = source.channel.recv()
                     arrived.put((source, zsample))
-                    header = header_of(zsample)
+                    header = zsample[0] if type(zsample) is tuple else header_of(zsample)
                     if header is not None and header[0] == END:
                         return
-            except zenoh.ZError:
+            except (zenoh.ZError, _Stopped):
                 arrived.put((source, None))
 
         for source in self.inputs:
@@ -580,7 +644,7 @@ def demand_of(pipeline: Pipeline) -> dict[str, dict[str, int]]:
 
 
 class _Stopped(Exception):
-    """An operator failed with on_error: stop; the pipeline is being stopped."""
+    """The run is stopping (an operator failed with on_error: stop, or the run was stopped): its thread returns."""
 
 
 class Runtime:
@@ -614,14 +678,18 @@ class Runtime:
             self.session.close()
             raise
         demand = demand_of(pipeline)
-        self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log, demand, self._presence)
-                        for node in self._nodes()]
+        self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log, demand, self._presence,
+                               local) for node in self._nodes()]
+        self._publisher_of = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
+        self._handed_over = [source for runner in self.runners for source in runner.inputs
+                             if isinstance(source.channel, Handoff)]  # the inputs an operator here feeds
+        for source in self._handed_over:  # observers before the taps: these wait for their samples, the taps do not
+            self._publisher_of[source.key].observe({source.key: source.channel.put})
         for runner in self.runners:
             for tap in self.recorders:
                 runner.observe(tap.local)
         self._tokens: list = []
         self._noticed: set[tuple[str, float]] = set()  # the merges' waits told of (merge, since)
-        self._publisher_of = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
 
     def _nodes(self) -> list[Node]:
         """The operators this process runs: those of its groups."""
@@ -639,6 +707,8 @@ class Runtime:
             self.stop_event.set()
             self.go.set()
             self.session.close()
+            for source in self._handed_over:
+                source.channel.close()
 
     def run(self) -> int:
         """Run to the end; return the exit code (0 done, 1 an operator, the recorder or the views failed)."""

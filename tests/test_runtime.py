@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from contextlib import contextmanager
 
+import numpy as np
 import pytest
 
 from conftest import Lingering, Ticker, load_text, run, run_within, wait_for
-from flowcore import bus, messages
+from flowcore import Operator, bus, messages, registry
 from flowcore import runtime as runtime_module
 from flowcore.recording import inspect, read
 from flowcore.runtime import Runtime
@@ -96,6 +98,81 @@ operators:
     assert sink.stats.dropped > 0
     assert sink.stats.received + sink.stats.dropped == 400
     assert ops["sink"].handled == sink.stats.received
+
+
+@pytest.fixture
+def switching_often():
+    """The interpreter switches threads every microsecond, so two threads interleave at nearly every step."""
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    yield
+    sys.setswitchinterval(previous)
+
+
+def test_a_handoff_wakes_its_taker_for_every_sample_however_the_two_threads_interleave(switching_often):
+    """An input fed by an operator of its own process: a producer that hands over while the taker waits, or is on
+    its way to wait, must wake it. Each sample is the last for a moment (the producer waits until it is taken), as
+    a sensor's sample before a pause, or an end of stream, is; the taker must not sleep on it."""
+    handoff, taken, count = runtime_module.Handoff(), [], 20_000
+
+    def take() -> None:
+        while len(taken) < count:
+            taken.append(handoff.recv()[0])
+
+    threading.Thread(target=take, daemon=True).start()
+    for index in range(count):
+        handoff.put(index.to_bytes(4, "little"), b"")
+        deadline = time.monotonic() + 2
+        while len(taken) <= index:
+            assert time.monotonic() < deadline, f"the taker sleeps on sample {index}"
+    assert [int.from_bytes(header, "little") for header in taken] == list(range(count))
+
+
+def test_a_drop_oldest_handoff_keeps_the_newest_and_closing_it_stops_a_waiting_taker():
+    handoff = runtime_module.Handoff(3)
+    for index in range(10):
+        handoff.put(bytes([index]), b"")
+    assert [handoff.recv()[0][0] for _ in range(3)] == [7, 8, 9] and handoff.try_recv() is None
+    stopped = threading.Event()
+
+    def take() -> None:
+        with pytest.raises(runtime_module._Stopped):
+            handoff.recv()
+        stopped.set()
+
+    threading.Thread(target=take, daemon=True).start()
+    time.sleep(0.05)
+    handoff.close()
+    assert stopped.wait(2)
+
+
+class SameBytes(Operator):
+    """Emits one Tensor payload, the same bytes object, three times."""
+
+    outputs = {"out": "Tensor"}
+
+    def setup(self) -> None:
+        self.payload = messages.get("Tensor").encode(np.arange(4.0))
+
+    def run(self) -> None:
+        for index in range(3):
+            self.emit("out", self.payload, index)
+
+
+registry.register("test_same_bytes", SameBytes)
+
+
+def test_an_operator_of_the_same_process_gets_the_very_bytes_published_not_a_copy(tmp_path, namespace):
+    code, ops, _ = run(load_text(tmp_path, f"""
+name: nocopy
+namespace: {namespace}
+operators:
+  - {{name: src, type: test_same_bytes, outputs: {{out: t}}}}
+  - {{name: sink, type: test_collect, inputs: {{a: t}}}}
+"""))
+    assert code == 0 and len(ops["sink"].seen) == 3
+    published = np.frombuffer(ops["src"].payload, np.uint8)
+    assert all(np.shares_memory(data, published) and list(data) == [0, 1, 2, 3] for _, _, data in ops["sink"].seen)
 
 
 def test_operator_exception_names_operator_port_key_and_time(tmp_path, namespace):
