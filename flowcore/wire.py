@@ -23,6 +23,7 @@ import time
 
 DATA, WATERMARK, END = 0, 1, 2
 HEADER = struct.Struct("<BqQq")
+HEADER_SIZE = HEADER.size  # looked up once: Struct.size is a descriptor call, too dear for every received sample
 JSON_MEDIA, NPY_MEDIA = "application/json", "application/x-npy"  # what flowcore's encodings say before the type
 MEDIA_TYPES = (JSON_MEDIA, NPY_MEDIA)
 
@@ -56,7 +57,7 @@ def header_of(zsample) -> bytes | None:
     if attachment is None:
         return None
     header = attachment.to_bytes()
-    return header if len(header) == HEADER.size else None
+    return header if len(header) == HEADER_SIZE else None
 
 
 def zenoh_time_ns(zsample) -> int:
