@@ -151,7 +151,9 @@ class Handoff:
     measured one way with 1 ms between samples, that wakes the taking thread in 39-41 us, Zenoh's FifoChannel in
     58-64 us; and no payload is copied into Zenoh's buffers and out again. ``size`` bounds a drop_oldest input (the
     oldest go, and the gap in sequence numbers counts them); a block input's producer keeps within its queue by
-    demand, as it would across processes. Closed when the run stops: a thread blocked on it then stops too.
+    demand, as it would across processes. It stands in for a Zenoh channel, down to its end: closed when the run
+    stops, its ``recv`` raises ZError as a closed subscriber's does, so the operator ends the same way (its
+    ``on_end`` runs) whatever feeds it.
     """
 
     __slots__ = ("_samples", "_bell", "_waiting", "_closed")
@@ -172,12 +174,12 @@ class Handoff:
         return self._samples.popleft() if self._samples else None
 
     def recv(self) -> tuple[bytes, bytes]:
-        """The next sample, waiting for it; _Stopped once the run has stopped. Says it waits before it looks a last
+        """The next sample, waiting for it; ZError once the run has stopped. Says it waits before it looks a last
         time, so a sample handed over in between rings the bell (a ring for a sample taken anyway only makes one
         wait return at once)."""
         while not self._samples:
             if self._closed:
-                raise _Stopped
+                raise zenoh.ZError("the run stopped")
             self._waiting = True
             if self._samples:
                 self._waiting = False
@@ -351,7 +353,7 @@ class Runner:
             source.acknowledge()
         if kind == DATA:
             self.stats.received += 1
-            if type(payload) is not bytes:
+            if not isinstance(payload, bytes):  # Zenoh's ZBytes; an operator here hands over bytes (or a subclass)
                 payload = payload.to_bytes()
             if time_ns > source.watermark:
                 source.watermark = time_ns
@@ -421,7 +423,7 @@ class Runner:
                     header = zsample[0] if type(zsample) is tuple else header_of(zsample)
                     if header is not None and header[0] == END:
                         return
-            except (zenoh.ZError, _Stopped):
+            except zenoh.ZError:
                 arrived.put((source, None))
 
         for source in self.inputs:
@@ -644,7 +646,7 @@ def demand_of(pipeline: Pipeline) -> dict[str, dict[str, int]]:
 
 
 class _Stopped(Exception):
-    """The run is stopping (an operator failed with on_error: stop, or the run was stopped): its thread returns."""
+    """An operator failed with on_error: stop; the pipeline is being stopped."""
 
 
 class Runtime:

@@ -9,6 +9,7 @@ from contextlib import contextmanager
 
 import numpy as np
 import pytest
+import zenoh
 
 from conftest import Lingering, Ticker, load_text, run, run_within, wait_for
 from flowcore import Operator, bus, messages, registry
@@ -136,7 +137,7 @@ def test_a_drop_oldest_handoff_keeps_the_newest_and_closing_it_stops_a_waiting_t
     stopped = threading.Event()
 
     def take() -> None:
-        with pytest.raises(runtime_module._Stopped):
+        with pytest.raises(zenoh.ZError, match="the run stopped"):  # as a closed Zenoh subscriber's recv
             handoff.recv()
         stopped.set()
 
@@ -144,6 +145,25 @@ def test_a_drop_oldest_handoff_keeps_the_newest_and_closing_it_stops_a_waiting_t
     time.sleep(0.05)
     handoff.close()
     assert stopped.wait(2)
+
+
+@pytest.mark.parametrize("sink", ["{name: sink, type: test_collect, inputs: {a: x}}",
+                                  "{name: sink, type: test_collect, params: {ports: 2}, inputs: {a: x, b: x}}",
+                                  "{name: sink, type: test_collect, params: {ports: 2}, inputs: {a: x, b: x}, "
+                                  "order: arrival}"], ids=["one input", "a merge", "arrival order"])
+def test_a_stopped_run_ends_an_operator_that_waits_on_an_operator_of_its_process_with_its_on_end(tmp_path, namespace,
+                                                                                                  sink):
+    runtime = Runtime(load_text(tmp_path, f"""
+name: onend
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 100, rate_hz: 1, realtime: true}}, outputs: {{out: x}}}}
+  - {sink}
+"""), log=lambda line: None)
+    with running(runtime):
+        assert wait_for(lambda: runtime.runners[1].stats.received >= 1, 10)
+        time.sleep(0.2)  # the sink waits on its empty input
+    assert runtime.runners[1].operator.ended, "on_end was not called when the run stopped"
 
 
 class SameBytes(Operator):
@@ -162,16 +182,43 @@ class SameBytes(Operator):
 registry.register("test_same_bytes", SameBytes)
 
 
-def test_an_operator_of_the_same_process_gets_the_very_bytes_published_not_a_copy(tmp_path, namespace):
+class PayloadBytes(bytes):
+    """What an operator may emit as a ready payload: bytes, or a subclass of them."""
+
+
+class EmitsPayloads(Operator):
+    outputs = {"out": "Scalar"}
+
+    def run(self) -> None:
+        for index in range(3):
+            self.emit("out", PayloadBytes(b'{"value": %d}' % index), index)
+
+
+registry.register("test_emits_payloads", EmitsPayloads)
+
+
+def into_a_sink(tmp_path, namespace: str, source_type: str) -> dict[str, Operator]:
+    """The operators of a run of one source into a collecting sink, in one process, which must end well."""
     code, ops, _ = run(load_text(tmp_path, f"""
-name: nocopy
+name: {source_type}
 namespace: {namespace}
 operators:
-  - {{name: src, type: test_same_bytes, outputs: {{out: t}}}}
-  - {{name: sink, type: test_collect, inputs: {{a: t}}}}
+  - {{name: src, type: {source_type}, outputs: {{out: x}}}}
+  - {{name: sink, type: test_collect, inputs: {{a: x}}}}
 """))
-    assert code == 0 and len(ops["sink"].seen) == 3
+    assert code == 0
+    return ops
+
+
+def test_a_payload_emitted_as_a_bytes_subclass_reaches_an_operator_of_the_same_process(tmp_path, namespace):
+    ops = into_a_sink(tmp_path, namespace, "test_emits_payloads")
+    assert [data["value"] for _, _, data in ops["sink"].seen] == [0.0, 1.0, 2.0]
+
+
+def test_an_operator_of_the_same_process_gets_the_very_bytes_published_not_a_copy(tmp_path, namespace):
+    ops = into_a_sink(tmp_path, namespace, "test_same_bytes")
     published = np.frombuffer(ops["src"].payload, np.uint8)
+    assert len(ops["sink"].seen) == 3
     assert all(np.shares_memory(data, published) and list(data) == [0, 1, 2, 3] for _, _, data in ops["sink"].seen)
 
 
