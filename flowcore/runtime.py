@@ -197,12 +197,13 @@ class Runner:
 
     def __init__(self, node: Node, session: zenoh.Session, stop: threading.Event, go: threading.Event,
                  fail: Callable[[Fault], None], log: Callable[[str], None], demand: dict[str, dict[str, int]],
-                 presence: str, local: set[str]):
+                 presence: str, local: set[str], here: set[str]):
         """``demand``: full key -> {``operator/port``: queue size} of the block inputs that tell how far they have
         taken that key's stream (:func:`demand_of`); ``presence``: the pipeline's liveliness prefix, under which
         they tell it (``taken/operator/port``) and their operators' tokens are (``ready/operator``); ``local``: the
         keys operators of this process publish, which its inputs take through a :class:`Handoff` (wired by the
-        runtime) rather than a Zenoh subscriber."""
+        runtime) rather than a Zenoh subscriber, and whose producer reads how far they have taken it rather than
+        hearing it; ``here``: the names of the operators of this process."""
         self.node, self.name = node, node.name
         self.stop, self.go, self.fail, self.log = stop, go, fail, log
         self.stats = Stats()
@@ -215,7 +216,7 @@ class Runner:
         self._emitting = threading.Lock()
         self._publishers = {}  # port -> publisher, next sequence number, busy, observers, encode, limit, takers
         for port, key in node.output_keys.items():
-            takers = _Takers(session, presence, demand[key]) if demand.get(key) else None
+            takers = _Takers(session, presence, demand[key], here) if demand.get(key) else None
             self._publishers[port] = [
                 session.declare_publisher(key, encoding=bus.encoding(node.output_types[port]),
                                           congestion_control=zenoh.CongestionControl.BLOCK), 0, False, (),
@@ -229,8 +230,8 @@ class Runner:
             return session.declare_subscriber(key, make_channel(queue.size))
 
         def acks(port: str, key: str) -> zenoh.Publisher | None:
-            if f"{self.name}/{port}" not in demand.get(key, {}):
-                return None  # a drop_oldest input, or a key published outside the pipeline
+            if f"{self.name}/{port}" not in demand.get(key, {}) or key in local:
+                return None  # a drop_oldest input, a key published outside the pipeline, or one read by its producer
             return session.declare_publisher(f"{presence}/taken/{self.name}/{port}", express=True,
                                              congestion_control=zenoh.CongestionControl.BLOCK)
 
@@ -280,6 +281,14 @@ class Runner:
             self._since_punctuation += 1  # a burst on one output must not leave a merge waiting on an idle one
             if self._since_punctuation >= PUNCTUATE_EVERY:
                 self._punctuate()
+
+    def hand_over(self, source: _Input, consumer: str) -> None:
+        """Feed ``source``, an input of ``consumer`` (``operator/port``) in this process, through its handoff; if it
+        is a block input, wait for it by reading how far it has taken the stream."""
+        self.observe({source.key: source.channel.put})
+        takers = next(entry[6] for port, entry in self._publishers.items() if self.node.output_keys[port] == source.key)
+        if takers is not None and consumer in takers.sizes:
+            takers.inputs[consumer] = source
 
     def observe(self, observers: dict[str, Callable[[bytes, bytes], None]]) -> None:
         """Also hand what this operator publishes on these keys (header, payload) to their observers, before it
@@ -601,18 +610,22 @@ def _ring(start: Runner, waits: dict[Runner, list[tuple[Runner, str]]]) -> list[
 
 
 class _Takers:
-    """The block inputs that take one output's stream: how far each has taken it, from the newest acknowledgement of
-    each (a one-sample ring: what it says is cumulative, and a ring never blocks Zenoh's thread), and which have
-    gone (not waited for until they speak again: a group started anew)."""
+    """The block inputs that take one output's stream: how far each has taken it, and which have gone (not waited
+    for until they speak again: a group started anew). Of an input in another process, from the newest
+    acknowledgement it sent (a one-sample ring: what it says is cumulative, and a ring never blocks Zenoh's thread);
+    of one in this process (:attr:`inputs`, wired by the runtime), from the input itself, so that no other run of
+    the same pipeline on the machine, which says the same on the same keys, can move it."""
 
-    def __init__(self, session: zenoh.Session, presence: str, windows: dict[str, int]):
+    def __init__(self, session: zenoh.Session, presence: str, windows: dict[str, int], here: set[str]):
         self.sizes = dict(windows)  # operator/port -> queue size
         self.windows = dict(windows)  # those waited for
         self.taken = dict.fromkeys(windows, -1)
+        self.inputs: dict[str, _Input] = {}  # operator/port -> the input, of the consumers in this process
+        remote = [consumer for consumer in windows if consumer.partition("/")[0] not in here]
         self.acks = {consumer: session.declare_subscriber(f"{presence}/taken/{consumer}", zenoh.handlers.RingChannel(1))
-                     for consumer in windows}
+                     for consumer in remote}
         self.tokens = {consumer: session.liveliness().declare_subscriber(
-            f"{presence}/ready/{consumer.partition('/')[0]}", zenoh.handlers.RingChannel(1)) for consumer in windows}
+            f"{presence}/ready/{consumer.partition('/')[0]}", zenoh.handlers.RingChannel(1)) for consumer in remote}
 
     def limit(self, next_seq: int) -> int:
         """The last sequence number every one of them has room for; with some gone, at most a queue past
@@ -621,12 +634,15 @@ class _Takers:
         return limit if len(self.windows) == len(self.sizes) else min(limit, next_seq + min(self.sizes.values()))
 
     def hear(self, next_seq: int) -> int:
-        """Take in what they have said since (one that speaks is waited for again), forget those whose operator has
-        gone (its token was deleted: its process died or was stopped); the new limit."""
-        for consumer, size in self.sizes.items():
-            if (ack := self.acks[consumer].try_recv()) is not None:  # the newest: it may be of a stream before this
+        """Read how far those in this process have taken the stream; take in what the others have said since (one
+        that speaks is waited for again), and forget those whose operator has gone (its token was deleted: its
+        process died or was stopped); the new limit."""
+        for consumer, source in self.inputs.items():
+            self.taken[consumer] = source.last_seq
+        for consumer, acks in self.acks.items():
+            if (ack := acks.try_recv()) is not None:  # the newest: it may be of a stream before this
                 self.taken[consumer] = int.from_bytes(ack.payload.to_bytes(), "little", signed=True)
-                self.windows[consumer] = size
+                self.windows[consumer] = self.sizes[consumer]
             if (token := self.tokens[consumer].try_recv()) is not None and token.kind == zenoh.SampleKind.DELETE:
                 self.windows.pop(consumer, None)
         return self.limit(next_seq)
@@ -680,13 +696,14 @@ class Runtime:
             self.session.close()
             raise
         demand = demand_of(pipeline)
+        here = {node.name for node in self._nodes()}
         self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log, demand, self._presence,
-                               local) for node in self._nodes()]
+                               local, here) for node in self._nodes()]
         self._publisher_of = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
-        self._handed_over = [source for runner in self.runners for source in runner.inputs
+        self._handed_over = [(runner, source) for runner in self.runners for source in runner.inputs
                              if isinstance(source.channel, Handoff)]  # the inputs an operator here feeds
-        for source in self._handed_over:  # observers before the taps: these wait for their samples, the taps do not
-            self._publisher_of[source.key].observe({source.key: source.channel.put})
+        for consumer, source in self._handed_over:  # observers before the taps: these wait, the taps do not
+            self._publisher_of[source.key].hand_over(source, f"{consumer.name}/{source.port}")
         for runner in self.runners:
             for tap in self.recorders:
                 runner.observe(tap.local)
@@ -709,7 +726,7 @@ class Runtime:
             self.stop_event.set()
             self.go.set()
             self.session.close()
-            for source in self._handed_over:
+            for _, source in self._handed_over:
                 source.channel.close()
 
     def run(self) -> int:

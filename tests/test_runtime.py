@@ -487,6 +487,31 @@ def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tm
     assert 0 < max(ahead) <= 32, ahead
 
 
+def test_what_another_run_says_on_a_pipelines_keys_does_not_move_a_producer_in_its_consumers_process(tmp_path,
+                                                                                                      namespace):
+    """Another run of the same pipeline on the machine says how far its consumer has taken the stream on the same
+    key as this run's consumer: the producer beside its consumer reads the consumer itself, so it stays a queue
+    ahead of it."""
+    runtime = Runtime(load_text(tmp_path, f"""
+name: twice
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 3000}}, outputs: {{out: x}}}}
+  - {{name: sink, type: test_sleepy, params: {{seconds: 0.005}}, inputs: {{in: x}}, queue: {{size: 32}}}}
+"""), log=lambda line: None)
+    other = bus.open_session({"connect": {"endpoints": [bus.RENDEZVOUS]}})
+    word = other.declare_publisher(f"@flowcore/{namespace}/twice/taken/sink/in")
+    taken, sent = runtime.runners[1].stats, runtime.runners[0].stats
+    with running(runtime):
+        assert wait_for(lambda: taken.received >= 5, 10)
+        for _ in range(50):
+            word.put((10**6).to_bytes(8, "little", signed=True))  # the other run's consumer is far ahead
+            time.sleep(0.004)
+        ahead = sent.emitted - taken.received
+    other.close()
+    assert ahead <= 32 + 1, f"the producer ran {ahead} samples ahead of its consumer"
+
+
 def test_a_producer_waits_again_for_a_consumer_group_started_anew(tmp_path, namespace):
     """Once the first consumer's group has gone, the producer does not wait for it; the new one, once heard
     from, holds it back again."""
