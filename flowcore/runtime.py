@@ -26,8 +26,8 @@ once every other input has a head or a watermark past it.
 
 Demand (credit-based flow control): a ``block`` input whose key an operator of the pipeline publishes tells that
 producer how far it has taken the stream (the producer's sequence number, on a ``@flowcore/.../taken/...`` key,
-every quarter queue and when a merge blocks), and the producer sends at most a queue's worth past it, in this
-process or another (Zenoh's buffers between two processes let it run thousands of samples ahead). The channel
+every quarter queue and when a merge blocks; a producer in the input's own process reads it from the input), and
+the producer sends at most a queue's worth past it, in this process or another (Zenoh's buffers between two processes let it run thousands of samples ahead). The channel
 then never fills, so Zenoh's receiving thread never blocks on it: a full bounded channel wakes that thread for
 every sample taken out of it, which on a saturated edge between processes took that thread 2.2-2.5 us of CPU a
 sample instead of 1.1-1.4. Zenoh's own backpressure still bounds what plain Zenoh publishers send.
