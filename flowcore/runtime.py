@@ -117,29 +117,35 @@ class Stats:
 class _Input:
     """The state of one input port: its channel, watermark, end and, in a merge, its head sample."""
 
-    __slots__ = ("port", "key", "type", "channel", "head", "watermark", "ended", "last_seq", "acks", "ack_at",
-                 "ack_every")
+    __slots__ = ("port", "key", "type", "channel", "head", "watermark", "ended", "last_seq", "demanded", "acks",
+                 "told", "ack_at", "ack_every")
 
-    def __init__(self, port: str, key: str, type_name: str, channel: Any, acks: zenoh.Publisher | None,
-                 queue_size: int):
+    def __init__(self, port: str, key: str, type_name: str, channel: Any, demanded: bool,
+                 acks: zenoh.Publisher | None, queue_size: int):
+        """``demanded``: a block input whose producer is an operator of the pipeline, which waits for its word;
+        ``acks``: where the word goes when that producer runs in another process (one in this one reads
+        :attr:`told`)."""
         self.port, self.key, self.channel = port, key, channel
         self.type = messages.get(type_name)
         self.head: Sample | None = None
         self.watermark = NEVER
         self.ended = False
         self.last_seq = -1
-        self.acks = acks  # where its producer hears how far this input has taken the stream; None: no demand
+        self.demanded, self.acks = demanded, acks
+        self.told = -1  # the sequence number it said it has taken last
         self.ack_every = max(1, queue_size // ACKS_PER_QUEUE)
-        self.ack_at = self.ack_every - 1 if acks else UNLIMITED
+        self.ack_at = self.ack_every - 1 if demanded else UNLIMITED
 
     def acknowledge(self) -> None:
         """Tell the producer the sequence number taken last: it may send a queue's worth past it."""
-        self.acks.put(self.last_seq.to_bytes(8, "little", signed=True))
+        self.told = self.last_seq
+        if self.acks is not None:
+            self.acks.put(self.last_seq.to_bytes(8, "little", signed=True))
         self.ack_at = self.last_seq + self.ack_every
 
     def acknowledge_all(self) -> None:
         """Tell the producer of what has been taken since the last word, if anything."""
-        if self.acks and self.last_seq > self.ack_at - self.ack_every:
+        if self.demanded and self.last_seq > self.told:
             self.acknowledge()
 
 
@@ -229,14 +235,17 @@ class Runner:
                 return Handoff(None if queue.policy == "block" else queue.size)
             return session.declare_subscriber(key, make_channel(queue.size))
 
+        def demanded(port: str, key: str) -> bool:  # not a drop_oldest input, nor a key published outside
+            return f"{self.name}/{port}" in demand.get(key, {})
+
         def acks(port: str, key: str) -> zenoh.Publisher | None:
-            if f"{self.name}/{port}" not in demand.get(key, {}) or key in local:
-                return None  # a drop_oldest input, a key published outside the pipeline, or one read by its producer
+            if not demanded(port, key) or key in local:
+                return None  # no word, or one that its producer, in this process, reads from the input
             return session.declare_publisher(f"{presence}/taken/{self.name}/{port}", express=True,
                                              congestion_control=zenoh.CongestionControl.BLOCK)
 
         self.inputs = [
-            _Input(port, key, node.input_types[port], channel(key), acks(port, key), queue.size)
+            _Input(port, key, node.input_types[port], channel(key), demanded(port, key), acks(port, key), queue.size)
             for port, key in node.input_keys.items()]
         self.awaiting: tuple[_Input, float] | None = None  # the input its thread blocks on, and since when
         self._own_threads: set[threading.Thread] = set()  # threads the operator started, or that emitted for it
@@ -613,8 +622,9 @@ class _Takers:
     """The block inputs that take one output's stream: how far each has taken it, and which have gone (not waited
     for until they speak again: a group started anew). Of an input in another process, from the newest
     acknowledgement it sent (a one-sample ring: what it says is cumulative, and a ring never blocks Zenoh's thread);
-    of one in this process (:attr:`inputs`, wired by the runtime), from the input itself, so that no other run of
-    the same pipeline on the machine, which says the same on the same keys, can move it."""
+    of one in this process (:attr:`inputs`, wired by the runtime), from what the input said last (:attr:`_Input.told`,
+    as often as it would have sent it: a producer let go for every sample taken would wake for each), so that no
+    other run of the same pipeline on the machine, which says the same on the same keys, can move it."""
 
     def __init__(self, session: zenoh.Session, presence: str, windows: dict[str, int], here: set[str]):
         self.sizes = dict(windows)  # operator/port -> queue size
@@ -638,7 +648,7 @@ class _Takers:
         that speaks is waited for again), and forget those whose operator has gone (its token was deleted: its
         process died or was stopped); the new limit."""
         for consumer, source in self.inputs.items():
-            self.taken[consumer] = source.last_seq
+            self.taken[consumer] = source.told
         for consumer, acks in self.acks.items():
             if (ack := acks.try_recv()) is not None:  # the newest: it may be of a stream before this
                 self.taken[consumer] = int.from_bytes(ack.payload.to_bytes(), "little", signed=True)

@@ -512,6 +512,24 @@ operators:
     assert ahead <= 32 + 1, f"the producer ran {ahead} samples ahead of its consumer"
 
 
+def test_a_producer_held_back_by_a_consumer_of_its_process_goes_on_a_quarter_queue_at_a_time(tmp_path, namespace,
+                                                                                            monkeypatch):
+    """Let go for every sample the consumer takes, the producer would wake and wait again for each one."""
+    waits = []
+    await_demand = runtime_module.Runner._await_demand
+    monkeypatch.setattr(runtime_module.Runner, "_await_demand",
+                        lambda runner, entry: waits.append(entry[1]) or await_demand(runner, entry))
+    code, ops, _ = run(load_text(tmp_path, f"""
+name: held
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 400}}, outputs: {{out: x}}}}
+  - {{name: sink, type: test_sleepy, params: {{seconds: 0.001}}, inputs: {{in: x}}, queue: {{size: 32}}}}
+"""))
+    assert code == 0 and ops["sink"].handled == 400
+    assert len(waits) <= 400 // 8 + 2, f"held back {len(waits)} times for 400 samples through a queue of 32"
+
+
 def test_a_producer_waits_again_for_a_consumer_group_started_anew(tmp_path, namespace):
     """Once the first consumer's group has gone, the producer does not wait for it; the new one, once heard
     from, holds it back again."""
