@@ -27,10 +27,11 @@ once every other input has a head or a watermark past it.
 Demand (credit-based flow control): a ``block`` input whose key an operator of the pipeline publishes tells that
 producer how far it has taken the stream (the producer's sequence number, on a ``@flowcore/.../taken/...`` key,
 every quarter queue and when a merge blocks; a producer in the input's own process reads it from the input), and
-the producer sends at most a queue's worth past it, in this process or another (Zenoh's buffers between two processes let it run thousands of samples ahead). The channel
-then never fills, so Zenoh's receiving thread never blocks on it: a full bounded channel wakes that thread for
-every sample taken out of it, which on a saturated edge between processes took that thread 2.2-2.5 us of CPU a
-sample instead of 1.1-1.4. Zenoh's own backpressure still bounds what plain Zenoh publishers send.
+the producer sends at most a queue's worth past it, in this process or another (Zenoh's buffers between two
+processes let it run thousands of samples ahead). The channel then never fills, so Zenoh's receiving thread
+never blocks on it: a full bounded channel wakes that thread for every sample taken out of it, which on a
+saturated edge between processes took that thread 2.2-2.5 us of CPU a sample instead of 1.1-1.4. Zenoh's own
+backpressure still bounds what plain Zenoh publishers send.
 """
 
 from __future__ import annotations
@@ -208,8 +209,8 @@ class Runner:
         taken that key's stream (:func:`demand_of`); ``presence``: the pipeline's liveliness prefix, under which
         they tell it (``taken/operator/port``) and their operators' tokens are (``ready/operator``); ``local``: the
         keys operators of this process publish, which its inputs take through a :class:`Handoff` (wired by the
-        runtime) rather than a Zenoh subscriber, and whose producer reads how far they have taken it rather than
-        hearing it; ``here``: the names of the operators of this process."""
+        runtime) rather than a Zenoh subscriber, and whose producer reads what they said last rather than hearing
+        it; ``here``: the names of the operators of this process."""
         self.node, self.name = node, node.name
         self.stop, self.go, self.fail, self.log = stop, go, fail, log
         self.stats = Stats()
@@ -293,7 +294,7 @@ class Runner:
 
     def hand_over(self, source: _Input, consumer: str) -> None:
         """Feed ``source``, an input of ``consumer`` (``operator/port``) in this process, through its handoff; if it
-        is a block input, wait for it by reading how far it has taken the stream."""
+        is a block input, wait for it by reading what it said last (:attr:`_Input.told`)."""
         self.observe({source.key: source.channel.put})
         takers = next(entry[6] for port, entry in self._publishers.items() if self.node.output_keys[port] == source.key)
         if takers is not None and consumer in takers.sizes:
