@@ -118,15 +118,15 @@ class Stats:
 class _Input:
     """The state of one input port: its channel, watermark, end and, in a merge, its head sample."""
 
-    __slots__ = ("port", "key", "type", "channel", "head", "watermark", "ended", "last_seq", "demanded", "acks",
-                 "told", "ack_at", "ack_every")
+    __slots__ = ("port", "key", "taker", "type", "channel", "head", "watermark", "ended", "last_seq", "demanded",
+                 "acks", "told", "ack_at", "ack_every")
 
-    def __init__(self, port: str, key: str, type_name: str, channel: Any, demanded: bool,
+    def __init__(self, port: str, key: str, taker: str, type_name: str, channel: Any, demanded: bool,
                  acks: zenoh.Publisher | None, queue_size: int):
-        """``demanded``: a block input whose producer is an operator of the pipeline, which waits for its word;
-        ``acks``: where the word goes when that producer runs in another process (one in this one reads
-        :attr:`told`)."""
-        self.port, self.key, self.channel = port, key, channel
+        """``taker``: its name in demand, ``operator/port`` (:func:`_taker`); ``demanded``: a block input whose
+        producer is an operator of the pipeline, which waits for its word; ``acks``: where the word goes when that
+        producer runs in another process (one in this one reads :attr:`told`)."""
+        self.port, self.key, self.taker, self.channel = port, key, taker, channel
         self.type = messages.get(type_name)
         self.head: Sample | None = None
         self.watermark = NEVER
@@ -237,16 +237,17 @@ class Runner:
             return session.declare_subscriber(key, make_channel(queue.size))
 
         def demanded(port: str, key: str) -> bool:  # not a drop_oldest input, nor a key published outside
-            return f"{self.name}/{port}" in demand.get(key, {})
+            return _taker(self.name, port) in demand.get(key, {})
 
         def acks(port: str, key: str) -> zenoh.Publisher | None:
             if not demanded(port, key) or key in local:
                 return None  # no word, or one that its producer, in this process, reads from the input
-            return session.declare_publisher(f"{presence}/taken/{self.name}/{port}", express=True,
+            return session.declare_publisher(f"{presence}/taken/{_taker(self.name, port)}", express=True,
                                              congestion_control=zenoh.CongestionControl.BLOCK)
 
         self.inputs = [
-            _Input(port, key, node.input_types[port], channel(key), demanded(port, key), acks(port, key), queue.size)
+            _Input(port, key, _taker(self.name, port), node.input_types[port], channel(key), demanded(port, key),
+                   acks(port, key), queue.size)
             for port, key in node.input_keys.items()]
         self.awaiting: tuple[_Input, float] | None = None  # the input its thread blocks on, and since when
         self._own_threads: set[threading.Thread] = set()  # threads the operator started, or that emitted for it
@@ -292,13 +293,13 @@ class Runner:
             if self._since_punctuation >= PUNCTUATE_EVERY:
                 self._punctuate()
 
-    def hand_over(self, source: _Input, consumer: str) -> None:
-        """Feed ``source``, an input of ``consumer`` (``operator/port``) in this process, through its handoff; if it
-        is a block input, wait for it by reading what it said last (:attr:`_Input.told`)."""
+    def hand_over(self, source: _Input) -> None:
+        """Feed ``source``, an input of this process, through its handoff; if it is a block input, wait for it by
+        reading what it said last (:attr:`_Input.told`)."""
         self.observe({source.key: source.channel.put})
-        takers = next(entry[6] for port, entry in self._publishers.items() if self.node.output_keys[port] == source.key)
-        if takers is not None and consumer in takers.sizes:
-            takers.inputs[consumer] = source
+        takers = next(self._publishers[port][6] for port, key in self.node.output_keys.items() if key == source.key)
+        if takers is not None and source.taker in takers.sizes:
+            takers.inputs[source.taker] = source
 
     def observe(self, observers: dict[str, Callable[[bytes, bytes], None]]) -> None:
         """Also hand what this operator publishes on these keys (header, payload) to their observers, before it
@@ -659,6 +660,11 @@ class _Takers:
         return self.limit(next_seq)
 
 
+def _taker(operator: str, port: str) -> str:
+    """The name of an input in demand: what its producer knows it by, and where it says how far it has taken."""
+    return f"{operator}/{port}"
+
+
 def demand_of(pipeline: Pipeline) -> dict[str, dict[str, int]]:
     """Full key -> {``operator/port``: queue size} of the ``block`` inputs that take the key, for every key an
     operator of the pipeline publishes: the consumers whose producers wait for room (see the module's Demand)."""
@@ -668,7 +674,7 @@ def demand_of(pipeline: Pipeline) -> dict[str, dict[str, int]]:
         if node.spec.queue.policy == "block":
             for port, key in node.input_keys.items():
                 if key in published:
-                    demand.setdefault(key, {})[f"{node.name}/{port}"] = node.spec.queue.size
+                    demand.setdefault(key, {})[_taker(node.name, port)] = node.spec.queue.size
     return demand
 
 
@@ -711,10 +717,10 @@ class Runtime:
         self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log, demand, self._presence,
                                local, here) for node in self._nodes()]
         self._publisher_of = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
-        self._handed_over = [(runner, source) for runner in self.runners for source in runner.inputs
+        self._handed_over = [source for runner in self.runners for source in runner.inputs
                              if isinstance(source.channel, Handoff)]  # the inputs an operator here feeds
-        for consumer, source in self._handed_over:  # observers before the taps: these wait, the taps do not
-            self._publisher_of[source.key].hand_over(source, f"{consumer.name}/{source.port}")
+        for source in self._handed_over:  # observers before the taps: these wait, the taps do not
+            self._publisher_of[source.key].hand_over(source)
         for runner in self.runners:
             for tap in self.recorders:
                 runner.observe(tap.local)
@@ -737,7 +743,7 @@ class Runtime:
             self.stop_event.set()
             self.go.set()
             self.session.close()
-            for _, source in self._handed_over:
+            for source in self._handed_over:
                 source.channel.close()
 
     def run(self) -> int:
@@ -818,7 +824,7 @@ class Runtime:
             entry, takers = held[0], held[0][6]
             for consumer in self.runners:
                 for source in consumer.inputs:
-                    taker = f"{consumer.name}/{source.port}"
+                    taker = source.taker
                     if taker in takers.windows and takers.taken[taker] + takers.windows[taker] < entry[1]:
                         waits.append((consumer, f"'{runner.name}' waits for '{consumer.name}' to take more of "
                                                 f"{source.key} (input '{source.port}', queue "
