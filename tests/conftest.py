@@ -207,6 +207,6 @@ class Lingering(Operator):
         raise zenoh.ZError("session closed")
 
 
-for _name, _cls in (("test_collect", Collect), ("test_boom", Boom), ("test_sleepy", Sleepy), ("test_burst", Burst), ("test_split", Split),
-                    ("test_ticker", Ticker), ("test_lingering", Lingering), ("test_clock", Clock)):
+for _name, _cls in (("test_collect", Collect), ("test_boom", Boom), ("test_sleepy", Sleepy), ("test_burst", Burst),
+                    ("test_split", Split), ("test_ticker", Ticker), ("test_lingering", Lingering), ("test_clock", Clock)):
     registry.register(_name, _cls)
