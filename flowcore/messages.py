@@ -134,16 +134,22 @@ class MessageType:
     def __init__(self, name: str, typed_dict: type):
         self.name = name
         self.adapter = TypeAdapter(typed_dict)
-        self._validate_json = self.adapter.validator.validate_json  # pydantic-core's own: 0.45 us a call less
+        self.read = self.adapter.validator.validate_json
+        """Parse and validate a payload, raising a ValueError (:meth:`why` says it in a line): pydantic-core's own
+        validator, no Python call around it, for the runtime's receiving loop."""
         self.schema = self.adapter.json_schema()
         self.schema.setdefault("title", name)
 
     def decode(self, payload: bytes) -> dict:
         """Parse and validate ``payload``; raise :class:`InvalidPayload` saying what is wrong."""
         try:
-            return self._validate_json(payload)
+            return self.read(payload)
         except ValidationError as error:
-            raise InvalidPayload(f"not a valid {self.name}: {_first_error(error)}") from None
+            raise InvalidPayload(self.why(error)) from None
+
+    def why(self, error: ValueError) -> str:
+        """What :attr:`read` found wrong, in a line: the first of pydantic's errors, where and what it got."""
+        return f"not a valid {self.name}: {_first_error(error)}"
 
     def check(self, data: dict) -> dict:
         """Validate an already-decoded payload (what an operator is about to emit)."""
@@ -205,6 +211,7 @@ class TensorType(MessageType):
     def __init__(self):
         self.name = "Tensor"
         self.schema = None  # no JSON Schema: the .npy header describes each payload
+        self.read = self.decode  # raises InvalidPayload, which says it all
 
     def decode(self, payload: bytes) -> np.ndarray:
         try:
@@ -217,6 +224,9 @@ class TensorType(MessageType):
             raise InvalidPayload(f"not a valid {self.name}: its header announces {count * dtype.itemsize} bytes "
                                  f"of {dtype} data, {data} follow")
         return np.frombuffer(payload, dtype, count, offset).reshape(shape, order=order)
+
+    def why(self, error: ValueError) -> str:
+        return str(error)
 
     def check(self, data: Any) -> np.ndarray:
         array = np.asarray(data)

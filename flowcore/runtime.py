@@ -51,10 +51,9 @@ from typing import Any, Callable
 import zenoh
 
 from flowcore import bus, messages, recorder
-from flowcore.messages import InvalidPayload
 from flowcore.operator import Operator
 from flowcore.pipeline import Node, Pipeline
-from flowcore.wire import DATA, END, HEADER, WATERMARK, Sample, header_of, zenoh_time_ns
+from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, WATERMARK, Sample, header_of, zenoh_time_ns
 
 PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs; queues >= 32
 ACKS_PER_QUEUE = 4  # how often a block input says how far it has taken its stream: every quarter queue
@@ -63,6 +62,7 @@ full FIFO channel gave them. With only the quarterly word they could be held bac
 less waiting, and the watermark a producer told an output that emitted lately can be two punctuations old: a
 merge of a busy and a sparse output of one producer, with the smallest queue, waited on it for ever."""
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
+TIMING_SLOTS = TIMING_WINDOW - 1  # a call's slot in the ring: its sample's number, masked
 REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
 NEVER = -(1 << 63)
 UNLIMITED = (1 << 63) - 1  # the sequence limit of an output no block input of the pipeline takes
@@ -95,31 +95,30 @@ class Stats:
     errors: int = 0
     handler_ns_total: int = 0
     handler_ns: array = field(default_factory=lambda: array("q"))
+    """The durations of the last TIMING_WINDOW handler calls, a ring the receiving loop writes at ``received``
+    (made by :meth:`keep_timings`): one store a call, where a method that appended until full took 0.9 k
+    instructions a sample more. A slot still 0 holds no call (an invalid sample's, or one not yet made)."""
 
-    def timed(self, nanoseconds: int) -> None:
-        self.handler_ns_total += nanoseconds
-        window = self.handler_ns
-        if len(window) < TIMING_WINDOW:
-            window.append(nanoseconds)
-        else:
-            window[self.received % TIMING_WINDOW] = nanoseconds
+    def keep_timings(self) -> array:
+        self.handler_ns = array("q", bytes(8 * TIMING_WINDOW))
+        return self.handler_ns
 
     def mean_us(self) -> float:
-        calls = max(self.received, 1)
+        calls = max(self.received - self.invalid, 1)
         return self.handler_ns_total / calls / 1e3
 
     def p99_us(self) -> float:
-        if not self.handler_ns:
+        ordered = sorted(duration for duration in self.handler_ns if duration)
+        if not ordered:
             return 0.0
-        ordered = sorted(self.handler_ns)
         return ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] / 1e3
 
 
 class _Input:
     """The state of one input port: its channel, watermark, end and, in a merge, its head sample."""
 
-    __slots__ = ("port", "key", "taker", "type", "channel", "head", "watermark", "ended", "last_seq", "demanded",
-                 "acks", "told", "ack_at", "ack_every")
+    __slots__ = ("port", "key", "taker", "type", "read", "channel", "head", "watermark", "ended", "last_seq",
+                 "demanded", "acks", "told", "ack_at", "ack_every")
 
     def __init__(self, port: str, key: str, taker: str, type_name: str, channel: Any, demanded: bool,
                  acks: zenoh.Publisher | None, queue_size: int):
@@ -128,6 +127,7 @@ class _Input:
         producer runs in another process (one in this one reads :attr:`told`)."""
         self.port, self.key, self.taker, self.channel = port, key, taker, channel
         self.type = messages.get(type_name)
+        self.read = self.type.read
         self.head: Sample | None = None
         self.watermark = NEVER
         self.ended = False
@@ -359,9 +359,10 @@ class Runner:
         end); the sample it carries, if any."""
         if type(zsample) is tuple:
             header, payload = zsample
-        else:
-            header, payload = header_of(zsample), zsample.payload
-        if header is None:  # a plain Zenoh publisher: event time = its timestamp or now
+        else:  # header_of, inlined: a call a sample less
+            attachment, payload = zsample.attachment, zsample.payload.to_bytes()
+            header = attachment.to_bytes() if attachment is not None else b""
+        if len(header) != HEADER_SIZE:  # a plain Zenoh publisher: event time = its timestamp or now
             kind, seq, time_ns, producer_watermark = DATA, source.last_seq + 1, zenoh_time_ns(zsample), NEVER
         else:
             kind, time_ns, seq, producer_watermark = HEADER.unpack(header)
@@ -373,16 +374,14 @@ class Runner:
             source.acknowledge()
         if kind == DATA:
             self.stats.received += 1
-            if not isinstance(payload, bytes):  # Zenoh's ZBytes; an operator here hands over bytes (or a subclass)
-                payload = payload.to_bytes()
             if time_ns > source.watermark:
                 source.watermark = time_ns
             try:
-                return Sample(source.key, source.port, time_ns, source.type.decode(payload), payload)
-            except InvalidPayload as error:
+                return Sample(source.key, source.port, time_ns, source.read(payload), payload)
+            except ValueError as error:  # what the type's reader raises
                 self.stats.invalid += 1
                 self._report("invalid", f"input '{source.port}' key '{source.key}' at event time {time_ns}: "
-                                        f"{error}; sample counted and skipped")
+                                        f"{source.type.why(error)}; sample counted and skipped")
         elif kind == WATERMARK:
             source.watermark = max(source.watermark, producer_watermark)
         elif kind == END:
@@ -437,7 +436,7 @@ class Runner:
 
         def read(source: _Input) -> None:
             try:
-                while not source.ended:
+                while True:  # CPython 3.11 specialises a function entered once only at unconditional jumps back
                     zsample = source.channel.recv()
                     arrived.put((source, zsample))
                     header = zsample[0] if type(zsample) is tuple else header_of(zsample)
@@ -510,7 +509,7 @@ class Runner:
 
     def _consume(self) -> None:
         operator, stats = self.operator, self.stats
-        clock, stopping = time.perf_counter_ns, self.stop.is_set
+        clock, stopping, timings = time.perf_counter_ns, self.stop.is_set, stats.keep_timings()
         for sample in self._samples():
             if stopping():
                 return  # what is still queued after Ctrl-C is not worked through
@@ -520,10 +519,14 @@ class Runner:
             try:
                 operator.on_sample(sample.port, sample)
             except Exception as error:
-                stats.timed(clock() - started)
-                operator = self._after_error(error, sample)
+                failure = error
             else:
-                stats.timed(clock() - started)
+                failure = None
+            took = clock() - started
+            stats.handler_ns_total += took
+            timings[stats.received & TIMING_SLOTS] = took
+            if failure is not None:
+                operator = self._after_error(failure, sample)
             if stats.emitted == emitted:  # a sample that emitted was counted by its emits
                 self._since_punctuation += 1
             if self._since_punctuation >= PUNCTUATE_EVERY:
@@ -531,8 +534,8 @@ class Runner:
                     self._punctuate()
 
     def _after_error(self, error: Exception, sample: Sample) -> Operator:
-        """Apply the operator's ``on_error`` to a handler that raised (from within its ``except``): the operator
-        that handles the next sample, or _Stopped once the run is stopping."""
+        """Apply the operator's ``on_error`` to a handler that raised ``error``: the operator that handles the next
+        sample, or _Stopped once the run is stopping."""
         if self.stop.is_set():  # the run stopped under the handler (its emit met the closed session): no fault
             raise _Stopped from None
         where = f"on input '{sample.port}' key '{sample.key}' at event time {sample.time_ns}"
@@ -542,13 +545,14 @@ class Runner:
             self.stats.errors += 1
             self._report("error", f"raised {error!r} {where}; skipped (on_error: skip)")
             return self.operator
+        trace = "".join(traceback.format_exception(error))
         if policy == "restart" and restarts < most:
             self.stats.errors += 1
             self.log(f"operator '{self.name}': raised {error!r} {where}; skipped, and made anew (restart "
-                     f"{restarts + 1} of {most}, on_error: restart)\n{traceback.format_exc()}")
+                     f"{restarts + 1} of {most}, on_error: restart)\n{trace}")
             return self._restart()
         spent = f"; no restarts left (max_restarts: {most})" if policy == "restart" else ""
-        self.fail(Fault(self.name, f"raised {error!r} {where}{spent}\n{traceback.format_exc()}"))
+        self.fail(Fault(self.name, f"raised {error!r} {where}{spent}\n{trace}"))
         raise _Stopped from None
 
     def _set_up(self, operator: Operator) -> None:

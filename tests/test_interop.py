@@ -91,7 +91,8 @@ def test_plain_publisher_feeds_an_external_input_and_bad_payloads_are_counted(tm
         assert wait_for(lambda: sink.stats.invalid == 2)
     assert [data["value"] for _, _, data in sink.operator.seen] == [0, 1, 2, 3, 4]
     assert all(t > 1_600_000_000 * 10**9 for _, t, _ in sink.operator.seen), "no event time from the Zenoh timestamp"
-    assert any(f"key '{namespace}/cmd'" in line and "not a valid Scalar" in line for line in lines)
+    assert any(f"key '{namespace}/cmd'" in line and "not a valid Scalar: value: Input should be a valid number (got "
+               "'not a number')" in line for line in lines), lines
 
 
 def test_a_plain_publishers_own_attachment_is_no_header(tmp_path, namespace):

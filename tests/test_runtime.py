@@ -239,6 +239,15 @@ operators:
     message = "\n".join(lines)
     assert "operator 'fragile'" in message and "ValueError('boom')" in message
     assert f"input 'in' key '{namespace}/x' at event time 300000000" in message
+    assert "Traceback (most recent call last)" in message and "ValueError: boom" in message  # where it raised
+
+
+def test_handler_times_leave_out_the_invalid_samples_that_reached_no_handler():
+    stats = runtime_module.Stats()
+    timings = stats.keep_timings()
+    stats.received, stats.invalid, stats.handler_ns_total = 3, 1, 6000
+    timings[1], timings[3] = 2000, 4000  # the second sample was invalid: its slot holds no call
+    assert (stats.mean_us(), stats.p99_us()) == (3.0, 4.0)
 
 
 def test_on_error_skip_counts_and_goes_on(tmp_path, namespace):
