@@ -199,6 +199,20 @@ class Handoff:
         self._bell.put(None)
 
 
+class _Relay:
+    """An input's channel in an arrival merge: the one sample its reader thread has just taken from the input's
+    own channel, for the merge's thread to fold at once."""
+
+    __slots__ = ("sample",)
+
+    def __init__(self):
+        self.sample = None
+
+    def try_recv(self):
+        sample, self.sample = self.sample, None
+        return sample
+
+
 class Runner:
     """Runs one operator on its own thread."""
 
@@ -354,48 +368,70 @@ class Runner:
 
     # --- input ------------------------------------------------------------------------
 
-    def _receive(self, source: _Input, zsample: zenoh.Sample | tuple[bytes, bytes]) -> Sample | None:
-        """Fold one Zenoh sample, or one handed over (header, payload), into the input's state (its watermark, its
-        end); the sample it carries, if any."""
-        if type(zsample) is tuple:
-            header, payload = zsample
-        else:  # header_of, inlined: a call a sample less
-            attachment, payload = zsample.attachment, zsample.payload.to_bytes()
-            header = attachment.to_bytes() if attachment is not None else b""
-        if len(header) != HEADER_SIZE:  # a plain Zenoh publisher: event time = its timestamp or now
-            kind, seq, time_ns, producer_watermark = DATA, source.last_seq + 1, zenoh_time_ns(zsample), NEVER
-        else:
-            kind, time_ns, seq, producer_watermark = HEADER.unpack(header)
-        last = source.last_seq
-        if seq > last + 1:
-            self.stats.dropped += seq - last - 1
-        source.last_seq = seq
-        if seq >= source.ack_at or (seq <= last and source.acks):  # back: its producer's group was started anew
-            source.acknowledge()
-        if kind == DATA:
-            self.stats.received += 1
-            if time_ns > source.watermark:
-                source.watermark = time_ns
-            try:
-                return Sample(source.key, source.port, time_ns, source.read(payload), payload)
-            except ValueError as error:  # what the type's reader raises
-                self.stats.invalid += 1
-                self._report("invalid", f"input '{source.port}' key '{source.key}' at event time {time_ns}: "
-                                        f"{source.type.why(error)}; sample counted and skipped")
-        elif kind == WATERMARK:
-            source.watermark = max(source.watermark, producer_watermark)
-        elif kind == END:
-            source.ended = True
-        else:  # a 25-byte attachment of someone else's, or a newer flowcore's kind
-            self.stats.invalid += 1
-            self._report("invalid", f"input '{source.port}' key '{source.key}' at event time {time_ns}: a header "
-                                    f"of kind {kind}, which is none of data, watermark, end; sample counted and "
-                                    f"skipped")
-        return None
+    def _stream(self, source: _Input, channel: Any = None, before_waiting: Callable[[], None] | None = None):
+        """The input's samples as its channel (or ``channel``: an arrival merge's relay) gives them, each folded
+        into the input's state (its watermark, its end): a Sample for each that carries data, None for one that only
+        moves the state. A channel gives Zenoh samples or handed-over (header, payload). What is queued is taken
+        without giving up the GIL; with nothing queued it calls ``before_waiting`` and blocks, giving it up. One
+        generator an input folds each sample in one frame, its names looked up once: a method called for each
+        sample cost 1.3 k instructions more (callgrind, a prefilled channel), against 5.8 k for all the engine
+        does."""
+        stats, read, key, port, unpack = self.stats, source.read, source.key, source.port, HEADER.unpack
+        try_recv = (channel or source.channel).try_recv
+        while True:
+            zsample = try_recv()
+            if zsample is None:
+                if before_waiting is not None:
+                    before_waiting()
+                zsample = self._wait_for(source)
+            if type(zsample) is tuple:
+                header, payload = zsample
+            else:  # header_of, inlined
+                attachment, payload = zsample.attachment, zsample.payload.to_bytes()
+                header = attachment.to_bytes() if attachment is not None else b""
+            if len(header) == HEADER_SIZE:
+                kind, time_ns, seq, producer_watermark = unpack(header)
+            else:  # a plain Zenoh publisher: event time = its timestamp or now
+                kind, seq, time_ns, producer_watermark = DATA, source.last_seq + 1, zenoh_time_ns(zsample), NEVER
+            last, sample = source.last_seq, None
+            if seq > last + 1:
+                stats.dropped += seq - last - 1
+            source.last_seq = seq
+            if seq >= source.ack_at or (seq <= last and source.acks):  # back: its producer's group was started anew
+                source.acknowledge()
+            if kind == DATA:
+                stats.received += 1
+                if time_ns > source.watermark:
+                    source.watermark = time_ns
+                try:
+                    sample = Sample(key, port, time_ns, read(payload), payload)
+                except ValueError as error:  # what the type's reader raises
+                    self._invalid(source, time_ns, source.type.why(error))
+            elif kind == WATERMARK:
+                source.watermark = max(source.watermark, producer_watermark)
+            elif kind == END:
+                source.ended = True
+            else:  # a 25-byte attachment of someone else's, or a newer flowcore's kind
+                self._invalid(source, time_ns, f"a header of kind {kind}, which is none of data, watermark, end")
+            yield sample
+            if source.ended:
+                return
 
-    def _next_in_time_order(self) -> Sample | None:
-        """The earliest head that no input can still undercut, pulling as needed; None at the end."""
+    def _invalid(self, source: _Input, time_ns: int, why: str) -> None:
+        self.stats.invalid += 1
+        self._report("invalid", f"input '{source.port}' key '{source.key}' at event time {time_ns}: {why}; sample "
+                                f"counted and skipped")
+
+    def _in_time_order(self):
+        """The inputs' samples merged by event time: the earliest head that no input can still undercut, pulling
+        as needed."""
         inputs = self.inputs
+
+        def acknowledge_all() -> None:  # before the merge blocks: a producer held back by what it has taken may go on
+            for source in inputs:
+                source.acknowledge_all()
+
+        streams = {source.port: self._stream(source, before_waiting=acknowledge_all) for source in inputs}
         while True:
             best = None
             for source in inputs:
@@ -409,17 +445,12 @@ class Runner:
                         lagging is None or source.watermark < lagging.watermark):
                     lagging = source
             if lagging is not None:  # pulling another would wait on a producer blocked on this one's full queue
-                zsample = lagging.channel.try_recv()
-                if zsample is None:  # it blocks: a producer held back by what this merge has taken may go on
-                    for source in inputs:
-                        source.acknowledge_all()
-                    zsample = self._wait_for(lagging)
-                lagging.head = self._receive(lagging, zsample)
+                lagging.head = next(streams[lagging.port])
                 continue
             if best is None:
-                return None
+                return
             sample, best.head = best.head, None
-            return sample
+            yield sample
 
     def _wait_for(self, source: _Input) -> zenoh.Sample:
         """Block for the input's next sample, saying meanwhile what this operator waits on (the run looks for
@@ -431,7 +462,8 @@ class Runner:
             self.awaiting = None
 
     def _arrivals(self):
-        """Samples as they arrive, from all inputs (one reader thread each)."""
+        """The inputs' samples as they arrive: a reader thread an input takes each from its channel, and this one
+        folds it (:meth:`_stream`, through a :class:`_Relay`), in the order they came."""
         arrived: queue.SimpleQueue = queue.SimpleQueue()
 
         def read(source: _Input) -> None:
@@ -445,6 +477,8 @@ class Runner:
             except zenoh.ZError:
                 arrived.put((source, None))
 
+        relays = {source.port: _Relay() for source in self.inputs}
+        streams = {source.port: self._stream(source, relays[source.port]) for source in self.inputs}
         for source in self.inputs:
             threading.Thread(target=read, args=(source,), daemon=True, name=f"flowcore:{self.name}:{source.port}").start()
         open_inputs = len(self.inputs)
@@ -452,26 +486,19 @@ class Runner:
             source, zsample = arrived.get()
             if zsample is None:
                 raise zenoh.ZError("session closed")
-            sample = self._receive(source, zsample)
+            relays[source.port].sample = zsample
+            sample = next(streams[source.port])
             if source.ended:
                 open_inputs -= 1
             if sample is not None:
                 yield sample
 
     def _samples(self):
-        if len(self.inputs) == 1:  # nothing to merge: the fast path
-            source = self.inputs[0]
-            receive, try_recv = self._receive, source.channel.try_recv
-            while not source.ended:
-                zsample = try_recv()  # what is queued is taken without giving up the GIL; recv blocks (and gives it up)
-                if (sample := receive(source, zsample if zsample is not None else self._wait_for(source))) is not None:
-                    yield sample
-            return
-        if self.node.spec.order == "arrival":
-            yield from self._arrivals()
-            return
-        while (sample := self._next_in_time_order()) is not None:
-            yield sample
+        """What the handler gets: the one input's samples (None for one that only moved its state: nothing to
+        merge, the fast path), or the inputs' merged."""
+        if len(self.inputs) == 1:
+            return self._stream(self.inputs[0])
+        return self._arrivals() if self.node.spec.order == "arrival" else self._in_time_order()
 
     # --- the thread ---------------------------------------------------------------------
 
@@ -511,6 +538,8 @@ class Runner:
         operator, stats = self.operator, self.stats
         clock, stopping, timings = time.perf_counter_ns, self.stop.is_set, stats.keep_timings()
         for sample in self._samples():
+            if sample is None:
+                continue
             if stopping():
                 return  # what is still queued after Ctrl-C is not worked through
             self.current_time = self.watermark = sample.time_ns
