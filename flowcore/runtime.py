@@ -93,24 +93,24 @@ class Stats:
     dropped: int = 0
     invalid: int = 0
     errors: int = 0
+    handled: int = 0  # handler calls: samples received, less the invalid, less what a merge still holds
     handler_ns_total: int = 0
     handler_ns: array = field(default_factory=lambda: array("q"))
-    """The durations of the last TIMING_WINDOW handler calls, a ring the receiving loop writes at ``received``
-    (made by :meth:`keep_timings`): one store a call, where a method that appended until full took 0.9 k
-    instructions a sample more. A slot still 0 holds no call (an invalid sample's, or one not yet made)."""
+    """The durations of the last TIMING_WINDOW handler calls, a ring the receiving loop writes at the call's
+    number (made by :meth:`keep_timings`): one store a call, where a method that appended until full took 0.9 k
+    instructions a sample more."""
 
     def keep_timings(self) -> array:
         self.handler_ns = array("q", bytes(8 * TIMING_WINDOW))
         return self.handler_ns
 
     def mean_us(self) -> float:
-        calls = max(self.received - self.invalid, 1)
-        return self.handler_ns_total / calls / 1e3
+        return self.handler_ns_total / max(self.handled, 1) / 1e3
 
     def p99_us(self) -> float:
-        ordered = sorted(duration for duration in self.handler_ns if duration)
-        if not ordered:
+        if not self.handled:
             return 0.0
+        ordered = sorted(self.handler_ns[:self.handled])
         return ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] / 1e3
 
 
@@ -536,7 +536,7 @@ class Runner:
 
     def _consume(self) -> None:
         operator, stats = self.operator, self.stats
-        clock, stopping, timings = time.perf_counter_ns, self.stop.is_set, stats.keep_timings()
+        clock, stopping, timings, calls = time.perf_counter_ns, self.stop.is_set, stats.keep_timings(), 0
         for sample in self._samples():
             if sample is None:
                 continue
@@ -553,9 +553,12 @@ class Runner:
                 failure = None
             took = clock() - started
             stats.handler_ns_total += took
-            timings[stats.received & TIMING_SLOTS] = took
+            timings[calls & TIMING_SLOTS] = took
+            calls += 1
+            stats.handled = calls
             if failure is not None:
                 operator = self._after_error(failure, sample)
+                failure = None  # it holds this frame (its traceback does): a cycle only the collector would free
             if stats.emitted == emitted:  # a sample that emitted was counted by its emits
                 self._since_punctuation += 1
             if self._since_punctuation >= PUNCTUATE_EVERY:

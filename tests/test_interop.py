@@ -121,4 +121,5 @@ def test_a_header_of_a_kind_flowcore_does_not_know_is_counted_not_lost(tmp_path,
         publisher.put(orjson.dumps({"value": 2}), attachment=HEADER.pack(DATA, 6, 1, 6))
         assert wait_for(lambda: len(sink.operator.seen) == 1)
     assert sink.stats.invalid == 1 and [data["value"] for _, _, data in sink.operator.seen] == [2]
+    assert sink.stats.handled == 1, "the mean handler time is over the one call, not over what was received"
     assert any("a header of kind 7, which is none of data, watermark, end" in line for line in lines)

@@ -242,12 +242,6 @@ operators:
     assert "Traceback (most recent call last)" in message and "ValueError: boom" in message  # where it raised
 
 
-def test_handler_times_leave_out_the_invalid_samples_that_reached_no_handler():
-    stats = runtime_module.Stats()
-    timings = stats.keep_timings()
-    stats.received, stats.invalid, stats.handler_ns_total = 3, 1, 6000
-    timings[1], timings[3] = 2000, 4000  # the second sample was invalid: its slot holds no call
-    assert (stats.mean_us(), stats.p99_us()) == (3.0, 4.0)
 
 
 def test_on_error_skip_counts_and_goes_on(tmp_path, namespace):
@@ -339,6 +333,33 @@ operators:
 """)
 
 
+class SlowOnSparse(Operator):
+    """A merge whose handler takes at least 3 ms for each sample of ``sparse``."""
+
+    inputs = {"busy": "Scalar", "sparse": "Scalar"}
+
+    def on_sample(self, port, sample) -> None:
+        if port == "sparse":
+            time.sleep(0.003)
+
+
+registry.register("test_slow_on_sparse", SlowOnSparse)
+
+
+def test_every_handler_call_of_a_merge_is_timed(tmp_path, namespace):
+    """Two calls of a merge may come with no sample taken in between (the other input gave a watermark, or had
+    passed already): neither call may lose its timing to the other."""
+    code, _, runtime = run(load_text(tmp_path, f"""
+name: timed
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 1000}}, outputs: {{out: x}}}}
+  - {{name: split, type: test_split, params: {{every: 50}}, inputs: {{in: x}}, outputs: {{busy: b, sparse: s}}}}
+  - {{name: merge, type: test_slow_on_sparse, inputs: {{busy: b, sparse: s}}}}
+"""))
+    stats = next(runner for runner in runtime.runners if runner.name == "merge").stats
+    assert code == 0 and stats.handled == stats.received == 1020
+    assert stats.p99_us() >= 3000, "the 2% of calls that take 3 ms are the p99"
 
 
 def test_a_burst_on_one_output_does_not_leave_a_merge_waiting_on_the_idle_one(tmp_path, namespace):
