@@ -374,8 +374,8 @@ class Runner:
         moves the state. A channel gives Zenoh samples or handed-over (header, payload). What is queued is taken
         without giving up the GIL; with nothing queued it calls ``before_waiting`` and blocks, giving it up. One
         generator an input folds each sample in one frame, its names looked up once: a method called for each
-        sample cost 1.3 k instructions more (callgrind, a prefilled channel), against 5.8 k for all the engine
-        does."""
+        sample cost 1.3 k instructions more (callgrind, a prefilled channel), against 6.2 k for all the engine
+        does now."""
         stats, read, key, port, unpack = self.stats, source.read, source.key, source.port, HEADER.unpack
         try_recv = (channel or source.channel).try_recv
         while True:
