@@ -62,7 +62,7 @@ full FIFO channel gave them. With only the quarterly word they could be held bac
 less waiting, and the watermark a producer told an output that emitted lately can be two punctuations old: a
 merge of a busy and a sparse output of one producer, with the smallest queue, waited on it for ever."""
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
-TIMING_SLOTS = TIMING_WINDOW - 1  # a call's slot in the ring: its sample's number, masked
+TIMING_SLOTS = TIMING_WINDOW - 1  # a handler call's slot in the ring: its number, masked
 REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
 NEVER = -(1 << 63)
 UNLIMITED = (1 << 63) - 1  # the sequence limit of an output no block input of the pipeline takes
