@@ -156,7 +156,7 @@ class MessageType:
         try:
             return self.adapter.validate_python(data, strict=False)
         except ValidationError as error:
-            raise InvalidPayload(f"not a valid {self.name}: {_first_error(error)}") from None
+            raise InvalidPayload(self.why(error)) from None
 
     def encode(self, data: Any) -> bytes:
         """The payload of ``data`` (a JSON-able dict; numpy arrays become lists)."""
