@@ -117,8 +117,8 @@ class Stats:
 class _Input:
     """The state of one input port: its channel, watermark, end and, in a merge, its head sample."""
 
-    __slots__ = ("port", "key", "taker", "type", "read", "channel", "head", "watermark", "ended", "last_seq",
-                 "demanded", "acks", "told", "ack_at", "ack_every")
+    __slots__ = ("port", "key", "taker", "type", "channel", "head", "watermark", "ended", "last_seq", "demanded",
+                 "acks", "told", "ack_at", "ack_every")
 
     def __init__(self, port: str, key: str, taker: str, type_name: str, channel: Any, demanded: bool,
                  acks: zenoh.Publisher | None, queue_size: int):
@@ -127,7 +127,6 @@ class _Input:
         producer runs in another process (one in this one reads :attr:`told`)."""
         self.port, self.key, self.taker, self.channel = port, key, taker, channel
         self.type = messages.get(type_name)
-        self.read = self.type.read
         self.head: Sample | None = None
         self.watermark = NEVER
         self.ended = False
@@ -376,7 +375,7 @@ class Runner:
         generator an input folds each sample in one frame, its names looked up once: a method called for each
         sample cost 1.3 k instructions more (callgrind, a prefilled channel), against 6.2 k for all the engine
         does now."""
-        stats, read, key, port, unpack = self.stats, source.read, source.key, source.port, HEADER.unpack
+        stats, read, key, port, unpack = self.stats, source.type.read, source.key, source.port, HEADER.unpack
         try_recv = (channel or source.channel).try_recv
         while True:
             zsample = try_recv()
@@ -386,7 +385,7 @@ class Runner:
                 zsample = self._wait_for(source)
             if type(zsample) is tuple:
                 header, payload = zsample
-            else:  # header_of, inlined
+            else:  # header_of, inlined: a call a sample less
                 attachment, payload = zsample.attachment, zsample.payload.to_bytes()
                 header = attachment.to_bytes() if attachment is not None else b""
             if len(header) == HEADER_SIZE:
@@ -536,7 +535,7 @@ class Runner:
 
     def _consume(self) -> None:
         operator, stats = self.operator, self.stats
-        clock, stopping, timings, calls = time.perf_counter_ns, self.stop.is_set, stats.keep_timings(), 0
+        clock, stopping, timings = time.perf_counter_ns, self.stop.is_set, stats.keep_timings()
         for sample in self._samples():
             if sample is None:
                 continue
@@ -551,11 +550,10 @@ class Runner:
                 failure = error
             else:
                 failure = None
-            took = clock() - started
+            took, call = clock() - started, stats.handled
             stats.handler_ns_total += took
-            timings[calls & TIMING_SLOTS] = took
-            calls += 1
-            stats.handled = calls
+            timings[call & TIMING_SLOTS] = took
+            stats.handled = call + 1
             if failure is not None:
                 operator = self._after_error(failure, sample)
                 failure = None  # it holds this frame (its traceback does): a cycle only the collector would free
