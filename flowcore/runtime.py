@@ -732,24 +732,23 @@ class Runtime:
         views = recorder.view_config(pipeline, self.groups, rerun, record_path)
         self.session = bus.open_session(pipeline.spec.zenoh)
         self.recorders: list = []  # taps: the recorder and the views, ready before any operator exists
-        local = {key for node in self._nodes() for key in node.output_keys.values()}  # handed over by operators
-        self._published = local
+        self._published = {key for node in self._nodes() for key in node.output_keys.values()}  # handed over here
+        self._here = {node.name for node in self._nodes()}
         self._producers = {key: node for node in pipeline.nodes if node.spec.group not in self.groups
                            for key in node.output_keys.values()}  # key -> the other group's operator publishing it
         try:
-            if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, local, log):
+            if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, self._published, log):
                 self.recorders.append(tap)
             if views:
-                self.recorders.append(recorder.viewer_for_run(pipeline, self.session, views, local, log))
+                self.recorders.append(recorder.viewer_for_run(pipeline, self.session, views, self._published, log))
         except Exception:
             for tap in self.recorders:
                 tap.close()
             self.session.close()
             raise
         demand = demand_of(pipeline)
-        here = {node.name for node in self._nodes()}
         self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log, demand, self._presence,
-                               local, here) for node in self._nodes()]
+                               self._published, self._here) for node in self._nodes()]
         self._publisher_of = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
         self._handed_over = [source for runner in self.runners for source in runner.inputs
                              if isinstance(source.channel, Handoff)]  # the inputs an operator here feeds
@@ -890,15 +889,14 @@ class Runtime:
         while pending := [runner for runner in self.runners if not runner.ready.wait(0.05)]:
             if self.stop_event.is_set() or not any(runner.thread.is_alive() for runner in pending):
                 return False
-        local = {runner.name for runner in self.runners}
         everyone = {node.name for node in self.pipeline.nodes}
-        if local == everyone:
+        if self._here == everyone:
             return True
         liveliness = self.session.liveliness()
-        self._tokens = [liveliness.declare_token(f"{self._presence}/ready/{name}") for name in local]
+        self._tokens = [liveliness.declare_token(f"{self._presence}/ready/{name}") for name in self._here]
         last_notice = time.monotonic()
         while not self.stop_event.is_set():
-            missing = everyone - self._present("ready") - local - self._heard_from()
+            missing = everyone - self._present("ready") - self._here - self._heard_from()
             if not missing or not any(runner.thread.is_alive() for runner in self.runners):
                 return True  # all here; or the others came and went, and this group has already run to its end
             if time.monotonic() - last_notice > 5:
