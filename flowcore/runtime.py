@@ -48,6 +48,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+import numpy as np
 import zenoh
 
 from flowcore import bus, messages, recorder
@@ -62,7 +63,14 @@ full FIFO channel gave them. With only the quarterly word they could be held bac
 less waiting, and the watermark a producer told an output that emitted lately can be two punctuations old: a
 merge of a busy and a sparse output of one producer, with the smallest queue, waited on it for ever."""
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
-TIMING_SLOTS = TIMING_WINDOW - 1  # a handler call's slot in the ring: its number, masked
+TIMING_SLOTS = TIMING_WINDOW - 1  # a timed call's slot in the ring: its number, masked
+TIMED_FIRST, TIMED_SHARE = 1024, 8  # the first calls of a run are all timed; after them, one in eight
+TIMED = b"\x01" * TIMED_FIRST + (np.random.default_rng(0).random(TIMING_WINDOW - TIMED_FIRST)
+                                 < 1 / TIMED_SHARE).tobytes()
+"""Whether a handler call is timed, by its number (masked to the window): at random places, so that an operator
+whose heavy calls come every Nth sample (a training step) is not timed in step with them, and at the same places
+every run. Timing every call cost 0.3 us a sample, a tenth of what the receiving thread spends on a small one;
+timing these saves half of it, and the mean and p99 are estimates past the first 1024 calls."""
 REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
 NEVER = -(1 << 63)
 UNLIMITED = (1 << 63) - 1  # the sequence limit of an output no block input of the pipeline takes
@@ -94,9 +102,10 @@ class Stats:
     invalid: int = 0
     errors: int = 0
     handled: int = 0  # handler calls: samples received, less the invalid, less what a merge still holds
-    handler_ns_total: int = 0
+    timed: int = 0  # the handler calls timed (:data:`TIMED`)
+    timed_ns_total: int = 0
     handler_ns: array = field(default_factory=lambda: array("q"))
-    """The durations of the last TIMING_WINDOW handler calls, a ring the receiving loop writes at the call's
+    """The durations of the last TIMING_WINDOW timed calls, a ring the receiving loop writes at the timed call's
     number (made by :meth:`keep_timings`): one store a call, where a method that appended until full took 0.9 k
     instructions a sample more."""
 
@@ -105,12 +114,17 @@ class Stats:
         return self.handler_ns
 
     def mean_us(self) -> float:
-        return self.handler_ns_total / max(self.handled, 1) / 1e3
+        """The mean handler time: exact over a run's first TIMED_FIRST calls, estimated from the timed ones after."""
+        return self.timed_ns_total / max(self.timed, 1) / 1e3
+
+    def handler_s(self) -> float:
+        """The time spent in the handler, all calls (estimated as for :meth:`mean_us`)."""
+        return self.mean_us() * self.handled / 1e6
 
     def p99_us(self) -> float:
-        if not self.handled:
+        if not self.timed:
             return 0.0
-        ordered = sorted(self.handler_ns[:self.handled])
+        ordered = sorted(self.handler_ns[:self.timed])
         return ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] / 1e3
 
 
@@ -289,7 +303,9 @@ class Runner:
         if time_ns is None:
             time_ns = self.current_time
         payload = data if isinstance(data, bytes) else entry[4](data)
-        with self._emitting:  # an operator may emit from a thread of its own (a wall-clock simulation)
+        emitting = self._emitting  # an operator may emit from a thread of its own (a wall-clock simulation)
+        emitting.acquire()  # not `with`: a lock's __exit__ takes its arguments as a tuple, 0.1 us a sample more
+        try:
             publisher, seq, _, observers, _, limit, _ = entry
             if seq > limit and not self._await_demand(entry):
                 return
@@ -305,6 +321,8 @@ class Runner:
             self._since_punctuation += 1  # a burst on one output must not leave a merge waiting on an idle one
             if self._since_punctuation >= PUNCTUATE_EVERY:
                 self._punctuate()
+        finally:
+            emitting.release()
 
     def hand_over(self, source: _Input) -> None:
         """Feed ``source``, an input of this process, through its handoff; if it is a block input, wait for it by
@@ -535,24 +553,26 @@ class Runner:
 
     def _consume(self) -> None:
         operator, stats = self.operator, self.stats
-        clock, stopping, timings = time.perf_counter_ns, self.stop.is_set, stats.keep_timings()
+        clock, stopping, timings, timed = time.perf_counter_ns, self.stop.is_set, stats.keep_timings(), TIMED
         for sample in self._samples():
             if sample is None:
                 continue
             if stopping():
                 return  # what is still queued after Ctrl-C is not worked through
             self.current_time = self.watermark = sample.time_ns
-            emitted = stats.emitted
-            started = clock()
+            emitted, call = stats.emitted, stats.handled
+            started = clock() if timed[call & TIMING_SLOTS] else None
             try:
                 operator.on_sample(sample.port, sample)
             except Exception as error:
                 failure = error
             else:
                 failure = None
-            took, call = clock() - started, stats.handled
-            stats.handler_ns_total += took
-            timings[call & TIMING_SLOTS] = took
+            if started is not None:
+                took, slot = clock() - started, stats.timed
+                stats.timed_ns_total += took
+                timings[slot & TIMING_SLOTS] = took
+                stats.timed = slot + 1
             stats.handled = call + 1
             if failure is not None:
                 operator = self._after_error(failure, sample)
