@@ -13,7 +13,7 @@ from typing import Any, Callable, Literal
 
 import yaml
 import zenoh
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from flowcore import bus, messages, registry
 from flowcore.operator import Operator, Params
@@ -23,11 +23,30 @@ NAME_PATTERN = r"^[A-Za-z_][A-Za-z0-9_-]*$"
 ANY_KEY = "**"  # in the keys of unresolved operators: one whose keys are unknown
 
 
+QUEUE_SIZES = {"block": 4096, "drop_oldest": 1024}
+"""An input's queue size when the pipeline gives none, by policy. A block input's queue is how far its producer may
+run ahead, and its bytes are bounded by ``max_bytes``: between two processes on two busy cores, 1024 small samples
+(3 ms of the consumer's work) ran dry 30-180 times in 100 k samples, while the producer waited for word that it
+may go on, against 1-5 times with 4096; the edge's throughput ratio to raw Zenoh was 0.53 against 0.64 (median
+of four alternating rounds). A drop_oldest queue is a ring of samples whatever their size (its producer does not
+wait for it), so it stays at 1024."""
+
+
 class QueueSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    size: int = Field(1024, ge=32, le=1_000_000, description="samples buffered per input")
+    size: int = Field(None, ge=32, le=1_000_000, description="samples buffered per input; default 4096 for block, "
+                      "1024 for drop_oldest", validate_default=False)
+    max_bytes: int = Field(64 << 20, ge=1, description="block: payload bytes the input's producer may send ahead of "
+                           "it: fewer samples than size are queued when they are large (at most max_bytes over the "
+                           "largest payload so far, at least one)")
     policy: Literal["block", "drop_oldest"] = Field(
         "block", description="block: lossless backpressure (recorded sources); drop_oldest: keep the newest (live sensors)")
+
+    @model_validator(mode="after")
+    def _size_by_policy(self) -> "QueueSpec":
+        if self.size is None:
+            self.size = QUEUE_SIZES[self.policy]
+        return self
 
 
 class OperatorSpec(BaseModel):

@@ -26,9 +26,11 @@ once every other input has a head or a watermark past it.
 
 Demand (credit-based flow control): a ``block`` input whose key an operator of the pipeline publishes tells that
 producer how far it has taken the stream (the producer's sequence number, on a ``@flowcore/.../taken/...`` key,
-every quarter queue and when a merge blocks; a producer in the input's own process reads it from the input), and
-the producer sends at most a queue's worth past it, in this process or another (Zenoh's buffers between two
-processes let it run thousands of samples ahead). The channel then never fills, so Zenoh's receiving thread
+every quarter queue and whenever its operator is about to block for input; a producer in the input's own process
+reads it from the input), and the producer sends at most a queue's worth past it, in this process or another
+(Zenoh's buffers between two processes let it run thousands of samples ahead). A queue's worth is its ``size``,
+or fewer samples when they are large: no more than the input's ``max_bytes`` over the largest payload sent so far
+(:func:`room`), so a queue of camera frames holds 64 MiB, not 4096 frames. The channel then never fills, so Zenoh's receiving thread
 never blocks on it: a full bounded channel wakes that thread for every sample taken out of it, which on a
 saturated edge between processes took that thread 2.2-2.5 us of CPU a sample instead of 1.1-1.4. Zenoh's own
 backpressure still bounds what plain Zenoh publishers send.
@@ -53,7 +55,7 @@ import zenoh
 
 from flowcore import bus, messages, recorder
 from flowcore.operator import Operator
-from flowcore.pipeline import Node, Pipeline
+from flowcore.pipeline import Node, Pipeline, QueueSpec
 from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, WATERMARK, Sample, header_of, zenoh_time_ns
 
 PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs; queues >= 32
@@ -230,9 +232,9 @@ class Runner:
     """Runs one operator on its own thread."""
 
     def __init__(self, node: Node, session: zenoh.Session, stop: threading.Event, go: threading.Event,
-                 fail: Callable[[Fault], None], log: Callable[[str], None], demand: dict[str, dict[str, int]],
+                 fail: Callable[[Fault], None], log: Callable[[str], None], demand: dict[str, dict[str, QueueSpec]],
                  presence: str, local: set[str], here: set[str]):
-        """``demand``: full key -> {``operator/port``: queue size} of the block inputs that tell how far they have
+        """``demand``: full key -> {``operator/port``: queue} of the block inputs that tell how far they have
         taken that key's stream (:func:`demand_of`); ``presence``: the pipeline's liveliness prefix, under which
         they tell it (``taken/operator/port``) and their operators' tokens are (``ready/operator``); ``local``: the
         keys operators of this process publish, which its inputs take through a :class:`Handoff` (wired by the
@@ -248,13 +250,14 @@ class Runner:
         self._since_punctuation = 0
         self._faults: dict[str, int] = {}
         self._emitting = threading.Lock()
-        self._publishers = {}  # port -> publisher, next sequence number, busy, observers, encode, limit, takers
-        for port, key in node.output_keys.items():
+        self._publishers = {}  # port -> publisher, next sequence number, busy, observers, encode, limit, takers,
+        for port, key in node.output_keys.items():  # and the largest payload so far (never larger, without takers)
             takers = _Takers(session, presence, demand[key], here) if demand.get(key) else None
             self._publishers[port] = [
                 session.declare_publisher(key, encoding=bus.encoding(node.output_types[port]),
                                           congestion_control=zenoh.CongestionControl.BLOCK), 0, False, (),
-                messages.get(node.output_types[port]).encode, takers.limit(0) if takers else UNLIMITED, takers]
+                messages.get(node.output_types[port]).encode, takers.limit(0) if takers else UNLIMITED, takers,
+                0 if takers else UNLIMITED]
         queue = node.spec.queue
         make_channel = zenoh.handlers.FifoChannel if queue.policy == "block" else zenoh.handlers.RingChannel
 
@@ -306,7 +309,9 @@ class Runner:
         emitting = self._emitting  # an operator may emit from a thread of its own (a wall-clock simulation)
         emitting.acquire()  # not `with`: a lock's __exit__ takes its arguments as a tuple, 0.1 us a sample more
         try:
-            publisher, seq, _, observers, _, limit, _ = entry
+            publisher, seq, _, observers, _, limit, _, largest = entry
+            if len(payload) > largest:
+                limit = self._grown(entry, len(payload))
             if seq > limit and not self._await_demand(entry):
                 return
             source = not self.inputs  # a source's own time is its watermark
@@ -329,7 +334,7 @@ class Runner:
         reading what it said last (:attr:`_Input.told`)."""
         self.observe({source.key: source.channel.put})
         takers = next(self._publishers[port][6] for port, key in self.node.output_keys.items() if key == source.key)
-        if takers is not None and source.taker in takers.sizes:
+        if takers is not None and source.taker in takers.queues:
             takers.inputs[source.taker] = source
 
     def observe(self, observers: dict[str, Callable[[bytes, bytes], None]]) -> None:
@@ -349,7 +354,7 @@ class Runner:
             entry[2] = False
 
     def _put_control(self, entry: list, kind: int, time_ns: int) -> None:
-        publisher, seq, _, observers, _, limit, _ = entry
+        publisher, seq, _, observers, _, limit, _, _ = entry
         if seq > limit and not self._await_demand(entry):
             return
         header = HEADER.pack(kind, time_ns, seq, time_ns)
@@ -359,6 +364,14 @@ class Runner:
         entry[1] = seq + 1
 
     # --- demand -----------------------------------------------------------------------
+
+    def _grown(self, entry: list, size: int) -> int:
+        """The limit of an output about to send a payload of ``size`` bytes, larger than any before: its block
+        inputs may now hold fewer samples (:func:`room`)."""
+        takers = entry[6]
+        entry[7] = takers.largest = size
+        entry[5] = takers.limit(entry[1])
+        return entry[5]
 
     def _await_demand(self, entry: list) -> bool:
         """Wait until every block input that takes this output has room for its next sample; False if the run
@@ -434,6 +447,14 @@ class Runner:
             if source.ended:
                 return
 
+    def _acknowledge_all(self) -> None:
+        """Before this operator blocks for input, tell each producer how far it has taken: one held back by what
+        it has taken goes on. Without it, a producer with room for fewer samples than the inputs' quarter queue
+        between words (large ones, :func:`room`), or a merge's producer feeding the input that does not lag, would
+        wait on this operator as it waits on them."""
+        for source in self.inputs:
+            source.acknowledge_all()
+
     def _invalid(self, source: _Input, time_ns: int, why: str) -> None:
         self.stats.invalid += 1
         self._report("invalid", f"input '{source.port}' key '{source.key}' at event time {time_ns}: {why}; sample "
@@ -443,12 +464,7 @@ class Runner:
         """The inputs' samples merged by event time: the earliest head that no input can still undercut, pulling
         as needed."""
         inputs = self.inputs
-
-        def acknowledge_all() -> None:  # before the merge blocks: a producer held back by what it has taken may go on
-            for source in inputs:
-                source.acknowledge_all()
-
-        streams = {source.port: self._stream(source, before_waiting=acknowledge_all) for source in inputs}
+        streams = {source.port: self._stream(source, before_waiting=self._acknowledge_all) for source in inputs}
         while True:
             best = None
             for source in inputs:
@@ -500,6 +516,8 @@ class Runner:
             threading.Thread(target=read, args=(source,), daemon=True, name=f"flowcore:{self.name}:{source.port}").start()
         open_inputs = len(self.inputs)
         while open_inputs:
+            if arrived.empty():
+                self._acknowledge_all()
             source, zsample = arrived.get()
             if zsample is None:
                 raise zenoh.ZError("session closed")
@@ -514,7 +532,7 @@ class Runner:
         """What the handler gets: the one input's samples (None for one that only moved its state: nothing to
         merge, the fast path), or the inputs' merged."""
         if len(self.inputs) == 1:
-            return self._stream(self.inputs[0])
+            return self._stream(self.inputs[0], before_waiting=self._acknowledge_all)
         return self._arrivals() if self.node.spec.order == "arrival" else self._in_time_order()
 
     # --- the thread ---------------------------------------------------------------------
@@ -682,22 +700,35 @@ class _Takers:
     as often as it would have sent it: a producer let go for every sample taken would wake for each), so that no
     other run of the same pipeline on the machine, which says the same on the same keys, can move it."""
 
-    def __init__(self, session: zenoh.Session, presence: str, windows: dict[str, int], here: set[str]):
-        self.sizes = dict(windows)  # operator/port -> queue size
-        self.windows = dict(windows)  # those waited for
-        self.taken = dict.fromkeys(windows, -1)
+    def __init__(self, session: zenoh.Session, presence: str, queues: dict[str, QueueSpec], here: set[str]):
+        self.queues = dict(queues)  # operator/port -> its queue
+        self.waited = set(queues)  # those waited for
+        self.taken = dict.fromkeys(queues, -1)
+        self.largest = 0  # the largest payload sent so far, bytes
         self.inputs: dict[str, _Input] = {}  # operator/port -> the input, of the consumers in this process
-        remote = [consumer for consumer in windows if consumer.partition("/")[0] not in here]
+        remote = [consumer for consumer in queues if consumer.partition("/")[0] not in here]
         self.acks = {consumer: session.declare_subscriber(f"{presence}/taken/{consumer}", zenoh.handlers.RingChannel(1))
                      for consumer in remote}
         self.tokens = {consumer: session.liveliness().declare_subscriber(
             f"{presence}/ready/{consumer.partition('/')[0]}", zenoh.handlers.RingChannel(1)) for consumer in remote}
 
+    def room(self, consumer: str) -> int:
+        """How many samples the consumer may have been sent and not yet taken, of payloads the size of the largest."""
+        return room(self.queues[consumer], self.largest)
+
+    def room_text(self, consumer: str) -> str:
+        """The consumer's room, as the pipeline's author would set it."""
+        queue, room = self.queues[consumer], self.room(consumer)
+        fewer = f", room for {room} samples of {self.largest} bytes within max_bytes {queue.max_bytes}"
+        return f"queue {queue.size}" + (fewer if room < queue.size else "")
+
     def limit(self, next_seq: int) -> int:
         """The last sequence number every one of them has room for; with some gone, at most a queue past
         ``next_seq``, to listen again for one that comes back."""
-        limit = min((self.taken[consumer] + self.windows[consumer] for consumer in self.windows), default=UNLIMITED)
-        return limit if len(self.windows) == len(self.sizes) else min(limit, next_seq + min(self.sizes.values()))
+        limit = min((self.taken[consumer] + self.room(consumer) for consumer in self.waited), default=UNLIMITED)
+        if len(self.waited) == len(self.queues):
+            return limit
+        return min(limit, next_seq + min(self.room(consumer) for consumer in self.queues))
 
     def hear(self, next_seq: int) -> int:
         """Read how far those in this process have taken the stream; take in what the others have said since (one
@@ -708,10 +739,16 @@ class _Takers:
         for consumer, acks in self.acks.items():
             if (ack := acks.try_recv()) is not None:  # the newest: it may be of a stream before this
                 self.taken[consumer] = int.from_bytes(ack.payload.to_bytes(), "little", signed=True)
-                self.windows[consumer] = self.sizes[consumer]
+                self.waited.add(consumer)
             if (token := self.tokens[consumer].try_recv()) is not None and token.kind == zenoh.SampleKind.DELETE:
-                self.windows.pop(consumer, None)
+                self.waited.discard(consumer)
         return self.limit(next_seq)
+
+
+def room(queue: QueueSpec, largest: int) -> int:
+    """How many samples a block input with ``queue`` holds of payloads up to ``largest`` bytes: its size, fewer when
+    they would pass its max_bytes, and at least one (a payload larger than max_bytes goes alone)."""
+    return min(queue.size, max(1, queue.max_bytes // largest)) if largest else queue.size
 
 
 def _taker(operator: str, port: str) -> str:
@@ -719,16 +756,16 @@ def _taker(operator: str, port: str) -> str:
     return f"{operator}/{port}"
 
 
-def demand_of(pipeline: Pipeline) -> dict[str, dict[str, int]]:
-    """Full key -> {``operator/port``: queue size} of the ``block`` inputs that take the key, for every key an
-    operator of the pipeline publishes: the consumers whose producers wait for room (see the module's Demand)."""
+def demand_of(pipeline: Pipeline) -> dict[str, dict[str, QueueSpec]]:
+    """Full key -> {``operator/port``: queue} of the ``block`` inputs that take the key, for every key an operator
+    of the pipeline publishes: the consumers whose producers wait for room (see the module's Demand)."""
     published = {key for node in pipeline.nodes for key in node.output_keys.values()}
-    demand: dict[str, dict[str, int]] = {}
+    demand: dict[str, dict[str, QueueSpec]] = {}
     for node in pipeline.nodes:
         if node.spec.queue.policy == "block":
             for port, key in node.input_keys.items():
                 if key in published:
-                    demand.setdefault(key, {})[_taker(node.name, port)] = node.spec.queue.size
+                    demand.setdefault(key, {})[_taker(node.name, port)] = node.spec.queue
     return demand
 
 
@@ -878,10 +915,9 @@ class Runtime:
             for consumer in self.runners:
                 for source in consumer.inputs:
                     taker = source.taker
-                    if taker in takers.windows and takers.taken[taker] + takers.windows[taker] < entry[1]:
+                    if taker in takers.waited and takers.taken[taker] + takers.room(taker) < entry[1]:
                         waits.append((consumer, f"'{runner.name}' waits for '{consumer.name}' to take more of "
-                                                f"{source.key} (input '{source.port}', queue "
-                                                f"{consumer.node.spec.queue.size})"))
+                                                f"{source.key} (input '{source.port}', {takers.room_text(taker)})"))
         return waits
 
     def _notice_stalls(self, now: float) -> None:

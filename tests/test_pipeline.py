@@ -228,3 +228,12 @@ operators:
     message = only(tmp_path, text)
     assert ":6:" in message and "operator 'map' (joint_map)" in message
     assert "sources has 1 values for 2 targets; give one per target" in message
+
+
+def test_a_queue_takes_its_size_from_its_policy_and_refuses_a_max_bytes_below_one(tmp_path):
+    queue = "inputs: {in: x}\n    queue: "
+    assert load_text(tmp_path, GOOD).nodes[1].spec.queue.size == 4096
+    dropping = load_text(tmp_path, GOOD.replace("inputs: {in: x}", queue + "{policy: drop_oldest}"))
+    assert dropping.nodes[1].spec.queue.size == 1024
+    message = only(tmp_path, GOOD.replace("inputs: {in: x}", queue + "{max_bytes: 0}"))
+    assert ":10:" in message and "'operators.1.queue.max_bytes'" in message and "greater than or equal to 1" in message

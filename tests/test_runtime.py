@@ -538,18 +538,67 @@ def test_a_merge_that_waits_on_a_producer_of_another_group_feeding_it_twice_is_t
         assert part in told[0], told
 
 
+def how_far_ahead(sent, taken, after: int, every_s: float) -> list[int]:
+    """How many samples a running producer (its Stats ``sent``) was ahead of its consumer (``taken``), looked at 50
+    times ``every_s`` apart once the consumer has taken ``after``."""
+    assert wait_for(lambda: taken.received >= after, 20)
+    ahead = []
+    for _ in range(50):
+        ahead.append(sent.emitted - taken.received)  # the producer's count read first: this can only be less
+        time.sleep(every_s)
+    return ahead
+
+
 def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tmp_path, namespace):
     """Zenoh's own buffers between sessions hold thousands of small samples: without the consumer's word the
     producer would be done before the consumer had taken a tenth."""
     compute, sensors = slow_consumer_groups(tmp_path, namespace, count=5000, seconds=0.002)
     with running(compute, sensors):
-        taken, sent = compute.runners[0].stats, sensors.runners[0].stats
-        assert wait_for(lambda: taken.received >= 50, 20)
-        ahead = []
-        for _ in range(50):
-            ahead.append(sent.emitted - taken.received)  # the producer's count read first: this can only be less
-            time.sleep(0.01)
+        ahead = how_far_ahead(sensors.runners[0].stats, compute.runners[0].stats, after=50, every_s=0.01)
     assert 0 < max(ahead) <= 32, ahead
+
+
+LARGE = "message: Tensor, channels: 8192"  # 65,664 bytes a sample: 64 KiB of float64 and the .npy header
+
+
+@pytest.mark.parametrize("apart", [False, True], ids=["one process", "two groups"])
+def test_a_producer_of_large_samples_runs_at_most_max_bytes_ahead_of_its_consumer(tmp_path, namespace, apart):
+    """A queue of 4096 such samples would hold 256 MiB: the producer stops once what its consumer has not taken
+    would pass the consumer's max_bytes, here 3 samples."""
+    pipe = load_text(tmp_path, f"""
+name: large
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, group: sensors, params: {{{LARGE}, count: 400}}, outputs: {{out: x}}}}
+  - {{name: slow, type: test_sleepy, group: {"compute" if apart else "sensors"}, params: {{seconds: 0.002}},
+     inputs: {{in: x}}, queue: {{max_bytes: 262144}}}}
+""")
+    runtimes = [Runtime(pipe, groups=[group], log=lambda line: None) for group in (["compute"] if apart else [])
+                + ["sensors"]]
+    runners = {runner.name: runner for runtime in runtimes for runner in runtime.runners}
+    with running(*runtimes):
+        ahead = how_far_ahead(runners["gen"].stats, runners["slow"].stats, after=20, every_s=0.005)
+    assert 0 < max(ahead) <= 3, ahead
+
+
+@pytest.mark.parametrize("order", ["one input", "event_time", "arrival"])
+def test_samples_larger_than_max_bytes_go_one_at_a_time_into_every_kind_of_input(tmp_path, namespace, order):
+    """With room for one sample, and a word from the consumer only every quarter queue (1024 samples), the
+    consumer must say how far it has taken whenever it runs dry, or each waits on the other."""
+    two = order != "one input"
+    pipe = load_text(tmp_path, f"""
+name: alone
+namespace: {namespace}
+operators:
+  - {{name: a, type: generator, params: {{{LARGE}, count: 30}}, outputs: {{out: a}}}}
+  - {{name: b, type: generator, params: {{{LARGE}, count: 30}}, outputs: {{out: b}}}}
+  - {{name: sink, type: test_collect, params: {{ports: {2 if two else 1}}}, inputs: {{a: a{", b: b" if two else ""}}},
+     queue: {{max_bytes: 1000}}{f", order: {order}" if two else ""}}}
+  - {{name: other, type: test_collect, inputs: {{a: b}}}}
+""")
+    runtime = Runtime(pipe, log=lambda line: None)
+    assert run_within(runtime, 20, "producer and consumer waited on each other") == 0
+    assert len(runtime.runners[2].operator.seen) == (60 if two else 30)
 
 
 def test_what_another_run_says_on_a_pipelines_keys_does_not_move_a_producer_in_its_consumers_process(tmp_path,
