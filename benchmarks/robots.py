@@ -81,7 +81,7 @@ operators:
     wall = time.perf_counter() - start
     arm = next(runner for runner in runtime.runners if runner.name == "arm")
     simulated = (commands - 1) * steps_per_command
-    return simulated / wall, simulated / arm.stats.handler_s()
+    return simulated / wall, simulated / (arm.stats.handler_ns_total / 1e9)
 
 
 def kinematics_seconds_per_call(robot, calls: int) -> tuple[float, float]:

@@ -50,7 +50,6 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-import numpy as np
 import zenoh
 
 from flowcore import bus, messages, recorder
@@ -65,14 +64,7 @@ full FIFO channel gave them. With only the quarterly word they could be held bac
 less waiting, and the watermark a producer told an output that emitted lately can be two punctuations old: a
 merge of a busy and a sparse output of one producer, with the smallest queue, waited on it for ever."""
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
-TIMING_SLOTS = TIMING_WINDOW - 1  # a timed call's slot in the ring: its number, masked
-TIMED_FIRST, TIMED_SHARE = 1024, 8  # the first calls of a run are all timed; after them, one in eight
-TIMED = b"\x01" * TIMED_FIRST + (np.random.default_rng(0).random(TIMING_WINDOW - TIMED_FIRST)
-                                 < 1 / TIMED_SHARE).tobytes()
-"""Whether a handler call is timed, by its number (masked to the window): at random places, so that an operator
-whose heavy calls come every Nth sample (a training step) is not timed in step with them, and at the same places
-every run. Timing every call cost 0.3 us a sample, a tenth of what the receiving thread spends on a small one;
-timing these saves half of it, and the mean and p99 are estimates past the first 1024 calls."""
+TIMING_SLOTS = TIMING_WINDOW - 1  # a handler call's slot in the ring: its number, masked
 REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
 NEVER = -(1 << 63)
 UNLIMITED = (1 << 63) - 1  # the sequence limit of an output no block input of the pipeline takes
@@ -104,10 +96,9 @@ class Stats:
     invalid: int = 0
     errors: int = 0
     handled: int = 0  # handler calls: samples received, less the invalid, less what a merge still holds
-    timed: int = 0  # the handler calls timed (:data:`TIMED`)
-    timed_ns_total: int = 0
+    handler_ns_total: int = 0
     handler_ns: array = field(default_factory=lambda: array("q"))
-    """The durations of the last TIMING_WINDOW timed calls, a ring the receiving loop writes at the timed call's
+    """The durations of the last TIMING_WINDOW handler calls, a ring the receiving loop writes at the call's
     number (made by :meth:`keep_timings`): one store a call, where a method that appended until full took 0.9 k
     instructions a sample more."""
 
@@ -116,17 +107,12 @@ class Stats:
         return self.handler_ns
 
     def mean_us(self) -> float:
-        """The mean handler time: exact over a run's first TIMED_FIRST calls, estimated from the timed ones after."""
-        return self.timed_ns_total / max(self.timed, 1) / 1e3
-
-    def handler_s(self) -> float:
-        """The time spent in the handler, all calls (estimated as for :meth:`mean_us`)."""
-        return self.mean_us() * self.handled / 1e6
+        return self.handler_ns_total / max(self.handled, 1) / 1e3
 
     def p99_us(self) -> float:
-        if not self.timed:
+        if not self.handled:
             return 0.0
-        ordered = sorted(self.handler_ns[:self.timed])
+        ordered = sorted(self.handler_ns[:self.handled])
         return ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] / 1e3
 
 
@@ -571,26 +557,24 @@ class Runner:
 
     def _consume(self) -> None:
         operator, stats = self.operator, self.stats
-        clock, stopping, timings, timed = time.perf_counter_ns, self.stop.is_set, stats.keep_timings(), TIMED
+        clock, stopping, timings = time.perf_counter_ns, self.stop.is_set, stats.keep_timings()
         for sample in self._samples():
             if sample is None:
                 continue
             if stopping():
                 return  # what is still queued after Ctrl-C is not worked through
             self.current_time = self.watermark = sample.time_ns
-            emitted, call = stats.emitted, stats.handled
-            started = clock() if timed[call & TIMING_SLOTS] else None
+            emitted = stats.emitted
+            started = clock()
             try:
                 operator.on_sample(sample.port, sample)
             except Exception as error:
                 failure = error
             else:
                 failure = None
-            if started is not None:
-                took, slot = clock() - started, stats.timed
-                stats.timed_ns_total += took
-                timings[slot & TIMING_SLOTS] = took
-                stats.timed = slot + 1
+            took, call = clock() - started, stats.handled
+            stats.handler_ns_total += took
+            timings[call & TIMING_SLOTS] = took
             stats.handled = call + 1
             if failure is not None:
                 operator = self._after_error(failure, sample)

@@ -362,41 +362,6 @@ operators:
     assert stats.p99_us() >= 3000, "the 2% of calls that take 3 ms are the p99"
 
 
-class SlowEveryEighth(Operator):
-    """Takes 1 ms for every eighth sample, and notes the time it spent in all of them."""
-
-    inputs = {"in": "Scalar"}
-
-    def setup(self) -> None:
-        self.calls = self.spent_ns = 0
-
-    def on_sample(self, port, sample) -> None:
-        started = time.perf_counter_ns()
-        if self.calls % 8 == 7:
-            time.sleep(0.001)
-        self.calls += 1
-        self.spent_ns += time.perf_counter_ns() - started
-
-
-registry.register("test_slow_every_eighth", SlowEveryEighth)
-
-
-def test_handler_time_timed_in_part_is_the_time_spent_though_heavy_calls_come_in_step(tmp_path, namespace):
-    """Past its first 1024 calls an operator's handler is timed one call in eight, at random places: an operator
-    heavy every eighth call is not timed only on its heavy calls, nor never on them."""
-    code, ops, runtime = run(load_text(tmp_path, f"""
-name: sampled
-namespace: {namespace}
-operators:
-  - {{name: gen, type: generator, params: {{message: Scalar, count: 4000}}, outputs: {{out: x}}}}
-  - {{name: slow, type: test_slow_every_eighth, inputs: {{in: x}}}}
-"""))
-    stats, spent_s = runtime.runners[1].stats, ops["slow"].spent_ns / 1e9
-    assert code == 0 and stats.handled == 4000 and stats.timed < 2000
-    assert abs(stats.handler_s() - spent_s) < 0.2 * spent_s, (stats.handler_s(), spent_s)
-    assert stats.p99_us() >= 1000, "an eighth of the calls take 1 ms"
-
-
 def test_a_burst_on_one_output_does_not_leave_a_merge_waiting_on_the_idle_one(tmp_path, namespace):
     """The producer fills the merge's queue for ``fine`` with one sample's burst: unless it tells ``idle``'s
     watermark while emitting, the merge waits on ``idle`` and the producer on ``fine`` for ever."""
