@@ -67,6 +67,7 @@ TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
 TIMING_SLOTS = TIMING_WINDOW - 1  # a handler call's slot in the ring: its number, masked
 REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
 NEVER = -(1 << 63)
+RAN_DRY = object()  # what an arrival merge's reader hands over when its input has nothing queued
 UNLIMITED = (1 << 63) - 1  # the sequence limit of an output no block input of the pipeline takes
 DEMAND_LOOK_S = (5e-5, 1e-3)  # a producer with no room looks again after 50 us, then twice as long, up to 1 ms
 STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
@@ -371,16 +372,33 @@ class Runner:
                     if (limit := takers.hear(entry[1])) >= entry[1]:
                         entry[5] = limit
                         return True
+                    if self.held_back is None:
+                        self.held_back = entry, time.monotonic()
+                        self._tell_others_held(entry)
                 except zenoh.ZError:  # the run stopped while it looked: its session is closed
                     if self.stop.is_set():
                         return False
                     raise
-                self.held_back = self.held_back or (entry, time.monotonic())
                 time.sleep(delay)
                 delay = min(2 * delay, DEMAND_LOOK_S[1])
             return False
         finally:
             self.held_back = None
+
+    def _tell_others_held(self, held: list) -> None:
+        """Before waiting for room on ``held``, tell this operator's other outputs that have room how far it has
+        got. A merge that takes ``held`` and one of them may be waiting for that one to pass the samples of
+        ``held`` it holds, and the next punctuation (PUNCTUATE_EVERY samples) may be further off than ``held`` has
+        room for (large samples, :func:`room`)."""
+        if self.watermark == NEVER:
+            return
+        for entry in self._publishers.values():
+            if entry is held:
+                continue
+            if entry[1] > entry[5]:  # no room when it last looked: look again (one without room would wait here)
+                entry[5] = entry[6].hear(entry[1])
+            if entry[1] <= entry[5]:
+                self._put_control(entry, WATERMARK, self.watermark)
 
     # --- input ------------------------------------------------------------------------
 
@@ -437,7 +455,8 @@ class Runner:
         """Before this operator blocks for input, tell each producer how far it has taken: one held back by what
         it has taken goes on. Without it, a producer with room for fewer samples than the inputs' quarter queue
         between words (large ones, :func:`room`), or a merge's producer feeding the input that does not lag, would
-        wait on this operator as it waits on them."""
+        wait on this operator as it waits on them. (An arrival merge says it for each input that runs dry, since
+        the others may never let it block.)"""
         for source in self.inputs:
             source.acknowledge_all()
 
@@ -486,9 +505,12 @@ class Runner:
         arrived: queue.SimpleQueue = queue.SimpleQueue()
 
         def read(source: _Input) -> None:
+            channel = source.channel
             try:
                 while True:  # CPython 3.11 specialises a function entered once only at unconditional jumps back
-                    zsample = source.channel.recv()
+                    if (zsample := channel.try_recv()) is None:
+                        arrived.put((source, RAN_DRY))  # this input's producer may be waiting to hear how far it is
+                        zsample = channel.recv()
                     arrived.put((source, zsample))
                     header = zsample[0] if type(zsample) is tuple else header_of(zsample)
                     if header is not None and header[0] == END:
@@ -502,9 +524,10 @@ class Runner:
             threading.Thread(target=read, args=(source,), daemon=True, name=f"flowcore:{self.name}:{source.port}").start()
         open_inputs = len(self.inputs)
         while open_inputs:
-            if arrived.empty():
-                self._acknowledge_all()
             source, zsample = arrived.get()
+            if zsample is RAN_DRY:  # all it had is folded: say so, whatever the other inputs bring
+                source.acknowledge_all()
+                continue
             if zsample is None:
                 raise zenoh.ZError("session closed")
             relays[source.port].sample = zsample

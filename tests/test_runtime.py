@@ -370,13 +370,17 @@ def test_a_burst_on_one_output_does_not_leave_a_merge_waiting_on_the_idle_one(tm
     assert len(runtime.runners[2].operator.seen) == 2000
 
 
+@pytest.mark.parametrize("queue", ["{size: 32}", "{size: 32, max_bytes: 100}"], ids=["32", "room for 3"])
 @pytest.mark.parametrize("inputs", ["{a: sparse, b: busy}", "{a: busy, b: sparse}"])
 def test_a_merge_of_a_busy_and_a_sparse_output_of_one_producer_runs_with_the_smallest_queue(tmp_path, namespace,
-                                                                                           inputs):
+                                                                                           inputs, queue):
     """The sparse output's watermark lags up to two punctuations: the merge must say how far it has taken the busy
-    one whenever it waits, or the producer is held back with less than the merge's queue waiting."""
+    one whenever it waits, or the producer is held back with less than the merge's queue waiting. With room for
+    fewer samples than a punctuation's 16 (Scalars of about 30 bytes within max_bytes 100), the producer must also
+    tell the sparse output how far it has got whenever it is held back on the busy one."""
     pipe = into_a_merge(tmp_path, namespace, 2000, "{name: split, type: test_split, params: {every: 50}, inputs: "
                                                    "{in: x}, outputs: {busy: busy, sparse: sparse}}", inputs)
+    pipe = load_text(tmp_path, pipe.source.replace("queue: {size: 32}", f"queue: {queue}"))
     runtime = Runtime(pipe, log=lambda line: None)
     assert run_within(runtime, 20, "the merge waited for ever on the sparse output") == 0
     assert len(runtime.runners[2].operator.seen) == 2040
@@ -564,6 +568,42 @@ operators:
     runtime = Runtime(pipe, log=lambda line: None)
     assert run_within(runtime, 20, "producer and consumer waited on each other") == 0
     assert len(runtime.runners[2].operator.seen) == (60 if two else 30)
+
+
+class SlowArrivals(Operator):
+    """Notes the port of each sample it takes, taking 1 ms for each."""
+
+    inputs = {"a": "*", "b": "*"}
+
+    def setup(self) -> None:
+        self.ports: list[str] = []
+
+    def on_sample(self, port, sample) -> None:
+        self.ports.append(port)
+        time.sleep(0.001)
+
+
+registry.register("test_slow_arrivals", SlowArrivals)
+
+
+def test_an_arrival_merge_lets_a_producer_of_large_samples_go_on_while_its_other_input_stays_busy(tmp_path,
+                                                                                                 namespace):
+    """Room for three large samples on b, while a brings samples faster than the merge takes them, so it never
+    waits: b must say how far it has taken each time it runs dry, not only every quarter queue, or its producer
+    waits until a ends, 3 s on."""
+    runtime = Runtime(load_text(tmp_path, f"""
+name: arrivals
+namespace: {namespace}
+operators:
+  - {{name: busy, type: generator, params: {{message: Scalar, rate_hz: 2000, duration_s: 3, realtime: true}},
+     outputs: {{out: a}}}}
+  - {{name: large, type: generator, params: {{{LARGE}, count: 20}}, outputs: {{out: b}}}}
+  - {{name: merge, type: test_slow_arrivals, inputs: {{a: a, b: b}}, order: arrival, queue: {{max_bytes: 262144}}}}
+"""), log=lambda line: None)
+    with running(runtime):
+        assert wait_for(lambda: runtime.runners[2].ready.is_set(), 10)
+        ports = runtime.runners[2].operator.ports
+        assert wait_for(lambda: ports.count("b") == 20, 2), f"{ports.count('b')} of 20 large samples in 2 s"
 
 
 def test_what_another_run_says_on_a_pipelines_keys_does_not_move_a_producer_in_its_consumers_process(tmp_path,
