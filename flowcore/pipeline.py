@@ -380,6 +380,10 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
             continue
         node = Node(op, cls, params, input_types, output_types)
         _check_on_error(op, input_types, at, file, problems)
+        if "max_bytes" in op.queue.model_fields_set and op.queue.policy == "drop_oldest":
+            problems.append(Problem(file, at("queue", "max_bytes"), f"operator '{op.name}': max_bytes is for block "
+                                    f"queues, whose producer waits for room; a drop_oldest queue keeps its newest "
+                                    f"size samples whatever they weigh: set a smaller size instead"))
         for kind, wired, declared, keys in (("input", op.inputs, input_types, node.input_keys),
                                             ("output", outputs, output_types, node.output_keys)):
             for port, key in wired.items():

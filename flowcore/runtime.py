@@ -57,10 +57,10 @@ from flowcore.operator import Operator
 from flowcore.pipeline import Node, Pipeline, QueueSpec
 from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, WATERMARK, Sample, header_of, zenoh_time_ns
 
-PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs; queues >= 32
+PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs
 ACKS_PER_QUEUE = 4  # how often a block input says how far it has taken its stream: every quarter queue
-"""A merge about to block also says it, for every input: its producers then have exactly a queue's room, as a
-full FIFO channel gave them. With only the quarterly word they could be held back with up to a quarter queue
+"""Every operator about to block also says it, for every input: its producers then have exactly a queue's room, as
+a full FIFO channel gave them. With only the quarterly word they could be held back with up to a quarter queue
 less waiting, and the watermark a producer told an output that emitted lately can be two punctuations old: a
 merge of a busy and a sparse output of one producer, with the smallest queue, waited on it for ever."""
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
@@ -73,7 +73,8 @@ DEMAND_LOOK_S = (5e-5, 1e-3)  # a producer with no room looks again after 50 us,
 STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
 CLOSE_WAIT_S = 2.0  # how long a stopped run waits for its operators' threads to return
 DEADLOCK_S = 1.0  # how long operators must have waited on each other in a ring before the run fails
-UNDO_A_BURST = "(queue: {size: N}), or order: arrival if event-time order does not matter"  # ends what a deadlock says
+UNDO_A_BURST = ("(queue: {size: N}, and max_bytes: B if its samples are large), or order: arrival if event-time "
+                "order does not matter")  # ends what a deadlock says
 STALL_NOTICE_S = 10.0  # how long a merge may wait on an operator of another group that feeds two of its inputs, unsaid
 GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before its missing end of stream fails the run
 
@@ -942,8 +943,9 @@ class Runtime:
                     self.log(f"operator '{merge.name}': has waited {now - since:.0f} s for input '{waited.port}' (key "
                              f"{waited.key}) to pass event time {source.head.time_ns}; '{node.name}' (group "
                              f"{node.spec.group}) publishes it and input '{source.port}''s key {source.key}. If "
-                             f"'{node.name}' emits more than {merge.node.spec.queue.size} samples on {source.key} "
-                             f"before it tells {waited.key} it has passed their time, the two wait on each other; "
+                             f"'{node.name}' emits more on {source.key} than the queue holds "
+                             f"({merge.node.spec.queue.size} samples, or {merge.node.spec.queue.max_bytes} bytes of "
+                             f"them) before it tells {waited.key} it has passed their time, the two wait on each other; "
                              f"give '{merge.name}' a queue that holds them " + UNDO_A_BURST)
                     break
 

@@ -237,3 +237,9 @@ def test_a_queue_takes_its_size_from_its_policy_and_refuses_a_max_bytes_below_on
     assert dropping.nodes[1].spec.queue.size == 1024
     message = only(tmp_path, GOOD.replace("inputs: {in: x}", queue + "{max_bytes: 0}"))
     assert ":10:" in message and "'operators.1.queue.max_bytes'" in message and "greater than or equal to 1" in message
+
+
+def test_max_bytes_on_a_drop_oldest_queue_is_refused(tmp_path):
+    message = only(tmp_path, GOOD.replace("inputs: {in: x}", "inputs: {in: x}\n    queue: {policy: drop_oldest,\n"
+                                                             "            max_bytes: 1000}"))
+    assert ":11:" in message and "max_bytes is for block queues" in message and "set a smaller size" in message

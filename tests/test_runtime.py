@@ -400,7 +400,7 @@ def test_operators_that_wait_on_each_other_fail_the_run_saying_why(tmp_path, nam
     runtime = Runtime(into_a_merge(tmp_path, namespace, 20, operators, inputs), log=lines.append)
     assert run_within(runtime, 20, "the operators waited on each other for ever") == 1
     told = "operator 'sink': " + "; ".join(ring).replace("{ns}", namespace) + ": each waits on the next"
-    assert any(line.startswith(told) and "give the merge a queue that holds the burst (queue: {size: N})" in line
+    assert any(line.startswith(told) and "give the merge a queue that holds the burst (queue: {size: N}, and max_bytes" in line
                for line in lines), lines
 
 
@@ -503,7 +503,7 @@ def test_a_merge_that_waits_on_a_producer_of_another_group_feeding_it_twice_is_t
     told = [line for line in lines if "has waited" in line]
     assert len(told) == 1 and told[0].startswith("operator 'sink': has waited "), told
     for part in (f"s for input 'a' (key {namespace}/e) to pass event time 0; 'up' (group work) publishes it and "
-                 f"input 'b''s key {namespace}/f", "give 'sink' a queue that holds them (queue: {size: N})"):
+                 f"input 'b''s key {namespace}/f", "give 'sink' a queue that holds them (queue: {size: N}, and max_bytes"):
         assert part in told[0], told
 
 
