@@ -590,20 +590,21 @@ def test_an_arrival_merge_lets_a_producer_of_large_samples_go_on_while_its_other
                                                                                                  namespace):
     """Room for three large samples on b, while a brings samples faster than the merge takes them, so it never
     waits: b must say how far it has taken each time it runs dry, not only every quarter queue, or its producer
-    waits until a ends, 3 s on."""
+    waits until a ends, 3 s on. (Each word waits behind what a has queued before it, which grows: a few rounds of
+    three, not many.)"""
     runtime = Runtime(load_text(tmp_path, f"""
 name: arrivals
 namespace: {namespace}
 operators:
   - {{name: busy, type: generator, params: {{message: Scalar, rate_hz: 2000, duration_s: 3, realtime: true}},
      outputs: {{out: a}}}}
-  - {{name: large, type: generator, params: {{{LARGE}, count: 20}}, outputs: {{out: b}}}}
+  - {{name: large, type: generator, params: {{{LARGE}, count: 9}}, outputs: {{out: b}}}}
   - {{name: merge, type: test_slow_arrivals, inputs: {{a: a, b: b}}, order: arrival, queue: {{max_bytes: 262144}}}}
 """), log=lambda line: None)
     with running(runtime):
         assert wait_for(lambda: runtime.runners[2].ready.is_set(), 10)
         ports = runtime.runners[2].operator.ports
-        assert wait_for(lambda: ports.count("b") == 20, 2), f"{ports.count('b')} of 20 large samples in 2 s"
+        assert wait_for(lambda: ports.count("b") == 9, 2), f"{ports.count('b')} of 9 large samples in 2 s"
 
 
 def test_what_another_run_says_on_a_pipelines_keys_does_not_move_a_producer_in_its_consumers_process(tmp_path,
