@@ -28,12 +28,12 @@ Demand (credit-based flow control): a ``block`` input whose key an operator of t
 producer how far it has taken the stream (the producer's sequence number, on a ``@flowcore/.../taken/...`` key,
 every quarter queue and whenever its operator is about to block for input; a producer in the input's own process
 reads it from the input), and the producer sends at most a queue's worth past it, in this process or another
-(Zenoh's buffers between two processes let it run thousands of samples ahead). A queue's worth is its ``size``,
-or fewer samples when they are large: no more than the input's ``max_bytes`` over the largest payload sent so far
-(:func:`room`), so a queue of camera frames holds 64 MiB, not 4096 frames. The channel then never fills, so Zenoh's receiving thread
-never blocks on it: a full bounded channel wakes that thread for every sample taken out of it, which on a
-saturated edge between processes took that thread 2.2-2.5 us of CPU a sample instead of 1.1-1.4. Zenoh's own
-backpressure still bounds what plain Zenoh publishers send.
+(Zenoh's buffers between two processes let it run thousands of samples ahead). A queue's worth is its ``size``, or
+fewer samples when they are large: no more than the input's ``max_bytes`` over the largest payload sent so far
+(:func:`room`), so a queue of camera frames holds 64 MiB, not 4096 frames. The channel then never fills, so Zenoh's
+receiving thread never blocks on it: a full bounded channel wakes that thread for every sample taken out of it,
+which on a saturated edge between processes took that thread 2.2-2.5 us of CPU a sample instead of 1.1-1.4. Zenoh's
+own backpressure still bounds what plain Zenoh publishers send.
 """
 
 from __future__ import annotations
@@ -59,10 +59,11 @@ from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, WATERMARK, Sample, hea
 
 PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs
 ACKS_PER_QUEUE = 4  # how often a block input says how far it has taken its stream: every quarter queue
-"""Every operator about to block also says it, for every input: its producers then have exactly a queue's room, as
-a full FIFO channel gave them. With only the quarterly word they could be held back with up to a quarter queue
-less waiting, and the watermark a producer told an output that emitted lately can be two punctuations old: a
-merge of a busy and a sparse output of one producer, with the smallest queue, waited on it for ever."""
+"""Every operator about to block also says it, for every input (an arrival merge, for each input that runs dry):
+its producers then have exactly a queue's room, as a full FIFO channel gave them. With only the quarterly word they
+could be held back with up to a quarter queue less waiting, and the watermark a producer told an output that
+emitted lately can be two punctuations old: a merge of a busy and a sparse output of one producer, with the
+smallest queue, waited on it for ever."""
 TIMING_WINDOW = 1 << 16  # handler durations kept for the p99
 TIMING_SLOTS = TIMING_WINDOW - 1  # a handler call's slot in the ring: its number, masked
 REPORT_FIRST = 3  # faults of one kind printed per operator before only counting
@@ -73,7 +74,7 @@ DEMAND_LOOK_S = (5e-5, 1e-3)  # a producer with no room looks again after 50 us,
 STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
 CLOSE_WAIT_S = 2.0  # how long a stopped run waits for its operators' threads to return
 DEADLOCK_S = 1.0  # how long operators must have waited on each other in a ring before the run fails
-UNDO_A_BURST = ("(queue: {size: N}, and max_bytes: B if its samples are large), or order: arrival if event-time "
+UNDO_A_BURST = ("(queue: {size: N}, or {size: N, max_bytes: B} for large samples), or order: arrival if event-time "
                 "order does not matter")  # ends what a deadlock says
 STALL_NOTICE_S = 10.0  # how long a merge may wait on an operator of another group that feeds two of its inputs, unsaid
 GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before its missing end of stream fails the run
@@ -238,6 +239,7 @@ class Runner:
         self._since_punctuation = 0
         self._faults: dict[str, int] = {}
         self._emitting = threading.Lock()
+        self._ended: set[int] = set()  # the outputs (ids of their entries) that have sent their end of stream
         self._publishers = {}  # port -> publisher, next sequence number, busy, observers, encode, limit, takers,
         for port, key in node.output_keys.items():  # and the largest payload so far (never larger, without takers)
             takers = _Takers(session, presence, demand[key], here) if demand.get(key) else None
@@ -300,7 +302,7 @@ class Runner:
             publisher, seq, _, observers, _, limit, _, largest = entry
             if len(payload) > largest:
                 limit = self._grown(entry, len(payload))
-            if seq > limit and not self._await_demand(entry):
+            if seq > limit and not self._await_demand(entry, time_ns):
                 return
             source = not self.inputs  # a source's own time is its watermark
             header = HEADER.pack(DATA, time_ns, seq, time_ns if source else self.watermark)
@@ -343,7 +345,7 @@ class Runner:
 
     def _put_control(self, entry: list, kind: int, time_ns: int) -> None:
         publisher, seq, _, observers, _, limit, _, _ = entry
-        if seq > limit and not self._await_demand(entry):
+        if seq > limit and not self._await_demand(entry, time_ns):
             return
         header = HEADER.pack(kind, time_ns, seq, time_ns)
         for observe in observers:  # the recorder counts gaps in sequence numbers as losses: it sees watermarks too
@@ -361,21 +363,23 @@ class Runner:
         entry[5] = takers.limit(entry[1])
         return entry[5]
 
-    def _await_demand(self, entry: list) -> bool:
-        """Wait until every block input that takes this output has room for its next sample; False if the run
-        stopped first. Only the emitting thread looks, so what the inputs say is polled, not called back: a
-        callback runs on a Python thread of Zenoh's, whose fight for the interpreter lock cost a saturated producer
-        a third more CPU."""
+    def _await_demand(self, entry: list, time_ns: int) -> bool:
+        """Wait until every block input that takes this output has room for its next sample, of event time
+        ``time_ns``, telling the other outputs meanwhile (:meth:`_tell`); False if the run stopped first. Only the
+        emitting thread looks, so what the inputs say is polled, not called back: a callback runs on a Python
+        thread of Zenoh's, whose fight for the interpreter lock cost a saturated producer a third more CPU."""
         takers, delay = entry[6], DEMAND_LOOK_S[0]
+        untold = [other for other in self._publishers.values() if other is not entry and id(other) not in self._ended]
+        watermark = min(self.watermark, time_ns)
         try:
             while not self.stop.is_set():
                 try:
                     if (limit := takers.hear(entry[1])) >= entry[1]:
                         entry[5] = limit
                         return True
-                    if self.held_back is None:
-                        self.held_back = entry, time.monotonic()
-                        self._tell_others_held(entry)
+                    self.held_back = self.held_back or (entry, time.monotonic())
+                    if untold and watermark != NEVER:
+                        untold = self._tell(untold, watermark)
                 except zenoh.ZError:  # the run stopped while it looked: its session is closed
                     if self.stop.is_set():
                         return False
@@ -386,20 +390,22 @@ class Runner:
         finally:
             self.held_back = None
 
-    def _tell_others_held(self, held: list) -> None:
-        """Before waiting for room on ``held``, tell this operator's other outputs that have room how far it has
-        got. A merge that takes ``held`` and one of them may be waiting for that one to pass the samples of
-        ``held`` it holds, and the next punctuation (PUNCTUATE_EVERY samples) may be further off than ``held`` has
-        room for (large samples, :func:`room`)."""
-        if self.watermark == NEVER:
-            return
-        for entry in self._publishers.values():
-            if entry is held:
-                continue
+    def _tell(self, outputs: list[list], watermark: int) -> list[list]:
+        """While an output is held back, tell these other outputs, each once it has room, that this operator emits
+        nothing on them before ``watermark``; those that have no room yet. A merge that takes the held output and
+        one of these may wait for it to pass the held samples, and the next punctuation (PUNCTUATE_EVERY samples)
+        may be further off than the held output has room for (large samples, :func:`room`). The watermark is the
+        held sample's time where that is earlier than the operator's: a handler may stamp what it emits earlier
+        than its input (a simulation catching up to it), in time order across its outputs."""
+        untold = []
+        for entry in outputs:
             if entry[1] > entry[5]:  # no room when it last looked: look again (one without room would wait here)
                 entry[5] = entry[6].hear(entry[1])
             if entry[1] <= entry[5]:
-                self._put_control(entry, WATERMARK, self.watermark)
+                self._put_control(entry, WATERMARK, watermark)
+            else:
+                untold.append(entry)
+        return untold
 
     # --- input ------------------------------------------------------------------------
 
@@ -671,6 +677,7 @@ class Runner:
             with self._emitting:  # after a thread of the operator's own that still emits, never before it
                 for entry in self._publishers.values():
                     self._put_control(entry, END, self.watermark)
+                    self._ended.add(id(entry))  # its end is the last it sends: no watermark after it
 
     def _report(self, kind: str, message: str) -> None:
         seen = self._faults.get(kind, 0)
@@ -943,11 +950,16 @@ class Runtime:
                     self.log(f"operator '{merge.name}': has waited {now - since:.0f} s for input '{waited.port}' (key "
                              f"{waited.key}) to pass event time {source.head.time_ns}; '{node.name}' (group "
                              f"{node.spec.group}) publishes it and input '{source.port}''s key {source.key}. If "
-                             f"'{node.name}' emits more on {source.key} than the queue holds "
-                             f"({merge.node.spec.queue.size} samples, or {merge.node.spec.queue.max_bytes} bytes of "
-                             f"them) before it tells {waited.key} it has passed their time, the two wait on each other; "
+                             f"'{node.name}' emits more on {source.key} than the queue holds ({self._holds(merge)}) "
+                             f"before it tells {waited.key} it has passed their time, the two wait on each other; "
                              f"give '{merge.name}' a queue that holds them " + UNDO_A_BURST)
                     break
+
+    @staticmethod
+    def _holds(runner: Runner) -> str:
+        """What the runner's queue holds, as the pipeline's author would set it."""
+        queue = runner.node.spec.queue
+        return f"{queue.size} samples" + (f", or {queue.max_bytes} bytes of them" if queue.policy == "block" else "")
 
     def _wait_ready(self) -> bool:
         """Wait until every operator, in this process and in the other groups, can take samples."""

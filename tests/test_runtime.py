@@ -16,7 +16,7 @@ from flowcore import Operator, bus, messages, registry
 from flowcore import runtime as runtime_module
 from flowcore.recording import inspect, read
 from flowcore.runtime import Runtime
-from flowcore.wire import DATA, END, HEADER
+from flowcore.wire import DATA, END, HEADER, WATERMARK
 
 
 def two_sources(namespace: str, rate_a: float, rate_b: float, count: int, queue: str = "") -> str:
@@ -386,6 +386,46 @@ def test_a_merge_of_a_busy_and_a_sparse_output_of_one_producer_runs_with_the_sma
     assert len(runtime.runners[2].operator.seen) == 2040
 
 
+class CatchUp(Operator):
+    """For each sample, emits on a and b in turn at four times up to the sample's, 1 ms apart: a simulation that
+    catches up to its command, as the MuJoCo operator does in lockstep."""
+
+    inputs = {"in": "Scalar"}
+    outputs = {"a": "Scalar", "b": "Scalar"}
+
+    def on_sample(self, port, sample) -> None:
+        for lag in (3, 2, 1, 0):
+            self.emit("a", sample.data, sample.time_ns - lag * 1_000_000)
+            self.emit("b", sample.data, sample.time_ns - lag * 1_000_000)
+
+
+registry.register("test_catch_up", CatchUp)
+
+
+def test_a_producer_held_back_tells_its_other_outputs_the_time_of_what_it_holds_back(tmp_path, namespace):
+    """Held back on a in the middle of a handler that stamps its samples before the input's time, the producer tells
+    b that it has got to the held sample's time, not to the input's: b's next samples come before the input's."""
+    pipe = load_text(tmp_path, f"""
+name: told
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 1}}, outputs: {{out: x}}}}
+  - {{name: catch, type: test_catch_up, inputs: {{in: x}}, outputs: {{a: a, b: b}}}}
+  - {{name: slow, type: test_sleepy, params: {{seconds: 0.05}}, inputs: {{in: a}}, queue: {{max_bytes: 1}}}}
+  - {{name: sink, type: test_collect, inputs: {{a: b}}}}
+""")
+    runtime = Runtime(pipe, log=lambda line: None)  # its session listens on the rendezvous the listener meets
+    listener = bus.open_session({"connect": {"endpoints": [bus.RENDEZVOUS]}})
+    heard = listener.declare_subscriber(f"{namespace}/b", zenoh.handlers.FifoChannel(64))
+    time.sleep(0.2)  # for the subscription to reach the run's session
+    code = runtime.run()
+    headers = [HEADER.unpack(sample.attachment.to_bytes()) for sample in iter(heard.try_recv, None)]
+    listener.close()
+    assert code == 0 and len(runtime.runners[3].operator.seen) == 4
+    watermarks = [time_ns for kind, time_ns, _, _ in headers if kind == WATERMARK]
+    assert watermarks and watermarks[0] == -2_000_000, headers
+
+
 @pytest.mark.parametrize("operators, inputs, ring", [
     (BURST, "{a: e, b: f}", ["'sink' waits for input 'a' (key {ns}/e) from 'up'",
                              "'up' waits for 'sink' to take more of {ns}/f (input 'b', queue 32)"]),
@@ -400,7 +440,8 @@ def test_operators_that_wait_on_each_other_fail_the_run_saying_why(tmp_path, nam
     runtime = Runtime(into_a_merge(tmp_path, namespace, 20, operators, inputs), log=lines.append)
     assert run_within(runtime, 20, "the operators waited on each other for ever") == 1
     told = "operator 'sink': " + "; ".join(ring).replace("{ns}", namespace) + ": each waits on the next"
-    assert any(line.startswith(told) and "give the merge a queue that holds the burst (queue: {size: N}, and max_bytes" in line
+    advice = "give the merge a queue that holds the burst (queue: {size: N}, or {size: N, max_bytes: B} for large"
+    assert any(line.startswith(told) and advice in line
                for line in lines), lines
 
 
@@ -503,7 +544,7 @@ def test_a_merge_that_waits_on_a_producer_of_another_group_feeding_it_twice_is_t
     told = [line for line in lines if "has waited" in line]
     assert len(told) == 1 and told[0].startswith("operator 'sink': has waited "), told
     for part in (f"s for input 'a' (key {namespace}/e) to pass event time 0; 'up' (group work) publishes it and "
-                 f"input 'b''s key {namespace}/f", "give 'sink' a queue that holds them (queue: {size: N}, and max_bytes"):
+                 f"input 'b''s key {namespace}/f", "give 'sink' a queue that holds them (queue: {size: N}, or {size: N,"):
         assert part in told[0], told
 
 
@@ -638,7 +679,7 @@ def test_a_producer_held_back_by_a_consumer_of_its_process_goes_on_a_quarter_que
     waits = []
     await_demand = runtime_module.Runner._await_demand
     monkeypatch.setattr(runtime_module.Runner, "_await_demand",
-                        lambda runner, entry: waits.append(entry[1]) or await_demand(runner, entry))
+                        lambda runner, entry, time_ns: waits.append(entry[1]) or await_demand(runner, entry, time_ns))
     code, ops, _ = run(load_text(tmp_path, f"""
 name: held
 namespace: {namespace}
