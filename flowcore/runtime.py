@@ -239,7 +239,7 @@ class Runner:
         self._since_punctuation = 0
         self._faults: dict[str, int] = {}
         self._emitting = threading.Lock()
-        self._ended: set[int] = set()  # the outputs (ids of their entries) that have sent their end of stream
+        self._ended: set[str] = set()  # the output ports that have sent their end of stream
         self._publishers = {}  # port -> publisher, next sequence number, busy, observers, encode, limit, takers,
         for port, key in node.output_keys.items():  # and the largest payload so far (never larger, without takers)
             takers = _Takers(session, presence, demand[key], here) if demand.get(key) else None
@@ -368,8 +368,7 @@ class Runner:
         ``time_ns``, telling the other outputs meanwhile (:meth:`_tell`); False if the run stopped first. Only the
         emitting thread looks, so what the inputs say is polled, not called back: a callback runs on a Python
         thread of Zenoh's, whose fight for the interpreter lock cost a saturated producer a third more CPU."""
-        takers, delay = entry[6], DEMAND_LOOK_S[0]
-        untold = [other for other in self._publishers.values() if other is not entry and id(other) not in self._ended]
+        takers, delay, untold = entry[6], DEMAND_LOOK_S[0], None
         watermark = min(self.watermark, time_ns)
         try:
             while not self.stop.is_set():
@@ -377,7 +376,10 @@ class Runner:
                     if (limit := takers.hear(entry[1])) >= entry[1]:
                         entry[5] = limit
                         return True
-                    self.held_back = self.held_back or (entry, time.monotonic())
+                    if untold is None:  # held back, not only out of date: only now are the others worth a look
+                        self.held_back = entry, time.monotonic()
+                        untold = [other for port, other in self._publishers.items()
+                                  if other is not entry and port not in self._ended]
                     if untold and watermark != NEVER:
                         untold = self._tell(untold, watermark)
                 except zenoh.ZError:  # the run stopped while it looked: its session is closed
@@ -675,9 +677,9 @@ class Runner:
             return
         if not self.stop.is_set():
             with self._emitting:  # after a thread of the operator's own that still emits, never before it
-                for entry in self._publishers.values():
+                for port, entry in self._publishers.items():
                     self._put_control(entry, END, self.watermark)
-                    self._ended.add(id(entry))  # its end is the last it sends: no watermark after it
+                    self._ended.add(port)  # its end is the last it sends: no watermark after it
 
     def _report(self, kind: str, message: str) -> None:
         seen = self._faults.get(kind, 0)
