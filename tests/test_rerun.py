@@ -94,13 +94,27 @@ def read_rrd(path) -> tuple[dict[str, dict[str, list]], dict[str, dict[str, list
     return temporal, static
 
 
-def blueprint_views(path) -> dict[str, dict]:
-    """View name -> {class, query, legend: {entity: name}} from the last blueprint stored in ``path``."""
+def last_blueprint(path) -> dict[str, dict[str, list]]:
+    """Columns per entity path of the blueprint sent last to ``path``.
+
+    A live sink sends its blueprint again as new series appear, each time as a store of its own under a random
+    recording id, and ``RrdReader.blueprints()`` lists the stores by that id, not in the order they were sent; the
+    order is the rows' ``log_time`` (the wall clock when each was sent), so the store with the latest one wins.
+    """
     reader = RrdReader(path)
-    entities: dict[str, dict[str, list]] = {}
-    for chunk in reader.stream(store=reader.blueprints()[-1]):
-        for name, values in _columns(chunk.to_record_batch()).items():
-            entities.setdefault(chunk.entity_path, {}).setdefault(name, []).extend(values)
+    sent = []
+    for store in reader.blueprints():
+        entities: dict[str, dict[str, list]] = {}
+        for chunk in reader.stream(store=store):
+            for name, values in _columns(chunk.to_record_batch()).items():
+                entities.setdefault(chunk.entity_path, {}).setdefault(name, []).extend(values)
+        sent.append((max(max(columns.get("log_time", [0])) for columns in entities.values()), entities))
+    return max(sent, key=lambda latest_entities: latest_entities[0])[1]
+
+
+def blueprint_views(path) -> dict[str, dict]:
+    """View name -> {class, query, legend: {entity: name}} from the last blueprint sent to ``path``."""
+    entities = last_blueprint(path)
     views = {}
     for entity, columns in entities.items():
         if "ViewBlueprint:display_name" in columns:
