@@ -364,8 +364,8 @@ def recording_group(pipeline: Pipeline) -> str:
 
 
 def pipeline_keys(pipeline: Pipeline, expressions: list[str]) -> list[str]:
-    """The pipeline's own keys (published or external) that ``expressions`` match: a run records and shows
-    its own streams, never another pipeline's that happens to share the network (``**`` with no namespace)."""
+    """The pipeline's own keys (published or external) that ``expressions`` match: a run records its own
+    streams, never another pipeline's that happens to share the network (``**`` with no namespace)."""
     matches = [zenoh.KeyExpr(expression) for expression in expressions]
     known = pipeline.all_key_types().keys()
     return sorted(key for key in known if any(m.intersects(zenoh.KeyExpr(key)) for m in matches))
@@ -396,43 +396,6 @@ def for_run(pipeline: Pipeline, session: zenoh.Session, groups: list[str], recor
                                attachments={PIPELINE_ATTACHMENT: pipeline.source.encode()}, metadata=metadata)
     log(f"recording {', '.join(expressions)} to {path}")
     return recorder
-
-
-def view_config(pipeline: Pipeline, groups: list[str], destination: tuple[str, str | None] | None,
-                record_path: str | None):
-    """The Rerun views one ``flow run`` process shows (a RerunConfig, keys in full), or None.
-
-    The pipeline's ``rerun:`` section, sent to ``destination`` (``flow run --rerun MODE [PATH|URL]``) when
-    given. Saved by default beside the recording, with the suffix .rrd. The recording group's process shows it.
-    """
-    spec = pipeline.spec
-    config = spec.rerun
-    if destination is not None:
-        from flowcore.viewer.config import RerunConfig
-
-        config = (config or RerunConfig()).with_destination(*destination)
-    if config is None or recording_group(pipeline) not in groups:
-        return None
-    config = config.in_namespace(spec.namespace)
-    if config.mode == "save" and config.path is None:
-        beside = record_path or (spec.record.path if spec.record else f"out/{spec.name}.mcap")
-        config = config.with_destination("save", str(Path(beside).with_suffix(".rrd")))
-    return config
-
-
-def viewer_for_run(pipeline: Pipeline, session: zenoh.Session, config, local: set[str], log: Callable[[str], None]):
-    """The live Rerun views of :func:`view_config`, in a process of their own fed losslessly, like a recording:
-    from ``session``, and directly by this process's operators for the ``local`` keys they publish
-    (:class:`~flowcore.viewer.process.ViewerProcess`)."""
-    from flowcore.viewer.process import ViewerProcess
-
-    published = pipeline.key_types()
-    shown = {key: type_name for key, type_name in pipeline.all_key_types().items() if config.shows(key)}
-    viewer = ViewerProcess(session, config, shown, local=local, name=pipeline.spec.name,
-                           until_ended=[key for key in published if key in shown])
-    where = config.path or viewer.url or config.url or config.mode
-    log(f"showing {', '.join(config.keys)} in Rerun ({config.mode} {where})")
-    return viewer
 
 
 if __name__ == "__main__":

@@ -55,6 +55,7 @@ import zenoh
 from flowcore import bus, messages, recorder
 from flowcore.operator import Operator
 from flowcore.pipeline import Node, Pipeline, QueueSpec
+from flowcore.viewer import run_views
 from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, WATERMARK, Sample, header_of, zenoh_time_ns
 
 PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs
@@ -803,7 +804,7 @@ class Runtime:
         self.stop_event, self.go = threading.Event(), threading.Event()
         self.faults: list[Fault] = []
         self._lock = threading.Lock()
-        views = recorder.view_config(pipeline, self.groups, rerun, record_path)
+        views = run_views.view_config(pipeline, self.groups, rerun, record_path)
         self.session = bus.open_session(pipeline.spec.zenoh)
         self.recorders: list = []  # taps: the recorder and the views, ready before any operator exists
         self._published = {key for node in self._nodes() for key in node.output_keys.values()}  # handed over here
@@ -814,7 +815,7 @@ class Runtime:
             if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, self._published, log):
                 self.recorders.append(tap)
             if views:
-                self.recorders.append(recorder.viewer_for_run(pipeline, self.session, views, self._published, log))
+                self.recorders.append(run_views.viewer_for_run(pipeline, self.session, views, self._published, log))
         except Exception:
             for tap in self.recorders:
                 tap.close()

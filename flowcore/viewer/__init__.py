@@ -3,6 +3,7 @@
 - :class:`RerunSink` (live): ``RerunSink(config, keys_types, name=...)``, ``.feed(key, type_name, payload,
   time_ns)`` or ``.feed_many(key, type_name, payloads, times)``, ``.close()``. ``flow run`` runs it in a process
   of its own (:mod:`flowcore.viewer.process`), fed through a pipe from the pipeline's session.
+- :mod:`flowcore.viewer.run_views`: which views a ``flow run`` process shows, and the process that shows them.
 - :func:`flowcore.viewer.convert.view` (``flow view``): a recording into an .rrd (or a viewer), with progress.
 - :func:`flowcore.viewer.screenshot.screenshot`: an .rrd rendered to PNG headless, no display needed.
 - :class:`RerunConfig`: the pipeline's ``rerun:`` section (destination, robots, bones, blueprint).
