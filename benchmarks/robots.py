@@ -4,8 +4,10 @@
 
 All numbers come from one run on one model. The ArmSimulator loop does what the operator does per command without
 the bus: validate and clip the command, step, read the joint state and the end-effector pose. The operator runs
-in lockstep in a real pipeline, fed over Zenoh by joint_targets, publishing state and ee_pose at 100 Hz; its
-wall time includes the pipeline's start (Zenoh session, operator setup), its handler time does not.
+in lockstep in a real pipeline, fed over Zenoh by joint_targets, publishing state and ee_pose at the command rate
+(in lockstep each command is answered one publish period after it, so a command stream faster than rate_hz would
+find the simulation past it); its wall time includes the pipeline's start (Zenoh session, operator setup), its
+handler time does not.
 """
 
 from __future__ import annotations
@@ -71,7 +73,7 @@ namespace: benchmark{os.getpid()}x{steps_per_command}
 operators:
   - {{name: targets, type: joint_targets, outputs: {{out: robot/command}},
       params: {{robot: {robot}, rate_hz: {rate_hz}, duration_s: {commands / rate_hz}}}}}
-  - {{name: arm, type: mujoco, params: {{robot: {robot}, rate_hz: 100}}, inputs: {{command: robot/command}},
+  - {{name: arm, type: mujoco, params: {{robot: {robot}, rate_hz: {rate_hz}}}, inputs: {{command: robot/command}},
       outputs: {{state: robot/state, ee_pose: robot/ee_pose}}}}
 """)
     runtime = Runtime(pipe, log=lambda line: None)
@@ -80,7 +82,7 @@ operators:
         raise RuntimeError(f"the benchmark pipeline failed: {runtime.faults}")
     wall = time.perf_counter() - start
     arm = next(runner for runner in runtime.runners if runner.name == "arm")
-    simulated = (commands - 1) * steps_per_command
+    simulated = commands * steps_per_command  # the last command is answered one period after it
     return simulated / wall, simulated / (arm.stats.handler_ns_total / 1e9)
 
 

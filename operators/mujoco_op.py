@@ -1,21 +1,28 @@
-"""The ``mujoco`` operator: a simulated robot arm that follows JointState commands (adapter over ArmSimulator)."""
+"""The ``mujoco`` operator: a simulated robot arm driven by JointState commands (adapter over ArmSimulator)."""
 
 from __future__ import annotations
 
 import threading
 import time
+from functools import cache
 from typing import Literal
 
 import mujoco
 import numpy as np
-from pydantic import ValidationInfo, field_validator
+from pydantic import ValidationInfo, field_validator, model_validator
 
 from flowcore import Field, Operator, Params, Sample
 from operators import robots
-from operators.mujoco_sim import ArmSimulator
+from operators.mujoco_sim import ArmSimulator, Control
 from operators.robots import RobotName
 
 WALLCLOCK_BATCH_S = 0.002  # wallclock mode steps this much (at least a step) at a time: 500 wake-ups a second
+
+
+@cache
+def _robot(name: str) -> robots.Robot:
+    """The robot, loaded once, for checking parameters against its joints (read only)."""
+    return robots.load(name)
 
 
 class MujocoParams(Params):
@@ -24,13 +31,33 @@ class MujocoParams(Params):
         100.0,
         gt=0,
         description="publish rate of state and ee_pose, Hz of simulated time (in wallclock mode, of wall time); "
-        "rounded to whole steps",
+        "rounded to whole steps. In lockstep mode one period is also the delay from a command to the state it "
+        "releases",
     )
     mode: Literal["lockstep", "wallclock"] = Field(
         "lockstep",
-        description="lockstep: each command advances the simulation to its event time (deterministic, as fast as "
-        "possible); wallclock: the simulation runs in real time from the first command, each command is the "
-        "target from its arrival",
+        description="lockstep: each command advances the simulation to its event time and one publish period "
+        "beyond (deterministic, as fast as possible, able to close a loop); wallclock: the simulation runs in real "
+        "time, each command is applied from its arrival",
+    )
+    control: Control = Field(
+        "position",
+        description="position: a command's position and velocity are the target of a servo that also compensates "
+        "gravity; effort: a command's effort (N m) is the whole joint torque, held until the next command, with "
+        "no servo and no gravity compensation (a torque-controlled arm)",
+    )
+    initial_state: bool = Field(
+        False,
+        description="start in setup, at rest at initial_position, and publish that state at once, before any "
+        "command (what a controller closing a loop answers first); false: start at the first command",
+    )
+    initial_position: list[float] | None = Field(
+        None,
+        description="joint positions (rad, in the robot's joint order) to start from; the robot's home keyframe "
+        "by default",
+    )
+    start_time_s: float = Field(
+        0.0, ge=0, description="lockstep mode with initial_state: the event time (s) of the initial state"
     )
     frame_id: str = Field("world", description="frame_id of the published ee_pose")
 
@@ -44,51 +71,124 @@ class MujocoParams(Params):
                 raise ValueError(f"rate_hz {rate_hz:g} is above the robot's step rate ({step_rate:g} Hz)")
         return rate_hz
 
+    @field_validator("initial_position")
+    @classmethod
+    def _one_per_joint_within_the_limits(cls, position: list[float] | None, info: ValidationInfo):
+        if position is None or "robot" not in info.data:
+            return position
+        robot = _robot(info.data["robot"])
+        if len(position) != robot.nq:
+            raise ValueError(
+                f"initial_position has {len(position)} values; {robot.name} needs {robot.nq}, one per joint in "
+                f"its order ({', '.join(robot.joint_names)})"
+            )
+        outside = [
+            f"{name} = {value:g} is not within [{low:.4g}, {high:.4g}]"
+            for name, value, low, high in zip(robot.joint_names, position, robot.lower, robot.upper)
+            if not low <= value <= high
+        ]
+        if outside:
+            raise ValueError(f"initial_position is outside {robot.name}'s joint limits (rad): {'; '.join(outside)}")
+        return position
+
+    @model_validator(mode="after")
+    def _start_parameters_that_apply(self) -> "MujocoParams":
+        if self.start_time_s != 0 and not (self.initial_state and self.mode == "lockstep"):
+            raise ValueError(
+                "start_time_s is the event time of the initial state in lockstep mode: it needs initial_state: true "
+                "and mode: lockstep (in wallclock mode the initial state is stamped with the wall time)"
+            )
+        if self.initial_position is not None and not self.initial_state and self.control == "position":
+            raise ValueError(
+                "initial_position is where the arm starts before any command: it needs initial_state: true (without "
+                "it, under control: position, the arm starts at the first command's position)"
+            )
+        return self
+
 
 class MujocoOperator(Operator):
-    """Simulates a robot arm in MuJoCo following the joint commands on ``command``; publishes what it measures.
+    """Simulates a robot arm in MuJoCo driven by the joint commands on ``command``; publishes what it measures.
 
-    In lockstep mode the simulation starts, at rest, at the first command's position (clipped into the joint
-    limits) and event time. Every later command first advances the simulation, in whole model timesteps, to its
-    own event time (under the previous command), then becomes the target. So the output depends only on the
-    commands, never on the wall clock, and the simulation ends at the last command's event time. The measured
-    joint state and the end-effector pose are published every ``1 / rate_hz`` of simulated time, stamped with
-    simulated time. How the joints are driven: :class:`operators.mujoco_sim.ArmSimulator`.
+    **Control** (``control``; the physics: :class:`operators.mujoco_sim.ArmSimulator`). In position control a
+    command's ``position`` and ``velocity`` (zero when absent) are the target of a servo that also compensates
+    gravity. In effort control a command's ``effort`` (N m) is the whole joint torque, held until the next command,
+    with no servo and no gravity compensation added: a torque-controlled arm, held up only by a gravity term of the
+    controller's own (as ``joint_pd``'s); its ``position`` and ``velocity`` are not applied (see **Start** for the
+    first command's). Values come for every joint; with ``name`` they may come in any order; empty lists mean "not
+    given", as in ROS. ``state`` carries the measured joint positions and velocities and the torques that drive
+    the joints as ``effort`` (the actuators', gravity compensation included, or the applied command); ``ee_pose``
+    the end-effector pose.
 
-    In wallclock mode the simulation starts the same way on the first command, at the wall time it arrives, and
-    a stepping thread of the operator's own advances it with the wall clock, in batches of about 2 ms of steps; each
-    command becomes the target when it arrives, whatever its event time. State and pose are stamped with the
-    wall time (ns since the epoch) that the simulated instant stands for, ``1 / rate_hz`` apart. A batch that
-    finishes after the next one is due counts an ``overrun``; the simulation then catches up, so it falls
-    behind the wall clock only on a machine that cannot step the model in real time. At the end of the command
-    stream the simulation is brought up to the wall time it ended at, and stops; when the pipeline stops, at once.
+    **Start.** With ``initial_state`` the simulation starts in ``setup``, at rest at ``initial_position`` (the
+    robot's ``home`` keyframe by default), and publishes its state and pose at once, before any command: stamped
+    ``start_time_s`` in lockstep mode, the wall time in wallclock mode. That state is what a controller closing a
+    loop answers first. Without it the simulation starts at the first command, at its event time (lockstep) or
+    at the wall time it arrives (wallclock), at rest at its position clipped into the joint limits (in effort
+    control, at ``initial_position`` when that command has none), and publishes the same way; a first command
+    that cannot start it (malformed, or a NaN position) is refused, and the next one is waited for.
 
-    A command is a JointState with ``position`` and optionally ``velocity`` (zero when absent) for every joint;
-    with ``name`` the values may come in any order. Counted in the run summary: ``clipped_position`` and
-    ``clipped_velocity`` (clipped into the limits), ``refused_nan`` (a NaN or infinity: not applied),
-    ``refused_malformed`` (missing or unknown joints, wrong lengths: not applied), ``late`` (an event time before
-    the simulated time, lockstep: applied at once), ``overrun`` (wallclock).
+    **Lockstep mode**: deterministic, as fast as possible; the output depends only on the commands, never on the
+    wall clock. State and pose are stamped with simulated time, published at the start and every period
+    P = ``1 / rate_hz`` (whole model steps) of simulated time after it. A command with event time t
+
+    1. advances the simulation, in whole steps, to t under the commands before it, publishing every P on the way;
+    2. is applied at t (a refused one leaves the command before it in force);
+    3. advances it to t + P, and publishes the state there, stamped t + P; publishing goes on every P from there.
+
+    So a command's effect is first measured one period after it: the positive delay around a closed loop. A
+    controller that answers each state with a command of the same event time gets its next state P later, and
+    the loop runs in lockstep, one state, one command and P of simulated time a round; every state it gets is
+    later than the command that released it. A command stream at ``rate_hz`` (pipelines/robot_demo.yaml) gets
+    a state P after each command, and the simulation ends P after the last one. A command further than P from
+    the one before also releases the states between (step 1, stamped before it; a closed loop has none). A
+    command whose event time the simulation has already passed (it came less than P after the one before, or its
+    time went back) is ``late``: applied at once, and answered at t + P when that is still ahead, so the
+    simulation is never more than P ahead of the commands.
+
+    **Wallclock mode**: the simulation starts as above and a stepping thread of the operator's own advances it
+    with the wall clock, in batches of ``WALLCLOCK_BATCH_S`` of steps; each command is applied when it arrives,
+    whatever its event time. State and pose are stamped with the wall time (ns since the epoch) that the simulated
+    instant stands for, P apart. A batch that finishes after the next one is due counts an ``overrun``; the
+    simulation then catches up, so it falls behind the wall clock only on a machine that cannot step the model in
+    real time. At the end of the command stream the simulation is brought up to the wall time it ended at, and
+    stops; when the pipeline stops, at once.
+
+    Counted in the run summary: ``clipped_position`` and ``clipped_velocity`` (position control) and
+    ``clipped_effort`` (effort control: beyond a joint's ``actuatorfrcrange``), clipped into the limits;
+    ``refused_nan`` (a NaN or infinity in what would be applied: not applied); ``refused_malformed`` (missing or
+    unknown joints, wrong lengths, no ``position`` in position control, no ``effort`` in effort control: not
+    applied); ``late`` (lockstep, see above); ``overrun`` (wallclock).
 
     Parameters
     ----------
-    robot, rate_hz, mode, frame_id
+    robot, rate_hz, mode, control, initial_state, initial_position, start_time_s, frame_id
         See :class:`MujocoParams`.
 
     Examples
     --------
-    >>> out = []
-    >>> op = MujocoOperator(MujocoParams(robot="zeno_arm", rate_hz=100),
-    ...                     emit=lambda port, data, time_ns: out.append((port, time_ns)))
+    A loop closed in lockstep: the arm publishes its initial state, and a controller answers each state with the
+    gravity torques at its position, stamped with the state's time; each answer releases the next state, P later.
+
+    >>> states = []
+    >>> def keep(port, data, time_ns):
+    ...     if port == "state":
+    ...         states.append((time_ns, data))
+    >>> op = MujocoOperator(MujocoParams(robot="zeno_arm", rate_hz=100, control="effort", initial_state=True),
+    ...                     emit=keep)
     >>> op.setup()
-    >>> for t_ms in (0, 10, 20):
-    ...     command = {"position": [0.1, 0.2, 0.0, 0.5]}
-    ...     op.on_sample("command", Sample("arm/command", "command", t_ms * 1_000_000, command, b""))
-    >>> out[:4]
-    [('state', 0), ('ee_pose', 0), ('state', 10000000), ('ee_pose', 10000000)]
+    >>> for _ in range(3):
+    ...     time_ns, state = states[-1]
+    ...     command = {"effort": op.sim.robot.gravity(state["position"]).tolist()}
+    ...     op.on_sample("command", Sample("arm/command", "command", time_ns, command, b""))
+    >>> [time_ns for time_ns, _ in states]
+    [0, 10000000, 20000000, 30000000]
+    >>> bool(np.allclose(states[-1][1]["position"], op.sim.robot.home, atol=1e-9))
+    True
 
     References
     ----------
-    Issue 4 (robots); DESIGN.md, "Time, order and the end of a stream".
+    README.md, "Robots"; MuJoCo documentation, "Simulation" (``mj_step``) and the references of
+    :class:`operators.mujoco_sim.ArmSimulator`.
     """
 
     inputs = {"command": "JointState"}
@@ -96,21 +196,28 @@ class MujocoOperator(Operator):
     Params = MujocoParams
 
     def setup(self) -> None:
-        self.sim = ArmSimulator(self.params.robot)
+        p = self.params
+        self.sim = ArmSimulator(p.robot, control=p.control)
         robot = self.sim.robot
         self.joint_names = list(robot.joint_names)
         self._joint_index = {name: index for index, name in enumerate(robot.joint_names)}
+        self._sorted_names = sorted(self.joint_names)
+        self._effort = p.control == "effort"
+        self._initial_position = np.asarray(robot.home if p.initial_position is None else p.initial_position, float)
         self.step_ns = round(self.sim.timestep * 1e9)
-        self.publish_every = max(1, round(1.0 / (self.params.rate_hz * self.sim.timestep)))
+        self.publish_every = max(1, round(1.0 / (p.rate_hz * self.sim.timestep)))
         self.start_ns: int | None = None
         self.steps = 0
+        self._next_publish = self.publish_every
         self._reported = dict(self.sim.counts)
-        self._lockstep = self.params.mode == "lockstep"
+        self._lockstep = p.mode == "lockstep"
         self._lock = threading.Lock()  # the simulation, between on_sample and the wallclock stepping thread
         self._stepper: threading.Thread | None = None
         self._ended = threading.Event()
         self._stepper_error: Exception | None = None
         self._wall_minus_monotonic_ns = time.time_ns() - time.monotonic_ns()
+        if p.initial_state:
+            self._start(self._initial_position, round(p.start_time_s * 1e9) if self._lockstep else self._now_ns())
 
     def _now_ns(self) -> int:
         """Wall time (ns since the epoch) read off the monotonic clock, so a clock adjustment cannot stall the arm."""
@@ -119,16 +226,27 @@ class MujocoOperator(Operator):
     def on_sample(self, port: str, sample: Sample) -> None:
         self._raise_if_the_stepper_failed()
         command = self._command(sample.data)
-        if command is None:
-            self.count("refused_malformed")
-            return
-        position, velocity = command
         with self._lock:
             if self.start_ns is None:
-                self._start(position, sample.time_ns if self._lockstep else self._now_ns())
+                position = None if command is None else self._start_position(command)
+                if position is None:
+                    self.count("refused_malformed")
+                    return
+                if not np.isfinite(position).all():
+                    self.count("refused_nan")
+                    return
+                self._start(np.clip(position, self.sim.robot.lower, self.sim.robot.upper),
+                            sample.time_ns if self._lockstep else self._now_ns())
             elif self._lockstep:
                 self._advance_to(sample.time_ns)
-            self.sim.command(position, velocity)
+            if command is None:
+                self.count("refused_malformed")
+            elif self._effort:
+                self.sim.command_effort(command[2])
+            else:
+                self.sim.command(command[0], command[1])
+            if self._lockstep:
+                self._answer(sample.time_ns)
             self._report_counts()
 
     def on_end(self) -> None:
@@ -140,32 +258,39 @@ class MujocoOperator(Operator):
             if not self.stopping:
                 self._advance_to(self._now_ns())
 
-    def _command(self, data: dict) -> tuple[np.ndarray, np.ndarray | None] | None:
-        """(position, velocity) in the robot's joint order, or None when the command does not fit the robot.
-
-        Empty ``name`` and ``velocity`` lists mean "not given", as in ROS.
-        """
-        position, velocity, names = data.get("position"), data.get("velocity") or None, data.get("name") or None
+    def _command(self, data: dict) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None] | None:
+        """(position, velocity, effort) in the robot's joint order, each None when not given; None when the command
+        does not fit the robot or lacks what the control applies."""
+        position, velocity, effort = _given(data, "position"), _given(data, "velocity"), _given(data, "effort")
+        names = _given(data, "name")
         count = len(self.joint_names)
-        if position is None or len(position) != count or (velocity is not None and len(velocity) != count):
+        if (effort if self._effort else position) is None:
             return None
-        if names is None or names == self.joint_names:
-            return np.asarray(position, dtype=float), None if velocity is None else np.asarray(velocity, dtype=float)
-        if sorted(names) != sorted(self.joint_names):
+        if any(values is not None and len(values) != count for values in (position, velocity, effort)):
+            return None
+        if names is None or list(names) == self.joint_names:
+            return _array(position), _array(velocity), _array(effort)
+        if sorted(names) != self._sorted_names:
             return None
         order = [self._joint_index[name] for name in names]
-        return _in_joint_order(position, order), None if velocity is None else _in_joint_order(velocity, order)
+        return _in_joint_order(position, order), _in_joint_order(velocity, order), _in_joint_order(effort, order)
+
+    def _start_position(self, command: tuple) -> np.ndarray:
+        """Where a first command starts the arm: its position, or (effort control, none given) initial_position."""
+        position = command[0]
+        return self._initial_position if position is None else position
 
     def _start(self, position: np.ndarray, time_ns: int) -> None:
-        """Start at rest at ``position`` clipped into the limits; a NaN first command waits for the next one."""
-        if np.isfinite(position).all():
-            self.sim.reset(np.clip(position, self.sim.robot.lower, self.sim.robot.upper))
-            self.start_ns = time_ns
-            self._publish()
-            if not self._lockstep:
-                self._stepper = threading.Thread(target=self._step_with_the_wall_clock, daemon=True,
-                                                 name=f"{self.name}:wallclock")
-                self._stepper.start()
+        """Start at rest at ``position`` at ``time_ns``, publish that state; in wallclock mode start the stepper."""
+        self.sim.reset(position)
+        self.start_ns = time_ns
+        self.steps = 0
+        self._next_publish = self.publish_every
+        self._publish()
+        if not self._lockstep:
+            self._stepper = threading.Thread(target=self._step_with_the_wall_clock, daemon=True,
+                                             name=f"{self.name}:wallclock")
+            self._stepper.start()
 
     def _step_with_the_wall_clock(self) -> None:
         """The wallclock stepping thread: advance a batch of steps each time the wall clock passes one."""
@@ -190,16 +315,29 @@ class MujocoOperator(Operator):
                                f"stopped") from self._stepper_error
 
     def _advance_to(self, time_ns: int) -> None:
+        """Simulate up to ``time_ns`` (whole steps), publishing on the way; a time already passed counts ``late``."""
         target = (time_ns - self.start_ns) // self.step_ns
         if target < self.steps:
             self.count("late")
+        self._run_to(target)
+
+    def _answer(self, time_ns: int) -> None:
+        """Lockstep, after a command at ``time_ns``: simulate one publish period past it and publish there, unless
+        the simulation is past that already; publishing goes on every period from there."""
+        answer = (time_ns - self.start_ns) // self.step_ns + self.publish_every
+        if answer > self.steps:
+            self._next_publish = answer
+            self._run_to(answer)
+
+    def _run_to(self, target: int) -> None:
+        """Step up to step ``target``, publishing at each step that is due."""
         while self.steps < target:
-            next_publish = (self.steps // self.publish_every + 1) * self.publish_every
-            count = min(target, next_publish) - self.steps
+            count = min(target, self._next_publish) - self.steps
             self.sim.step(count)
             self.steps += count
-            if self.steps == next_publish:
+            if self.steps == self._next_publish:
                 self._publish()
+                self._next_publish += self.publish_every
 
     def _publish(self) -> None:
         time_ns = self.start_ns + self.steps * self.step_ns
@@ -228,8 +366,20 @@ class MujocoOperator(Operator):
                 self._reported[what] = total
 
 
-def _in_joint_order(values: list, order: list[int]) -> np.ndarray:
-    """``values`` whose k-th entry belongs to joint ``order[k]``, rearranged into joint order."""
+def _given(data: dict, field: str):
+    """``data[field]``, or None when absent or empty (a JointState's empty list means "not given", as in ROS)."""
+    values = data.get(field)
+    return None if values is None or len(values) == 0 else values
+
+
+def _array(values) -> np.ndarray | None:
+    return None if values is None else np.asarray(values, dtype=float)
+
+
+def _in_joint_order(values, order: list[int]) -> np.ndarray | None:
+    """``values`` whose k-th entry belongs to joint ``order[k]``, rearranged into joint order (None stays None)."""
+    if values is None:
+        return None
     result = np.empty(len(values))
     result[order] = values
     return result
