@@ -37,7 +37,7 @@ from flowcore import bus
 from flowcore.pipeline import Pipeline
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
 from flowcore.tap import TapProcess, frames, leave, say
-from flowcore.wire import DATA, END, HEADER, header_of, type_of_encoding, zenoh_time_ns
+from flowcore.wire import DATA, END, received, samples_lost, type_of_encoding
 
 QUEUE_SIZE = 4096  # samples buffered per subscription before the publisher blocks
 BATCH = 256  # samples taken from one channel before looking at the next
@@ -55,14 +55,15 @@ class _Track:
         self.key, self.subscription = key, subscription
         self.encoding = _UNSEEN  # the last encoding seen, and the type it names
         self.type_name = type_name
-        self.next_seq: int | None = None
+        self.next_seq = 0  # the sequence number expected next; 0 until the key's first sample
         self.recorded = self.lost = self.skipped = 0
         self.why = ""
 
     def follow(self, seq: int) -> None:
-        """A sequence number off the expected one: count the gap (the first sample sets it)."""
-        if self.next_seq is not None and seq > self.next_seq:
-            self.lost += seq - self.next_seq
+        """Note the sequence number ``seq``: count the samples lost since the last one, except before the key's
+        first sample, which only sets the sequence (joining a live stream late is no loss)."""
+        if self.next_seq:
+            self.lost += samples_lost(self.next_seq - 1, seq)
         self.next_seq = seq + 1
 
     def skip(self, why: str) -> None:
@@ -180,7 +181,7 @@ class Recorder:
 
         The hot path: a sample is a key lookup, the header, an encoding comparison and the write."""
         room = BATCH if self._limit is None else min(BATCH, self._limit - self.recorded)
-        tracks, write, unpack = self._tracks, self._writer.write, HEADER.unpack
+        tracks, write = self._tracks, self._writer.write
         exact = self._exact[subscription]
         taken = written = 0
         for zsample in islice(iter(subscriber.try_recv, None), room):
@@ -189,15 +190,12 @@ class Recorder:
             track = tracks.get(key) or self._track(key)
             if track.subscription != subscription:
                 continue  # another of our key expressions matches it too: that subscription records it
-            header = header_of(zsample)
-            if header is None:
-                kind, time_ns = DATA, zenoh_time_ns(zsample)
+            expected = track.next_seq  # a plain Zenoh client's sample, numbered none, gets this one: no loss
+            kind, time_ns, seq, _ = received(zsample, expected)
+            if seq != expected:
+                track.follow(seq)
             else:
-                kind, time_ns, seq, _ = unpack(header)
-                if seq != track.next_seq:
-                    track.follow(seq)
-                else:
-                    track.next_seq = seq + 1
+                track.next_seq = seq + 1
             if kind != DATA:
                 if kind == END:
                     self._open.discard(key)

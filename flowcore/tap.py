@@ -53,7 +53,7 @@ from typing import Callable, Iterator
 
 import zenoh
 
-from flowcore.wire import DATA, END, HEADER, header_of, zenoh_time_ns
+from flowcore.wire import END, HEADER, header_of
 
 FRAME_SAMPLES = 256  # an operator's samples per frame: one write per 256 samples of a busy key
 FORWARD_EVERY_S = 0.1  # the longest a sample of a slow key waits before it goes to the tap
@@ -226,7 +226,7 @@ class TapProcess:
             headers, payloads = [], []
             try:
                 for zsample in iter(subscriber.try_recv, None):
-                    headers.append(header_of(zsample) or HEADER.pack(DATA, zenoh_time_ns(zsample), 0, 0))
+                    headers.append(header_of(zsample))  # a plain Zenoh client's sample gets a data header
                     payloads.append(zsample.payload.to_bytes())
             except zenoh.ZError:  # closed with the session, and now empty
                 live = False

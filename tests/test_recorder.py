@@ -179,7 +179,11 @@ def test_recorder_counts_gaps_skips_watermarks_and_names_what_it_cannot_record(t
     for seq in (0, 1, 5, 6):  # 2, 3 and 4 never arrive
         put(typed, seq)
     put(typed, 7, WATERMARK)
-    session.put(f"{namespace}/plain", messages.encode({"value": 3.5}))  # no header, no encoding: a declared type
+    late = scalar_publisher(session, f"{namespace}/late")
+    for seq in (40, 41, 43):  # joined late: 0-39 are no loss, 42 is
+        put(late, seq)
+    for value in (3.5, 4.5):  # no header, no encoding: a declared type; no sequence numbers, so none lost
+        session.put(f"{namespace}/plain", messages.encode({"value": value}))
     session.put(f"{namespace}/raw", b"123")  # no type anywhere
     unknown = scalar_publisher(session, f"{namespace}/odd", "Nope")
     put(unknown, 0)
@@ -191,9 +195,10 @@ def test_recorder_counts_gaps_skips_watermarks_and_names_what_it_cannot_record(t
         ("typed", messages.encode({"value": v})) for v in (0, 1, 5, 6)]
     plain = next(m for m in got if m.key.endswith("plain"))
     assert plain.payload == b'{"value":3.5}' and plain.time_ns > 1_600_000_000 * 10**9  # its Zenoh timestamp
-    assert recorder.lost == 3 and recorder.counts() == {f"{namespace}/typed": 4, f"{namespace}/plain": 1}
+    assert recorder.lost == 4 and recorder.counts() == {f"{namespace}/typed": 4, f"{namespace}/late": 3,
+                                                        f"{namespace}/plain": 2}
     report = recorder.report()
-    assert "5 samples on 2 keys" in report and "3 lost" in report
+    assert "9 samples on 3 keys" in report and "4 lost" in report
     assert f"1 samples on '{namespace}/raw': its samples carry no flowcore message type" in report
     assert f"'{namespace}/odd'" in report and "unknown message type 'Nope'" in report
 
@@ -343,10 +348,9 @@ def frame_of(samples: range) -> bytes:
             + b"".join(payloads))
 
 
-def test_a_frame_cut_short_by_a_killed_parent_ends_the_recording_with_the_whole_frames_before_it(tmp_path):
-    """kill -9 of the pipeline while it writes a frame larger than the pipe: the recorder's process gets half of
-    it, then end of file; it keeps the frames that came whole and finishes the file."""
-    path = tmp_path / "cut.mcap"
+def recorder_process(path: Path, written: bytes) -> dict:
+    """The report of the recorder's process (:func:`flowcore.recorder.main`) writing key 0 (``k/x``, Scalar) to
+    ``path`` from the frames ``written`` to its standard input, then end of file."""
     spec = {"path": str(path), "types": {"k/x": "Scalar"}, "until_ended": ["k/x"], "metadata": {},
             "flush_interval_s": 1.0, "attachments": {}}
     child = subprocess.Popen([sys.executable, "-m", "flowcore.recorder"], stdin=subprocess.PIPE,
@@ -354,13 +358,28 @@ def test_a_frame_cut_short_by_a_killed_parent_ends_the_recording_with_the_whole_
     child.stdin.write(json.dumps(spec).encode() + b"\n")
     child.stdin.flush()
     assert json.loads(child.stdout.readline()) == {}
-    cut = frame_of(range(100, 200))
-    child.stdin.write(frame_of(range(100)) + cut[:len(cut) // 2])
+    child.stdin.write(written)
     child.stdin.close()
     report = json.loads(child.stdout.read().decode().splitlines()[-1])
     assert child.wait(10) == 0 and report["failure"] is None
+    return report
+
+
+def test_a_frame_cut_short_by_a_killed_parent_ends_the_recording_with_the_whole_frames_before_it(tmp_path):
+    """kill -9 of the pipeline while it writes a frame larger than the pipe: the recorder's process gets half of
+    it, then end of file; it keeps the frames that came whole and finishes the file."""
+    path = tmp_path / "cut.mcap"
+    cut = frame_of(range(100, 200))
+    recorder_process(path, frame_of(range(100)) + cut[:len(cut) // 2])
     assert inspect(path).complete
     assert [m.sequence for m in read(path)] == list(range(100))
+
+
+def test_the_recorders_process_counts_the_gaps_after_the_first_sample_it_gets(tmp_path):
+    path = tmp_path / "gaps.mcap"
+    report = recorder_process(path, frame_of(range(50, 60)) + frame_of(range(64, 70)))
+    assert report["lost"] == 4 and "16 samples on 1 keys" in report["report"] and "4 lost" in report["report"]
+    assert [m.payload for m in read(path)][-1] == messages.encode({"value": 69.0})
 
 
 def test_a_tap_hears_of_an_end_of_stream_only_once_its_frame_is_in_the_pipe():
