@@ -18,7 +18,7 @@ import zenoh
 
 from flowcore import bus, messages, pipeline, recording, registry
 from flowcore.recording import RecordingError
-from flowcore.wire import DATA, END, HEADER, header_of, type_of_encoding
+from flowcore.wire import DATA, END, received, type_of_encoding
 
 OK, FAILED, INVALID = 0, 1, 2
 
@@ -245,14 +245,9 @@ def _listen(args, on_sample) -> int:
     return OK
 
 
-def _header(zsample: zenoh.Sample):
-    header = header_of(zsample)
-    return HEADER.unpack(header) if header is not None else (DATA, None, None, None)
-
-
 def cmd_echo(args) -> int:
     def show(zsample: zenoh.Sample) -> bool:
-        kind, time_ns, _, _ = _header(zsample)
+        kind, time_ns, _, _ = received(zsample, 0)
         key = str(zsample.key_expr)
         if kind == END:
             print(f"{key}: end of stream", flush=True)
@@ -265,8 +260,7 @@ def cmd_echo(args) -> int:
             text = messages.text(messages.get(type_name).decode(payload)) if type_name else payload.decode()
         except (messages.InvalidPayload, KeyError, UnicodeDecodeError) as error:
             text = f"<{error}> {payload[:80]!r}"
-        when = f" @ {time_ns / 1e9:.6f}" if time_ns is not None else ""
-        print(f"{key}{when} [{type_name or zsample.encoding}]: {text}", flush=True)
+        print(f"{key} @ {time_ns / 1e9:.6f} [{type_name or zsample.encoding}]: {text}", flush=True)
         return True
 
     return _listen(args, show)
@@ -277,7 +271,7 @@ def cmd_hz(args) -> int:
     lock = threading.Lock()
 
     def note(zsample: zenoh.Sample) -> bool:
-        if _header(zsample)[0] != DATA:
+        if received(zsample, 0)[0] != DATA:
             return False
         with lock:
             arrivals[str(zsample.key_expr)].append(time.monotonic())

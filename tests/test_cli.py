@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from flowcore import cli
+from conftest import wait_for
+from flowcore import bus, cli
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -118,6 +119,24 @@ def test_echo_and_hz_see_a_running_pipeline(tmp_path, namespace):
     finally:
         process.send_signal(signal.SIGINT)
         process.communicate(timeout=10)
+
+
+def test_echo_shows_a_plain_zenoh_clients_sample_at_its_zenoh_time(namespace):
+    session = bus.open_session()
+    publisher = session.declare_publisher(f"{namespace}/plain")
+    echo = subprocess.Popen([sys.executable, "-m", "flowcore.cli", "echo", f"{namespace}/**", "--count", "1"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for(lambda: publisher.matching_status.matching, 20), "flow echo never subscribed"
+        sent_s = time.time()
+        publisher.put(b"no header")
+        out, err = echo.communicate(timeout=20)
+    finally:
+        echo.kill()  # when it never got the sample; a no-op once it has exited
+        session.close()
+    key, rest = out.strip().split(" @ ")
+    assert echo.returncode == 0 and key == f"{namespace}/plain", err
+    assert abs(float(rest.split()[0]) - sent_s) < 5 and rest.endswith(": no header")
 
 
 def test_groups_split_a_pipeline_over_two_processes(tmp_path, namespace):
