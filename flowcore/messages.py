@@ -1,7 +1,7 @@
 """Message types: the payloads that travel on Zenoh keys and into MCAP.
 
-Each structured type is a TypedDict validated by pydantic (in Rust, about 2 us for
-a 7-joint state) and published as JSON with its JSON Schema. Field names follow
+Each structured type is a TypedDict validated by pydantic (in Rust) and published
+as JSON with its JSON Schema. Field names follow
 ROS/Foxglove conventions. NaN and infinity are refused: JSON has no spelling for
 them, and a sensor that produces one has a fault worth counting. A received payload
 is read strictly: a number must be a JSON number (an integer will do for a float),
@@ -9,8 +9,9 @@ not a string or a boolean; :meth:`MessageType.check` of what an operator is abou
 to emit takes what converts (numpy arrays, tuples).
 
 Bulk arrays (images, depth maps, EMG windows, point clouds) travel as a
-:class:`TensorType` ("Tensor"): raw bytes in NumPy's ``.npy`` format, because JSON
-spells 55 k floats in 1 MiB that take 4-6 ms to parse, 20 times a raw Zenoh hop.
+:class:`TensorType` ("Tensor"): raw bytes in NumPy's ``.npy`` format, because a
+megabyte of JSON numbers takes many times a raw Zenoh hop to parse (docs/performance.md,
+"Messages").
 
 Third-party packages add their own types with :func:`register`.
 """
@@ -30,8 +31,8 @@ from typing_extensions import Annotated, NotRequired, TypedDict
 from flowcore.wire import JSON_MEDIA, NPY_MEDIA
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
-"""Strict and finite for the whole type, not a constraint on each number: reading 7 floats cold (after 1 ms idle,
-as a paced stream is) took 18 against 20 us."""
+"""Strict and finite for the whole type, not a constraint on each number, which reads a payload faster
+(docs/performance.md, "Messages")."""
 
 
 class Vector3(TypedDict):
@@ -255,7 +256,7 @@ _NPY_PREAMBLE = 10  # magic string (6 bytes), version (2), header length (uint16
 @functools.lru_cache(maxsize=256)
 def _npy_header(preamble: bytes) -> tuple[tuple[int, ...], str, np.dtype, int]:
     """Shape, order, dtype and data offset of an .npy version 1.0 preamble; ValueError says what is wrong. Cached:
-    NumPy parses the header as a Python literal (50 us), and a stream's tensors share a few headers."""
+    NumPy parses the header as a Python literal, slowly, and a stream's tensors share a few headers."""
     stream = io.BytesIO(preamble)
     try:
         if np.lib.format.read_magic(stream) != (1, 0):

@@ -270,8 +270,8 @@ def _report(path: Path, tracks: Iterable[_Track], failure: str | None, unended: 
 
 class RecorderProcess(TapProcess):
     """The recorder of a run, in a process of its own fed like every tap (:mod:`flowcore.tap`): the MCAP writer,
-    Python, no longer shares the pipeline's GIL (in-process it halved a replay at max), and a pipeline killed,
-    even by kill -9, leaves a complete file (the child finishes it at end of file).
+    Python, no longer shares the pipeline's GIL (what sharing it cost: docs/performance.md, "Recording and
+    replay"), and a pipeline killed, even by kill -9, leaves a complete file (the child finishes it at end of file).
 
     Parameters: ``session`` the pipeline's session; ``path`` the MCAP file; ``types`` the keys recorded ->
     their message types; ``local`` the keys this process's operators publish; ``until_ended`` the keys after

@@ -607,7 +607,7 @@ def channels(path) -> list[ChannelInfo]:
 # ---------------------------------------------------------------------------------------------------- reading
 
 
-@dataclass(slots=True)  # not frozen: a frozen dataclass costs 1.2 us to build, this 0.2 us, per message replayed
+@dataclass(slots=True)  # not frozen: a frozen one is several times dearer to build, once per message replayed
 class RecordedMessage:
     key: str
     type_name: str

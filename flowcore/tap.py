@@ -14,17 +14,17 @@ publisher wait.
 - A thread of its own writes what is left every ``FORWARD_EVERY_S``: the subscriptions' samples, and the
   unfinished frames of keys that publish slowly.
 
-Why, measured on this 2-core machine (``python -m benchmarks.rerun`` and throwaway scripts, see the README):
+Why not the other ways (what each cost is in docs/performance.md, "The taps"):
 
 - a Zenoh subscriber in the child: at a pipeline's rates Zenoh sends nearly every sample in a batch of its own,
-  and its send and receive threads cost 20-30 us of CPU a sample, more than the tap's own work;
-- taking each sample back from a subscription in the pipeline's process costs its interpreter 5-6 us a sample,
-  a third of what a replay at max spends on one;
-- a thread that wakes every 20 ms costs a replay at max 10-25% of its rate: while it waits for the GIL, every
-  release of it by the operators wakes it (a system call), for up to the 5 ms switch interval; so the thread wakes
-  seldom, and busy keys never wait for it;
-- the recorder's MCAP writing in the pipeline's process halved a replay at max (the mcap writer is Python, and
-  shared the GIL with the operators).
+  and its send and receive threads spend more CPU on a sample than the tap's own work;
+- taking each sample back from a subscription in the pipeline's process costs its interpreter a good part of
+  what a replay at max spends on one;
+- a thread that wakes often costs a replay at max a share of its rate: while it waits for the GIL, every release
+  of it by the operators wakes it (a system call), for up to the interpreter's switch interval; so the thread
+  wakes seldom, and busy keys never wait for it;
+- the recorder's MCAP writing in the pipeline's process slowed a replay at max the most (the mcap writer is
+  Python, and shared the GIL with the operators).
 
 Frame (all little-endian): key index (uint16), sample count n (uint32), n payload lengths (uint32), n 25-byte
 sample headers (:mod:`flowcore.wire`: data, watermarks, ends), the n payloads. The parent finishes the tap once
@@ -283,5 +283,5 @@ def say(message: dict) -> None:
 
 
 def leave() -> None:
-    """Exit at once, the report said: the interpreter's teardown (Rerun's threads) would keep the run 0.2 s."""
+    """Exit at once, the report said: the interpreter's teardown would keep the run waiting on Rerun's threads."""
     os._exit(0)

@@ -157,9 +157,8 @@ class RerunConfig(_Strict):
     @property
     def flush_every_s(self) -> float:
         """How often the live sink sends: a viewer shows the run as it goes, so every 50 ms; nobody watches an .rrd
-        until the run has ended, and fewer, larger columns cost the views' process a third less CPU, which the
-        operators of a 2-core machine feel (``python -m benchmarks.rerun 300000`` with an operator on each key:
-        0.73-0.80x at 50 ms, 0.86-0.89x at 0.5 s)."""
+        until the run has ended, so every 0.5 s: fewer, larger columns cost the views' process less CPU, which the
+        operators of a 2-core machine feel (docs/performance.md, "Rerun")."""
         if self.flush_interval_s is not None:
             return self.flush_interval_s
         return SAVE_FLUSH_S if self.mode == "save" else VIEWER_FLUSH_S

@@ -1,8 +1,8 @@
 """``flow view``: a recording converted into the same Rerun views as the live sink, through the same mapping.
 
 The JSON channels (flowcore's own recordings) of a complete file are read by Rerun's MCAP reader (Rust) as raw
-message bytes, about 1 M messages per second here, where the pure-Python mcap reader behind
-:func:`flowcore.recording.read` manages about 56 k. ROS 2 (CDR) channels, which need converting, and every channel
+message bytes, many times faster than the pure-Python mcap reader behind :func:`flowcore.recording.read`
+(docs/performance.md, "Rerun"). ROS 2 (CDR) channels, which need converting, and every channel
 of a file cut short (Rerun's recovery loses the channels declared inside chunks) go through
 :func:`flowcore.recording.read`. The
 samples are then sent in batches of ``batch`` samples with ``send_columns``, so a recording of a million samples

@@ -20,8 +20,8 @@ Tensor       ``/KEY``                                       Tensor; Image for ui
 
 Every row is on two timelines: ``time`` (the event time as a timestamp) and ``sequence`` (the sample's index on
 its key, counting the unusable ones too, so it matches a recording's MCAP sequence numbers). Samples are buffered
-and sent with ``send_columns``, one call per entity and flush: ``rr.log`` per sample manages only 23-37 k scalars
-per second here, ``send_columns`` millions.
+and sent with ``send_columns``, one call per entity and flush: ``rr.log`` per sample is far too slow for a
+pipeline's rates (docs/performance.md, "Rerun").
 
 >>> import rerun as rr
 >>> mapper = Mapper()
@@ -50,7 +50,7 @@ from flowcore.viewer.robot import RobotError, RobotShapes, mjcf_path
 TIME, SEQUENCE = "time", "sequence"
 _BLOCK = 1024
 """Samples decoded and mapped at once: enough to amortise the per-call costs, few enough that the decoded
-payloads never pile up (a block of 200 k costs 2.5 times as much per sample, in garbage collection)."""
+payloads never pile up (a far larger block costs more per sample, in garbage collection)."""
 
 
 def entity_path(key: str, *parts: str) -> str:

@@ -3,7 +3,7 @@
 ``rerun --headless --screenshot-to`` renders through Vulkan. The .rrd goes in on standard input: a file named on
 the command line is opened through the viewer's catalog, which fetches chunks only as views ask for them, and the
 picture is taken before they arrive (empty plots, "Loading..." logs). on a machine without a GPU, Mesa's software driver
-(lavapipe, Debian package ``mesa-vulkan-drivers``) does it in about 2 s at 1600x900 (the GL fallback crashes).
+(lavapipe, Debian package ``mesa-vulkan-drivers``) does it (the GL fallback crashes).
 ``RUST_LOG=error`` keeps the viewer's notices off the picture and a private ``XDG_RUNTIME_DIR`` its warnings off
 the terminal; the blueprint's time panel follows the data (``play_state: following``), so the picture shows the
 end of the recording.

@@ -1,6 +1,6 @@
 """The live Rerun sink: pipeline samples fed from one thread, sent as columns every few tens of milliseconds.
 
-``feed`` and ``feed_many`` only append to a deque (about 0.1 us), so the feeding thread never waits on Rerun; a
+``feed`` and ``feed_many`` only append to a deque, so the feeding thread never waits on Rerun; a
 worker thread decodes, maps (:class:`~flowcore.viewer.mapping.Mapper`) and sends every ``flush_every_s``, and
 re-sends the blueprint when new series appear. Feeding waits only when ``max_pending`` samples are queued (the
 viewer side is slower than the feeder), so nothing is dropped.
