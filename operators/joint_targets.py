@@ -65,7 +65,7 @@ class JointTargets(Operator):
 
     References
     ----------
-    Issue 4 (robots): the generator of joint targets of pipelines/robot_demo.yaml.
+    The README's "Robots" section: the generator of joint targets of pipelines/robot_demo.yaml.
     """
 
     outputs = {"out": "JointState"}
