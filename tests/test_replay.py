@@ -60,6 +60,24 @@ class Pair(Operator):
 registry.register("test_pair", Pair)
 
 
+class Arrivals(Operator):
+    """Notes when each sample arrives (monotonic clock) with its event time."""
+
+    inputs = {"a": "*"}
+
+    class Params(Params):
+        pass
+
+    def setup(self) -> None:
+        self.arrived: list[tuple[float, int]] = []
+
+    def on_sample(self, port, sample) -> None:
+        self.arrived.append((time.monotonic(), sample.time_ns))
+
+
+registry.register("test_arrivals", Arrivals)
+
+
 def replay_pipeline(namespace: str, params: str, rest: str = "", record: str = "") -> str:
     return f"""
 name: replayed
@@ -164,14 +182,13 @@ def test_rate_paces_the_recording_in_wall_time(tmp_path, namespace, rate, second
         for i in range(31):
             recording.write("tick", "Scalar", messages.encode({"value": i}), 10**12 + i * 20 * MS)  # 0.6 s
     pipe = load_text(tmp_path, replay_pipeline(namespace, f"path: '{source}', rate: {rate}") + """
-  - {name: sink, type: test_collect, inputs: {a: tick}}
+  - {name: sink, type: test_arrivals, inputs: {a: tick}}
 """)
-    started = time.monotonic()
     code, ops, _ = run(pipe)
-    elapsed = time.monotonic() - started
-    assert code == 0 and len(ops["sink"].seen) == 31
-    assert seconds <= elapsed < seconds + 0.5
-    assert [t for _, t, _ in ops["sink"].seen] == [10**12 + i * 20 * MS for i in range(31)]
+    arrived = ops["sink"].arrived
+    assert code == 0 and [t for _, t in arrived] == [10**12 + i * 20 * MS for i in range(31)]
+    span = arrived[-1][0] - arrived[0][0]  # the paced part: the run's start and end are not the rate's to keep
+    assert 0.9 * seconds <= span < seconds + 0.25, span  # the first arrival may wake later than the last
 
 
 @pytest.mark.parametrize("rate", ["max", 1000])
