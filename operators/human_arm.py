@@ -22,12 +22,13 @@ Frames and conventions (one place, used by everything below):
 - Hand Euler angles (the paper's 6-D pose ``[x, y, z, theta_x, theta_y, theta_z]``): fixed-axis X-Y-Z,
   ``R = Rz(theta_z) Ry(theta_y) Rx(theta_x)``; singular when the hand points straight up or down.
 
-Swivel angle (paper 000, Fig. 1-2): the elbow moves on a circle about the shoulder-wrist axis
-``n = (W - S) / |W - S|``. The reference plane holds ``n`` and a fixed reference vector (default
-:data:`DOWN`, gravity); psi is the angle from that plane to the arm plane (S, E, W), right-handed about ``n``.
-psi = 0 puts the elbow at the lowest point of its circle; for a right arm reaching forward, negative psi lifts
-the elbow outward (to the right). The paper leaves the reference vector to its reference [13]; gravity is used
-here because it makes psi = 0 the relaxed, hanging elbow whatever the hand does.
+Swivel angle (Su, Qi, Hu, Karimi, Ferrigno, De Momi, "An Incremental Learning Framework for Human-like
+Redundancy Optimization of Anthropomorphic Manipulators", Fig. 1-2): the elbow moves on a circle about the
+shoulder-wrist axis ``n = (W - S) / |W - S|``. The reference plane holds ``n`` and a fixed reference vector
+(default :data:`DOWN`, gravity); psi is the angle from that plane to the arm plane (S, E, W), right-handed about
+``n``. psi = 0 puts the elbow at the lowest point of its circle; for a right arm reaching forward, negative psi
+lifts the elbow outward (to the right). The paper leaves the reference vector to its reference [13]; gravity is
+used here because it makes psi = 0 the relaxed, hanging elbow whatever the hand does.
 """
 
 from __future__ import annotations
@@ -127,11 +128,13 @@ def quaternion_from_rotation(rotation: np.ndarray) -> np.ndarray:
 
 
 def swivel_angle(shoulder, elbow, wrist, reference=DOWN) -> np.ndarray:
-    """Elbow swivel angle psi (rad, in (-pi, pi]) of shoulder, elbow and wrist positions (paper 000, Fig. 1-2).
+    """Elbow swivel angle psi (rad, in (-pi, pi]) of shoulder, elbow and wrist positions.
 
-    The angle from the plane (``n``, ``reference``) to the arm plane (S, E, W), right-handed about the
-    shoulder-wrist axis ``n``; any leading axes broadcast (arrays of shape (..., 3)). Raises ValueError where it
-    is undefined: a straight arm (elbow on the axis) or a reference vector along the axis.
+    Fig. 1-2 of Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of
+    Anthropomorphic Manipulators". The angle from the plane (``n``, ``reference``) to the arm plane (S, E, W),
+    right-handed about the shoulder-wrist axis ``n``; any leading axes broadcast (arrays of shape (..., 3)).
+    Raises ValueError where it is undefined: a straight arm (elbow on the axis) or a reference vector along the
+    axis.
 
     >>> float(swivel_angle([0, 0, 0], [0.1, 0, -0.3], [0.5, 0, 0]))  # elbow straight below the axis
     0.0
@@ -146,8 +149,9 @@ def swivel_angle_gradient(shoulder, elbow, wrist, reference=DOWN) -> tuple[np.nd
     """``(dpsi/d_elbow, dpsi/d_wrist)`` (rad/m, each (..., 3)) of :func:`swivel_angle`.
 
     With an arm's position Jacobians they give the swivel Jacobian ``J_psi = dpsi/dE J_E + dpsi/dW J_W`` that a
-    task-priority swivel controller needs (see the papers README on paper 000, eq. 18). ``dpsi/dE`` is the
-    elbow-circle tangent divided by the circle radius; the shoulder gradient is ``-(dpsi/dE + dpsi/dW)``.
+    task-priority swivel controller needs (Su et al., "An Incremental Learning Framework for Human-like
+    Redundancy Optimization of Anthropomorphic Manipulators", eq. 18). ``dpsi/dE`` is the elbow-circle tangent
+    divided by the circle radius; the shoulder gradient is ``-(dpsi/dE + dpsi/dW)``.
 
     >>> d_elbow, d_wrist = swivel_angle_gradient([0, 0, 0], [0.1, 0, -0.3], [0.5, 0, 0])
     >>> (np.round(d_elbow, 6) + 0.0).tolist()  # moving the elbow left (+y) turns psi positive, 1 / (0.3 m) per m
@@ -241,7 +245,8 @@ class HumanArm:
     """Kinematic 7-DoF human arm: forward kinematics, elbow swivel angle, and the inverse for a hand pose + swivel.
 
     A spherical shoulder (three joints), a revolute elbow and a spherical wrist, the human upper-limb chain of
-    paper 000 (Fig. 3, link lengths ``d_j``). Frames, joint axes and the swivel convention are in the module
+    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
+    Manipulators" (Fig. 3, link lengths ``d_j``). Frames, joint axes and the swivel convention are in the module
     docstring. The inverse is closed-form: the wrist follows from the hand pose, the elbow from the swivel angle
     (:func:`elbow_position`), the seven joints from the three segment directions. Every method broadcasts over
     leading axes, so a whole trajectory (N, 7) goes through in one call.

@@ -11,7 +11,8 @@ from flowcore import Field, Operator, Params, Sample
 class JointMap:
     """Maps named joint positions onto target joints: ``target[i] = scale[i] * source[names[i]] + offset[i]``.
 
-    An illustrative retargeting for demos: the swivel-angle controller of paper 000 is the principled way.
+    An illustrative retargeting for demos: the swivel-angle controller of Su et al., "An Incremental Learning
+    Framework for Human-like Redundancy Optimization of Anthropomorphic Manipulators", is the principled way.
 
     Parameters
     ----------

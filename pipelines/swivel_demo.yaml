@@ -1,4 +1,5 @@
-# A human demonstration replayed onto a robot: the swivel recording's arm (paper 000's human-arm model,
+# A human demonstration replayed onto a robot: the swivel recording's arm (the human-arm model of Su et al.,
+# "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic Manipulators";
 # train trajectory) drives a KUKA LWR4+ in MuJoCo, joint for joint. Leaves out/swivel_demo.mcap and
 # out/swivel_demo.rrd (the skeleton, the robot in 3-D, the swivel angle and joint plots): `rerun out/swivel_demo.rrd`.
 name: swivel_demo

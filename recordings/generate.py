@@ -74,6 +74,7 @@ class Recording:
                 "recording": self.name,
                 "seed": str(SEED),
                 "epoch": "2024-01-01T00:00:00Z",
+                # In the committed files' bytes: rewording a description means regenerating them.
                 "description": self.description,
             }
         }
@@ -83,7 +84,7 @@ class Recording:
                 writer.write(key, type_name, messages.encode(messages.get(type_name).check(data)), time_ns)
 
 
-# ---------------------------------------------------------------------------------------------------- teaching (002)
+# -------------------------------------------------------------------------------------------- teaching (Li et al.)
 
 DEMONSTRATIONS = 18
 KINECT_HZ, MYO_HZ = 30.0, 50.0
@@ -95,7 +96,8 @@ MYO_NOISE = 0.05
 """White noise of the Myo joint velocities (rad/s); a slowly drifting bias comes on top (see :func:`teaching`)."""
 
 # The wiping path as right-arm joint angles (deg, HumanArm order), mirrored onto the demonstrator's left arm:
-# rest, raised forward, moved out to the left; there and back along the same path (paper 002, "Results").
+# rest, raised forward, moved out to the left; there and back along the same path (the "Results" of Li et al.,
+# "An Incremental Learning Framework to Enhance Teaching by Demonstration Based on Multimodal Sensor Fusion").
 _WIPE_REST = np.radians([10.0, 10.0, 0.0, 20.0, 0.0, 0.0, 35.0])
 _WIPE_UP = np.radians([75.0, 15.0, 10.0, 50.0, -30.0, 5.0, 35.0])
 _WIPE_SIDE = np.radians([60.0, 55.0, -10.0, 45.0, -50.0, 10.0, 30.0])
@@ -160,7 +162,9 @@ def _true_velocities(arm: HumanArm, demonstrations: list[_Demonstration], times,
 
 
 def teaching(rng) -> Recording:
-    """Paper 002: a demonstrator wipes 18 times; Kinect skeleton and angles at 30 Hz, Myo velocities at 50 Hz."""
+    """A demonstrator wipes 18 times; Kinect skeleton and angles at 30 Hz, Myo velocities at 50 Hz: the task of
+    Li et al., "An Incremental Learning Framework to Enhance Teaching by Demonstration Based on Multimodal Sensor
+    Fusion"."""
     recording = Recording("teaching", "paper 002: wiping demonstrations, Kinect skeleton and angles, Myo velocities")
     arm = HumanArm()
     demonstrations = _demonstrations(rng)
@@ -202,7 +206,7 @@ def teaching(rng) -> Recording:
     return recording
 
 
-# ---------------------------------------------------------------------------------------------------- swivel (000)
+# ---------------------------------------------------------------------------------------------- swivel (Su et al.)
 
 SWIVEL_HZ = 30.0
 ARM_POINTS = ("shoulder", "elbow", "wrist", "hand")
@@ -315,7 +319,9 @@ def _hand_poses(rng, arm: HumanArm, task: str, samples: int) -> np.ndarray:
 
 
 def swivel(rng) -> Recording:
-    """Paper 000: the human-arm model reaches and tracks; hand pose, swivel angle, arm points; train + 4 tests."""
+    """The human-arm model reaches and tracks; hand pose, swivel angle, arm points; train + 4 tests: the data of
+    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
+    Manipulators"."""
     recording = Recording("swivel", "paper 000: 7-DoF human arm, 6-D hand pose -> elbow swivel angle, subject drift")
     arm = HumanArm()
     start = 0.0
@@ -351,7 +357,7 @@ def swivel(rng) -> Recording:
     return recording
 
 
-# ---------------------------------------------------------------------------------------------------- physio (001, 003)
+# ------------------------------------------------------------------------------------ physio (Ashary et al.; MIRA)
 
 PHYSIO_JOINTS = ("shoulder_alpha", "shoulder_beta", "elbow_theta", "elbow_gamma")
 SUBJECTS, TRAIN_SUBJECTS = 15, 10
@@ -359,7 +365,8 @@ CYCLES, CYCLE_SAMPLES = 3, 60
 NORMAL_PERIOD_S = 2.0
 SPEEDS = {"slow": 0.7, "normal": 1.0, "fast": 1.3}
 RANGES = {"low": 0.9, "normal": 1.0, "high": 1.2}
-"""Speed and range factors of the variations (paper 001, Fig. 10-11: 0.7x and 1.3x speed, 0.9x and 1.2x range)."""
+"""Speed and range factors of the variations (Ashary et al., "Adaptive Motion Imitation for Robot Assisted
+Physiotherapy Using DTW and RNN", Fig. 10-11: 0.7x and 1.3x speed, 0.9x and 1.2x range)."""
 
 
 class _Task(NamedTuple):
@@ -370,10 +377,14 @@ class _Task(NamedTuple):
 
 
 PHYSIO_TASKS = {
-    "hammer": _Task(  # paper 001, Table 1: the elbow's gamma dominates
+    # Ashary et al., "Adaptive Motion Imitation for Robot Assisted Physiotherapy Using DTW and RNN", Table 1:
+    # the elbow's gamma dominates.
+    "hammer": _Task(
         (0.073008, 0.055848, 0.100867, 0.770278), (0.35, 0.20, 0.10, 1.00), (0.05, 0.15, 0.10, 0.0), (0.35, 0.8)
     ),
-    "diagonal_lift": _Task(  # paper 003, Table 1: alpha, beta and theta
+    # "MIRA: Multi-Joint Imitation with Recurrent Adaptation for Robot-Assisted Rehabilitation", Table 1: alpha,
+    # beta and theta.
+    "diagonal_lift": _Task(
         (0.685548, 0.592682, 0.741227, 0.042458), (0.70, 0.45, 0.55, 0.25), (0.0, 0.02, 0.08, 0.25), (0.15, 0.3)
     ),
 }
@@ -419,7 +430,9 @@ def _imitation(rng, task: _Task, subject: _Subject, speed: float, range_factor: 
 
 
 def physio(rng) -> Recording:
-    """Papers 001/003: the robot demonstrates two motions, 15 subjects imitate each in 9 speed x range variations."""
+    """The robot demonstrates two motions, 15 subjects imitate each in 9 speed x range variations: the tasks of
+    Ashary et al., "Adaptive Motion Imitation for Robot Assisted Physiotherapy Using DTW and RNN" (hammer) and of
+    "MIRA: Multi-Joint Imitation with Recurrent Adaptation for Robot-Assisted Rehabilitation" (diagonal lift)."""
     recording = Recording("physio", "papers 001/003: 4-DoF robot reference, 15 imitating subjects, 9 variations each")
     subjects = [
         _Subject(rng.uniform(0.01, 0.04), rng.normal(1.0, 0.05), rng.normal(0.0, 0.02, 4), rng.uniform(0.6, 1.4))

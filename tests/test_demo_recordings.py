@@ -265,9 +265,12 @@ def test_physio_has_15_subjects_in_9_variations_of_three_60_sample_cycles(stream
     assert np.allclose(periods, [2.0 / t["speed_factor"] for t in starts], atol=1e-6)
 
 
+# Table 1 (alpha, beta, theta, gamma) of Ashary et al., "Adaptive Motion Imitation for Robot Assisted Physiotherapy
+# Using DTW and RNN" (hammer) and of "MIRA: Multi-Joint Imitation with Recurrent Adaptation for Robot-Assisted
+# Rehabilitation" (diagonal lift).
 @pytest.mark.parametrize("task, table_1", [
-    ("hammer", [0.073008, 0.055848, 0.100867, 0.770278]),  # paper 001, alpha, beta, theta, gamma
-    ("diagonal_lift", [0.685548, 0.592682, 0.741227, 0.042458]),  # paper 003
+    ("hammer", [0.073008, 0.055848, 0.100867, 0.770278]),
+    ("diagonal_lift", [0.685548, 0.592682, 0.741227, 0.042458]),
 ])
 def test_physio_reference_ranges_are_the_papers_table_1_times_the_range_factor(streams, task, table_1):
     starts, reference, _ = _trials(streams, task)

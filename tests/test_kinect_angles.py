@@ -1,4 +1,5 @@
-"""Space-vector joint angles (paper 002, eqs. 1-3): known poses give known angles."""
+"""Space-vector joint angles (Li et al., "An Incremental Learning Framework to Enhance Teaching by Demonstration
+Based on Multimodal Sensor Fusion", eqs. 1-3): known poses give known angles."""
 
 from __future__ import annotations
 

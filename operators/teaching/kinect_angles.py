@@ -1,4 +1,7 @@
-"""Arm joint angles from Kinect skeleton points by the space-vector method (paper 002, eqs. 1-3, Fig. 4).
+"""Arm joint angles from Kinect skeleton points by the space-vector method.
+
+The method, its eqs. 1-3 and its Fig. 4 are those of Li, Zhong, Yang, Yang, "An Incremental Learning Framework
+to Enhance Teaching by Demonstration Based on Multimodal Sensor Fusion" (Front. Neurorobot. 2020).
 
 Plain numpy, no runtime; every function broadcasts over leading axes (arrays of shape (..., 3)).
 """
@@ -31,7 +34,8 @@ def vector_angle(first, second, name: str = "angle") -> np.ndarray:
 
 def space_vector_angles(torso, neck, shoulder, elbow, wrist, hand, up_axis: int = 1) -> np.ndarray:
     """The five arm angles ``[shoulder_pitch, shoulder_yaw, shoulder_roll, elbow_pitch, elbow_roll]`` (rad, each in
-    [0, pi]) from six skeleton points in the camera frame (m), by the space-vector approach of paper 002.
+    [0, pi]) from six skeleton points in the camera frame (m), by the space-vector approach of Li et al.,
+    "An Incremental Learning Framework to Enhance Teaching by Demonstration Based on Multimodal Sensor Fusion".
 
     With the letters of the paper's Fig. 4, A = ``torso``, B = ``neck``, O = ``shoulder``, C = ``elbow``,
     D = ``wrist``, E = ``hand``:
