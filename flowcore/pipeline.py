@@ -49,13 +49,28 @@ class QueueSpec(BaseModel):
         return self
 
 
+class InputSpec(BaseModel):
+    """An input port's wiring: the key it takes, and whether it closes a loop. ``inputs: {in: key}`` is short for
+    ``inputs: {in: {key: key}}``."""
+
+    model_config = ConfigDict(extra="forbid")
+    key: str
+    feedback: bool = Field(False, description="the input closes a loop: what it carries was caused by this "
+                           "operator's own outputs, later in event time (a plant's measured state)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _key_alone(cls, value: Any) -> Any:
+        return {"key": value} if isinstance(value, str) else value
+
+
 class OperatorSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str = Field(pattern=NAME_PATTERN)
     type: str
     group: str = Field("main", pattern=NAME_PATTERN, description="process that runs it: flow run --group NAME")
     params: dict[str, Any] = {}
-    inputs: dict[str, str] = {}
+    inputs: dict[str, InputSpec] = {}
     outputs: dict[str, str] = {}
     queue: QueueSpec = QueueSpec()
     order: Literal["event_time", "arrival"] = Field(
@@ -117,6 +132,15 @@ class Node:
     output_types: dict[str, str]
     input_keys: dict[str, str] = field(default_factory=dict)
     output_keys: dict[str, str] = field(default_factory=dict)
+    loop_outputs: set[str] = field(default_factory=set)
+    """The output ports whose samples come back to a feedback input of this operator, through the loop."""
+    in_loop: bool = False
+    """Whether the operator sits on a loop: then it may not emit an event time earlier than the sample it handles."""
+
+    @property
+    def feedback(self) -> set[str]:
+        """The input ports that close a loop."""
+        return {port for port, wiring in self.spec.inputs.items() if wiring.feedback and port in self.input_keys}
 
     @property
     def name(self) -> str:
@@ -294,6 +318,8 @@ def _fields_at(model: type[BaseModel], loc: tuple) -> list[str]:
         if isinstance(part, int):
             continue
         info = model.model_fields.get(part)
+        if info is None:  # a name of the user's (a port, an external key): the next part is its value's field
+            continue
         annotation = getattr(info, "annotation", None)
         inner = getattr(annotation, "__args__", (annotation,))
         nested = next((a for a in inner if isinstance(a, type) and issubclass(a, BaseModel)), None)
@@ -384,7 +410,8 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
             problems.append(Problem(file, at("queue", "max_bytes"), f"operator '{op.name}': max_bytes is for block "
                                     f"queues, whose producer waits for room; a drop_oldest queue keeps its newest "
                                     f"size samples whatever they weigh: set a smaller size instead"))
-        for kind, wired, declared, keys in (("input", op.inputs, input_types, node.input_keys),
+        inputs = {port: wiring.key for port, wiring in op.inputs.items()}
+        for kind, wired, declared, keys in (("input", inputs, input_types, node.input_keys),
                                             ("output", outputs, output_types, node.output_keys)):
             for port, key in wired.items():
                 if port not in declared:
@@ -506,30 +533,81 @@ def _check_keys(spec: PipelineSpec, data: LineDict, nodes: list[Node], unresolve
             elif got != wanted:
                 problems.append(Problem(file, line, f"operator '{node.name}' input '{port}' takes {wanted} but key "
                                         f"'{key}' carries {got}; connect a {wanted} output"))
-    cycle = _find_cycle(nodes, producers)
-    if cycle:
-        problems.append(Problem(file, data.key_lines.get("operators"), "operators form a cycle: "
-                                + " -> ".join(cycle) + "; end of stream cannot propagate around a loop"))
+    _check_loops(spec, data, nodes, producers, file, problems)
 
 
-def _find_cycle(nodes: list[Node], producers: dict[str, tuple[Node, str]]) -> list[str] | None:
-    """Operator names around a loop of keys, or None for a DAG."""
-    downstream: dict[str, list[str]] = {node.name: [] for node in nodes}
+def _check_loops(spec: PipelineSpec, data: LineDict, nodes: list[Node], producers: dict[str, tuple[Node, str]],
+                 file: str, problems: list[Problem]) -> None:
+    """A loop of keys is allowed only through a feedback input, and a feedback input must close a loop; marks each
+    operator that sits on a loop (:attr:`Node.in_loop`) and the outputs that come back to its feedback inputs
+    (:attr:`Node.loop_outputs`)."""
+    by_name = {node.name: node for node in nodes}
+
+    def line(node: Node, port: str) -> int | None:
+        return line_of(data["operators"][spec.operators.index(node.spec)], ("inputs", port))
+
+    def downstream(node: Node, through_feedback: bool) -> list[tuple[Node, str, str]]:
+        """(consumer, its port, the key) for every input that takes an output of ``node``."""
+        outputs = set(node.output_keys.values())
+        return [(consumer, port, key) for consumer in nodes for port, key in consumer.input_keys.items()
+                if key in outputs and (through_feedback or port not in consumer.feedback)]
+
+    def reaches(start: Node, goal: Node) -> bool:
+        seen, todo = set(), [start]
+        while todo:
+            node = todo.pop()
+            if node is goal:
+                return True
+            if node.name not in seen:
+                seen.add(node.name)
+                todo += [consumer for consumer, _, _ in downstream(node, True)]
+        return False
+
+    if loop := _find_loop(nodes, lambda node: downstream(node, False)):
+        (first, port, _), names = loop[-1], [node.name for node, _, _ in loop]
+        keys = ", ".join(f"{node.name}.{port} takes {node.spec.inputs[port].key}" for node, port, _ in loop)
+        problems.append(Problem(file, line(first, port), f"operators form a loop with no feedback input: "
+                                f"{' -> '.join([names[-1]] + names)} ({keys}); mark the input that closes it, the "
+                                f"one that takes what the loop's outputs caused (a measured state): 'inputs: {{{port}: "
+                                f"{{key: {first.spec.inputs[port].key}, feedback: true}}}}'"))
+        return
     for node in nodes:
-        for key in node.input_keys.values():
-            if key in producers:
-                downstream[producers[key][0].name].append(node.name)
+        feedback = node.feedback
+        if feedback and feedback == set(node.input_keys):
+            problems.append(Problem(file, line(node, sorted(feedback)[0]), f"operator '{node.name}': every input is "
+                                    f"feedback; an operator ends when its other inputs end, so at least one must not "
+                                    f"be feedback (the targets, the stream that drives the loop)"))
+        for port in sorted(feedback):
+            key = node.input_keys[port]
+            producer = by_name[producers[key][0].name] if key in producers else None
+            if producer is None or not reaches(node, producer):
+                problems.append(Problem(file, line(node, port), f"operator '{node.name}' input '{port}' is feedback "
+                                        f"but closes no loop: nothing it emits comes back on key "
+                                        f"'{node.spec.inputs[port].key}'; drop "
+                                        f"'feedback: true' or wire the loop"))
+                continue
+            node.loop_outputs |= {out_port for out_port, out_key in node.output_keys.items()
+                                  if any(reaches(consumer, producer) for consumer, _, taken in downstream(node, True)
+                                         if taken == out_key)}
+    for node in nodes:
+        node.in_loop = any(reaches(consumer, node) for consumer, _, _ in downstream(node, True))
+
+
+def _find_loop(nodes: list[Node], downstream: Callable[[Node], list[tuple[Node, str, str]]]
+               ) -> list[tuple[Node, str, str]] | None:
+    """The inputs around a loop of keys, each as (consumer, its port, the key), or None where there is none."""
     done: set[str] = set()
 
-    def visit(name: str, path: list[str]) -> list[str] | None:
-        if name in path:
-            return path[path.index(name):] + [name]
-        if name in done:
+    def visit(node: Node, path: list[tuple[Node, str, str]], on_path: list[str]) -> list[tuple[Node, str, str]] | None:
+        if node.name in done:
             return None
-        for after in downstream[name]:
-            if found := visit(after, path + [name]):
+        for step in downstream(node):
+            consumer = step[0]
+            if consumer.name in on_path:
+                return path[on_path.index(consumer.name):] + [step]
+            if found := visit(consumer, path + [step], on_path + [consumer.name]):
                 return found
-        done.add(name)
+        done.add(node.name)
         return None
 
-    return next((found for node in nodes if (found := visit(node.name, []))), None)
+    return next((found for node in nodes if (found := visit(node, [], [node.name]))), None)

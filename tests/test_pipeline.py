@@ -187,14 +187,17 @@ def test_unknown_port(tmp_path):
     assert "has no output port 'extra'; its outputs: out" in message
 
 
-def test_cycle_is_refused(tmp_path):
+def test_a_loop_without_a_feedback_input_is_refused_with_its_line_and_the_fix(tmp_path):
     text = """\
 name: loop
 operators:
   - {name: a, type: map, inputs: {in: y}, outputs: {out: x}}
   - {name: b, type: map, inputs: {in: x}, outputs: {out: y}}
 """
-    assert "cycle: a -> b -> a" in only(tmp_path, text)
+    assert only(tmp_path, text) == (
+        f"{tmp_path / 'p.yaml'}:3: operators form a loop with no feedback input: a -> b -> a (b.in takes x, a.in "
+        f"takes y); mark the input that closes it, the one that takes what the loop's outputs caused (a measured "
+        f"state): 'inputs: {{in: {{key: y, feedback: true}}}}'")
 
 
 def test_all_problems_are_reported_at_once(tmp_path):
