@@ -13,9 +13,11 @@ import zenoh
 
 from conftest import Lingering, Ticker, load_text, run, run_within, wait_for
 from flowcore import Operator, bus, messages, registry
-from flowcore import runtime as runtime_module
 from flowcore.recording import inspect, read
 from flowcore.runtime import Runtime
+from flowcore.runtime import watchdog
+from flowcore.runtime.local import Handoff
+from flowcore.runtime.outputs import Outputs
 from flowcore.wire import DATA, END, HEADER, WATERMARK
 
 
@@ -114,7 +116,7 @@ def test_a_handoff_wakes_its_taker_for_every_sample_however_the_two_threads_inte
     """An input fed by an operator of its own process: a producer that hands over while the taker waits, or is on
     its way to wait, must wake it. Each sample is the last for a moment (the producer waits until it is taken), as
     a sensor's sample before a pause, or an end of stream, is; the taker must not sleep on it."""
-    handoff, taken, count = runtime_module.Handoff(), [], 20_000
+    handoff, taken, count = Handoff(), [], 20_000
 
     def take() -> None:
         while len(taken) < count:
@@ -130,7 +132,7 @@ def test_a_handoff_wakes_its_taker_for_every_sample_however_the_two_threads_inte
 
 
 def test_a_drop_oldest_handoff_keeps_the_newest_and_closing_it_stops_a_waiting_taker():
-    handoff = runtime_module.Handoff(3)
+    handoff = Handoff(3)
     for index in range(10):
         handoff.put(bytes([index]), b"")
     assert [handoff.recv()[0][0] for _ in range(3)] == [7, 8, 9] and handoff.try_recv() is None
@@ -533,7 +535,7 @@ def test_a_merge_that_waits_on_a_producer_of_another_group_feeding_it_twice_is_t
                                                                                          monkeypatch):
     """The wait of the test above, across groups: this process cannot see that the producer waits too, so the
     merge's group says what it sees and what would undo it, once."""
-    monkeypatch.setattr(runtime_module, "STALL_NOTICE_S", 0.5)
+    monkeypatch.setattr(watchdog, "STALL_NOTICE_S", 0.5)
     text = into_a_merge(tmp_path, namespace, 20, BURST, "{a: e, b: f}").source
     pipe = load_text(tmp_path, text.replace("outputs: {out: x}}", "outputs: {out: x}, group: work}").replace(
         "outputs: {fine: f, idle: e}}", "outputs: {fine: f, idle: e}, group: work}"))
@@ -677,9 +679,10 @@ def test_a_producer_held_back_by_a_consumer_of_its_process_goes_on_a_quarter_que
                                                                                             monkeypatch):
     """Let go for every sample the consumer takes, the producer would wake and wait again for each one."""
     waits = []
-    await_demand = runtime_module.Runner._await_demand
-    monkeypatch.setattr(runtime_module.Runner, "_await_demand",
-                        lambda runner, entry, time_ns: waits.append(entry[1]) or await_demand(runner, entry, time_ns))
+    await_credit = Outputs._await_credit
+    monkeypatch.setattr(Outputs, "_await_credit",
+                        lambda outputs, output, time_ns: waits.append(output.next_seq) or await_credit(outputs, output,
+                                                                                                        time_ns))
     code, ops, _ = run(load_text(tmp_path, f"""
 name: held
 namespace: {namespace}
@@ -699,11 +702,11 @@ def test_a_producer_waits_again_for_a_consumer_group_started_anew(tmp_path, name
     again = Runtime(compute.pipeline, groups=["compute"], log=lambda line: None)
     producer = sensors.runners[0]
     with running(compute, sensors):
-        assert wait_for(lambda: producer.held_back is not None, 20)
+        assert wait_for(lambda: producer.outputs.held_back is not None, 20)
         compute.session.close()  # as its process dying would: no word comes from it any more
-        assert wait_for(lambda: producer.held_back is None, 10)  # so it let go of the producer
+        assert wait_for(lambda: producer.outputs.held_back is None, 10)  # so it let go of the producer
         with running(again):
-            assert wait_for(lambda: producer.held_back is not None, 20), "the new consumer did not hold it back"
+            assert wait_for(lambda: producer.outputs.held_back is not None, 20), "the new consumer did not hold it back"
 
 
 def test_a_producer_group_started_anew_feeds_the_consumer_group_that_ran_on(tmp_path, namespace):
@@ -751,7 +754,7 @@ operators:
     runtime = Runtime(pipe, log=lambda line: None)
     thread = threading.Thread(target=runtime.run)
     thread.start()
-    assert wait_for(lambda: runtime.runners[1].held_back is not None, 10)
+    assert wait_for(lambda: runtime.runners[1].outputs.held_back is not None, 10)
     runtime.stop()
     thread.join(10)
     Ticker.made[0].thread.join(5)

@@ -97,7 +97,7 @@ operators:
             seen.append((str(sample.encoding), sample.payload.to_bytes()))
 
     subscriber = outside.declare_subscriber(f"{namespace}/doubled", keep)
-    assert wait_for(lambda: runtime.runners[1]._publishers["out"][0].matching_status.matching)
+    assert wait_for(lambda: runtime.runners[1].outputs.outputs["out"].publisher.matching_status.matching)
     assert runtime.run() == 0
     assert wait_for(lambda: len(seen) >= 21)  # 20 samples and the end of stream
     subscriber.undeclare()

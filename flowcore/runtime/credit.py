@@ -1,0 +1,116 @@
+"""Credit (flow control): how far a producer may run ahead of the ``block`` inputs that take its output.
+
+A ``block`` input whose key an operator of the pipeline publishes acknowledges how far it has taken the stream: the
+producer's sequence number, every quarter queue and whenever its operator is about to block for input. Between
+processes it says so on a ``@flowcore/.../taken/OPERATOR/PORT`` key that wildcard subscribers do not see; a producer
+in the input's own process reads it from the input. The producer sends at most a queue's worth past what every such
+input has acknowledged (without credit, Zenoh's buffers between two processes let it run thousands of samples
+ahead). A queue's worth is its ``size``, or fewer samples when they are large: no more than the input's
+``max_bytes`` over the largest payload sent so far (:func:`room`), so a queue of camera frames holds 64 MiB, not
+4096 frames. The channel then never fills, so Zenoh's receiving thread never blocks on it (a full bounded channel
+wakes that thread for every sample taken out of it). Zenoh's own backpressure still bounds what plain Zenoh
+publishers send.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import zenoh
+
+from flowcore.pipeline import Pipeline, QueueSpec
+
+if TYPE_CHECKING:
+    from flowcore.runtime.inputs import Input
+
+UNLIMITED = (1 << 63) - 1  # the sequence limit of an output no block input of the pipeline takes
+ACKNOWLEDGEMENTS_PER_QUEUE = 4  # how often a block input acknowledges what it has taken: every quarter queue
+"""Every operator about to block also acknowledges, for every input (an arrival merge, for each input that runs
+dry): its producers then have exactly a queue's credit, as a full FIFO channel gave them. With only the quarterly
+word they could be held back with up to a quarter queue less waiting, and the watermark a producer gave an output
+that emitted lately can be two punctuations old: a merge of a busy and a sparse output of one producer, with the
+smallest queue, waited on it for ever."""
+LOOK_AGAIN_S = (5e-5, 1e-3)  # a producer without credit looks again after 50 us, then twice as long, up to 1 ms
+
+
+class Consumers:
+    """The block inputs that take one output's stream: how far each has acknowledged it, and which have gone (not
+    waited for until they speak again: a group started anew). Of an input in another process, from the newest
+    acknowledgement it sent (a one-sample ring: what it says is cumulative, and a ring never blocks Zenoh's thread);
+    of one in this process (:attr:`local`, wired by the runtime), from what the input acknowledged last
+    (:attr:`Input.acknowledged`, as often as it would have sent it: a producer let go for every sample taken would
+    wake for each), so that no other run of the same pipeline on the machine, which says the same on the same keys,
+    can move it."""
+
+    def __init__(self, session: zenoh.Session, presence: str, queues: dict[str, QueueSpec], here: set[str]):
+        self.queues = dict(queues)  # operator/port -> its queue
+        self.waited = set(queues)  # those waited for
+        self.taken = dict.fromkeys(queues, -1)  # operator/port -> the sequence number it acknowledged last
+        self.largest = 0  # the largest payload sent so far, bytes
+        self.local: dict[str, Input] = {}  # operator/port -> the input, of the consumers in this process
+        remote = [consumer for consumer in queues if consumer.partition("/")[0] not in here]
+        self.acknowledgements = {
+            consumer: session.declare_subscriber(f"{presence}/taken/{consumer}", zenoh.handlers.RingChannel(1))
+            for consumer in remote}
+        self.tokens = {consumer: session.liveliness().declare_subscriber(
+            f"{presence}/ready/{consumer.partition('/')[0]}", zenoh.handlers.RingChannel(1)) for consumer in remote}
+
+    def room(self, consumer: str) -> int:
+        """How many samples the consumer may have been sent and not yet taken, of payloads the size of the largest."""
+        return room(self.queues[consumer], self.largest)
+
+    def room_text(self, consumer: str) -> str:
+        """The consumer's room, as the pipeline's author would set it."""
+        queue, room = self.queues[consumer], self.room(consumer)
+        fewer = f", room for {room} samples of {self.largest} bytes within max_bytes {queue.max_bytes}"
+        return f"queue {queue.size}" + (fewer if room < queue.size else "")
+
+    def limit(self, next_seq: int) -> int:
+        """The last sequence number every one of them has room for; with some gone, at most a queue past
+        ``next_seq``, to listen again for one that comes back."""
+        limit = min((self.taken[consumer] + self.room(consumer) for consumer in self.waited), default=UNLIMITED)
+        if len(self.waited) == len(self.queues):
+            return limit
+        return min(limit, next_seq + min(self.room(consumer) for consumer in self.queues))
+
+    def refresh(self, next_seq: int) -> int:
+        """Read how far those in this process have taken the stream; take in what the others have acknowledged since
+        (one that speaks is waited for again), and forget those whose operator has gone (its token was deleted: its
+        process died or was stopped); the new limit."""
+        for consumer, source in self.local.items():
+            self.taken[consumer] = source.acknowledged
+        for consumer, acknowledgements in self.acknowledgements.items():
+            if (ack := acknowledgements.try_recv()) is not None:  # the newest: it may be of a stream before this
+                self.taken[consumer] = int.from_bytes(ack.payload.to_bytes(), "little", signed=True)
+                self.waited.add(consumer)
+            if (token := self.tokens[consumer].try_recv()) is not None and token.kind == zenoh.SampleKind.DELETE:
+                self.waited.discard(consumer)
+        return self.limit(next_seq)
+
+    def short_of_room(self, consumer: str, next_seq: int) -> bool:
+        """Whether ``consumer`` is waited for and has no room for the sample numbered ``next_seq``."""
+        return consumer in self.waited and self.taken[consumer] + self.room(consumer) < next_seq
+
+
+def room(queue: QueueSpec, largest: int) -> int:
+    """How many samples a block input with ``queue`` holds of payloads up to ``largest`` bytes: its size, fewer when
+    they would pass its max_bytes, and at least one (a payload larger than max_bytes goes alone)."""
+    return min(queue.size, max(1, queue.max_bytes // largest)) if largest else queue.size
+
+
+def consumer_name(operator: str, port: str) -> str:
+    """The name of an input in credit: what its producer knows it by, and where it acknowledges what it has taken."""
+    return f"{operator}/{port}"
+
+
+def credit_of(pipeline: Pipeline) -> dict[str, dict[str, QueueSpec]]:
+    """Full key -> {``operator/port``: queue} of the ``block`` inputs that take the key, for every key an operator
+    of the pipeline publishes: the consumers whose producers wait for credit."""
+    published = {key for node in pipeline.nodes for key in node.output_keys.values()}
+    credit: dict[str, dict[str, QueueSpec]] = {}
+    for node in pipeline.nodes:
+        if node.spec.queue.policy == "block":
+            for port, key in node.input_keys.items():
+                if key in published:
+                    credit.setdefault(key, {})[consumer_name(node.name, port)] = node.spec.queue
+    return credit

@@ -1,0 +1,274 @@
+"""Inputs: an operator's input ports, and the samples its handler gets from them.
+
+One input gives its samples as they come. Several are merged by event time (``order: event_time``, the default),
+ties broken by port order: an input's watermark is the latest time it is known to have passed (its last sample, or a
+watermark punctuation that a producer sends on an output it has left idle for a while, so a merge never waits on a
+producer that is blocked behind it), and the merge takes the earliest head once every other input has a head or a
+watermark past it. Feedback inputs take part in that merge by the loop's rule (:mod:`flowcore.runtime.loops`).
+``order: arrival`` takes them as they come, for live sensors, where waiting for a silent input would stall.
+
+An input's channel is a Zenoh subscriber (a bounded FifoChannel for ``block``, a RingChannel for ``drop_oldest``:
+the newest win, gaps in sequence numbers count the drops), or a :class:`~flowcore.runtime.local.Handoff` from an
+operator of the same process. What is queued is taken with ``try_recv``, which keeps the GIL; with nothing queued
+the operator's thread blocks in ``recv``.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable
+
+import zenoh
+
+from flowcore import messages
+from flowcore.runtime.credit import ACKNOWLEDGEMENTS_PER_QUEUE, UNLIMITED
+from flowcore.runtime.stats import Reports, Stats
+from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, WATERMARK, Sample, header_of, zenoh_time_ns
+
+if TYPE_CHECKING:
+    from flowcore.runtime.loops import Loop
+
+NEVER = -(1 << 63)  # the watermark of an input that has said nothing yet
+RAN_DRY = object()  # what an arrival merge's reader hands over when its input has nothing queued
+
+
+class Input:
+    """The state of one input port: its channel, watermark, end, what it has acknowledged and, in a merge, its head
+    sample."""
+
+    __slots__ = ("port", "key", "consumer", "type", "channel", "feedback", "head", "watermark", "ended", "last_seq",
+                 "gives_credit", "acknowledgements", "acknowledged", "acknowledge_at", "acknowledge_every")
+
+    def __init__(self, port: str, key: str, consumer: str, type_name: str, channel: Any, feedback: bool,
+                 gives_credit: bool, acknowledgements: zenoh.Publisher | None, queue_size: int):
+        """``consumer``: its name in credit, ``operator/port``; ``feedback``: it closes a loop; ``gives_credit``: a
+        block input whose producer is an operator of the pipeline, which waits for its acknowledgements;
+        ``acknowledgements``: where they go when that producer runs in another process (one in this one reads
+        :attr:`acknowledged`)."""
+        self.port, self.key, self.consumer, self.channel, self.feedback = port, key, consumer, channel, feedback
+        self.type = messages.get(type_name)
+        self.head: Sample | None = None
+        self.watermark = NEVER
+        self.ended = False
+        self.last_seq = -1
+        self.gives_credit, self.acknowledgements = gives_credit, acknowledgements
+        self.acknowledged = -1  # the sequence number it acknowledged last
+        self.acknowledge_every = max(1, queue_size // ACKNOWLEDGEMENTS_PER_QUEUE)
+        self.acknowledge_at = self.acknowledge_every - 1 if gives_credit else UNLIMITED
+
+    def acknowledge(self, seq: int | None = None) -> None:
+        """Tell the producer the sequence number taken last (or ``seq``): it may send a queue's worth past it."""
+        self.acknowledged = self.last_seq if seq is None else seq
+        if self.acknowledgements is not None:
+            self.acknowledgements.put(self.acknowledged.to_bytes(8, "little", signed=True))
+        self.acknowledge_at = self.last_seq + self.acknowledge_every
+
+    def acknowledge_all(self) -> None:
+        """Tell the producer of what has been taken since the last acknowledgement, if anything."""
+        if self.gives_credit and self.last_seq > self.acknowledged:
+            self.acknowledge()
+
+    def release(self) -> None:
+        """Its operator has ended: its producer waits for it no longer (a loop's producer may still be sending)."""
+        if self.gives_credit and not self.ended:
+            self.acknowledge(UNLIMITED)
+
+
+@dataclass(frozen=True)
+class Wait:
+    """An operator's thread blocked on an input, since a ``time.monotonic()``."""
+
+    input: Input
+    since: float
+
+
+class Relay:
+    """An input's channel in an arrival merge: the one sample its reader thread has just taken from the input's
+    own channel, for the merge's thread to fold at once."""
+
+    __slots__ = ("sample",)
+
+    def __init__(self):
+        self.sample = None
+
+    def try_recv(self):
+        sample, self.sample = self.sample, None
+        return sample
+
+
+class Inputs:
+    """An operator's inputs, and the stream of samples its handler gets (:meth:`samples`)."""
+
+    def __init__(self, name: str, inputs: list[Input], order: str, loop: Loop | None, stats: Stats, report: Reports):
+        """``order``: event_time or arrival; ``loop``: the operator's loop state, when it has feedback inputs."""
+        self.name, self.inputs, self.order, self.loop, self.stats, self.report = name, inputs, order, loop, stats, report
+        self.awaiting: Wait | None = None  # the input the operator's thread blocks on
+
+    def samples(self):
+        """What the handler gets: the one input's samples (None for one that only moved its state: nothing to
+        merge, the fast path), or the inputs' merged."""
+        if len(self.inputs) == 1:
+            return self._stream(self.inputs[0], before_waiting=self.acknowledge_all)
+        return self._arrivals() if self.order == "arrival" else self._in_time_order()
+
+    def acknowledge_all(self) -> None:
+        """Before this operator blocks for input, tell each producer how far it has taken: one held back by what
+        it has taken goes on. Without it, a producer with room for fewer samples than the inputs' quarter queue
+        between acknowledgements (large ones), or a merge's producer feeding the input that does not lag, would
+        wait on this operator as it waits on them. (An arrival merge says it for each input that runs dry, since
+        the others may never let it block.)"""
+        for source in self.inputs:
+            source.acknowledge_all()
+
+    def release(self) -> None:
+        """The operator has ended: no producer waits for its inputs any more."""
+        for source in self.inputs:
+            source.release()
+
+    def _stream(self, source: Input, channel: Any = None, before_waiting: Callable[[], None] | None = None):
+        """The input's samples as its channel (or ``channel``: an arrival merge's relay) gives them, each folded
+        into the input's state (its watermark, its end): a Sample for each that carries data, None for one that only
+        moves the state. A channel gives Zenoh samples or handed-over (header, payload). What is queued is taken
+        without giving up the GIL; with nothing queued it calls ``before_waiting`` and blocks, giving it up. One
+        generator an input folds each sample in one frame, its names looked up once (docs/performance.md)."""
+        stats, read, key, port, unpack = self.stats, source.type.read, source.key, source.port, HEADER.unpack
+        try_recv = (channel or source.channel).try_recv
+        while True:
+            zsample = try_recv()
+            if zsample is None:
+                if before_waiting is not None:
+                    before_waiting()
+                zsample = self._wait_for(source)
+            if type(zsample) is tuple:
+                header, payload = zsample
+            else:  # header_of, inlined: a call a sample less
+                attachment, payload = zsample.attachment, zsample.payload.to_bytes()
+                header = attachment.to_bytes() if attachment is not None else b""
+            if len(header) == HEADER_SIZE:
+                kind, time_ns, seq, producer_watermark = unpack(header)
+            else:  # a plain Zenoh publisher: event time = its timestamp or now
+                kind, seq, time_ns, producer_watermark = DATA, source.last_seq + 1, zenoh_time_ns(zsample), NEVER
+            last, sample = source.last_seq, None
+            if seq > last + 1:
+                stats.dropped += seq - last - 1
+            source.last_seq = seq
+            if seq >= source.acknowledge_at or (seq <= last and source.acknowledgements):  # its group started anew
+                source.acknowledge()
+            if kind == DATA:
+                stats.received += 1
+                if time_ns > source.watermark:
+                    source.watermark = time_ns
+                try:
+                    sample = Sample(key, port, time_ns, read(payload), payload)
+                except ValueError as error:  # what the type's reader raises
+                    self._invalid(source, time_ns, source.type.why(error))
+            elif kind == WATERMARK or kind == END:
+                source.watermark = max(source.watermark, producer_watermark)
+                source.ended = kind == END
+            else:  # a 25-byte attachment of someone else's, or a newer flowcore's kind
+                self._invalid(source, time_ns, f"a header of kind {kind}, which is none of data, watermark, end")
+            yield sample
+            if source.ended:
+                return
+
+    def _invalid(self, source: Input, time_ns: int, why: str) -> None:
+        self.stats.invalid += 1
+        self.report("invalid", f"input '{source.port}' key '{source.key}' at event time {time_ns}: {why}; sample "
+                               f"counted and skipped")
+
+    def _wait_for(self, source: Input) -> zenoh.Sample:
+        """Block for the input's next sample, saying meanwhile what this operator waits on (the watchdog looks for
+        operators that wait on each other)."""
+        self.awaiting = Wait(source, time.monotonic())
+        try:
+            return source.channel.recv()
+        finally:
+            self.awaiting = None
+
+    def _in_time_order(self):
+        """The inputs' samples merged by event time: the earliest head that no input can still undercut, pulling
+        as needed. A feedback input that has answered everything the operator sent round its loop cannot undercut
+        any head, and is not pulled (it would wait for an output the operator has yet to make); once the other
+        inputs have ended, its samples later than their end are dropped and counted (:mod:`flowcore.runtime.loops`)."""
+        inputs, loop = self.inputs, self.loop
+        driving = [source for source in inputs if not source.feedback]
+        streams = {source.port: self._stream(source, before_waiting=self.acknowledge_all) for source in inputs}
+        while True:
+            best, best_index = None, -1
+            for index, source in enumerate(inputs):
+                if source.head is not None and (best is None or source.head.time_ns < best.head.time_ns):
+                    best, best_index = source, index
+            lagging = None  # of the inputs that could still undercut, the one furthest behind
+            for index, source in enumerate(inputs):
+                if source.head is not None or source.ended:
+                    continue
+                watermark = source.watermark
+                if best is not None and (watermark > best.head.time_ns
+                                         or (watermark == best.head.time_ns and index > best_index)):
+                    continue  # it has passed the best head
+                if source.feedback and loop.settled(watermark):
+                    continue  # the loop has answered: what comes next on it follows an output still to be made
+                if lagging is None or watermark < lagging.watermark:
+                    lagging = source
+            if lagging is not None:  # pulling another would wait on a producer blocked on this one's full queue
+                lagging.head = sample = next(streams[lagging.port])
+                if sample is not None and lagging.feedback and not loop.answers(sample.time_ns):
+                    lagging.head = None
+                    loop.early_feedback += 1
+                    self.report("early feedback", f"feedback input '{lagging.port}' key '{lagging.key}': a sample "
+                                f"at event time {sample.time_ns}, no later than the output it answers (event time "
+                                f"{loop.pending[0][0]}); refused and counted. A loop's delay must be positive: "
+                                f"whatever takes an output of event time t emits later than t (a plant's step)")
+                continue
+            if best is None:
+                return
+            sample, best.head = best.head, None
+            if best.feedback and all(source.ended for source in driving) and (
+                    sample.time_ns > max(source.watermark for source in driving)):
+                loop.after_end += 1  # after the end of what drives the loop
+                continue
+            yield sample
+
+    def _arrivals(self):
+        """The inputs' samples as they arrive: a reader thread an input takes each from its channel, and this one
+        folds it (:meth:`_stream`, through a :class:`Relay`), in the order they came. It ends when the inputs that
+        are not feedback have ended; what is still coming back round a loop then is not taken."""
+        arrived: queue.SimpleQueue = queue.SimpleQueue()
+
+        def read(source: Input) -> None:
+            channel = source.channel
+            try:
+                while True:  # CPython 3.11 specialises a function entered once only at unconditional jumps back
+                    if (zsample := channel.try_recv()) is None:
+                        arrived.put((source, RAN_DRY))  # this input's producer may be waiting for its credit
+                        zsample = channel.recv()
+                    arrived.put((source, zsample))
+                    header = zsample[0] if type(zsample) is tuple else header_of(zsample)
+                    if header is not None and header[0] == END:
+                        return
+            except zenoh.ZError:
+                arrived.put((source, None))
+
+        relays = {source.port: Relay() for source in self.inputs}
+        streams = {source.port: self._stream(source, relays[source.port]) for source in self.inputs}
+        for source in self.inputs:
+            threading.Thread(target=read, args=(source,), daemon=True, name=f"flowcore:{self.name}:{source.port}").start()
+        open_inputs, loop = sum(not source.feedback for source in self.inputs), self.loop
+        while open_inputs:
+            source, zsample = arrived.get()
+            if zsample is RAN_DRY:  # all it had is folded: say so, whatever the other inputs bring
+                source.acknowledge_all()
+                continue
+            if zsample is None:
+                raise zenoh.ZError("session closed")
+            relays[source.port].sample = zsample
+            sample = next(streams[source.port])
+            if source.ended and not source.feedback:
+                open_inputs -= 1
+            if sample is not None:
+                if source.feedback:
+                    loop.answers(sample.time_ns)  # live, the loop's delay is the wall clock's: only its round trip
+                yield sample

@@ -1,0 +1,224 @@
+"""Outputs: what an operator emits, published on Zenoh, handed to the consumers of its own process, punctuated with
+watermarks, held within the credit of its block consumers (:mod:`flowcore.runtime.credit`), and ended."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import zenoh
+
+from flowcore import bus, messages
+from flowcore.pipeline import Node, QueueSpec
+from flowcore.runtime.credit import LOOK_AGAIN_S, UNLIMITED, Consumers
+from flowcore.runtime.inputs import NEVER, Input, Inputs
+from flowcore.runtime.loops import Loop
+from flowcore.runtime.stats import Reports, Stats
+from flowcore.wire import DATA, END, HEADER, WATERMARK
+
+PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs
+
+
+class Output:
+    """One output port: its publisher and what it has sent."""
+
+    __slots__ = ("port", "publisher", "next_seq", "busy", "observers", "encode", "limit", "consumers", "largest")
+
+    def __init__(self, port: str, publisher: zenoh.Publisher, encode: Callable[[Any], bytes],
+                 consumers: Consumers | None):
+        self.port, self.publisher, self.encode, self.consumers = port, publisher, encode, consumers
+        self.next_seq = 0  # the sequence number of the next sample, watermark or end
+        self.busy = False  # it sent a sample since the last punctuation
+        self.observers: tuple[Callable[[bytes, bytes], None], ...] = ()  # handed each (header, payload) first
+        self.limit = consumers.limit(0) if consumers else UNLIMITED  # the last sequence number it has credit for
+        self.largest = 0 if consumers else UNLIMITED  # the largest payload so far (never larger, without consumers)
+
+
+@dataclass(frozen=True)
+class Hold:
+    """An output held back by consumers without room for its next sample, since a ``time.monotonic()``."""
+
+    output: Output
+    since: float
+
+
+class Outputs:
+    """An operator's outputs, and its emit (:meth:`emit`; :meth:`emit_in_loop` for an operator on a loop)."""
+
+    def __init__(self, node: Node, session: zenoh.Session, stop: threading.Event, credit: dict[str, dict[str, QueueSpec]],
+                 presence: str, here: set[str], inputs: Inputs, stats: Stats, loop: Loop | None, report: Reports):
+        """``credit``: full key -> {``operator/port``: queue} of the block inputs that acknowledge that key's stream
+        (:func:`~flowcore.runtime.credit.credit_of`); ``presence``: the pipeline's liveliness prefix; ``here``: the
+        names of the operators of this process."""
+        self.name, self.stop, self.inputs, self.stats, self.loop, self.report = (
+            node.name, stop, inputs, stats, loop, report)
+        self.declared = node.output_types
+        self.outputs: dict[str, Output] = {}
+        for port, key in node.output_keys.items():
+            consumers = Consumers(session, presence, credit[key], here) if credit.get(key) else None
+            publisher = session.declare_publisher(key, encoding=bus.encoding(node.output_types[port]),
+                                                  congestion_control=zenoh.CongestionControl.BLOCK)
+            self.outputs[port] = Output(port, publisher, messages.get(node.output_types[port]).encode, consumers)
+        self.keys = node.output_keys
+        self.loop_outputs = node.loop_outputs
+        self.is_source = not node.input_keys  # a source's own time is its watermark
+        self.current_time = 0  # the event time of the sample being handled: an emit's default
+        self.watermark = NEVER  # how far the operator has got: no emit of its will be earlier
+        self.since_punctuation = 0
+        self.lock = threading.Lock()  # an operator may emit from a thread of its own (a wall-clock simulation)
+        self.ended: set[str] = set()  # the ports that have sent their end of stream
+        self.held_back: Hold | None = None
+        self.own_threads: set[threading.Thread] = set()  # threads the operator started, or that emitted for it
+        self.handler_thread: int | None = None  # the ident of the thread that runs the operator's handlers
+
+    def emit(self, port: str, data: Any, time_ns: int | None = None) -> None:
+        """Publish ``data`` on ``port`` at event time ``time_ns`` (that of the sample being handled by default)."""
+        output = self.outputs.get(port)
+        if output is None:
+            if port in self.declared:
+                return  # declared but not wired in this pipeline
+            raise KeyError(f"operator '{self.name}' has no output port '{port}'; "
+                           f"its outputs: {', '.join(self.declared) or 'none'}")
+        if self.stop.is_set():
+            return
+        if self.inputs.awaiting is not None:  # its handler's thread waits: this is a thread of the operator's own
+            self.own_threads.add(threading.current_thread())
+        if time_ns is None:
+            time_ns = self.current_time
+        payload = data if isinstance(data, bytes) else output.encode(data)
+        lock = self.lock
+        lock.acquire()  # not `with`: a lock's __exit__ takes its arguments as a tuple (docs/performance.md)
+        try:
+            if len(payload) > output.largest:
+                self._grown(output, len(payload))
+            seq = output.next_seq
+            if seq > output.limit and not self._await_credit(output, time_ns):
+                return
+            source = self.is_source
+            header = HEADER.pack(DATA, time_ns, seq, time_ns if source else self.watermark)
+            for observe in output.observers:  # the operators of this process that take it first: they wait for it
+                observe(header, payload)
+            output.publisher.put(payload, attachment=header)
+            output.next_seq, output.busy = seq + 1, True
+            self.stats.emitted += 1
+            if source:
+                self.watermark = time_ns
+            self.since_punctuation += 1  # a burst on one output must not leave a merge waiting on an idle one
+            if self.since_punctuation >= PUNCTUATE_EVERY:
+                self.punctuate()
+        finally:
+            lock.release()
+
+    def emit_in_loop(self, port: str, data: Any, time_ns: int | None = None) -> None:
+        """:meth:`emit` for an operator on a loop: a handler's emit earlier than the sample it handles is refused and
+        counted; an output that goes round the loop is noted, for the loop to settle (:mod:`flowcore.runtime.loops`)."""
+        loop = self.loop
+        if time_ns is None:
+            time_ns = self.current_time
+        elif time_ns < self.watermark and threading.get_ident() == self.handler_thread:
+            loop.late_emits += 1
+            self.report("late emit", f"output '{port}': an emit at event time {time_ns}, earlier than the sample it "
+                                     f"handles (event time {self.watermark}); refused and counted. An operator on a "
+                                     f"loop emits at or after the time of what it handles, so the loop stays in order")
+            return
+        if port in self.loop_outputs:
+            loop.sent(time_ns)
+        self.emit(port, data, time_ns)
+
+    def observe(self, observers: dict[str, Callable[[bytes, bytes], None]]) -> None:
+        """Also hand what this operator publishes on these keys (header, payload) to their observers, before it
+        goes to Zenoh: an input of this process (a Handoff) or an in-process tap then costs an append a sample
+        instead of taking each one back from Zenoh."""
+        for port, key in self.keys.items():
+            if key in observers:
+                self.outputs[port].observers += (observers[key],)
+
+    def hand_over(self, source: Input) -> None:
+        """Feed ``source``, an input of this process, through its handoff; if it is a block input, let it give its
+        credit by what it acknowledged last (:attr:`Input.acknowledged`)."""
+        self.observe({source.key: source.channel.put})
+        output = next(self.outputs[port] for port, key in self.keys.items() if key == source.key)
+        if output.consumers is not None and source.consumer in output.consumers.queues:
+            output.consumers.local[source.consumer] = source
+
+    def punctuate(self) -> None:
+        """Every PUNCTUATE_EVERY samples handled or emitted, tell idle outputs how far this operator has got (under
+        the emit lock)."""
+        self.since_punctuation = 0
+        for output in self.outputs.values():
+            if not output.busy and self.watermark != NEVER:
+                self._put_control(output, WATERMARK, self.watermark)
+            output.busy = False
+
+    def end(self) -> None:
+        """Send every output's end of stream, the last it sends (after a thread of the operator's own that still
+        emits, never before it)."""
+        with self.lock:
+            for port, output in self.outputs.items():
+                self._put_control(output, END, self.watermark)
+                self.ended.add(port)
+
+    def _put_control(self, output: Output, kind: int, time_ns: int) -> None:
+        seq = output.next_seq
+        if seq > output.limit and not self._await_credit(output, time_ns):
+            return
+        header = HEADER.pack(kind, time_ns, seq, time_ns)
+        for observe in output.observers:  # the recorder counts gaps in sequence numbers as losses: it sees these too
+            observe(header, b"")
+        output.publisher.put(b"", attachment=header)
+        output.next_seq = seq + 1
+
+    def _grown(self, output: Output, size: int) -> None:
+        """An output is about to send a payload of ``size`` bytes, larger than any before: its block consumers may
+        now hold fewer samples (:func:`~flowcore.runtime.credit.room`)."""
+        output.largest = output.consumers.largest = size
+        output.limit = output.consumers.limit(output.next_seq)
+
+    def _await_credit(self, output: Output, time_ns: int) -> bool:
+        """Wait until every block input that takes this output has room for its next sample, of event time
+        ``time_ns``, telling the other outputs meanwhile how far the operator has got (:meth:`_tell`); False if the
+        run stopped first. Only the emitting thread looks, so what the inputs acknowledge is polled, not called
+        back: a callback would run on a Python thread of Zenoh's, fighting the emitting thread for the interpreter
+        lock."""
+        consumers, delay, untold = output.consumers, LOOK_AGAIN_S[0], None
+        watermark = min(self.watermark, time_ns)
+        try:
+            while not self.stop.is_set():
+                try:
+                    if (limit := consumers.refresh(output.next_seq)) >= output.next_seq:
+                        output.limit = limit
+                        return True
+                    if untold is None:  # held back, not only out of date: only now are the others worth a look
+                        self.held_back = Hold(output, time.monotonic())
+                        untold = [other for port, other in self.outputs.items()
+                                  if other is not output and port not in self.ended]
+                    if untold and watermark != NEVER:
+                        untold = self._tell(untold, watermark)
+                except zenoh.ZError:  # the run stopped while it looked: its session is closed
+                    if self.stop.is_set():
+                        return False
+                    raise
+                time.sleep(delay)
+                delay = min(2 * delay, LOOK_AGAIN_S[1])
+            return False
+        finally:
+            self.held_back = None
+
+    def _tell(self, outputs: list[Output], watermark: int) -> list[Output]:
+        """While an output is held back, tell these other outputs, each once it has room, that this operator emits
+        nothing on them before ``watermark``; those that have no room yet. A merge that takes the held output and
+        one of these may wait for it to pass the held samples, and the next punctuation (PUNCTUATE_EVERY samples)
+        may be further off than the held output has room for (large samples). The watermark is the held sample's
+        time where that is earlier than the operator's: a handler may stamp what it emits earlier than its input (a
+        simulation catching up to it), in time order across its outputs."""
+        untold = []
+        for output in outputs:
+            if output.next_seq > output.limit:  # no room when it last looked: look again (one without would wait)
+                output.limit = output.consumers.refresh(output.next_seq)
+            if output.next_seq <= output.limit:
+                self._put_control(output, WATERMARK, watermark)
+            else:
+                untold.append(output)
+        return untold

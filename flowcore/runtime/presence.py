@@ -1,0 +1,126 @@
+"""Presence: which operators of the pipeline, in every group (process), are up or have ended, told with Zenoh
+liveliness tokens, so that sources start only once everyone is subscribed, a group closes only once the groups that
+take its keys have ended, and a group whose producer went away does not wait for ever."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable
+
+import zenoh
+
+from flowcore.pipeline import Node, Pipeline
+from flowcore.runtime.runner import Runner
+from flowcore.runtime.stats import Fault
+
+NOTICE_EVERY_S = 5.0  # how often a group that waits for others says what it waits for
+GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before its missing end of stream fails the run
+
+
+def presence_prefix(pipeline: Pipeline) -> str:
+    """The liveliness key prefix of the pipeline's operators' tokens: ``ready/NAME`` from when the operator can
+    take samples until its process closes its session, ``ended/NAME`` once it has ended; and of the inputs'
+    acknowledgements, ``taken/NAME/PORT``."""
+    return f"@flowcore/{pipeline.spec.namespace or '_'}/{pipeline.spec.name}"
+
+
+class Presence:
+    """The operators of this process as the other groups see them, and the other groups' as this one does."""
+
+    def __init__(self, pipeline: Pipeline, session: zenoh.Session, runners: list[Runner], stop: threading.Event,
+                 log: Callable[[str], None]):
+        self.pipeline, self.session, self.runners, self.stop, self.log = pipeline, session, runners, stop, log
+        self.prefix = presence_prefix(pipeline)
+        self.here = {runner.name for runner in runners}
+        self.producers = {key: node for node in pipeline.nodes if node.name not in self.here
+                          for key in node.output_keys.values()}  # key -> the other group's operator publishing it
+        self.tokens: list = []
+        self._gone_since: dict[str, float] = {}
+        self._ended: set[str] = set()
+
+    @property
+    def split(self) -> bool:
+        """Whether other groups run some of the pipeline's operators, and this process has told them it is here."""
+        return bool(self.tokens)
+
+    def wait_ready(self) -> bool:
+        """Wait until every operator, in this process and in the other groups, can take samples; False if the run
+        was stopped first, or this group's operators all ended before they could start."""
+        while pending := [runner for runner in self.runners if not runner.ready.wait(0.05)]:
+            if self.stop.is_set() or not any(runner.thread.is_alive() for runner in pending):
+                return False
+        everyone = {node.name for node in self.pipeline.nodes}
+        if self.here == everyone:
+            return True
+        liveliness = self.session.liveliness()
+        self.tokens = [liveliness.declare_token(f"{self.prefix}/ready/{name}") for name in self.here]
+        last_notice = time.monotonic()
+        while not self.stop.is_set():
+            missing = everyone - self.present("ready") - self.here - self._heard_from()
+            if not missing or not any(runner.thread.is_alive() for runner in self.runners):
+                return True  # all here; or the others came and went, and this group has already run to its end
+            if time.monotonic() - last_notice > NOTICE_EVERY_S:
+                groups = sorted({n.spec.group for n in self.pipeline.nodes if n.name in missing})
+                self.log(f"waiting for operators {', '.join(sorted(missing))}: start them with "
+                         + " and ".join(f"`flow run {self.pipeline.path} --group {g}`" for g in groups))
+                last_notice = time.monotonic()
+            time.sleep(0.1)
+        return False
+
+    def wait_consumers(self) -> None:
+        """Once this group's operators have ended, say so (an "ended" token each) and wait until the operators of
+        other groups that take this group's keys have ended too (or their process has gone). Closing the session
+        sooner could drop samples, and the end of stream, still on their way."""
+        if not self.tokens or self.stop.is_set():
+            return  # the whole pipeline runs in this process, or the run is stopping (its session is closed)
+        liveliness = self.session.liveliness()
+        self.tokens += [liveliness.declare_token(f"{self.prefix}/ended/{runner.name}") for runner in self.runners]
+        published = {key for runner in self.runners for key in runner.node.output_keys.values()}
+        consumers = {node.name for node in self.pipeline.nodes if node.name not in self.here
+                     and published & set(node.input_keys.values())}
+        last_notice = time.monotonic()
+        while consumers and not self.stop.is_set():
+            consumers = (consumers - self.present("ended")) & self.present("ready")
+            if not consumers:
+                return
+            if time.monotonic() - last_notice > NOTICE_EVERY_S:
+                self.log(f"waiting for operators {', '.join(sorted(consumers))} of other groups to take the end "
+                         "of stream of this group's keys (Ctrl-C stops)")
+                last_notice = time.monotonic()
+            time.sleep(0.1)
+
+    def gone(self, awaited: set[str]) -> Fault | None:
+        """An operator of another group that publishes one of the ``awaited`` keys and went away (its process died
+        or was stopped) before it ended, for GONE_GRACE_S: that key's end of stream would never come."""
+        awaiting = {self.producers[key].name: self.producers[key] for key in awaited if key in self.producers}
+        self._ended |= self.present("ended") & awaiting.keys()
+        now = time.monotonic()
+        for name in sorted(awaiting.keys() - self._ended - self.present("ready")):
+            if now - self._gone_since.setdefault(name, now) >= GONE_GRACE_S:
+                node = awaiting[name]
+                keys = sorted(key for key in awaited if self.producers.get(key) is node)
+                return Fault(name, f"went away before the end of stream of {', '.join(keys)} (its process died or was "
+                                   f"stopped); this group's run stops: start group {node.spec.group} and this one "
+                                   f"again (`flow run {self.pipeline.path} --group {node.spec.group}`)")
+        return None
+
+    def _heard_from(self) -> set[str]:
+        """The operators of other groups whose samples have reached an operator here: they were up, even if their
+        token has not been seen (or has gone since; then :meth:`gone` finds them gone)."""
+        return {self.producers[source.key].name for runner in self.runners for source in runner.inputs.inputs
+                if source.last_seq >= 0 and source.key in self.producers}
+
+    def present(self, state: str) -> set[str]:
+        """The operators (of any group) whose ``state`` token (ready, ended) is up now; none once the run has
+        stopped (its session is closed)."""
+        try:
+            replies = self.session.liveliness().get(f"{self.prefix}/{state}/*", timeout=0.5)
+            return {str(reply.ok.key_expr).rsplit("/", 1)[-1] for reply in replies if reply.ok is not None}
+        except zenoh.ZError:
+            return set()
+
+
+def producers_elsewhere(pipeline: Pipeline, groups: list[str]) -> dict[str, Node]:
+    """Key -> the operator of another group than ``groups`` that publishes it."""
+    return {key: node for node in pipeline.nodes if node.spec.group not in groups for key in node.output_keys.values()}

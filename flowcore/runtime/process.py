@@ -1,0 +1,174 @@
+"""The runtime of one process: the operators of its groups started, watched until they have ended, and closed."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from contextlib import contextmanager
+from typing import Callable
+
+from flowcore import bus, recorder
+from flowcore.pipeline import Node, Pipeline
+from flowcore.runtime.credit import credit_of
+from flowcore.runtime.local import Handoff
+from flowcore.runtime.presence import Presence, presence_prefix, producers_elsewhere
+from flowcore.runtime.runner import Runner
+from flowcore.runtime.stats import Fault, table
+from flowcore.runtime.watchdog import Watchdog
+from flowcore.viewer import run_views
+
+STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
+PRESENCE_LOOK_S = 0.5  # how often a run split over processes looks whether the other groups' operators are there
+CLOSE_WAIT_S = 2.0  # how long a stopped run waits for its operators' threads to return
+
+
+class Runtime:
+    """Runs the operators of one group (or all) of a pipeline until end of stream.
+
+    A run that records (``record:`` or ``flow run --record``) starts its :mod:`~flowcore.recorder` before any
+    operator exists, and ends once the recorder has seen the end of every pipeline key it records and has closed
+    the file. The recorder and the Rerun views (:mod:`flowcore.viewer.process`) are taps in processes of their own
+    (:mod:`flowcore.tap`), handed the samples published here by their operators and subscribed to the others."""
+
+    def __init__(self, pipeline: Pipeline, groups: list[str] | None = None,
+                 log: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
+                 record_path: str | None = None, rerun: tuple[str, str | None] | None = None):
+        """``record_path`` records every key of the pipeline there, in place of its ``record:`` section;
+        ``rerun`` (mode, path or URL) sends its Rerun views there, in place of its ``rerun:`` destination."""
+        self.pipeline, self.log = pipeline, log
+        self.groups = groups or pipeline.groups
+        self.stop_event, self.go = threading.Event(), threading.Event()
+        self.faults: list[Fault] = []
+        self._lock = threading.Lock()
+        nodes = self._nodes()
+        views = run_views.view_config(pipeline, self.groups, rerun, record_path)
+        self.session = bus.open_session(pipeline.spec.zenoh)
+        self.recorders: list = []  # taps: the recorder and the views, ready before any operator exists
+        published = {key for node in nodes for key in node.output_keys.values()}  # handed over here
+        try:
+            if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, published, log):
+                self.recorders.append(tap)
+            if views:
+                self.recorders.append(run_views.viewer_for_run(pipeline, self.session, views, published, log))
+        except Exception:
+            for tap in self.recorders:
+                tap.close()
+            self.session.close()
+            raise
+        credit, prefix, here = credit_of(pipeline), presence_prefix(pipeline), {node.name for node in nodes}
+        self.runners = [Runner(node, self.session, self.stop_event, self.go, self._fail, log, credit, prefix,
+                               published, here) for node in nodes]
+        publisher_of = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
+        self._handed_over = [source for runner in self.runners for source in runner.inputs.inputs
+                             if isinstance(source.channel, Handoff)]  # the inputs an operator here feeds
+        for source in self._handed_over:  # observers before the taps: these wait, the taps do not
+            publisher_of[source.key].outputs.hand_over(source)
+        for runner in self.runners:
+            for tap in self.recorders:
+                runner.outputs.observe(tap.local)
+        producers = producers_elsewhere(pipeline, self.groups)
+        self.presence = Presence(pipeline, self.session, self.runners, self.stop_event, log)
+        self.watchdog = Watchdog(self.runners, producers, log)
+
+    def _nodes(self) -> list[Node]:
+        """The operators this process runs: those of its groups."""
+        return [node for node in self.pipeline.nodes if node.spec.group in self.groups]
+
+    def _fail(self, fault: Fault) -> None:
+        with self._lock:
+            self.faults.append(fault)
+        self.log(str(fault))
+        self.stop()
+
+    def stop(self) -> None:
+        """Stop every operator: sources return, blocked inputs wake, recordings close."""
+        if not self.stop_event.is_set():
+            self.stop_event.set()
+            self.go.set()
+            self.session.close()
+            for source in self._handed_over:
+                source.channel.close()
+
+    def run(self) -> int:
+        """Run to the end; return the exit code (0 done, 1 an operator, the recorder or the views failed)."""
+        for runner in self.runners:
+            runner.thread.start()
+        for tap in self.recorders:
+            tap.start()
+        if not self.presence.wait_ready():
+            return self._close()
+        self.go.set()
+        self._watch(lambda: next((runner.ended for runner in self.runners if not runner.ended.is_set()), None),
+                    lambda: {key for runner in self.runners if not runner.ended.is_set()
+                             for key in runner.node.input_keys.values()})
+        self.presence.wait_consumers()
+        self._watch(lambda: next((tap.done for tap in self.recorders if tap.awaiting_ends), None),
+                    lambda: set().union(*(tap.awaited for tap in self.recorders if tap.awaiting_ends)))
+        return self._close()
+
+    def _watch(self, pending: Callable[[], threading.Event | None], awaited: Callable[[], set[str]]) -> None:
+        """Wait until ``pending()`` (an event that will be set) is None: the operators have ended, or the taps.
+
+        Meanwhile the watchdog fails the run on operators of this process that wait on each other in a ring; in a
+        pipeline split over processes, so does an operator of another group that publishes one of the
+        ``awaited()`` keys and goes away before it has ended (its process died or was stopped): that key's end of
+        stream would never come, and the run would hang. It looks every ``STOP_LOOK_S`` whether the run was stopped
+        (Ctrl-C, a fault), so that an operator busy in a long handler, or a publisher blocked on a full queue,
+        cannot keep the run from closing."""
+        split = self.presence.split and bool(self.presence.producers)
+        while (event := pending()) is not None and not self.stop_event.is_set():
+            if fault := self.watchdog.deadlock():
+                self._fail(fault)
+                return
+            if event.wait(PRESENCE_LOOK_S if split else STOP_LOOK_S) or not split:
+                continue
+            if fault := self.presence.gone(awaited()):
+                self._fail(fault)
+                return
+
+    def _close(self) -> int:
+        self.stop()
+        deadline = time.monotonic() + CLOSE_WAIT_S
+        for runner in self.runners:  # one busy in a long handler is left behind (a daemon thread)
+            runner.thread.join(max(0.0, deadline - time.monotonic()))
+        for tap in self.recorders:
+            tap.close()
+        return 1 if self.faults or any(tap.failure for tap in self.recorders) else 0
+
+    def summary(self) -> str:
+        """A table per operator: samples in and out, drops, invalid, errors, handler time; a line per loop."""
+        rows = [("operator", "type", "in", "out", "dropped", "invalid", "errors", "mean us", "p99 us", "counters")]
+        for runner in self.runners:
+            s = runner.stats
+            counters = ", ".join(f"{k}={v}" for k, v in sorted(runner.operator.counters.items()))
+            rows.append((runner.name, runner.node.spec.type, str(s.received), str(s.emitted), str(s.dropped),
+                         str(s.invalid), str(s.errors), f"{s.mean_us():.1f}", f"{s.p99_us():.1f}", counters))
+        loops = [line for runner in self.runners if runner.loop and (line := runner.loop.summary(runner.name))]
+        return "\n".join([table(rows)] + loops + [tap.report() for tap in self.recorders])
+
+
+@contextmanager
+def stopped_by_signals(stop: Callable[[], None]):
+    """Within the block, Ctrl-C and SIGTERM call ``stop`` (in the main thread; elsewhere nothing changes)."""
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, lambda *_: stop())
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def run_pipeline(pipeline: Pipeline, groups: list[str] | None = None, summary: bool = True,
+                 record_path: str | None = None, rerun: tuple[str, str | None] | None = None) -> int:
+    """Run ``pipeline`` in this process with Ctrl-C and SIGTERM stopping it cleanly."""
+    runtime = Runtime(pipeline, groups, record_path=record_path, rerun=rerun)
+    with stopped_by_signals(runtime.stop):
+        code = runtime.run()
+    if summary:
+        print(runtime.summary(), file=sys.stderr, flush=True)
+    return code

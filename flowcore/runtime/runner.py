@@ -1,0 +1,206 @@
+"""The runner: one operator on a thread of its own, from ``setup`` to its end of stream, and its error policy."""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from typing import Callable
+
+import zenoh
+
+from flowcore.operator import Operator
+from flowcore.pipeline import Node, QueueSpec
+from flowcore.runtime.credit import consumer_name
+from flowcore.runtime.inputs import Input, Inputs
+from flowcore.runtime.local import Handoff
+from flowcore.runtime.loops import Loop
+from flowcore.runtime.outputs import PUNCTUATE_EVERY, Outputs
+from flowcore.runtime.stats import TIMING_SLOTS, Fault, Reports, Stats
+
+
+class Stopped(Exception):
+    """An operator failed with on_error: stop; the pipeline is being stopped."""
+
+
+class Runner:
+    """Runs one operator on its own thread."""
+
+    def __init__(self, node: Node, session: zenoh.Session, stop: threading.Event, go: threading.Event,
+                 fail: Callable[[Fault], None], log: Callable[[str], None], credit: dict[str, dict[str, QueueSpec]],
+                 presence: str, local: set[str], here: set[str]):
+        """``credit``: full key -> {``operator/port``: queue} of the block inputs that acknowledge that key's stream
+        (:func:`~flowcore.runtime.credit.credit_of`); ``presence``: the pipeline's liveliness prefix, under which
+        they acknowledge it (``taken/operator/port``) and their operators' tokens are (``ready/operator``);
+        ``local``: the keys operators of this process publish, which its inputs take through a
+        :class:`~flowcore.runtime.local.Handoff` (wired by the runtime) rather than a Zenoh subscriber; ``here``:
+        the names of the operators of this process."""
+        self.node, self.name = node, node.name
+        self.stop, self.go, self.fail, self.log = stop, go, fail, log
+        self.stats = Stats()
+        self.report = Reports(self.name, log)
+        self.loop = Loop() if node.in_loop else None
+        queue = node.spec.queue
+        make_channel = zenoh.handlers.FifoChannel if queue.policy == "block" else zenoh.handlers.RingChannel
+
+        def channel(key: str):
+            if key in local:
+                return Handoff(None if queue.policy == "block" else queue.size)
+            return session.declare_subscriber(key, make_channel(queue.size))
+
+        def gives_credit(port: str, key: str) -> bool:  # not a drop_oldest input, nor a key published outside
+            return consumer_name(self.name, port) in credit.get(key, {})
+
+        def acknowledgements(port: str, key: str) -> zenoh.Publisher | None:
+            if not gives_credit(port, key) or key in local:
+                return None  # no credit, or credit that its producer, in this process, reads from the input
+            return session.declare_publisher(f"{presence}/taken/{consumer_name(self.name, port)}", express=True,
+                                             congestion_control=zenoh.CongestionControl.BLOCK)
+
+        feedback = node.feedback
+        self.inputs = Inputs(self.name, [
+            Input(port, key, consumer_name(self.name, port), node.input_types[port], channel(key), port in feedback,
+                  gives_credit(port, key), acknowledgements(port, key), queue.size)
+            for port, key in node.input_keys.items()], node.spec.order, self.loop, self.stats, self.report)
+        self.outputs = Outputs(node, session, stop, credit, presence, here, self.inputs, self.stats, self.loop,
+                               self.report)
+        self.operator = self._make_operator()
+        self.ready = threading.Event()
+        self.ended = threading.Event()  # its thread is done, however it ended
+        self.thread = threading.Thread(target=self._main, name=f"flowcore:{self.name}", daemon=True)
+
+    def _make_operator(self) -> Operator:
+        emit = self.outputs.emit_in_loop if self.loop else self.outputs.emit
+        operator = self.node.cls(self.node.params, name=self.name, emit=emit, stop=self.stop)
+        operator.emit = emit  # the hot path: one Python call per sample less than Operator.emit
+        return operator
+
+    def may_emit_unprompted(self) -> bool:
+        """Whether a thread of the operator's own lives, which may emit while its handler's thread waits."""
+        return any(thread.is_alive() for thread in self.outputs.own_threads)
+
+    def _main(self) -> None:
+        self.outputs.handler_thread = threading.get_ident()
+        try:
+            self._work()
+        finally:
+            self.ended.set()
+
+    def _work(self) -> None:
+        operator, emit, held = self.operator, self.operator.emit, []
+        operator.emit = lambda port, data, time_ns=None: held.append((port, data, time_ns))
+        try:
+            self._set_up(operator)
+        except Exception as error:
+            self.fail(Fault(self.name, f"setup failed: {error!r}\n{traceback.format_exc()}"))
+            return
+        self.ready.set()
+        self.go.wait()  # every operator of the pipeline, in every group, is subscribed
+        operator.emit = emit
+        try:
+            for port, data, time_ns in held:  # what setup emitted (a plant's initial state) goes out only now
+                emit(port, data, time_ns)
+            if self.inputs.inputs:
+                self._consume()
+            elif not self.stop.is_set():
+                operator.run()
+        except Stopped:
+            return
+        except zenoh.ZError as error:
+            if not self.stop.is_set():
+                self.fail(Fault(self.name, f"lost its Zenoh session: {error}"))
+                return
+        except Exception as error:
+            self.fail(Fault(self.name, f"raised {error!r}\n{traceback.format_exc()}"))
+            return
+        self._finish()
+
+    def _consume(self) -> None:
+        operator, stats, outputs = self.operator, self.stats, self.outputs
+        clock, stopping, timings = time.perf_counter_ns, self.stop.is_set, stats.keep_timings()
+        for sample in self.inputs.samples():
+            if sample is None:
+                continue
+            if stopping():
+                return  # what is still queued after Ctrl-C is not worked through
+            outputs.current_time = outputs.watermark = sample.time_ns
+            emitted = stats.emitted
+            started = clock()
+            try:
+                operator.on_sample(sample.port, sample)
+            except Exception as error:
+                failure = error
+            else:
+                failure = None
+            took, call = clock() - started, stats.handled
+            stats.handler_ns_total += took
+            timings[call & TIMING_SLOTS] = took
+            stats.handled = call + 1
+            if failure is not None:
+                operator = self._after_error(failure, sample)
+                failure = None  # it holds this frame (its traceback does): a cycle only the collector would free
+            if stats.emitted == emitted:  # a sample that emitted was counted by its emits
+                outputs.since_punctuation += 1
+            if outputs.since_punctuation >= PUNCTUATE_EVERY:
+                with outputs.lock:
+                    outputs.punctuate()
+
+    def _after_error(self, error: Exception, sample) -> Operator:
+        """Apply the operator's ``on_error`` to a handler that raised ``error``: the operator that handles the next
+        sample, or Stopped once the run is stopping."""
+        if self.stop.is_set():  # the run stopped under the handler (its emit met the closed session): no fault
+            raise Stopped from None
+        where = f"on input '{sample.port}' key '{sample.key}' at event time {sample.time_ns}"
+        policy, most = self.node.spec.on_error, self.node.spec.max_restarts
+        restarts = self.operator.counters["restarts"]
+        if policy == "skip":
+            self.stats.errors += 1
+            self.report("error", f"raised {error!r} {where}; skipped (on_error: skip)")
+            return self.operator
+        trace = "".join(traceback.format_exception(error))
+        if policy == "restart" and restarts < most:
+            self.stats.errors += 1
+            self.log(f"operator '{self.name}': raised {error!r} {where}; skipped, and made anew (restart "
+                     f"{restarts + 1} of {most}, on_error: restart)\n{trace}")
+            return self._restart()
+        spent = f"; no restarts left (max_restarts: {most})" if policy == "restart" else ""
+        self.fail(Fault(self.name, f"raised {error!r} {where}{spent}\n{trace}"))
+        raise Stopped from None
+
+    def _set_up(self, operator: Operator) -> None:
+        """``operator.setup()``, noting the threads it starts: while one lives, the operator may emit unprompted.
+        What setup emits the first time is held until every operator of the pipeline is subscribed (:meth:`_work`).
+        Threads another operator starts meanwhile may be taken for its own too; that only makes the deadlock
+        watch miss a ring through it, never see one that is not there."""
+        before = set(threading.enumerate())
+        operator.setup()
+        self.outputs.own_threads |= {thread for thread in set(threading.enumerate()) - before
+                                     if not thread.name.startswith("flowcore:")}  # the engine's emit for no one
+
+    def _restart(self) -> Operator:
+        """A new instance of the operator, set up, in place of one that raised; its counters carry over and count
+        the restart. The old instance is retired (:meth:`Operator.retire`): the operator keeps nothing of its
+        state, and threads of its own stop publishing."""
+        old, operator = self.operator, self._make_operator()
+        operator.counters = old.counters
+        with self.outputs.lock:  # what its threads emit from now on goes nowhere (one emit under way may not)
+            old.retire()
+        operator.count("restarts")
+        self.operator = operator
+        try:
+            self._set_up(operator)
+        except Exception as error:
+            self.fail(Fault(self.name, f"setup failed on restart: {error!r}\n{traceback.format_exc()}"))
+            raise Stopped from None
+        return operator
+
+    def _finish(self) -> None:
+        if not self.stop.is_set():
+            self.inputs.release()
+        try:
+            self.operator.on_end()
+        except Exception as error:
+            self.fail(Fault(self.name, f"on_end raised {error!r}\n{traceback.format_exc()}"))
+            return
+        if not self.stop.is_set():
+            self.outputs.end()

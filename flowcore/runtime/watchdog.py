@@ -1,0 +1,119 @@
+"""The watchdog: operators of this process that wait on each other in a ring, so that none can go on, fail the run;
+a merge that waits long on another group is told of."""
+
+from __future__ import annotations
+
+import time
+
+from flowcore.pipeline import Node
+from flowcore.runtime.runner import Runner
+from flowcore.runtime.stats import Fault
+
+DEADLOCK_S = 1.0  # how long operators must have waited on each other in a ring before the run fails
+STALL_NOTICE_S = 10.0  # how long a merge may wait on an operator of another group that feeds two of its inputs, unsaid
+UNDO_A_BURST = ("(queue: {size: N}, or {size: N, max_bytes: B} for large samples), or order: arrival if event-time "
+                "order does not matter")  # ends what a deadlock of a burst says
+LOOP_WITHOUT_DELAY = ("a loop must always have a sample on its way: whatever takes an output of event time t emits "
+                      "later than t (a plant's step), and the producer of a feedback input emits before the first "
+                      "output it answers (an initial state: the mujoco operator's initial_state: true)")
+
+
+class Watchdog:
+    """Looks at what the operators of this process wait on (:meth:`deadlock`)."""
+
+    def __init__(self, runners: list[Runner], producers: dict[str, Node], log):
+        """``producers``: key -> the operator of another group that publishes it."""
+        self.runners, self.producers, self.log = runners, producers, log
+        self.publisher_of = {key: runner for runner in runners for key in runner.node.output_keys.values()}
+        self.noticed: set[tuple[str, float]] = set()  # the merges' waits told of (merge, since)
+
+    def deadlock(self) -> Fault | None:
+        """Operators of this process that have waited on each other in a ring for DEADLOCK_S: an input that blocks
+        on the operator publishing it, an output held back by a block input that does not take, round to the first.
+        None can go on. It happens when an operator emits more than a merge's queue on one output before it tells
+        another output the merge takes, however indirectly, that it has passed their time; or when a loop has no
+        sample on its way. When the producer runs in another group, which this process cannot look into, a merge
+        that has blocked for STALL_NOTICE_S on it while holding the next sample of another of its outputs is told
+        of once."""
+        now = time.monotonic()
+        waits = {runner: self._waits_of(runner, now) for runner in self.runners}
+        for runner in sorted(self.runners, key=lambda runner: len(runner.inputs.inputs) < 2):  # told from a merge
+            if ring := _ring(runner, waits):
+                merge = next((waiting for waiting, _, _ in ring if len(waiting.inputs.inputs) > 1), runner)
+                says = "; ".join(why for _, why, _ in ring) + ": each waits on the next, so none can go on. "
+                if any(feedback for _, _, feedback in ring):
+                    return Fault(merge.name, says + LOOP_WITHOUT_DELAY)
+                return Fault(merge.name, says + (
+                    "An operator that emits more than a merge's queue on one output before it tells another, which "
+                    "the merge takes too, that it has passed their time does this; give the merge a queue that holds "
+                    "the burst " + UNDO_A_BURST))
+        self._notice_stalls(now)
+        return None
+
+    def _waits_of(self, runner: Runner, now: float) -> list[tuple[Runner, str, bool]]:
+        """The operators of this process that ``runner`` has waited on for DEADLOCK_S, each with what it waits for
+        and whether that is a feedback input."""
+        waits = []
+        if (awaiting := runner.inputs.awaiting) and now - awaiting.since >= DEADLOCK_S:
+            source = awaiting.input
+            if (producer := self.publisher_of.get(source.key)) and not producer.may_emit_unprompted():
+                if source.feedback:
+                    why = (f"'{runner.name}' waits for feedback input '{source.port}' (key {source.key}) from "
+                           f"'{producer.name}' to answer its last output (event time {runner.loop.last_output})")
+                else:
+                    why = f"'{runner.name}' waits for input '{source.port}' (key {source.key}) from '{producer.name}'"
+                waits.append((producer, why, source.feedback))
+        if (held := runner.outputs.held_back) and now - held.since >= DEADLOCK_S:
+            output, consumers = held.output, held.output.consumers
+            for consumer in self.runners:
+                for source in consumer.inputs.inputs:
+                    if consumers.short_of_room(source.consumer, output.next_seq):
+                        waits.append((consumer, f"'{runner.name}' waits for '{consumer.name}' to take more of "
+                                                f"{source.key} (input '{source.port}', "
+                                                f"{consumers.room_text(source.consumer)})", False))
+        return waits
+
+    def _notice_stalls(self, now: float) -> None:
+        """Tell of a merge blocked for STALL_NOTICE_S on an operator of another group that also feeds the input
+        holding its next sample (once a wait)."""
+        for merge in self.runners:
+            if (awaiting := merge.inputs.awaiting) is None or now - awaiting.since < STALL_NOTICE_S:
+                continue
+            waited, since = awaiting.input, awaiting.since
+            if (node := self.producers.get(waited.key)) is None or (merge.name, since) in self.noticed:
+                continue
+            for source in merge.inputs.inputs:
+                if source.head is not None and source.key in node.output_keys.values():
+                    self.noticed.add((merge.name, since))
+                    self.log(f"operator '{merge.name}': has waited {now - since:.0f} s for input '{waited.port}' (key "
+                             f"{waited.key}) to pass event time {source.head.time_ns}; '{node.name}' (group "
+                             f"{node.spec.group}) publishes it and input '{source.port}''s key {source.key}. If "
+                             f"'{node.name}' emits more on {source.key} than the queue holds ({_holds(merge)}) "
+                             f"before it tells {waited.key} it has passed their time, the two wait on each other; "
+                             f"give '{merge.name}' a queue that holds them " + UNDO_A_BURST)
+                    break
+
+
+def _holds(runner: Runner) -> str:
+    """What the runner's queue holds, as the pipeline's author would set it."""
+    queue = runner.node.spec.queue
+    return f"{queue.size} samples" + (f", or {queue.max_bytes} bytes of them" if queue.policy == "block" else "")
+
+
+def _ring(start: Runner, waits: dict[Runner, list[tuple[Runner, str, bool]]]) -> list[tuple[Runner, str, bool]] | None:
+    """Round a ring of waits from ``start`` back to it: each operator that waits, with what it waits for; None if
+    there is no such ring."""
+    path: list[tuple[Runner, str, bool]] = []
+    dead_ends: set[Runner] = set()  # followed all the way: no way back to start from them
+
+    def follow(runner: Runner) -> list[tuple[Runner, str, bool]] | None:
+        for then, why, feedback in waits[runner]:
+            path.append((runner, why, feedback))
+            if then is start or (then not in dead_ends and then not in (waiting for waiting, _, _ in path)
+                                 and follow(then)):
+                return path
+            path.pop()
+        dead_ends.add(runner)
+        return None
+
+    return follow(start)
