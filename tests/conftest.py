@@ -207,6 +207,49 @@ class Lingering(Operator):
         raise zenoh.ZError("session closed")
 
 
-for _name, _cls in (("test_collect", Collect), ("test_boom", Boom), ("test_sleepy", Sleepy), ("test_burst", Burst),
+class Halver(Operator):
+    """A controller that halves the error: on each measured state x it commands (target - x) / 2, under the latest
+    target; a state that comes before any target waits for the first one."""
+
+    inputs = {"target": "Scalar", "state": "Scalar"}
+    outputs = {"command": "Scalar"}
+
+    def setup(self) -> None:
+        self.target = self.unanswered = None
+
+    def on_sample(self, port, sample) -> None:
+        if port == "target":
+            self.target = sample.data["value"]
+        else:
+            self.unanswered = sample.data["value"]
+        if self.target is not None and self.unanswered is not None:
+            self.emit("command", {"value": (self.target - self.unanswered) / 2})
+            self.unanswered = None
+
+
+class Integrator(Operator):
+    """A plant that integrates: it starts at ``initial`` at event time 0 and adds each command to its state,
+    emitting the new state ``step_ns`` after the command (``step_ns: 0`` answers at the command's own time, which a
+    loop refuses)."""
+
+    inputs = {"command": "Scalar"}
+    outputs = {"state": "Scalar"}
+
+    class Params(Params):
+        initial: float = 0.0
+        step_ns: int = 1_000_000
+        emit_first: bool = True
+
+    def setup(self) -> None:
+        self.state = self.params.initial
+        if self.params.emit_first:
+            self.emit("state", {"value": self.state}, 0)
+
+    def on_sample(self, port, sample) -> None:
+        self.state += sample.data["value"]
+        self.emit("state", {"value": self.state}, sample.time_ns + self.params.step_ns)
+
+
+for _name, _cls in (("test_halver", Halver), ("test_integrator", Integrator), ("test_collect", Collect), ("test_boom", Boom), ("test_sleepy", Sleepy), ("test_burst", Burst),
                     ("test_split", Split), ("test_ticker", Ticker), ("test_lingering", Lingering), ("test_clock", Clock)):
     registry.register(_name, _cls)

@@ -1,0 +1,191 @@
+"""Loops of keys closed by feedback inputs: validated, run deterministically at rate max, ended cleanly, in one
+process and across groups."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from conftest import load_text, run, run_within, wait_for
+from flowcore.pipeline import PipelineError
+from flowcore.recording import read
+from flowcore.runtime import Runtime
+
+MS = 1_000_000
+
+
+def loop_text(namespace: str, targets: int, record: str = "", plant: str = "", groups: tuple[str, str] = ("main", "main"),
+              rate_hz: float = 100.0) -> str:
+    """A source of ``targets`` Scalar targets at ``rate_hz``, a controller that halves the error and a plant that
+    integrates (1 ms a step), the plant's state fed back to the controller."""
+    return f"""
+name: halving
+namespace: {namespace}
+{record}
+operators:
+  - {{name: targets, type: generator, group: {groups[0]}, params: {{message: Scalar, count: {targets}, rate_hz: {rate_hz}}},
+     outputs: {{out: target}}}}
+  - name: controller
+    type: test_halver
+    group: {groups[0]}
+    inputs: {{target: target, state: {{key: state, feedback: true}}}}
+    outputs: {{command: command}}
+  - {{name: plant, type: test_integrator, group: {groups[1]}, params: {{{plant}}}, inputs: {{command: command}},
+     outputs: {{state: state}}}}
+"""
+
+
+def closed_form(targets: list[tuple[int, float]], step_ns: int = MS) -> tuple[list[tuple[int, float]],
+                                                                              list[tuple[int, float]]]:
+    """The commands and states of the halving loop, worked out by hand: at each step k the controller sees the
+    state x_k and the latest target r (a target at the same time comes first), commands u_k = (r - x_k) / 2, and the
+    plant answers x_{k+1} = x_k + u_k one step later; the loop runs until the last target's time."""
+    commands, states, x, index, end = [], [(0, 0.0)], 0.0, 0, targets[-1][0]
+    for time_ns in range(0, end + 1, step_ns):
+        while index + 1 < len(targets) and targets[index + 1][0] <= time_ns:
+            index += 1
+        u = (targets[index][1] - x) / 2
+        commands.append((time_ns, u))
+        x += u
+        states.append((time_ns + step_ns, x))
+    return commands, states
+
+
+def by_key(path) -> dict[str, list[tuple[bytes, int, int]]]:
+    """What a recording holds, channel by channel: payload, log time and sequence number, in order."""
+    channels: dict[str, list] = {}
+    for message in read(path):
+        channels.setdefault(message.key.rsplit("/", 1)[-1], []).append((message.payload, message.time_ns,
+                                                                          message.sequence))
+    return channels
+
+
+def values(channel: list[tuple[bytes, int, int]]) -> list[tuple[int, float]]:
+    import orjson
+    return [(time_ns, orjson.loads(payload)["value"]) for payload, time_ns, _ in channel]
+
+
+# --- validation --------------------------------------------------------------------------------------------------
+
+def test_a_feedback_input_makes_the_loop_valid_and_marks_who_is_on_it(tmp_path, namespace):
+    pipe = load_text(tmp_path, loop_text(namespace, 3))
+    nodes = {node.name: node for node in pipe.nodes}
+    assert nodes["controller"].feedback == {"state"} and nodes["controller"].loop_outputs == {"command"}
+    assert [nodes[name].in_loop for name in ("targets", "controller", "plant")] == [False, True, True]
+
+
+@pytest.mark.parametrize("edit, messages", [
+    (lambda text: text.replace("state: {key: state, feedback: true}", "state: state"),
+     ["operators form a loop with no feedback input: controller -> plant -> controller (plant.command takes command, "
+      "controller.state takes state); mark the input that closes it, the one that takes what the loop's outputs "
+      "caused (a measured state): 'inputs: {state: {key: state, feedback: true}}'"]),
+    (lambda text: text.replace("target: target, state", "target: {key: target, feedback: true}, state"),
+     ["operator 'controller': every input is feedback; an operator ends when its other inputs end, so at least one "
+      "must not be feedback",
+      "operator 'controller' input 'target' is feedback but closes no loop: nothing it emits comes back on key"]),
+    (lambda text: text.replace("feedback: true", "feedbak: true"), ["unknown field 'feedbak'; did you mean 'feedback'?"]),
+], ids=["no feedback input", "feedback that closes no loop", "misspelt"])
+def test_loops_that_cannot_run_are_refused_with_their_line_and_the_fix(tmp_path, namespace, edit, messages):
+    with pytest.raises(PipelineError) as refused:
+        load_text(tmp_path, edit(loop_text(namespace, 3)))
+    found = [str(problem) for problem in refused.value.problems]
+    assert len(found) == len(messages) and all(any(message in line for line in found) for message in messages), found
+    assert all(line.startswith(f"{tmp_path / 'p.yaml'}:") and line.split(":")[1].isdigit() for line in found), found
+
+
+def test_a_loop_still_shows_every_other_problem_at_once(tmp_path, namespace):
+    text = loop_text(namespace, 3).replace("state: {key: state, feedback: true}", "state: state").replace(
+        "type: test_halver", "type: test_halvr")
+    with pytest.raises(PipelineError) as refused:
+        load_text(tmp_path, text)
+    assert any("unknown operator type 'test_halvr'" in str(problem) for problem in refused.value.problems)
+
+
+# --- running -----------------------------------------------------------------------------------------------------
+
+def test_the_halving_loop_gives_exactly_the_closed_form_trajectory_and_ends_with_its_source(tmp_path, namespace):
+    out = tmp_path / "loop.mcap"
+    pipe = load_text(tmp_path, loop_text(namespace, 20, record=f"record: {{path: '{out}'}}"))
+    code, ops, runtime = run(pipe)
+    assert code == 0
+    recorded = by_key(out)
+    commands, states = closed_form(values(recorded["target"]))
+    assert values(recorded["command"]) == commands
+    assert values(recorded["state"]) == states
+    controller = next(runner for runner in runtime.runners if runner.name == "controller")
+    loop = controller.loop
+    assert (loop.after_end, loop.early_feedback, loop.late_emits) == (1, 0, 0)  # the last state came after the end
+    assert loop.answered == len(commands)
+    assert controller.stats.received == 20 + len(states) and controller.stats.emitted == len(commands)
+    summary = runtime.summary()
+    assert f"loop at 'controller': round trip p50" in summary and f"over {len(commands)} outputs answered" in summary
+    assert "1 feedback samples after the end of the other inputs, dropped" in summary
+
+
+@pytest.mark.parametrize("groups", [("main", "main"), ("main", "plant")], ids=["one process", "two groups"])
+def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run(tmp_path, namespace, groups):
+    recordings = []
+    for attempt in range(2):
+        out = tmp_path / f"run{attempt}.mcap"
+        pipe = load_text(tmp_path, loop_text(f"{namespace}x{attempt}", 10_000, record=f"record: {{path: '{out}'}}",
+                                             groups=groups, rate_hz=1000.0), name=f"p{attempt}.yaml")
+        runtimes = [Runtime(pipe, groups=[group], log=lambda line: None) for group in sorted(set(groups))]
+        codes: list[int] = []
+        threads = [threading.Thread(target=lambda r=r: codes.append(r.run())) for r in runtimes]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join(120)
+        assert codes == [0] * len(runtimes), "a group of the loop did not end"
+        recordings.append(by_key(out))
+    assert recordings[0] == recordings[1]
+    assert [len(recordings[0][key]) for key in ("target", "command", "state")] == [10_000, 10_000, 10_001]
+    commands, states = closed_form(values(recordings[0]["target"]))
+    assert values(recordings[0]["command"]) == commands and values(recordings[0]["state"]) == states
+
+
+def test_a_plant_that_answers_at_the_commands_own_time_is_refused_and_the_run_says_why(tmp_path, namespace):
+    lines: list[str] = []
+    pipe = load_text(tmp_path, loop_text(namespace, 5, plant="step_ns: 0"))
+    runtime = Runtime(pipe, log=lines.append)
+    assert run_within(runtime, 30, "a loop without delay hung") == 1
+    controller = next(runner for runner in runtime.runners if runner.name == "controller")
+    assert controller.loop.early_feedback == 1
+    said = "\n".join(lines)
+    assert "feedback input 'state' key" in said and "no later than the output it answers (event time 0)" in said
+    assert "each waits on the next, so none can go on. a loop must always have a sample on its way" in said
+
+
+def test_a_loop_whose_plant_says_nothing_first_fails_saying_it_needs_an_initial_sample(tmp_path, namespace):
+    lines: list[str] = []
+    runtime = Runtime(load_text(tmp_path, loop_text(namespace, 5, plant="emit_first: false")), log=lines.append)
+    assert run_within(runtime, 30, "a loop without an initial sample hung") == 1
+    said = "\n".join(lines)
+    assert "'controller' waits for feedback input 'state'" in said and "initial_state: true" in said
+
+
+def test_an_emit_earlier_than_the_sample_handled_is_refused_in_a_loop(tmp_path, namespace):
+    lines: list[str] = []
+    pipe = load_text(tmp_path, loop_text(namespace, 5, plant="step_ns: -1000000"))
+    runtime = Runtime(pipe, log=lines.append)
+    assert run_within(runtime, 30, "a loop of late emits hung") == 1
+    plant = next(runner for runner in runtime.runners if runner.name == "plant")
+    assert plant.loop.late_emits >= 1
+    assert "output 'state': an emit at event time -1000000, earlier than the sample it handles (event time 0)" in (
+        "\n".join(lines))
+
+
+def test_ctrl_c_stops_a_live_loop_within_2_s(tmp_path, namespace):
+    pipe = load_text(tmp_path, loop_text(namespace, 100_000).replace("rate_hz: 100.0", "rate_hz: 100.0, realtime: "
+                                                                                        "true"))
+    runtime = Runtime(pipe, log=lambda line: None)
+    thread = threading.Thread(target=runtime.run)
+    thread.start()
+    controller = next(runner for runner in runtime.runners if runner.name == "controller")
+    assert wait_for(lambda: controller.loop.answered >= 20, 20), "the live loop did not go round"
+    stopped = time.monotonic()
+    runtime.stop()
+    thread.join(5)
+    assert not thread.is_alive() and time.monotonic() - stopped < 2.0
