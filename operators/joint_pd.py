@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from functools import cache
-from typing import Union
+from typing import Literal, Union
 
 import numpy as np
 from pydantic import ValidationInfo, field_validator
@@ -165,6 +165,10 @@ class JointPDParams(Params):
                                             "joint in the robot's joint order")
     gravity_compensation: bool = Field(True, description="add the gravity torques g(q) (from Pinocchio) to the PD "
                                                          "torques")
+    hold: Literal["velocity", "position"] = Field(
+        "velocity", description="what the held target does until the next: velocity (first-order hold: its position "
+        "moves on with its velocity from its event time, as a trajectory streamed slower than the loop means) or "
+        "position (zero-order hold: it stays put)")
 
     @field_validator("kp", "kd", mode="before")
     @classmethod
@@ -191,8 +195,9 @@ class JointPD(Operator):
     """Torque commands for a robot arm from its measured joint state: PD feedback plus gravity compensation.
 
     One ``command`` per sample on ``state`` (the plant's rate), with the effort of :class:`JointPDController` for
-    that measurement and the latest ``target`` held (zero-order hold); a target only changes what is held, it emits
-    nothing. The command is stamped with the event time of the state it answers. A state that comes before any
+    that measurement and the latest ``target`` held; a target only changes what is held, it emits nothing. With
+    ``hold: velocity`` (the default) the held target moves on with its own velocity from its event time to the
+    state's, so 30 Hz targets drive a 1 kHz loop smoothly; ``hold: position`` keeps it where it was. The command is stamped with the event time of the state it answers. A state that comes before any
     target is held and answered when the first target arrives, at that target's event time; a later state replaces
     a held one that has not been answered yet. ``target`` is declared first, so a target at the same event time as
     a state is taken before it.
@@ -248,6 +253,7 @@ class JointPD(Operator):
         self._sorted_names = sorted(self.joint_names)
         self._unanswered: tuple[np.ndarray, np.ndarray] | None = None
         self._clipped = 0
+        self._held: tuple[np.ndarray, np.ndarray, int] | None = None  # the target's position, velocity, event time
 
     def on_sample(self, port: str, sample: Sample) -> None:
         if port == "target":
@@ -255,10 +261,11 @@ class JointPD(Operator):
             if values is None:
                 return
             self.controller.set_target(*values)
+            self._held = self.controller.position_target, self.controller.velocity_target, sample.time_ns
             if self._unanswered is not None:
                 state, self._unanswered = self._unanswered, None
                 self.count("waited_for_target")
-                self._command(*state)
+                self._command(*state, sample.time_ns)
         else:
             values = self._joint_values(sample.data, velocity_required=True)
             if values is None:
@@ -268,15 +275,18 @@ class JointPD(Operator):
                     self.count("dropped_before_target")
                 self._unanswered = values
                 return
-            self._command(*values)
+            self._command(*values, sample.time_ns)
 
     def on_end(self) -> None:
         if self._unanswered is not None:
             self.count("dropped_before_target")
             self._unanswered = None
 
-    def _command(self, position: np.ndarray, velocity: np.ndarray) -> None:
+    def _command(self, position: np.ndarray, velocity: np.ndarray, time_ns: int) -> None:
         controller = self.controller
+        if self.params.hold == "velocity":
+            target, target_velocity, since_ns = self._held
+            controller.position_target = target + target_velocity * ((time_ns - since_ns) * 1e-9)
         effort = controller.effort(position, velocity)
         if controller.counts["clipped_effort"] != self._clipped:
             self._clipped = controller.counts["clipped_effort"]

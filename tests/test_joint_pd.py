@@ -179,7 +179,7 @@ STILL = {"name": list(load("kuka_lwr4").joint_names), "position": HOME, "velocit
 
 
 def test_one_command_per_state_with_the_latest_target_held():
-    op, out = operator()
+    op, out = operator(hold="position")
     target = [h + 0.01 for h in HOME]
     feed(op, "target", 0, {"position": target, "velocity": [0.1] * 7})
     assert out == []  # a target alone emits nothing
@@ -197,6 +197,15 @@ def test_one_command_per_state_with_the_latest_target_held():
     assert last["position"].tolist() == HOME and last["velocity"].tolist() == [0.0] * 7
     assert np.allclose(last["effort"], op.controller.robot.gravity(np.array(HOME)))
     assert not op.counters
+
+
+@pytest.mark.parametrize("hold, moved", [("velocity", 0.1 * 0.004), ("position", 0.0)])
+def test_the_held_target_moves_on_with_its_velocity_unless_the_hold_is_position(hold, moved):
+    op, out = operator(hold=hold)
+    feed(op, "target", 2 * MS, {"position": HOME, "velocity": [0.1] * 7})
+    feed(op, "state", 6 * MS, STILL)  # 4 ms after the target
+    assert np.allclose(out[0][2]["position"], np.array(HOME) + moved, rtol=0, atol=1e-15)
+    assert out[0][2]["velocity"].tolist() == [0.1] * 7
 
 
 def test_a_state_before_any_target_is_answered_when_the_first_target_comes():

@@ -5,13 +5,18 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 
+import numpy as np
+import orjson
 import pytest
 
 from conftest import load_text, run, run_within, wait_for
 from flowcore.pipeline import PipelineError
 from flowcore.recording import read
 from flowcore.runtime import Runtime
+from operators.joint_targets import sinusoid_targets
+from operators.robots import load
 
 MS = 1_000_000
 
@@ -63,7 +68,7 @@ def by_key(path) -> dict[str, list[tuple[bytes, int, int]]]:
 
 
 def values(channel: list[tuple[bytes, int, int]]) -> list[tuple[int, float]]:
-    import orjson
+    """The channel's (event time, value) of Scalars."""
     return [(time_ns, orjson.loads(payload)["value"]) for payload, time_ns, _ in channel]
 
 
@@ -189,3 +194,27 @@ def test_ctrl_c_stops_a_live_loop_within_2_s(tmp_path, namespace):
     runtime.stop()
     thread.join(5)
     assert not thread.is_alive() and time.monotonic() - stopped < 2.0
+
+
+def test_the_pd_loop_through_the_real_mujoco_operator_at_1_khz_ends_and_holds_the_arm_on_its_targets(tmp_path,
+                                                                                                     namespace):
+    """pipelines/closed_loop.yaml for 2 s: 30 Hz targets, a PD + gravity controller answering every 1 ms state of a
+    torque-driven KUKA LWR4+. Once the start has settled (0.2 s) every joint stays within 0.015 rad of the smooth
+    targets (the controller's own tests measure 0.006)."""
+    out = tmp_path / "closed_loop.mcap"
+    text = (Path(__file__).parent.parent / "pipelines" / "closed_loop.yaml").read_text()
+    text = text.replace("duration_s: 10", "duration_s: 2").replace("namespace: closed_loop", f"namespace: {namespace}")
+    text = text.replace("record: {path: out/closed_loop.mcap}", f"record: {{path: '{out}'}}").replace(
+        "rerun: {robots: {robot/state: kuka_lwr4}}", "")
+    code, _, runtime = run(load_text(tmp_path, text))
+    assert code == 0
+    arm = next(runner for runner in runtime.runners if runner.name == "arm")
+    controller = next(runner for runner in runtime.runners if runner.name == "controller")
+    assert controller.stats.emitted == arm.stats.received == 1967  # a command a millisecond up to the last target
+    assert arm.stats.emitted == 2 * 1968 and controller.loop.after_end == 1 and not arm.operator.counters
+    states = [(m.time_ns, orjson.loads(m.payload)["position"]) for m in read(out) if m.key.endswith("/state")]
+    times = np.array([t for t, _ in states])
+    assert times.tolist() == [k * MS for k in range(1968)]
+    targets, _ = sinusoid_targets(load("kuka_lwr4"), times / 1e9, 0.4)
+    error = np.abs(np.array([position for _, position in states]) - targets)[times >= 200 * MS]
+    assert error.max() < 0.015, f"the arm strayed {error.max():.4f} rad from its targets"
