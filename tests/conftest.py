@@ -6,6 +6,7 @@ import itertools
 import os
 import threading
 import time
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -47,6 +48,22 @@ def wait_for(condition, seconds: float = 5.0) -> bool:
     while not condition() and time.monotonic() < deadline:
         time.sleep(0.01)
     return condition()
+
+
+CLOSED_LOOP = Path(__file__).resolve().parent.parent / "pipelines" / "closed_loop.yaml"
+
+
+def closed_loop_text(namespace: str, duration_s: float, live: bool = False) -> str:
+    """pipelines/closed_loop.yaml for ``duration_s`` of targets in ``namespace``, recording nothing; ``live``: as its
+    comment says to run it live (the arm on the wall clock, the targets in real time, the controller taking what
+    arrives)."""
+    text = CLOSED_LOOP.read_text().replace("duration_s: 10", f"duration_s: {duration_s}").replace(
+        "namespace: closed_loop", f"namespace: {namespace}")
+    if live:
+        text = text.replace("amplitude: 0.4}", "amplitude: 0.4, realtime: true}").replace(
+            "initial_state: true}", "initial_state: true, mode: wallclock}").replace(
+            "    type: joint_pd\n", "    type: joint_pd\n    order: arrival\n")
+    return "\n".join(line for line in text.splitlines() if not line.startswith(("record:", "rerun:")))
 
 
 def run(pipe: pipeline.Pipeline) -> tuple[int, dict[str, Operator], Runtime]:

@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import orjson
 import pytest
 
-from conftest import load_text, run, run_within, wait_for
+from conftest import closed_loop_text, load_text, run, run_within, wait_for
 from flowcore.pipeline import PipelineError
 from flowcore.recording import read
 from flowcore.runtime import Runtime
@@ -202,10 +201,7 @@ def test_the_pd_loop_through_the_real_mujoco_operator_at_1_khz_ends_and_holds_th
     torque-driven KUKA LWR4+. Once the start has settled (0.2 s) every joint stays within 0.015 rad of the smooth
     targets (the controller's own tests measure 0.006)."""
     out = tmp_path / "closed_loop.mcap"
-    text = (Path(__file__).parent.parent / "pipelines" / "closed_loop.yaml").read_text()
-    text = text.replace("duration_s: 10", "duration_s: 2").replace("namespace: closed_loop", f"namespace: {namespace}")
-    text = text.replace("record: {path: out/closed_loop.mcap}", f"record: {{path: '{out}'}}").replace(
-        "rerun: {robots: {robot/state: kuka_lwr4}}", "")
+    text = f"record: {{path: '{out}'}}\n" + closed_loop_text(namespace, 2)
     code, _, runtime = run(load_text(tmp_path, text))
     assert code == 0
     arm = next(runner for runner in runtime.runners if runner.name == "arm")
@@ -218,3 +214,14 @@ def test_the_pd_loop_through_the_real_mujoco_operator_at_1_khz_ends_and_holds_th
     targets, _ = sinusoid_targets(load("kuka_lwr4"), times / 1e9, 0.4)
     error = np.abs(np.array([position for _, position in states]) - targets)[times >= 200 * MS]
     assert error.max() < 0.015, f"the arm strayed {error.max():.4f} rad from its targets"
+
+
+def test_the_same_loop_runs_live_on_the_wall_clock_and_the_summary_shows_its_round_trip(tmp_path, namespace):
+    """pipelines/closed_loop.yaml with the arm in wallclock mode, the targets paced in real time and the controller
+    taking its inputs as they arrive: it ends with its targets, and every command came back."""
+    text = closed_loop_text(namespace, 0.5, live=True)
+    runtime = Runtime(load_text(tmp_path, text), log=lambda line: None)
+    assert run_within(runtime, 30, "the live loop did not end with its targets") == 0
+    controller = next(runner for runner in runtime.runners if runner.name == "controller")
+    assert controller.stats.emitted > 100 and controller.loop.answered >= controller.stats.emitted - 2
+    assert "loop at 'controller': round trip p50" in runtime.summary()
