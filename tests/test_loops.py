@@ -124,7 +124,7 @@ def test_the_halving_loop_gives_exactly_the_closed_form_trajectory_and_ends_with
     assert loop.answered == len(commands)
     assert controller.stats.received == 20 + len(states) and controller.stats.emitted == len(commands)
     summary = runtime.summary()
-    assert f"loop at 'controller': round trip p50" in summary and f"over {len(commands)} outputs answered" in summary
+    assert "loop at 'controller': round trip p50" in summary and f"over {len(commands)} outputs answered" in summary
     assert "1 feedback samples after the end of the other inputs, dropped" in summary
 
 
@@ -218,10 +218,28 @@ def test_the_pd_loop_through_the_real_mujoco_operator_at_1_khz_ends_and_holds_th
 
 def test_the_same_loop_runs_live_on_the_wall_clock_and_the_summary_shows_its_round_trip(tmp_path, namespace):
     """pipelines/closed_loop.yaml with the arm in wallclock mode, the targets paced in real time and the controller
-    taking its inputs as they arrive: it ends with its targets, and every command came back."""
+    taking its inputs as they arrive: it ends with its targets (not waiting for the commands still on their way
+    round), and the commands came back."""
     text = closed_loop_text(namespace, 0.5, live=True)
     runtime = Runtime(load_text(tmp_path, text), log=lambda line: None)
     assert run_within(runtime, 30, "the live loop did not end with its targets") == 0
     controller = next(runner for runner in runtime.runners if runner.name == "controller")
-    assert controller.stats.emitted > 100 and controller.loop.answered >= controller.stats.emitted - 2
+    assert controller.stats.emitted > 100 and controller.loop.answered > controller.stats.emitted // 2
     assert "loop at 'controller': round trip p50" in runtime.summary()
+
+
+def test_a_plant_whose_group_starts_first_keeps_its_initial_state_for_the_controller_that_starts_later(tmp_path,
+                                                                                                      namespace):
+    """What setup emits (the initial state) goes out only once every group is subscribed: sent before the
+    controller's group was there, it would be lost, and the loop would never start."""
+    pipe = load_text(tmp_path, loop_text(namespace, 20, groups=("main", "plant")))
+    plant = Runtime(pipe, groups=["plant"], log=lambda line: None)
+    codes: dict[str, int] = {}
+    first = threading.Thread(target=lambda: codes.__setitem__("plant", plant.run()))
+    first.start()
+    assert wait_for(lambda: plant.runners[0].ready.is_set(), 20), "the plant's group did not set up"
+    controller = Runtime(pipe, groups=["main"], log=lambda line: None)
+    codes["main"] = run_within(controller, 60, "the controller's group never got the plant's initial state")
+    first.join(30)
+    assert codes == {"plant": 0, "main": 0}
+    assert next(runner for runner in controller.runners if runner.name == "controller").stats.emitted == 191

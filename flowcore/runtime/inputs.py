@@ -26,12 +26,11 @@ import zenoh
 from flowcore import messages
 from flowcore.runtime.credit import ACKNOWLEDGEMENTS_PER_QUEUE, UNLIMITED
 from flowcore.runtime.stats import Reports, Stats
-from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, WATERMARK, Sample, header_of, zenoh_time_ns
+from flowcore.wire import DATA, END, HEADER, NEVER, WATERMARK, Sample, header_of, received, samples_lost
 
 if TYPE_CHECKING:
     from flowcore.runtime.loops import Loop
 
-NEVER = -(1 << 63)  # the watermark of an input that has said nothing yet
 RAN_DRY = object()  # what an arrival merge's reader hands over when its input has nothing queued
 
 
@@ -142,18 +141,15 @@ class Inputs:
                 if before_waiting is not None:
                     before_waiting()
                 zsample = self._wait_for(source)
-            if type(zsample) is tuple:
-                header, payload = zsample
-            else:  # header_of, inlined: a call a sample less
-                attachment, payload = zsample.attachment, zsample.payload.to_bytes()
-                header = attachment.to_bytes() if attachment is not None else b""
-            if len(header) == HEADER_SIZE:
-                kind, time_ns, seq, producer_watermark = unpack(header)
-            else:  # a plain Zenoh publisher: event time = its timestamp or now
-                kind, seq, time_ns, producer_watermark = DATA, source.last_seq + 1, zenoh_time_ns(zsample), NEVER
             last, sample = source.last_seq, None
+            if type(zsample) is tuple:  # handed over by an operator of this process: always our header
+                header, payload = zsample
+                kind, time_ns, seq, producer_watermark = unpack(header)
+            else:
+                payload = zsample.payload.to_bytes()
+                kind, time_ns, seq, producer_watermark = received(zsample, last + 1)
             if seq > last + 1:
-                stats.dropped += seq - last - 1
+                stats.dropped += samples_lost(last, seq)
             source.last_seq = seq
             if seq >= source.acknowledge_at or (seq <= last and source.acknowledgements):  # its group started anew
                 source.acknowledge()
@@ -246,8 +242,7 @@ class Inputs:
                         arrived.put((source, RAN_DRY))  # this input's producer may be waiting for its credit
                         zsample = channel.recv()
                     arrived.put((source, zsample))
-                    header = zsample[0] if type(zsample) is tuple else header_of(zsample)
-                    if header is not None and header[0] == END:
+                    if (zsample[0] if type(zsample) is tuple else header_of(zsample))[0] == END:
                         return
             except zenoh.ZError:
                 arrived.put((source, None))

@@ -29,10 +29,8 @@ import time
 from array import array
 from collections import deque
 
-from flowcore.runtime.inputs import NEVER
 from flowcore.runtime.stats import TIMING_SLOTS, TIMING_WINDOW, percentile
-
-
+from flowcore.wire import NEVER
 
 
 class Loop:

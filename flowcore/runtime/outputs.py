@@ -13,10 +13,10 @@ import zenoh
 from flowcore import bus, messages
 from flowcore.pipeline import Node, QueueSpec
 from flowcore.runtime.credit import LOOK_AGAIN_S, UNLIMITED, Consumers
-from flowcore.runtime.inputs import NEVER, Input, Inputs
+from flowcore.runtime.inputs import Input, Inputs
 from flowcore.runtime.loops import Loop
 from flowcore.runtime.stats import Reports, Stats
-from flowcore.wire import DATA, END, HEADER, WATERMARK
+from flowcore.wire import DATA, END, HEADER, NEVER, WATERMARK
 
 PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs
 

@@ -95,7 +95,8 @@ class Runner:
             self.fail(Fault(self.name, f"setup failed: {error!r}\n{traceback.format_exc()}"))
             return
         self.ready.set()
-        self.go.wait()  # every operator of the pipeline, in every group, is subscribed
+        if held or not self.inputs.inputs:  # a source, or a setup that emitted (a plant's initial state), waits until
+            self.go.wait()  # every operator of the pipeline, in every group, is subscribed
         operator.emit = emit
         try:
             for port, data, time_ns in held:  # what setup emitted (a plant's initial state) goes out only now
