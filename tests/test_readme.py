@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import yaml
+
 from conftest import load_text, run
 from flowcore import registry
 
@@ -28,3 +30,9 @@ operators:
     assert code == 0
     assert ops["detect"].counters["crossings"] == 2
     assert [data["kind"] for _, _, data in ops["sink"].seen] == ["threshold", "threshold"]
+
+
+def test_readme_loop_example_is_the_closed_loop_pipelines_own():
+    block = next(b for b in re.findall(r"```yaml\n(.*?)```", README.read_text(), re.S) if "feedback: true" in b)
+    shipped = yaml.safe_load((README.parent / "pipelines" / "closed_loop.yaml").read_text())["operators"]
+    assert yaml.safe_load(block) == [operator for operator in shipped if operator["name"] in ("controller", "arm")]
