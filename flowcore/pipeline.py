@@ -25,11 +25,9 @@ ANY_KEY = "**"  # in the keys of unresolved operators: one whose keys are unknow
 
 QUEUE_SIZES = {"block": 4096, "drop_oldest": 1024}
 """An input's queue size when the pipeline gives none, by policy. A block input's queue is how far its producer may
-run ahead, and its bytes are bounded by ``max_bytes``: between two processes on two busy cores, 1024 small samples
-(3 ms of the consumer's work) ran dry 30-180 times in 100 k samples, while the producer waited for word that it
-may go on, against 1-5 times with 4096; the edge's throughput ratio to raw Zenoh was 0.53 against 0.64 (median
-of four alternating rounds). A drop_oldest queue is a ring of samples whatever their size (its producer does not
-wait for it), so it stays at 1024."""
+run ahead, and its bytes are bounded by ``max_bytes``; a shallower one runs dry between two processes while its
+producer waits for credit (docs/performance.md, "What bounds two-process throughput"). A drop_oldest queue is a
+ring of samples whatever their size (its producer does not wait for it), so it stays at 1024."""
 
 
 class QueueSpec(BaseModel):
