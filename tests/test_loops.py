@@ -71,6 +71,19 @@ def values(channel: list[tuple[bytes, int, int]]) -> list[tuple[int, float]]:
     return [(time_ns, orjson.loads(payload)["value"]) for payload, time_ns, _ in channel]
 
 
+def runner(runtime: Runtime, name: str):
+    """The runtime's runner of the operator ``name``."""
+    return next(runner for runner in runtime.runners if runner.name == name)
+
+
+def failed(tmp_path, namespace: str, plant: str) -> tuple[Runtime, str]:
+    """The halving loop with the plant's parameters ``plant``, run to the failure it must end in, and what it said."""
+    lines: list[str] = []
+    runtime = Runtime(load_text(tmp_path, loop_text(namespace, 5, plant=plant)), log=lines.append)
+    assert run_within(runtime, 30, f"a loop whose plant has {plant} hung") == 1
+    return runtime, "\n".join(lines)
+
+
 # --- validation --------------------------------------------------------------------------------------------------
 
 def test_a_feedback_input_makes_the_loop_valid_and_marks_who_is_on_it(tmp_path, namespace):
@@ -118,7 +131,7 @@ def test_the_halving_loop_gives_exactly_the_closed_form_trajectory_and_ends_with
     commands, states = closed_form(values(recorded["target"]))
     assert values(recorded["command"]) == commands
     assert values(recorded["state"]) == states
-    controller = next(runner for runner in runtime.runners if runner.name == "controller")
+    controller = runner(runtime, "controller")
     loop = controller.loop
     assert (loop.after_end, loop.early_feedback, loop.late_emits) == (1, 0, 0)  # the last state came after the end
     assert loop.answered == len(commands)
@@ -151,34 +164,21 @@ def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run(tmp_
 
 
 def test_a_plant_that_answers_at_the_commands_own_time_is_refused_and_the_run_says_why(tmp_path, namespace):
-    lines: list[str] = []
-    pipe = load_text(tmp_path, loop_text(namespace, 5, plant="step_ns: 0"))
-    runtime = Runtime(pipe, log=lines.append)
-    assert run_within(runtime, 30, "a loop without delay hung") == 1
-    controller = next(runner for runner in runtime.runners if runner.name == "controller")
-    assert controller.loop.early_feedback == 1
-    said = "\n".join(lines)
+    runtime, said = failed(tmp_path, namespace, "step_ns: 0")
+    assert runner(runtime, "controller").loop.early_feedback == 1
     assert "feedback input 'state' key" in said and "no later than the output it answers (event time 0)" in said
     assert "each waits on the next, so none can go on. a loop must always have a sample on its way" in said
 
 
 def test_a_loop_whose_plant_says_nothing_first_fails_saying_it_needs_an_initial_sample(tmp_path, namespace):
-    lines: list[str] = []
-    runtime = Runtime(load_text(tmp_path, loop_text(namespace, 5, plant="emit_first: false")), log=lines.append)
-    assert run_within(runtime, 30, "a loop without an initial sample hung") == 1
-    said = "\n".join(lines)
+    _, said = failed(tmp_path, namespace, "emit_first: false")
     assert "'controller' waits for feedback input 'state'" in said and "initial_state: true" in said
 
 
 def test_an_emit_earlier_than_the_sample_handled_is_refused_in_a_loop(tmp_path, namespace):
-    lines: list[str] = []
-    pipe = load_text(tmp_path, loop_text(namespace, 5, plant="step_ns: -1000000"))
-    runtime = Runtime(pipe, log=lines.append)
-    assert run_within(runtime, 30, "a loop of late emits hung") == 1
-    plant = next(runner for runner in runtime.runners if runner.name == "plant")
-    assert plant.loop.late_emits >= 1
-    assert "output 'state': an emit at event time -1000000, earlier than the sample it handles (event time 0)" in (
-        "\n".join(lines))
+    runtime, said = failed(tmp_path, namespace, "step_ns: -1000000")
+    assert runner(runtime, "plant").loop.late_emits >= 1
+    assert "output 'state': an emit at event time -1000000, earlier than the sample it handles (event time 0)" in said
 
 
 def test_ctrl_c_stops_a_live_loop_within_2_s(tmp_path, namespace):
@@ -187,7 +187,7 @@ def test_ctrl_c_stops_a_live_loop_within_2_s(tmp_path, namespace):
     runtime = Runtime(pipe, log=lambda line: None)
     thread = threading.Thread(target=runtime.run)
     thread.start()
-    controller = next(runner for runner in runtime.runners if runner.name == "controller")
+    controller = runner(runtime, "controller")
     assert wait_for(lambda: controller.loop.answered >= 20, 20), "the live loop did not go round"
     stopped = time.monotonic()
     runtime.stop()
@@ -204,8 +204,8 @@ def test_the_pd_loop_through_the_real_mujoco_operator_at_1_khz_ends_and_holds_th
     text = f"record: {{path: '{out}'}}\n" + closed_loop_text(namespace, 2)
     code, _, runtime = run(load_text(tmp_path, text))
     assert code == 0
-    arm = next(runner for runner in runtime.runners if runner.name == "arm")
-    controller = next(runner for runner in runtime.runners if runner.name == "controller")
+    arm = runner(runtime, "arm")
+    controller = runner(runtime, "controller")
     assert controller.stats.emitted == arm.stats.received == 1967  # a command a millisecond up to the last target
     assert arm.stats.emitted == 2 * 1968 and controller.loop.after_end == 1 and not arm.operator.counters
     states = [(m.time_ns, orjson.loads(m.payload)["position"]) for m in read(out) if m.key.endswith("/state")]
@@ -223,7 +223,7 @@ def test_the_same_loop_runs_live_on_the_wall_clock_and_the_summary_shows_its_rou
     text = closed_loop_text(namespace, 0.5, live=True)
     runtime = Runtime(load_text(tmp_path, text), log=lambda line: None)
     assert run_within(runtime, 30, "the live loop did not end with its targets") == 0
-    controller = next(runner for runner in runtime.runners if runner.name == "controller")
+    controller = runner(runtime, "controller")
     assert controller.stats.emitted > 100 and controller.loop.answered > controller.stats.emitted // 2
     assert "loop at 'controller': round trip p50" in runtime.summary()
 
@@ -242,4 +242,4 @@ def test_a_plant_whose_group_starts_first_keeps_its_initial_state_for_the_contro
     codes["main"] = run_within(controller, 60, "the controller's group never got the plant's initial state")
     first.join(30)
     assert codes == {"plant": 0, "main": 0}
-    assert next(runner for runner in controller.runners if runner.name == "controller").stats.emitted == 191
+    assert runner(controller, "controller").stats.emitted == 191
