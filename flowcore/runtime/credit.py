@@ -6,7 +6,7 @@ processes it says so on a ``@flowcore/.../taken/OPERATOR/PORT`` key that wildcar
 in the input's own process reads it from the input. The producer sends at most a queue's worth past what every such
 input has acknowledged (without credit, Zenoh's buffers between two processes let it run thousands of samples
 ahead). A queue's worth is its ``size``, or fewer samples when they are large: no more than the input's
-``max_bytes`` over the largest payload sent so far (:func:`room`), so a queue of camera frames holds 64 MiB, not
+``max_bytes`` over the largest payload sent so far (its credit window, :func:`credit_window`), so a queue of camera frames holds 64 MiB, not
 4096 frames. The channel then never fills, so Zenoh's receiving thread never blocks on it (a full bounded channel
 wakes that thread for every sample taken out of it). Zenoh's own backpressure still bounds what plain Zenoh
 publishers send.
@@ -55,23 +55,23 @@ class Consumers:
         self.tokens = {consumer: session.liveliness().declare_subscriber(
             f"{presence}/ready/{consumer.partition('/')[0]}", zenoh.handlers.RingChannel(1)) for consumer in remote}
 
-    def room(self, consumer: str) -> int:
+    def window(self, consumer: str) -> int:
         """How many samples the consumer may have been sent and not yet taken, of payloads the size of the largest."""
-        return room(self.queues[consumer], self.largest)
+        return credit_window(self.queues[consumer], self.largest)
 
-    def room_text(self, consumer: str) -> str:
-        """The consumer's room, as the pipeline's author would set it."""
-        queue, room = self.queues[consumer], self.room(consumer)
-        fewer = f", room for {room} samples of {self.largest} bytes within max_bytes {queue.max_bytes}"
-        return f"queue {queue.size}" + (fewer if room < queue.size else "")
+    def window_text(self, consumer: str) -> str:
+        """The consumer's credit window, as the pipeline's author would set it."""
+        queue, window = self.queues[consumer], self.window(consumer)
+        fewer = f", credit for {window} samples of {self.largest} bytes within max_bytes {queue.max_bytes}"
+        return f"queue {queue.size}" + (fewer if window < queue.size else "")
 
     def limit(self, next_seq: int) -> int:
-        """The last sequence number every one of them has room for; with some gone, at most a queue past
+        """The last sequence number every one of them has credit for; with some gone, at most a queue past
         ``next_seq``, to listen again for one that comes back."""
-        limit = min((self.taken[consumer] + self.room(consumer) for consumer in self.waited), default=UNLIMITED)
+        limit = min((self.taken[consumer] + self.window(consumer) for consumer in self.waited), default=UNLIMITED)
         if len(self.waited) == len(self.queues):
             return limit
-        return min(limit, next_seq + min(self.room(consumer) for consumer in self.queues))
+        return min(limit, next_seq + min(self.window(consumer) for consumer in self.queues))
 
     def refresh(self, next_seq: int) -> int:
         """Read how far those in this process have taken the stream; take in what the others have acknowledged since
@@ -87,12 +87,12 @@ class Consumers:
                 self.waited.discard(consumer)
         return self.limit(next_seq)
 
-    def short_of_room(self, consumer: str, next_seq: int) -> bool:
-        """Whether ``consumer`` is waited for and has no room for the sample numbered ``next_seq``."""
-        return consumer in self.waited and self.taken[consumer] + self.room(consumer) < next_seq
+    def out_of_credit(self, consumer: str, next_seq: int) -> bool:
+        """Whether ``consumer`` is waited for and has no credit for the sample numbered ``next_seq``."""
+        return consumer in self.waited and self.taken[consumer] + self.window(consumer) < next_seq
 
 
-def room(queue: QueueSpec, largest: int) -> int:
+def credit_window(queue: QueueSpec, largest: int) -> int:
     """How many samples a block input with ``queue`` holds of payloads up to ``largest`` bytes: its size, fewer when
     they would pass its max_bytes, and at least one (a payload larger than max_bytes goes alone)."""
     return min(queue.size, max(1, queue.max_bytes // largest)) if largest else queue.size

@@ -115,7 +115,7 @@ class Inputs:
 
     def acknowledge_all(self) -> None:
         """Before this operator blocks for input, tell each producer how far it has taken: one held back by what
-        it has taken goes on. Without it, a producer with room for fewer samples than the inputs' quarter queue
+        it has taken goes on. Without it, a producer with credit for fewer samples than the inputs' quarter queue
         between acknowledgements (large ones), or a merge's producer feeding the input that does not lag, would
         wait on this operator as it waits on them. (An arrival merge says it for each input that runs dry, since
         the others may never let it block.)"""

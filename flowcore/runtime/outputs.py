@@ -38,7 +38,7 @@ class Output:
 
 @dataclass(frozen=True)
 class Hold:
-    """An output held back by consumers without room for its next sample, since a ``time.monotonic()``."""
+    """An output held back by consumers without credit for its next sample, since a ``time.monotonic()``."""
 
     output: Output
     since: float
@@ -172,12 +172,12 @@ class Outputs:
 
     def _grown(self, output: Output, size: int) -> None:
         """An output is about to send a payload of ``size`` bytes, larger than any before: its block consumers may
-        now hold fewer samples (:func:`~flowcore.runtime.credit.room`)."""
+        now hold fewer samples (:func:`~flowcore.runtime.credit.credit_window`)."""
         output.largest = output.consumers.largest = size
         output.limit = output.consumers.limit(output.next_seq)
 
     def _await_credit(self, output: Output, time_ns: int) -> bool:
-        """Wait until every block input that takes this output has room for its next sample, of event time
+        """Wait until every block input that takes this output has credit for its next sample, of event time
         ``time_ns``, telling the other outputs meanwhile how far the operator has got (:meth:`_tell`); False if the
         run stopped first. Only the emitting thread looks, so what the inputs acknowledge is polled, not called
         back: a callback would run on a Python thread of Zenoh's, fighting the emitting thread for the interpreter
@@ -207,15 +207,15 @@ class Outputs:
             self.held_back = None
 
     def _tell(self, outputs: list[Output], watermark: int) -> list[Output]:
-        """While an output is held back, tell these other outputs, each once it has room, that this operator emits
-        nothing on them before ``watermark``; those that have no room yet. A merge that takes the held output and
+        """While an output is held back, tell these other outputs, each once it has credit, that this operator emits
+        nothing on them before ``watermark``; those that have no credit yet. A merge that takes the held output and
         one of these may wait for it to pass the held samples, and the next punctuation (PUNCTUATE_EVERY samples)
-        may be further off than the held output has room for (large samples). The watermark is the held sample's
+        may be further off than the held output has credit for (large samples). The watermark is the held sample's
         time where that is earlier than the operator's: a handler may stamp what it emits earlier than its input (a
         simulation catching up to it), in time order across its outputs."""
         untold = []
         for output in outputs:
-            if output.next_seq > output.limit:  # no room when it last looked: look again (one without would wait)
+            if output.next_seq > output.limit:  # no credit when it last looked: look again (one without would wait)
                 output.limit = output.consumers.refresh(output.next_seq)
             if output.next_seq <= output.limit:
                 self._put_control(output, WATERMARK, watermark)

@@ -67,10 +67,10 @@ class Watchdog:
             output, consumers = held.output, held.output.consumers
             for consumer in self.runners:
                 for source in consumer.inputs.inputs:
-                    if consumers.short_of_room(source.consumer, output.next_seq):
+                    if consumers.out_of_credit(source.consumer, output.next_seq):
                         waits.append((consumer, f"'{runner.name}' waits for '{consumer.name}' to take more of "
                                                 f"{source.key} (input '{source.port}', "
-                                                f"{consumers.room_text(source.consumer)})", False))
+                                                f"{consumers.window_text(source.consumer)})", False))
         return waits
 
     def _notice_stalls(self, now: float) -> None:
