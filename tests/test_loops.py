@@ -141,10 +141,10 @@ def test_the_halving_loop_gives_exactly_the_closed_form_trajectory_and_ends_with
     assert "1 feedback samples after the end of the other inputs, dropped" in summary
 
 
-@pytest.mark.parametrize("groups", [("main", "main"), ("main", "plant")], ids=["one process", "two groups"])
-def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run(tmp_path, namespace, groups):
+def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run_in_one_process_or_two(tmp_path,
+                                                                                                    namespace):
     recordings = []
-    for attempt in range(2):
+    for attempt, groups in enumerate((("main", "main"), ("main", "main"), ("main", "plant"), ("main", "plant"))):
         out = tmp_path / f"run{attempt}.mcap"
         pipe = load_text(tmp_path, loop_text(f"{namespace}x{attempt}", 10_000, record=f"record: {{path: '{out}'}}",
                                              groups=groups, rate_hz=1000.0), name=f"p{attempt}.yaml")
@@ -155,9 +155,10 @@ def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run(tmp_
             thread.start()
         for thread in threads:
             thread.join(120)
-        assert codes == [0] * len(runtimes), "a group of the loop did not end"
+        assert codes == [0] * len(runtimes), f"a group of the loop did not end (groups {groups})"
         recordings.append(by_key(out))
-    assert recordings[0] == recordings[1]
+    assert recordings[1] == recordings[0], "two runs in one process differ"
+    assert recordings[2] == recordings[3] == recordings[0], "split over two groups, the loop recorded otherwise"
     assert [len(recordings[0][key]) for key in ("target", "command", "state")] == [10_000, 10_000, 10_001]
     commands, states = closed_form(values(recordings[0]["target"]))
     assert values(recordings[0]["command"]) == commands and values(recordings[0]["state"]) == states

@@ -41,7 +41,7 @@ class Loop:
 
     def __init__(self):
         self.last_output = NEVER  # the latest event time emitted on an output that comes back
-        self.pending: deque = deque()  # (event time, perf_counter ns) of outputs that came back to no feedback yet
+        self.pending: deque = deque(maxlen=TIMING_WINDOW)  # (event time, perf_counter ns) of outputs not yet answered
         self.round_trips = array("q", bytes(8 * TIMING_WINDOW))  # ring of the latest round trips, ns
         self.answered = 0  # outputs whose answer has come back
         self.late_emits = 0  # emits refused: earlier than the sample being handled
