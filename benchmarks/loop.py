@@ -12,6 +12,10 @@ Lockstep (rate max), one process:
   is what the engine costs a loop iteration, and iterations per second / 1000 is how much faster than real time the
   1 kHz loop runs (target: at least 5x).
 
+Each loop runs twice: with its operators free to run on any CPU, and with both on one (``cpu: 0``, as
+pipelines/closed_loop.yaml ships): a loop hands each sample to the other operator, and with the interpreter lock
+only one of them runs at a time, so on one CPU the hand-over wakes no other core.
+
 Wall clock: the same YAML live (``mode: wallclock``, ``realtime: true``, ``order: arrival``) for ``--live-seconds``;
 the controller's round trip (from its command to the first state later than it) as the run summary gives it.
 
@@ -37,21 +41,31 @@ from operators.joint_targets import sinusoid_targets
 from operators.mujoco_sim import ArmSimulator
 from tests.conftest import closed_loop_text  # also registers test_halver and test_integrator
 
-def halving_pipeline(seconds: float, tag: str) -> pipeline.Pipeline:
+def halving_pipeline(seconds: float, tag: str, one_cpu: bool) -> pipeline.Pipeline:
+    cpu = "cpu: 0, " if one_cpu else ""
     return pipeline.loads(f"""
 name: loop-benchmark
 namespace: loopbench{os.getpid()}x{tag}
 operators:
   - {{name: targets, type: generator, params: {{message: Scalar, rate_hz: 30, duration_s: {seconds}}},
      outputs: {{out: target}}}}
-  - {{name: controller, type: test_halver, inputs: {{target: target, state: {{key: state, feedback: true}}}},
+  - {{name: controller, type: test_halver, {cpu}inputs: {{target: target, state: {{key: state, feedback: true}}}},
      outputs: {{command: command}}}}
-  - {{name: plant, type: test_integrator, inputs: {{command: command}}, outputs: {{state: state}}}}
+  - {{name: plant, type: test_integrator, {cpu}inputs: {{command: command}}, outputs: {{state: state}}}}
 """)
 
 
-def closed_loop_pipeline(seconds: float, tag: str, live: bool = False) -> pipeline.Pipeline:
-    return pipeline.loads(closed_loop_text(f"loopbench{os.getpid()}x{tag}", seconds, live), "closed_loop.yaml")
+def closed_loop_pipeline(seconds: float, tag: str, one_cpu: bool = True, live: bool = False) -> pipeline.Pipeline:
+    """pipelines/closed_loop.yaml as shipped (its loop on one CPU), or with its operators free to use any CPU."""
+    text = closed_loop_text(f"loopbench{os.getpid()}x{tag}", seconds, live)
+    if not one_cpu:
+        text = "\n".join(line for line in text.splitlines() if not line.strip().startswith("cpu:"))
+    return pipeline.loads(text, "closed_loop.yaml")
+
+
+def iterations(pipe: pipeline.Pipeline) -> float:
+    """Loop iterations per second of a run of ``pipe``."""
+    return pipeline_iterations(pipe)[0]
 
 
 def pipeline_iterations(pipe: pipeline.Pipeline) -> tuple[float, Runtime]:
@@ -101,18 +115,20 @@ def main() -> None:
     for index in range(args.rounds):
         for label, measure in (
                 ("plain halving loop", lambda: plain_halving_iterations(round(args.seconds * 1000))),
-                ("halving loop in flowcore", lambda: pipeline_iterations(halving_pipeline(args.seconds, f"h{index}"))[0]),
+                ("halving loop, any CPU", lambda: iterations(halving_pipeline(args.seconds, f"h{index}", False))),
+                ("halving loop, one CPU", lambda: iterations(halving_pipeline(args.seconds, f"o{index}", True))),
                 ("plain PD + mj_step loop", lambda: plain_pd_iterations(args.seconds)),
-                ("PD + MuJoCo loop in flowcore",
-                 lambda: pipeline_iterations(closed_loop_pipeline(args.seconds, f"m{index}"))[0])):
+                ("PD + MuJoCo loop, any CPU", lambda: iterations(closed_loop_pipeline(args.seconds, f"m{index}", False))),
+                ("PD + MuJoCo loop, one CPU", lambda: iterations(closed_loop_pipeline(args.seconds, f"c{index}")))):
             results.setdefault(label, []).append(measure())
     median = {label: statistics.median(values) for label, values in results.items()}
-    print(f"lockstep, one process, {args.seconds:g} s of event time, median of {args.rounds} rounds")
+    print(f"lockstep, one process, {args.seconds:g} s of event time, median of {args.rounds} rounds; 'one CPU': the "
+          f"loop's operators with cpu: 0, as pipelines/closed_loop.yaml ships")
     print(f"{'':32s} {'iterations/s':>13s} {'x real time':>12s} {'flowcore / plain':>17s}")
-    for plain, ours in (("plain halving loop", "halving loop in flowcore"),
-                        ("plain PD + mj_step loop", "PD + MuJoCo loop in flowcore")):
-        for label in (plain, ours):
-            ratio = f"{median[ours] / median[plain]:.3f}" if label == ours else ""
+    for plain, ours in (("plain halving loop", ("halving loop, any CPU", "halving loop, one CPU")),
+                        ("plain PD + mj_step loop", ("PD + MuJoCo loop, any CPU", "PD + MuJoCo loop, one CPU"))):
+        for label in (plain, *ours):
+            ratio = f"{median[label] / median[plain]:.3f}" if label != plain else ""
             print(f"{label:32s} {median[label]:13,.0f} {median[label] / 1000:12.1f} {ratio:>17s}")
     _, runtime = pipeline_iterations(closed_loop_pipeline(args.live_seconds, "live", live=True))
     loop = next(runner for runner in runtime.runners if runner.name == "controller").loop

@@ -7,6 +7,7 @@ Every problem names the file and line and says what to write instead, and
 from __future__ import annotations
 
 import difflib
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Literal
@@ -77,6 +78,8 @@ class OperatorSpec(BaseModel):
         "stop", description="a handler that raises: stop the run (exit 1), skip the sample, or restart: skip it and "
         "make the operator anew (a new instance, set up again), up to max_restarts times in a run")
     max_restarts: int = Field(3, ge=1, description="on_error: restart: the restarts a run allows, then it stops")
+    cpu: int | None = Field(None, ge=0, description="pin the operator's thread, and the threads it starts, to this CPU "
+                            "(Linux): operators of one loop on one CPU hand their samples over without waking another")
 
 
 class RecordSpec(BaseModel):
@@ -404,6 +407,7 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
             continue
         node = Node(op, cls, params, input_types, output_types)
         _check_on_error(op, input_types, at, file, problems)
+        _check_cpu(op, at, file, problems)
         if "max_bytes" in op.queue.model_fields_set and op.queue.policy == "drop_oldest":
             problems.append(Problem(file, at("queue", "max_bytes"), f"operator '{op.name}': max_bytes is for block "
                                     f"queues, whose producer waits for room; a drop_oldest queue keeps its newest "
@@ -438,6 +442,16 @@ def _check_on_error(op: OperatorSpec, input_types: dict[str, str], at: Callable[
         problems.append(Problem(file, at("max_restarts"), f"operator '{op.name}': max_restarts is for on_error: "
                                 f"restart (this one has on_error: {op.on_error}); add on_error: restart or leave "
                                 f"max_restarts out"))
+
+
+def _check_cpu(op: OperatorSpec, at: Callable[..., int | None], file: str, problems: list[Problem]) -> None:
+    if op.cpu is None:
+        return
+    if not hasattr(os, "sched_setaffinity"):
+        problems.append(Problem(file, at("cpu"), f"operator '{op.name}': cpu pins a thread on Linux only; leave it out"))
+    elif op.cpu not in (allowed := os.sched_getaffinity(0)):
+        problems.append(Problem(file, at("cpu"), f"operator '{op.name}': cpu {op.cpu} is not one this process may run "
+                                f"on; give one of {', '.join(map(str, sorted(allowed)))}, or leave it out"))
 
 
 def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], file: str, problems: list[Problem]) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from conftest import load_text
@@ -246,3 +248,10 @@ def test_max_bytes_on_a_drop_oldest_queue_is_refused(tmp_path):
     message = only(tmp_path, GOOD.replace("inputs: {in: x}", "inputs: {in: x}\n    queue: {policy: drop_oldest,\n"
                                                              "            max_bytes: 1000}"))
     assert ":11:" in message and "max_bytes is for block queues" in message and "set a smaller size" in message
+
+
+def test_a_cpu_the_process_may_not_run_on_is_refused_with_those_it_may(tmp_path):
+    beyond = max(os.sched_getaffinity(0)) + 1
+    message = only(tmp_path, GOOD.replace("    type: print\n", f"    type: print\n    cpu: {beyond}\n"))
+    assert message.startswith(f"{tmp_path / 'p.yaml'}:9: operator 'sink': cpu {beyond} is not one this process may "
+                              f"run on; give one of ")

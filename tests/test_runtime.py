@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -951,3 +952,22 @@ operators:
     assert codes_once_the_producer_goes(main, sensors, ready) == [1]
     assert any(line.startswith(f"operator 'gen': went away before the end of stream of {namespace}/x") for line in lines)
     assert inspect(path).complete and len(list(read(path))) >= 5
+
+
+def test_an_operator_given_a_cpu_runs_its_handlers_there(tmp_path, namespace):
+    class WhereAmI(Operator):
+        inputs = {"in": "Scalar"}
+
+        def on_sample(self, port, sample) -> None:
+            self.count(f"cpus={','.join(map(str, sorted(os.sched_getaffinity(0))))}")
+
+    registry.register("test_where_am_i", WhereAmI)
+    code, ops, _ = run(load_text(tmp_path, f"""
+name: pinned
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 3}}, outputs: {{out: x}}}}
+  - {{name: here, type: test_where_am_i, cpu: 0, inputs: {{in: x}}}}
+"""))
+    assert code == 0 and dict(ops["here"].counters) == {"cpus=0": 3}
+    assert os.sched_getaffinity(0) != {0} or os.cpu_count() == 1  # the run's own thread is left as it was

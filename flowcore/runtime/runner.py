@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 import traceback
@@ -82,6 +83,13 @@ class Runner:
     def _main(self) -> None:
         self.outputs.handler_thread = threading.get_ident()
         try:
+            if (cpu := self.node.spec.cpu) is not None:  # before setup: the threads it starts share the CPU
+                try:
+                    os.sched_setaffinity(0, {cpu})
+                except OSError as error:
+                    self.fail(Fault(self.name, f"cannot run on cpu {cpu}: {error.strerror}; give another or leave "
+                                               f"it out"))
+                    return
             self._work()
         finally:
             self.ended.set()
