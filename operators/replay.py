@@ -2,8 +2,9 @@
 
 :class:`RecordingPlayer` is the reading part (no runtime): the messages of an MCAP recording (flowcore's own,
 or a ROS 2 bag, which :func:`flowcore.recording.read` converts) in log-time order, cut to a time range,
-repeated, each with the moment it is due at a given rate. :class:`Replay` is the operator that emits them,
-and :class:`flowcore.progress.ProgressBar` the line it draws on a terminal.
+repeated, each with the moment it is due at a given rate. :func:`remap_ports` turns the played channels and a
+``remap`` into output ports, merging channels remapped onto one key. :class:`Replay` is the operator that emits
+them, and :class:`flowcore.progress.ProgressBar` the line it draws on a terminal.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from dataclasses import dataclass
 from typing import Iterator, Literal
 
 from pydantic import field_validator, model_validator
@@ -98,12 +100,91 @@ def played_types(path, keys: list[str] | None) -> dict[str, str]:
     return {info.key: info.type_name for info in channels(path) if matches(info.key)}
 
 
+@dataclass(frozen=True)
+class Ports:
+    """What a replay publishes: ``port_of`` recorded key -> output port, ``types`` port -> message type, ``keys``
+    port -> output key (within the namespace, when the YAML wires no outputs)."""
+
+    port_of: dict[str, str]
+    types: dict[str, str]
+    keys: dict[str, str]
+
+
+def remap_ports(path, types: dict[str, str], remap: dict[str, str]) -> Ports:
+    """The output ports of the played channels ``types`` (recorded key -> message type) under ``remap``.
+
+    A remap key is a recorded key, or a Zenoh key expression with ``*`` or ``**`` standing for every played key
+    it matches; an exact entry wins over an expression. A channel is published on its remap target, else on its
+    recorded key, and its port is its recorded key. Channels that end up on one key are merged into one port,
+    named after that key: a key has one publisher, and the recording is read in log-time order, so the merged
+    stream is too. Refused with a :class:`RecordingError` naming ``path``: a remap entry that plays nothing, a
+    key two expressions send to different targets, channels of different types on one key (a key carries one
+    type), and a merged port that is the port of another channel remapped elsewhere.
+
+    >>> types = {"s/train/pose": "Vector", "s/test1/pose": "Vector", "s/train/psi": "Scalar"}
+    >>> ports = remap_ports("x.mcap", types, {"s/*/pose": "pose"})
+    >>> ports.port_of
+    {'s/train/pose': 'pose', 's/test1/pose': 'pose', 's/train/psi': 's/train/psi'}
+    >>> ports.types, ports.keys
+    ({'pose': 'Vector', 's/train/psi': 'Scalar'}, {'pose': 'pose', 's/train/psi': 's/train/psi'})
+    >>> remap_ports("x.mcap", types, {"s/train/*": "train"})
+    Traceback (most recent call last):
+    ...
+    flowcore.recording.RecordingError: x.mcap: remap puts channels of different types onto key 'train': s/train/pose (Vector) and s/train/psi (Scalar); a key carries one type: remap only channels of one type onto it, and the others onto keys of their own
+    """
+    exact = {key: target for key, target in remap.items() if "*" not in key}
+    try:
+        patterns = {key: (key_matcher([key]), target) for key, target in remap.items() if "*" in key}
+    except RecordingError as error:
+        raise RecordingError(f"{path}: remap: {error}") from None
+    played = ", ".join(types)
+    unknown = sorted(set(exact) - types.keys())
+    if unknown:
+        raise RecordingError(f"{path}: remap names {', '.join(unknown)}, which it does not play; keys played: {played}")
+    idle = [key for key, (matches, _) in patterns.items() if not any(matches(k) for k in types)]
+    if idle:
+        raise RecordingError(f"{path}: remap's {', '.join(idle)} matches no key it plays; keys played: {played}")
+    target_of = {}
+    for key in types:
+        if key in exact:
+            target_of[key] = exact[key]
+            continue
+        hits = {pattern: target for pattern, (matches, target) in patterns.items() if matches(key)}
+        if len(set(hits.values())) > 1:
+            raise RecordingError(f"{path}: remap sends {key} to different keys: "
+                                 f"{', '.join(f'{p} -> {t}' for p, t in hits.items())}; give it an entry of its "
+                                 f"own ({key}: <key>), or use expressions that do not overlap")
+        target_of[key] = next(iter(hits.values()), key)
+    groups: dict[str, list[str]] = {}
+    for key, target in target_of.items():
+        groups.setdefault(target, []).append(key)
+    port_of, port_types, port_keys = {}, {}, {}
+    for target, keys in groups.items():
+        kinds: dict[str, list[str]] = {}
+        for key in keys:
+            kinds.setdefault(types[key], []).append(key)
+        if len(kinds) > 1:
+            found = " and ".join(f"{', '.join(same)} ({kind})" for kind, same in kinds.items())
+            raise RecordingError(f"{path}: remap puts channels of different types onto key '{target}': {found}; a key "
+                                 f"carries one type: remap only channels of one type onto it, and the others onto "
+                                 f"keys of their own")
+        port = keys[0] if len(keys) == 1 else target
+        if len(keys) > 1 and target in types and target_of[target] != target:
+            raise RecordingError(f"{path}: remap merges {', '.join(keys)} onto '{target}', which is also the port of "
+                                 f"channel {target}, remapped to '{target_of[target]}'; merge them onto another key")
+        port_types[port], port_keys[port] = next(iter(kinds)), target
+        port_of.update((key, port) for key in keys)
+    return Ports(port_of, port_types, port_keys)
+
+
 class ReplayParams(Params):
     path: str = Field(description="MCAP recording: flowcore's own or a ROS 2 bag; relative to the working directory")
     keys: list[str] | None = Field(None, min_length=1, description="Zenoh key expressions of the recorded keys to "
                                                                    "play; default: every channel")
-    remap: dict[str, str] = Field({}, description="recorded key -> key it is published on, within the namespace, "
-                                                  "when the YAML wires no outputs; default: the recorded key")
+    remap: dict[str, str] = Field({}, description="recorded key, or key expression (swivel/*/hand_pose), -> key it is "
+                                                  "published on, within the namespace, when the YAML wires no "
+                                                  "outputs; channels of one type remapped onto one key are merged "
+                                                  "into one output, in log-time order; default: the recorded key")
     rate: float | Literal["max"] = Field(1.0, description="1.0 real time, 0.5 half speed, 10 ten times as fast; "
                                                           "max: as fast as the pipeline takes them (lossless)")
     loop: bool = Field(False, description="play again from the start until the pipeline is stopped")
@@ -125,12 +206,14 @@ class ReplayParams(Params):
 
 
 class Replay(Operator):
-    """Plays an MCAP recording into the pipeline: each chosen channel on its own output, recorded bytes as
-    they are, recorded times as event times, then end of stream.
+    """Plays an MCAP recording into the pipeline: each chosen channel on its own output (those remapped onto one
+    key on one), recorded bytes as they are, recorded times as event times, then end of stream.
 
     Its outputs are the recorded keys of ``path`` that ``keys`` choose, read from the file when the pipeline is
     validated. With no ``outputs:`` in the YAML each is published on its recorded key (or ``remap``'s), within
-    the namespace; ``outputs: {recorded/key: other/key}`` wires chosen ones instead. At ``rate: max`` the
+    the namespace; ``outputs: {recorded/key: other/key}`` wires chosen ones instead. Channels of one type that
+    ``remap`` puts onto one key are one output, named after that key, playing them all in log-time order
+    (:func:`remap_ports`): a recording's segments (train, then test1 ...) as one stream. At ``rate: max`` the
     pipeline is lossless and deterministic. On a terminal it draws a :class:`ProgressBar` on stderr.
 
     >>> import tempfile
@@ -153,31 +236,28 @@ class Replay(Operator):
     @classmethod
     def ports(cls, params: ReplayParams) -> tuple[dict[str, str], dict[str, str]]:
         types = RecordingPlayer(params.path, params.keys, start_s=params.start_s).types  # refuses what cannot play
-        unknown = sorted(set(params.remap) - types.keys())
-        if unknown:
-            raise RecordingError(f"{params.path}: remap names {', '.join(unknown)}, which it does not play; "
-                                 f"keys played: {', '.join(types)}")
-        return {}, types
+        return {}, remap_ports(params.path, types, params.remap).types
 
     @classmethod
     def default_output_keys(cls, params: ReplayParams) -> dict[str, str]:
-        return {key: params.remap.get(key, key) for key in played_types(params.path, params.keys)}
+        return remap_ports(params.path, played_types(params.path, params.keys), params.remap).keys
 
     def setup(self) -> None:
         p = self.params
         self.player = RecordingPlayer(p.path, p.keys, None if p.rate == "max" else p.rate, p.loop, p.start_s,
                                       p.end_s)
+        self.port_of = remap_ports(p.path, self.player.types, p.remap).port_of
 
     def run(self) -> None:
         bar = self._progress_bar()
-        started, emit = time.monotonic(), self.emit
+        started, emit, port_of = time.monotonic(), self.emit, self.port_of
         for count, (due_s, key, payload, time_ns) in enumerate(self.player, 1):
             if due_s is not None and (delay := started + due_s - time.monotonic()) > 0:
                 if self.wait(delay):
                     break
             elif not count & 63 and self.stopping:  # not waiting (max rate, or late): a few more are not published
                 break
-            emit(key, payload, time_ns)
+            emit(port_of[key], payload, time_ns)
             if bar is not None:
                 bar.passes = self.player.passes
                 bar.update(time_ns - self.player.shift_ns, count, time.monotonic())

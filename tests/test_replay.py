@@ -17,12 +17,13 @@ import zenoh
 from conftest import load_text, run
 from flowcore import Operator, Params, bus, cli, messages, registry
 from flowcore.pipeline import PipelineError
-from flowcore.recording import RecordingWriter, inspect, read
+from flowcore.recording import RecordingError, RecordingWriter, inspect, read
 from flowcore.runtime import Runtime
-from operators.replay import NS, RecordingPlayer
+from operators.replay import NS, RecordingPlayer, remap_ports
 from test_recording import write_ros2_bag
 
 REPO = Path(__file__).resolve().parents[1]
+SWIVEL = REPO / "recordings" / "swivel.mcap"
 ENV = {**os.environ, "PYTHONPATH": str(REPO)}
 MS = 1_000_000
 
@@ -137,6 +138,67 @@ def test_remap_and_outputs_declared_per_channel(tmp_path, namespace):
     assert {c.key: c.count for c in inspect(out).channels} == {f"{namespace}/only/b": 20}
 
 
+def test_remap_merges_channels_of_one_type_onto_one_output_in_log_time_order(tmp_path, namespace):
+    source = write_two_channels(tmp_path / "in.mcap")  # arm/a and arm/b interleaved, with ties
+    out = tmp_path / "merged.mcap"
+    pipe = load_text(tmp_path, replay_pipeline(namespace, f"path: '{source}', rate: max, remap: {{arm/a: arm/both, "
+                                                          f"arm/b: arm/both}}", record=f"record: {{path: '{out}'}}"))
+    node = pipe.nodes[0]
+    assert node.output_types == {"arm/both": "Scalar"} and node.output_keys == {"arm/both": f"{namespace}/arm/both"}
+    code, _, runtime = run(pipe)
+    assert code == 0 and runtime.runners[0].stats.emitted == 200
+    assert recorded(out) == [(f"{namespace}/arm/both", payload, t) for _, payload, t in recorded(source)]
+
+
+def test_a_key_expression_in_remap_plays_the_swivel_trajectories_as_one_stream(tmp_path, namespace):
+    keys = ["swivel/*/hand_pose", "swivel/*/swivel_angle"]
+    out = tmp_path / "swivel.mcap"
+    pipe = load_text(tmp_path, replay_pipeline(
+        namespace, f"path: '{SWIVEL}', rate: max, keys: [{', '.join(keys)}], "
+                   f"remap: {{swivel/*/hand_pose: hand_pose, swivel/*/swivel_angle: swivel_angle}}",
+        record=f"record: {{path: '{out}'}}") + """
+  - {name: sink, type: test_collect, inputs: {a: hand_pose}}
+""")
+    assert pipe.nodes[0].output_types == {"hand_pose": "Vector", "swivel_angle": "Scalar"}
+    code, ops, _ = run(pipe)
+    assert code == 0
+    times = [t for _, t, _ in ops["sink"].seen]
+    poses = [m for m in read(SWIVEL, keys) if m.key.endswith("hand_pose")]
+    assert len(times) == 2000 + 4 * 1500 and times == [m.time_ns for m in poses]
+    assert all(earlier < later for earlier, later in zip(times, times[1:]))  # strictly, across each seam too
+    seam = 2000  # train's last sample, then test1's first
+    assert [m.key for m in poses[seam - 1: seam + 1]] == ["swivel/train/hand_pose", "swivel/test1/hand_pose"]
+    assert times[seam] - times[seam - 1] == NS  # the recording's 1 s gap between trajectories
+    for name in ("hand_pose", "swivel_angle"):
+        assert [(payload, t) for _, payload, t in recorded(out, [f"{namespace}/{name}"])] == \
+            [(m.payload, m.time_ns) for m in read(SWIVEL, [f"swivel/*/{name}"])]
+
+
+@pytest.mark.parametrize("remap", ["{arm/a: arm/x, arm/p: arm/x}", "{arm/*: arm/x}"])
+def test_channels_of_different_types_onto_one_key_are_refused(tmp_path, namespace, remap):
+    source = tmp_path / "mixed.mcap"
+    with RecordingWriter(source) as recording:
+        recording.write("arm/a", "Scalar", messages.encode({"value": 1}), MS)
+        recording.write("arm/p", "Vector", messages.encode({"values": [1.0]}), 2 * MS)
+    with pytest.raises(PipelineError) as caught:
+        load_text(tmp_path, replay_pipeline(namespace, f"path: '{source}', rate: max, remap: {remap}"))
+    assert [str(p) for p in caught.value.problems] == [
+        f"{tmp_path}/p.yaml:6: operator 'replay' (replay): {source}: remap puts channels of different types onto key "
+        f"'arm/x': arm/a (Scalar) and arm/p (Vector); a key carries one type: remap only channels of one type onto it, "
+        f"and the others onto keys of their own"]
+
+
+def test_remap_exact_entries_win_over_expressions_and_merged_ports_do_not_collide():
+    types = {"a/x": "Scalar", "a/y": "Scalar", "b/x": "Scalar"}
+    ports = remap_ports("r.mcap", types, {"a/*": "a", "a/y": "y"})
+    assert ports.port_of == {"a/x": "a/x", "a/y": "a/y", "b/x": "b/x"}
+    assert ports.keys == {"a/x": "a", "a/y": "y", "b/x": "b/x"}
+    assert remap_ports("r.mcap", types, {"a/*": "a", "a/**": "a"}).keys == {"a": "a", "b/x": "b/x"}
+    with pytest.raises(RecordingError, match="merges a/y, b/x onto 'a/x', which is also the port of channel a/x, "
+                                             "remapped to 'elsewhere'; merge them onto another key"):
+        remap_ports("r.mcap", types, {"a/x": "elsewhere", "a/y": "a/x", "b/x": "a/x"})
+
+
 def test_max_rate_through_a_two_input_operator_gives_identical_recordings(tmp_path, namespace):
     source = write_two_channels(tmp_path / "in.mcap", count=3000)
     outputs = []
@@ -225,6 +287,10 @@ def test_ros2_bag_is_replayed_as_flowcore_messages(tmp_path, namespace):
     ("path: '{tmp}/p.yaml'", "{tmp}/p.yaml: not an MCAP file"),
     ("path: '{tmp}/in.mcap', keys: [leg/*]", "{tmp}/in.mcap: no channel matches ['leg/*']; its keys: arm/a, arm/b"),
     ("path: '{tmp}/in.mcap', remap: {arm/c: c}", "{tmp}/in.mcap: remap names arm/c, which it does not play"),
+    ("path: '{tmp}/in.mcap', remap: {leg/*: c}", "{tmp}/in.mcap: remap's leg/* matches no key it plays; keys played"),
+    ("path: '{tmp}/in.mcap', remap: {arm/*: c, arm/**: d}",
+     "{tmp}/in.mcap: remap sends arm/a to different keys: arm/* -> c, arm/** -> d; give it an entry of its own"),
+    ("path: '{tmp}/in.mcap', remap: {'arm/*/**/': c}", "{tmp}/in.mcap: remap: 'arm/*/**/' is not a valid Zenoh key"),
     ("path: '{tmp}/in.mcap', rate: 0", "parameter 'rate': Value error, rate is a factor of real time of at least 0.001"),
     ("path: '{tmp}/in.mcap', rate: 1.0e-300", "parameter 'rate': Value error, rate is a factor of real time of at least"),
     ("path: '{tmp}/in.mcap', rate: fast", "parameter 'rate': Value error, rate is a factor"),
