@@ -1,0 +1,451 @@
+"""Human-like elbow control of a 7-DoF arm: the end-effector pose as the task, the elbow swivel angle in its null
+space. The plain controller (:class:`SwivelController`) and the ``swivel_control`` operator around it."""
+
+from __future__ import annotations
+
+import math
+from typing import Literal, NamedTuple, get_args
+
+import numpy as np
+import pinocchio as pin
+from pydantic import Field as PydanticField
+from pydantic import model_validator
+
+from flowcore import Field, Operator, Params, Sample
+from operators import robots
+from operators.human_arm import EULER_NAMES, rotation_from_euler, swivel_angle, swivel_angle_gradient
+from operators.mujoco_op import _in_joint_order
+from operators.robots import Robot, RobotName
+
+Mode = Literal["task_priority", "paper"]
+MODES = get_args(Mode)
+
+DEFAULT_SCALE = 1.0
+"""Human hand position -> robot end-effector position: no scaling (see :class:`SwivelController`)."""
+DEFAULT_OFFSET = (0.25, 0.0, 0.10)
+"""Added to the scaled hand position (m, world axes, from the robot's shoulder site): 25 cm forward, 10 cm up."""
+DEFAULT_FADE_START = math.radians(160.0)
+"""Elbow angle (rad, pi = straight arm) from which the swivel task fades out."""
+DEFAULT_FADE_END = math.radians(175.0)
+"""Elbow angle (rad) at and beyond which the swivel task is off."""
+
+FLANGE_IN_HAND = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+"""The flange axes in the hand frame (columns): flange x along the thumb (hand y), flange y out of the back of the
+hand (hand z), flange z, the tool direction, along the fingers (hand x)."""
+
+
+class SwivelStep(NamedTuple):
+    """What one control step gives: the joint command, and what the controller measured on the robot."""
+
+    position: np.ndarray
+    """Next joint position command, ``q + velocity dt`` (rad)."""
+    velocity: np.ndarray
+    """Joint velocities (rad/s), within the joint velocity limits."""
+    swivel: float
+    """The robot's own swivel angle at the measured q (rad; NaN where undefined: a straight arm)."""
+    ee_error: float
+    """End-effector position error ``|p_d - p|`` at the measured q (m)."""
+    fade: float
+    """Weight of the swivel task, 1 (on) to 0 (off, a nearly straight arm)."""
+
+
+class SwivelController:
+    """Joint velocities that put a 7-DoF arm's end effector at a target pose with its elbow at a desired swivel
+    angle: velocity-level redundancy resolution, one call of :meth:`step` per measured state.
+
+    The end-effector pose is the primary task, the elbow swivel angle psi the secondary, resolved in the primary's
+    null space; psi is measured on the robot as on the human (:func:`operators.human_arm.swivel_angle` of the
+    robot's ``shoulder``, ``elbow`` and ``wrist`` sites, gravity as the reference), so a swivel angle predicted from
+    a human's hand pose is the robot's set-point as it is.
+
+    **Primary task** (both modes): damped least squares on the 6-D end-effector error,
+
+        v = v_d + [k_p (p_d - p); k_o log(R_d R^T)],   J^# = J^T (J J^T + lambda^2 I)^-1,   qdot_1 = J^# v
+
+    with J the ee site Jacobian (world-aligned, linear rows first) and v_d an optional feed-forward twist.
+
+    **Secondary task**, ``mode="task_priority"`` (the default): the swivel Jacobian
+    ``J_psi = dpsi/dE J_E + dpsi/dW J_W + dpsi/dS J_S`` (E, W, S the elbow, wrist and shoulder site position
+    Jacobians; :func:`operators.human_arm.swivel_angle_gradient`; the shoulder term is zero on an arm whose shoulder
+    site sits on its first axis) and the task-priority solution
+
+        N = I - J^# J,   Jt = J_psi N,   qdot = qdot_1 + f Jt^T (psidot_d + k_psi wrap(psi_d - psi) - J_psi qdot_1)
+                                                     / (Jt Jt^T + mu^2)
+
+    which moves the elbow along its circle at the desired rate while the end effector stays where the primary task
+    puts it; the feedback ``k_psi (psi_d - psi)`` removes what the feed-forward ``psidot_d`` leaves.
+
+    ``mode="paper"``: eqs. 18-20 of the paper as written, ``qdot = J^# v + f N J_E^+ psidot_d u_psi`` with
+    ``u_psi = SE x EW / |SE x EW|`` (eq. 19) and ``J_E`` the elbow position Jacobian, fed the desired swivel rate
+    alone, as eq. 20 is (no feedback: ``swivel_gain`` is not used). The primary task is the same as above, so the
+    two modes differ only in the null-space term. That term is defective (see References): kept to compare with.
+
+    **Fade** f (both modes). Near a straight arm the elbow circle shrinks to a point: psi is undefined there and its
+    gradient grows as one over the circle's radius. With the elbow angle beta (the angle at the elbow between the
+    upper arm and the forearm, pi = straight) the swivel task has weight f = 1 up to ``fade_start``, 0 from
+    ``fade_end``, and the smooth step ``3 s^2 - 2 s^3`` of ``s = (fade_end - beta) / (fade_end - fade_start)``
+    between, so the null-space motion dies out before it can blow up; the end-effector task goes on.
+
+    **Limits.** The joint velocities are scaled down together, all by the same factor, so that none exceeds its
+    velocity limit (which keeps the direction of the motion, and so the task it resolves; counted
+    ``scaled_velocity``); then each joint whose next position ``q + qdot dt`` would leave the position limits is
+    stopped at the limit (counted ``clipped_position``: at a limit the tasks give way).
+
+    **Hand mapping** (:meth:`target_from_hand`). A human 6-D hand pose ``[x, y, z, theta_x, theta_y, theta_z]`` (m,
+    rad; origin at the human's right shoulder, x forward, y left, z up, ``R = Rz Ry Rx``: the paper's pose, as
+    :mod:`operators.human_arm` defines it) becomes the end-effector target
+
+        p_d = S + offset + scale [x, y, z],   R_d = R_hand FLANGE_IN_HAND
+
+    with S the robot's shoulder site at its home configuration (the robot's world axes are the human's: x forward,
+    z up) and :data:`FLANGE_IN_HAND` putting the flange's tool axis along the fingers. The defaults, ``scale`` 1 and
+    ``offset`` (0.25, 0, 0.10) m, keep a human's reach (hand 0.26-0.56 m from the shoulder) inside a KUKA LWR4+'s:
+    its wrist stays between the distance its elbow limit allows and the straight arm, with its elbow bent short of
+    the fade, and its end effector above its base.
+
+    Parameters
+    ----------
+    robot
+        A robot name (see :func:`operators.robots.names`) or a loaded :class:`operators.robots.Robot`: 7 joints and
+        the sites ``shoulder``, ``elbow``, ``wrist``, ``ee``.
+    mode
+        ``"task_priority"`` or ``"paper"`` (above).
+    position_gain, orientation_gain
+        k_p and k_o (1/s): the end-effector error's decay rate.
+    swivel_gain
+        k_psi (1/s): the swivel error's decay rate (``task_priority`` only).
+    damping
+        lambda of the end-effector damped least squares (in J's units, m/rad and rad/rad): larger is more robust
+        near singularities and less accurate.
+    swivel_damping
+        mu of the swivel task's damped inverse (rad/rad).
+    fade_start, fade_end
+        Elbow angles (rad, 0 < fade_start < fade_end <= pi) of the fade (above).
+    dt
+        Control period (s): the next position command is ``q + qdot dt``, and the position limits hold for it.
+    scale, offset
+        The hand mapping (above): a factor > 0, and 3 numbers (m).
+
+    Examples
+    --------
+    >>> controller = SwivelController("kuka_lwr4")
+    >>> q = np.array([-0.5, -1.8, -0.5, -1.25, 0.0, 0.0, 0.0])  # reaching forward, the elbow low and out
+    >>> position, rotation = controller.target_from_hand([0.35, -0.15, 0.05, 0.0, 0.3, 0.0])
+    >>> step = controller.step(q, position, rotation, swivel=-0.5)
+    >>> step.velocity.shape, bool(np.all(np.abs(step.velocity) <= controller.robot.velocity_limit))
+    ((7,), True)
+    >>> for _ in range(2000):  # integrate the commands: the controller as inverse kinematics
+    ...     step = controller.step(step.position, position, rotation, swivel=-0.5)
+    >>> bool(step.ee_error < 1e-9), round(step.swivel, 6)
+    (True, -0.5)
+
+    References
+    ----------
+    H. Su, W. Qi, Y. Hu, H. R. Karimi, G. Ferrigno, E. De Momi, "An Incremental Learning Framework for Human-like
+    Redundancy Optimization of Anthropomorphic Manipulators", IEEE: Sec. II-E, eqs. 17-20 (velocity-level control
+    of a KUKA LWR4+ with the swivel angle in the null space of the end-effector task), Fig. 1-2 (swivel angle).
+
+    Why ``mode="paper"`` falls short: on a spherical-revolute-spherical arm the elbow position depends on the three
+    shoulder joints only and stays on a sphere about the shoulder, so J_E has rank 2, and the motion
+    ``J_E^+ u_psi`` moves the wrist as well; the end-effector projection N removes most of it, and the swivel angle
+    follows the desired rate by only a fraction (about a fifth). The direction of eq. 19 is also the opposite of
+    the elbow's motion for a growing psi (``SE x EW`` is minus the circle tangent ``n x SE``), and the desired
+    rate (rad/s) is used as an elbow speed (m/s) without the elbow circle's radius. The task-priority form above,
+    with the exact swivel Jacobian and feedback on psi, has none of these faults.
+    """
+
+    def __init__(self, robot: str | Robot = "kuka_lwr4", mode: Mode = "task_priority", position_gain: float = 100.0,
+                 orientation_gain: float = 50.0, swivel_gain: float = 50.0, damping: float = 0.01,
+                 swivel_damping: float = 0.01, fade_start: float = DEFAULT_FADE_START,
+                 fade_end: float = DEFAULT_FADE_END, dt: float = 0.001, scale: float = DEFAULT_SCALE,
+                 offset=DEFAULT_OFFSET):
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        for name, value, unit in (("position_gain", position_gain, "1/s"), ("orientation_gain", orientation_gain,
+                                  "1/s"), ("swivel_gain", swivel_gain, "1/s"), ("damping", damping, "J's units"),
+                                  ("swivel_damping", swivel_damping, "rad/rad")):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a number >= 0 ({unit}), got {value!r}")
+        for name, value, unit in (("dt", dt, "s"), ("scale", scale, "a factor")):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a number > 0 ({unit}), got {value!r}")
+        if not 0 < fade_start < fade_end <= math.pi:
+            raise ValueError(f"fade_start and fade_end must be elbow angles with 0 < fade_start < fade_end <= pi "
+                             f"(rad), got {fade_start!r} and {fade_end!r}")
+        offset = np.asarray(offset, dtype=float)
+        if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+            raise ValueError(f"offset must be 3 finite numbers (m), got {offset.tolist()!r}")
+        self.robot = robot if isinstance(robot, Robot) else robots.load(robot)
+        if self.robot.nq != 7:
+            raise ValueError(f"{self.robot.name} has {self.robot.nq} joints; swivel control needs a 7-DoF arm")
+        self.mode = mode
+        self.gains = np.array([position_gain] * 3 + [orientation_gain] * 3)
+        self.swivel_gain = float(swivel_gain)
+        self.damping_squared, self.swivel_damping_squared = damping**2, swivel_damping**2
+        self.fade_start, self.fade_end = float(fade_start), float(fade_end)
+        self.dt, self.scale, self.offset = float(dt), float(scale), offset
+        self.shoulder = self.robot.site_pose(self.robot.home, "shoulder").translation.copy()
+        self._frames = [self.robot.site_ids[site] for site in ("shoulder", "elbow", "wrist", "ee")]
+        self._identity = np.eye(self.robot.nq)
+        self.counts = {"scaled_velocity": 0, "clipped_position": 0}
+
+    def target_from_hand(self, hand) -> tuple[np.ndarray, np.ndarray]:
+        """End-effector target ``(position (m), rotation)`` in the robot's world for a human 6-D hand pose
+        ``[x, y, z, theta_x, theta_y, theta_z]`` (m, rad): the hand mapping of the class docstring."""
+        hand = np.asarray(hand, dtype=float)
+        if hand.shape != (6,) or not np.all(np.isfinite(hand)):
+            raise ValueError(f"hand must be 6 finite numbers {EULER_NAMES} (m, rad), got {hand.tolist()!r}")
+        return self.shoulder + self.offset + self.scale * hand[:3], rotation_from_euler(*hand[3:]) @ FLANGE_IN_HAND
+
+    def _kinematics(self, q):
+        """Site positions (shoulder, elbow, wrist, ee), the ee rotation, the ee Jacobian (6 x 7) and the shoulder,
+        elbow and wrist position Jacobians (3 x 7 each), from one forward-kinematics pass."""
+        model, data = self.robot.model, self.robot.data
+        pin.computeJointJacobians(model, data, q)
+        placements = [pin.updateFramePlacement(model, data, frame) for frame in self._frames]
+        jacobians = [pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED) for frame in self._frames]
+        positions = [placement.translation for placement in placements]
+        return positions, placements[3].rotation, jacobians[3], [jacobian[:3] for jacobian in jacobians[:3]]
+
+    def swivel_jacobian(self, q) -> tuple[float, np.ndarray]:
+        """The robot's swivel angle psi (rad) at joint positions ``q`` and its Jacobian ``dpsi/dq`` (7,), through
+        the shoulder, elbow and wrist sites. ValueError where psi is undefined (a straight arm)."""
+        (shoulder, elbow, wrist, _), _, _, site_jacobians = self._kinematics(self._joints(q, "q"))
+        return float(swivel_angle(shoulder, elbow, wrist)), _swivel_jacobian(shoulder, elbow, wrist, site_jacobians)
+
+    def step(self, q, position, rotation, swivel: float, twist=None, swivel_rate: float = 0.0) -> SwivelStep:
+        """One control step at measured joint positions ``q`` (rad) towards the ee target ``position`` (m) and
+        ``rotation`` (3 x 3) and the desired swivel angle ``swivel`` (rad); ``twist`` is the target's velocity
+        (6: m/s, then rad/s, world axes; zero when None) and ``swivel_rate`` the desired swivel rate (rad/s), both
+        feed-forward."""
+        q = self._joints(q, "q")
+        (shoulder, elbow, wrist, ee), ee_rotation, jacobian, site_jacobians = self._kinematics(q)
+        position_error = position - ee
+        task = np.concatenate([position_error, pin.log3(rotation @ ee_rotation.T)]) * self.gains
+        if twist is not None:
+            task += twist
+        gram = jacobian @ jacobian.T
+        gram.flat[::7] += self.damping_squared
+        inverse = np.linalg.solve(gram, jacobian).T
+        velocity = inverse @ task
+        upper_arm, forearm = elbow - shoulder, wrist - elbow
+        cos_elbow = -upper_arm @ forearm / math.sqrt((upper_arm @ upper_arm) * (forearm @ forearm))
+        fade = self._fade(math.acos(min(1.0, max(-1.0, cos_elbow))))
+        try:
+            measured_swivel = float(swivel_angle(shoulder, elbow, wrist))
+        except ValueError:
+            measured_swivel = math.nan
+        if fade > 0.0:
+            null_space = self._identity - inverse @ jacobian
+            if self.mode == "task_priority":
+                swivel_row = _swivel_jacobian(shoulder, elbow, wrist, site_jacobians)
+                projected = swivel_row @ null_space
+                error = math.remainder(swivel - measured_swivel, 2 * math.pi)
+                wanted = swivel_rate + self.swivel_gain * error - swivel_row @ velocity
+                velocity = velocity + (fade * wanted / (projected @ projected + self.swivel_damping_squared)) * projected
+            else:
+                normal = pin.skew(upper_arm) @ forearm
+                elbow_velocity = (swivel_rate / math.sqrt(normal @ normal)) * normal
+                velocity = velocity + fade * (null_space @ (np.linalg.pinv(site_jacobians[1]) @ elbow_velocity))
+        velocity, command = self._within_limits(q, velocity)
+        return SwivelStep(command, velocity, measured_swivel, math.sqrt(position_error @ position_error), fade)
+
+    def _fade(self, elbow_angle: float) -> float:
+        if elbow_angle <= self.fade_start:
+            return 1.0
+        if elbow_angle >= self.fade_end:
+            return 0.0
+        s = (self.fade_end - elbow_angle) / (self.fade_end - self.fade_start)
+        return s * s * (3.0 - 2.0 * s)
+
+    def _within_limits(self, q: np.ndarray, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The velocities scaled into the velocity limits, and the next position clipped into the position limits
+        (with the velocity that reaches it)."""
+        robot = self.robot
+        excess = float(np.max(np.abs(velocity) / robot.velocity_limit))
+        if excess > 1.0:
+            velocity = velocity / excess
+            self.counts["scaled_velocity"] += 1
+        command = q + velocity * self.dt
+        clipped = np.minimum(np.maximum(command, robot.lower), robot.upper)
+        if not np.array_equal(clipped, command):
+            self.counts["clipped_position"] += 1
+            return (clipped - q) / self.dt, clipped
+        return velocity, command
+
+    def _joints(self, q, what: str) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.robot.nq,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"{self.robot.name}: {what} must be {self.robot.nq} finite joint positions "
+                             f"{self.robot.joint_names} (rad), got {q.tolist()!r}")
+        return q
+
+
+def _swivel_jacobian(shoulder, elbow, wrist, site_jacobians) -> np.ndarray:
+    """``dpsi/dq = dpsi/dE J_E + dpsi/dW J_W + dpsi/dS J_S`` with ``dpsi/dS = -(dpsi/dE + dpsi/dW)``."""
+    d_elbow, d_wrist = swivel_angle_gradient(shoulder, elbow, wrist)
+    shoulder_jacobian, elbow_jacobian, wrist_jacobian = site_jacobians
+    return d_elbow @ elbow_jacobian + d_wrist @ wrist_jacobian - (d_elbow + d_wrist) @ shoulder_jacobian
+
+
+class SwivelControlParams(Params):
+    robot: RobotName = Field("kuka_lwr4", description="robot arm controlled, a 7-DoF arm of operators/robots/*.xml")
+    mode: Mode = Field("task_priority", description="task_priority: the swivel task in the end-effector task's null "
+                       "space through the exact swivel Jacobian, with feedback; paper: eqs. 18-20 of Su et al. as "
+                       "written (J_E^+ u_psi, feed-forward only), to compare with")
+    position_gain: float = Field(100.0, ge=0, description="end-effector position gain, 1/s")
+    orientation_gain: float = Field(50.0, ge=0, description="end-effector orientation gain, 1/s")
+    swivel_gain: float = Field(50.0, ge=0, description="swivel-angle feedback gain, 1/s (task_priority)")
+    damping: float = Field(0.01, ge=0, description="damping lambda of the end-effector damped least squares, in the "
+                           "Jacobian's units (m/rad, rad/rad)")
+    swivel_damping: float = Field(0.01, ge=0, description="damping mu of the swivel task's inverse, rad/rad")
+    fade_start: float = Field(DEFAULT_FADE_START, gt=0, le=math.pi, description="elbow angle (rad, pi = straight "
+                              "arm) from which the swivel task fades out")
+    fade_end: float = Field(DEFAULT_FADE_END, gt=0, le=math.pi, description="elbow angle (rad) from which the "
+                            "swivel task is off")
+    dt_s: float = Field(0.001, gt=0, description="control period, s: the plant's state period (the command's "
+                        "position is q + velocity dt_s)")
+    scale: float = Field(DEFAULT_SCALE, gt=0, description="human hand position -> robot end-effector position "
+                         "factor")
+    offset: list[float] = PydanticField(list(DEFAULT_OFFSET), min_length=3, max_length=3, description="added to "
+                                        "the scaled hand position, m, world axes, from the robot's shoulder site")
+
+    @model_validator(mode="after")
+    def _fade_in_order(self) -> "SwivelControlParams":
+        if not self.fade_start < self.fade_end:
+            raise ValueError(f"fade_start ({self.fade_start:g} rad) must be below fade_end ({self.fade_end:g} rad)")
+        return self
+
+
+class SwivelControl(Operator):
+    """Joint position commands that put a robot arm's end effector where a human's hand is, mapped into the robot's
+    workspace, with its elbow at a desired swivel angle (:class:`SwivelController`).
+
+    One ``command`` per sample on ``state`` (the plant's rate), for that measurement with the latest ``hand`` and
+    ``swivel`` held, stamped with the state's event time, together with ``robot_swivel`` (the robot's own swivel
+    angle at the measured state, rad; NaN where undefined) and ``ee_error`` (the end-effector position error there,
+    m). ``hand`` and ``swivel`` only change what is held; they emit nothing. A state that comes before both have
+    come is held and answered when the last of them arrives, at that sample's event time; a later state replaces a
+    held one not yet answered. The inputs are declared hand, swivel, state, so targets at a state's event time are
+    taken before it. The targets are held still (no feed-forward): a 30 Hz hand stream is followed a step at a time,
+    through the controller's feedback gains.
+
+    ``hand`` is a Vector with the human 6-D hand pose ``[x, y, z, theta_x, theta_y, theta_z]`` (m, rad; with
+    ``name`` it must be those names in that order), ``swivel`` a Scalar (rad; for example the IN-DCNN's prediction),
+    ``state`` a JointState with ``position`` (with ``name`` in any order), meant to be wired as a feedback input
+    from the ``mujoco`` operator. ``command`` carries the robot's joint ``name``, ``position`` (``q + velocity
+    dt_s``) and ``velocity`` (rad/s), for the ``mujoco`` operator's ``control: position``.
+
+    Counted in the run summary: ``refused_malformed`` (a hand, swivel or state that does not fit: not used),
+    ``refused_nan`` (NaN or infinity: not used), ``scaled_velocity`` and ``clipped_position`` (commands brought
+    into the joint limits, see :class:`SwivelController`), ``waited_for_target`` (a state answered only when the
+    targets came) and ``dropped_before_target`` (a state before the targets that a later state replaced, or that
+    no target ever came for).
+
+    Parameters
+    ----------
+    robot, mode, position_gain, orientation_gain, swivel_gain, damping, swivel_damping, fade_start, fade_end, dt_s,
+    scale, offset
+        See :class:`SwivelControlParams` and :class:`SwivelController`.
+
+    Examples
+    --------
+    >>> out = []
+    >>> op = SwivelControl(SwivelControlParams(), emit=lambda port, data, time_ns: out.append(port))
+    >>> op.setup()
+    >>> state = {"position": [-0.63, -1.92, -0.51, -1.52, 0.55, -1.26, 1.77]}
+    >>> op.on_sample("state", Sample("robot/state", "state", 0, state, b""))  # no targets yet: held
+    >>> op.on_sample("hand", Sample("hand", "hand", 0, {"values": [0.35, -0.15, 0.05, 0.0, 0.3, 0.0]}, b""))
+    >>> op.on_sample("swivel", Sample("swivel", "swivel", 0, {"value": -0.5}, b""))
+    >>> op.on_sample("state", Sample("robot/state", "state", 1_000_000, state, b""))
+    >>> out
+    ['command', 'robot_swivel', 'ee_error', 'command', 'robot_swivel', 'ee_error']
+    >>> dict(op.counters)
+    {'waited_for_target': 1}
+
+    References
+    ----------
+    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
+    Manipulators", eqs. 17-20: see :class:`SwivelController`; operators/mujoco_op.py for the JointState conventions.
+    """
+
+    inputs = {"hand": "Vector", "swivel": "Scalar", "state": "JointState"}
+    outputs = {"command": "JointState", "robot_swivel": "Scalar", "ee_error": "Scalar"}
+    Params = SwivelControlParams
+
+    def setup(self) -> None:
+        p = self.params
+        self.controller = SwivelController(p.robot, p.mode, p.position_gain, p.orientation_gain, p.swivel_gain,
+                                           p.damping, p.swivel_damping, p.fade_start, p.fade_end, p.dt_s, p.scale,
+                                           p.offset)
+        self.joint_names = list(self.controller.robot.joint_names)
+        self._joint_index = {name: index for index, name in enumerate(self.joint_names)}
+        self._target: tuple[np.ndarray, np.ndarray] | None = None
+        self._swivel: float | None = None
+        self._unanswered: np.ndarray | None = None
+        self._reported = dict(self.controller.counts)
+
+    def on_sample(self, port: str, sample: Sample) -> None:
+        data = sample.data
+        if port == "state":
+            position = self._joint_position(data)
+            if position is None:
+                return
+            if self._target is None or self._swivel is None:
+                if self._unanswered is not None:
+                    self.count("dropped_before_target")
+                self._unanswered = position
+                return
+            self._command(position)
+            return
+        if port == "hand":
+            names, values = data.get("name"), data.get("values")
+            if (names and list(names) != list(EULER_NAMES)) or values is None or len(values) != 6:
+                self.count("refused_malformed")
+                return
+            if not all(map(math.isfinite, values)):
+                self.count("refused_nan")
+                return
+            self._target = self.controller.target_from_hand(values)
+        else:
+            value = data.get("value")
+            if not isinstance(value, (int, float)):
+                self.count("refused_malformed")
+                return
+            if not math.isfinite(value):
+                self.count("refused_nan")
+                return
+            self._swivel = float(value)
+        if self._unanswered is not None and self._target is not None and self._swivel is not None:
+            position, self._unanswered = self._unanswered, None
+            self.count("waited_for_target")
+            self._command(position)
+
+    def on_end(self) -> None:
+        if self._unanswered is not None:
+            self.count("dropped_before_target")
+            self._unanswered = None
+
+    def _command(self, position: np.ndarray) -> None:
+        step = self.controller.step(position, *self._target, self._swivel)
+        for what, total in self.controller.counts.items():
+            if total != self._reported[what]:
+                self.count(what, total - self._reported[what])
+                self._reported[what] = total
+        self.emit("command", {"name": self.joint_names, "position": step.position, "velocity": step.velocity})
+        self.emit("robot_swivel", {"value": step.swivel})
+        self.emit("ee_error", {"value": step.ee_error})
+
+    def _joint_position(self, data: dict) -> np.ndarray | None:
+        """The measured positions in the robot's joint order, or None (counted) when they do not fit the robot."""
+        position, names = data.get("position"), data.get("name")
+        if position is None or len(position) != len(self.joint_names) or (
+                names and (len(names) != len(position) or set(names) != set(self.joint_names))):
+            self.count("refused_malformed")
+            return None
+        if not all(map(math.isfinite, position)):
+            self.count("refused_nan")
+            return None
+        if names and list(names) != self.joint_names:
+            return _in_joint_order(position, [self._joint_index[name] for name in names])
+        return np.asarray(position, dtype=float)

@@ -1,0 +1,232 @@
+"""Swivel-angle null-space control: the swivel Jacobian, the controller in a closed MuJoCo loop (task-priority
+against the paper's eq. 18), the limits, the fade, the hand mapping, and the swivel_control operator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from flowcore import Sample, registry
+from operators.human_arm import HumanArm, swivel_angle, swivel_angle_gradient
+from operators.mujoco_sim import ArmSimulator
+from operators.swivel_control import (DEFAULT_OFFSET, FLANGE_IN_HAND, SwivelControl, SwivelControlParams,
+                                      SwivelController)
+
+DT = 0.001
+HAND = [0.35, -0.15, 0.05, 0.0, 0.3, 0.0]  # a human hand reaching forward, a little right, below the shoulder
+SWIVEL = -0.5  # rad: the elbow a little out to the right of its lowest point
+START = np.array([-0.5, -1.8, -0.5, -1.25, 0.0, 0.0, 0.0])  # near that pose, the elbow low and out
+SETTLED_STEPS = 100  # 100 ms at 1 kHz
+RADIUS, CIRCLE_HZ = 0.05, 0.5  # the end effector's circle (m, Hz), in the vertical plane facing the robot
+SWIVEL_AMPLITUDE, SWIVEL_HZ = 0.1, 0.25  # the desired swivel's slow sinusoid about SWIVEL (rad, Hz)
+
+
+def settled(controller: SwivelController, q, position, rotation, swivel, steps: int = 2000) -> np.ndarray:
+    """Joint positions at the target, from integrating the controller's commands (no dynamics)."""
+    for _ in range(steps):
+        q = controller.step(q, position, rotation, swivel).position
+    return q
+
+
+def numeric_gradient(function, q, step: float = 1e-6) -> np.ndarray:
+    """Central differences of ``function`` (scalar or vector valued) over the joints: (..., len(q))."""
+    columns = []
+    for joint in range(len(q)):
+        offset = np.zeros(len(q))
+        offset[joint] = step
+        columns.append((np.asarray(function(q + offset)) - np.asarray(function(q - offset))) / (2 * step))
+    return np.stack(columns, axis=-1)
+
+
+def robot_swivel(controller: SwivelController, q) -> float:
+    poses = controller.robot.site_poses(q)
+    return float(swivel_angle(*(poses[site].translation for site in ("shoulder", "elbow", "wrist"))))
+
+
+def test_the_swivel_jacobian_matches_finite_differences_on_the_robot():
+    controller = SwivelController("kuka_lwr4")
+    rng = np.random.default_rng(7)
+    checked = 0
+    while checked < 10:
+        q = rng.uniform(0.8 * controller.robot.lower, 0.8 * controller.robot.upper)
+        if abs(q[3]) < 0.3:  # a nearly straight arm: the swivel angle is ill-conditioned
+            continue
+        psi, jacobian = controller.swivel_jacobian(q)
+        assert psi == pytest.approx(robot_swivel(controller, q))
+        np.testing.assert_allclose(jacobian, numeric_gradient(lambda x: robot_swivel(controller, x), q), atol=1e-6)
+        checked += 1
+
+
+def test_the_swivel_gradient_matches_finite_differences_on_the_human_arm():
+    arm = HumanArm()
+    rng = np.random.default_rng(8)
+    for _ in range(10):
+        q = rng.uniform(-1.0, 1.0, 7)
+        q[3] = rng.uniform(0.4, 2.0)  # elbow bent
+        pose = arm.forward(q)
+        d_elbow, d_wrist = swivel_angle_gradient(pose.shoulder, pose.elbow, pose.wrist)
+        elbow_jacobian = numeric_gradient(lambda x: arm.forward(x).elbow, q)
+        wrist_jacobian = numeric_gradient(lambda x: arm.forward(x).wrist, q)
+        np.testing.assert_allclose(d_elbow @ elbow_jacobian + d_wrist @ wrist_jacobian,
+                                   numeric_gradient(arm.swivel, q), atol=1e-6)
+
+
+def circle(t: float, centre: np.ndarray):
+    """The ee target at time t (starting at ``centre`` + 0, going round a circle next to it), its velocity, and the
+    desired swivel and its rate."""
+    angle = 2 * math.pi * CIRCLE_HZ * t
+    speed = 2 * math.pi * CIRCLE_HZ * RADIUS
+    position = centre + RADIUS * np.array([0.0, math.cos(angle) - 1.0, math.sin(angle)])
+    velocity = speed * np.array([0.0, -math.sin(angle), math.cos(angle), 0.0, 0.0, 0.0])
+    swivel_angle_ = 2 * math.pi * SWIVEL_HZ * t
+    return (position, velocity, SWIVEL + SWIVEL_AMPLITUDE * math.sin(swivel_angle_),
+            SWIVEL_AMPLITUDE * 2 * math.pi * SWIVEL_HZ * math.cos(swivel_angle_))
+
+
+def closed_loop(mode: str, duration_s: float = 2.0):
+    """The controller driving ArmSimulator (position control, 1 kHz, one step per command ``q + qdot dt`` with
+    velocity qdot) round the circle; returns ee errors (m), swivel errors (rad), commands, velocities, counts."""
+    controller = SwivelController("kuka_lwr4", mode=mode, dt=DT)
+    centre, rotation = controller.target_from_hand(HAND)
+    start = settled(SwivelController("kuka_lwr4"), START, centre, rotation, SWIVEL)
+    sim = ArmSimulator(controller.robot, initial_position=start)
+    assert sim.timestep == DT
+    ee_errors, swivel_errors, commands, velocities = [], [], [], []
+    for index in range(round(duration_s / DT)):
+        position, twist, swivel, swivel_rate = circle(index * DT, centre)
+        step = controller.step(sim.state()[0], position, rotation, swivel, twist=twist, swivel_rate=swivel_rate)
+        ee_errors.append(step.ee_error)
+        swivel_errors.append(math.remainder(swivel - step.swivel, 2 * math.pi))
+        commands.append(step.position)
+        velocities.append(step.velocity)
+        sim.command(step.position, step.velocity)
+        sim.step(1)
+    return (np.array(ee_errors), np.abs(swivel_errors), np.array(commands), np.array(velocities),
+            controller.counts | sim.counts)
+
+
+@pytest.fixture(scope="module")
+def loops():
+    return {mode: closed_loop(mode) for mode in ("task_priority", "paper")}
+
+
+def test_task_priority_tracks_the_circle_and_the_swivel_in_mujoco(loops):
+    ee_errors, swivel_errors, _, _, counts = loops["task_priority"]
+    assert ee_errors[SETTLED_STEPS:].max() < 1e-3
+    assert np.degrees(swivel_errors[SETTLED_STEPS:].max()) < 0.05
+    assert counts["clipped_position"] == counts["clipped_velocity"] == counts["scaled_velocity"] == 0
+
+
+def test_the_papers_null_space_term_tracks_the_swivel_far_worse(loops):
+    task_priority, paper = loops["task_priority"][1], loops["paper"][1]
+    assert paper[SETTLED_STEPS:].max() > 20 * task_priority[SETTLED_STEPS:].max()
+    assert loops["paper"][0][SETTLED_STEPS:].max() < 1e-3  # the end-effector task is the same in both
+
+
+def test_commands_stay_within_the_joint_limits():
+    controller = SwivelController("kuka_lwr4")
+    robot = controller.robot
+    q = robot.upper - 0.001  # at the upper limits, the target far away and behind: every limit is pushed
+    far = np.array([-1.5, 0.5, 0.2])
+    for _ in range(200):
+        step = controller.step(q, far, np.eye(3), swivel=0.0)
+        assert np.all(step.position >= robot.lower) and np.all(step.position <= robot.upper)
+        assert np.all(np.abs(step.velocity) <= robot.velocity_limit * (1 + 1e-12))
+        np.testing.assert_allclose(step.position, q + step.velocity * DT)
+        q = step.position
+    assert controller.counts["scaled_velocity"] > 0 and controller.counts["clipped_position"] > 0
+
+
+def test_the_swivel_task_fades_out_at_a_straight_arm():
+    controller = SwivelController("kuka_lwr4")
+    straight = np.zeros(7)  # upright, the elbow on the shoulder-wrist axis: no swivel angle
+    ee = controller.robot.site_pose(straight, "ee")
+    step = controller.step(straight, ee.translation, ee.rotation, swivel=1.0)
+    assert step.fade == 0.0 and math.isnan(step.swivel)
+    np.testing.assert_allclose(step.velocity, 0.0, atol=1e-12)
+    midway = (controller.fade_start + controller.fade_end) / 2  # an elbow angle inside the fade
+    bent = np.array([0.0, 0.0, 0.0, math.pi - midway, 0.0, 0.0, 0.0])
+    ee = controller.robot.site_pose(bent, "ee")
+    assert 0.0 < controller.step(bent, ee.translation, ee.rotation, swivel=1.0).fade < 1.0
+
+
+def test_the_hand_mapping():
+    controller = SwivelController("kuka_lwr4", scale=2.0, offset=[0.1, 0.0, 0.0])
+    position, rotation = controller.target_from_hand([0.3, 0.1, -0.2, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(position, controller.shoulder + [0.7, 0.2, -0.4])
+    np.testing.assert_allclose(rotation[:, 2], [1.0, 0.0, 0.0])  # a hand pointing forward: the tool axis too
+    np.testing.assert_allclose(rotation, FLANGE_IN_HAND)
+    assert SwivelController().offset.tolist() == list(DEFAULT_OFFSET)
+
+
+@pytest.mark.parametrize("arguments, named", [
+    ({"mode": "nullspace"}, "mode"), ({"swivel_gain": -1.0}, "swivel_gain"), ({"dt": 0.0}, "dt"),
+    ({"fade_start": 3.0, "fade_end": 2.9}, "fade_start"), ({"offset": [0.0, 0.0]}, "offset"),
+    ({"robot": "zeno_arm"}, "7-DoF"),
+])
+def test_the_controller_refuses_bad_parameters_by_name(arguments, named):
+    with pytest.raises(ValueError, match=named):
+        SwivelController(**arguments)
+
+
+@pytest.mark.parametrize("params, named", [
+    ({"mode": "nullspace"}, "mode"), ({"position_gain": -1}, "position_gain"), ({"offset": [0.1]}, "offset"),
+    ({"fade_start": 3.0, "fade_end": 2.0}, "fade_start"), ({"dt_s": 0}, "dt_s"), ({"robot": "nobody"}, "robot"),
+])
+def test_the_operator_refuses_bad_parameters_by_name(params, named):
+    with pytest.raises(ValidationError, match=named):
+        SwivelControlParams(**params)
+
+
+def operator(**params):
+    out = []
+    op = SwivelControl(SwivelControlParams(**params), emit=lambda port, data, time_ns: out.append((port, data)))
+    op.setup()
+    return op, out
+
+
+def sample(port: str, time_ns: int, data: dict) -> Sample:
+    return Sample(f"robot/{port}", port, time_ns, data, b"")
+
+
+def test_the_operator_answers_each_state_with_a_command_the_robot_swivel_and_the_ee_error():
+    op, out = operator()
+    names = list(op.controller.robot.joint_names)
+    controller = SwivelController()
+    position = settled(controller, START, *controller.target_from_hand(HAND), SWIVEL)
+    state = {"name": names, "position": position.tolist(), "velocity": [0.0] * 7}
+    op.on_sample("state", sample("state", 0, state))
+    op.on_sample("hand", sample("hand", 0, {"values": HAND}))
+    assert out == []  # the swivel has not come yet: the state is held
+    op.on_sample("swivel", sample("swivel", 0, {"value": SWIVEL}))
+    reversed_state = {"name": names[::-1], "position": position[::-1].tolist()}
+    for time_ns in range(1, 4):
+        op.on_sample("state", sample("state", time_ns, reversed_state))
+    assert [port for port, _ in out] == ["command", "robot_swivel", "ee_error"] * 4
+    command = out[-3][1]
+    assert command["name"] == names
+    np.testing.assert_allclose(command["position"], position + np.asarray(command["velocity"]) * DT)
+    assert out[-2][1]["value"] == pytest.approx(SWIVEL, abs=1e-6)
+    assert out[-1][1]["value"] < 1e-6
+    assert dict(op.counters) == {"waited_for_target": 1}
+
+
+def test_the_operator_refuses_what_does_not_fit_and_counts_it():
+    op, out = operator()
+    op.on_sample("hand", sample("hand", 0, {"values": HAND[:5]}))
+    op.on_sample("hand", sample("hand", 0, {"values": [math.nan] + HAND[1:]}))
+    op.on_sample("swivel", sample("swivel", 0, {"value": "up"}))
+    op.on_sample("state", sample("state", 0, {"position": [0.0] * 6}))
+    op.on_sample("state", sample("state", 1, {"position": list(START)}))
+    op.on_sample("state", sample("state", 2, {"position": list(START)}))  # replaces the held one
+    op.on_end()
+    assert out == []
+    assert dict(op.counters) == {"refused_malformed": 3, "refused_nan": 1, "dropped_before_target": 2}
+
+
+def test_the_operator_is_registered_and_declares_its_ports_in_order():
+    assert registry.resolve("swivel_control") is SwivelControl
+    assert list(SwivelControl.inputs) == ["hand", "swivel", "state"]
