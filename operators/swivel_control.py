@@ -101,7 +101,9 @@ class SwivelController:
     z up) and :data:`FLANGE_IN_HAND` putting the flange's tool axis along the fingers. The defaults, ``scale`` 1 and
     ``offset`` (0.25, 0, 0.10) m, keep a human's reach (hand 0.26-0.56 m from the shoulder) inside a KUKA LWR4+'s:
     its wrist stays between the distance its elbow limit allows and the straight arm, with its elbow bent short of
-    the fade, and its end effector above its base.
+    the fade, and its end effector above its base. Positions, not every swivel: with the hand well below the
+    shoulder, a human's low elbow asks an upright LWR4+ for an upper arm beyond its A2 limit (120 degrees from
+    upright), and there the position limits give way (above).
 
     Parameters
     ----------
@@ -146,11 +148,12 @@ class SwivelController:
     of a KUKA LWR4+ with the swivel angle in the null space of the end-effector task), Fig. 1-2 (swivel angle).
 
     Why ``mode="paper"`` falls short: on a spherical-revolute-spherical arm the elbow position depends on the three
-    shoulder joints only and stays on a sphere about the shoulder, so J_E has rank 2, and the motion
-    ``J_E^+ u_psi`` moves the wrist as well; the end-effector projection N removes most of it, and the swivel angle
-    follows the desired rate by only a fraction (about a fifth). The direction of eq. 19 is also the opposite of
-    the elbow's motion for a growing psi (``SE x EW`` is minus the circle tangent ``n x SE``), and the desired
-    rate (rad/s) is used as an elbow speed (m/s) without the elbow circle's radius. The task-priority form above,
+    shoulder joints only and stays on a sphere about the shoulder, so J_E has rank 2, and the joint motion
+    ``J_E^+ u_psi`` moves the wrist and the hand as well; the end-effector projection N takes most of it out again,
+    so the swivel moves at a fraction of the rate asked for. The direction of eq. 19 is also the opposite of the
+    elbow's motion for a growing psi (``SE x EW`` is minus the circle tangent ``n x SE``), and the desired rate
+    (rad/s) is taken for an elbow speed (m/s), without the elbow circle's radius. With no feedback (eq. 20) nothing
+    corrects what these leave, and the swivel drifts as the end effector moves. The task-priority form above,
     with the exact swivel Jacobian and feedback on psi, has none of these faults.
     """
 
