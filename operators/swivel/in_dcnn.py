@@ -1,0 +1,667 @@
+"""IN-DCNN: the elbow swivel angle of a human-like arm from the 6-D hand pose, learnt incrementally, and the
+baselines it is compared with (Su et al., Table I).
+
+Every model has the same river-like verbs: ``learn_many(X, y)`` trains it on a batch of hand poses ``X`` (n x 6:
+``[x, y, z, theta_x, theta_y, theta_z]``, m and rad) and swivel angles ``y`` (rad), ``predict_one(pose)`` gives one
+swivel angle, and ``update(pose, measured_swivel)`` tells it the measured angle of a pose it has predicted (only
+:class:`INDCNN` and :class:`DCNN` learn from it). The classes know nothing of flowcore; the ``in_dcnn`` operator
+(``operators.swivel.in_dcnn_op``) adapts :class:`INDCNN` to a stream.
+
+The shipped weights (``operators/swivel/weights/in_dcnn.pt``) are regenerated, byte for byte, with::
+
+    python -m operators.swivel.in_dcnn train recordings/swivel.mcap operators/swivel/weights/in_dcnn.pt
+
+and ``python -m operators.swivel.in_dcnn evaluate recordings/swivel.mcap`` prints Table I's RMSE for every model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import io
+import time
+from collections import deque
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from river import drift, stats
+from torch import nn
+
+PAPER = ('H. Su, W. Qi, Y. Hu, H. R. Karimi, G. Ferrigno, E. De Momi, "An Incremental Learning Framework for '
+         'Human-like Redundancy Optimization of Anthropomorphic Manipulators", IEEE')
+
+WEIGHTS = Path(__file__).parent / "weights" / "in_dcnn.pt"
+"""The shipped IN-DCNN, trained on the ``train`` trajectory of ``recordings/swivel.mcap`` with the defaults."""
+
+Trigger = Literal["paper", "adwin", "page_hinkley"]
+Expansion = Literal["sample", "training"]
+
+
+def seeded(seed: int) -> torch.Generator:
+    """Make the training that follows reproducible, bit for bit, and return a generator for its shuffling.
+
+    This is the one place where the models seed: it seeds torch's global generator (dropout masks, initial
+    weights) and numpy's, and sets torch to one intra-op thread, since a reduction split over threads sums in an
+    order that changes from run to run. The small networks here gain nothing from more threads. Both settings are
+    process-wide: a training thread is the only user of torch's global generator while it trains (predictions run
+    in eval mode and draw nothing).
+
+    >>> a = torch.randn(3, generator=seeded(7)); b = torch.randn(3, generator=seeded(7))
+    >>> bool(torch.equal(a, b)), torch.get_num_threads()
+    (True, 1)
+    """
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    return torch.Generator().manual_seed(seed)
+
+
+def _fit(module: nn.Module, inputs: torch.Tensor, targets: torch.Tensor, *, epochs: int, batch_size: int,
+         lr: float, seed: int) -> None:
+    """Train ``module`` in place on (inputs, targets) with Adam and the squared error, in shuffled mini-batches.
+
+    A last batch of one sample is skipped: batch normalisation cannot take it.
+    """
+    generator = seeded(seed)
+    optimizer = torch.optim.Adam(module.parameters(), lr=lr)
+    module.train()
+    for _ in range(epochs):
+        order = torch.randperm(len(inputs), generator=generator)
+        for batch in order.split(batch_size):
+            if len(batch) < 2:
+                continue
+            optimizer.zero_grad()
+            nn.functional.mse_loss(module(inputs[batch]), targets[batch]).backward()
+            optimizer.step()
+    module.eval()
+
+
+def expand(poses: np.ndarray, expansion: Expansion = "sample", mean: np.ndarray | None = None,
+           std: np.ndarray | None = None) -> np.ndarray:
+    """The 6 x 3 matrix ``[x; x - mean; (x - mean) / std]`` of each 6-D pose (Su et al., eq. 1).
+
+    The paper calls the mean and standard deviation those "of x" without saying over what. ``expansion="sample"``
+    (the literal reading, and the default) takes them over the six components of each pose: the matrix then
+    depends on that pose alone, so a prediction needs no history, and its second and third columns carry the
+    pose's shape apart from its offset and scale. ``expansion="training"`` takes them per component over the
+    training set (``mean`` and ``std``, each of six); after the per-element normalisation of
+    :class:`NoUpdateCNN` the three columns are then the same standardised pose, which is why it is not the default.
+
+    >>> expand(np.array([[1.0, 2, 3, 4, 5, 6]])).shape
+    (1, 6, 3)
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    if expansion == "sample":
+        mean, std = poses.mean(axis=1, keepdims=True), poses.std(axis=1, keepdims=True)
+    centred = poses - mean
+    return np.stack([poses, centred, centred / np.maximum(std, 1e-12)], axis=-1)
+
+
+class QueryStrategy:
+    """When an incremental model should learn again, and from which samples (Su et al., eq. 13).
+
+    :meth:`observe` takes each absolute prediction error with the sample it belongs to. With ``trigger="paper"``
+    a sample whose error exceeds ``xi`` times a streaming quantile of the errors before it (eq. 13's threshold
+    eta_t) is a hard sample and is stored; once more than ``zeta`` are stored, :meth:`observe` returns them and the
+    store starts again. The quantile keeps running across updates: it is the reference of what an error is.
+
+    Eq. 13 gives the quantile as the "(n - 1)-th" of the errors without a level; the (n - 1)-th of n sorted errors
+    tends to the maximum, which one outlier would set, so the default ``quantile=0.99`` is a high quantile
+    estimated with the P-square algorithm (``river.stats.Quantile``). Note that even a stationary stream has hard
+    samples (with half-normal errors about three in ten exceed 0.4 times the 99th percentile), so ``trigger="paper"``
+    updates at a steady pace without drift and faster with it.
+
+    With ``trigger="adwin"`` or ``"page_hinkley"`` a drift detector of river watches the absolute error instead
+    (``ADWIN()`` with river's defaults; ``PageHinkley(mode="up", threshold=1.0)``: a rise of the mean error summed
+    over samples, in rad, since river's default threshold of 50 would take hundreds of samples of a 0.2 rad rise).
+    The paper's store holds hard samples from before the drift as well, so at a detection the strategy collects
+    the ``drift_window`` samples that follow it, all of them, and returns those: the new concept only.
+
+    Parameters
+    ----------
+    trigger
+        ``"paper"``, ``"adwin"`` or ``"page_hinkley"``.
+    xi
+        Factor of the quantile in eq. 13's threshold (the paper's 0.4).
+    zeta
+        An update is due once more than this many hard samples are stored (the paper's 500).
+    quantile
+        Level of the streaming quantile of past errors, in (0, 1).
+    drift_window
+        With a detector: how many samples after a detection the update trains on.
+
+    Examples
+    --------
+    Half-normal errors of 0.05 rad scale, 0.3 rad larger from sample 600: the store of 100 fills once in the 600
+    samples before the step, then every 101 samples: each error after the step is a hard one.
+
+    >>> rng = np.random.default_rng(0)
+    >>> errors = np.abs(rng.normal(0, 0.05, 1000)) + 0.3 * (np.arange(1000) >= 600)
+    >>> query = QueryStrategy(zeta=100)
+    >>> [i for i, error in enumerate(errors) if query.observe(error, i) is not None]
+    [233, 606, 707, 808, 909]
+
+    References
+    ----------
+    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
+    Manipulators", IEEE: Sec. III-B-1 "Query strategy", eq. 13. River: ``stats.Quantile``, ``drift.ADWIN``,
+    ``drift.PageHinkley``.
+    """
+
+    def __init__(self, trigger: Trigger = "paper", xi: float = 0.4, zeta: int = 500, quantile: float = 0.99,
+                 drift_window: int = 150):
+        if trigger not in ("paper", "adwin", "page_hinkley"):
+            raise ValueError(f"trigger must be 'paper', 'adwin' or 'page_hinkley', not {trigger!r}")
+        if not 0 < quantile < 1:
+            raise ValueError(f"quantile must be in (0, 1), not {quantile}")
+        if xi <= 0 or zeta < 1 or drift_window < 1:
+            raise ValueError(f"xi must be > 0 and zeta, drift_window >= 1 (got {xi}, {zeta}, {drift_window})")
+        self.trigger, self.xi, self.zeta, self.drift_window = trigger, xi, zeta, drift_window
+        self.quantile = stats.Quantile(quantile)
+        self.detector = {"paper": None, "adwin": drift.ADWIN,
+                         "page_hinkley": lambda: drift.PageHinkley(mode="up", threshold=1.0)}[trigger]
+        self.detector = self.detector() if self.detector else None
+        self.store: list | None = [] if trigger == "paper" else None
+        self.detected = False
+        """Whether the last :meth:`observe` detected a drift (a detector fired, or the paper's store overflowed)."""
+        self.counts = {"hard": 0, "detections": 0}
+
+    def observe(self, error: float, sample) -> list | None:
+        """Take the absolute error of one prediction and its sample; return the samples to learn from when an
+        update is due, else None."""
+        error = abs(error)
+        if self.detector is None:
+            threshold = self.quantile.get()
+            self.quantile.update(error)
+            if threshold is not None and error > self.xi * threshold:
+                self.store.append(sample)
+                self.counts["hard"] += 1
+            self.detected = due = len(self.store) > self.zeta
+        else:
+            self.detector.update(error)
+            self.detected = self.store is None and self.detector.drift_detected
+            if self.detected:
+                self.store = []
+            if self.store is not None:
+                self.store.append(sample)
+            due = self.store is not None and len(self.store) >= self.drift_window
+        self.counts["detections"] += self.detected
+        if not due:
+            return None
+        samples, self.store = self.store, [] if self.detector is None else None
+        return samples
+
+
+class _Model:
+    """What the models share: normalisation by the training set's statistics, seeded training, one prediction
+    at a time. A subclass gives its network (:meth:`_network`) and its input from raw poses (:meth:`_encode`)."""
+
+    def __init__(self, *, epochs: int, batch_size: int, lr: float, seed: int):
+        if epochs < 1 or batch_size < 2 or lr <= 0:
+            raise ValueError(f"epochs must be >= 1, batch_size >= 2 and lr > 0 (got {epochs}, {batch_size}, {lr})")
+        self.epochs, self.batch_size, self.lr, self.seed = epochs, batch_size, lr, seed
+        self.net: nn.Module | None = None
+
+    def _network(self) -> nn.Module:
+        raise NotImplementedError
+
+    def _encode(self, poses: np.ndarray) -> np.ndarray:
+        return poses
+
+    def _inputs(self, poses: np.ndarray) -> torch.Tensor:
+        features = self._encode(np.asarray(poses, dtype=np.float64))
+        return torch.as_tensor((features - self.x_mean) / self.x_std, dtype=torch.float32)
+
+    def learn_many(self, X, y) -> None:
+        """Train from scratch on hand poses ``X`` (n x 6) and swivel angles ``y`` (n, rad), seeded by ``seed``:
+        inputs and targets are normalised with this set's mean and standard deviation, kept with the weights."""
+        X, y = np.asarray(X, dtype=np.float64), np.asarray(y, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != 6 or y.shape != (len(X),):
+            raise ValueError(f"X must be n x 6 and y of n, not {X.shape} and {y.shape}")
+        self.pose_mean, self.pose_std = X.mean(axis=0), X.std(axis=0)
+        features = self._encode(X)
+        self.x_mean, self.x_std = features.mean(axis=0), np.maximum(features.std(axis=0), 1e-12)
+        self.y_mean, self.y_std = float(y.mean()), float(max(y.std(), 1e-12))
+        seeded(self.seed)
+        self.net = self._network()
+        self._train(self.net, X, y)
+
+    def _train(self, module: nn.Module, X: np.ndarray, y: np.ndarray) -> None:
+        targets = torch.as_tensor((np.asarray(y) - self.y_mean) / self.y_std, dtype=torch.float32)
+        _fit(module, self._inputs(X), targets, epochs=self.epochs, batch_size=self.batch_size, lr=self.lr,
+             seed=self.seed)
+
+    def predict_one(self, pose) -> float:
+        """The swivel angle (rad) of one 6-D hand pose."""
+        if self.net is None:
+            raise RuntimeError(f"{type(self).__name__} has not learnt yet: call learn_many first")
+        with torch.no_grad():
+            return float(self.net(self._input_one(np.asarray(pose, dtype=np.float64)))[0]) * self.y_std + self.y_mean
+
+    def _input_one(self, pose: np.ndarray) -> torch.Tensor:
+        return self._inputs(pose[None])
+
+    def update(self, pose, measured_swivel: float) -> bool:
+        """Tell the model the measured swivel angle of ``pose``; True when it has learnt from it (never, here)."""
+        return False
+
+
+class _CNN(nn.Module):
+    """The DCNN of Su et al. (Sec. II-C, Fig. 5): two modules of a 2-D convolution with eight 2 x 2 kernels,
+    batch normalisation and ReLU over the 6 x 3 input, dropout, one fully connected output."""
+
+    def __init__(self, dropout: float = 0.3):
+        super().__init__()
+        self.features = nn.Sequential(
+            nn.Conv2d(1, 8, 2), nn.BatchNorm2d(8), nn.ReLU(),
+            nn.Conv2d(8, 8, 2), nn.BatchNorm2d(8), nn.ReLU(), nn.Flatten())
+        self.head = nn.Sequential(nn.Dropout(dropout), nn.Linear(8 * 4 * 1, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(x)).squeeze(-1)
+
+
+class NoUpdateCNN(_Model):
+    """The DCNN of Su et al., trained once and never updated: the reference an update has to beat.
+
+    The 6-D pose is expanded to 6 x 3 (eq. 1, see :func:`expand`), each of the 18 elements normalised with the
+    training set's statistics, and fed to two convolution modules (eight 2 x 2 kernels, batch normalisation,
+    ReLU), dropout 0.3 and a fully connected output, the swivel angle (normalised by the training set's). Adam
+    with the paper's learning rate of 0.001; the paper's step decay of the rate is left out (a few epochs here).
+
+    Parameters
+    ----------
+    expansion
+        Over what eq. 1's mean and standard deviation are taken: ``"sample"`` or ``"training"`` (:func:`expand`).
+    epochs
+        Passes over the training set.
+    batch_size
+        Samples per Adam step.
+    lr
+        Adam's learning rate.
+    seed
+        Seeds the initial weights, the shuffling and dropout (:func:`seeded`).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, (200, 6)); y = 0.3 * X[:, 2] - 0.2 * X[:, 3]
+    >>> model = NoUpdateCNN(epochs=20)
+    >>> model.learn_many(X, y)
+    >>> error = np.sqrt(np.mean([(model.predict_one(x) - t) ** 2 for x, t in zip(X, y)]))
+    >>> bool(error < y.std())
+    True
+
+    References
+    ----------
+    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
+    Manipulators", IEEE: eq. 1 (6 x 3 expansion), Sec. II-C and Fig. 5 (the DCNN), eqs. 2-6.
+    """
+
+    def __init__(self, expansion: Expansion = "sample", epochs: int = 30, batch_size: int = 32, lr: float = 1e-3,
+                 seed: int = 0):
+        if expansion not in ("sample", "training"):
+            raise ValueError(f"expansion must be 'sample' or 'training', not {expansion!r}")
+        super().__init__(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed)
+        self.expansion = expansion
+
+    def _network(self) -> nn.Module:
+        return _CNN()
+
+    def _encode(self, poses: np.ndarray) -> np.ndarray:
+        return expand(poses, self.expansion, self.pose_mean, self.pose_std)
+
+    def _inputs(self, poses: np.ndarray) -> torch.Tensor:
+        return super()._inputs(poses)[:, None]  # one channel
+
+    _STATS = ("pose_mean", "pose_std", "x_mean", "x_std", "y_mean", "y_std")
+
+    def save(self, path) -> None:
+        """Write the network and the training set's statistics to ``path``, the same bytes for the same model."""
+        state = {"expansion": self.expansion, "net": self.net.state_dict(),
+                 **{name: torch.as_tensor(getattr(self, name), dtype=torch.float64) for name in self._STATS}}
+        buffer = io.BytesIO()  # torch.save names the archive after a file; a buffer's is always "archive"
+        torch.save(state, buffer)
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_bytes(buffer.getvalue())
+
+    def load(self, path) -> None:
+        """Read what :meth:`save` wrote; its ``expansion`` must be this model's."""
+        state = torch.load(path, weights_only=True)
+        if state["expansion"] != self.expansion:
+            raise ValueError(f"expansion is {self.expansion!r} but {path} was trained with {state['expansion']!r}")
+        for name in self._STATS:
+            value = state[name].numpy().astype(np.float64)
+            setattr(self, name, float(value) if value.ndim == 0 else value)
+        self.net = self._network()
+        self.net.load_state_dict(state["net"])
+        self.net.eval()
+
+
+class INDCNN(NoUpdateCNN):
+    """The incremental DCNN of Su et al.: when eq. 13's query strategy says so, only the fully connected layer is
+    trained again, on the hard samples stored since the last update; convolutions and batch norm stay frozen.
+
+    The three steps of an update are apart, so that a caller can train beside a stream: :meth:`query` takes each
+    measured sample and returns the training set when an update is due; :meth:`retrain` trains a copy of the FC
+    layer on it and returns its weights, touching nothing of the model (it may run on another thread while
+    :meth:`predict_one` goes on with the old weights); :meth:`install` puts them in. :meth:`update` does the three
+    in a row. The FC layer is trained from its current weights (incremental: what it knew is its start), on the
+    frozen features of the stored samples, with dropout as in training.
+
+    Parameters
+    ----------
+    trigger, xi, zeta, quantile, drift_window
+        The query strategy's (:class:`QueryStrategy`).
+    fc_epochs
+        Passes over the stored samples when the FC layer is retrained.
+    expansion, epochs, batch_size, lr, seed
+        As :class:`NoUpdateCNN`'s.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, (300, 6)); y = 0.3 * X[:, 2]
+    >>> model = INDCNN(zeta=20, epochs=5, fc_epochs=5)
+    >>> model.learn_many(X[:200], y[:200])
+    >>> updates = sum(model.update(x, t + 0.5) for x, t in zip(X[200:], y[200:]))
+    >>> updates > 0, model.updates == updates
+    (True, True)
+
+    References
+    ----------
+    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
+    Manipulators", IEEE: Sec. III-B, eq. 13 (query strategy), Fig. 6; Table I.
+    """
+
+    def __init__(self, trigger: Trigger = "paper", xi: float = 0.4, zeta: int = 500, quantile: float = 0.99,
+                 drift_window: int = 150, fc_epochs: int = 30, **cnn):
+        super().__init__(**cnn)
+        if fc_epochs < 1:
+            raise ValueError(f"fc_epochs must be >= 1, not {fc_epochs}")
+        self.strategy = QueryStrategy(trigger, xi, zeta, quantile, drift_window)
+        self.fc_epochs = fc_epochs
+        self.updates = 0
+
+    def query(self, pose, measured_swivel: float, predicted: float | None = None):
+        """Take a measured sample (``predicted``: the model's prediction for ``pose``, if already made); return
+        the training set ``(X, y)`` when an update is due, else None."""
+        if predicted is None:
+            predicted = self.predict_one(pose)
+        samples = self.strategy.observe(predicted - measured_swivel, (np.asarray(pose, float), measured_swivel))
+        return None if samples is None else self._training_set(samples)
+
+    def _training_set(self, samples: list) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([pose for pose, _ in samples]), np.array([angle for _, angle in samples])
+
+    def retrain(self, X, y) -> dict[str, torch.Tensor]:
+        """New weights of the FC layer (the ``head.1.*`` entries of the network's state dict) trained on (X, y);
+        the model itself is not changed."""
+        with torch.no_grad():
+            features = self.net.features(self._inputs(X))
+        head = copy.deepcopy(self.net.head)
+        targets = torch.as_tensor((np.asarray(y) - self.y_mean) / self.y_std, dtype=torch.float32)
+        _fit(_Squeezed(head), features, targets, epochs=self.fc_epochs, batch_size=self.batch_size, lr=self.lr,
+             seed=self.seed + self.updates + 1)
+        return {f"head.{name}": value.detach().clone() for name, value in head.state_dict().items()}
+
+    def install(self, weights: dict[str, torch.Tensor]) -> None:
+        """Put weights from :meth:`retrain` into the network."""
+        self.net.load_state_dict(weights, strict=False)
+        self.net.eval()
+        self.updates += 1
+
+    def update(self, pose, measured_swivel: float) -> bool:
+        """:meth:`query`, and when an update is due, :meth:`retrain` and :meth:`install` at once."""
+        training_set = self.query(pose, measured_swivel)
+        if training_set is not None:
+            self.install(self.retrain(*training_set))
+        return training_set is not None
+
+
+class _Squeezed(nn.Module):
+    def __init__(self, module: nn.Module):
+        super().__init__()
+        self.module = module
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.module(x).squeeze(-1)
+
+
+class DCNN(INDCNN):
+    """The DCNN baseline of Su et al.'s Table I: at each point where :class:`INDCNN` would update, the whole
+    network is trained again from scratch, on everything seen so far (the training set and every measured sample
+    of the stream). The normalisation keeps the training set's statistics.
+
+    Parameters are :class:`INDCNN`'s (the trigger points); ``epochs`` is that of every retraining.
+
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, (300, 6)); y = 0.3 * X[:, 2]
+    >>> model = DCNN(zeta=20, epochs=3)
+    >>> model.learn_many(X[:200], y[:200])
+    >>> sum(model.update(x, t + 0.5) for x, t in zip(X[200:], y[200:])) > 0
+    True
+
+    References
+    ----------
+    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
+    Manipulators", IEEE: Table I (DCNN).
+    """
+
+    def learn_many(self, X, y) -> None:
+        super().learn_many(X, y)
+        self.seen = [(np.asarray(pose, float), float(angle)) for pose, angle in zip(X, y)]
+
+    def query(self, pose, measured_swivel: float, predicted: float | None = None):
+        self.seen.append((np.asarray(pose, float), measured_swivel))
+        return None if super().query(pose, measured_swivel, predicted) is None else self._training_set(self.seen)
+
+    def retrain(self, X, y) -> dict[str, torch.Tensor]:
+        """A whole new network's state dict, trained from scratch on (X, y)."""
+        seeded(self.seed + self.updates + 1)
+        net = self._network()
+        self._train(net, X, y)
+        return net.state_dict()
+
+
+class FFNN(_Model):
+    """The feed-forward baseline of Su et al.'s Table I: the normalised 6-D pose, one hidden layer of ``hidden``
+    tanh units (the paper's 20), a linear output. Adam replaces MATLAB's Levenberg-Marquardt training.
+
+    Parameters
+    ----------
+    hidden
+        Hidden units.
+    epochs, batch_size, lr, seed
+        As :class:`NoUpdateCNN`'s.
+
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, (200, 6)); y = 0.3 * X[:, 2]
+    >>> model = FFNN(epochs=20); model.learn_many(X, y)
+    >>> bool(abs(model.predict_one(X[0]) - y[0]) < 0.1)
+    True
+
+    References
+    ----------
+    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
+    Manipulators", IEEE: Sec. IV, Table I (FFNN, 20 hidden neurons).
+    """
+
+    def __init__(self, hidden: int = 20, epochs: int = 100, batch_size: int = 32, lr: float = 1e-2, seed: int = 0):
+        super().__init__(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed)
+        self.hidden = hidden
+
+    def _network(self) -> nn.Module:
+        return _Squeezed(nn.Sequential(nn.Linear(6, self.hidden), nn.Tanh(), nn.Linear(self.hidden, 1)))
+
+
+class _Cascade(nn.Module):
+    def __init__(self, hidden: int):
+        super().__init__()
+        self.hidden = nn.Sequential(nn.Linear(6, hidden), nn.Tanh())
+        self.out = nn.Linear(hidden + 6, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.out(torch.cat([self.hidden(x), x], dim=-1)).squeeze(-1)
+
+
+class CFNN(FFNN):
+    """The cascade-forward baseline of Su et al.'s Table I: :class:`FFNN` whose output layer takes the input
+    directly as well as the hidden layer (MATLAB's ``cascadeforwardnet``). Parameters are :class:`FFNN`'s.
+
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, (200, 6)); y = 0.3 * X[:, 2]
+    >>> model = CFNN(epochs=20); model.learn_many(X, y)
+    >>> bool(abs(model.predict_one(X[0]) - y[0]) < 0.1)
+    True
+
+    References
+    ----------
+    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
+    Manipulators", IEEE: Table I (CFNN).
+    """
+
+    def _network(self) -> nn.Module:
+        return _Cascade(self.hidden)
+
+
+class _LastStep(nn.Module):
+    def __init__(self, units: int, dropout: float):
+        super().__init__()
+        self.lstm = nn.LSTM(6, units, batch_first=True)
+        self.out = nn.Sequential(nn.Dropout(dropout), nn.Linear(units, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.out(self.lstm(x)[0][:, -1]).squeeze(-1)
+
+
+def _windows(poses: torch.Tensor, window: int) -> torch.Tensor:
+    """For each pose, it and the ``window - 1`` before it (the first pose repeated before the start)."""
+    index = np.arange(len(poses))[:, None] - np.arange(window - 1, -1, -1)[None, :]
+    return poses[np.maximum(index, 0)]
+
+
+class LSTMRegressor(_Model):
+    """The LSTM baseline of Su et al.'s Table I: an LSTM layer of 150 units over the last ``window`` normalised
+    poses, dropout 0.3 and a linear output. The paper does not say what sequence the LSTM sees; a short window of
+    consecutive poses (default 10, a third of a second at 30 Hz) gives it the motion without a long memory. In
+    :meth:`learn_many` the rows of ``X`` are consecutive samples; :meth:`predict_one` keeps the poses it has
+    seen, and before ``window`` of them repeats the first.
+
+    Parameters
+    ----------
+    window
+        Poses per input sequence.
+    units
+        LSTM units.
+    epochs, batch_size, lr, seed
+        As :class:`NoUpdateCNN`'s; the defaults are the paper's batch of 50 and rate of 0.01.
+
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, (100, 6)); y = 0.3 * X[:, 2]
+    >>> model = LSTMRegressor(units=16, epochs=2); model.learn_many(X, y)
+    >>> isinstance(model.predict_one(X[0]), float)
+    True
+
+    References
+    ----------
+    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
+    Manipulators", IEEE: Sec. IV (LSTM of 150 neurons, dropout 0.3, Adam, rate 0.01, batch 50), Table I.
+    """
+
+    def __init__(self, window: int = 10, units: int = 150, epochs: int = 10, batch_size: int = 50,
+                 lr: float = 1e-2, seed: int = 0):
+        super().__init__(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed)
+        self.window, self.units = window, units
+        self.history: deque = deque(maxlen=window)
+
+    def _network(self) -> nn.Module:
+        return _LastStep(self.units, 0.3)
+
+    def _inputs(self, poses: np.ndarray) -> torch.Tensor:
+        return _windows(super()._inputs(poses), self.window)
+
+    def _input_one(self, pose: np.ndarray) -> torch.Tensor:
+        self.history.append(pose)
+        return self._inputs(np.array(self.history))[-1:]
+
+
+MODELS = {"IN-DCNN": INDCNN, "DCNN": DCNN, "no-update CNN": NoUpdateCNN, "LSTM": LSTMRegressor, "FFNN": FFNN,
+          "CFNN": CFNN}
+"""Table I's models (and the CNN that never updates), by name."""
+
+
+def load_trajectories(recording_path) -> dict[str, dict]:
+    """The trajectories of a swivel recording (``recordings/swivel.mcap``): name -> ``{"X": n x 6 hand poses,
+    "y": n swivel angles, "drift": the sample of its subject change or None}``, poses and angles paired by time."""
+    from flowcore.recording import read  # the method needs flowcore only to read a recording
+    import orjson
+
+    poses, angles, drifts = {}, {}, {}
+    for message in read(recording_path, keys=["swivel/*/hand_pose", "swivel/*/swivel_angle", "swivel/*/events"]):
+        _, trajectory, stream = message.key.split("/")
+        data = orjson.loads(message.payload)
+        if stream == "hand_pose":
+            poses.setdefault(trajectory, {})[message.time_ns] = data["values"]
+        elif stream == "swivel_angle":
+            angles.setdefault(trajectory, {})[message.time_ns] = data["value"]
+        elif data["kind"] == "subject_change":
+            drifts[trajectory] = data["data"]["sample"]
+    return {name: {"X": np.array([pose[t] for t in sorted(pose) if t in angles[name]]),
+                   "y": np.array([angles[name][t] for t in sorted(pose) if t in angles[name]]),
+                   "drift": drifts.get(name)}
+            for name, pose in poses.items()}
+
+
+def evaluate(model, recording_path, trajectories=("test1", "test2", "test3", "test4")) -> dict[str, dict]:
+    """Table I's RMSE of a trained ``model`` on each test trajectory, streamed sample by sample: predict, then
+    :meth:`update` with the measured angle. Each trajectory starts from a copy of ``model`` as trained.
+
+    Returns trajectory -> ``{"rmse", "rmse_before", "rmse_after"`` (around the drift sample, None without one),
+    ``"updates", "seconds"}`` (seconds: the whole stream, predictions and updates).
+    """
+    data = load_trajectories(recording_path)
+    results = {}
+    for name in trajectories:
+        streamed = copy.deepcopy(model)
+        X, y, change = data[name]["X"], data[name]["y"], data[name]["drift"]
+        start, errors, updates = time.perf_counter(), np.empty(len(y)), 0
+        for i, (pose, angle) in enumerate(zip(X, y)):
+            errors[i] = streamed.predict_one(pose) - angle
+            updates += streamed.update(pose, angle)
+        rmse = lambda part: float(np.sqrt(np.mean(part ** 2))) if len(part) and change is not None else None
+        results[name] = {"rmse": float(np.sqrt(np.mean(errors ** 2))), "rmse_before": rmse(errors[:change]),
+                         "rmse_after": rmse(errors[change:]) if change is not None else None,
+                         "updates": updates, "seconds": time.perf_counter() - start}
+    return results
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m operators.swivel.in_dcnn", description=__doc__.split("\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    train = commands.add_parser("train", help="train IN-DCNN (defaults) on a recording's train trajectory, save")
+    train.add_argument("recording")
+    train.add_argument("weights")
+    table = commands.add_parser("evaluate", help="Table I: every model's RMSE on test1-4")
+    table.add_argument("recording")
+    args = parser.parse_args(argv)
+    train_set = load_trajectories(args.recording)["train"]
+    if args.command == "train":
+        model = INDCNN()
+        model.learn_many(train_set["X"], train_set["y"])
+        model.save(args.weights)
+        return
+    for name, kind in MODELS.items():
+        model = kind()
+        start = time.perf_counter()
+        model.learn_many(train_set["X"], train_set["y"])
+        print(f"{name}: trained in {time.perf_counter() - start:.2f} s")
+        for trajectory, result in evaluate(model, args.recording).items():
+            print(f"  {trajectory}: " + ", ".join(f"{key} {value:.4f}" if isinstance(value, float) else
+                                                 f"{key} {value}" for key, value in result.items()))
+
+
+if __name__ == "__main__":
+    main()

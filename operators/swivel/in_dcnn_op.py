@@ -1,0 +1,186 @@
+"""The ``in_dcnn`` operator: the human-like elbow swivel angle of each hand pose, learnt incrementally while it
+streams (the method: :class:`operators.swivel.in_dcnn.INDCNN`)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Literal
+
+import numpy as np
+from pydantic import model_validator
+
+from flowcore import Field, Operator, Params, Sample
+from operators.swivel.in_dcnn import WEIGHTS, INDCNN as Method, Expansion, Trigger
+
+
+class InDCNNParams(Params):
+    trigger: Trigger = Field("paper", description="when to update: eq. 13's query strategy, or a river detector")
+    xi: float = Field(0.4, gt=0, description="factor of the error quantile in eq. 13's threshold")
+    zeta: int = Field(500, ge=1, description="an update is due once more than this many hard samples are stored")
+    quantile: float = Field(0.99, gt=0, lt=1, description="level of the streaming quantile of past errors")
+    drift_window: int = Field(150, ge=1, description="adwin/page_hinkley: samples after a detection to train on")
+    fc_epochs: int = Field(30, ge=1, description="passes over the stored samples when the FC layer is retrained")
+    seed: int = Field(0, description="seeds the initial training (train_samples) and every update")
+    expansion: Expansion = Field("sample", description="over what eq. 1's mean and deviation are taken")
+    weights: str | None = Field(str(WEIGHTS), description="trained model to start from (a path)")
+    train_samples: int | None = Field(None, ge=2, description="instead of weights: train on the first N pairs")
+    takeover: Literal["event_time", "live"] = Field(
+        "event_time", description="event_time: the update takes over takeover_samples after its trigger; live: once "
+                                  "trained")
+    takeover_samples: int = Field(30, ge=0, description="event_time: measured samples from trigger to takeover")
+
+    @model_validator(mode="after")
+    def _one_start(self):
+        if self.train_samples is not None and "weights" in self.model_fields_set and self.weights is not None:
+            raise ValueError("give weights or train_samples, not both")
+        return self
+
+
+class InDCNN(Operator):
+    """Predicts the elbow swivel angle (rad) of each 6-D hand pose, and learns from the measured angle that
+    follows: the IN-DCNN of Su et al. as a stream operator.
+
+    Each ``pose`` (a Vector ``[x, y, z, theta_x, theta_y, theta_z]``) gives a ``predicted_swivel`` at its event
+    time. Each measured ``swivel`` (a Scalar) is matched with the pose of the same event time (declared first, so
+    it comes first) and gives ``swivel_error`` (predicted - measured) at its time; it then goes to the query
+    strategy (eq. 13, or a river drift detector: ``trigger``). When an update is due a ``drift`` Event says so
+    (``kind: "drift"``) and the FC layer trains on a thread of its own while the old model goes on predicting
+    (counted as ``served_by_old_model``); a second Event (``kind: "update"``) marks the takeover. With ``takeover:
+    event_time`` the new model takes over when ``takeover_samples`` more measured samples have come after the
+    trigger, waiting for the training there only if it is not done: the outputs are then the same on every run.
+    With ``live`` it takes over at the first sample after the training ends. An update that comes due while one
+    trains is skipped and counted (``updates_skipped``).
+
+    The model starts from ``weights`` (by default the shipped file, see :mod:`operators.swivel.in_dcnn` for the
+    command that regenerates it) or, with ``train_samples: N``, from the first N (pose, swivel) pairs of the stream,
+    trained at once before any prediction (poses before then get none: ``before_training``). A swivel angle with
+    no pose at its time is counted (``unmatched``) and dropped. The update Event's ``duration_s`` (the training's
+    wall-clock seconds) is the one value of the outputs that differs between runs.
+
+    Parameters
+    ----------
+    trigger, xi, zeta, quantile, drift_window, fc_epochs, seed, expansion
+        The method's (:class:`operators.swivel.in_dcnn.INDCNN`).
+    weights
+        Path of a model saved by :meth:`INDCNN.save`; its ``expansion`` must be this one.
+    train_samples
+        Train from the stream's first N pairs instead of ``weights``.
+    takeover, takeover_samples
+        When an update's weights replace the old ones.
+
+    Examples
+    --------
+    >>> from flowcore import Sample
+    >>> out = []
+    >>> op = InDCNN(InDCNNParams(), emit=lambda port, data, t: out.append((port, data, t)))
+    >>> op.setup()
+    >>> op.on_sample("pose", Sample("p", "pose", 0, {"values": [0.3, -0.2, 0.0, 0.0, 0.0, 0.0]}, b""))
+    >>> op.on_sample("swivel", Sample("s", "swivel", 0, {"value": -0.3}, b""))
+    >>> [port for port, _, _ in out]
+    ['predicted_swivel', 'swivel_error']
+
+    References
+    ----------
+    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
+    Manipulators", IEEE: eq. 1, Sec. II-C, eq. 13, Sec. III-B.
+    """
+
+    inputs = {"pose": "Vector", "swivel": "Scalar"}
+    outputs = {"predicted_swivel": "Scalar", "swivel_error": "Scalar", "drift": "Event"}
+    Params = InDCNNParams
+
+    def setup(self) -> None:
+        p = self.params
+        self.model = Method(trigger=p.trigger, xi=p.xi, zeta=p.zeta, quantile=p.quantile, drift_window=p.drift_window,
+                            fc_epochs=p.fc_epochs, expansion=p.expansion, seed=p.seed)
+        if p.train_samples is None:
+            self.model.load(p.weights)
+        self.training_set: list[tuple[list, float]] = []
+        self.pending: dict[int, tuple[np.ndarray, float | None]] = {}  # event time -> pose, prediction
+        self.measured = 0
+        self.training: dict | None = None
+
+    def on_sample(self, port: str, sample: Sample) -> None:
+        if port == "pose":
+            self._on_pose(sample)
+        else:
+            self._on_swivel(sample)
+
+    def _on_pose(self, sample: Sample) -> None:
+        pose = np.asarray(sample.data["values"], dtype=float)
+        if pose.shape != (6,):
+            self.count("refused_pose")
+            return
+        predicted = None
+        if self.model.net is None:
+            self.count("before_training")
+        else:
+            predicted = self.model.predict_one(pose)
+            self.count("served_by_old_model", self.training is not None)
+            self.emit("predicted_swivel", {"value": predicted}, sample.time_ns)
+        self.pending[sample.time_ns] = (pose, predicted)
+
+    def _on_swivel(self, sample: Sample) -> None:
+        measured = sample.data["value"]
+        if sample.time_ns not in self.pending:
+            self.count("unmatched")
+            return
+        for time_ns in [t for t in self.pending if t < sample.time_ns]:  # poses whose angle never came
+            del self.pending[time_ns]
+        pose, predicted = self.pending.pop(sample.time_ns)
+        self.measured += 1
+        if predicted is None:
+            self._collect(pose, measured)
+            return
+        self.emit("swivel_error", {"value": predicted - measured}, sample.time_ns)
+        self._take_over(sample.time_ns)
+        training_set = self.model.query(pose, measured, predicted)
+        if self.model.strategy.detected or training_set is not None:
+            self._event("drift", f"drift detected by {self.params.trigger}", sample.time_ns,
+                        due=training_set is not None)
+        if training_set is not None:
+            self._start(training_set, sample.time_ns)
+
+    def _collect(self, pose: np.ndarray, measured: float) -> None:
+        self.training_set.append((pose, measured))
+        if len(self.training_set) == self.params.train_samples:
+            self.model.learn_many([pose for pose, _ in self.training_set], [angle for _, angle in self.training_set])
+            self.training_set = []
+
+    def _start(self, training_set, time_ns: int) -> None:
+        if self.training is not None:
+            self.count("updates_skipped")
+            return
+        training = {"trigger": self.measured, "samples": len(training_set[1]), "started": time.perf_counter()}
+
+        def train() -> None:
+            training["weights"] = self.model.retrain(*training_set)
+            training["seconds"] = time.perf_counter() - training["started"]
+
+        training["thread"] = threading.Thread(target=train, name=f"{self.name}-update", daemon=True)
+        training["thread"].start()
+        self.training = training
+
+    def _take_over(self, time_ns: int) -> None:
+        training = self.training
+        if training is None:
+            return
+        if self.params.takeover == "event_time":
+            if self.measured - training["trigger"] < self.params.takeover_samples:
+                return
+            training["thread"].join()
+        elif training["thread"].is_alive():
+            return
+        self.model.install(training["weights"])
+        self.training = None
+        self.count("updates")
+        self._event("update", "FC layer retrained", time_ns, samples=training["samples"],
+                    duration_s=training["seconds"], after_samples=self.measured - training["trigger"])
+
+    def _event(self, kind: str, text: str, time_ns: int, **data) -> None:
+        self.emit("drift", {"kind": kind, "text": text, "data": {"sample": self.measured, **data}}, time_ns)
+
+    def on_end(self) -> None:
+        if self.training is not None:
+            self.training["thread"].join()
