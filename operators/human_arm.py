@@ -36,6 +36,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import pinocchio as pin
 
 UPPER_ARM = 0.30
 """Shoulder-elbow length (m) of a typical adult."""
@@ -165,13 +166,21 @@ def swivel_angle_gradient(shoulder, elbow, wrist, reference=DOWN) -> tuple[np.nd
     e_dot_n = np.sum(e * n, axis=-1, keepdims=True)
     x, y = x[..., None], y[..., None]
     # psi = atan2(Y, X) with Y = n.(r x e), X = r.e - (r.n)(e.n); e = E - S, n = (W - S) / |W - S|.
-    dy_de, dx_de = np.cross(n, reference), reference - r_dot_n * n
-    dy_dn, dx_dn = np.cross(reference, e), -r_dot_n * e - e_dot_n * reference
+    dy_de, dx_de = _cross(n, reference), reference - r_dot_n * n
+    dy_dn, dx_dn = _cross(reference, e), -r_dot_n * e - e_dot_n * reference
     squared = x**2 + y**2
     d_elbow = (x * dy_de - y * dx_de) / squared
     d_n = (x * dy_dn - y * dx_dn) / squared
     d_wrist = (d_n - np.sum(d_n * n, axis=-1, keepdims=True) * n) / axis_length  # dn/dW = (I - n n^T) / |W - S|
     return d_elbow, d_wrist
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis: ``np.cross``'s result, with Pinocchio's skew matrix for two single vectors, for
+    which ``np.cross``'s generality is most of its cost (a controller calls this at every step)."""
+    if a.ndim == 1 and b.ndim == 1:
+        return pin.skew(a) @ b
+    return np.cross(a, b)
 
 
 def _swivel_frame(shoulder, elbow, wrist, reference):
@@ -187,7 +196,7 @@ def _swivel_frame(shoulder, elbow, wrist, reference):
     r_dot_n = np.sum(reference * n, axis=-1)
     e_dot_n = np.sum(e * n, axis=-1)
     x = np.sum(reference * e, axis=-1) - r_dot_n * e_dot_n
-    y = np.sum(n * np.cross(reference, e), axis=-1)
+    y = np.sum(n * _cross(reference, e), axis=-1)
     if np.any(np.linalg.norm(reference, axis=-1) ** 2 - r_dot_n**2 < _TINY):
         raise ValueError("swivel angle undefined: the reference vector is along the shoulder-wrist axis (or zero)")
     if np.any(np.sum(e * e, axis=-1) - e_dot_n**2 < _TINY):
@@ -221,7 +230,7 @@ def elbow_position(shoulder, wrist, swivel, upper_arm: float, forearm: float, re
     if np.any(u_length < _TINY):
         raise ValueError("swivel angle undefined: the reference vector is along the shoulder-wrist axis (or zero)")
     u = u / u_length
-    v = np.cross(n, u)
+    v = _cross(n, u)
     cos_shoulder = (upper_arm**2 + distance**2 - forearm**2) / (2 * upper_arm * distance)
     along, radius = upper_arm * cos_shoulder, upper_arm * np.sqrt(1.0 - cos_shoulder**2)
     return shoulder + along * n + radius * (np.cos(swivel) * u + np.sin(swivel) * v)
@@ -323,7 +332,7 @@ class HumanArm:
         # Elbow flexion bends the forearm towards the upper arm's x axis: lower = sin(f) x_upper + cos(f) upper.
         x_upper = (along_lower - np.cos(flexion)[..., None] * along_upper) / np.sin(flexion)[..., None]
         z_upper = -along_upper
-        upper = np.stack([x_upper, np.cross(z_upper, x_upper), z_upper], axis=-1)
+        upper = np.stack([x_upper, _cross(z_upper, x_upper), z_upper], axis=-1)
         # upper = Ry(a) Rx(b) Rz(c) with (a, b, c) = -(q1, q2, q3)
         b = np.arcsin(np.clip(-upper[..., 1, 2], -1.0, 1.0))
         a, c = np.arctan2(upper[..., 0, 2], upper[..., 2, 2]), np.arctan2(upper[..., 1, 0], upper[..., 1, 1])
