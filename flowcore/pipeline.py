@@ -78,8 +78,9 @@ class OperatorSpec(BaseModel):
         "stop", description="a handler that raises: stop the run (exit 1), skip the sample, or restart: skip it and "
         "make the operator anew (a new instance, set up again), up to max_restarts times in a run")
     max_restarts: int = Field(3, ge=1, description="on_error: restart: the restarts a run allows, then it stops")
-    cpu: int | None = Field(None, ge=0, description="pin the operator's thread, and the threads it starts, to this CPU "
-                            "(Linux): operators of one loop on one CPU hand their samples over without waking another")
+    cpu: int | None = Field(None, ge=0, description="pin the operator's thread, and the threads it starts, to the "
+                            "cpu-th of the CPUs this process may run on (0 the first; Linux): operators of one loop on "
+                            "one CPU hand their samples over without waking another")
 
 
 class RecordSpec(BaseModel):
@@ -410,7 +411,7 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
         _check_cpu(op, at, file, problems)
         if "max_bytes" in op.queue.model_fields_set and op.queue.policy == "drop_oldest":
             problems.append(Problem(file, at("queue", "max_bytes"), f"operator '{op.name}': max_bytes is for block "
-                                    f"queues, whose producer waits for room; a drop_oldest queue keeps its newest "
+                                    f"queues, whose producer waits for credit; a drop_oldest queue keeps its newest "
                                     f"size samples whatever they weigh: set a smaller size instead"))
         inputs = {port: wiring.key for port, wiring in op.inputs.items()}
         for kind, wired, declared, keys in (("input", inputs, input_types, node.input_keys),
@@ -449,9 +450,15 @@ def _check_cpu(op: OperatorSpec, at: Callable[..., int | None], file: str, probl
         return
     if not hasattr(os, "sched_setaffinity"):
         problems.append(Problem(file, at("cpu"), f"operator '{op.name}': cpu pins a thread on Linux only; leave it out"))
-    elif op.cpu not in (allowed := os.sched_getaffinity(0)):
-        problems.append(Problem(file, at("cpu"), f"operator '{op.name}': cpu {op.cpu} is not one this process may run "
-                                f"on; give one of {', '.join(map(str, sorted(allowed)))}, or leave it out"))
+    elif op.cpu >= (count := len(os.sched_getaffinity(0))):
+        problems.append(Problem(file, at("cpu"), f"operator '{op.name}': cpu {op.cpu}, but this process may run on "
+                                f"{count} CPU{'s' * (count > 1)}; give 0 to {count - 1} (the n-th of them), or leave it "
+                                f"out"))
+
+
+def allowed_cpu(index: int) -> int:
+    """The ``index``-th (from 0) of the CPUs this process may run on, as an operator's ``cpu`` names it."""
+    return sorted(os.sched_getaffinity(0))[index]
 
 
 def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], file: str, problems: list[Problem]) -> None:
@@ -576,7 +583,9 @@ def _check_loops(spec: PipelineSpec, data: LineDict, nodes: list[Node], producer
         return False
 
     if loop := _find_loop(nodes, lambda node: downstream(node, False)):
-        (first, port, _), names = loop[-1], [node.name for node, _, _ in loop]
+        names = [node.name for node, _, _ in loop]
+        # the input to mark: one of an operator that has another input to be driven by, not its only one
+        first, port, _ = next((step for step in reversed(loop) if len(step[0].input_keys) > 1), loop[-1])
         keys = ", ".join(f"{node.name}.{port} takes {node.spec.inputs[port].key}" for node, port, _ in loop)
         problems.append(Problem(file, line(first, port), f"operators form a loop with no feedback input: "
                                 f"{' -> '.join([names[-1]] + names)} ({keys}); mark the input that closes it, the "
@@ -589,6 +598,12 @@ def _check_loops(spec: PipelineSpec, data: LineDict, nodes: list[Node], producer
             problems.append(Problem(file, line(node, sorted(feedback)[0]), f"operator '{node.name}': every input is "
                                     f"feedback; an operator ends when its other inputs end, so at least one must not "
                                     f"be feedback (the targets, the stream that drives the loop)"))
+        sources = {producers[node.input_keys[port]][0].name for port in feedback if node.input_keys[port] in producers}
+        if len(sources) > 1:
+            problems.append(Problem(file, line(node, sorted(feedback)[0]), f"operator '{node.name}': its feedback "
+                                    f"inputs come from {', '.join(sorted(sources))}; an operator's feedback inputs "
+                                    f"come from one producer, which answers each of its outputs (one loop an "
+                                    f"operator): close the other loop at another operator"))
         for port in sorted(feedback):
             key = node.input_keys[port]
             producer = by_name[producers[key][0].name] if key in producers else None

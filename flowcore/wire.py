@@ -26,7 +26,7 @@ HEADER = struct.Struct("<BqQq")
 HEADER_SIZE = HEADER.size  # looked up once: Struct.size is a descriptor call, too dear for every received sample
 _unpack = HEADER.unpack  # bound once, as HEADER_SIZE is
 NEVER = -(1 << 63)
-"""The least event time: the watermark of a producer that promises nothing, and of an input that has heard nothing."""
+"""The least event time: the watermark of a producer that promises nothing, and of an input that has received nothing."""
 JSON_MEDIA, NPY_MEDIA = "application/json", "application/x-npy"  # what flowcore's encodings say before the type
 MEDIA_TYPES = (JSON_MEDIA, NPY_MEDIA)
 

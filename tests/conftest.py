@@ -42,6 +42,22 @@ def run_within(runtime: Runtime, seconds: float, hung: str) -> int:
     return codes[0]
 
 
+def run_groups(*runtimes: Runtime, seconds: float, hung: str) -> list[int]:
+    """Run the groups side by side (each its own Zenoh session, as in processes of their own); their exit codes,
+    which they must all give within ``seconds``."""
+    codes: dict[int, int] = {}
+    threads = [threading.Thread(target=lambda i=i, r=r: codes.__setitem__(i, r.run())) for i, r in enumerate(runtimes)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(seconds)
+    if any(thread.is_alive() for thread in threads):
+        for runtime in runtimes:
+            runtime.stop()
+        pytest.fail(hung)
+    return [codes[i] for i in range(len(runtimes))]
+
+
 def wait_for(condition, seconds: float = 5.0) -> bool:
     """Whether ``condition()`` comes true within ``seconds`` (polled every 10 ms)."""
     deadline = time.monotonic() + seconds

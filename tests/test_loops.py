@@ -10,10 +10,10 @@ import numpy as np
 import orjson
 import pytest
 
-from conftest import closed_loop_text, load_text, run, run_within, wait_for
+from conftest import closed_loop_text, load_text, run, run_groups, run_within, wait_for
 from flowcore.pipeline import PipelineError
 from flowcore.recording import read
-from flowcore.runtime import Runtime
+from flowcore.runtime import Runtime, watchdog
 from operators.joint_targets import sinusoid_targets
 from operators.robots import load
 
@@ -101,7 +101,9 @@ def test_a_feedback_input_makes_the_loop_valid_and_marks_who_is_on_it(tmp_path, 
     (lambda text: text.replace("target: target, state", "target: {key: target, feedback: true}, state"),
      ["operator 'controller': every input is feedback; an operator ends when its other inputs end, so at least one "
       "must not be feedback",
-      "operator 'controller' input 'target' is feedback but closes no loop: nothing it emits comes back on key"]),
+      "operator 'controller' input 'target' is feedback but closes no loop: nothing it emits comes back on key",
+      "operator 'controller': its feedback inputs come from plant, targets; an operator's feedback inputs come from "
+      "one producer"]),
     (lambda text: text.replace("feedback: true", "feedbak: true"), ["unknown field 'feedbak'; did you mean 'feedback'?"]),
 ], ids=["no feedback input", "feedback that closes no loop", "misspelt"])
 def test_loops_that_cannot_run_are_refused_with_their_line_and_the_fix(tmp_path, namespace, edit, messages):
@@ -114,10 +116,22 @@ def test_loops_that_cannot_run_are_refused_with_their_line_and_the_fix(tmp_path,
 
 def test_a_loop_still_shows_every_other_problem_at_once(tmp_path, namespace):
     text = loop_text(namespace, 3).replace("state: {key: state, feedback: true}", "state: state").replace(
-        "type: test_halver", "type: test_halvr")
+        "type: generator", "type: generatr")
     with pytest.raises(PipelineError) as refused:
         load_text(tmp_path, text)
-    assert any("unknown operator type 'test_halvr'" in str(problem) for problem in refused.value.problems)
+    found = [str(problem) for problem in refused.value.problems]
+    assert len(found) == 2 and "unknown operator type 'generatr'" in found[0], found
+    assert "operators form a loop with no feedback input: controller -> plant -> controller" in found[1], found
+
+
+def test_the_input_a_refused_loop_should_mark_is_the_controllers_whatever_the_order_of_the_operators(tmp_path,
+                                                                                                  namespace):
+    text = loop_text(namespace, 3).replace("state: {key: state, feedback: true}", "state: state")
+    first, plant = text.index("  - {name: targets"), text.index("  - {name: plant")
+    text = text[:first] + text[plant:] + text[first:plant]  # the plant first of all
+    with pytest.raises(PipelineError) as refused:
+        load_text(tmp_path, text)
+    assert "'inputs: {state: {key: state, feedback: true}}'" in str(refused.value)
 
 
 # --- running -----------------------------------------------------------------------------------------------------
@@ -149,13 +163,8 @@ def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run_in_o
         pipe = load_text(tmp_path, loop_text(f"{namespace}x{attempt}", 10_000, record=f"record: {{path: '{out}'}}",
                                              groups=groups, rate_hz=1000.0), name=f"p{attempt}.yaml")
         runtimes = [Runtime(pipe, groups=[group], log=lambda line: None) for group in sorted(set(groups))]
-        codes: list[int] = []
-        threads = [threading.Thread(target=lambda r=r: codes.append(r.run())) for r in runtimes]
-        for thread in threads:
-            thread.start()
-        for thread in threads:
-            thread.join(120)
-        assert codes == [0] * len(runtimes), f"a group of the loop did not end (groups {groups})"
+        hung = f"a group of the loop did not end (groups {groups})"
+        assert run_groups(*runtimes, seconds=120, hung=hung) == [0] * len(runtimes)
         recordings.append(by_key(out))
     assert recordings[1] == recordings[0], "two runs in one process differ"
     assert recordings[2] == recordings[3] == recordings[0], "split over two groups, the loop recorded otherwise"
@@ -167,8 +176,9 @@ def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run_in_o
 def test_a_plant_that_answers_at_the_commands_own_time_is_refused_and_the_run_says_why(tmp_path, namespace):
     runtime, said = failed(tmp_path, namespace, "step_ns: 0")
     assert runner(runtime, "controller").loop.early_feedback == 1
-    assert "feedback input 'state' key" in said and "no later than the output it answers (event time 0)" in said
-    assert "each waits on the next, so none can go on. a loop must always have a sample on its way" in said
+    assert "feedback input 'state' key" in said
+    assert "no later than the oldest output still waiting for its answer (event time 0)" in said
+    assert "each waits on the next, so none can go on. A loop must always have a sample on its way" in said
 
 
 def test_a_loop_whose_plant_says_nothing_first_fails_saying_it_needs_an_initial_sample(tmp_path, namespace):
@@ -188,11 +198,13 @@ def test_ctrl_c_stops_a_live_loop_within_2_s(tmp_path, namespace):
     runtime = Runtime(pipe, log=lambda line: None)
     thread = threading.Thread(target=runtime.run)
     thread.start()
-    controller = runner(runtime, "controller")
-    assert wait_for(lambda: controller.loop.answered >= 20, 20), "the live loop did not go round"
-    stopped = time.monotonic()
-    runtime.stop()
-    thread.join(5)
+    try:
+        controller = runner(runtime, "controller")
+        assert wait_for(lambda: controller.loop.answered >= 20, 20), "the live loop did not go round"
+    finally:
+        stopped = time.monotonic()
+        runtime.stop()
+        thread.join(5)
     assert not thread.is_alive() and time.monotonic() - stopped < 2.0
 
 
@@ -238,9 +250,34 @@ def test_a_plant_whose_group_starts_first_keeps_its_initial_state_for_the_contro
     codes: dict[str, int] = {}
     first = threading.Thread(target=lambda: codes.__setitem__("plant", plant.run()))
     first.start()
-    assert wait_for(lambda: plant.runners[0].ready.is_set(), 20), "the plant's group did not set up"
-    controller = Runtime(pipe, groups=["main"], log=lambda line: None)
-    codes["main"] = run_within(controller, 60, "the controller's group never got the plant's initial state")
-    first.join(30)
+    try:
+        assert wait_for(lambda: plant.runners[0].ready.is_set(), 20), "the plant's group did not set up"
+        controller = Runtime(pipe, groups=["main"], log=lambda line: None)
+        codes["main"] = run_within(controller, 60, "the controller's group never got the plant's initial state")
+        first.join(30)
+    finally:
+        plant.stop()
     assert codes == {"plant": 0, "main": 0}
     assert runner(controller, "controller").stats.emitted == 191
+
+
+def test_split_over_groups_a_loop_with_nothing_on_its_way_says_so_instead_of_waiting_silently(tmp_path, namespace,
+                                                                                               monkeypatch):
+    monkeypatch.setattr(watchdog, "STALL_NOTICE_S", 0.5)
+    pipe = load_text(tmp_path, loop_text(namespace, 5, plant="emit_first: false", groups=("main", "plant")))
+    lines: list[str] = []
+    controller = Runtime(pipe, groups=["main"], log=lines.append)
+    plant = Runtime(pipe, groups=["plant"], log=lambda line: None)
+    threads = [threading.Thread(target=runtime.run) for runtime in (controller, plant)]
+    for thread in threads:
+        thread.start()
+    try:
+        assert wait_for(lambda: any("waited" in line for line in lines), 30), lines
+    finally:
+        controller.stop()
+        plant.stop()
+        for thread in threads:
+            thread.join(10)
+    said = next(line for line in lines if "waited" in line)
+    assert "for feedback input 'state'" in said and "its first sample (the operator has sent nothing yet)" in said
+    assert "in group plant" in said and "initial_state: true" in said

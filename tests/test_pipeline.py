@@ -251,7 +251,7 @@ def test_max_bytes_on_a_drop_oldest_queue_is_refused(tmp_path):
 
 
 def test_a_cpu_the_process_may_not_run_on_is_refused_with_those_it_may(tmp_path):
-    beyond = max(os.sched_getaffinity(0)) + 1
-    message = only(tmp_path, GOOD.replace("    type: print\n", f"    type: print\n    cpu: {beyond}\n"))
-    assert message.startswith(f"{tmp_path / 'p.yaml'}:9: operator 'sink': cpu {beyond} is not one this process may "
-                              f"run on; give one of ")
+    count = len(os.sched_getaffinity(0))
+    message = only(tmp_path, GOOD.replace("    type: print\n", f"    type: print\n    cpu: {count}\n"))
+    assert message == (f"{tmp_path / 'p.yaml'}:9: operator 'sink': cpu {count}, but this process may run on {count} "
+                       f"CPU{'s' * (count > 1)}; give 0 to {count - 1} (the n-th of them), or leave it out")

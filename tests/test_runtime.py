@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from conftest import Lingering, Ticker, load_text, run, run_within, wait_for
+from conftest import Lingering, Ticker, load_text, run, run_groups, run_within, wait_for
 from flowcore import Operator, bus, messages, registry
 from flowcore.recording import inspect, read
 from flowcore.runtime import Runtime
@@ -485,22 +485,6 @@ def running(*runtimes: Runtime):
             thread.join(10)
 
 
-def run_groups(*runtimes: Runtime, seconds: float, hung: str) -> list[int]:
-    """Run the groups side by side (each its own Zenoh session, as in processes of their own); their exit codes,
-    which they must all give within ``seconds``."""
-    codes: dict[int, int] = {}
-    threads = [threading.Thread(target=lambda i=i, r=r: codes.__setitem__(i, r.run())) for i, r in enumerate(runtimes)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join(seconds)
-    if any(thread.is_alive() for thread in threads):
-        for runtime in runtimes:
-            runtime.stop()
-        pytest.fail(hung)
-    return [codes[i] for i in range(len(runtimes))]
-
-
 def test_a_burst_into_a_merge_in_another_group_does_not_leave_it_waiting(tmp_path, namespace):
     """As above, across sessions: the producer waits for the merge to take its samples, so the merge must say
     how far it has taken ``fine`` before it waits on ``idle``."""
@@ -962,6 +946,7 @@ def test_an_operator_given_a_cpu_runs_its_handlers_there(tmp_path, namespace):
             self.count(f"cpus={','.join(map(str, sorted(os.sched_getaffinity(0))))}")
 
     registry.register("test_where_am_i", WhereAmI)
+    before = os.sched_getaffinity(0)
     code, ops, _ = run(load_text(tmp_path, f"""
 name: pinned
 namespace: {namespace}
@@ -969,5 +954,5 @@ operators:
   - {{name: gen, type: generator, params: {{message: Scalar, count: 3}}, outputs: {{out: x}}}}
   - {{name: here, type: test_where_am_i, cpu: 0, inputs: {{in: x}}}}
 """))
-    assert code == 0 and dict(ops["here"].counters) == {"cpus=0": 3}
-    assert os.sched_getaffinity(0) != {0} or os.cpu_count() == 1  # the run's own thread is left as it was
+    assert code == 0 and dict(ops["here"].counters) == {f"cpus={min(os.sched_getaffinity(0))}": 3}  # the first
+    assert os.sched_getaffinity(0) == before  # the test's own thread is left as it was

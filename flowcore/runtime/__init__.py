@@ -1,6 +1,6 @@
 """The runtime: one thread per operator, wired over Zenoh keys, ended by end of stream.
 
-Its rooms, each a file named for its job:
+Its modules, each named for its job:
 
 - :mod:`~flowcore.runtime.process`: the runtime of one process (:class:`Runtime`), its start, watch and close;
 - :mod:`~flowcore.runtime.runner`: one operator on its own thread, its lifecycle and error policy;

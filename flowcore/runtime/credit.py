@@ -27,9 +27,9 @@ UNLIMITED = (1 << 63) - 1  # the sequence limit of an output no block input of t
 ACKNOWLEDGEMENTS_PER_QUEUE = 4  # how often a block input acknowledges what it has taken: every quarter queue
 """Every operator about to block also acknowledges, for every input (an arrival merge, for each input that runs
 dry): its producers then have exactly a queue's credit, as a full FIFO channel gave them. With only the quarterly
-word they could be held back with up to a quarter queue less waiting, and the watermark a producer gave an output
-that emitted lately can be two punctuations old: a merge of a busy and a sparse output of one producer, with the
-smallest queue, waited on it for ever."""
+acknowledgements they could be held back with up to a quarter queue less waiting, and the watermark a producer gave
+an output that emitted lately can be two punctuations old: a merge of a busy and a sparse output of one producer,
+with the smallest queue, waited on it for ever."""
 LOOK_AGAIN_S = (5e-5, 1e-3)  # a producer without credit looks again after 50 us, then twice as long, up to 1 ms
 
 

@@ -131,8 +131,9 @@ class Inputs:
         """The input's samples as its channel (or ``channel``: an arrival merge's relay) gives them, each folded
         into the input's state (its watermark, its end): a Sample for each that carries data, None for one that only
         moves the state. A channel gives Zenoh samples or handed-over (header, payload). What is queued is taken
-        without giving up the GIL; with nothing queued it calls ``before_waiting`` and blocks, giving it up. One
-        generator an input folds each sample in one frame, its names looked up once (docs/performance.md)."""
+        without giving up the GIL; with nothing queued it calls ``before_waiting`` and blocks, giving it up. Each
+        input has one such generator, which folds every sample in one frame with its names looked up once
+        (docs/performance.md)."""
         stats, read, key, port, unpack = self.stats, source.type.read, source.key, source.port, HEADER.unpack
         try_recv = (channel or source.channel).try_recv
         while True:
@@ -192,6 +193,7 @@ class Inputs:
         inputs, loop = self.inputs, self.loop
         driving = [source for source in inputs if not source.feedback]
         streams = {source.port: self._stream(source, before_waiting=self.acknowledge_all) for source in inputs}
+        end = None  # once the inputs that drive the loop have all ended: the latest of their ends
         while True:
             best, best_index = None, -1
             for index, source in enumerate(inputs):
@@ -205,8 +207,8 @@ class Inputs:
                 if best is not None and (watermark > best.head.time_ns
                                          or (watermark == best.head.time_ns and index > best_index)):
                     continue  # it has passed the best head
-                if source.feedback and loop.settled(watermark):
-                    continue  # the loop has answered: what comes next on it follows an output still to be made
+                if source.feedback and watermark > loop.last_output:
+                    continue  # the loop has settled: what comes next on it answers an output still to be made
                 if lagging is None or watermark < lagging.watermark:
                     lagging = source
             if lagging is not None:  # pulling another would wait on a producer blocked on this one's full queue
@@ -215,22 +217,25 @@ class Inputs:
                     lagging.head = None
                     loop.early_feedback += 1
                     self.report("early feedback", f"feedback input '{lagging.port}' key '{lagging.key}': a sample "
-                                f"at event time {sample.time_ns}, no later than the output it answers (event time "
-                                f"{loop.pending[0][0]}); refused and counted. A loop's delay must be positive: "
-                                f"whatever takes an output of event time t emits later than t (a plant's step)")
+                                f"at event time {sample.time_ns}, no later than the oldest output still waiting for "
+                                f"its answer (event time {loop.pending[0][0]}); refused and counted. A loop's delay must "
+                                f"be positive, one answer to each output: whatever takes an output of event time t "
+                                f"emits one sample later than t (a plant's step)")
                 continue
             if best is None:
                 return
             sample, best.head = best.head, None
-            if best.feedback and all(source.ended for source in driving) and (
-                    sample.time_ns > max(source.watermark for source in driving)):
-                loop.after_end += 1  # after the end of what drives the loop
-                continue
+            if best.feedback:
+                if end is None and all(source.ended for source in driving):
+                    end = max(source.watermark for source in driving)
+                if end is not None and sample.time_ns > end:
+                    loop.after_end += 1  # after the end of what drives the loop
+                    continue
             yield sample
 
     def _arrivals(self):
-        """The inputs' samples as they arrive: a reader thread an input takes each from its channel, and this one
-        folds it (:meth:`_stream`, through a :class:`Relay`), in the order they came. It ends when the inputs that
+        """The inputs' samples as they arrive: each input has a reader thread that takes its samples from its
+        channel, and this thread folds them (:meth:`_stream`, through a :class:`Relay`), in the order they came. It ends when the inputs that
         are not feedback have ended; what is still coming back round a loop then is not taken."""
         arrived: queue.SimpleQueue = queue.SimpleQueue()
 

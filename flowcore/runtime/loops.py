@@ -14,9 +14,12 @@ before it takes a sample of its other inputs, it waits until each feedback input
 last output that goes round the loop (the loop has settled: everything it sent has been answered), rather than the
 sample's own time, which the loop could only pass after the operator handled it. A feedback sample waits for the
 other inputs' watermarks like any other sample. So the order in which it sees its samples depends on their event
-times alone, as long as what comes back on a feedback input is caused by the operator's own outputs, in order (a
-plant answering commands). Before its first output a loop has nothing to settle, and the operator waits for the
-feedback input's first sample (a plant's initial state) before it takes any other.
+times alone, given the loop's contract: what comes back on a feedback input answers the operator's own outputs, in
+order, one sample for the outputs of one event time (a plant's state for a command), from one producer. A producer
+that answers with several samples, or on its own clock, would let the loop settle before its last answer is in:
+the run would then depend on timing, and the later answers are refused as early. Before its first output a loop
+has nothing to settle, and the operator waits for the feedback input's first sample (a plant's initial state)
+before it takes any other.
 
 An operator with feedback inputs ends when its other inputs have ended. The feedback samples up to the latest of
 their ends are still handled, in order; once the loop has settled, it ends, and the feedback samples that came back
@@ -56,8 +59,9 @@ class Loop:
 
     def answers(self, time_ns: int) -> bool:
         """Take in a feedback sample of event time ``time_ns``: it answers every output still waiting that is earlier
-        than it (each one's round trip is kept). False when outputs wait and it is no later than the oldest: it was
-        not caused by them, and breaks the loop's positive delay."""
+        than it (each one's round trip is kept). False when outputs wait and it is no later than the oldest: it is
+        no answer to them, but a zero-delay echo or a second answer to an output already answered, either of which
+        breaks the loop's contract."""
         pending = self.pending
         if pending and pending[0][0] >= time_ns:
             return False
@@ -67,10 +71,6 @@ class Loop:
                 self.round_trips[self.answered & TIMING_SLOTS] = now - pending.popleft()[1]
                 self.answered += 1
         return True
-
-    def settled(self, watermark: int) -> bool:
-        """Whether a feedback input that has passed ``watermark`` has answered everything sent round the loop."""
-        return watermark > self.last_output
 
     def summary(self, operator: str) -> str | None:
         """The summary's line of this loop, or None when there is nothing to say."""

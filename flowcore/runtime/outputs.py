@@ -24,11 +24,13 @@ PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between wate
 class Output:
     """One output port: its publisher and what it has sent."""
 
-    __slots__ = ("port", "publisher", "next_seq", "busy", "observers", "encode", "limit", "consumers", "largest")
+    __slots__ = ("port", "publisher", "next_seq", "busy", "observers", "encode", "limit", "consumers", "largest",
+                 "loop")
 
     def __init__(self, port: str, publisher: zenoh.Publisher, encode: Callable[[Any], bytes],
-                 consumers: Consumers | None):
-        self.port, self.publisher, self.encode, self.consumers = port, publisher, encode, consumers
+                 consumers: Consumers | None, loop: Loop | None):
+        """``loop``: the loop state its samples go round and come back to, if they do."""
+        self.port, self.publisher, self.encode, self.consumers, self.loop = port, publisher, encode, consumers, loop
         self.next_seq = 0  # the sequence number of the next sample, watermark or end
         self.busy = False  # it sent a sample since the last punctuation
         self.observers: tuple[Callable[[bytes, bytes], None], ...] = ()  # handed each (header, payload) first
@@ -60,9 +62,9 @@ class Outputs:
             consumers = Consumers(session, presence, credit[key], here) if credit.get(key) else None
             publisher = session.declare_publisher(key, encoding=bus.encoding(node.output_types[port]),
                                                   congestion_control=zenoh.CongestionControl.BLOCK)
-            self.outputs[port] = Output(port, publisher, messages.get(node.output_types[port]).encode, consumers)
+            self.outputs[port] = Output(port, publisher, messages.get(node.output_types[port]).encode, consumers,
+                                        loop if port in node.loop_outputs else None)
         self.keys = node.output_keys
-        self.loop_outputs = node.loop_outputs
         self.is_source = not node.input_keys  # a source's own time is its watermark
         self.current_time = 0  # the event time of the sample being handled: an emit's default
         self.watermark = NEVER  # how far the operator has got: no emit of its will be earlier
@@ -102,6 +104,8 @@ class Outputs:
                 observe(header, payload)
             output.publisher.put(payload, attachment=header)
             output.next_seq, output.busy = seq + 1, True
+            if output.loop is not None:  # under the lock, once sent: what the loop waits to have answered
+                output.loop.sent(time_ns)
             self.stats.emitted += 1
             if source:
                 self.watermark = time_ns
@@ -113,18 +117,13 @@ class Outputs:
 
     def emit_in_loop(self, port: str, data: Any, time_ns: int | None = None) -> None:
         """:meth:`emit` for an operator on a loop: a handler's emit earlier than the sample it handles is refused and
-        counted; an output that goes round the loop is noted, for the loop to settle (:mod:`flowcore.runtime.loops`)."""
-        loop = self.loop
-        if time_ns is None:
-            time_ns = self.current_time
-        elif time_ns < self.watermark and threading.get_ident() == self.handler_thread:
-            loop.late_emits += 1
+        counted, so the loop stays in event-time order (:mod:`flowcore.runtime.loops`)."""
+        if time_ns is not None and time_ns < self.watermark and threading.get_ident() == self.handler_thread:
+            self.loop.late_emits += 1
             self.report("late emit", f"output '{port}': an emit at event time {time_ns}, earlier than the sample it "
                                      f"handles (event time {self.watermark}); refused and counted. An operator on a "
                                      f"loop emits at or after the time of what it handles, so the loop stays in order")
             return
-        if port in self.loop_outputs:
-            loop.sent(time_ns)
         self.emit(port, data, time_ns)
 
     def observe(self, observers: dict[str, Callable[[bytes, bytes], None]]) -> None:

@@ -1,4 +1,4 @@
-"""Presence: which operators of the pipeline, in every group (process), are up or have ended, told with Zenoh
+"""Presence: which operators of the pipeline, in every group (process), are up or have ended, announced with Zenoh
 liveliness tokens, so that sources start only once everyone is subscribed, a group closes only once the groups that
 take its keys have ended, and a group whose producer went away does not wait for ever."""
 
@@ -41,7 +41,7 @@ class Presence:
 
     @property
     def split(self) -> bool:
-        """Whether other groups run some of the pipeline's operators, and this process has told them it is here."""
+        """Whether other groups run some of the pipeline's operators, and this process has announced that it is here."""
         return bool(self.tokens)
 
     def wait_ready(self) -> bool:
@@ -57,7 +57,7 @@ class Presence:
         self.tokens = [liveliness.declare_token(f"{self.prefix}/ready/{name}") for name in self.here]
         last_notice = time.monotonic()
         while not self.stop.is_set():
-            missing = everyone - self.present("ready") - self.here - self._heard_from()
+            missing = everyone - self.present("ready") - self.here - self._sent_samples_here()
             if not missing or not any(runner.thread.is_alive() for runner in self.runners):
                 return True  # all here; or the others came and went, and this group has already run to its end
             if time.monotonic() - last_notice > NOTICE_EVERY_S:
@@ -105,7 +105,7 @@ class Presence:
                                    f"again (`flow run {self.pipeline.path} --group {node.spec.group}`)")
         return None
 
-    def _heard_from(self) -> set[str]:
+    def _sent_samples_here(self) -> set[str]:
         """The operators of other groups whose samples have reached an operator here: they were up, even if their
         token has not been seen (or has gone since; then :meth:`gone` finds them gone)."""
         return {self.producers[source.key].name for runner in self.runners for source in runner.inputs.inputs

@@ -11,7 +11,7 @@ from typing import Callable
 import zenoh
 
 from flowcore.operator import Operator
-from flowcore.pipeline import Node, QueueSpec
+from flowcore.pipeline import Node, QueueSpec, allowed_cpu
 from flowcore.runtime.credit import consumer_name
 from flowcore.runtime.inputs import Input, Inputs
 from flowcore.runtime.local import Handoff
@@ -85,30 +85,27 @@ class Runner:
         try:
             if (cpu := self.node.spec.cpu) is not None:  # before setup: the threads it starts share the CPU
                 try:
-                    os.sched_setaffinity(0, {cpu})
-                except OSError as error:
-                    self.fail(Fault(self.name, f"cannot run on cpu {cpu}: {error.strerror}; give another or leave "
-                                               f"it out"))
+                    os.sched_setaffinity(0, {allowed_cpu(cpu)})
+                except (OSError, IndexError) as error:
+                    self.fail(Fault(self.name, f"cannot run on cpu {cpu} ({error}); this process may run on CPUs "
+                                               f"{sorted(os.sched_getaffinity(0))}: give the index of one, or leave "
+                                               f"cpu out"))
                     return
             self._work()
         finally:
             self.ended.set()
 
     def _work(self) -> None:
-        operator, emit, held = self.operator, self.operator.emit, []
-        operator.emit = lambda port, data, time_ns=None: held.append((port, data, time_ns))
+        operator, emit = self.operator, self.operator.emit
+        operator.emit = self._hold_until_go(emit)
         try:
             self._set_up(operator)
         except Exception as error:
             self.fail(Fault(self.name, f"setup failed: {error!r}\n{traceback.format_exc()}"))
             return
         self.ready.set()
-        if held or not self.inputs.inputs:  # a source, or a setup that emitted (a plant's initial state), waits until
-            self.go.wait()  # every operator of the pipeline, in every group, is subscribed
-        operator.emit = emit
         try:
-            for port, data, time_ns in held:  # what setup emitted (a plant's initial state) goes out only now
-                emit(port, data, time_ns)
+            self._release(emit)
             if self.inputs.inputs:
                 self._consume()
             elif not self.stop.is_set():
@@ -176,9 +173,38 @@ class Runner:
         self.fail(Fault(self.name, f"raised {error!r} {where}{spent}\n{trace}"))
         raise Stopped from None
 
+    def _hold_until_go(self, emit: Callable) -> Callable:
+        """An emit for setup's time: what the handler's thread emits (a plant's initial state) is held, what a thread
+        that setup started emits waits, until every operator of the pipeline is subscribed (:meth:`_release`)."""
+        self._held: list | None = []
+        self._holding = threading.Lock()
+
+        def hold(port: str, data, time_ns: int | None = None) -> None:
+            if threading.get_ident() != self.outputs.handler_thread:
+                self.go.wait()
+            with self._holding:
+                if self._held is not None:
+                    self._held.append((port, data, time_ns))
+                    return
+            emit(port, data, time_ns)
+
+        return hold
+
+    def _release(self, emit: Callable) -> None:
+        """After setup: a source, or an operator whose setup emitted, waits for the whole pipeline; then what was held
+        goes out, in order, before anything the operator's threads emit from now on."""
+        if self._held or not self.inputs.inputs:
+            self.go.wait()
+        with self._holding:
+            for port, data, time_ns in self._held:
+                emit(port, data, time_ns)
+            self._held = None
+            self.operator.emit = emit
+
     def _set_up(self, operator: Operator) -> None:
         """``operator.setup()``, noting the threads it starts: while one lives, the operator may emit unprompted.
-        What setup emits the first time is held until every operator of the pipeline is subscribed (:meth:`_work`).
+        What setup, and the threads it starts, emit the first time waits until every operator of the pipeline is
+        subscribed (:meth:`_hold_until_go`).
         Threads another operator starts meanwhile may be taken for its own too; that only makes the deadlock
         watch miss a ring through it, never see one that is not there."""
         before = set(threading.enumerate())

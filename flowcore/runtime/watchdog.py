@@ -1,5 +1,5 @@
 """The watchdog: operators of this process that wait on each other in a ring, so that none can go on, fail the run;
-a merge that waits long on another group is told of."""
+a merge that waits long on another group is reported."""
 
 from __future__ import annotations
 
@@ -8,12 +8,13 @@ import time
 from flowcore.pipeline import Node
 from flowcore.runtime.runner import Runner
 from flowcore.runtime.stats import Fault
+from flowcore.wire import NEVER
 
 DEADLOCK_S = 1.0  # how long operators must have waited on each other in a ring before the run fails
 STALL_NOTICE_S = 10.0  # how long a merge may wait on an operator of another group that feeds two of its inputs, unsaid
 UNDO_A_BURST = ("(queue: {size: N}, or {size: N, max_bytes: B} for large samples), or order: arrival if event-time "
                 "order does not matter")  # ends what a deadlock of a burst says
-LOOP_WITHOUT_DELAY = ("a loop must always have a sample on its way: whatever takes an output of event time t emits "
+LOOP_WITHOUT_DELAY = ("A loop must always have a sample on its way: whatever takes an output of event time t emits "
                       "later than t (a plant's step), and the producer of a feedback input emits before the first "
                       "output it answers (an initial state: the mujoco operator's initial_state: true)")
 
@@ -25,7 +26,7 @@ class Watchdog:
         """``producers``: key -> the operator of another group that publishes it."""
         self.runners, self.producers, self.log = runners, producers, log
         self.publisher_of = {key: runner for runner in runners for key in runner.node.output_keys.values()}
-        self.noticed: set[tuple[str, float]] = set()  # the merges' waits told of (merge, since)
+        self.noticed: set[tuple[str, float]] = set()  # the merges' waits reported (merge, since)
 
     def deadlock(self) -> Fault | None:
         """Operators of this process that have waited on each other in a ring for DEADLOCK_S: an input that blocks
@@ -33,11 +34,11 @@ class Watchdog:
         None can go on. It happens when an operator emits more than a merge's queue on one output before it tells
         another output the merge takes, however indirectly, that it has passed their time; or when a loop has no
         sample on its way. When the producer runs in another group, which this process cannot look into, a merge
-        that has blocked for STALL_NOTICE_S on it while holding the next sample of another of its outputs is told
-        of once."""
+        that has blocked for STALL_NOTICE_S on it while holding the next sample of another of its outputs, or on a
+        feedback input, is reported once."""
         now = time.monotonic()
         waits = {runner: self._waits_of(runner, now) for runner in self.runners}
-        for runner in sorted(self.runners, key=lambda runner: len(runner.inputs.inputs) < 2):  # told from a merge
+        for runner in sorted(self.runners, key=lambda runner: len(runner.inputs.inputs) < 2):  # reported from a merge
             if ring := _ring(runner, waits):
                 merge = next((waiting for waiting, _, _ in ring if len(waiting.inputs.inputs) > 1), runner)
                 says = "; ".join(why for _, why, _ in ring) + ": each waits on the next, so none can go on. "
@@ -58,8 +59,7 @@ class Watchdog:
             source = awaiting.input
             if (producer := self.publisher_of.get(source.key)) and not producer.may_emit_unprompted():
                 if source.feedback:
-                    why = (f"'{runner.name}' waits for feedback input '{source.port}' (key {source.key}) from "
-                           f"'{producer.name}' to answer its last output (event time {runner.loop.last_output})")
+                    why = f"'{runner.name}' waits for {_answer(runner, source, producer.name)}"
                 else:
                     why = f"'{runner.name}' waits for input '{source.port}' (key {source.key}) from '{producer.name}'"
                 waits.append((producer, why, source.feedback))
@@ -82,6 +82,11 @@ class Watchdog:
             waited, since = awaiting.input, awaiting.since
             if (node := self.producers.get(waited.key)) is None or (merge.name, since) in self.noticed:
                 continue
+            if waited.feedback:  # a loop split over groups: this process cannot see the other side wait
+                self.noticed.add((merge.name, since))
+                self.log(f"operator '{merge.name}': has waited {now - since:.0f} s for "
+                         f"{_answer(merge, waited, node.name)}, in group {node.spec.group}. {LOOP_WITHOUT_DELAY}")
+                continue
             for source in merge.inputs.inputs:
                 if source.head is not None and source.key in node.output_keys.values():
                     self.noticed.add((merge.name, since))
@@ -92,6 +97,13 @@ class Watchdog:
                              f"before it tells {waited.key} it has passed their time, the two wait on each other; "
                              f"give '{merge.name}' a queue that holds them " + UNDO_A_BURST)
                     break
+
+
+def _answer(runner: Runner, source, producer: str) -> str:
+    """What an operator waits for on a feedback input, in words."""
+    what = ("its first sample (the operator has sent nothing yet)" if runner.loop.last_output == NEVER
+            else f"the answer to its last output (event time {runner.loop.last_output})")
+    return f"feedback input '{source.port}' (key {source.key}) from '{producer}' to bring {what}"
 
 
 def _holds(runner: Runner) -> str:
