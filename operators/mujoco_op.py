@@ -59,6 +59,10 @@ class MujocoParams(Params):
     start_time_s: float = Field(
         0.0, ge=0, description="lockstep mode with initial_state: the event time (s) of the initial state"
     )
+    max_gap_s: float = Field(
+        60.0, gt=0, description="lockstep: a command further than this (s of event time) after the simulated time is "
+        "a jump in time (a stream that starts long after the initial state, a gap between recordings): the clock "
+        "moves to it without stepping the gap, the arm as it was; counted as jumped")
     frame_id: str = Field("world", description="frame_id of the published ee_pose")
 
     @field_validator("rate_hz")
@@ -157,11 +161,12 @@ class MujocoOperator(Operator):
     ``clipped_effort`` (effort control: beyond a joint's ``actuatorfrcrange``), clipped into the limits;
     ``refused_nan`` (a NaN or infinity in what would be applied: not applied); ``refused_malformed`` (missing or
     unknown joints, wrong lengths, no ``position`` in position control, no ``effort`` in effort control: not
-    applied); ``late`` (lockstep, see above); ``overrun`` (wallclock).
+    applied); ``late`` (lockstep, see above); ``jumped`` (lockstep: a command more than ``max_gap_s`` ahead of the
+    simulated time moved its clock there, without simulating the gap); ``overrun`` (wallclock).
 
     Parameters
     ----------
-    robot, rate_hz, mode, control, initial_state, initial_position, start_time_s, frame_id
+    robot, rate_hz, mode, control, initial_state, initial_position, start_time_s, max_gap_s, frame_id
         See :class:`MujocoParams`.
 
     Examples
@@ -238,6 +243,7 @@ class MujocoOperator(Operator):
                 self._start(np.clip(position, self.sim.robot.lower, self.sim.robot.upper),
                             sample.time_ns if self._lockstep else self._now_ns())
             elif self._lockstep:
+                self._jump_if_far(sample.time_ns)
                 self._advance_to(sample.time_ns)
             if command is None:
                 self.count("refused_malformed")
@@ -313,6 +319,15 @@ class MujocoOperator(Operator):
         if self._stepper_error is not None:
             raise RuntimeError(f"the wallclock stepping thread failed: {self._stepper_error!r}; the simulation "
                                f"stopped") from self._stepper_error
+
+    def _jump_if_far(self, time_ns: int) -> None:
+        """Lockstep: move the clock, not the simulation, to a command more than ``max_gap_s`` ahead: simulating the
+        gap step by step could take longer than anyone waits (a recording stamped in epoch time after an initial
+        state at 0 s is decades ahead)."""
+        gap = (time_ns - self.start_ns) // self.step_ns - self.steps
+        if gap * self.step_ns > self.params.max_gap_s * 1e9:
+            self.start_ns += gap * self.step_ns
+            self.count("jumped")
 
     def _advance_to(self, time_ns: int) -> None:
         """Simulate up to ``time_ns`` (whole steps), publishing on the way; a time already passed counts ``late``."""

@@ -233,6 +233,18 @@ def test_initial_state_is_published_in_setup_at_start_time_s_and_the_first_comma
     assert out[0][1] == 0 and out[0][2]["position"].tolist() == robot.home.tolist(), "home by default"
 
 
+def test_a_command_decades_after_the_initial_state_moves_the_clock_instead_of_simulating_the_gap():
+    """A recording stamped in epoch time, after an initial state at 0 s: the arm does not step through 54 years."""
+    epoch = 1_704_067_200 * 1_000_000_000
+    op, out = drive(MujocoParams(robot="zeno_arm", rate_hz=50, initial_state=True, max_gap_s=10), [])
+    target = {"position": load("zeno_arm").home.tolist()}
+    for time_ns in (5000 * MS, epoch, epoch + 20 * MS):  # 5 s later: stepped; decades: a jump
+        op.on_sample("command", Sample("robot/command", "command", time_ns, target, b""))
+    times = state_times(out)
+    assert times[:2] == [0, 20 * MS] and times[-3:] == [5020 * MS, epoch + 20 * MS, epoch + 40 * MS]
+    assert len(times) == 5000 // 20 + 1 + 3 and dict(op.counters) == {"jumped": 1}
+
+
 def test_wallclock_initial_state_is_stamped_now_and_the_stepping_thread_starts_in_setup():
     robot = load("zeno_arm")
     published_enough = threading.Event()
