@@ -161,7 +161,7 @@ class SwivelController:
                  orientation_gain: float = 50.0, swivel_gain: float = 50.0, damping: float = 0.01,
                  swivel_damping: float = 0.01, fade_start: float = DEFAULT_FADE_START,
                  fade_end: float = DEFAULT_FADE_END, dt: float = 0.001, scale: float = DEFAULT_SCALE,
-                 offset=DEFAULT_OFFSET):
+                 offset=DEFAULT_OFFSET, swivel_offset: float = 0.0, tool_roll: float = 0.0):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         for name, value, unit in (("position_gain", position_gain, "1/s"), ("orientation_gain", orientation_gain,
@@ -187,6 +187,13 @@ class SwivelController:
         self.damping_squared, self.swivel_damping_squared = damping**2, swivel_damping**2
         self.fade_start, self.fade_end = float(fade_start), float(fade_end)
         self.dt, self.scale, self.offset = float(dt), float(scale), offset
+        for name, value in (("swivel_offset", swivel_offset), ("tool_roll", tool_roll)):
+            if not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite angle (rad), got {value!r}")
+        self.swivel_offset = float(swivel_offset)
+        roll = np.array([[math.cos(tool_roll), -math.sin(tool_roll), 0.0], [math.sin(tool_roll), math.cos(tool_roll),
+                                                                          0.0], [0.0, 0.0, 1.0]])
+        self.flange_in_hand = FLANGE_IN_HAND @ roll  # turned about the tool axis by tool_roll
         self.shoulder = self.robot.site_pose(self.robot.home, "shoulder").translation.copy()
         self._frames = [self.robot.site_ids[site] for site in ("shoulder", "elbow", "wrist", "ee")]
         self._identity = np.eye(self.robot.nq)
@@ -198,7 +205,15 @@ class SwivelController:
         hand = np.asarray(hand, dtype=float)
         if hand.shape != (6,) or not np.all(np.isfinite(hand)):
             raise ValueError(f"hand must be 6 finite numbers {EULER_NAMES} (m, rad), got {hand.tolist()!r}")
-        return self.shoulder + self.offset + self.scale * hand[:3], rotation_from_euler(*hand[3:]) @ FLANGE_IN_HAND
+        return self.shoulder + self.offset + self.scale * hand[:3], rotation_from_euler(*hand[3:]) @ self.flange_in_hand
+
+    def robot_swivel(self, human: float) -> float:
+        """The robot's swivel angle (rad) for a human's: ``human + swivel_offset``, wrapped into (-pi, pi]."""
+        return -math.remainder(-(human + self.swivel_offset), 2 * math.pi)
+
+    def human_swivel(self, robot: float) -> float:
+        """The human's swivel angle (rad) a robot's stands for: the inverse of :meth:`robot_swivel`."""
+        return -math.remainder(-(robot - self.swivel_offset), 2 * math.pi)
 
     def _kinematics(self, q):
         """Site positions (shoulder, elbow, wrist, ee), the ee rotation, the ee Jacobian (6 x 7) and the shoulder,
@@ -312,6 +327,10 @@ class SwivelControlParams(Params):
                          "factor")
     offset: list[float] = PydanticField(list(DEFAULT_OFFSET), min_length=3, max_length=3, description="added to "
                                         "the scaled hand position, m, world axes, from the robot's shoulder site")
+    swivel_offset: float = Field(0.0, description="rad added to the desired (human) swivel angle to give the "
+                                 "robot's: pi puts an upright arm's elbow up where the human's hangs down")
+    tool_roll: float = Field(0.0, description="rad the flange is turned about its tool axis against the hand, to "
+                             "keep the forearm roll joint inside its range")
 
     @model_validator(mode="after")
     def _fade_in_order(self) -> "SwivelControlParams":
@@ -326,7 +345,8 @@ class SwivelControl(Operator):
 
     One ``command`` per sample on ``state`` (the plant's rate), for that measurement with the latest ``hand`` and
     ``swivel`` held, stamped with the state's event time, together with ``robot_swivel`` (the robot's own swivel
-    angle at the measured state, rad; NaN where undefined) and ``ee_error`` (the end-effector position error there,
+    angle at the measured state less ``swivel_offset``: in the human's terms, to plot against the desired one; rad;
+    NaN where undefined) and ``ee_error`` (the end-effector position error there,
     m). ``hand`` and ``swivel`` only change what is held; they emit nothing. A state that comes before both have
     come is held and answered when the last of them arrives, at that sample's event time; a later state replaces a
     held one not yet answered. The inputs are declared hand, swivel, state, so targets at a state's event time are
@@ -380,7 +400,7 @@ class SwivelControl(Operator):
         p = self.params
         self.controller = SwivelController(p.robot, p.mode, p.position_gain, p.orientation_gain, p.swivel_gain,
                                            p.damping, p.swivel_damping, p.fade_start, p.fade_end, p.dt_s, p.scale,
-                                           p.offset)
+                                           p.offset, p.swivel_offset, p.tool_roll)
         self.joint_names = list(self.controller.robot.joint_names)
         self._joint_index = {name: index for index, name in enumerate(self.joint_names)}
         self._target: tuple[np.ndarray, np.ndarray] | None = None
@@ -430,13 +450,13 @@ class SwivelControl(Operator):
             self._unanswered = None
 
     def _command(self, position: np.ndarray) -> None:
-        step = self.controller.step(position, *self._target, self._swivel)
+        step = self.controller.step(position, *self._target, self.controller.robot_swivel(self._swivel))
         for what, total in self.controller.counts.items():
             if total != self._reported[what]:
                 self.count(what, total - self._reported[what])
                 self._reported[what] = total
         self.emit("command", {"name": self.joint_names, "position": step.position, "velocity": step.velocity})
-        self.emit("robot_swivel", {"value": step.swivel})
+        self.emit("robot_swivel", {"value": self.controller.human_swivel(step.swivel)})
         self.emit("ee_error", {"value": step.ee_error})
 
     def _joint_position(self, data: dict) -> np.ndarray | None:

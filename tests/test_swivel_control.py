@@ -230,3 +230,17 @@ def test_the_operator_refuses_what_does_not_fit_and_counts_it():
 def test_the_operator_is_registered_and_declares_its_ports_in_order():
     assert registry.resolve("swivel_control") is SwivelControl
     assert list(SwivelControl.inputs) == ["hand", "swivel", "state"]
+
+
+def test_the_swivel_offset_maps_a_human_swivel_to_the_robots_and_back_and_the_tool_roll_turns_about_the_tool_axis():
+    controller = SwivelController(swivel_offset=math.pi, tool_roll=math.pi / 2)
+    assert controller.robot_swivel(-0.3) == pytest.approx(math.pi - 0.3)
+    assert controller.robot_swivel(0.5) == pytest.approx(0.5 - math.pi)  # wrapped into (-pi, pi]
+    assert controller.human_swivel(controller.robot_swivel(-0.3)) == pytest.approx(-0.3)
+    hand = np.array([0.3, -0.1, -0.1, 0.2, -0.3, 0.4])
+    _, plain = SwivelController().target_from_hand(hand)
+    _, rolled = controller.target_from_hand(hand)
+    np.testing.assert_allclose(rolled[:, 2], plain[:, 2], atol=1e-12)  # the tool axis stays
+    np.testing.assert_allclose(rolled[:, 0], plain[:, 1], atol=1e-12)  # x turned a quarter turn onto y
+    with pytest.raises(ValueError, match="swivel_offset must be a finite angle"):
+        SwivelController(swivel_offset=math.nan)

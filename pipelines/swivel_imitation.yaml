@@ -1,0 +1,44 @@
+# Human-like redundancy (Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of
+# Anthropomorphic Manipulators"): a human hand pose streams in (the swivel recording's train and then test1-4
+# trajectories, one stream); the IN-DCNN predicts the human's elbow swivel angle from it, updating its last layer
+# only when its drift test fires (the change of subject in test3 and test4); the swivel controller makes a KUKA
+# LWR4+ follow the hand with its end effector while its elbow follows the predicted swivel angle, in the null space
+# of the hand task; MuJoCo executes it, its measured state closing the loop. Lockstep: two runs give the same
+# recording. Leaves out/swivel_imitation.mcap and out/swivel_imitation.rrd: `rerun out/swivel_imitation.rrd`.
+name: swivel_imitation
+description: replayed hand pose -> IN-DCNN swivel prediction -> swivel null-space control <-> simulated KUKA LWR4+
+namespace: swivel_imitation
+record: {path: out/swivel_imitation.mcap}
+rerun: {robots: {robot/state: kuka_lwr4}}
+operators:
+  - name: demonstration
+    type: replay
+    params:
+      path: recordings/swivel.mcap
+      rate: max
+      keys: ["swivel/*/hand_pose", "swivel/*/swivel_angle", "swivel/*/arm"]
+      remap: {"swivel/*/hand_pose": human/hand_pose, "swivel/*/swivel_angle": human/swivel_angle, "swivel/*/arm": human/arm}
+  - name: predictor
+    type: in_dcnn
+    inputs: {pose: human/hand_pose, swivel: human/swivel_angle}
+    outputs: {predicted_swivel: predicted_swivel, swivel_error: swivel_error, drift: drift}
+  - name: controller
+    type: swivel_control
+    cpu: 0                                         # the loop's two operators on one CPU
+    params:
+      robot: kuka_lwr4
+      dt_s: 0.004                                  # a 250 Hz loop: the plant's state period
+      swivel_offset: 3.141592653589793             # the upright arm's elbow up where the human's hangs down
+      tool_roll: 1.5707963267948966                # keeps the forearm roll joint (A5) inside its range
+    inputs:
+      hand: human/hand_pose
+      swivel: predicted_swivel
+      state: {key: robot/state, feedback: true}    # closes the loop: the arm's state after the last command
+    outputs: {command: robot/command, robot_swivel: robot_swivel, ee_error: ee_error}
+  - name: arm
+    type: mujoco
+    cpu: 0
+    params: {robot: kuka_lwr4, rate_hz: 250, initial_state: true,
+             initial_position: [0, -0.5, 0, 1.2, 0, -0.8, 0]}   # the home pose turned to face the human's forward
+    inputs: {command: robot/command}
+    outputs: {state: robot/state, ee_pose: robot/ee_pose}
