@@ -9,7 +9,22 @@ name: swivel_imitation
 description: replayed hand pose -> IN-DCNN swivel prediction -> swivel null-space control <-> simulated KUKA LWR4+
 namespace: swivel_imitation
 record: {path: out/swivel_imitation.mcap}
-rerun: {robots: {robot/state: kuka_lwr4}}
+rerun:
+  robots: {robot/state: kuka_lwr4}
+  blueprint:
+    up: "+z"
+    layout:
+      container: horizontal
+      shares: [1, 1.2]
+      items:
+        - {view: 3d, name: human arm and robot, keys: [human/arm, robot/state, robot/ee_pose]}
+        - container: vertical
+          items:
+            - {view: plot, name: "swivel angle (rad): true, predicted, robot",
+               keys: [human/swivel_angle, predicted_swivel, robot_swivel]}
+            - {view: plot, name: "prediction error (rad)", keys: [swivel_error]}
+            - {view: plot, name: "end-effector error (m)", keys: [ee_error]}
+            - {view: log, name: drift and updates, keys: [drift]}
 operators:
   - name: demonstration
     type: replay
@@ -38,7 +53,7 @@ operators:
   - name: arm
     type: mujoco
     cpu: 0
-    params: {robot: kuka_lwr4, rate_hz: 250, initial_state: true,
+    params: {robot: kuka_lwr4, rate_hz: 250, initial_state: true, start_time_s: 1704067200,  # the recording's start
              initial_position: [0, -0.5, 0, 1.2, 0, -0.8, 0]}   # the home pose turned to face the human's forward
     inputs: {command: robot/command}
     outputs: {state: robot/state, ee_pose: robot/ee_pose}
