@@ -331,6 +331,12 @@ class SwivelControlParams(Params):
                                  "robot's: pi puts an upright arm's elbow up where the human's hangs down")
     tool_roll: float = Field(0.0, description="rad the flange is turned about its tool axis against the hand, to "
                              "keep the forearm roll joint inside its range")
+    hold: Literal["velocity", "position"] = Field(
+        "velocity", description="what the held hand target and swivel angle do until the next: velocity (they move "
+        "on at the rate of their last two samples, fed forward, as a stream slower than the loop means) or position "
+        "(they stay put)")
+    hold_gap_s: float = Field(0.2, gt=0, description="velocity hold: two samples further apart than this (a pause, "
+                              "a new trajectory) give no rate, and the target stays put")
 
     @model_validator(mode="after")
     def _fade_in_order(self) -> "SwivelControlParams":
@@ -347,7 +353,10 @@ class SwivelControl(Operator):
     ``swivel`` held, stamped with the state's event time, together with ``robot_swivel`` (the robot's own swivel
     angle at the measured state less ``swivel_offset``: in the human's terms, to plot against the desired one; rad;
     NaN where undefined) and ``ee_error`` (the end-effector position error there,
-    m). ``hand`` and ``swivel`` only change what is held; they emit nothing. A state that comes before both have
+    m). ``hand`` and ``swivel`` only change what is held; they emit nothing. With ``hold: velocity``
+    (the default) what is held moves on at the rate of its last two samples (no further apart than ``hold_gap_s``),
+    and that rate is fed forward to the controller, so 30 Hz hand poses drive a faster loop smoothly; ``hold:
+    position`` keeps it put. A state that comes before both have
     come is held and answered when the last of them arrives, at that sample's event time; a later state replaces a
     held one not yet answered. The inputs are declared hand, swivel, state, so targets at a state's event time are
     taken before it. The targets are held still (no feed-forward): a 30 Hz hand stream is followed a step at a time,
@@ -407,6 +416,9 @@ class SwivelControl(Operator):
         self._swivel: float | None = None
         self._unanswered: np.ndarray | None = None
         self._reported = dict(self.controller.counts)
+        self._hand_at = self._swivel_at = None  # the event time of the held hand target, of the held swivel angle
+        self._twist = np.zeros(6)  # the held hand target's velocity (m/s, rad/s, world axes), velocity hold
+        self._swivel_rate = 0.0  # the held swivel angle's rate (rad/s), velocity hold
 
     def on_sample(self, port: str, sample: Sample) -> None:
         data = sample.data
@@ -419,7 +431,7 @@ class SwivelControl(Operator):
                     self.count("dropped_before_target")
                 self._unanswered = position
                 return
-            self._command(position)
+            self._command(position, sample.time_ns)
             return
         if port == "hand":
             names, values = data.get("name"), data.get("values")
@@ -429,7 +441,14 @@ class SwivelControl(Operator):
             if not all(map(math.isfinite, values)):
                 self.count("refused_nan")
                 return
-            self._target = self.controller.target_from_hand(values)
+            target = self.controller.target_from_hand(values)
+            if self._target is not None and self._rate_over(self._hand_at, sample.time_ns):
+                span = (sample.time_ns - self._hand_at) * 1e-9
+                self._twist = np.concatenate(((target[0] - self._target[0]) / span,
+                                              pin.log3(target[1] @ self._target[1].T) / span))
+            else:
+                self._twist = np.zeros(6)
+            self._target, self._hand_at = target, sample.time_ns
         else:
             value = data.get("value")
             if not isinstance(value, (int, float)):
@@ -438,19 +457,35 @@ class SwivelControl(Operator):
             if not math.isfinite(value):
                 self.count("refused_nan")
                 return
-            self._swivel = float(value)
+            if self._swivel is not None and self._rate_over(self._swivel_at, sample.time_ns):
+                self._swivel_rate = (float(value) - self._swivel) / ((sample.time_ns - self._swivel_at) * 1e-9)
+            else:
+                self._swivel_rate = 0.0
+            self._swivel, self._swivel_at = float(value), sample.time_ns
         if self._unanswered is not None and self._target is not None and self._swivel is not None:
             position, self._unanswered = self._unanswered, None
             self.count("waited_for_target")
-            self._command(position)
+            self._command(position, sample.time_ns)
 
     def on_end(self) -> None:
         if self._unanswered is not None:
             self.count("dropped_before_target")
             self._unanswered = None
 
-    def _command(self, position: np.ndarray) -> None:
-        step = self.controller.step(position, *self._target, self.controller.robot_swivel(self._swivel))
+    def _rate_over(self, before: int | None, now: int) -> bool:
+        """Whether two samples, at event times ``before`` and ``now``, give the rate a velocity hold goes on at."""
+        return self.params.hold == "velocity" and before is not None and 0 < now - before <= self.params.hold_gap_s * 1e9
+
+    def _command(self, position: np.ndarray, now: int) -> None:
+        """The command for the measured joint ``position`` at event time ``now``."""
+        (target, rotation), swivel = self._target, self._swivel
+        if self.params.hold == "velocity":  # the held targets moved on to the state's time, their rates fed forward
+            ahead_hand, ahead_swivel = (now - self._hand_at) * 1e-9, (now - self._swivel_at) * 1e-9
+            target = target + self._twist[:3] * ahead_hand
+            rotation = pin.exp3(self._twist[3:] * ahead_hand) @ rotation
+            swivel = swivel + self._swivel_rate * ahead_swivel
+        step = self.controller.step(position, target, rotation, self.controller.robot_swivel(swivel),
+                                    twist=self._twist, swivel_rate=self._swivel_rate)
         for what, total in self.controller.counts.items():
             if total != self._reported[what]:
                 self.count(what, total - self._reported[what])

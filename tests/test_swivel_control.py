@@ -16,6 +16,7 @@ from operators.swivel_control import (DEFAULT_OFFSET, FLANGE_IN_HAND, SwivelCont
                                       SwivelController)
 
 DT = 0.001
+MS = 1_000_000
 HAND = [0.35, -0.15, 0.05, 0.0, 0.3, 0.0]  # a human hand reaching forward, a little right, below the shoulder
 SWIVEL = -0.5  # rad: the elbow a little out to the right of its lowest point
 START = np.array([-0.5, -1.8, -0.5, -1.25, 0.0, 0.0, 0.0])  # near that pose, the elbow low and out
@@ -244,3 +245,20 @@ def test_the_swivel_offset_maps_a_human_swivel_to_the_robots_and_back_and_the_to
     np.testing.assert_allclose(rolled[:, 0], plain[:, 1], atol=1e-12)  # x turned a quarter turn onto y
     with pytest.raises(ValueError, match="swivel_offset must be a finite angle"):
         SwivelController(swivel_offset=math.nan)
+
+
+@pytest.mark.parametrize("hold, ahead", [("velocity", 0.001), ("position", 0.0)])
+def test_the_held_hand_target_moves_on_at_the_rate_of_its_last_two_samples_unless_the_hold_is_position(hold, ahead):
+    op, out = operator(hold=hold)
+    names = list(op.controller.robot.joint_names)
+    controller = SwivelController()
+    position = settled(controller, START, *controller.target_from_hand(HAND), SWIVEL)
+    moved = list(HAND)
+    moved[0] += 0.002  # 2 mm forward in 20 ms: 0.1 m/s
+    for time_ns, hand in ((0, HAND), (20 * MS, moved)):
+        op.on_sample("hand", sample("hand", time_ns, {"values": hand}))
+        op.on_sample("swivel", sample("swivel", time_ns, {"value": SWIVEL}))
+    op.on_sample("state", sample("state", 30 * MS, {"name": names, "position": position.tolist()}))
+    wanted = controller.target_from_hand(moved)[0] + np.array([ahead, 0.0, 0.0])  # 10 ms on at 0.1 m/s
+    reached = op.controller.robot.site_pose(position, "ee").translation
+    assert out[-1][1]["value"] == pytest.approx(np.linalg.norm(wanted - reached), abs=1e-9)
