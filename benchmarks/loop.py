@@ -33,6 +33,7 @@ import time
 
 import numpy as np
 
+from benchmarks.timed import timed_run
 from flowcore import pipeline
 from flowcore.runtime import Runtime
 from flowcore.runtime.stats import TIMING_WINDOW, percentile
@@ -40,6 +41,7 @@ from operators.joint_pd import JointPDController
 from operators.joint_targets import sinusoid_targets
 from operators.mujoco_sim import ArmSimulator
 from tests.conftest import closed_loop_text  # also registers test_halver and test_integrator
+
 
 def halving_pipeline(seconds: float, tag: str, one_cpu: bool) -> pipeline.Pipeline:
     cpu = "cpu: 0, " if one_cpu else ""
@@ -70,11 +72,7 @@ def iterations(pipe: pipeline.Pipeline) -> float:
 
 def pipeline_iterations(pipe: pipeline.Pipeline) -> tuple[float, Runtime]:
     """Loop iterations per second of a run of ``pipe``, and its runtime."""
-    runtime = Runtime(pipe, log=lambda line: None)
-    start = time.perf_counter()
-    if runtime.run() != 0:
-        raise RuntimeError(f"the benchmark pipeline failed: {runtime.faults}")
-    wall = time.perf_counter() - start
+    wall, runtime = timed_run(pipe)
     controller = next(runner for runner in runtime.runners if runner.name == "controller")
     return controller.stats.emitted / wall, runtime
 

@@ -20,8 +20,8 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from benchmarks.timed import timed_run
 from flowcore import pipeline
-from flowcore.runtime import Runtime
 from operators.joint_targets import sinusoid_targets
 from operators.mujoco_sim import ArmSimulator
 
@@ -76,11 +76,7 @@ operators:
   - {{name: arm, type: mujoco, params: {{robot: {robot}, rate_hz: {rate_hz}}}, inputs: {{command: robot/command}},
       outputs: {{state: robot/state, ee_pose: robot/ee_pose}}}}
 """)
-    runtime = Runtime(pipe, log=lambda line: None)
-    start = time.perf_counter()
-    if runtime.run() != 0:
-        raise RuntimeError(f"the benchmark pipeline failed: {runtime.faults}")
-    wall = time.perf_counter() - start
+    wall, runtime = timed_run(pipe)
     arm = next(runner for runner in runtime.runners if runner.name == "arm")
     simulated = commands * steps_per_command  # the last command is answered one period after it
     return simulated / wall, simulated / (arm.stats.handler_ns_total / 1e9)

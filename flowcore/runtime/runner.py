@@ -66,6 +66,8 @@ class Runner:
         self.outputs = Outputs(node, session, stop, credit, presence, here, self.inputs, self.stats, self.loop,
                                self.report)
         self.operator = self._make_operator()
+        self._held: list | None = []  # what setup emitted, until the pipeline is subscribed; None after
+        self._holding = threading.Lock()
         self.ready = threading.Event()
         self.ended = threading.Event()  # its thread is done, however it ended
         self.thread = threading.Thread(target=self._main, name=f"flowcore:{self.name}", daemon=True)
@@ -176,8 +178,6 @@ class Runner:
     def _hold_until_go(self, emit: Callable) -> Callable:
         """An emit for setup's time: what the handler's thread emits (a plant's initial state) is held, what a thread
         that setup started emits waits, until every operator of the pipeline is subscribed (:meth:`_release`)."""
-        self._held: list | None = []
-        self._holding = threading.Lock()
 
         def hold(port: str, data, time_ns: int | None = None) -> None:
             if threading.get_ident() != self.outputs.handler_thread:

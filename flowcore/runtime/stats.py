@@ -30,7 +30,7 @@ class Stats:
     dropped: int = 0
     invalid: int = 0
     errors: int = 0
-    handled: int = 0  # handler calls: samples received, less the invalid, less what a merge still holds
+    handled: int = 0  # handler calls: samples received, less the invalid, the refused and what a merge still holds
     handler_ns_total: int = 0
     handler_ns: array = field(default_factory=lambda: array("q"))
     """The durations of the last TIMING_WINDOW handler calls, a ring the receiving loop writes at the call's
