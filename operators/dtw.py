@@ -1,0 +1,227 @@
+"""Dynamic time warping, once for the whole project: whole-sequence DTW and its warping path from dtaidistance's C
+library, and an online DTW that takes the other sequence one sample at a time.
+
+Both use the accumulated cost of Li, Zhong, Yang, Yang, "An Incremental Learning Framework to Enhance Teaching by
+Demonstration Based on Multimodal Sensor Fusion" (Front. Neurorobot. 2020), eq. 9, with the squared Euclidean
+distance as the local cost::
+
+    E(i, j) = |x_i - y_j|^2 + min(E(i - 1, j), E(i, j - 1), E(i - 1, j - 1)),   E(0, 0) = |x_0 - y_0|^2
+
+and the cost of two sequences is ``E(n - 1, m - 1)``. dtaidistance returns the square root of that sum (its
+"distance"); :func:`dtw` squares it back, so both functions here give the same number. Sequences are arrays of
+shape (n,) (one channel) or (n, d) (d channels, compared as one vector per sample).
+
+Plain numpy, dtaidistance and numba, no runtime.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numba
+import numpy as np
+from dtaidistance import dtw as dtw_1d
+from dtaidistance import dtw_ndim
+
+
+def as_sequence(values, name: str = "sequence", channels: int | None = None) -> np.ndarray:
+    """``values`` as a float64, C-contiguous array of shape (n, d), n >= 1: a 1-D array is one channel.
+
+    ValueError naming ``name`` for another number of dimensions, an empty sequence, values that are not finite, or
+    (when ``channels`` is given) a number of channels other than ``channels``.
+
+    >>> as_sequence([1.0, 2.0]).shape
+    (2, 1)
+    """
+    array = np.ascontiguousarray(values, dtype=float)
+    if array.ndim == 1:
+        array = array[:, None]
+    if array.ndim != 2:
+        raise ValueError(f"{name} must have shape (n,) or (n, d), got shape {array.shape}")
+    if array.shape[0] == 0:
+        raise ValueError(f"{name} is empty: it needs at least one sample")
+    if channels is not None and array.shape[1] != channels:
+        raise ValueError(f"{name} has {array.shape[1]} channels per sample, the other sequence {channels}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} holds values that are not finite (NaN or inf)")
+    return array
+
+
+def dtw(x, y, window: int | None = None, return_path: bool = False):
+    """The DTW cost of sequences ``x`` and ``y`` (eq. 9, squared Euclidean local cost) and, with
+    ``return_path=True``, the optimal warping path, by dtaidistance's C library.
+
+    Parameters
+    ----------
+    x, y
+        Sequences of shape (n,) or (n, d) and (m,) or (m, d), the same d (a (n,) array and an (m, 1) array match).
+    window
+        dtaidistance's band (Sakoe-Chiba): sample i of x may only match samples j of y with
+        ``|i - j| < window`` beyond the length difference (``window=1`` on equal lengths is the diagonal).
+        None: no band.
+    return_path
+        Also return the path: an int array of shape (k, 2) of index pairs (i, j), from (0, 0) to (n - 1, m - 1),
+        each step adding 0 or 1 to each index and at least 1 to one.
+
+    Returns
+    -------
+    The cost (a float, the sum of the squared distances along the path), or ``(cost, path)``.
+
+    Examples
+    --------
+    >>> dtw([0.0, 1.0, 2.0], [0.0, 1.0, 1.0, 2.0])
+    0.0
+    >>> cost, path = dtw([0.0, 1.0], [0.0, 3.0], return_path=True)
+    >>> cost, path.tolist()
+    (4.0, [[0, 0], [1, 1]])
+
+    References
+    ----------
+    Li et al., "An Incremental Learning Framework to Enhance Teaching by Demonstration Based on Multimodal Sensor
+    Fusion": eqs. 8-9. W. Meert et al., dtaidistance (DTAI Research Group, KU Leuven).
+    """
+    x = as_sequence(x, "dtw: x")
+    y = as_sequence(y, "dtw: y", channels=x.shape[1])
+    if window is not None and (isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1):
+        raise ValueError(f"dtw: window must be an integer >= 1 or None, got {window!r}")
+    settings = {"use_c": True} if window is None else {"use_c": True, "window": int(window)}
+    if x.shape[1] == 1:
+        library, x, y = dtw_1d, np.ascontiguousarray(x[:, 0]), np.ascontiguousarray(y[:, 0])
+    else:
+        library = dtw_ndim
+    if not return_path:
+        return float(library.distance(x, y, **settings)) ** 2
+    path, distance = library.warping_path(x, y, include_distance=True, **settings)
+    return float(distance) ** 2, np.asarray(path, dtype=np.int64).reshape(-1, 2)
+
+
+def _compiled(function):
+    """``function`` compiled by numba, cached on disk where numba finds a writable cache directory (set
+    ``NUMBA_CACHE_DIR`` to choose it), compiled anew in each process where it finds none."""
+    try:
+        return numba.njit(cache=True)(function)
+    except RuntimeError:  # numba found no writable place for the cache
+        return numba.njit(function)
+
+
+@_compiled
+def _column(reference, sample, previous, previous_start, column, start, first, open_begin):
+    """Write eq. 9's column of one new sample of the other sequence into ``column`` (and, in ``start``, the
+    reference index where the best path to each cell began) from the previous column; return the last cell."""
+    m, d = reference.shape
+    for i in range(m):
+        local = 0.0
+        for k in range(d):
+            difference = reference[i, k] - sample[k]
+            local += difference * difference
+        if first:
+            if i == 0 or open_begin:
+                column[i], start[i] = local, i
+            else:
+                column[i], start[i] = local + column[i - 1], start[i - 1]
+        elif i == 0:
+            column[i], start[i] = local + previous[i], previous_start[i]
+        else:
+            best, best_start = previous[i - 1], previous_start[i - 1]  # diagonal first: ties keep the diagonal
+            if column[i - 1] < best:
+                best, best_start = column[i - 1], start[i - 1]
+            if previous[i] < best:
+                best, best_start = previous[i], previous_start[i]
+            column[i], start[i] = local + best, best_start
+    return column[m - 1]
+
+
+class OnlineDTW:
+    """DTW of a stream against a fixed reference, one sample at a time: each :meth:`update` adds one column of
+    eq. 9's accumulated cost matrix E (reference index i down, stream index j across) in O(len(reference)), and
+    returns the cost so far, ``E(m - 1, j)``: the DTW cost of the whole reference against the stream up to now.
+    After the stream's last sample it equals :func:`dtw` of the reference and the whole stream.
+
+    Parameters
+    ----------
+    reference
+        Shape (m,) or (m, d). Each sample of the stream must then be a scalar or of shape (d,) (or (1,) for m,).
+    open_begin
+        False: the path starts at (0, 0), the stream's first sample against the reference's first. True (a
+        subsequence start): the stream's first sample may match any reference sample i0, the path then runs from
+        (i0, 0) to (m - 1, j), and the cost is the least over i0 (the reference samples before i0 cost nothing):
+        the stream may have started part-way through the reference. :attr:`start` says where. The path always
+        ends at the reference's last sample; :meth:`best_end` gives the open end (the best reference prefix).
+
+    Attributes
+    ----------
+    samples
+        Stream samples taken since the start or the last :meth:`reset`.
+    cost
+        ``E(m - 1, j)`` after the last sample (inf before the first).
+    start
+        The reference index i0 at which the optimal path to ``E(m - 1, j)`` began (0 unless ``open_begin``).
+
+    Examples
+    --------
+    >>> online = OnlineDTW([0.0, 1.0, 2.0])
+    >>> [online.update(value) for value in [0.0, 1.0, 1.0, 2.0]]
+    [5.0, 1.0, 1.0, 0.0]
+    >>> OnlineDTW([5.0, 0.0, 1.0], open_begin=True).update(0.0), online.best_end()
+    (1.0, (0.0, 2))
+
+    References
+    ----------
+    Li et al., "An Incremental Learning Framework to Enhance Teaching by Demonstration Based on Multimodal Sensor
+    Fusion": eq. 9, computed column by column as online and segment online DTW do (Nazzi et al., "Segment online
+    DTW for smart rehabilitation of ASD children", GOODTECHS 2015).
+    """
+
+    def __init__(self, reference, open_begin: bool = False):
+        self.reference = as_sequence(reference, "OnlineDTW: reference")
+        self.open_begin = bool(open_begin)
+        m = len(self.reference)
+        self._columns = np.full((2, m), np.inf)
+        self._starts = np.zeros((2, m), dtype=np.int64)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream: the next sample is its first."""
+        self._columns[:] = np.inf
+        self._current = 0
+        self.samples = 0
+        self.cost = float("inf")
+
+    def update(self, sample) -> float:
+        """Take the stream's next sample (a scalar or shape (d,)) and return the cost so far, ``E(m - 1, j)``."""
+        values = np.asarray(sample, dtype=float).reshape(-1)
+        if values.shape != (self.reference.shape[1],):
+            raise ValueError(f"OnlineDTW.update: a sample must have {self.reference.shape[1]} values (the "
+                             f"reference's channels), got shape {np.shape(sample)}")
+        if not np.all(np.isfinite(values)):
+            raise ValueError(f"OnlineDTW.update: the sample holds values that are not finite: {values.tolist()}")
+        previous, current = self._current, 1 - self._current
+        self.cost = float(_column(self.reference, values, self._columns[previous], self._starts[previous],
+                                  self._columns[current], self._starts[current], self.samples == 0,
+                                  self.open_begin))
+        self._current = current
+        self.samples += 1
+        return self.cost
+
+    @property
+    def column(self) -> np.ndarray:
+        """The last column ``E(:, j)`` (shape (m,), a copy): entry i is the cost of the stream so far against the
+        reference up to sample i."""
+        return self._columns[self._current].copy()
+
+    @property
+    def start(self) -> int:
+        """The reference index at which the optimal path to ``E(m - 1, j)`` began."""
+        return int(self._starts[self._current][-1])
+
+    def best_end(self) -> tuple[float, int]:
+        """The open end: ``(min_i E(i, j), i)``, the stream so far against the reference prefix (up to sample i)
+        it matches best, and that i (the earliest of equal costs). ``(inf, 0)`` before the first sample."""
+        column = self._columns[self._current]
+        index = int(np.argmin(column))
+        return float(column[index]), index
+
+
+with warnings.catch_warnings():  # compile once at import (or load numba's cache), not at a stream's first sample
+    warnings.simplefilter("ignore", numba.NumbaWarning)
+    OnlineDTW([0.0]).update(0.0)
