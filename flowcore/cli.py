@@ -1,12 +1,16 @@
 """The ``flow`` command line: run, validate, operators, echo, hz, record, replay, inspect, recover.
 
-Exit codes: 0 success, 1 runtime failure, 2 invalid pipeline or usage.
+Exit codes: 0 success, 1 runtime failure, 2 invalid pipeline or usage; 128 + the signal's number for a command a
+signal ended, as a shell reports it: 130 Ctrl-C, 143 SIGTERM, and 141 (SIGPIPE) when the reader of its output closed
+it (``flow inspect FILE | head -1``), which ends the command quietly, as it ends a Unix tool.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
+import signal
 import sys
 import threading
 import time
@@ -21,6 +25,8 @@ from flowcore.recording import RecordingError
 from flowcore.wire import DATA, END, received, type_of_encoding
 
 OK, FAILED, INVALID = 0, 1, 2
+SIGNALLED = 128  # the exit code of a command a signal ended, less the signal's number
+CLOSED_OUTPUT = SIGNALLED + signal.SIGPIPE
 
 
 def _load(path: str) -> pipeline.Pipeline | None:
@@ -91,6 +97,12 @@ def cmd_view(args) -> int:
     source = Path(args.file)
     if source.suffix == ".rrd":
         rrd = source
+        if given := [flag for flag, value in (("--spawn", args.spawn), ("--connect", args.connect),
+                                              ("-o", args.output)) if value]:
+            print(f"flow view {rrd}: {' and '.join(given)} convert{'s' * (len(given) == 1)} a .mcap recording; an "
+                  f".rrd is Rerun's own file: open it with `rerun {rrd}` (or `flow view {rrd} --screenshot PNG`)",
+                  file=sys.stderr)
+            return INVALID
         if not rrd.exists():
             print(f"{rrd}: no such file; give an existing .rrd, or the .mcap recording to convert", file=sys.stderr)
             return INVALID
@@ -217,8 +229,14 @@ def _listen(args, on_sample) -> int:
     except bus.BusError as error:
         print(error, file=sys.stderr)
         return FAILED
+    try:
+        key = bus.key_expr(args.keyexpr)
+    except ValueError as error:
+        print(f"flow {args.command}: {error}", file=sys.stderr)
+        session.close()
+        return INVALID
     done = threading.Event()
-    seen = [0]
+    seen, code = [0], [OK]
 
     def callback(zsample: zenoh.Sample) -> None:
         try:
@@ -226,23 +244,21 @@ def _listen(args, on_sample) -> int:
                 seen[0] += 1
                 if args.count and seen[0] >= args.count:
                     done.set()
+        except BrokenPipeError:  # its reader (head) has had enough
+            code[0] = CLOSED_OUTPUT
+            done.set()
         except Exception as error:  # Zenoh would print and swallow it
             print(f"flow: {error!r}", file=sys.stderr)
             done.set()
 
-    try:
-        key = zenoh.KeyExpr(args.keyexpr)
-    except zenoh.ZError as error:
-        print(f"'{args.keyexpr}' is not a valid key expression: {error}", file=sys.stderr)
-        return INVALID
     subscriber = session.declare_subscriber(key, callback)
     try:
         done.wait(args.duration)
     except KeyboardInterrupt:
-        pass
+        code[0] = SIGNALLED + signal.SIGINT
     subscriber.undeclare()
     session.close()
-    return OK
+    return code[0]
 
 
 def cmd_echo(args) -> int:
@@ -312,7 +328,13 @@ def cmd_record(args) -> int:
         session.close()
         return INVALID
     deadline = None if args.duration is None else time.monotonic() + args.duration
-    with stopped_by_signals(recorder.stop):
+    stopped_by = []
+
+    def stop(signum: int) -> None:
+        stopped_by.append(signum)
+        recorder.stop()
+
+    with stopped_by_signals(stop):
         recorder.start()
         print(f"recording {' '.join(args.keyexpr)} to {args.output}; Ctrl-C stops", file=sys.stderr, flush=True)
         while not recorder.done.wait(0.1):
@@ -321,7 +343,7 @@ def cmd_record(args) -> int:
     recorder.close()
     session.close()
     print(recorder.report(), file=sys.stderr)
-    return OK
+    return SIGNALLED + stopped_by[0] if stopped_by else OK
 
 
 def cmd_replay(args) -> int:
@@ -482,7 +504,14 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    return args.func(args)
+    try:
+        code = args.func(args)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        code = CLOSED_OUTPUT
+    if code == CLOSED_OUTPUT:  # what is still buffered for the closed pipe goes nowhere, not into a traceback at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return code
 
 
 if __name__ == "__main__":

@@ -544,8 +544,9 @@ def _check_keys(spec: PipelineSpec, data: LineDict, nodes: list[Node], unresolve
             else:
                 close = difflib.get_close_matches(key, list(producers) + list(external), n=1)
                 hint = f"did you mean '{close[0]}'? " if close else ""
+                relative = key.removeprefix(f"{spec.namespace}/") if spec.namespace else key  # as external: takes it
                 problems.append(Problem(file, line, f"operator '{node.name}' input '{port}': nothing publishes key "
-                                        f"'{key}'; {hint}or declare it under 'external: {{{key}: <type>}}'"))
+                                        f"'{key}'; {hint}or declare it under 'external: {{{relative}: <type>}}'"))
                 continue
             if wanted == "*":
                 node.input_types[port] = got  # an any-type port takes the type of what it is wired to

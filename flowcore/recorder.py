@@ -251,6 +251,9 @@ def _open_writer(path: Path, **options) -> RecordingWriter:
         path.parent.mkdir(parents=True, exist_ok=True)
         return RecordingWriter(path, **options)
     except OSError as error:
+        if (file := next((parent for parent in path.parents if parent.exists()), None)) and not file.is_dir():
+            raise RecordingError(f"{path}: cannot write the recording: {file} is a file, not a folder; record into "
+                                 f"a folder") from None
         raise RecordingError(f"{path}: cannot write the recording: {error.strerror}") from None
 
 

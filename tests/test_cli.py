@@ -95,13 +95,78 @@ def live_pipeline(tmp_path, namespace: str, count: int = 100000, extra: str = ""
 def test_signal_stops_a_run_cleanly_within_two_seconds(tmp_path, namespace, signum):
     process = subprocess.Popen([sys.executable, "-m", "flowcore.cli", "run", str(live_pipeline(tmp_path, namespace))],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(2.0)
+    assert process.stdout.readline().startswith(f"{namespace}/x @ ")  # it runs
     sent = time.monotonic()
     process.send_signal(signum)
     out, err = process.communicate(timeout=10)
     assert time.monotonic() - sent < 2.0
-    assert process.returncode == 0, err
+    assert process.returncode == 128 + signum, err  # 130, 143: a script can tell it from a finished run
     assert "sink" in err and "generator" in err  # the summary still prints
+
+
+def closed_pipe() -> int:
+    """The writing end of a pipe whose reader has already gone, as `| head` leaves it once it has its lines."""
+    read, write = os.pipe()
+    os.close(read)
+    return write
+
+
+@pytest.mark.parametrize("args", [["operators"], ["inspect", "recordings/swivel.mcap"], ["run", "pipelines/hello.yaml"]])
+def test_a_closed_stdout_ends_a_command_quietly_with_141(args):
+    write = closed_pipe()
+    try:
+        result = subprocess.run([sys.executable, "-m", "flowcore.cli", *args], stdout=write, stderr=subprocess.PIPE,
+                                text=True, timeout=60, cwd=ROOT)
+    finally:
+        os.close(write)
+    assert result.returncode == 128 + signal.SIGPIPE, result.stderr
+    assert "Traceback" not in result.stderr and "BrokenPipe" not in result.stderr and "Broken pipe" not in result.stderr
+    if args[0] == "run":
+        assert "operator" in result.stderr and "sink" in result.stderr  # its summary, on stderr
+
+
+def test_echo_into_a_closed_stdout_ends_quietly_with_141(namespace):
+    session = bus.open_session()
+    publisher = session.declare_publisher(f"{namespace}/plain")
+    write = closed_pipe()
+    echo = subprocess.Popen([sys.executable, "-m", "flowcore.cli", "echo", f"{namespace}/**"], cwd=ROOT, stdout=write,
+                            stderr=subprocess.PIPE, text=True)
+    os.close(write)
+    try:
+        assert wait_for(lambda: publisher.matching_status.matching, 20), "flow echo never subscribed"
+        publisher.put(b"for nobody")
+        err = echo.communicate(timeout=20)[1]
+    finally:
+        echo.kill()
+        session.close()
+    assert echo.returncode == 128 + signal.SIGPIPE and err == "", err
+
+
+def test_a_recording_inside_a_file_says_that_the_parent_is_a_file(tmp_path):
+    (tmp_path / "notes.txt").write_text("")
+    result = flow("run", "pipelines/hello.yaml", "--record", str(tmp_path / "notes.txt" / "x.mcap"))
+    assert result.returncode == 2
+    assert f"{tmp_path / 'notes.txt'} is a file, not a folder; record into a folder" in result.stderr
+
+
+@pytest.mark.parametrize("command", ["echo", "hz"])
+def test_a_bad_key_expression_is_told_without_zenohs_source_path(command):
+    result = flow(command, "a//b", "--duration", "1")
+    assert result.returncode == 2
+    assert f"flow {command}: 'a//b' is not a valid Zenoh key expression (Invalid Key Expr" in result.stderr
+    assert ".rs:" not in result.stderr and "cargo" not in result.stderr
+
+
+@pytest.mark.parametrize("flags", [["--spawn"], ["--connect", "rerun+http://127.0.0.1:9876/proxy"],
+                                   ["-o", "other.rrd"]])
+def test_view_of_an_rrd_refuses_what_only_a_recording_can_do(tmp_path, flags):
+    rrd = tmp_path / "views.rrd"
+    rrd.write_bytes(b"")
+    result = flow("view", str(rrd), *flags)
+    assert result.returncode == 2
+    assert f"{flags[0]} converts a .mcap recording; an .rrd is Rerun's own file: open it with `rerun {rrd}`" in (
+        result.stderr)
+    assert not (ROOT / "other.rrd").exists()
 
 
 def test_echo_and_hz_see_a_running_pipeline(tmp_path, namespace):

@@ -82,6 +82,14 @@ def test_key_nobody_publishes(tmp_path):
     assert ":9:" in message and "nothing publishes key 'y'" in message and "external" in message
 
 
+def test_the_hint_for_a_key_nobody_publishes_is_relative_to_the_namespace(tmp_path):
+    text = GOOD.replace("name: good", "name: good\nnamespace: lab").replace("inputs: {in: x}", "inputs: {in: y}")
+    message = only(tmp_path, text)
+    assert "nothing publishes key 'lab/y'" in message and "'external: {y: <type>}'" in message
+    pipe = load_text(tmp_path, text + "external: {y: Vector}\n")  # the hint, followed
+    assert pipe.nodes[1].input_keys == {"in": "lab/y"}
+
+
 def test_external_key_is_accepted(tmp_path):
     pipe = load_text(tmp_path, GOOD.replace("inputs: {in: x}", "inputs: {in: y}") + "external: {y: Scalar}\n")
     assert pipe.nodes[1].input_keys == {"in": "y"}

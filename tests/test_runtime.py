@@ -243,6 +243,9 @@ operators:
     assert "operator 'fragile'" in message and "ValueError('boom')" in message
     assert f"input 'in' key '{namespace}/x' at event time 300000000" in message
     assert "Traceback (most recent call last)" in message and "ValueError: boom" in message  # where it raised
+    fragile = next(runner for runner in runtime.runners if runner.name == "fragile")
+    assert fragile.stats.errors == 1  # the summary counts the error that stopped the run
+    assert [row.split()[6] for row in runtime.summary().splitlines() if row.startswith("fragile")] == ["1"]
 
 
 

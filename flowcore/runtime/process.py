@@ -22,6 +22,7 @@ from flowcore.viewer import run_views
 STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
 PRESENCE_LOOK_S = 0.5  # how often a run split over processes looks whether the other groups' operators are there
 CLOSE_WAIT_S = 2.0  # how long a stopped run waits for its operators' threads to return
+SIGNALLED = 128  # the exit code of a run a signal stopped, less the signal's number (the shell's convention)
 
 
 class Runtime:
@@ -41,6 +42,7 @@ class Runtime:
         self.groups = groups or pipeline.groups
         self.stop_event, self.go = threading.Event(), threading.Event()
         self.faults: list[Fault] = []
+        self.interrupted: int | None = None  # the signal that stopped the run (SIGPIPE: its stdout was closed)
         self._lock = threading.Lock()
         nodes = self._nodes()
         views = run_views.view_config(pipeline, self.groups, rerun, record_path)
@@ -77,14 +79,19 @@ class Runtime:
         return [node for node in self.pipeline.nodes if node.spec.group in self.groups]
 
     def _fail(self, fault: Fault) -> None:
+        if fault.signum is not None:  # no fault of the operator's: the run was told to end
+            self.stop(fault.signum)
+            return
         with self._lock:
             self.faults.append(fault)
         self.log(str(fault))
         self.stop()
 
-    def stop(self) -> None:
-        """Stop every operator: sources return, blocked inputs wake, recordings close."""
+    def stop(self, signum: int | None = None) -> None:
+        """Stop every operator: sources return, blocked inputs wake, recordings close. ``signum``: the signal that
+        stops it (Ctrl-C's SIGINT, SIGTERM, or SIGPIPE for a closed stdout), which sets the exit code."""
         if not self.stop_event.is_set():
+            self.interrupted = signum
             self.stop_event.set()
             self.go.set()
             self.session.close()
@@ -92,7 +99,9 @@ class Runtime:
                 source.channel.close()
 
     def run(self) -> int:
-        """Run to the end; return the exit code (0 done, 1 an operator, the recorder or the views failed)."""
+        """Run to the end; return the exit code: 0 done, 1 an operator, the recorder or the views failed, 128 + the
+        signal's number when one stopped it (130 Ctrl-C, 143 SIGTERM, 141 a closed stdout), as a shell reports a
+        command a signal ended."""
         for runner in self.runners:
             runner.thread.start()
         for tap in self.recorders:
@@ -135,6 +144,8 @@ class Runtime:
             runner.thread.join(max(0.0, deadline - time.monotonic()))
         for tap in self.recorders:
             tap.close()
+        if self.interrupted is not None:
+            return SIGNALLED + self.interrupted
         return 1 if self.faults or any(tap.failure for tap in self.recorders) else 0
 
     def summary(self) -> str:
@@ -150,12 +161,13 @@ class Runtime:
 
 
 @contextmanager
-def stopped_by_signals(stop: Callable[[], None]):
-    """Within the block, Ctrl-C and SIGTERM call ``stop`` (in the main thread; elsewhere nothing changes)."""
+def stopped_by_signals(stop: Callable[[int], None]):
+    """Within the block, Ctrl-C and SIGTERM call ``stop`` with the signal's number (in the main thread; elsewhere
+    nothing changes)."""
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for signum in (signal.SIGINT, signal.SIGTERM):
-            previous[signum] = signal.signal(signum, lambda *_: stop())
+            previous[signum] = signal.signal(signum, lambda received, _: stop(received))
     try:
         yield
     finally:

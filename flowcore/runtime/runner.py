@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import select
+import signal
+import sys
 import threading
 import time
 import traceback
@@ -119,7 +122,8 @@ class Runner:
                 self.fail(Fault(self.name, f"lost its Zenoh session: {error}"))
                 return
         except Exception as error:
-            self.fail(Fault(self.name, f"raised {error!r}\n{traceback.format_exc()}"))
+            raised = Fault(self.name, f"raised {error!r}\n{traceback.format_exc()}")
+            self.fail(_closed_stdout(self.name, error) or raised)
             return
         self._finish()
 
@@ -158,6 +162,9 @@ class Runner:
         sample, or Stopped once the run is stopping."""
         if self.stop.is_set():  # the run stopped under the handler (its emit met the closed session): no fault
             raise Stopped from None
+        if closed := _closed_stdout(self.name, error):
+            self.fail(closed)
+            raise Stopped from None
         where = f"on input '{sample.port}' key '{sample.key}' at event time {sample.time_ns}"
         policy, most = self.node.spec.on_error, self.node.spec.max_restarts
         restarts = self.operator.counters["restarts"]
@@ -172,6 +179,7 @@ class Runner:
                      f"{restarts + 1} of {most}, on_error: restart)\n{trace}")
             return self._restart()
         spent = f"; no restarts left (max_restarts: {most})" if policy == "restart" else ""
+        self.stats.errors += 1
         self.fail(Fault(self.name, f"raised {error!r} {where}{spent}\n{trace}"))
         raise Stopped from None
 
@@ -239,3 +247,17 @@ class Runner:
             return
         if not self.stop.is_set():
             self.outputs.end()
+
+
+def _closed_stdout(operator: str, error: Exception) -> Fault | None:
+    """The end of the run, as SIGPIPE ends a Unix tool, when ``error`` is the broken pipe of a stdout whose reader
+    has closed it (``flow run ... | head``); None for any other error, a broken socket's included."""
+    if not isinstance(error, BrokenPipeError):
+        return None
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)  # a pipe without a reader polls POLLERR
+        closed = any(events & select.POLLERR for _, events in poller.poll(0))
+    except (OSError, ValueError, AttributeError):  # stdout closed, replaced or not a file
+        return None
+    return Fault(operator, "its stdout was closed by its reader", signum=signal.SIGPIPE) if closed else None

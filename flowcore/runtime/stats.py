@@ -16,6 +16,9 @@ class Fault:
 
     operator: str
     message: str
+    signum: int | None = None
+    """Set when the operator did nothing wrong but the run must end as this signal ends a command: SIGPIPE when
+    what the operator prints has no reader any more (``flow run ... | head``)."""
 
     def __str__(self) -> str:
         return f"operator '{self.operator}': {self.message}"
