@@ -47,6 +47,19 @@ def test_fc_only_update_changes_only_the_fc_weights():
     assert changed == {"head.1.weight", "head.1.bias"}
 
 
+def test_predictions_are_the_torch_networks_before_and_after_an_update():
+    model = INDCNN(**TINY)
+    model.learn_many(X[:300], Y[:300])
+
+    def through_torch(poses):
+        with torch.no_grad():
+            return model.net(model._inputs(poses)).numpy() * model.y_std + model.y_mean
+
+    for _ in range(2):
+        assert np.array([model.predict_one(x) for x in X[300:]]) == pytest.approx(through_torch(X[300:]), abs=1e-5)
+        model.install(model.retrain(X[300:], Y[300:] + 0.5))
+
+
 def test_retrain_is_pure():
     model = INDCNN(**TINY)
     model.learn_many(X, Y)
@@ -96,11 +109,6 @@ def _run(**params):
     return out, op.counters
 
 
-def _without_durations(out):
-    return [(port, {**data, "data": {k: v for k, v in data["data"].items() if k != "duration_s"}})
-            if port == "drift" else (port, data, t) for port, data, t in out]
-
-
 def test_operator_trains_from_the_stream_predicts_and_updates_deterministically():
     params = dict(train_samples=150, zeta=30, fc_epochs=3, takeover_samples=5)
     out, counters = _run(**params)
@@ -111,8 +119,10 @@ def test_operator_trains_from_the_stream_predicts_and_updates_deterministically(
     assert {event["kind"] for event in events} == {"drift", "update"}
     update = next(event for event in events if event["kind"] == "update")
     assert update["data"]["after_samples"] == 5 and update["data"]["samples"] == 31
+    assert update["data"]["duration_s"] == 5e-9  # event time: five samples 1 ns apart, from trigger to takeover
     assert counters["updates"] >= 1 and counters["served_by_old_model"] >= 5 * counters["updates"]
-    assert _without_durations(_run(**params)[0]) == _without_durations(out)
+    assert counters["training_ms"] >= 0
+    assert _run(**params)[0] == out
 
 
 def test_operator_errors_are_predicted_minus_measured_at_the_measured_time():

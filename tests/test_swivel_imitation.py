@@ -31,9 +31,8 @@ def run_on_test3(tmp_path, namespace: str, attempt: int) -> dict[str, list]:
 
 def test_the_pipeline_gives_the_same_recording_twice_and_the_arm_follows_hand_and_swivel(tmp_path, namespace):
     first, second = (run_on_test3(tmp_path, namespace, attempt) for attempt in (0, 1))
-    drift = [orjson.loads(payload) for payload, _ in first.pop("drift")]
-    second.pop("drift")  # an update's wall-clock duration is the one thing that differs
     assert first == second
+    drift = [orjson.loads(payload) for payload, _ in first["drift"]]
     assert {event["kind"] for event in drift} >= {"drift", "update"}
     assert len(first["human/hand_pose"]) == len(first["predicted_swivel"]) == 1500
     values = {key: np.array([orjson.loads(payload)["value"] for payload, _ in first[key]])

@@ -55,8 +55,10 @@ class InDCNN(Operator):
     The model starts from ``weights`` (by default the shipped file, see :mod:`operators.swivel.in_dcnn` for the
     command that regenerates it) or, with ``train_samples: N``, from the first N (pose, swivel) pairs of the stream,
     trained at once before any prediction (poses before then get none: ``before_training``). A swivel angle with
-    no pose at its time is counted (``unmatched``) and dropped. The update Event's ``duration_s`` (the training's
-    wall-clock seconds) is the one value of the outputs that differs between runs.
+    no pose at its time is counted (``unmatched``) and dropped. The update Event's ``duration_s`` is the update's
+    duration in event time, from the trigger's sample to the takeover's, and ``after_samples`` the measured samples
+    between them; the training's wall-clock time is summed in the summary (``training_ms``), not in the outputs,
+    so that with ``takeover: event_time`` two runs give the same recording, every channel alike.
 
     Parameters
     ----------
@@ -152,7 +154,8 @@ class InDCNN(Operator):
         if self.training is not None:
             self.count("updates_skipped")
             return
-        training = {"trigger": self.measured, "samples": len(training_set[1]), "started": time.perf_counter()}
+        training = {"trigger": self.measured, "trigger_ns": time_ns, "samples": len(training_set[1]),
+                    "started": time.perf_counter()}
 
         def train() -> None:
             training["weights"] = self.model.retrain(*training_set)
@@ -175,8 +178,10 @@ class InDCNN(Operator):
         self.model.install(training["weights"])
         self.training = None
         self.count("updates")
+        self.count("training_ms", round(training["seconds"] * 1000))
         self._event("update", "FC layer retrained", time_ns, samples=training["samples"],
-                    duration_s=training["seconds"], after_samples=self.measured - training["trigger"])
+                    duration_s=(time_ns - training["trigger_ns"]) / 1e9,
+                    after_samples=self.measured - training["trigger"])
 
     def _event(self, kind: str, text: str, time_ns: int, **data) -> None:
         self.emit("drift", {"kind": kind, "text": text, "data": {"sample": self.measured, **data}}, time_ns)
