@@ -227,11 +227,15 @@ class _Model:
         seeded(self.seed)
         self.net = self._network()
         self._train(self.net, X, y)
+        self._net_changed()
 
     def _train(self, module: nn.Module, X: np.ndarray, y: np.ndarray) -> None:
         targets = torch.as_tensor((np.asarray(y) - self.y_mean) / self.y_std, dtype=torch.float32)
         _fit(module, self._inputs(X), targets, epochs=self.epochs, batch_size=self.batch_size, lr=self.lr,
              seed=self.seed)
+
+    def _net_changed(self) -> None:
+        """Called whenever the network's weights are set or changed (a subclass may prepare its predictions)."""
 
     def predict_one(self, pose) -> float:
         """The swivel angle (rad) of one 6-D hand pose."""
@@ -261,6 +265,23 @@ class _CNN(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(x)).squeeze(-1)
+
+    def affine_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The network in evaluation mode as three affine maps ``(W, b)`` on the flattened 6 x 3 input, a ReLU
+        after the first two: each convolution with its batch norm is affine, dropout is the identity. Taken from
+        the modules themselves (in float64), by mapping zero and each unit input, so they are what torch computes.
+        """
+        conv1, conv2 = self.features[0:2], self.features[3:5]
+        shapes = [(1, 6, 3), (8, 5, 2), (8 * 4 * 1,)]
+        layers = []
+        with torch.no_grad():
+            for stage, shape in zip((conv1, conv2, self.head[1]), shapes):
+                stage = copy.deepcopy(stage).double().eval()
+                size = int(np.prod(shape))
+                inputs = torch.cat([torch.zeros(1, size), torch.eye(size)]).double().reshape(-1, *shape)
+                outputs = stage(inputs).reshape(size + 1, -1).numpy()
+                layers.append(((outputs[1:] - outputs[0]).T.copy(), outputs[0].copy()))
+        return layers
 
 
 class NoUpdateCNN(_Model):
@@ -316,6 +337,24 @@ class NoUpdateCNN(_Model):
     def _inputs(self, poses: np.ndarray) -> torch.Tensor:
         return super()._inputs(poses)[:, None]  # one channel
 
+    def _net_changed(self) -> None:
+        # One prediction through torch's modules costs about 80 us in per-call overhead; the same network as
+        # three float64 matrix products (:meth:`_CNN.affine_layers`, with the input normalisation folded into the
+        # first) costs a few, and it is the network's prediction to about 1e-6 rad.
+        (first, first_bias), second, third = self.net.affine_layers()
+        scale = 1.0 / self.x_std.reshape(-1)
+        weights = first * scale
+        self._layers = [(weights, first_bias - weights @ self.x_mean.reshape(-1)), second, third]
+
+    def predict_one(self, pose) -> float:
+        if self.net is None:
+            raise RuntimeError(f"{type(self).__name__} has not learnt yet: call learn_many first")
+        hidden = self._encode(np.asarray(pose, dtype=np.float64)[None]).reshape(-1)
+        (first, first_bias), (second, second_bias), (third, third_bias) = self._layers
+        hidden = np.maximum(first @ hidden + first_bias, 0.0)
+        hidden = np.maximum(second @ hidden + second_bias, 0.0)
+        return float((third @ hidden + third_bias)[0]) * self.y_std + self.y_mean
+
     _STATS = ("pose_mean", "pose_std", "x_mean", "x_std", "y_mean", "y_std")
 
     def save(self, path) -> None:
@@ -338,6 +377,7 @@ class NoUpdateCNN(_Model):
         self.net = self._network()
         self.net.load_state_dict(state["net"])
         self.net.eval()
+        self._net_changed()
 
 
 class INDCNN(NoUpdateCNN):
@@ -411,6 +451,7 @@ class INDCNN(NoUpdateCNN):
         """Put weights from :meth:`retrain` into the network."""
         self.net.load_state_dict(weights, strict=False)
         self.net.eval()
+        self._net_changed()
         self.updates += 1
 
     def update(self, pose, measured_swivel: float) -> bool:
