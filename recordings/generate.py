@@ -18,6 +18,7 @@ import numpy as np
 
 from flowcore import messages
 from flowcore.recording import RecordingWriter
+from operators.physio.subject import SimulatedSubject, SmoothNoise
 from operators.human_arm import (
     EULER_NAMES,
     JOINT_NAMES,
@@ -45,14 +46,6 @@ def _smoothstep(x):
     """Minimum-jerk profile 10x^3 - 15x^4 + 6x^5 on [0, 1]: zero velocity and acceleration at both ends."""
     x = np.clip(x, 0.0, 1.0)
     return x**3 * (10.0 - 15.0 * x + 6.0 * x**2)
-
-
-def _smooth_noise(rng, times, std: float, band_hz: tuple[float, float], components: int = 6) -> np.ndarray:
-    """A smooth random signal at ``times`` (s): a sum of sinusoids in ``band_hz``, standard deviation ``std``."""
-    frequencies = rng.uniform(*band_hz, components)
-    phases = rng.uniform(0.0, 2 * np.pi, components)
-    signal = np.sin(2 * np.pi * np.outer(times, frequencies) + phases).sum(axis=1)
-    return std * signal / np.sqrt(components / 2)
 
 
 class Recording:
@@ -338,7 +331,7 @@ def swivel(rng) -> Recording:
             change = {"kind": "subject_change", "text": f"subject A -> {subject}",
                       "data": {"sample": drift, "from": "A", "to": subject}}
             recording.add(key + "events", "Event", change, times[drift])
-        psi = human_swivel(poses) + subject_term + _smooth_noise(rng, times, SWIVEL_VARIABILITY, (0.05, 0.5))
+        psi = human_swivel(poses) + subject_term + SmoothNoise(rng, (0.05, 0.5))(times, SWIVEL_VARIABILITY)
         rotations = rotation_from_euler(*poses[:, 3:].T)
         joints = arm.inverse(poses[:, :3], rotations, psi)
         landmarks = arm.forward(joints)
@@ -390,13 +383,6 @@ PHYSIO_TASKS = {
 }
 
 
-class _Subject(NamedTuple):
-    lag: float  # cycles behind the robot
-    gain: float  # amplitude relative to the robot
-    offsets: np.ndarray  # posture offset per joint (rad)
-    skill: float  # scales the unsteadiness of this subject's motion
-
-
 def _shape(task: _Task, phase) -> np.ndarray:
     amplitude, harmonic_phase = task.harmonic
     return np.cos(2 * np.pi * phase) + amplitude * np.cos(4 * np.pi * phase + harmonic_phase)
@@ -417,27 +403,12 @@ def _waveform(task: _Task, phase, range_factor: float) -> np.ndarray:
     return np.asarray(task.centres) + range_factor * np.asarray(task.ranges) / 2 * swing
 
 
-def _imitation(rng, task: _Task, subject: _Subject, speed: float, range_factor: float, times, phase) -> np.ndarray:
-    """A subject's joint angles (N, 4) while following the robot: a phase lag and wobbling timing, an amplitude
-    short of the robot's at high range, an unsteadiness that grows steeply for slow motion (speed^-3: the papers
-    found fast motion easiest to imitate, slow the hardest), and Kinect angle noise."""
-    wobble = _smooth_noise(rng, times, 0.02 / speed, (0.1, 0.5))
-    gain = subject.gain * (1.0 - 0.1 * (range_factor - 1.0))
-    followed = _waveform(task, phase - subject.lag + wobble, range_factor) - task.centres
-    unsteadiness = subject.skill * 0.05 * speed**-3 * range_factor * np.asarray(task.ranges)
-    wander = np.column_stack([_smooth_noise(rng, times, 1.0, (0.3, 1.5)) for _ in PHYSIO_JOINTS]) * unsteadiness
-    return task.centres + subject.offsets + gain * followed + wander + rng.normal(0.0, 0.008, followed.shape)
-
-
 def physio(rng) -> Recording:
     """The robot demonstrates two motions, 15 subjects imitate each in 9 speed x range variations: the tasks of
     Ashary et al., "Adaptive Motion Imitation for Robot Assisted Physiotherapy Using DTW and RNN" (hammer) and of
     "MIRA: Multi-Joint Imitation with Recurrent Adaptation for Robot-Assisted Rehabilitation" (diagonal lift)."""
     recording = Recording("physio", "papers 001/003: 4-DoF robot reference, 15 imitating subjects, 9 variations each")
-    subjects = [
-        _Subject(rng.uniform(0.01, 0.04), rng.normal(1.0, 0.05), rng.normal(0.0, 0.02, 4), rng.uniform(0.6, 1.4))
-        for _ in range(SUBJECTS)
-    ]
+    subjects = [SimulatedSubject.draw(rng, len(PHYSIO_JOINTS)) for _ in range(SUBJECTS)]
     samples = np.arange(CYCLES * CYCLE_SAMPLES)
     phase = samples / CYCLE_SAMPLES
     start = 0.0
@@ -450,7 +421,8 @@ def physio(rng) -> Recording:
                 period = NORMAL_PERIOD_S / speed
                 times = samples * period / CYCLE_SAMPLES
                 reference = _waveform(task, phase, range_factor)
-                imitated = _imitation(rng, task, subject, speed, range_factor, times, phase)
+                imitated = subject.imitate(functools.partial(_waveform, task, range_factor=range_factor), times,
+                                           phase, speed, range_factor, task.centres, task.ranges)
                 truth = {
                     "task": task_name, "subject": number, "split": "train" if number <= TRAIN_SUBJECTS else "test",
                     "speed": speed_name, "range": range_name, "speed_factor": speed, "range_factor": range_factor,
