@@ -23,6 +23,8 @@ import numpy as np
 from dtaidistance import dtw as dtw_1d
 from dtaidistance import dtw_ndim
 
+from operators.compiled import compiled
+
 
 def as_sequence(values, name: str = "sequence", channels: int | None = None) -> np.ndarray:
     """``values`` as a float64, C-contiguous array of shape (n, d), n >= 1: a 1-D array is one channel.
@@ -95,16 +97,7 @@ def dtw(x, y, window: int | None = None, return_path: bool = False):
     return float(distance) ** 2, np.asarray(path, dtype=np.int64).reshape(-1, 2)
 
 
-def _compiled(function):
-    """``function`` compiled by numba, cached on disk where numba finds a writable cache directory (set
-    ``NUMBA_CACHE_DIR`` to choose it), compiled anew in each process where it finds none."""
-    try:
-        return numba.njit(cache=True)(function)
-    except RuntimeError:  # numba found no writable place for the cache
-        return numba.njit(function)
-
-
-@_compiled
+@compiled
 def _column(reference, sample, previous, previous_start, column, start, first, open_begin):
     """Write eq. 9's column of one new sample of the other sequence into ``column`` (and, in ``start``, the
     reference index where the best path to each cell began) from the previous column; return the last cell."""

@@ -1,0 +1,225 @@
+"""Kalman fusion of joint angles (Kinect, noisy, with dropouts) with joint angular velocities (Myo, biased), one
+filter per joint, all joints at once.
+
+Plain numpy and numba, no runtime; the ``kalman_fusion`` operator (``operators.teaching.kalman_fusion_op``) adapts
+:class:`KalmanFusion` to a stream.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from operators.compiled import compiled
+
+# Rows of KalmanFusion's state array.
+_ANGLE, _BIAS, _P00, _P01, _P11, _HELD = range(6)
+
+
+@compiled
+def _predict(state, process_noise, bias_noise, dt, with_bias):
+    """Propagate every joint's state by ``dt`` seconds with its held velocity (eq. 6 discretised), in place."""
+    for joint in range(state.shape[1]):
+        p00, p01, p11 = state[_P00, joint], state[_P01, joint], state[_P11, joint]
+        q, qb = process_noise[joint], bias_noise[joint]
+        if with_bias:
+            state[_ANGLE, joint] += dt * (state[_HELD, joint] - state[_BIAS, joint])
+            state[_P00, joint] = p00 - 2.0 * dt * p01 + dt * dt * p11 + q * dt + qb * dt ** 3 / 3.0
+            state[_P01, joint] = p01 - dt * p11 - qb * dt * dt / 2.0
+            state[_P11, joint] = p11 + qb * dt
+        else:
+            state[_ANGLE, joint] += dt * state[_HELD, joint]
+            state[_P00, joint] = p00 + q * dt
+
+
+@compiled
+def _update(state, measurement_noise, angles, initial_bias_variance, with_bias):
+    """Correct every joint whose angle is finite with it (the Joseph form, as filterpy's ``KalmanFilter``), or
+    start its filter there if it has none yet; joints with a NaN angle are left as predicted. In place."""
+    for joint in range(state.shape[1]):
+        z, r = angles[joint], measurement_noise[joint]
+        if np.isnan(z):
+            continue
+        if np.isnan(state[_ANGLE, joint]):  # the joint's first angle
+            state[_ANGLE, joint], state[_BIAS, joint] = z, 0.0
+            state[_P00, joint], state[_P01, joint] = r, 0.0
+            state[_P11, joint] = initial_bias_variance[joint] if with_bias else 0.0
+            continue
+        p00, p01, p11 = state[_P00, joint], state[_P01, joint], state[_P11, joint]
+        gain_angle = p00 / (p00 + r)
+        innovation = z - state[_ANGLE, joint]
+        state[_ANGLE, joint] += gain_angle * innovation
+        state[_P00, joint] = (1.0 - gain_angle) ** 2 * p00 + gain_angle * gain_angle * r
+        if with_bias:
+            gain_bias = p01 / (p00 + r)
+            state[_BIAS, joint] += gain_bias * innovation
+            state[_P01, joint] = (1.0 - gain_angle) * (p01 - gain_bias * p00) + gain_angle * gain_bias * r
+            state[_P11, joint] = gain_bias * gain_bias * (p00 + r) - 2.0 * gain_bias * p01 + p11
+
+
+def _per_joint(value, joints: int, name: str) -> np.ndarray:
+    """``value`` (one number for every joint, or one per joint) as a float array of shape (joints,); ValueError
+    naming ``name`` for another length or a negative or non-finite value."""
+    array = np.broadcast_to(np.asarray(value, dtype=float), (joints,)) if np.ndim(value) == 0 else \
+        np.asarray(value, dtype=float)
+    if array.shape != (joints,):
+        raise ValueError(f"KalmanFusion: {name} must be one number or {joints} (one per joint), got {np.shape(value)}")
+    if not np.all(np.isfinite(array)) or np.any(array < 0):
+        raise ValueError(f"KalmanFusion: {name} must be finite and >= 0, got {array.tolist()}")
+    return np.array(array)
+
+
+class KalmanFusion:
+    """Fuses each joint's measured angle with its measured angular velocity, a Kalman filter per joint (all joints
+    in one compiled loop, equal to one filterpy ``KalmanFilter`` per joint).
+
+    Each joint follows eq. 6, ``angle' = velocity + noise``: the velocity is the filter's control input, the angle
+    its measurement. Discretised over an interval dt, the angle moves by ``dt * (u - bias)``, where u is the last
+    velocity sample (held until the next one: :meth:`predict` first carries the state to the new sample's time with
+    the velocity held so far, then holds the new one), and each angle sample corrects it at its own time
+    (:meth:`update`). So the velocity stream (Myo, 50 Hz) and the angle stream (Kinect, 30 Hz) each act at their own
+    rate, as long as both come in time order. An angle that is NaN (a dropout) leaves its joint as predicted.
+
+    The paper writes eq. 7 in continuous time with a constant S; here it is discretised with the noise densities
+    the paper's S and R stand for. With ``bias_noise`` the state of a joint is ``[angle, bias]``: the velocity
+    sensor's bias is a random walk (the Myo's drifts), estimated from the angles; without it the state is the angle
+    alone (the paper's model) and a constant bias makes the estimate drift between angle samples. The paper is
+    silent on both; the bias state is the sound choice when the velocities are biased.
+
+    The process noise over an interval dt is the exact integral of the continuous model with white angle noise q
+    and a bias random walk qb::
+
+        Q = [[q dt + qb dt^3 / 3, -qb dt^2 / 2],
+             [-qb dt^2 / 2,        qb dt     ]]
+
+    A joint's filter starts at its first finite angle, with the angle's variance R and the bias 0 with variance
+    ``initial_bias_variance``; until then its estimate is NaN.
+
+    Parameters
+    ----------
+    measurement_noise
+        R per joint: variance of a measured angle (rad^2); one number for all joints or one per joint.
+    process_noise
+        q per joint: density of the white noise on the angle's rate (rad^2/s), the velocity sensor's noise.
+    bias_noise
+        qb per joint: density of the bias random walk (rad^2/s^3); None: no bias state.
+    initial_bias_variance
+        Variance of the bias when a joint's filter starts ((rad/s)^2); used with ``bias_noise`` only.
+    joints
+        How many joints (needed when every other parameter is one number).
+
+    Examples
+    --------
+    A joint at rest, measured at 0.5 rad while its velocity sensor reads a bias of 0.1 rad/s:
+
+    >>> fusion = KalmanFusion(measurement_noise=0.01, process_noise=1e-4, bias_noise=1e-4, joints=1)
+    >>> for step in range(300):
+    ...     fusion.predict(step * 0.02, velocity=[0.1])
+    ...     fusion.update(step * 0.02 + 0.01, angles=[0.5])
+    >>> round(float(fusion.angle[0]), 3), round(float(fusion.bias[0]), 2), bool(abs(fusion.rate[0]) < 0.01)
+    (0.5, 0.1, True)
+
+    References
+    ----------
+    Li, Zhong, Yang, Yang, "An Incremental Learning Framework to Enhance Teaching by Demonstration Based on
+    Multimodal Sensor Fusion", Front. Neurorobot. 2020: eqs. 4-7. D. Simon, "Optimal State Estimation", 2006.
+    R. Labbe, filterpy (``filterpy.kalman.KalmanFilter``).
+    """
+
+    def __init__(self, measurement_noise, process_noise, bias_noise=None, initial_bias_variance=1e-3,
+                 joints: int | None = None):
+        sizes = {np.size(v) for v in (measurement_noise, process_noise, bias_noise, initial_bias_variance)
+                 if v is not None and np.ndim(v) > 0}
+        if joints is None and len(sizes) != 1:
+            raise ValueError("KalmanFusion: give joints, or one value per joint in at least one parameter "
+                             f"(all of the same length; got lengths {sorted(sizes)})")
+        joints = joints if joints is not None else sizes.pop()
+        if joints < 1:
+            raise ValueError(f"KalmanFusion: joints must be >= 1, got {joints}")
+        self.measurement_noise = _per_joint(measurement_noise, joints, "measurement_noise")
+        if np.any(self.measurement_noise == 0):
+            raise ValueError("KalmanFusion: measurement_noise must be > 0 (an exact angle leaves nothing to fuse)")
+        self.process_noise = _per_joint(process_noise, joints, "process_noise")
+        self.with_bias = bias_noise is not None
+        self.bias_noise = _per_joint(0.0 if bias_noise is None else bias_noise, joints, "bias_noise")
+        self.initial_bias_variance = _per_joint(initial_bias_variance, joints, "initial_bias_variance")
+        self.joints = joints
+        self.state = np.zeros((6, joints))
+        self.state[_ANGLE] = np.nan
+        self.time_s: float | None = None
+
+    def predict(self, time_s: float, velocity=None) -> None:
+        """Carry the state to ``time_s`` (s, on any fixed origin) with the velocity held so far (zero before the
+        first), then hold ``velocity`` (rad/s, one per joint; NaN entries keep the held one) if given."""
+        velocity = None if velocity is None else self._vector(velocity, "velocity")
+        self._advance(time_s)
+        if velocity is not None:
+            self.state[_HELD] = np.where(np.isnan(velocity), self.state[_HELD], velocity)
+
+    def update(self, time_s: float, angles) -> None:
+        """Carry the state to ``time_s`` as :meth:`predict` does, then correct it with the measured ``angles``
+        (rad, one per joint; NaN: no measurement of that joint, which stays predicted)."""
+        angles = self._vector(angles, "angles")
+        self._advance(time_s)
+        _update(self.state, self.measurement_noise, angles, self.initial_bias_variance, self.with_bias)
+
+    @property
+    def angle(self) -> np.ndarray:
+        """The fused angle of each joint (rad; NaN before its first angle)."""
+        return self.state[_ANGLE].copy()
+
+    @property
+    def rate(self) -> np.ndarray:
+        """The fused angular velocity of each joint: the held velocity less the estimated bias (rad/s)."""
+        return self.state[_HELD] - self.state[_BIAS]
+
+    @property
+    def bias(self) -> np.ndarray:
+        """The estimated bias of each joint's velocity sensor (rad/s; zeros without a bias state)."""
+        return self.state[_BIAS].copy()
+
+    @property
+    def variance(self) -> np.ndarray:
+        """The variance of each fused angle (rad^2; NaN before the joint's first angle)."""
+        return np.where(np.isnan(self.state[_ANGLE]), np.nan, self.state[_P00])
+
+    def _advance(self, time_s: float) -> None:
+        if self.time_s is not None:
+            dt = time_s - self.time_s
+            if dt < 0:
+                raise ValueError(f"KalmanFusion: time goes back from {self.time_s} s to {time_s} s; samples must "
+                                 "come in time order")
+            if dt > 0:
+                _predict(self.state, self.process_noise, self.bias_noise, dt, self.with_bias)
+        self.time_s = time_s
+
+    def _vector(self, values, name: str) -> np.ndarray:
+        array = np.asarray(values, dtype=float)
+        if array.shape != (self.joints,):
+            raise ValueError(f"KalmanFusion: {name} must have shape ({self.joints},) (one per joint), got "
+                             f"{array.shape}")
+        return array
+
+
+def fuse(fusion: KalmanFusion, angle_times_s, angles, velocity_times_s, velocities) -> dict[str, np.ndarray]:
+    """Run ``fusion`` over a recorded angle stream and velocity stream merged in time order (at equal times the
+    angle first, as the ``kalman_fusion`` operator takes them), and return its estimate after each angle sample:
+    ``{"angle", "rate", "variance"}``, each of shape (len(angle_times_s), joints).
+
+    >>> fusion = KalmanFusion(measurement_noise=0.01, process_noise=1e-4, joints=1)
+    >>> fuse(fusion, [0.0, 1.0], [[0.0], [0.6]], [0.0, 0.5], [[1.0], [0.0]])["angle"].round(3).tolist()
+    [[0.0], [0.55]]
+    """
+    angle_times_s, velocity_times_s = np.asarray(angle_times_s, float), np.asarray(velocity_times_s, float)
+    angles, velocities = np.asarray(angles, float), np.asarray(velocities, float)
+    times = np.concatenate([angle_times_s, velocity_times_s])
+    is_velocity = np.concatenate([np.zeros(len(angle_times_s), bool), np.ones(len(velocity_times_s), bool)])
+    index = np.concatenate([np.arange(len(angle_times_s)), np.arange(len(velocity_times_s))])
+    estimates = {name: np.empty((len(angle_times_s), fusion.joints)) for name in ("angle", "rate", "variance")}
+    for k in np.lexsort((is_velocity, times)):
+        if is_velocity[k]:
+            fusion.predict(times[k], velocity=velocities[index[k]])
+            continue
+        fusion.update(times[k], angles[index[k]])
+        for name, values in estimates.items():
+            values[index[k]] = getattr(fusion, name)
+    return estimates

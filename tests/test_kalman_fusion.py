@@ -1,0 +1,182 @@
+"""Kalman fusion (operators/teaching/kalman_fusion*.py): equal to filterpy per joint on the teaching recording, the
+bias state, dropouts, the operator in a pipeline against the truth, and bad parameters."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import orjson
+import pytest
+from filterpy.kalman import KalmanFilter
+from pydantic import ValidationError
+
+from conftest import load_text, run
+from flowcore import Sample
+from flowcore.recording import read
+from operators.teaching.kalman_fusion import KalmanFusion, fuse
+from operators.teaching.kalman_fusion_op import KINECT_ANGLE_VARIANCE, KalmanFusion as FusionOperator
+from operators.teaching.kalman_fusion_op import KalmanFusionParams
+from operators.teaching.streams import read_joint_states
+
+RECORDING = Path(__file__).resolve().parent.parent / "recordings" / "teaching.mcap"
+Q, QB, P_BIAS = 1e-4, 1e-5, 1e-3
+
+
+@pytest.fixture(scope="module")
+def streams():
+    kinect = read_joint_states(RECORDING, "teaching/kinect/joint_angles")
+    myo = read_joint_states(RECORDING, "teaching/myo/joint_velocity", "velocity")
+    truth = read_joint_states(RECORDING, "teaching/truth/joint_angles")
+    origin = kinect.times_ns[0]
+    return {"kinect": kinect, "myo": myo, "truth": truth, "origin": origin,
+            "kinect_s": (kinect.times_ns - origin) * 1e-9, "myo_s": (myo.times_ns - origin) * 1e-9}
+
+
+def filterpy_fusion(angle_times, angles, velocity_times, velocities, measurement_noise, with_bias: bool):
+    """One filterpy KalmanFilter per joint over the merged streams (angles first at equal times): each started at
+    its joint's first angle, predicted with the held velocity to every sample's time, updated with each angle."""
+    joints = angles.shape[1]
+    filters, held, now = [None] * joints, np.zeros(joints), None
+    out = np.empty_like(angles)
+    events = sorted([(t, 0, k) for k, t in enumerate(angle_times)] + [(t, 1, k) for k, t in enumerate(velocity_times)])
+    for time_s, is_velocity, k in events:
+        dt = 0.0 if now is None else time_s - now
+        now = time_s
+        for joint, kf in enumerate(filters):
+            if kf is None or dt == 0:
+                continue
+            if with_bias:
+                F, B = np.array([[1.0, -dt], [0.0, 1.0]]), np.array([[dt], [0.0]])
+                Qd = np.array([[Q * dt + QB * dt ** 3 / 3, -QB * dt ** 2 / 2], [-QB * dt ** 2 / 2, QB * dt]])
+            else:
+                F, B, Qd = np.eye(1), np.array([[dt]]), np.array([[Q * dt]])
+            kf.predict(u=np.array([[held[joint]]]), B=B, F=F, Q=Qd)
+        if is_velocity:
+            held = velocities[k].copy()
+            continue
+        for joint in range(joints):
+            if filters[joint] is None:
+                kf = KalmanFilter(dim_x=2 if with_bias else 1, dim_z=1, dim_u=1)
+                kf.x = np.array([[angles[k, joint]], [0.0]]) if with_bias else np.array([[angles[k, joint]]])
+                kf.P = np.diag([measurement_noise[joint], P_BIAS]) if with_bias else np.array([[measurement_noise[joint]]])
+                kf.H = np.array([[1.0, 0.0]]) if with_bias else np.array([[1.0]])
+                filters[joint] = kf
+            else:
+                filters[joint].update(np.array([[angles[k, joint]]]), R=np.array([[measurement_noise[joint]]]))
+            out[k, joint] = filters[joint].x[0, 0]
+    return out
+
+
+@pytest.mark.parametrize("with_bias", [False, True])
+def test_fusion_equals_one_filterpy_filter_per_joint_on_the_recording(streams, with_bias):
+    args = (streams["kinect_s"], streams["kinect"].values, streams["myo_s"], streams["myo"].values)
+    fusion = KalmanFusion(KINECT_ANGLE_VARIANCE, Q, QB if with_bias else None, initial_bias_variance=P_BIAS)
+    ours = fuse(fusion, *args)["angle"]
+    theirs = filterpy_fusion(*args, KINECT_ANGLE_VARIANCE, with_bias)
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-12)
+
+
+def test_a_bias_state_removes_a_constant_gyro_bias():
+    rng = np.random.default_rng(1)
+    velocity_times, angle_times = np.arange(0, 60, 0.02), np.arange(0.007, 60, 1 / 30)
+    true_rate = lambda t: 0.8 * np.cos(0.8 * t)  # noqa: E731
+    velocities = (true_rate(velocity_times) + 0.05 + rng.normal(0, 0.05, velocity_times.size))[:, None]
+    angles = (np.sin(0.8 * angle_times) + rng.normal(0, 0.1, angle_times.size))[:, None]
+    errors = {}
+    for bias_noise in (None, 1e-6):
+        fusion = KalmanFusion(0.01, 1e-4, bias_noise, joints=1)
+        fused = fuse(fusion, angle_times, angles, velocity_times, velocities)["angle"][:, 0]
+        errors[bias_noise] = fused[angle_times > 20] - np.sin(0.8 * angle_times[angle_times > 20])
+        if bias_noise is not None:
+            assert fusion.bias[0] == pytest.approx(0.05, abs=0.01)
+    assert abs(np.mean(errors[1e-6])) < 0.1 * abs(np.mean(errors[None]))
+    assert np.sqrt(np.mean(errors[1e-6] ** 2)) < np.sqrt(np.mean(errors[None] ** 2))
+
+
+def test_a_dropped_angle_is_prediction_only_for_its_joint():
+    fusion = KalmanFusion([0.01, 0.02], 1e-4, 1e-5)
+    fusion.predict(0.0, velocity=[0.3, -0.2])
+    fusion.update(0.01, [0.1, 0.2])
+    fusion.update(0.05, [0.12, 0.19])
+    predicted_only = KalmanFusion([0.01, 0.02], 1e-4, 1e-5)
+    predicted_only.state = fusion.state.copy()
+    predicted_only.time_s = fusion.time_s
+    fusion.update(0.08, [0.14, np.nan])
+    predicted_only.predict(0.08)
+    assert fusion.state[:, 1].tolist() == predicted_only.state[:, 1].tolist()
+    assert fusion.angle[0] != predicted_only.angle[0] and fusion.variance[0] < predicted_only.variance[0]
+    before = fusion.variance[1]
+    fusion.predict(0.5)
+    assert fusion.variance[1] > before
+    assert fusion.angle[1] == pytest.approx(predicted_only.angle[1] + 0.42 * fusion.rate[1], rel=1e-12)
+
+
+def test_the_operator_predicts_through_a_message_that_lacks_a_joint():
+    out = []
+    op = FusionOperator(KalmanFusionParams(joints=["a", "b"], measurement_noise=[0.01, 0.02], emit_on="velocity"),
+                        emit=lambda port, data, t: out.append(data))
+    op.setup()
+    op.on_sample("velocity", Sample("m", "velocity", 0, {"name": ["b", "a"], "velocity": [1.0, 0.0]}, b""))
+    assert op.counters["before_first_angle"] == 1 and not out
+    op.on_sample("angles", Sample("k", "angles", 0, {"name": ["a", "b"], "position": [0.1, 0.2]}, b""))
+    op.on_sample("angles", Sample("k", "angles", 100_000_000, {"name": ["a"], "position": [0.1]}, b""))
+    op.on_sample("velocity", Sample("m", "velocity", 200_000_000, {"name": ["a", "b"], "velocity": [0.0, 0.0]}, b""))
+    (state,) = out
+    assert state["name"] == ["a", "b"]
+    assert state["position"][1] == pytest.approx(0.2 + 0.2 * 1.0, rel=1e-9)  # b only predicted, at 1 rad/s
+    assert state["effort"][1] > state["effort"][0]
+    assert op.counters["joints_missing"] == 1
+
+
+def test_the_pipeline_fuses_the_recording_well_below_the_kinect_error(tmp_path, namespace, streams):
+    out = tmp_path / "fused.mcap"
+    text = f"""
+name: fusion
+namespace: {namespace}
+record: {{path: '{out}', keys: [fused/joint_angles]}}
+operators:
+  - name: demonstration
+    type: replay
+    params: {{path: '{RECORDING}', rate: max, keys: [teaching/kinect/joint_angles, teaching/myo/joint_velocity]}}
+    outputs: {{teaching/kinect/joint_angles: kinect/joint_angles, teaching/myo/joint_velocity: myo/joint_velocity}}
+  - name: fusion
+    type: kalman_fusion
+    inputs: {{angles: kinect/joint_angles, velocity: myo/joint_velocity}}
+    outputs: {{fused: fused/joint_angles}}
+"""
+    code, _, runtime = run(load_text(tmp_path, text))
+    assert code == 0, runtime.faults
+    fused = {m.time_ns: orjson.loads(m.payload) for m in read(out)}
+    assert len(fused) == len(streams["kinect"].times_ns)
+    truth = dict(zip(streams["truth"].times_ns.tolist(), streams["truth"].values))
+    times = sorted(fused)
+    true = np.array([truth[t] for t in times])
+    fused_rmse = np.sqrt(np.mean((np.array([fused[t]["position"] for t in times]) - true) ** 2, axis=0))
+    kinect_rmse = np.sqrt(np.mean((streams["kinect"].values - true) ** 2, axis=0))
+    assert np.all(fused_rmse < 0.35 * kinect_rmse), (np.degrees(fused_rmse), np.degrees(kinect_rmse))
+    assert all(min(fused[t]["effort"]) > 0 for t in times)
+
+
+@pytest.mark.parametrize("params, message", [
+    ({"measurement_noise": [0.1, 0.2]}, r"measurement_noise must be one number or 5 \(one per joint\)"),
+    ({"process_noise": -1.0}, "process_noise must be finite and >= 0"),
+    ({"measurement_noise": 0.0}, "measurement_noise must be > 0"),
+    ({"bias_noise": [1e-5] * 4}, r"bias_noise must be one number or 5"),
+    ({"joints": []}, "joints"),
+    ({"emit_on": "kinect"}, "emit_on"),
+])
+def test_bad_params_name_the_parameter(params, message):
+    with pytest.raises(ValidationError, match=message):
+        KalmanFusionParams(**params)
+
+
+def test_bad_method_input_is_refused():
+    fusion = KalmanFusion(0.01, 1e-4, joints=2)
+    with pytest.raises(ValueError, match=r"angles must have shape \(2,\) \(one per joint\), got \(3,\)"):
+        fusion.update(0.0, [0.0, 0.0, 0.0])
+    fusion.update(1.0, [0.0, 0.0])
+    with pytest.raises(ValueError, match="time goes back from 1.0 s to 0.5 s"):
+        fusion.predict(0.5, velocity=[0.0, 0.0])
+    with pytest.raises(ValueError, match="give joints, or one value per joint"):
+        KalmanFusion(0.01, 1e-4)
