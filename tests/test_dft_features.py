@@ -1,0 +1,93 @@
+"""DFT features (shape factor, speed factor, range) of cycles: the method on known signals and the recording's
+cycles, the cutting into the reference's cycles, and the operator's refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from flowcore import Sample
+from operators.physio.dft_features import CycleFeatures, DFTFeatures
+from operators.physio.dft_features_op import DFTFeatures as DFTFeaturesOp
+from operators.physio.dft_features_op import DFTFeaturesParams
+from operators.physio.segments import ZENO_JOINTS, Segmenter
+from operators.physio.trials import trials
+
+
+def test_shape_is_the_largest_amplitudes_over_half_the_range_and_speed_the_fundamental():
+    t = np.arange(60) / 60
+    cycle = np.column_stack([np.sin(2 * np.pi * t), 0.3 * np.sin(2 * np.pi * t) + 0.9 * np.cos(4 * np.pi * t),
+                             np.zeros(60)])
+    features = DFTFeatures().extract(cycle, sample_period_s=1.0 / 60)
+    assert features.shape[0] == pytest.approx([1.0, 0.0], abs=1e-9)
+    spread = np.ptp(cycle[:, 1])
+    assert features.shape[1] == pytest.approx([0.9 / (spread / 2), 0.3 / (spread / 2)], abs=1e-9)
+    assert features.shape[2].tolist() == [0.0, 0.0]  # no motion, no shape
+    assert features.speed[1] == pytest.approx(2 * 2.0)  # its largest component is the second harmonic: 2 Hz
+    assert DFTFeatures(normalise=False).extract(cycle, 1.0 / 60).shape[1] == pytest.approx([0.9, 0.3], abs=1e-9)
+
+
+def test_on_the_recording_speed_factors_are_the_variations_and_ranges_table_1_times_the_range_factor():
+    table_1 = {"hammer": [0.073008, 0.055848, 0.100867, 0.770278], "diagonal_lift": [0.685548, 0.592682, 0.741227,
+                                                                                    0.042458]}
+    method = DFTFeatures()
+    for trial in [t for t in trials() if t.truth["subject"] == 1]:
+        period = trial.truth["period_s"] / 60
+        reference = method.extract(trial.reference[:60], period)
+        subject = method.extract(trial.subject[:60], period)
+        assert reference.speed == pytest.approx(trial.truth["speed_factor"], rel=1e-5)
+        assert subject.speed[3 if trial.truth["task"] == "hammer" else 2] == pytest.approx(trial.truth["speed_factor"],
+                                                                                          rel=1e-5)
+        wanted = np.array(table_1[trial.truth["task"]]) * trial.truth["range_factor"]
+        assert reference.range == pytest.approx(wanted, rel=2e-3)
+
+
+def test_features_round_trip_through_their_vector():
+    features = DFTFeatures(components=3).extract(np.random.default_rng(0).normal(size=(60, 4)), 0.03)
+    back = CycleFeatures.from_vector(features.vector(), 4)
+    assert all(np.array_equal(a, b) for a, b in zip(features, back))
+
+
+def test_the_segmenter_closes_a_short_segment_at_the_next_cycle_and_starts_a_trial_after_a_pause():
+    segmenter = Segmenter(cycle_samples=3, trial_gap_s=0.5)
+    closed = []
+    for k in range(6):  # the subject misses sample 1
+        closed += segmenter.add_reference(k * 100_000_000, [k])
+        if k != 1:
+            closed += segmenter.add_subject(k * 100_000_000, [k])
+    closed += segmenter.add_reference(2_000_000_000, [9])  # a new trial
+    assert [(s.trial, s.cycle, s.subject[:, 0].tolist()) for s in closed] == [(0, 0, [0, 2]), (0, 1, [3, 4, 5])]
+    assert (segmenter.trial, segmenter.cycle) == (1, 0)
+
+
+def test_the_operator_gives_the_features_of_each_cycle_of_subject_and_reference():
+    out = []
+    op = DFTFeaturesOp(DFTFeaturesParams(), emit=lambda port, data, t: out.append((port, data, t)))
+    op.setup()
+    trial = next(trials(task="hammer"))
+    for time_ns, reference, subject in zip(trial.times, trial.reference, trial.subject):
+        op.on_sample("reference", Sample("r", "reference", int(time_ns), {"name": list(ZENO_JOINTS),
+                                                                           "position": reference.tolist()}, b""))
+        op.on_sample("subject", Sample("s", "subject", int(time_ns), {"name": list(ZENO_JOINTS),
+                                                                       "position": subject.tolist()}, b""))
+    assert [port for port, _, _ in out] == ["features", "reference_features", "relative_range"] * 3
+    assert [t for _, _, t in out][::3] == [int(trial.times[k]) for k in (59, 119, 179)]
+    first = DFTFeatures().extract(trial.subject[:60], trial.truth["period_s"] / 60).vector()
+    assert out[0][1]["values"] == pytest.approx(first.tolist())
+    assert out[2][1]["value"] == pytest.approx(np.ptp(trial.subject[:60], axis=0).sum()
+                                               / np.ptp(trial.reference[:60], axis=0).sum())
+
+
+def test_a_sample_without_the_joints_is_counted_and_bad_parameters_are_refused_by_name():
+    op = DFTFeaturesOp(DFTFeaturesParams(joints=["elbow_gamma"]))
+    op.setup()
+    op.on_sample("subject", Sample("s", "subject", 0, {"name": ["shoulder_alpha"], "position": [0.1]}, b""))
+    op.on_sample("reference", Sample("r", "reference", 0, {"name": ["elbow_gamma"], "position": [float("nan")]}, b""))
+    assert (op.counters["refused_subject"], op.counters["refused_reference"]) == (1, 1)
+    for bad, word in (({"joints": ["a", "a"]}, "joints must be distinct"), ({"cycle_samples": 1}, "cycle_samples"),
+                      ({"components": 0}, "components"), ({"normal_period_s": 0}, "normal_period_s")):
+        with pytest.raises(ValidationError, match=word):
+            DFTFeaturesParams(**bad)
+    with pytest.raises(ValueError, match="at least 4 samples for 2 components"):
+        DFTFeatures().extract(np.zeros((3, 1)), 0.1)
