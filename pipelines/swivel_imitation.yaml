@@ -15,15 +15,16 @@ rerun:
     up: "+z"
     layout:
       container: horizontal
-      shares: [1, 1.2]
+      shares: [1, 1, 1.4]
       items:
-        - {view: 3d, name: human arm and robot, keys: [human/arm, robot/state, robot/ee_pose]}
+        - {view: 3d, name: human arm, keys: [human/arm]}
+        - {view: 3d, name: robot, keys: [robot/state, robot/ee_pose]}
         - container: vertical
           items:
             - {view: plot, name: "swivel angle (rad): true, predicted, robot",
                keys: [human/swivel_angle, predicted_swivel, robot_swivel]}
             - {view: plot, name: "prediction error (rad)", keys: [swivel_error]}
-            - {view: plot, name: "end-effector error (m)", keys: [ee_error]}
+            - {view: plot, name: "end-effector error (m)", keys: [ee_error], y_range: [0, 0.02]}  # 2 cm: not the start
             - {view: log, name: drift and updates, keys: [drift]}
 operators:
   - name: demonstration

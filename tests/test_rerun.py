@@ -127,6 +127,7 @@ def blueprint_views(path) -> dict[str, dict]:
                 "class": columns["ViewBlueprint:class_identifier"][0][0],
                 "query": entities[entity + "/ViewContents"]["ViewContents:query"][0],
                 "legend": legend,
+                "y_range": entities.get(entity + "/ScalarAxis", {}).get("ScalarAxis:range"),
             }
     views["time panel"] = {name: value for columns in (entities["/time_panel"],) for name, value in columns.items()}
     return views
@@ -244,7 +245,7 @@ def test_declared_blueprint_from_yaml_keys(tmp_path, lab):
             {"container": "vertical", "items": [
                 {"view": "plot", "name": "a4", "keys": ["lab/arm/*"], "series": "position/a4"},
                 {"view": "plot", "name": "commanded", "keys": ["lab/arm/command"], "series": "position"},
-                {"view": "plot", "name": "typo", "keys": ["lab/cost"], "series": "value"},
+                {"view": "plot", "name": "typo", "keys": ["lab/cost"], "series": "value", "y_range": [0, 0.01]},
                 {"view": "log", "keys": ["lab/events"]},
             ]},
         ]}}, "path": str(tmp_path / "declared.rrd")})
@@ -258,6 +259,7 @@ def test_declared_blueprint_from_yaml_keys(tmp_path, lab):
     assert views["a4"]["legend"] == {"/lab/arm/command/position/a4": "lab/arm/command",
                                      "/lab/arm/state/position/a4": "lab/arm/state"}
     assert views["time panel"]["TimePanelBlueprint:timeline"] == [["sequence"]]
+    assert views["typo"]["y_range"] == [[[0, 0.01]]] and views["a4"]["y_range"] is None
 
 
 def test_keys_select_what_is_shown(lab, tmp_path):
@@ -335,6 +337,8 @@ def test_the_live_sink_sends_often_to_a_viewer_and_seldom_to_a_file():
     ({"flush_interval_s": 0}, "greater than 0"),
     ({"blueprint": {"layout": {"name": "x"}}}, "a layout item needs `view:` or `container:`"),
     ({"blueprint": {"layout": {"view": "3d", "keys": ["a"], "series": "position/a1"}}}, "series is for plot views"),
+    ({"blueprint": {"layout": {"view": "log", "keys": ["a"], "y_range": [0, 1]}}}, "y_range is for plot views"),
+    ({"blueprint": {"layout": {"view": "plot", "keys": ["a"], "y_range": [1, 0]}}}, "low < high, not \\[1.0, 0.0\\]"),
     ({"blueprint": {"layout": {"container": "grid", "items": [{"view": "log", "keys": ["a"]}], "shares": [1, 2]}}},
      "shares has 2 values for 1 items"),
     ({"blueprint": {"up": "-z"}}, "'\\+z', '\\+y' or 'auto'"),

@@ -40,10 +40,12 @@ class Plot:
     name: str
     entities: list[str] = field(default_factory=list)
     legend: dict[str, str] = field(default_factory=dict)
+    y_range: tuple[float, float] | None = None
 
     def view(self) -> rrb.TimeSeriesView:
         overrides = {entity: rr.SeriesLines(names=name) for entity, name in self.legend.items()}
-        return rrb.TimeSeriesView(name=self.name, contents=self.entities, overrides=overrides or None)
+        axis = None if self.y_range is None else rrb.ScalarAxis(range=self.y_range)
+        return rrb.TimeSeriesView(name=self.name, contents=self.entities, overrides=overrides or None, axis_y=axis)
 
 
 def _named_by_key(plot: Plot, series: list[Series]) -> Plot:
@@ -148,9 +150,9 @@ def _declared(part, keys: list[str], layout: Layout, spec: BlueprintSpec, extent
     if part.view == "image":
         return rrb.Spatial2DView(name=name, origin=entity_path(matched[0]))
     if part.series is None:
-        return rrb.TimeSeriesView(name=name, contents=[f"{entity_path(key)}/**" for key in matched])
+        return Plot(name, [f"{entity_path(key)}/**" for key in matched], y_range=part.y_range).view()
     roots, series = _declared_series(part, keys, layout)
-    return _named_by_key(Plot(name, [one.entity for one in series] or roots), series).view()
+    return _named_by_key(Plot(name, [one.entity for one in series] or roots, y_range=part.y_range), series).view()
 
 
 def _declared_series(view: ViewSpec, keys: list[str], layout: Layout) -> tuple[list[str], list[Series]]:

@@ -63,6 +63,10 @@ class ViewSpec(_Strict):
         None, description="plot only: the series under each key, for example position/a1, or all of a field's, "
         "position (default: all)"
     )
+    y_range: tuple[float, float] | None = Field(
+        None, description="plot only: the value axis's range, [low, high] (default: fitted to the data; a start far "
+        "off the rest, such as a robot's first error, would flatten everything after it)"
+    )
 
     @field_validator("keys")
     @classmethod
@@ -73,6 +77,10 @@ class ViewSpec(_Strict):
     def _series_only_in_plots(self) -> ViewSpec:
         if self.series is not None and self.view != "plot":
             raise ValueError(f"series is for plot views; a {self.view} view shows whole keys")
+        if self.y_range is not None and self.view != "plot":
+            raise ValueError(f"y_range is for plot views, not a {self.view} view")
+        if self.y_range is not None and not self.y_range[0] < self.y_range[1]:
+            raise ValueError(f"y_range must be [low, high] with low < high, not {list(self.y_range)}")
         return self
 
 
