@@ -100,8 +100,12 @@ def dtw(x, y, window: int | None = None, return_path: bool = False):
 @compiled
 def _column(reference, sample, previous, previous_start, column, start, first, open_begin):
     """Write eq. 9's column of one new sample of the other sequence into ``column`` (and, in ``start``, the
-    reference index where the best path to each cell began) from the previous column; return the last cell."""
+    reference index where the best path to each cell began) from the previous column; return the last cell, or
+    NaN, writing nothing, when the sample is not finite."""
     m, d = reference.shape
+    for k in range(d):
+        if not np.isfinite(sample[k]):
+            return np.nan
     for i in range(m):
         local = 0.0
         for k in range(d):
@@ -169,13 +173,14 @@ class OnlineDTW:
         self.reference = as_sequence(reference, "OnlineDTW: reference")
         self.open_begin = bool(open_begin)
         m = len(self.reference)
-        self._columns = np.full((2, m), np.inf)
-        self._starts = np.zeros((2, m), dtype=np.int64)
+        self._columns = [np.full(m, np.inf), np.full(m, np.inf)]  # the previous and the current column, by turns
+        self._starts = [np.zeros(m, dtype=np.int64), np.zeros(m, dtype=np.int64)]
         self.reset()
 
     def reset(self) -> None:
         """Forget the stream: the next sample is its first."""
-        self._columns[:] = np.inf
+        for column in self._columns:
+            column[:] = np.inf
         self._current = 0
         self.samples = 0
         self.cost = float("inf")
@@ -186,12 +191,12 @@ class OnlineDTW:
         if values.shape != (self.reference.shape[1],):
             raise ValueError(f"OnlineDTW.update: a sample must have {self.reference.shape[1]} values (the "
                              f"reference's channels), got shape {np.shape(sample)}")
-        if not np.all(np.isfinite(values)):
-            raise ValueError(f"OnlineDTW.update: the sample holds values that are not finite: {values.tolist()}")
         previous, current = self._current, 1 - self._current
-        self.cost = float(_column(self.reference, values, self._columns[previous], self._starts[previous],
-                                  self._columns[current], self._starts[current], self.samples == 0,
-                                  self.open_begin))
+        cost = _column(self.reference, values, self._columns[previous], self._starts[previous],
+                       self._columns[current], self._starts[current], self.samples == 0, self.open_begin)
+        if cost != cost:
+            raise ValueError(f"OnlineDTW.update: the sample holds values that are not finite: {values.tolist()}")
+        self.cost = cost
         self._current = current
         self.samples += 1
         return self.cost

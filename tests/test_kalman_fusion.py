@@ -8,16 +8,15 @@ from pathlib import Path
 import numpy as np
 import orjson
 import pytest
-from filterpy.kalman import KalmanFilter
 from pydantic import ValidationError
 
 from conftest import load_text, run
 from flowcore import Sample
 from flowcore.recording import read
-from operators.teaching.kalman_fusion import KalmanFusion, fuse
+from operators.teaching.kalman_fusion import FilterpyFusion, KalmanFusion, fuse
 from operators.teaching.kalman_fusion_op import KINECT_ANGLE_VARIANCE, KalmanFusion as FusionOperator
 from operators.teaching.kalman_fusion_op import KalmanFusionParams
-from operators.teaching.streams import read_joint_states
+from operators.teaching.streams import read_fusion_streams
 
 RECORDING = Path(__file__).resolve().parent.parent / "recordings" / "teaching.mcap"
 Q, QB, P_BIAS = 1e-4, 1e-5, 1e-3
@@ -25,56 +24,18 @@ Q, QB, P_BIAS = 1e-4, 1e-5, 1e-3
 
 @pytest.fixture(scope="module")
 def streams():
-    kinect = read_joint_states(RECORDING, "teaching/kinect/joint_angles")
-    myo = read_joint_states(RECORDING, "teaching/myo/joint_velocity", "velocity")
-    truth = read_joint_states(RECORDING, "teaching/truth/joint_angles")
-    origin = kinect.times_ns[0]
-    return {"kinect": kinect, "myo": myo, "truth": truth, "origin": origin,
-            "kinect_s": (kinect.times_ns - origin) * 1e-9, "myo_s": (myo.times_ns - origin) * 1e-9}
-
-
-def filterpy_fusion(angle_times, angles, velocity_times, velocities, measurement_noise, with_bias: bool):
-    """One filterpy KalmanFilter per joint over the merged streams (angles first at equal times): each started at
-    its joint's first angle, predicted with the held velocity to every sample's time, updated with each angle."""
-    joints = angles.shape[1]
-    filters, held, now = [None] * joints, np.zeros(joints), None
-    out = np.empty_like(angles)
-    events = sorted([(t, 0, k) for k, t in enumerate(angle_times)] + [(t, 1, k) for k, t in enumerate(velocity_times)])
-    for time_s, is_velocity, k in events:
-        dt = 0.0 if now is None else time_s - now
-        now = time_s
-        for joint, kf in enumerate(filters):
-            if kf is None or dt == 0:
-                continue
-            if with_bias:
-                F, B = np.array([[1.0, -dt], [0.0, 1.0]]), np.array([[dt], [0.0]])
-                Qd = np.array([[Q * dt + QB * dt ** 3 / 3, -QB * dt ** 2 / 2], [-QB * dt ** 2 / 2, QB * dt]])
-            else:
-                F, B, Qd = np.eye(1), np.array([[dt]]), np.array([[Q * dt]])
-            kf.predict(u=np.array([[held[joint]]]), B=B, F=F, Q=Qd)
-        if is_velocity:
-            held = velocities[k].copy()
-            continue
-        for joint in range(joints):
-            if filters[joint] is None:
-                kf = KalmanFilter(dim_x=2 if with_bias else 1, dim_z=1, dim_u=1)
-                kf.x = np.array([[angles[k, joint]], [0.0]]) if with_bias else np.array([[angles[k, joint]]])
-                kf.P = np.diag([measurement_noise[joint], P_BIAS]) if with_bias else np.array([[measurement_noise[joint]]])
-                kf.H = np.array([[1.0, 0.0]]) if with_bias else np.array([[1.0]])
-                filters[joint] = kf
-            else:
-                filters[joint].update(np.array([[angles[k, joint]]]), R=np.array([[measurement_noise[joint]]]))
-            out[k, joint] = filters[joint].x[0, 0]
-    return out
+    return read_fusion_streams(RECORDING)
 
 
 @pytest.mark.parametrize("with_bias", [False, True])
 def test_fusion_equals_one_filterpy_filter_per_joint_on_the_recording(streams, with_bias):
-    args = (streams["kinect_s"], streams["kinect"].values, streams["myo_s"], streams["myo"].values)
-    fusion = KalmanFusion(KINECT_ANGLE_VARIANCE, Q, QB if with_bias else None, initial_bias_variance=P_BIAS)
-    ours = fuse(fusion, *args)["angle"]
-    theirs = filterpy_fusion(*args, KINECT_ANGLE_VARIANCE, with_bias)
-    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-12)
+    args = (streams["kinect_s"], streams["kinect"], streams["myo_s"], streams["myo"])
+    params = (KINECT_ANGLE_VARIANCE, Q, QB if with_bias else None, P_BIAS)
+    baseline = FilterpyFusion(*params)
+    assert len(baseline.filters) == 5  # one filterpy KalmanFilter per joint
+    ours, theirs = fuse(KalmanFusion(*params), *args), fuse(baseline, *args)
+    for name in ("angle", "rate", "variance"):
+        np.testing.assert_allclose(ours[name], theirs[name], rtol=0, atol=1e-12)
 
 
 def test_a_bias_state_removes_a_constant_gyro_bias():
@@ -147,15 +108,15 @@ operators:
 """
     code, _, runtime = run(load_text(tmp_path, text))
     assert code == 0, runtime.faults
-    fused = {m.time_ns: orjson.loads(m.payload) for m in read(out)}
-    assert len(fused) == len(streams["kinect"].times_ns)
-    truth = dict(zip(streams["truth"].times_ns.tolist(), streams["truth"].values))
-    times = sorted(fused)
-    true = np.array([truth[t] for t in times])
-    fused_rmse = np.sqrt(np.mean((np.array([fused[t]["position"] for t in times]) - true) ** 2, axis=0))
-    kinect_rmse = np.sqrt(np.mean((streams["kinect"].values - true) ** 2, axis=0))
+    fused = [(m.time_ns, orjson.loads(m.payload)) for m in read(out)]
+    assert len(fused) == len(streams["kinect"])  # one estimate per angle sample, at its time
+    times = np.array([t for t, _ in fused])
+    assert np.allclose((times - times[0]) * 1e-9, streams["kinect_s"], rtol=0, atol=1e-9)
+    positions = np.array([data["position"] for _, data in fused])
+    fused_rmse = np.sqrt(np.mean((positions - streams["truth"]) ** 2, axis=0))
+    kinect_rmse = np.sqrt(np.mean((streams["kinect"] - streams["truth"]) ** 2, axis=0))
     assert np.all(fused_rmse < 0.35 * kinect_rmse), (np.degrees(fused_rmse), np.degrees(kinect_rmse))
-    assert all(min(fused[t]["effort"]) > 0 for t in times)
+    assert all(min(data["effort"]) > 0 for _, data in fused)
 
 
 @pytest.mark.parametrize("params, message", [

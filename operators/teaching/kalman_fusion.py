@@ -160,7 +160,7 @@ class KalmanFusion:
         (rad, one per joint; NaN: no measurement of that joint, which stays predicted)."""
         angles = self._vector(angles, "angles")
         self._advance(time_s)
-        _update(self.state, self.measurement_noise, angles, self.initial_bias_variance, self.with_bias)
+        self._correct(angles)
 
     @property
     def angle(self) -> np.ndarray:
@@ -189,8 +189,14 @@ class KalmanFusion:
                 raise ValueError(f"KalmanFusion: time goes back from {self.time_s} s to {time_s} s; samples must "
                                  "come in time order")
             if dt > 0:
-                _predict(self.state, self.process_noise, self.bias_noise, dt, self.with_bias)
+                self._propagate(dt)
         self.time_s = time_s
+
+    def _propagate(self, dt: float) -> None:
+        _predict(self.state, self.process_noise, self.bias_noise, dt, self.with_bias)
+
+    def _correct(self, angles: np.ndarray) -> None:
+        _update(self.state, self.measurement_noise, angles, self.initial_bias_variance, self.with_bias)
 
     def _vector(self, values, name: str) -> np.ndarray:
         array = np.asarray(values, dtype=float)
@@ -198,6 +204,60 @@ class KalmanFusion:
             raise ValueError(f"KalmanFusion: {name} must have shape ({self.joints},) (one per joint), got "
                              f"{array.shape}")
         return array
+
+
+class FilterpyFusion(KalmanFusion):
+    """The baseline of :class:`KalmanFusion`, the same filter as one ``filterpy.kalman.KalmanFilter`` per joint
+    (state ``[angle]`` or ``[angle, bias]``, control input the held velocity through ``B``, the process noise
+    rebuilt for each interval), with the same parameters and verbs. Each filter's mean and covariance are copied
+    into :attr:`state` after each step, so the properties read the same. filterpy is imported only here.
+
+    >>> fusion = FilterpyFusion(measurement_noise=0.01, process_noise=1e-4, joints=1)
+    >>> fusion.update(0.0, [0.5]); fusion.predict(0.5, velocity=[1.0]); fusion.predict(1.0)
+    >>> round(float(fusion.angle[0]), 6), round(float(fusion.variance[0]), 6)
+    (1.0, 0.0101)
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        from filterpy.kalman import KalmanFilter
+
+        size = 2 if self.with_bias else 1
+        self.filters = [KalmanFilter(dim_x=size, dim_z=1, dim_u=1) for _ in range(self.joints)]
+        for kf in self.filters:
+            kf.H = np.eye(1, size)
+
+    def _propagate(self, dt: float) -> None:
+        if self.with_bias:
+            F, B = np.array([[1.0, -dt], [0.0, 1.0]]), np.array([[dt], [0.0]])
+        else:
+            F, B = np.eye(1), np.array([[dt]])
+        for joint, kf in enumerate(self.filters):
+            if np.isnan(self.state[_ANGLE, joint]):
+                continue
+            q, qb = self.process_noise[joint], self.bias_noise[joint]
+            Q = np.array([[q * dt + qb * dt ** 3 / 3, -qb * dt ** 2 / 2], [-qb * dt ** 2 / 2, qb * dt]]) \
+                if self.with_bias else np.array([[q * dt]])
+            kf.predict(u=self.state[_HELD, joint], B=B, F=F, Q=Q)
+            self._copy(joint)
+
+    def _correct(self, angles: np.ndarray) -> None:
+        for joint, kf in enumerate(self.filters):
+            z, r = angles[joint], self.measurement_noise[joint]
+            if np.isnan(z):
+                continue
+            if np.isnan(self.state[_ANGLE, joint]):
+                kf.x = np.array([[z], [0.0]]) if self.with_bias else np.array([[z]])
+                kf.P = np.diag([r, self.initial_bias_variance[joint]]) if self.with_bias else np.array([[r]])
+            else:
+                kf.update(z, R=r)
+            self._copy(joint)
+
+    def _copy(self, joint: int) -> None:
+        kf, state = self.filters[joint], self.state
+        state[_ANGLE, joint], state[_P00, joint] = kf.x[0, 0], kf.P[0, 0]
+        if self.with_bias:
+            state[_BIAS, joint], state[_P01, joint], state[_P11, joint] = kf.x[1, 0], kf.P[0, 1], kf.P[1, 1]
 
 
 def fuse(fusion: KalmanFusion, angle_times_s, angles, velocity_times_s, velocities) -> dict[str, np.ndarray]:

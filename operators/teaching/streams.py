@@ -44,3 +44,17 @@ def read_joint_states(path, key: str, field: str = "position") -> JointSeries:
 def read_events(path, key: str) -> list[tuple[int, dict]]:
     """``(time_ns, event)`` of every Event on ``key`` in the recording at ``path``, in log-time order."""
     return [(message.time_ns, orjson.loads(message.payload)) for message in read(path, keys=[key])]
+
+
+def read_fusion_streams(path) -> dict:
+    """What the fusion of a teaching recording takes and is scored on: ``names`` (the joints), ``kinect_s`` and
+    ``kinect`` (the Kinect's angle samples), ``myo_s`` and ``myo`` (the Myo's velocity samples), times in s after
+    the first Kinect sample, and ``truth``, the true angles at the Kinect's sample times."""
+    kinect = read_joint_states(path, "teaching/kinect/joint_angles")
+    myo = read_joint_states(path, "teaching/myo/joint_velocity", "velocity")
+    truth = read_joint_states(path, "teaching/truth/joint_angles")
+    at = dict(zip(truth.times_ns.tolist(), truth.values))
+    origin = kinect.times_ns[0]
+    return {"names": kinect.names, "kinect_s": (kinect.times_ns - origin) * 1e-9, "kinect": kinect.values,
+            "myo_s": (myo.times_ns - origin) * 1e-9, "myo": myo.values,
+            "truth": np.array([at[t] for t in kinect.times_ns.tolist()])}
