@@ -1,0 +1,87 @@
+"""The fuzzy adaptation: the papers' example, outputs that move the right way, anchors from a cost distribution,
+and the operator's pairing, scaling, events and refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from flowcore import Sample
+from operators.physio.fuzzy_adapt import FuzzyAdapter, anchors_from_costs
+from operators.physio.fuzzy_adapt_op import FuzzyAdapt, FuzzyAdaptParams
+
+NAMES = ["g/shape_1", "g/shape_2", "g/speed", "g/range"]
+
+
+def test_the_papers_example_cost_21_gives_amplitude_1_3_and_frequency_0_7():
+    decision = FuzzyAdapter().adapt(21.0, 1.0)
+    assert (decision.amplitude, decision.frequency) == (pytest.approx(1.3, abs=1e-6), pytest.approx(0.7, abs=1e-6))
+    assert decision.direction == "harder"
+
+
+def test_a_higher_cost_makes_it_easier_step_by_step_and_a_short_range_is_not_asked_for_more():
+    engine = FuzzyAdapter()
+    costs = np.linspace(0, 130, 27)
+    decisions = [engine.adapt(cost, 1.0) for cost in costs]
+    amplitudes, frequencies = [d.amplitude for d in decisions], [d.frequency for d in decisions]
+    assert np.all(np.diff(amplitudes) <= 1e-9) and np.all(np.diff(frequencies) >= -1e-9)
+    assert amplitudes[0] > 1.25 and frequencies[0] < 0.75  # low cost: larger and slower
+    assert amplitudes[-1] < 0.75 and frequencies[-1] > 1.25  # high cost: smaller and faster
+    assert engine.adapt(36.8, 1.0).direction == "same"
+    short = engine.adapt(21.0, 0.85)
+    assert short.amplitude == pytest.approx(1.0, abs=1e-6) and short.frequency == pytest.approx(0.7, abs=1e-6)
+
+
+def test_anchors_scale_the_engine_to_another_cost_unit():
+    paper = FuzzyAdapter().adapt(21.0, 1.0)
+    ours = FuzzyAdapter(cost_anchors=(0.0109, 0.0368, 0.065)).adapt(0.021, 1.0)
+    assert ours.amplitude == pytest.approx(paper.amplitude, abs=1e-6)
+    assert anchors_from_costs([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]) == pytest.approx((2.0, 4.0, 6.0))
+    with pytest.raises(ValueError, match="do not increase"):
+        anchors_from_costs([1.0, 1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="three increasing finite numbers"):
+        FuzzyAdapter(cost_anchors=(3.0, 2.0, 1.0))
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        FuzzyAdapter().adapt(float("nan"), 1.0)
+
+
+def feed(op, time_ns: int, cost: float, relative_range: float, values) -> None:
+    op.on_sample("cost", Sample("c", "cost", time_ns, {"value": cost}, b""))
+    op.on_sample("relative_range", Sample("r", "relative_range", time_ns, {"value": relative_range}, b""))
+    op.on_sample("features", Sample("f", "features", time_ns, {"values": values, "name": NAMES}, b""))
+
+
+def test_the_operator_scales_range_and_speed_once_a_cycle_within_its_limits_and_says_so():
+    out = []
+    op = FuzzyAdapt(FuzzyAdaptParams(range_limits=[0.5, 1.4]), emit=lambda port, data, t: out.append((port, data, t)))
+    op.setup()
+    feed(op, 10, 21.0, 1.0, [1.0, 0.2, 1.0, 0.5])
+    feed(op, 20, 21.0, 1.0, [1.0, 0.2, 1.0, 0.55])
+    feed(op, 30, 80.0, 1.0, [1.0, 0.2, 1.0, 0.5])
+    adapted = [(data["values"], t) for port, data, t in out if port == "adapted"]
+    assert [t for _, t in adapted] == [10, 20, 30]
+    assert adapted[0][0] == pytest.approx([1.0, 0.2, 0.7, 0.65])
+    assert adapted[1][0][3] == pytest.approx(0.7)  # 0.55 x 1.3, held at 1.4 x the first range
+    assert adapted[2][0] == pytest.approx([1.0, 0.2, 1.3, 0.35])
+    events = [data for port, data, _ in out if port == "decision"]
+    assert [event["data"]["direction"] for event in events] == ["harder", "harder", "easier"]
+    assert events[2]["text"] == "cost 80 (high), range x1 (normal): amplitude x0.7, frequency x1.3, easier"
+    assert (op.counters["harder"], op.counters["easier"]) == (2, 1)
+
+
+def test_the_operator_drops_what_cannot_be_paired_or_used_and_refuses_bad_parameters():
+    out = []
+    op = FuzzyAdapt(FuzzyAdaptParams(), emit=lambda port, data, t: out.append(port))
+    op.setup()
+    op.on_sample("cost", Sample("c", "cost", 5, {"value": 21.0}, b""))  # its cycle's other inputs never come
+    feed(op, 10, 21.0, 1.0, [1.0, 0.2, 1.0, 0.5])
+    op.on_sample("cost", Sample("c", "cost", 20, {"value": 21.0}, b""))
+    op.on_sample("relative_range", Sample("r", "relative_range", 20, {"value": 1.0}, b""))
+    op.on_sample("features", Sample("f", "features", 20, {"values": [1.0, 2.0]}, b""))  # no names
+    assert op.counters["unpaired"] == 1 and op.counters["refused"] == 1 and out.count("adapted") == 1
+    for bad, words in (({"cost_anchors": [1.0, 1.0, 2.0]}, "three increasing numbers"),
+                       ({"speed_limits": [2.0, 1.0]}, "0 < least <= most"),
+                       ({"amplitude_scales": [1.0, 1.3]}, "three increasing numbers")):
+        with pytest.raises(ValidationError, match=words):
+            FuzzyAdaptParams(**bad)
