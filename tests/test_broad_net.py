@@ -154,3 +154,72 @@ def test_bad_shapes_are_refused():
         net.add_samples(np.zeros((3, 1)), np.zeros((3, 3)))
     with pytest.raises(ValueError, match="target_error"):
         net.grow(-1.0, 100)
+
+
+# ------------------------------------------------------------------------------------------------ the operators
+
+from flowcore import Sample  # noqa: E402
+from pydantic import ValidationError  # noqa: E402
+
+from operators.teaching.broad_net_op import BroadNetOperator, BroadNetParams, ELMOperator, ELMParams  # noqa: E402
+
+SMALL = dict(feature_groups=1, feature_nodes=4, enhancement_groups=1, enhancement_nodes=4, node_budget=8)
+
+
+def fed(op, demonstrations: list[list[list[float]]], names=("a", "b"), reference: int = 0) -> list[tuple]:
+    """Run ``op`` over aligned demonstrations as dtw_align sends them (each an Event, then its samples, 0.1 s
+    apart); what it emitted."""
+    out = []
+    op._emit = lambda *sent: out.append(sent)
+    op.setup()
+    t = 0
+    for index, positions in enumerate(demonstrations):
+        op.on_sample("demonstrations", Sample("d", "demonstrations", t, {
+            "kind": "aligned_demonstration", "data": {"index": index, "reference": reference}}, b""))
+        for position in positions:
+            op.on_sample("aligned", Sample("a", "aligned", t, {"name": list(names), "position": position}, b""))
+            t += 10**8
+    op.on_end()
+    return out
+
+
+def ramp(length: int, offset: float) -> list[list[float]]:
+    return [[k / (length - 1) + offset, 1.0 - k / (length - 1)] for k in range(length)]
+
+
+@pytest.mark.parametrize("operator, params", [(BroadNetOperator, BroadNetParams(**SMALL)), (ELMOperator, ELMParams())])
+def test_the_operators_emit_the_learned_trajectory_after_the_last_sample(operator, params):
+    out = fed(operator(params), [ramp(11, 0.0), ramp(11, 0.1), ramp(11, 0.2)], reference=1)
+    learned = [(data, t) for port, data, t in out if port == "learned"]
+    reference = [data["position"] for port, data, _ in out if port == "reference"]
+    assert len(learned) == 11 and learned[0][0]["name"] == ["a", "b"]
+    assert [t for _, t in learned] == [(33 + k) * 10**8 for k in range(11)]  # after the last of 33 samples
+    assert reference == ramp(11, 0.1)
+    assert np.abs(np.array([data["position"] for data, _ in learned]) - ramp(11, 0.1)).max() < 0.02
+    summary = [data["data"] for port, data, _ in out if port == "summary"]
+    assert summary[0]["demonstrations"] == 3 and summary[0]["samples"] == 33
+
+
+def test_samples_that_do_not_fit_are_counted_and_left_out():
+    op = BroadNetOperator(BroadNetParams(**SMALL))
+    out = fed(op, [ramp(6, 0.0), ramp(5, 0.0), ramp(6, 0.0)])
+    assert op.counters["refused_length"] == 1
+    assert [data["data"]["demonstrations"] for port, data, _ in out if port == "summary"] == [2]
+    op.on_sample("aligned", Sample("a", "aligned", 10**10, {"name": ["x"], "position": [0.0]}, b""))
+    assert op.counters["refused_joints"] == 1
+    empty = BroadNetOperator(BroadNetParams(**SMALL))
+    assert fed(empty, []) == [] and empty.counters["no_demonstrations"] == 1
+
+
+@pytest.mark.parametrize("params, says", [
+    (lambda: BroadNetParams(node_budget=0), "node_budget"),
+    (lambda: BroadNetParams(ridge=0), "ridge"),
+    (lambda: BroadNetParams(feature_groups=0), "feature_groups"),
+    (lambda: BroadNetParams(harmonics=9), "harmonics"),
+    (lambda: BroadNetParams(max_condition=1.0), "max_condition"),
+    (lambda: ELMParams(hidden=0), "hidden"),
+    (lambda: ELMParams(nodes=5), "nodes"),
+])
+def test_the_operators_refuse_bad_parameters_by_name(params, says):
+    with pytest.raises(ValidationError, match=says):
+        params()
