@@ -1,8 +1,8 @@
 """Online DTW against recomputing the whole DTW at every sample, for the teaching and physiotherapy benchmarks.
 
-    python -m benchmarks.dtw [--references 60 600] [--repeats 3]
+    python -m benchmarks.dtw [--references 60 600] [--channels 5] [--repeats 3]
 
-For each reference length m (default 60 and 600 samples, 5 channels: the teaching joints), a random reference and
+For each reference length m (default 60 and 600 samples, of 5 channels: the teaching joints), a random reference and
 a random stream of m samples. Ours: ``operators.dtw.OnlineDTW.update`` on each stream sample (one column of eq. 9
 in O(m), numba). Baseline: what a stream needs without it, dtaidistance's C DTW (``operators.dtw.dtw``) of the
 reference against the whole stream so far, recomputed at every sample (O(m j) at sample j). Both give the same
@@ -69,9 +69,10 @@ def print_online_dtw(rows: list[dict]) -> None:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--references", type=int, nargs="+", default=[60, 600])
+    parser.add_argument("--channels", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args(argv)
-    print_online_dtw(online_dtw_rows(tuple(args.references), repeats=args.repeats))
+    print_online_dtw(online_dtw_rows(tuple(args.references), args.channels, args.repeats))
 
 
 if __name__ == "__main__":

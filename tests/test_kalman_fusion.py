@@ -90,6 +90,16 @@ def test_the_operator_predicts_through_a_message_that_lacks_a_joint():
     assert op.counters["joints_missing"] == 1
 
 
+def test_the_operator_counts_and_drops_a_sample_earlier_than_the_last():
+    op = FusionOperator(KalmanFusionParams(joints=["a"], measurement_noise=0.01), emit=lambda *sent: None)
+    op.setup()
+    op.on_sample("angles", Sample("k", "angles", 1_000_000_000, {"name": ["a"], "position": [0.1]}, b""))
+    op.on_sample("velocity", Sample("m", "velocity", 500_000_000, {"name": ["a"], "velocity": [5.0]}, b""))
+    op.on_sample("angles", Sample("k", "angles", 1_000_000_000, {"name": ["a"], "velocity": [0.1]}, b""))
+    assert op.counters["late_velocity"] == 1 and op.counters["refused_position"] == 1
+    assert op.fusion.rate.tolist() == [0.0]
+
+
 def test_the_pipeline_fuses_the_recording_well_below_the_kinect_error(tmp_path, namespace, streams):
     out = tmp_path / "fused.mcap"
     text = f"""

@@ -56,16 +56,21 @@ def _update(state, measurement_noise, angles, initial_bias_variance, with_bias):
             state[_P11, joint] = gain_bias * gain_bias * (p00 + r) - 2.0 * gain_bias * p01 + p11
 
 
+_warm_up = np.zeros((6, 1))  # compile both loops at import (or load numba's cache), not at a stream's first sample
+_predict(_warm_up, np.zeros(1), np.zeros(1), 0.1, True)
+_update(_warm_up, np.ones(1), np.zeros(1), np.zeros(1), True)
+del _warm_up
+
+
 def _per_joint(value, joints: int, name: str) -> np.ndarray:
     """``value`` (one number for every joint, or one per joint) as a float array of shape (joints,); ValueError
     naming ``name`` for another length or a negative or non-finite value."""
-    array = np.broadcast_to(np.asarray(value, dtype=float), (joints,)) if np.ndim(value) == 0 else \
-        np.asarray(value, dtype=float)
+    array = np.full(joints, float(value)) if np.ndim(value) == 0 else np.array(value, dtype=float)
     if array.shape != (joints,):
         raise ValueError(f"KalmanFusion: {name} must be one number or {joints} (one per joint), got {np.shape(value)}")
     if not np.all(np.isfinite(array)) or np.any(array < 0):
         raise ValueError(f"KalmanFusion: {name} must be finite and >= 0, got {array.tolist()}")
-    return np.array(array)
+    return array
 
 
 class KalmanFusion:
