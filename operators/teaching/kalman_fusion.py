@@ -56,9 +56,18 @@ def _update(state, measurement_noise, angles, initial_bias_variance, with_bias):
             state[_P11, joint] = gain_bias * gain_bias * (p00 + r) - 2.0 * gain_bias * p01 + p11
 
 
+@compiled
+def _hold(state, velocity):
+    """Hold each joint's new velocity, keeping the old one where the new is NaN, in place."""
+    for joint in range(state.shape[1]):
+        if not np.isnan(velocity[joint]):
+            state[_HELD, joint] = velocity[joint]
+
+
 _warm_up = np.zeros((6, 1))  # compile both loops at import (or load numba's cache), not at a stream's first sample
 _predict(_warm_up, np.zeros(1), np.zeros(1), 0.1, True)
 _update(_warm_up, np.ones(1), np.zeros(1), np.zeros(1), True)
+_hold(_warm_up, np.zeros(1))
 del _warm_up
 
 
@@ -158,7 +167,7 @@ class KalmanFusion:
         velocity = None if velocity is None else self._vector(velocity, "velocity")
         self._advance(time_s)
         if velocity is not None:
-            self.state[_HELD] = np.where(np.isnan(velocity), self.state[_HELD], velocity)
+            _hold(self.state, velocity)
 
     def update(self, time_s: float, angles) -> None:
         """Carry the state to ``time_s`` as :meth:`predict` does, then correct it with the measured ``angles``

@@ -129,8 +129,9 @@ class KalmanFusion(Operator):
             self.columns[key] = (found, np.array([where.get(name, 0) for name in self.joints]),
                                  int(np.count_nonzero(~found)))
         found, index, missing = self.columns[key]
-        if missing:
-            self.count("joints_missing", missing)
+        if not missing:
+            return np.asarray(values, dtype=float)[index]
+        self.count("joints_missing", missing)
         return np.where(found, np.asarray(values, dtype=float)[index], np.nan) if len(values) else \
             np.full(len(self.joints), np.nan)
 
