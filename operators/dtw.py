@@ -137,7 +137,7 @@ class OnlineDTW:
     Parameters
     ----------
     reference
-        Shape (m,) or (m, d). Each sample of the stream must then be a scalar or of shape (d,) (or (1,) for m,).
+        Shape (m,) or (m, d). Each stream sample is then a scalar (or shape (1,)), or of shape (d,).
     open_begin
         False: the path starts at (0, 0), the stream's first sample against the reference's first. True (a
         subsequence start): the stream's first sample may match any reference sample i0, the path then runs from
