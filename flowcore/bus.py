@@ -13,11 +13,19 @@ listens on Zenoh's standard port, ``tcp/127.0.0.1:7447``; later ones find that
 port taken, listen on a free loopback port instead and connect to 7447. So
 ``flow echo``, a second group or a plain zenoh-python client configured with
 ``connect/endpoints: ["tcp/127.0.0.1:7447"]`` meets a running pipeline.
+
+Between machines: :func:`open_router` is a Zenoh router (``flow router``) at a fixed address that the groups on
+every machine connect to as its clients (``flow run x.yaml --group G --connect tcp/HOST:PORT``, short for
+``zenoh: {mode: client, connect: {endpoints: [tcp/HOST:PORT]}}``); it routes their samples and liveliness tokens,
+so no group needs to know where the others run, nor reach them. (A peer would not do: a router passes samples
+between two peers only when it knows they are not connected, which a peer tells it by gossip, and gossip would tell
+it loopback addresses that mean another machine's.)
 """
 
 from __future__ import annotations
 
 import copy
+import socket
 from typing import Any
 
 import orjson
@@ -54,9 +62,12 @@ def open_session(overrides: dict | None = None) -> zenoh.Session:
 
     When ``overrides`` sets its own ``listen`` or ``connect`` endpoints, the rendezvous is left out: the pipeline
     has said where to meet. It still listens on a loopback port only, unless it names its ``listen`` endpoints too
-    (Zenoh's own default would listen on every interface, and gossip would tell those addresses around).
+    (Zenoh's own default would listen on every interface, and gossip would tell those addresses around). A
+    ``mode: client`` session (``flow run --connect``) listens nowhere.
     """
     overrides = overrides or {}
+    if overrides.get("mode") == "client":  # a client listens nowhere: it meets everyone through what it connects to
+        return _open(merge(DEFAULTS, overrides))
     if any(isinstance(overrides.get(part), dict) and "endpoints" in overrides[part] for part in ("listen", "connect")):
         return _open(merge(merge(DEFAULTS, {"listen": {"endpoints": [LOOPBACK]}}), overrides))
     try:
@@ -66,11 +77,38 @@ def open_session(overrides: dict | None = None) -> zenoh.Session:
         return _open(merge(merge(DEFAULTS, fallback), overrides))
 
 
+def open_router(listen: list[str] | None = None, overrides: dict | None = None) -> tuple[zenoh.Session, list[str]]:
+    """A Zenoh router session, and the endpoints it listens on.
+
+    ``overrides`` is Zenoh configuration in the form of a pipeline's ``zenoh:`` section (TLS, access control, other
+    listen endpoints), merged over the safe defaults (multicast scouting off; loopback ``tcp/127.0.0.1:7447``
+    unless it names its ``listen`` endpoints); ``listen`` replaces its listen endpoints. A tcp or tls endpoint on
+    port 0 is given a free port first, so the endpoints returned are the ones to connect to."""
+    config = merge(merge(DEFAULTS, {"mode": "router", "listen": {"endpoints": [RENDEZVOUS]}}), overrides or {})
+    if listen:
+        config["listen"]["endpoints"] = list(listen)
+    config["listen"]["endpoints"] = endpoints = [_with_free_port(endpoint) for endpoint in config["listen"]["endpoints"]]
+    return _open(config), endpoints
+
+
+def _with_free_port(endpoint: str) -> str:
+    """``endpoint`` with a free port in place of port 0 (tcp and tls only; others as they are)."""
+    address, _, options = endpoint.partition("#")
+    protocol, _, place = address.partition("/")
+    host, _, port = place.rpartition(":")
+    if protocol not in ("tcp", "tls") or port != "0":
+        return endpoint
+    with socket.socket(socket.AF_INET6 if host.startswith("[") else socket.AF_INET) as probe:
+        probe.bind((host.strip("[]"), 0))
+        chosen = probe.getsockname()[1]
+    return f"{protocol}/{host}:{chosen}" + (f"#{options}" if options else "")
+
+
 def _open(config: dict) -> zenoh.Session:
     try:
         return zenoh.open(zenoh.Config.from_json5(orjson.dumps(config).decode()))
     except zenoh.ZError as error:
-        raise BusError(f"cannot open the Zenoh session ({error}); configuration: {orjson.dumps(config).decode()}") from None
+        raise BusError(f"cannot open the Zenoh session ({reason(error)}); configuration: {orjson.dumps(config).decode()}") from None
 
 
 def key_expr(expression: str) -> zenoh.KeyExpr:

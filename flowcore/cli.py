@@ -1,4 +1,4 @@
-"""The ``flow`` command line: run, validate, operators, echo, hz, record, replay, inspect, recover.
+"""The ``flow`` command line: run, validate, operators, echo, hz, record, replay, inspect, view, recover, router.
 
 Exit codes: 0 success, 1 runtime failure, 2 invalid pipeline or usage; 128 + the signal's number for a command a
 signal ended, as a shell reports it: 130 Ctrl-C, 143 SIGTERM, and 141 (SIGPIPE) when the reader of its output closed
@@ -27,6 +27,7 @@ from flowcore.wire import DATA, END, received, type_of_encoding
 OK, FAILED, INVALID = 0, 1, 2
 SIGNALLED = 128  # the exit code of a command a signal ended, less the signal's number
 CLOSED_OUTPUT = SIGNALLED + signal.SIGPIPE
+STOP_LOOK_S = 0.2  # how often a command that runs until Ctrl-C looks whether it was stopped
 
 
 def _load(path: str) -> pipeline.Pipeline | None:
@@ -49,6 +50,8 @@ def cmd_run(args) -> int:
     if unknown:
         print(f"{args.pipeline}: no group {', '.join(unknown)}; its groups: {', '.join(loaded.groups)}", file=sys.stderr)
         return INVALID
+    if args.connect:  # a client of that router, in place of the zenoh: section's connect endpoints (bus.py says why)
+        loaded.spec.zenoh = bus.merge(loaded.spec.zenoh, {"mode": "client", "connect": {"endpoints": args.connect}})
     overwritten = args.record and pipeline.record_overwrites(loaded.spec, args.record)
     if overwritten:
         print(f"flow run --record: {overwritten}", file=sys.stderr)
@@ -410,6 +413,45 @@ def _count(text: str) -> int:
     return value
 
 
+def _endpoint(text: str) -> str:
+    """A Zenoh endpoint, ``PROTOCOL/HOST:PORT`` (tcp/192.168.1.10:7447, tls/host:7448)."""
+    address = text.partition("#")[0].partition("?")[0]
+    protocol, _, place = address.partition("/")
+    if not (protocol.isalnum() and place.rpartition(":")[0] and place.rpartition(":")[2].isdigit()):
+        raise argparse.ArgumentTypeError(f"'{text}' is no Zenoh endpoint: write PROTOCOL/HOST:PORT, e.g. "
+                                         f"tcp/192.168.1.10:7447")
+    return text
+
+
+def cmd_router(args) -> int:
+    from flowcore.runtime import stopped_by_signals
+
+    overrides = {}
+    if args.config:
+        try:
+            overrides = yaml.safe_load(Path(args.config).read_text()) or {}
+        except (OSError, yaml.YAMLError) as error:
+            print(f"flow router --config: {args.config}: {error}", file=sys.stderr)
+            return INVALID
+        if not isinstance(overrides, dict):
+            print(f"flow router --config: {args.config}: expected Zenoh configuration as a mapping (the form of a "
+                  f"pipeline's zenoh: section), got {type(overrides).__name__}", file=sys.stderr)
+            return INVALID
+    try:
+        session, endpoints = bus.open_router(args.listen, overrides)
+    except bus.BusError as error:
+        print(f"flow router: {error}", file=sys.stderr)
+        return FAILED
+    stopped_by = []
+    with stopped_by_signals(stopped_by.append):
+        print(f"flow router: listening on {' '.join(endpoints)}; groups join with `flow run PIPELINE --group G "
+              f"--connect {endpoints[0]}`; Ctrl-C stops", flush=True)
+        while not stopped_by:
+            time.sleep(STOP_LOOK_S)
+    session.close()
+    return SIGNALLED + stopped_by[0]
+
+
 def cmd_inspect(args) -> int:
     try:
         print(recording.inspect(args.file))
@@ -446,6 +488,9 @@ def parser() -> argparse.ArgumentParser:
                                                        "(in place of its record: section)")
     run.add_argument("--rerun", nargs="+", metavar="MODE", help="Rerun views: save [PATH] (default beside the "
                      "recording) | spawn | serve | connect [URL] (in place of its rerun: destination)")
+    run.add_argument("--connect", action="append", type=_endpoint, metavar="ENDPOINT", help="meet the other groups "
+                     "through this router (`flow router`), as its client, e.g. tcp/192.168.1.10:7447 (repeatable; "
+                     "in place of its zenoh: section's mode and connect endpoints)")
     run.set_defaults(func=cmd_run)
 
     validate = sub.add_parser("validate", help="check pipelines without running them; lists every problem")
@@ -499,6 +544,14 @@ def parser() -> argparse.ArgumentParser:
     recover.add_argument("input")
     recover.add_argument("output")
     recover.set_defaults(func=cmd_recover)
+
+    router = sub.add_parser("router", help="a Zenoh router that groups on other machines meet through, until Ctrl-C")
+    router.add_argument("--listen", action="append", type=_endpoint, metavar="ENDPOINT",
+                        help="listen here, e.g. tcp/0.0.0.0:7447 for other machines (repeatable; default "
+                             "tcp/127.0.0.1:7447, this machine only; port 0 takes a free port)")
+    router.add_argument("--config", metavar="FILE", help="Zenoh configuration, YAML or JSON in the form of a "
+                        "pipeline's zenoh: section (TLS, access control), over the safe defaults")
+    router.set_defaults(func=cmd_router)
     return top
 
 
