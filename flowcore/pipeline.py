@@ -93,6 +93,20 @@ class RecordSpec(BaseModel):
     keys: list[str] = Field(["**"], min_length=1, description="Zenoh key expressions to record, within the namespace")
 
 
+class GroupSpec(BaseModel):
+    """What a pipeline does when one of its groups (a process, `flow run --group`) dies or hangs."""
+
+    model_config = ConfigDict(extra="forbid")
+    on_failure: Literal["stop", "restart", "continue"] = Field(
+        "stop", description="stop: the pipeline stops (exit 1); restart: `flow run --spawn-groups` starts the group "
+        "anew, which rejoins the running streams (what it missed is counted); continue: the groups that take its "
+        "keys end those streams and run on without it")
+    max_restarts: int = Field(3, ge=1, le=1000, description="on_failure: restart: the restarts a run allows, then "
+                              "it stops")
+    lease_s: float = Field(2.0, gt=0.05, le=600, description="how long the group may go silent (hung, stopped, cut "
+                           "off) before the others take it as gone, s: its Zenoh link lease")
+
+
 class PipelineSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str = Field(pattern=NAME_PATTERN)
@@ -103,6 +117,8 @@ class PipelineSpec(BaseModel):
     record: RecordSpec | None = None
     rerun: RerunConfig | None = Field(None, description="Rerun views of the run: see flowcore.viewer.config")
     operators: list[OperatorSpec] = Field(min_length=1)
+    groups: dict[str, GroupSpec] = Field({}, description="group name -> what happens when it fails; groups not "
+                                         "named here stop the pipeline")
 
 
 @dataclass(frozen=True)
@@ -159,6 +175,10 @@ class Pipeline:
     @property
     def groups(self) -> list[str]:
         return sorted({node.spec.group for node in self.nodes})
+
+    def group(self, name: str) -> GroupSpec:
+        """What the pipeline does when group ``name`` fails (its ``groups:`` entry, or the defaults)."""
+        return self.spec.groups.get(name) or GroupSpec()
 
     def key(self, relative: str) -> str:
         return full_key(self.spec.namespace, relative)
@@ -429,6 +449,9 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
         nodes.append(node)
         unresolved.difference_update(node.output_keys.values())
     _check_keys(spec, data, nodes, unresolved, file, problems)
+    for group in sorted(spec.groups.keys() - {op.group for op in spec.operators}):
+        problems.append(Problem(file, line_of(data, ("groups", group)), f"group '{group}' has no operators; its "
+                                f"groups: {', '.join(sorted({op.group for op in spec.operators}))}"))
     if spec.record is not None and not unresolved and keys_usable:
         _check_record(spec, data, nodes, file, problems)
     return nodes
