@@ -34,10 +34,10 @@ def ridge_pinv(matrix: np.ndarray, ridge: float = RIDGE) -> np.ndarray:
     A's singular value decomposition: ``V diag(s / (s^2 + ridge)) U^T``.
 
     Eq. 14 prints ``(lambda I + A A^T)^-1 A^T``, whose factors do not conform for a matrix of more rows than
-    columns; ``(lambda I + A^T A)^-1 A^T = A^T (lambda I + A A^T)^-1`` is what is meant. The SVD keeps the
-    directions whose singular values are near ``sqrt(ridge)`` accurate, where the normal equations lose half the
-    digits (their condition number is the square of A's). This is the one full solve of the module: a fit, and a
-    fallback of the conditioning guard, both use it.
+    columns; ``(lambda I + A^T A)^-1 A^T = A^T (lambda I + A A^T)^-1`` is what is meant. The SVD stays accurate
+    where the normal equations, whose condition number is the square of A's, lose digits: with a one-column input
+    at ridge 2^-30 they differ from it by about 1e-7 in the fitted outputs. This is the one full solve of the
+    module: a fit, and a fallback of the conditioning guard, both use it.
 
     >>> a = np.array([[1.0, 0.0], [0.0, 2.0], [0.0, 0.0]])
     >>> np.round(ridge_pinv(a, 0.0), 6).tolist()
@@ -206,6 +206,8 @@ class BroadNet:
         self.seed = seed
         self.branches: Counter[str] = Counter()
         self.matrix: np.ndarray | None = None
+        self.training_error = float("nan")
+        """RMSE of the network's output over its training samples, all outputs together (NaN before a fit)."""
 
     # ------------------------------------------------------------------------------------------- the network
 
@@ -218,11 +220,6 @@ class BroadNet:
     def fallbacks(self) -> int:
         """Insertions and sample additions that the conditioning guard solved in full."""
         return self.branches["full_solve"]
-
-    @property
-    def training_error(self) -> float:
-        """RMSE of the network's output over its training samples, all outputs together."""
-        return float(np.sqrt(np.mean((self.matrix @ self.weights - self.targets) ** 2)))
 
     def fit(self, x, y) -> "BroadNet":
         """Build the network on inputs ``x`` (N x d) and targets ``y`` (N x q) and solve its output weights
@@ -291,6 +288,7 @@ class BroadNet:
     def _solve_in_full(self) -> None:
         self.pinv = ridge_pinv(self.matrix, self.ridge)
         self.weights = self.pinv @ self.targets
+        self.training_error = float(np.sqrt(np.mean((self.matrix @ self.weights - self.targets) ** 2)))
 
     def _incremental_part(self, matrix: np.ndarray, pinv: np.ndarray, new: np.ndarray):
         """Eq. 16 for the new columns ``new`` of ``matrix`` (whose ridge pseudo-inverse is ``pinv``): (branch, D,
@@ -308,13 +306,13 @@ class BroadNet:
             return "full_solve", None, None
         return branch, d, np.linalg.solve(system, right)
 
-    def _accept(self, branch: str, matrix: np.ndarray, pinv: np.ndarray | None, targets: np.ndarray) -> str:
-        """Install the grown network; the guard's residual test, and the full solve it may call for. Returns the
-        branch taken."""
+    def _accept(self, branch: str, matrix: np.ndarray, targets: np.ndarray, pinv: np.ndarray | None,
+                weights: np.ndarray | None) -> str:
+        """Install the grown network, its pseudo-inverse and weights from the incremental step (None when the
+        guard refused it); the guard's residual test, and the full solve it may call for. Returns the branch."""
         self.matrix, self.targets = matrix, targets
         if branch != "full_solve":
-            self.pinv = pinv
-            self.weights = pinv @ targets
+            self.pinv, self.weights = pinv, weights
             if self._normal_residual() > self.max_residual:
                 branch = "full_solve"
         if branch == "full_solve":
@@ -324,11 +322,14 @@ class BroadNet:
 
     def _normal_residual(self) -> float:
         """How far the weights are from the ridge normal equations ``(A^T A + ridge I) W = A^T O``, relative to
-        the size of their terms."""
-        a, w = self.matrix, self.weights
-        right = a.T @ self.targets
-        residual = a.T @ (a @ w) + self.ridge * w - right
-        scale = np.linalg.norm(a.T @ (a @ w)) + self.ridge * np.linalg.norm(w) + np.linalg.norm(right)
+        the size of their terms (two passes over A); sets ``training_error`` on the way."""
+        a, w, targets = self.matrix, self.weights, self.targets
+        fitted = a @ w
+        self.training_error = float(np.sqrt(np.mean((fitted - targets) ** 2)))
+        both = a.T @ np.hstack([fitted, targets])
+        normal, right = both[:, : w.shape[1]], both[:, w.shape[1]:]
+        residual = normal + self.ridge * w - right
+        scale = np.linalg.norm(normal) + self.ridge * np.linalg.norm(w) + np.linalg.norm(right)
         return float(np.linalg.norm(residual) / (scale if scale > 0 else 1.0))
 
     # ---------------------------------------------------------------------------------------------- growth
@@ -342,8 +343,16 @@ class BroadNet:
         new = self._enhanced(mapped, group)
         self.enhancement_maps.append(group)
         branch, d, b_t = self._incremental_part(self.matrix, self.pinv, new)
-        pinv = None if d is None else np.vstack([self.pinv - d @ b_t, b_t])
-        return self._accept(branch, np.hstack([self.matrix, new]), pinv, self.targets)
+        pinv = weights = None
+        if d is not None:
+            pinv = np.empty((self.pinv.shape[0] + len(b_t), self.pinv.shape[1]))
+            top = pinv[: self.pinv.shape[0]]
+            np.matmul(d, b_t, out=top)  # A^+ - D B^T written once into the grown array: no temporaries
+            np.subtract(self.pinv, top, out=top)
+            pinv[self.pinv.shape[0]:] = b_t
+            new_weights = b_t @ self.targets
+            weights = np.vstack([self.weights - d @ new_weights, new_weights])  # eq. 15
+        return self._accept(branch, np.hstack([self.matrix, new]), self.targets, pinv, weights)
 
     def add_samples(self, x, y) -> str:
         """Learn the samples ``x`` (n x d), ``y`` (n x q) beside the ones the network has; returns the branch."""
@@ -353,9 +362,12 @@ class BroadNet:
             raise ValueError(f"BroadNet: Y has {y.shape[1]} outputs; the network has {self.targets.shape[1]}")
         new_rows = self._features(x)
         branch, d, b_t = self._incremental_part(self.matrix.T, self.pinv.T, new_rows.T)
-        pinv = None if d is None else np.hstack([self.pinv - b_t.T @ d.T, b_t.T])
+        pinv = weights = None
+        if d is not None:
+            pinv = np.hstack([self.pinv - b_t.T @ d.T, b_t.T])
+            weights = self.weights + b_t.T @ (y - d.T @ self.targets)  # d^T O = A_x W: only the new samples' error
         self.inputs = np.vstack([self.inputs, x])
-        return self._accept(branch, np.vstack([self.matrix, new_rows]), pinv, np.vstack([self.targets, y]))
+        return self._accept(branch, np.vstack([self.matrix, new_rows]), np.vstack([self.targets, y]), pinv, weights)
 
     def grow(self, target_error: float, node_budget: int) -> list[float]:
         """Insert enhancement node groups until the training error is at most ``target_error`` or another group
