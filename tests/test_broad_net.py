@@ -68,12 +68,16 @@ def test_the_guard_solves_nearly_dependent_nodes_in_full_and_says_so():
     assert full_solve_error(net)[0] <= 1e-8
 
 
-def test_a_duplicated_input_column_trips_the_guard():
-    _, x, y = well_posed(300)
-    net = small_net(TIGHT, max_condition=1e6).fit(np.hstack([x, x[:, :1]]), y)
-    net.enhancement_nodes = 10
-    assert net.add_enhancement_nodes() in ("c_nonzero", "full_solve")
-    assert full_solve_error(net)[0] <= 1e-8
+def test_a_rank_deficient_input_trips_the_guard_and_every_step_still_equals_a_full_solve():
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0, 1, size=(500, 3))
+    x = np.hstack([x, x[:, :2]])  # two columns copied: rank 3 of 5
+    net = BroadNet(ridge=TIGHT, shrink=3.0).fit(x, np.sin(3 * x[:, :2]))
+    for _ in range(6):
+        branch = net.add_enhancement_nodes()
+        # a step solved in full is the full solve; an accepted one is as close as this conditioning allows
+        assert full_solve_error(net)[0] <= (1e-12 if branch == "full_solve" else 1e-4), branch
+    assert net.fallbacks >= 1 and net.branches["c_nonzero"] >= 1
 
 
 def test_added_samples_equal_a_full_solve():

@@ -139,7 +139,10 @@ class BroadNet:
     or rounding level, ``max(N, k) eps |H|``. **Conditioning guard**: when the k x k matrix that the branch
     inverts has a condition number above ``max_condition``, or the updated weights leave the ridge normal
     equations unsatisfied by more than ``max_residual`` (relative), the grown matrix is solved in full instead;
-    ``fallbacks`` counts those, ``branches`` every insertion by the branch taken.
+    ``fallbacks`` counts those, ``branches`` every insertion by the branch taken. On a well-posed matrix an
+    accepted step equals the full solve to rounding; where the nodes are nearly dependent (a low-dimensional or
+    rank-deficient input, a tiny ridge) each step loses what the conditioning costs and the losses add up over
+    insertions: the guard catches the steps that are far off, not the last digits.
 
     **Adding samples.** The ridge pseudo-inverse of A^T is that of A transposed, so new rows of A are new columns
     of A^T, and the same update (with the same branches and guard) gives ``A_new^+ = [A^+ - B D^T, B]`` and
