@@ -144,6 +144,7 @@ class SimulatedSubject:
         if not speed > 0:
             raise ValueError(f"SimulatedSubject.imitate: speed must be > 0 (1: the normal period), got {speed!r}")
         noise = self.draw_noise() if noise is None else noise
+        phase = np.asarray(phase, dtype=float)
         wobble = noise.timing(times, self.timing_wobble / speed)
         gain = self.gain * (1.0 - self.range_shortfall * (range_factor - 1.0))
         followed = reference_at(phase - self.lag + wobble) - centres

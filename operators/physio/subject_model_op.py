@@ -1,0 +1,130 @@
+"""The ``subject_model`` operator: a simulated subject imitating the robot's reference, so that an adaptive
+exercise runs as a closed loop (the method: :class:`operators.physio.subject.SimulatedSubject`, streamed by
+:class:`operators.physio.subject.StreamingImitation`)."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+from pydantic import ValidationInfo, field_validator
+
+from flowcore import Field, Operator, Params, Sample
+from operators import robots
+from operators.physio.subject import SimulatedSubject, StreamingImitation
+from operators.robots import RobotName
+
+
+@cache
+def _joint_names(robot: str) -> tuple[str, ...]:
+    return tuple(robots.load(robot).joint_names)
+
+
+class SubjectModelParams(Params):
+    robot: RobotName = Field("zeno_arm", description="the robot whose joints the reference and the subject's angles "
+                                                     "name (the subject imitates them in its joint order)")
+    seed: int = Field(0, description="seeds the subject's timing wobble, wander and sensor noise")
+    lag: float = Field(0.025, ge=0, description="cycles the subject is behind the reference")
+    gain: float = Field(1.0, gt=0, description="the subject's amplitude relative to the reference's")
+    offsets: list[float] | None = Field(None, description="posture offset per joint (rad, in the robot's joint "
+                                                          "order); None: zeros")
+    skill: float = Field(1.0, ge=0, description="scales the subject's unsteadiness (1 typical, larger less steady)")
+    timing_wobble: float = Field(0.02, ge=0, description="standard deviation of the timing wobble at the normal "
+                                                         "speed, cycles")
+    unsteadiness: float = Field(0.05, ge=0, description="standard deviation of the wander at the normal speed, "
+                                                        "share of each joint's range")
+    range_shortfall: float = Field(0.1, ge=0, lt=1, description="gain lost per unit of range factor above 1")
+    noise_std: float = Field(0.008, ge=0, description="sensor noise, rad")
+    cycle_samples: int = Field(60, ge=2, description="reference samples per cycle")
+    normal_period_s: float = Field(2.0, gt=0, description="the cycle period of speed factor 1, s")
+    normal_range: list[float] | None = Field(None, description="range per joint of range factor 1 (rad, peak to "
+                                                               "peak); None: the first whole cycle's")
+    answer_delay_s: float = Field(0.001, gt=0, description="each subject sample is stamped this long after the "
+                                                           "reference sample it answers, s (a loop's delay)")
+
+    @field_validator("offsets", "normal_range")
+    @classmethod
+    def _one_per_joint(cls, values: list[float] | None, info: ValidationInfo):
+        if values is None or "robot" not in info.data:
+            return values
+        joints = _joint_names(info.data["robot"])
+        if len(values) != len(joints):
+            raise ValueError(f"{info.field_name} has {len(values)} values; {info.data['robot']} needs {len(joints)}, "
+                             f"one per joint in its order ({', '.join(joints)})")
+        return values
+
+
+class SubjectModel(Operator):
+    """A simulated subject: answers each ``reference`` sample (a JointState of the robot's joints, by name, in any
+    order) with one ``subject`` sample (a JointState in the robot's joint order), stamped ``answer_delay_s`` later.
+
+    The subject follows the reference it has been shown, a lag behind, with a gain, a timing wobble, an unsteady
+    wander that grows for slow and wide motion, and sensor noise: the model of ``recordings/physio.mcap``'s subjects
+    (:class:`~operators.physio.subject.SimulatedSubject`). Each reference sample is a step of a periodic motion of
+    ``cycle_samples`` samples a cycle; its speed and range factors are read off the last cycle shown (the sample
+    spacing and the peak to peak, against ``normal_period_s`` and ``normal_range``;
+    :class:`~operators.physio.subject.StreamingImitation`). Seeded: the same references give the same answers.
+
+    Because every reference sample gets exactly one answer, later than it, the subject can close a loop as a plant
+    does: ``inputs: {subject: {key: physio/subject, feedback: true}}`` on the operator whose outputs lead to the
+    reference. A reference sample whose names are not the robot's joints, that holds NaN or that is no later than
+    the one before is refused and counted (``refused_malformed``, ``refused_nan``, ``refused_out_of_order``) and gets
+    no answer.
+
+    Parameters
+    ----------
+    robot, seed, lag, gain, offsets, skill, timing_wobble, unsteadiness, range_shortfall, noise_std
+        The subject (:class:`~operators.physio.subject.SimulatedSubject`).
+    cycle_samples, normal_period_s, normal_range
+        The streamed reference (:class:`~operators.physio.subject.StreamingImitation`).
+    answer_delay_s
+        How much later than its reference sample an answer is stamped.
+
+    Examples
+    --------
+    >>> from flowcore import Sample
+    >>> out = []
+    >>> op = SubjectModel(SubjectModelParams(), emit=lambda port, data, t: out.append((port, data, t)))
+    >>> op.setup()
+    >>> names = ["elbow_gamma", "elbow_theta", "shoulder_beta", "shoulder_alpha"]
+    >>> op.on_sample("reference", Sample("r", "reference", 10**9, {"name": names, "position": [1.0, 0.1, 0.2, 0.35]},
+    ...                                  b""))
+    >>> port, data, t = out[0]
+    >>> port, data["name"], t, [round(value, 1) for value in data["position"]]
+    ('subject', ['shoulder_alpha', 'shoulder_beta', 'elbow_theta', 'elbow_gamma'], 1001000000, [0.3, 0.2, 0.1, 1.0])
+    """
+
+    inputs = {"reference": "JointState"}
+    outputs = {"subject": "JointState"}
+    Params = SubjectModelParams
+
+    def setup(self) -> None:
+        p = self.params
+        self.joint_names = list(_joint_names(p.robot))
+        offsets = np.zeros(len(self.joint_names)) if p.offsets is None else p.offsets
+        subject = SimulatedSubject(p.lag, p.gain, offsets, p.skill, p.seed, timing_wobble=p.timing_wobble,
+                                   unsteadiness=p.unsteadiness, range_shortfall=p.range_shortfall,
+                                   noise_std=p.noise_std)
+        self.imitation = StreamingImitation(subject, p.cycle_samples, p.normal_period_s, p.normal_range)
+        self._delay_ns = round(p.answer_delay_s * 1e9)
+        self._first_ns: int | None = None  # the first reference sample's time: the subject's time zero
+        self._last_ns = 0
+
+    def on_sample(self, port: str, sample: Sample) -> None:
+        names, positions = sample.data.get("name") or [], sample.data.get("position") or []
+        if sorted(names) != sorted(self.joint_names) or len(positions) != len(names):
+            self.count("refused_malformed")
+            return
+        by_name = dict(zip(names, positions))
+        position = np.array([by_name[name] for name in self.joint_names], dtype=float)
+        if not np.isfinite(position).all():
+            self.count("refused_nan")
+            return
+        if self._first_ns is None:
+            self._first_ns = sample.time_ns
+        elif sample.time_ns <= self._last_ns:
+            self.count("refused_out_of_order")
+            return
+        self._last_ns = sample.time_ns
+        angles = self.imitation.update((sample.time_ns - self._first_ns) / 1e9, position)
+        self.emit("subject", {"name": self.joint_names, "position": angles.tolist()}, sample.time_ns + self._delay_ns)
