@@ -50,6 +50,8 @@ def cmd_run(args) -> int:
     if unknown:
         print(f"{args.pipeline}: no group {', '.join(unknown)}; its groups: {', '.join(loaded.groups)}", file=sys.stderr)
         return INVALID
+    if args.spawn_groups:
+        return _spawn_groups(loaded, args)
     if args.connect:  # a client of that router, in place of the zenoh: section's connect endpoints (bus.py says why)
         loaded.spec.zenoh = bus.merge(loaded.spec.zenoh, {"mode": "client", "connect": {"endpoints": args.connect}})
     overwritten = args.record and pipeline.record_overwrites(loaded.spec, args.record)
@@ -61,7 +63,8 @@ def cmd_run(args) -> int:
         print(f"flow run --rerun: {destination}", file=sys.stderr)
         return INVALID
     try:
-        return run_pipeline(loaded, args.group, summary=not args.quiet, record_path=args.record, rerun=destination)
+        return run_pipeline(loaded, args.group, summary=not args.quiet, record_path=args.record, rerun=destination,
+                            supervised=args.supervised, rejoin=args.rejoin, summary_to=args.summary_to)
     except _view_errors() as error:
         print(f"{args.pipeline}: rerun: {error}", file=sys.stderr)
         return INVALID
@@ -71,6 +74,25 @@ def cmd_run(args) -> int:
     except RecordingError as error:
         print(f"{args.pipeline}: {error}", file=sys.stderr)
         return INVALID
+
+
+def _spawn_groups(loaded: pipeline.Pipeline, args) -> int:
+    """``flow run --spawn-groups``: every group in a process of its own, under one supervisor."""
+    from flowcore.runtime.supervisor import Supervisor, SupervisorError
+
+    if args.group:
+        print("flow run --spawn-groups runs every group; leave --group out", file=sys.stderr)
+        return INVALID
+    try:
+        supervisor = Supervisor(loaded, args.record, args.rerun, args.connect)
+    except SupervisorError as error:
+        print(f"{args.pipeline}: {error}", file=sys.stderr)
+        return INVALID
+    try:
+        return supervisor.run()
+    except bus.BusError as error:
+        print(f"{args.pipeline}: {error}", file=sys.stderr)
+        return FAILED
 
 
 def _view_errors() -> tuple[type[Exception], ...]:
@@ -491,6 +513,11 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--connect", action="append", type=_endpoint, metavar="ENDPOINT", help="meet the other groups "
                      "through this router (`flow router`), as its client, e.g. tcp/192.168.1.10:7447 (repeatable; "
                      "in place of its zenoh: section's mode and connect endpoints)")
+    run.add_argument("--spawn-groups", action="store_true", help="run every group in a process of its own under one "
+                     "supervisor, which applies each group's on_failure (groups: section); one summary, one exit code")
+    run.add_argument("--supervised", action="store_true", help=argparse.SUPPRESS)  # a group --spawn-groups started
+    run.add_argument("--rejoin", action="store_true", help=argparse.SUPPRESS)  # ... started anew
+    run.add_argument("--summary-to", metavar="FILE.json", help=argparse.SUPPRESS)  # ... whose summary it prints
     run.set_defaults(func=cmd_run)
 
     validate = sub.add_parser("validate", help="check pipelines without running them; lists every problem")

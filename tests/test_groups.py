@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import os
+import re
 import signal
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 from pathlib import Path
+
+import pytest
 
 from flowcore import recording
 
@@ -14,8 +20,10 @@ ROOT = Path(__file__).resolve().parent.parent
 FLOW = [sys.executable, "-m", "flowcore.cli"]
 
 
-def three_groups(tmp_path: Path, namespace: str, recorded: str, count: int = 300, extra: str = "") -> Path:
-    """A source, a learner-like map and a recorded sink, each in a group of its own (the sink's records y)."""
+def three_groups(tmp_path: Path, namespace: str, recorded: str, count: int = 300, extra: str = "",
+                 source: str = "", every: int = 100000) -> Path:
+    """A source, a learner-like map and a recorded sink, each in a group of its own (the sink's records y);
+    ``source``: more of the generator's parameters."""
     path = tmp_path / f"{namespace}.yaml"
     path.write_text(textwrap.dedent(f"""\
         name: three
@@ -23,9 +31,9 @@ def three_groups(tmp_path: Path, namespace: str, recorded: str, count: int = 300
         record: {{path: {recorded}, keys: [y]}}
         {extra}
         operators:
-          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: {count}, waveform: ramp}}, outputs: {{out: x}}}}
+          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: {count}, waveform: ramp{source}}}, outputs: {{out: x}}}}
           - {{name: learner, type: map, group: learner, params: {{message: Scalar, gain: 3}}, inputs: {{in: x}}, outputs: {{out: y}}}}
-          - {{name: sink, type: print, group: main, params: {{every: 100000}}, inputs: {{in: y}}}}
+          - {{name: sink, type: print, group: main, params: {{every: {every}}}, inputs: {{in: y}}}}
         """))
     return path
 
@@ -74,3 +82,150 @@ def test_router_refuses_what_is_no_endpoint():
     result = subprocess.run([*FLOW, "router", "--listen", "localhost"], cwd=ROOT, capture_output=True, text=True,
                             timeout=30)
     assert result.returncode == 2 and "'localhost' is no Zenoh endpoint: write PROTOCOL/HOST:PORT" in result.stderr
+
+
+class Spawned:
+    """`flow run --spawn-groups` in a process, its lines of output and their arrival times read as they come."""
+
+    def __init__(self, path: Path):
+        self.process = subprocess.Popen([*FLOW, "run", str(path), "--spawn-groups"], cwd=ROOT, stdout=subprocess.PIPE,
+                                        stderr=subprocess.PIPE, text=True)
+        self.out: list[tuple[float, str]] = []
+        self.err: list[tuple[float, str]] = []
+        self.readers = [threading.Thread(target=self._read, args=(stream, lines), daemon=True)
+                        for stream, lines in ((self.process.stdout, self.out), (self.process.stderr, self.err))]
+        for reader in self.readers:
+            reader.start()
+
+    @staticmethod
+    def _read(stream, lines: list) -> None:
+        for line in stream:
+            lines.append((time.monotonic(), line.rstrip("\n")))
+
+    def wait_line(self, lines: list, pattern: str, timeout: float = 30) -> tuple[float, str]:
+        """The first line that matches ``pattern``, and when it came."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if found := next(((at, line) for at, line in lines if re.search(pattern, line)), None):
+                return found
+            time.sleep(0.01)
+        self.process.kill()
+        pytest.fail(f"no line matched {pattern!r}: {[line for _, line in self.err]}")
+
+    def pid(self, group: str) -> int:
+        return int(self.wait_line(self.err, f"^group {group}: started, pid ")[1].split()[-1])
+
+    def finish(self) -> str:
+        """Its stderr, once it has exited (within a minute)."""
+        try:
+            self.process.wait(60)
+        finally:
+            self.process.kill()
+        for reader in self.readers:
+            reader.join(10)
+        return "\n".join(line for _, line in self.err)
+
+
+def test_spawn_groups_runs_every_group_under_one_summary_and_records_what_one_process_does(tmp_path, namespace):
+    alone, spawned = tmp_path / "alone.mcap", tmp_path / "spawned.mcap"
+    one = subprocess.run([*FLOW, "run", str(three_groups(tmp_path, namespace, alone))], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert one.returncode == 0, one.stderr
+    run = Spawned(three_groups(tmp_path, namespace + "s", spawned))
+    err = run.finish()
+    assert run.process.returncode == 0, err
+    assert err.count("operator  type") == 1  # one table for the pipeline, its rows in the pipeline's order
+    assert [line.split()[0] for line in err.splitlines() if line.split()[:1] in (["gen"], ["learner"], ["sink"])] == [
+        "gen", "learner", "sink"]
+    assert recorded(spawned) == [(key.replace(namespace, namespace + "s"), time_ns, payload)
+                                 for key, time_ns, payload in recorded(alone)]
+
+
+def live_groups(tmp_path: Path, namespace: str, policy: str, lease_s: float = 2.0) -> tuple[Path, Path]:
+    """The three groups at 100 Hz for 3 s, the learner's group with ``policy``; the pipeline and its recording."""
+    recording_path = tmp_path / "live.mcap"
+    path = three_groups(tmp_path, namespace, recording_path, count=300, every=10,
+                        source=", rate_hz: 100, realtime: true",
+                        extra=f"groups: {{learner: {{on_failure: {policy}, lease_s: {lease_s}}}}}")
+    return path, recording_path
+
+
+def killed_mid_stream(tmp_path: Path, namespace: str, policy: str, signum: int = signal.SIGKILL,
+                      lease_s: float = 2.0) -> tuple[Spawned, float, str, Path]:
+    """The live groups with the learner's group killed (or stopped) once the sink has seen its samples: the run,
+    when the signal went, the supervisor's stderr, the recording."""
+    path, recording_path = live_groups(tmp_path, namespace, policy, lease_s)
+    run = Spawned(path)
+    learner = run.pid("learner")
+    run.wait_line(run.out, rf"^{namespace}/y @ .*value\":0\.[1-9]")  # the stream flows through the learner
+    os.kill(learner, signum)
+    sent = time.monotonic()
+    try:
+        return run, sent, run.finish(), recording_path
+    finally:
+        if signum == signal.SIGSTOP:
+            try:
+                os.kill(learner, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def missed(err: str) -> int:
+    return sum(int(count) for count in re.findall(r"'learner/in' missed at most (\d+) samples", err))
+
+
+def test_a_group_killed_under_stop_stops_the_pipeline_within_a_second(tmp_path, namespace):
+    run, sent, err, recording_path = killed_mid_stream(tmp_path, namespace, "stop")
+    assert run.process.returncode == 1, err
+    noticed, _ = run.wait_line(run.err, r"^group learner: killed by signal 9; the pipeline stops \(on_failure: stop\)")
+    assert noticed - sent < 1.0
+    report = recording.ReadReport()
+    kept = list(recording.read(recording_path, report=report))
+    assert report.complete and 0 < len(kept) < 300  # everything received up to the failure, in a closed file
+
+
+def test_a_group_killed_under_restart_rejoins_and_what_it_missed_is_counted(tmp_path, namespace):
+    run, _, err, recording_path = killed_mid_stream(tmp_path, namespace, "restart")
+    assert run.process.returncode == 0, err
+    assert "group learner: killed by signal 9; started anew in 0.5 s (restart 1 of 3, on_failure: restart)" in err
+    assert "group learner: started, pid" in err.split("restart 1 of 3, on_failure")[1]
+    kept = [message.time_ns for message in recording.read(recording_path)]
+    assert kept == sorted(set(kept)) and len(kept) < 300  # each once, in order, with a gap where it was gone
+    assert list(recording.read(recording_path))[-1].payload == b'{"value":3.0}'  # rejoined, it took y to its end
+    # none lost without being counted: at most, since what it took after its last acknowledgement counts too
+    assert len(kept) + missed(err) >= 300
+
+
+def test_a_group_killed_under_continue_has_its_streams_ended_by_its_consumers(tmp_path, namespace):
+    run, _, err, recording_path = killed_mid_stream(tmp_path, namespace, "continue")
+    assert run.process.returncode == 1, err  # part of the pipeline did not run to its end
+    assert "group learner: killed by signal 9; the others run on without it (on_failure: continue)" in err
+    assert f"went away before the end of stream of {namespace}/y; group learner has on_failure: continue" in err
+    assert "stopped before the end of stream" not in err  # the recorder saw y end
+    report = recording.ReadReport()
+    kept = list(recording.read(recording_path, report=report))
+    assert report.complete and 0 < len(kept) < 300
+    assert re.search(r"^gen +generator +0 +300 ", err, re.M)  # the source ran to its end
+
+
+def test_a_stopped_group_is_taken_as_hung_within_its_lease(tmp_path, namespace):
+    run, sent, err, _ = killed_mid_stream(tmp_path, namespace, "stop", signal.SIGSTOP, lease_s=0.5)
+    assert run.process.returncode == 1, err
+    noticed, _ = run.wait_line(run.err, r"^group learner: hung: its operators went silent for its lease of 0.5 s")
+    assert noticed - sent < 0.5 + 1.0  # its lease, and the time the supervisor takes to see it and say so
+
+
+def test_groups_section_names_groups_of_the_pipeline(tmp_path, namespace):
+    path, _ = live_groups(tmp_path, namespace, "restart")
+    path.write_text(path.read_text().replace("groups: {learner:", "groups: {lerner:"))
+    result = subprocess.run([*FLOW, "validate", str(path)], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2
+    assert "group 'lerner' has no operators; its groups: learner, main, sensors" in result.stderr
+
+
+def test_the_group_that_records_cannot_be_restarted(tmp_path, namespace):
+    path, _ = live_groups(tmp_path, namespace, "restart")
+    path.write_text(path.read_text().replace("groups: {learner:", "groups: {main:"))
+    result = subprocess.run([*FLOW, "run", str(path), "--spawn-groups"], cwd=ROOT, capture_output=True, text=True,
+                            timeout=30)
+    assert result.returncode == 2 and "group main records the run" in result.stderr

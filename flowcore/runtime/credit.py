@@ -14,7 +14,7 @@ publishers send.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import zenoh
 
@@ -48,12 +48,22 @@ class Consumers:
         self.taken = dict.fromkeys(queues, -1)  # operator/port -> the sequence number it acknowledged last
         self.largest = 0  # the largest payload sent so far, bytes
         self.local: dict[str, Input] = {}  # operator/port -> the input, of the consumers in this process
+        self.missed = dict.fromkeys(queues, 0)  # operator/port -> samples sent while it was gone, at most
+        self._gone_after: dict[str, int] = {}  # operator/port -> what it had acknowledged when it went
+        self.on_change: Callable[[], None] = lambda: None  # a token came or went: the output looks at credit again
         remote = [consumer for consumer in queues if consumer.partition("/")[0] not in here]
         self.acknowledgements = {
             consumer: session.declare_subscriber(f"{presence}/taken/{consumer}", zenoh.handlers.RingChannel(1))
             for consumer in remote}
-        self.tokens = {consumer: session.liveliness().declare_subscriber(
-            f"{presence}/ready/{consumer.partition('/')[0]}", zenoh.handlers.RingChannel(1)) for consumer in remote}
+        self._token_kinds: dict[str, zenoh.SampleKind] = {}  # the newest change of each one's token, not yet read
+        self.tokens = [session.liveliness().declare_subscriber(f"{presence}/ready/{consumer.partition('/')[0]}",
+                                                               lambda token, name=consumer: self._token(name, token))
+                       for consumer in remote]
+
+    def _token(self, consumer: str, token: zenoh.Sample) -> None:
+        """(Zenoh's thread) the consumer's operator came (its group started, or started anew) or went."""
+        self._token_kinds[consumer] = token.kind
+        self.on_change()
 
     def window(self, consumer: str) -> int:
         """How many samples the consumer may have been sent and not yet taken, of payloads the size of the largest."""
@@ -83,9 +93,23 @@ class Consumers:
             if (ack := acknowledgements.try_recv()) is not None:  # the newest: it may be of a stream before this
                 self.taken[consumer] = int.from_bytes(ack.payload.to_bytes(), "little", signed=True)
                 self.waited.add(consumer)
-            if (token := self.tokens[consumer].try_recv()) is not None and token.kind == zenoh.SampleKind.DELETE:
+            if (kind := self._token_kinds.pop(consumer, None)) == zenoh.SampleKind.DELETE:
                 self.waited.discard(consumer)
+                self._gone_after.setdefault(consumer, self.taken[consumer])
+            elif kind is not None and consumer in self._gone_after:  # back: it takes the stream from here on
+                self.missed[consumer] += max(0, next_seq - 1 - self._gone_after.pop(consumer))
+                self.taken[consumer] = max(self.taken[consumer], next_seq - 1)
+                self.waited.add(consumer)
         return self.limit(next_seq)
+
+    def missed_text(self, key: str, next_seq: int) -> list[str]:
+        """What each consumer that went away missed of ``key``'s stream (sent after what it had acknowledged, until
+        it came back; to the end, for one still gone), in words; none for those that missed nothing."""
+        missed = {consumer: count + (max(0, next_seq - 1 - self._gone_after[consumer])
+                                     if consumer in self._gone_after else 0) for consumer, count in self.missed.items()}
+        return [f"'{consumer}' missed at most {count} samples of {key} while it was gone" + (
+                " (it did not come back)" if consumer in self._gone_after else "")
+                for consumer, count in sorted(missed.items()) if count]
 
     def out_of_credit(self, consumer: str, next_seq: int) -> bool:
         """Whether ``consumer`` is waited for and has no credit for the sample numbered ``next_seq``."""

@@ -39,7 +39,7 @@ class Input:
     sample."""
 
     __slots__ = ("port", "key", "consumer", "type", "channel", "feedback", "head", "watermark", "ended", "last_seq",
-                 "gives_credit", "acknowledgements", "acknowledged", "acknowledge_at", "acknowledge_every")
+                 "gives_credit", "acknowledgements", "acknowledged", "acknowledge_at", "acknowledge_every", "joins_late")
 
     def __init__(self, port: str, key: str, consumer: str, type_name: str, channel: Any, feedback: bool,
                  gives_credit: bool, acknowledgements: zenoh.Publisher | None, queue_size: int):
@@ -53,6 +53,7 @@ class Input:
         self.watermark = NEVER
         self.ended = False
         self.last_seq = -1
+        self.joins_late = False  # its operator rejoins a running stream: what came before its first sample is no drop
         self.gives_credit, self.acknowledgements = gives_credit, acknowledgements
         self.acknowledged = -1  # the sequence number it acknowledged last
         self.acknowledge_every = max(1, queue_size // ACKNOWLEDGEMENTS_PER_QUEUE)
@@ -149,7 +150,7 @@ class Inputs:
             else:
                 payload = zsample.payload.to_bytes()
                 kind, time_ns, seq, producer_watermark = received(zsample, last + 1)
-            if seq > last + 1:
+            if seq > last + 1 and not (last < 0 and source.joins_late):  # its producer counts what it missed
                 stats.dropped += samples_lost(last, seq)
             source.last_seq = seq
             if seq >= source.acknowledge_at or (seq <= last and source.acknowledgements):  # its group started anew

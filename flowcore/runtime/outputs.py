@@ -36,6 +36,12 @@ class Output:
         self.observers: tuple[Callable[[bytes, bytes], None], ...] = ()  # handed each (header, payload) first
         self.limit = consumers.limit(0) if consumers else UNLIMITED  # the last sequence number it has credit for
         self.largest = 0 if consumers else UNLIMITED  # the largest payload so far (never larger, without consumers)
+        if consumers:
+            consumers.on_change = self.look_at_credit
+
+    def look_at_credit(self) -> None:
+        """(any thread) Make the next send look at its consumers' credit: one came or went."""
+        self.limit = -1
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ import zenoh
 from flowcore.pipeline import Node, Pipeline
 from flowcore.runtime.runner import Runner
 from flowcore.runtime.stats import Fault
+from flowcore.wire import END, HEADER, NEVER
 
 NOTICE_EVERY_S = 5.0  # how often a group that waits for others says what it waits for
 GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before its missing end of stream fails the run
@@ -29,8 +30,13 @@ class Presence:
     """The operators of this process as the other groups see them, and the other groups' as this one does."""
 
     def __init__(self, pipeline: Pipeline, session: zenoh.Session, runners: list[Runner], stop: threading.Event,
-                 log: Callable[[str], None]):
+                 log: Callable[[str], None], supervised: bool = False):
+        """``supervised``: the groups run under ``flow run --spawn-groups``, which starts anew a group whose
+        ``on_failure`` is restart."""
         self.pipeline, self.session, self.runners, self.stop, self.log = pipeline, session, runners, stop, log
+        self.supervised = supervised
+        self._awaiting_restart: set[str] = set()  # operators of other groups gone, which the supervisor restarts
+        self._ended_for_them: set[str] = set()  # keys whose producer went away, ended here (on_failure: continue)
         self.prefix = presence_prefix(pipeline)
         self.here = {runner.name for runner in runners}
         self.producers = {key: node for node in pipeline.nodes if node.name not in self.here
@@ -96,14 +102,50 @@ class Presence:
         awaiting = {self.producers[key].name: self.producers[key] for key in awaited if key in self.producers}
         self._ended |= self.present("ended") & awaiting.keys()
         now = time.monotonic()
-        for name in sorted(awaiting.keys() - self._ended - self.present("ready")):
+        here = self.present("ready")
+        self._awaiting_restart &= awaiting.keys() - here  # those back: what they missed, their producers count
+        for name in sorted(awaiting.keys() - self._ended - here):
             if now - self._gone_since.setdefault(name, now) >= GONE_GRACE_S:
                 node = awaiting[name]
                 keys = sorted(key for key in awaited if self.producers.get(key) is node)
-                return Fault(name, f"went away before the end of stream of {', '.join(keys)} (its process died or was "
-                                   f"stopped); this group's run stops: start group {node.spec.group} and this one "
-                                   f"again (`flow run {self.pipeline.path} --group {node.spec.group}`)")
+                if fault := self._after_gone(node, keys):
+                    return fault
         return None
+
+    def _after_gone(self, node: Node, keys: list[str]) -> Fault | None:
+        """Apply the ``on_failure`` of the group of ``node``, an operator gone before the end of ``keys``: the fault
+        that stops this group's run, or None: the supervisor starts its group anew (restart) or its streams end here
+        (continue)."""
+        del self._gone_since[node.name]
+        group, policy = node.spec.group, self.pipeline.group(node.spec.group).on_failure
+        if policy == "restart" and self.supervised:
+            if node.name not in self._awaiting_restart:
+                self._awaiting_restart.add(node.name)
+                self.log(f"operator '{node.name}': went away before the end of stream of {', '.join(keys)}; group "
+                         f"{group} is started anew (on_failure: restart), and this group waits for it")
+            return None
+        if policy == "continue":
+            self.log(f"operator '{node.name}': went away before the end of stream of {', '.join(keys)}; group {group} "
+                     f"has on_failure: continue, so {'they end' if len(keys) > 1 else 'it ends'} here, and this "
+                     f"group runs on without it")
+            for key in keys:
+                self._end_here(key)
+            return None
+        restart = " (on_failure: restart needs `flow run --spawn-groups`)" if policy == "restart" else ""
+        return Fault(node.name, f"went away before the end of stream of {', '.join(keys)} (its process died or was "
+                                f"stopped); this group's run stops{restart}: start group {group} and this one again "
+                                f"(`flow run {self.pipeline.path} --group {group}`)")
+
+    def _end_here(self, key: str) -> None:
+        """End ``key``'s stream for everyone that takes it, as its gone producer would have: an end of stream
+        numbered after the last sample seen here, at the latest event time seen."""
+        if key in self._ended_for_them:
+            return
+        self._ended_for_them.add(key)
+        inputs = [source for runner in self.runners for source in runner.inputs.inputs if source.key == key]
+        seq = max((source.last_seq for source in inputs), default=-1) + 1
+        watermark = max((source.watermark for source in inputs), default=NEVER)
+        self.session.put(key, b"", attachment=HEADER.pack(END, watermark, seq, watermark))
 
     def _sent_samples_here(self) -> set[str]:
         """The operators of other groups whose samples have reached an operator here: they were up, even if their

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import sys
 import threading
 import time
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Callable
 
 from flowcore import bus, recorder
@@ -35,9 +37,12 @@ class Runtime:
 
     def __init__(self, pipeline: Pipeline, groups: list[str] | None = None,
                  log: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
-                 record_path: str | None = None, rerun: tuple[str, str | None] | None = None):
+                 record_path: str | None = None, rerun: tuple[str, str | None] | None = None,
+                 supervised: bool = False, rejoin: bool = False):
         """``record_path`` records every key of the pipeline there, in place of its ``record:`` section;
-        ``rerun`` (mode, path or URL) sends its Rerun views there, in place of its ``rerun:`` destination."""
+        ``rerun`` (mode, path or URL) sends its Rerun views there, in place of its ``rerun:`` destination;
+        ``supervised``: the groups run under ``flow run --spawn-groups`` (:mod:`~flowcore.runtime.supervisor`);
+        ``rejoin``: these groups were started anew there, and take the running streams from where they join."""
         self.pipeline, self.log = pipeline, log
         self.groups = groups or pipeline.groups
         self.stop_event, self.go = threading.Event(), threading.Event()
@@ -46,7 +51,7 @@ class Runtime:
         self._lock = threading.Lock()
         nodes = self._nodes()
         views = run_views.view_config(pipeline, self.groups, rerun, record_path)
-        self.session = bus.open_session(pipeline.spec.zenoh)
+        self.session = bus.open_session(bus.merge(lease(pipeline, self.groups), pipeline.spec.zenoh))
         self.recorders: list = []  # taps: the recorder and the views, ready before any operator exists
         published = {key for node in nodes for key in node.output_keys.values()}  # handed over here
         try:
@@ -71,7 +76,9 @@ class Runtime:
             for tap in self.recorders:
                 runner.outputs.observe(tap.local)
         producers = producers_elsewhere(pipeline, self.groups)
-        self.presence = Presence(pipeline, self.session, self.runners, self.stop_event, log)
+        self.presence = Presence(pipeline, self.session, self.runners, self.stop_event, log, supervised)
+        for source in (source for runner in self.runners for source in runner.inputs.inputs if rejoin):
+            source.joins_late = True
         self.watchdog = Watchdog(self.runners, producers, log)
 
     def _nodes(self) -> list[Node]:
@@ -149,15 +156,37 @@ class Runtime:
         return 1 if self.faults or any(tap.failure for tap in self.recorders) else 0
 
     def summary(self) -> str:
-        """A table per operator: samples in and out, drops, invalid, errors, handler time; a line per loop."""
-        rows = [("operator", "type", "in", "out", "dropped", "invalid", "errors", "mean us", "p99 us", "counters")]
+        """A table per operator: samples in and out, drops, invalid, errors, handler time; a line per loop, and per
+        consumer of another group that went away, what it missed; the taps' reports."""
+        return "\n".join([table([SUMMARY_HEADER] + self.summary_rows())] + self.summary_lines())
+
+    def summary_rows(self) -> list[tuple[str, ...]]:
+        """The summary table's rows, one per operator of this process (:data:`SUMMARY_HEADER` names the cells)."""
+        rows = []
         for runner in self.runners:
             s = runner.stats
             counters = ", ".join(f"{k}={v}" for k, v in sorted(runner.operator.counters.items()))
             rows.append((runner.name, runner.node.spec.type, str(s.received), str(s.emitted), str(s.dropped),
                          str(s.invalid), str(s.errors), f"{s.mean_us():.1f}", f"{s.p99_us():.1f}", counters))
+        return rows
+
+    def summary_lines(self) -> list[str]:
+        """The summary's lines below its table: loops, what consumers that went away missed, the taps' reports."""
         loops = [line for runner in self.runners if runner.loop and (line := runner.loop.summary(runner.name))]
-        return "\n".join([table(rows)] + loops + [tap.report() for tap in self.recorders])
+        missed = [f"operator '{runner.name}': {line}" for runner in self.runners
+                  for port, output in runner.outputs.outputs.items() if output.consumers
+                  for line in output.consumers.missed_text(runner.node.output_keys[port], output.next_seq)]
+        return loops + missed + [tap.report() for tap in self.recorders]
+
+
+SUMMARY_HEADER = ("operator", "type", "in", "out", "dropped", "invalid", "errors", "mean us", "p99 us", "counters")
+
+
+def lease(pipeline: Pipeline, groups: list[str]) -> dict:
+    """The Zenoh link lease of a process that runs ``groups``: the shortest ``lease_s`` of theirs. What the others
+    take for it once it has gone silent that long (hung, stopped, cut off) is its going away."""
+    lease_s = min(pipeline.group(group).lease_s for group in groups)
+    return {"transport": {"link": {"tx": {"lease": round(lease_s * 1000)}}}}
 
 
 @contextmanager
@@ -176,11 +205,15 @@ def stopped_by_signals(stop: Callable[[int], None]):
 
 
 def run_pipeline(pipeline: Pipeline, groups: list[str] | None = None, summary: bool = True,
-                 record_path: str | None = None, rerun: tuple[str, str | None] | None = None) -> int:
-    """Run ``pipeline`` in this process with Ctrl-C and SIGTERM stopping it cleanly."""
-    runtime = Runtime(pipeline, groups, record_path=record_path, rerun=rerun)
+                 record_path: str | None = None, rerun: tuple[str, str | None] | None = None,
+                 supervised: bool = False, rejoin: bool = False, summary_to: str | None = None) -> int:
+    """Run ``pipeline`` in this process with Ctrl-C and SIGTERM stopping it cleanly. ``summary_to``: write the
+    summary's rows and lines there as JSON (for the supervisor's summary of the whole pipeline), not to stderr."""
+    runtime = Runtime(pipeline, groups, record_path=record_path, rerun=rerun, supervised=supervised, rejoin=rejoin)
     with stopped_by_signals(runtime.stop):
         code = runtime.run()
-    if summary:
+    if summary_to:
+        Path(summary_to).write_text(json.dumps({"rows": runtime.summary_rows(), "lines": runtime.summary_lines()}))
+    elif summary:
         print(runtime.summary(), file=sys.stderr, flush=True)
     return code

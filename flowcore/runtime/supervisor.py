@@ -1,0 +1,246 @@
+"""The supervisor of ``flow run --spawn-groups``: every group of a pipeline in a process of its own, watched, and
+dealt with by its ``on_failure`` when it dies or hangs; one summary and one exit code for the whole pipeline.
+
+A group fails when its process exits with a code other than 0 (killed by kill -9, an operator that raised), or
+hangs: its operators' liveliness tokens went away (its Zenoh link lease, the group's ``lease_s``, ran out: stopped
+by SIGSTOP, cut off) before they said they had ended, and its process is still there; the supervisor then kills it.
+What follows is its group's ``on_failure`` (:class:`~flowcore.pipeline.GroupSpec`):
+
+- ``stop``: every other group is stopped (SIGTERM), and the run exits 1;
+- ``restart``: the group starts anew after a backoff (``RESTART_BACKOFF_S``, doubled each time) and rejoins the
+  running streams; its producers count what it missed (at most what they sent after its last acknowledgement, until
+  it was back); once ``max_restarts`` are spent, as ``stop``;
+- ``continue``: the others run on; the groups that take its keys end those streams themselves
+  (:mod:`~flowcore.runtime.presence`); the run exits 1, since part of it did not run to its end.
+
+The group that records the pipeline (:func:`flowcore.recorder.recording_group`) cannot be restarted (its recording
+would start anew): a run that asks for it is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import zenoh
+
+from flowcore import bus
+from flowcore.pipeline import Pipeline
+from flowcore.recorder import recording_group
+from flowcore.runtime.presence import presence_prefix
+from flowcore.runtime.process import SIGNALLED, SUMMARY_HEADER, lease, stopped_by_signals
+from flowcore.runtime.stats import table
+
+LOOK_S = 0.05  # how often the supervisor looks at its groups' processes
+RESTART_BACKOFF_S = 0.5  # the wait before a group's first restart; doubled for each next one
+HUNG_GRACE_S = 1.0  # how long a group whose tokens went away may take to exit before it is taken as hung
+STOP_WAIT_S = 10.0  # how long stopped groups may take to close their recordings before they are killed
+
+
+class SupervisorError(ValueError):
+    """The pipeline cannot run under the supervisor as it is written."""
+
+
+@dataclass
+class Group:
+    """One group's process, as the supervisor sees it."""
+
+    name: str
+    process: subprocess.Popen | None = None
+    restarts: int = 0
+    restart_at: float | None = None  # when it is to be started anew
+    silent_since: float | None = None  # when its tokens went away before its end
+    failures: list[str] = field(default_factory=list)
+    summary: dict | None = None  # its last process's summary
+    done: bool = False  # ended: finished, or failed and not to be restarted
+
+
+class Supervisor:
+    """Runs each group of ``pipeline`` as ``flow run FILE --group G`` in a process of its own (:meth:`run`)."""
+
+    def __init__(self, pipeline: Pipeline, record_path: str | None = None, rerun: list[str] | None = None,
+                 connect: list[str] | None = None,
+                 log: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True)):
+        """``record_path``, ``rerun``: ``flow run``'s --record and --rerun, for the group that records;
+        ``connect``: its --connect, for every group."""
+        self.pipeline, self.log = pipeline, log
+        self.connect = [word for endpoint in connect or [] for word in ("--connect", endpoint)]
+        recorder = recording_group(pipeline)
+        if pipeline.group(recorder).on_failure == "restart" and (record_path or pipeline.spec.record or rerun or
+                                                                pipeline.spec.rerun):
+            raise SupervisorError(f"group {recorder} records the run (and shows its views); started anew, its "
+                                  f"recording would start anew: give it on_failure: stop or continue")
+        self.extra = {recorder: ([*(["--record", record_path] if record_path else []),
+                                  *(["--rerun", *rerun] if rerun else [])])}
+        self.groups = {name: Group(name) for name in pipeline.groups}
+        self.operators = {node.name: node.spec.group for node in pipeline.nodes}
+        self.folder = tempfile.TemporaryDirectory(prefix="flowcore-groups-")
+        self.interrupted: int | None = None
+        self.failed = False  # a group failed and was not brought back
+        self._lock = threading.Lock()
+        self._ready: set[str] = set()  # operators whose ready token is up
+        self._ended: set[str] = set()  # operators that said they had ended
+
+    def run(self) -> int:
+        """Start every group, watch them until all have ended, print the pipeline's summary; the exit code: 0 every
+        group finished, 1 a group failed (and was not brought back), 128 + the signal's number of a Ctrl-C or
+        SIGTERM."""
+        session = bus.open_session(bus.merge(lease(self.pipeline, self.pipeline.groups), self.pipeline.spec.zenoh))
+        prefix = presence_prefix(self.pipeline)
+        watchers = [session.liveliness().declare_subscriber(f"{prefix}/{state}/*", self._token, history=True)
+                    for state in ("ready", "ended")]
+        try:
+            with stopped_by_signals(self._interrupt):
+                for group in self.groups.values():
+                    self._start(group)
+                while not all(group.done for group in self.groups.values()):
+                    self._look()
+                    time.sleep(LOOK_S)
+        finally:
+            for watcher in watchers:
+                watcher.undeclare()
+            session.close()
+        self.log(self.summary())
+        self.folder.cleanup()
+        if self.interrupted is not None:
+            return SIGNALLED + self.interrupted
+        return 1 if self.failed else 0
+
+    def _token(self, token: zenoh.Sample) -> None:
+        """(Zenoh's thread) an operator's ready or ended token came or went."""
+        _, state, name = str(token.key_expr).rsplit("/", 2)
+        with self._lock:
+            seen = self._ready if state == "ready" else self._ended
+            if token.kind == zenoh.SampleKind.PUT:
+                seen.add(name)
+            else:
+                seen.discard(name)
+                group = self.groups.get(self.operators.get(name))
+                if state == "ready" and name not in self._ended and group is not None:
+                    group.silent_since = group.silent_since or time.monotonic()
+
+    def _start(self, group: Group) -> None:
+        rejoin = ["--rejoin"] if group.restarts else []
+        command = [sys.executable, "-m", "flowcore.cli", "run", self.pipeline.path, "--group", group.name,
+                   "--supervised", "--summary-to", self._summary_file(group), *rejoin, *self.connect,
+                   *self.extra.get(group.name, [])]
+        with self._lock:
+            group.silent_since, group.restart_at = None, None
+            self._ended -= {name for name, of in self.operators.items() if of == group.name}
+        group.process = subprocess.Popen(command)
+        self.log(f"group {group.name}: started, pid {group.process.pid}"
+                 + (f" (restart {group.restarts} of {self.pipeline.group(group.name).max_restarts})" if rejoin else ""))
+
+    def _summary_file(self, group: Group) -> str:
+        return str(Path(self.folder.name) / f"{group.name}.json")
+
+    def _look(self) -> None:
+        now = time.monotonic()
+        for group in self.groups.values():
+            if group.done:
+                continue
+            if group.restart_at is not None:
+                if now >= group.restart_at and self.interrupted is None and not self.failed:
+                    self._start(group)
+                continue
+            code = group.process.poll()
+            if code is None:
+                if group.silent_since is not None and (now - group.silent_since >= HUNG_GRACE_S
+                                                       or _stopped(group.process.pid)):
+                    self._kill(group)
+                    self._failed(group, f"hung: its operators went silent for its lease of "
+                                        f"{self.pipeline.group(group.name).lease_s} s; killed")
+                continue
+            self._read_summary(group)
+            if code == 0 or self.interrupted is not None or self.failed:
+                group.done = True  # finished, or stopped with the run
+            else:
+                self._failed(group, f"killed by signal {-code}" if code < 0 else f"exited with code {code}")
+
+    def _read_summary(self, group: Group) -> None:
+        try:
+            group.summary = json.loads(Path(self._summary_file(group)).read_text())
+            os.unlink(self._summary_file(group))
+        except (OSError, ValueError):  # a process that died keeps its summary: the last one that ended says it
+            pass
+
+    def _failed(self, group: Group, why: str) -> None:
+        """Apply the group's on_failure to its failure ``why``."""
+        group.failures.append(why)
+        spec = self.pipeline.group(group.name)
+        if spec.on_failure == "restart" and group.restarts < spec.max_restarts:
+            group.restarts += 1
+            delay = RESTART_BACKOFF_S * 2 ** (group.restarts - 1)
+            group.restart_at = time.monotonic() + delay
+            self.log(f"group {group.name}: {why}; started anew in {delay:.1f} s (restart {group.restarts} of "
+                     f"{spec.max_restarts}, on_failure: restart)")
+            return
+        group.done, self.failed = True, True
+        if spec.on_failure == "continue":
+            self.log(f"group {group.name}: {why}; the others run on without it (on_failure: continue)")
+            return
+        spent = f"; no restarts left (max_restarts: {spec.max_restarts})" if spec.on_failure == "restart" else ""
+        self.log(f"group {group.name}: {why}{spent}; the pipeline stops (on_failure: stop)")
+        self._stop_all(signal.SIGTERM)
+
+    def _interrupt(self, signum: int) -> None:
+        """Ctrl-C or SIGTERM: stop every group as it would have stopped it, running alone."""
+        self.interrupted = signum
+        self._stop_all(signum)
+
+    def _stop_all(self, signum: int) -> None:
+        """Send ``signum`` to every group still running; kill those that have not exited after STOP_WAIT_S."""
+        running = [group for group in self.groups.values() if group.process and group.process.poll() is None]
+        for group in running:
+            group.process.send_signal(signum)
+            group.process.send_signal(signal.SIGCONT)  # a stopped process takes its signal once it goes on
+        for group in self.groups.values():
+            group.restart_at = None
+            if group.process is None:
+                group.done = True
+        threading.Thread(target=self._kill_late, args=(running,), daemon=True).start()
+
+    def _kill_late(self, groups: list[Group]) -> None:
+        deadline = time.monotonic() + STOP_WAIT_S
+        for group in groups:
+            try:
+                group.process.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self._kill(group)
+
+    def _kill(self, group: Group) -> None:
+        group.process.kill()
+        group.process.wait()
+
+    def summary(self) -> str:
+        """One table for every operator of the pipeline, the lines below each group's, and a line per group that
+        failed or was restarted."""
+        rows, lines = [], []
+        for group in self.groups.values():
+            if group.summary:
+                rows += [tuple(row) for row in group.summary["rows"]]
+                lines += group.summary["lines"]
+        for group in self.groups.values():
+            if group.failures:
+                restarted = f", restarted {group.restarts} time{'s' * (group.restarts != 1)}" if group.restarts else ""
+                lines.append(f"group {group.name}: {'; '.join(group.failures)}{restarted}")
+        order = {node.name: index for index, node in enumerate(self.pipeline.nodes)}
+        rows.sort(key=lambda row: order.get(row[0], len(order)))
+        return "\n".join(([table([SUMMARY_HEADER] + rows)] if rows else []) + lines)
+
+
+def _stopped(pid: int) -> bool:
+    """Whether the process is stopped (SIGSTOP, Ctrl-Z): it will not exit by itself, so no grace is waited."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] in ("T", "t")
+    except (OSError, IndexError):  # gone, or no /proc (not Linux): the grace decides
+        return False
