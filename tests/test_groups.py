@@ -141,12 +141,13 @@ def test_spawn_groups_runs_every_group_under_one_summary_and_records_what_one_pr
                                  for key, time_ns, payload in recorded(alone)]
 
 
-def live_groups(tmp_path: Path, namespace: str, policy: str, lease_s: float = 2.0) -> tuple[Path, Path]:
-    """The three groups at 100 Hz for 3 s, the learner's group with ``policy``; the pipeline and its recording."""
+def live_groups(tmp_path: Path, namespace: str, policy: str, lease_s: float = 2.0, more: str = "") -> tuple[Path, Path]:
+    """The three groups at 100 Hz for 3 s, the learner's group with ``policy`` (and ``more`` of its groups: entry);
+    the pipeline and its recording."""
     recording_path = tmp_path / "live.mcap"
     path = three_groups(tmp_path, namespace, recording_path, count=300, every=10,
                         source=", rate_hz: 100, realtime: true",
-                        extra=f"groups: {{learner: {{on_failure: {policy}, lease_s: {lease_s}}}}}")
+                        extra=f"groups: {{learner: {{on_failure: {policy}, lease_s: {lease_s}{more}}}}}")
     return path, recording_path
 
 
@@ -194,6 +195,17 @@ def test_a_group_killed_under_restart_rejoins_and_what_it_missed_is_counted(tmp_
     assert list(recording.read(recording_path))[-1].payload == b'{"value":3.0}'  # rejoined, it took y to its end
     # none lost without being counted: at most, since what it took after its last acknowledgement counts too
     assert len(kept) + missed(err) >= 300
+
+
+def test_a_group_that_fails_more_often_than_max_restarts_stops_the_pipeline(tmp_path, namespace):
+    path, _ = live_groups(tmp_path, namespace, "restart", more=", max_restarts: 1")
+    run = Spawned(path)
+    os.kill(run.pid("learner"), signal.SIGKILL)
+    restarted = run.wait_line(run.err, r"^group learner: started, pid \d+ \(restart 1 of 1\)")[1]
+    os.kill(int(restarted.split()[4]), signal.SIGKILL)
+    err = run.finish()
+    assert run.process.returncode == 1, err
+    assert "group learner: killed by signal 9; no restarts left (max_restarts: 1); the pipeline stops" in err
 
 
 def test_a_group_killed_under_continue_has_its_streams_ended_by_its_consumers(tmp_path, namespace):

@@ -10,7 +10,10 @@ Its modules, each named for its job:
 - :mod:`~flowcore.runtime.local`: the hand-off between operators of one process;
 - :mod:`~flowcore.runtime.loops`: loops of keys closed by feedback inputs;
 - :mod:`~flowcore.runtime.watchdog`: operators that wait on each other;
-- :mod:`~flowcore.runtime.presence`: which operators of the other groups are up or have ended;
+- :mod:`~flowcore.runtime.presence`: which operators of the other groups are up or have ended, and what this group
+  does when one goes away;
+- :mod:`~flowcore.runtime.supervisor`: every group in a process of its own (``flow run --spawn-groups``), and
+  what its ``on_failure`` does when it dies or hangs;
 - :mod:`~flowcore.runtime.stats`: the run summary's counts and the faults that stop a run.
 
 Each operator input of a key published in another process is a Zenoh subscriber with a bounded channel; an input of

@@ -177,7 +177,10 @@ class Supervisor:
         """Apply the group's on_failure to its failure ``why``."""
         group.failures.append(why)
         spec = self.pipeline.group(group.name)
-        if spec.on_failure == "restart" and group.restarts < spec.max_restarts:
+        if spec.on_failure == "restart" and (finished := self._finished_producers(group)):
+            why += (f"; the groups that feed it ({', '.join(finished)}) have finished, so started anew it would wait "
+                    f"for streams that have ended")
+        elif spec.on_failure == "restart" and group.restarts < spec.max_restarts:
             group.restarts += 1
             delay = RESTART_BACKOFF_S * 2 ** (group.restarts - 1)
             group.restart_at = time.monotonic() + delay
@@ -188,9 +191,18 @@ class Supervisor:
         if spec.on_failure == "continue":
             self.log(f"group {group.name}: {why}; the others run on without it (on_failure: continue)")
             return
-        spent = f"; no restarts left (max_restarts: {spec.max_restarts})" if spec.on_failure == "restart" else ""
-        self.log(f"group {group.name}: {why}{spent}; the pipeline stops (on_failure: stop)")
+        spent = (f"; no restarts left (max_restarts: {spec.max_restarts})"
+                 if spec.on_failure == "restart" and group.restarts == spec.max_restarts else "")
+        self.log(f"group {group.name}: {why}{spent}; the pipeline stops"
+                 + (" (on_failure: stop)" if spec.on_failure == "stop" else ""))
         self._stop_all(signal.SIGTERM)
+
+    def _finished_producers(self, group: Group) -> list[str]:
+        """The groups that publish keys ``group`` takes and have run to their end."""
+        taken = {key for node in self.pipeline.nodes if node.spec.group == group.name for key in node.input_keys.values()}
+        return sorted({node.spec.group for node in self.pipeline.nodes if node.spec.group != group.name
+                       and taken & set(node.output_keys.values()) and self.groups[node.spec.group].done
+                       and not self.groups[node.spec.group].failures})
 
     def _interrupt(self, signum: int) -> None:
         """Ctrl-C or SIGTERM: stop every group as it would have stopped it, running alone."""
