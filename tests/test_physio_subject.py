@@ -76,7 +76,7 @@ def test_the_operator_refuses_and_counts_samples_it_cannot_answer():
                           (7, {"name": names, "position": [0.0] * 4})):
         op.on_sample("reference", Sample("r", "reference", time_ns, data, b""))
     assert out == [7 + 1_000_000]
-    assert op.counters == {"refused_malformed": 1, "refused_nan": 1, "refused_out_of_order": 1}
+    assert op.counters == {"refused_reference": 2, "refused_out_of_order": 1}
 
 
 def _pipeline_text(namespace: str, out) -> str:

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 from functools import cache
 
-import numpy as np
 from pydantic import ValidationInfo, field_validator
 
 from flowcore import Field, Operator, Params, Sample
 from operators import robots
+from operators.physio.segments import joint_positions
 from operators.physio.subject import SimulatedSubject, StreamingImitation
 from operators.robots import RobotName
 
@@ -67,9 +67,8 @@ class SubjectModel(Operator):
 
     Because every reference sample gets exactly one answer, later than it, the subject can close a loop as a plant
     does: ``inputs: {subject: {key: physio/subject, feedback: true}}`` on the operator whose outputs lead to the
-    reference. A reference sample whose names are not the robot's joints, that holds NaN or that is no later than
-    the one before is refused and counted (``refused_malformed``, ``refused_nan``, ``refused_out_of_order``) and gets
-    no answer.
+    reference. A reference sample that lacks one of the robot's joints or holds NaN, or that is no later than the
+    one before, is refused and counted (``refused_reference``, ``refused_out_of_order``) and gets no answer.
 
     Parameters
     ----------
@@ -100,8 +99,8 @@ class SubjectModel(Operator):
 
     def setup(self) -> None:
         p = self.params
-        self.joint_names = list(_joint_names(p.robot))
-        offsets = np.zeros(len(self.joint_names)) if p.offsets is None else p.offsets
+        self.joint_names = _joint_names(p.robot)
+        offsets = [0.0] * len(self.joint_names) if p.offsets is None else p.offsets
         subject = SimulatedSubject(p.lag, p.gain, offsets, p.skill, p.seed, timing_wobble=p.timing_wobble,
                                    unsteadiness=p.unsteadiness, range_shortfall=p.range_shortfall,
                                    noise_std=p.noise_std)
@@ -111,14 +110,10 @@ class SubjectModel(Operator):
         self._last_ns = 0
 
     def on_sample(self, port: str, sample: Sample) -> None:
-        names, positions = sample.data.get("name") or [], sample.data.get("position") or []
-        if sorted(names) != sorted(self.joint_names) or len(positions) != len(names):
-            self.count("refused_malformed")
-            return
-        by_name = dict(zip(names, positions))
-        position = np.array([by_name[name] for name in self.joint_names], dtype=float)
-        if not np.isfinite(position).all():
-            self.count("refused_nan")
+        try:
+            position = joint_positions(sample.data, self.joint_names, f"{self.name}.{port}")
+        except ValueError:
+            self.count("refused_reference")
             return
         if self._first_ns is None:
             self._first_ns = sample.time_ns
@@ -127,4 +122,4 @@ class SubjectModel(Operator):
             return
         self._last_ns = sample.time_ns
         angles = self.imitation.update((sample.time_ns - self._first_ns) / 1e9, position)
-        self.emit("subject", {"name": self.joint_names, "position": angles.tolist()}, sample.time_ns + self._delay_ns)
+        self.emit("subject", {"name": list(self.joint_names), "position": angles.tolist()}, sample.time_ns + self._delay_ns)
