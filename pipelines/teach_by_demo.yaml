@@ -5,7 +5,8 @@
 # network learns the task trajectory (joint angles against the phase) from all of them (eqs. 10-16); the learned
 # trajectory is retargeted to the Baxter arm's left arm and executed in MuJoCo, whose end-effector path is
 # recorded. Lockstep: two runs give the same recording. Leaves out/teach_by_demo.mcap and out/teach_by_demo.rrd:
-# `rerun out/teach_by_demo.rrd`.
+# `rerun out/teach_by_demo.rrd`. Its timeline: the demonstrations and their fusion (0-108 s), the aligned
+# demonstrations (sent once all are in, one after another), then the learned trajectory and the arm executing it.
 #
 # The joint mapping (the human's five angles, operators/teaching/kinect_angles.py, to Baxter's seven joints,
 # operators/robots/baxter_arm.xml): each robot joint = scale * human angle + offset, chosen so that the
@@ -34,9 +35,9 @@ rerun:
         - container: vertical
           items:
             - {view: 3d, name: Baxter arm and its end effector, keys: [robot/state, robot/ee_pose]}
-            - {view: plot, name: "learned against the reference demonstration (rad)",
+            - {view: plot, name: "learned against the reference demonstration (rad)", series: position,
                keys: [learned/joint_angles, learned/reference]}
-            - {view: plot, name: "the aligned demonstrations (rad)", keys: [aligned/joint_angles]}
+            - {view: plot, name: "the aligned demonstrations (rad)", series: position, keys: [aligned/joint_angles]}
             - {view: log, name: demonstrations and training, keys: [aligned/demonstrations, learned/summary]}
         - container: vertical
           items:
