@@ -60,6 +60,7 @@ def test_three_groups_through_the_router_record_what_one_process_records(tmp_pat
     # gossip off: each group meets only the router, as on machines whose loopback the others cannot reach
     path = three_groups(tmp_path, namespace + "s", split, extra="zenoh: {scouting: {gossip: {enabled: false}}}")
     router, endpoint = start_router()
+    groups: dict[str, subprocess.Popen] = {}
     try:
         groups = {group: subprocess.Popen([*FLOW, "run", str(path), "--group", group, "--connect", endpoint],
                                           cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -76,6 +77,68 @@ def test_three_groups_through_the_router_record_what_one_process_records(tmp_pat
     assert len(expected) == 300
     assert recorded(split) == [(key.replace(namespace, namespace + "s"), time_ns, payload)
                                for key, time_ns, payload in expected]
+
+
+def sh(*command: str) -> None:
+    subprocess.run(command, check=True, capture_output=True, timeout=30)
+
+
+@pytest.fixture
+def hosts():
+    """Four network namespaces, each a host of its own: a router's, and three whose only link is a veth pair to the
+    router's (10.77.N.2 to its 10.77.N.1), which does not forward between them; the names of the four, and the
+    router's address on each link."""
+    if os.geteuid() != 0:
+        pytest.skip("network namespaces need root")
+    tag = f"fc{os.getpid() % 100000}"
+    names = [f"{tag}r", f"{tag}a", f"{tag}b", f"{tag}c"]
+    made: list[str] = []
+    try:
+        for name in names:
+            sh("ip", "netns", "add", name)
+            made.append(name)
+            sh("ip", "-n", name, "link", "set", "lo", "up")
+        for index, name in enumerate(names[1:], 1):
+            near, far = f"{name}x", f"{name}y"  # the router's end and the host's
+            sh("ip", "link", "add", near, "netns", names[0], "type", "veth", "peer", "name", far, "netns", name)
+            sh("ip", "-n", names[0], "addr", "add", f"10.77.{index}.1/24", "dev", near)
+            sh("ip", "-n", name, "addr", "add", f"10.77.{index}.2/24", "dev", far)
+            sh("ip", "-n", names[0], "link", "set", near, "up")
+            sh("ip", "-n", name, "link", "set", far, "up")
+    except (subprocess.CalledProcessError, FileNotFoundError) as error:
+        for name in made:
+            subprocess.run(["ip", "netns", "del", name], capture_output=True)
+        pytest.skip(f"this machine does not allow network namespaces and veth pairs: {error}")
+    yield names
+    for name in made:
+        subprocess.run(["ip", "netns", "del", name], capture_output=True)
+
+
+def test_three_groups_on_three_hosts_meet_through_the_router_on_a_fourth(tmp_path, namespace, hosts):
+    alone = tmp_path / "alone.mcap"
+    one = subprocess.run([*FLOW, "run", str(three_groups(tmp_path, namespace, alone))], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert one.returncode == 0, one.stderr
+    split = tmp_path / "hosts.mcap"
+    path = three_groups(tmp_path, namespace + "h", split)
+    router = subprocess.Popen(["ip", "netns", "exec", hosts[0], *FLOW, "router", "--listen", "tcp/0.0.0.0:7447"],
+                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    groups: dict[str, subprocess.Popen] = {}
+    try:
+        assert router.stdout.readline().startswith("flow router: listening on tcp/0.0.0.0:7447"), router.stderr.read()
+        groups = {group: subprocess.Popen(["ip", "netns", "exec", host, *FLOW, "run", str(path), "--group", group,
+                                           "--connect", f"tcp/10.77.{index}.1:7447"], cwd=ROOT,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                  for index, (group, host) in enumerate(zip(("main", "learner", "sensors"), hosts[1:]), 1)}
+        errors = {group: process.communicate(timeout=60)[1] for group, process in groups.items()}
+        assert all(process.returncode == 0 for process in groups.values()), errors
+    finally:
+        for process in groups.values():
+            process.kill()
+        router.send_signal(signal.SIGINT)
+        router.communicate(timeout=10)
+    assert recorded(split) == [(key.replace(namespace, namespace + "h"), time_ns, payload)
+                               for key, time_ns, payload in recorded(alone)]
 
 
 def test_router_refuses_what_is_no_endpoint():
@@ -141,21 +204,22 @@ def test_spawn_groups_runs_every_group_under_one_summary_and_records_what_one_pr
                                  for key, time_ns, payload in recorded(alone)]
 
 
-def live_groups(tmp_path: Path, namespace: str, policy: str, lease_s: float = 2.0, more: str = "") -> tuple[Path, Path]:
-    """The three groups at 100 Hz for 3 s, the learner's group with ``policy`` (and ``more`` of its groups: entry);
-    the pipeline and its recording."""
+def live_groups(tmp_path: Path, namespace: str, policy: str, lease_s: float = 2.0, more: str = "",
+                count: int = 300) -> tuple[Path, Path]:
+    """The three groups at 100 Hz for ``count`` samples, the learner's group with ``policy`` (and ``more`` of its
+    groups: entry); the pipeline and its recording."""
     recording_path = tmp_path / "live.mcap"
-    path = three_groups(tmp_path, namespace, recording_path, count=300, every=10,
+    path = three_groups(tmp_path, namespace, recording_path, count=count, every=10,
                         source=", rate_hz: 100, realtime: true",
                         extra=f"groups: {{learner: {{on_failure: {policy}, lease_s: {lease_s}{more}}}}}")
     return path, recording_path
 
 
 def killed_mid_stream(tmp_path: Path, namespace: str, policy: str, signum: int = signal.SIGKILL,
-                      lease_s: float = 2.0) -> tuple[Spawned, float, str, Path]:
+                      lease_s: float = 2.0, count: int = 300) -> tuple[Spawned, float, str, Path]:
     """The live groups with the learner's group killed (or stopped) once the sink has seen its samples: the run,
     when the signal went, the supervisor's stderr, the recording."""
-    path, recording_path = live_groups(tmp_path, namespace, policy, lease_s)
+    path, recording_path = live_groups(tmp_path, namespace, policy, lease_s, count=count)
     run = Spawned(path)
     learner = run.pid("learner")
     run.wait_line(run.out, rf"^{namespace}/y @ .*value\":0\.[1-9]")  # the stream flows through the learner
@@ -186,15 +250,16 @@ def test_a_group_killed_under_stop_stops_the_pipeline_within_a_second(tmp_path, 
 
 
 def test_a_group_killed_under_restart_rejoins_and_what_it_missed_is_counted(tmp_path, namespace):
-    run, _, err, recording_path = killed_mid_stream(tmp_path, namespace, "restart")
+    # 6 s of stream: time for the group to start anew (seconds on a busy machine) before its source has finished
+    run, _, err, recording_path = killed_mid_stream(tmp_path, namespace, "restart", count=600)
     assert run.process.returncode == 0, err
     assert "group learner: killed by signal 9; started anew in 0.5 s (restart 1 of 3, on_failure: restart)" in err
     assert "group learner: started, pid" in err.split("restart 1 of 3, on_failure")[1]
     kept = [message.time_ns for message in recording.read(recording_path)]
-    assert kept == sorted(set(kept)) and len(kept) < 300  # each once, in order, with a gap where it was gone
+    assert kept == sorted(set(kept)) and len(kept) < 600  # each once, in order, with a gap where it was gone
     assert list(recording.read(recording_path))[-1].payload == b'{"value":3.0}'  # rejoined, it took y to its end
     # none lost without being counted: at most, since what it took after its last acknowledgement counts too
-    assert len(kept) + missed(err) >= 300
+    assert len(kept) + missed(err) >= 600
 
 
 def test_a_group_that_fails_more_often_than_max_restarts_stops_the_pipeline(tmp_path, namespace):
@@ -225,6 +290,19 @@ def test_a_stopped_group_is_taken_as_hung_within_its_lease(tmp_path, namespace):
     assert run.process.returncode == 1, err
     noticed, _ = run.wait_line(run.err, r"^group learner: hung: its operators went silent for its lease of 0.5 s")
     assert noticed - sent < 0.5 + 1.0  # its lease, and the time the supervisor takes to see it and say so
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_the_supervisor_stops_every_group_cleanly(tmp_path, namespace, signum):
+    path, recording_path = live_groups(tmp_path, namespace, "restart")
+    run = Spawned(path)
+    run.wait_line(run.out, rf"^{namespace}/y @ ")
+    run.process.send_signal(signum)
+    err = run.finish()
+    assert run.process.returncode == 128 + signum, err
+    assert err.count("operator  type") == 1 and "started anew" not in err  # a stop, not a failure
+    report = recording.ReadReport()
+    assert list(recording.read(recording_path, report=report)) and report.complete
 
 
 def test_groups_section_names_groups_of_the_pipeline(tmp_path, namespace):
