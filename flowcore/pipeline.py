@@ -14,7 +14,7 @@ from typing import Any, Callable, Literal
 
 import yaml
 import zenoh
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from flowcore import bus, messages, registry
 from flowcore.operator import Operator, Params
@@ -91,6 +91,13 @@ class RecordSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
     path: str = Field(min_length=1, description="MCAP file to write, relative to the working directory")
     keys: list[str] = Field(["**"], min_length=1, description="Zenoh key expressions to record, within the namespace")
+
+    @field_validator("path")
+    @classmethod
+    def _no_nul(cls, path: str) -> str:
+        if "\0" in path:
+            raise ValueError("a path cannot hold a NUL character")
+        return path
 
 
 class GroupSpec(BaseModel):
@@ -199,7 +206,28 @@ def full_key(namespace: str, key: str) -> str:
 # --- YAML with line numbers -------------------------------------------------------------
 
 MAX_VALUES = 100_000  # values a pipeline may hold once its YAML aliases are expanded
+MAX_DEPTH = 100  # levels of nesting a pipeline may have: PyYAML composes recursively, and deeper overflows its stack
 MERGE_TAG = "tag:yaml.org,2002:merge"  # the ``<<`` key
+
+
+class _Refused(yaml.MarkedYAMLError):
+    """YAML that parses but that a pipeline does not take: too deep, a value Python cannot hold, a lone surrogate."""
+
+
+class _Loader(yaml.SafeLoader):
+    """The safe loader, refusing documents nested deeper than :data:`MAX_DEPTH` before they exhaust the stack."""
+
+    depth = 0
+
+    def compose_node(self, parent, index):
+        if self.depth >= MAX_DEPTH:
+            raise _Refused(None, None, f"nested deeper than {MAX_DEPTH} levels; a pipeline is not that deep",
+                           self.peek_event().start_mark)
+        self.depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
 
 
 class LineDict(dict):
@@ -226,7 +254,26 @@ def _construct(loader: yaml.SafeLoader, node: yaml.Node, problems: list, built: 
         built[id(node)] = None
         built[id(node)] = result = _construct_collection(loader, node, problems, built)
         return result
-    return loader.construct_object(node, deep=True)
+    return _scalar(loader, node)
+
+
+def _scalar(loader: yaml.SafeLoader, node: yaml.Node) -> Any:
+    """A scalar node's value; one that Python cannot hold (an integer of 5000 digits, a 13th month) or a string
+    with a lone surrogate (which no file can encode, nor Zenoh) is refused at its line."""
+    try:
+        value = loader.construct_object(node, deep=True)
+    except ValueError as error:  # int() and date() raise it for what PyYAML's patterns let through
+        text = node.value if len(node.value) <= 40 else f"{node.value[:20]}... ({len(node.value)} characters)"
+        why = str(error).partition(":")[0]
+        raise _Refused(None, None, f"'{text}' cannot be read ({why}); quote it to make it text", node.start_mark) \
+            from None
+    if isinstance(value, str):
+        try:
+            value.encode()
+        except UnicodeEncodeError as error:
+            raise _Refused(None, None, f"{value!r:.40} holds {value[error.start]!r}, half of a surrogate pair, "
+                                       f"which is no character; write the character itself", node.start_mark) from None
+    return value
 
 
 def _expanded(node: yaml.Node, sizes: dict) -> int:
@@ -269,7 +316,7 @@ def _construct_collection(loader: yaml.SafeLoader, node: yaml.CollectionNode, pr
             if not isinstance(key_node, yaml.ScalarNode):
                 raise yaml.constructor.ConstructorError(None, None, "a key must be a name, not a list or a mapping",
                                                         key_node.start_mark)
-            key = loader.construct_object(key_node, deep=True)
+            key = _scalar(loader, key_node)
             line = key_node.start_mark.line + 1
             if index >= merged:  # a key of its own overrides a merged one, as YAML says; twice its own is a slip
                 if key in own_keys:
@@ -285,8 +332,9 @@ def _construct_collection(loader: yaml.SafeLoader, node: yaml.CollectionNode, pr
 
 def parse_yaml(text: str, file: str) -> tuple[Any, list[Problem]]:
     """Safely parse YAML into dicts/lists that remember their line numbers."""
-    loader = yaml.SafeLoader(text)
+    loader = None
     try:
+        loader = _Loader(text)  # refuses control characters YAML does not allow
         node = loader.get_single_node()
         if node is None:
             return None, [Problem(file, 1, "the file is empty; a pipeline needs 'name:' and 'operators:'")]
@@ -298,10 +346,17 @@ def parse_yaml(text: str, file: str) -> tuple[Any, list[Problem]]:
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         what = getattr(error, "problem", None) or str(error)
-        return None, [Problem(file, mark.line + 1 if mark else None, f"YAML syntax error: {what}"
+        line = mark.line + 1 if mark else None
+        if isinstance(error, yaml.reader.ReaderError):  # it has no mark, and speaks of a Python string
+            what = f"character {error.character:#x} is not allowed in YAML (of the control characters, only tab and " \
+                   f"line breaks are)"
+            line = text.count("\n", 0, error.position) + 1
+        prefix = "" if isinstance(error, _Refused) else "YAML syntax error: "
+        return None, [Problem(file, line, f"{prefix}{what}"
                               + (f" ({error.context})" if getattr(error, "context", None) else ""))]
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
     return data, [Problem(file, line, message) for line, message in raw]
 
 
@@ -369,9 +424,9 @@ def load(path: str | Path) -> Pipeline:
 
 def loads(text: str, file: str = "<pipeline>") -> Pipeline:
     data, problems = parse_yaml(text, file)
-    if data is None:
+    if data is None and problems:
         raise PipelineError(problems)
-    if not isinstance(data, dict):
+    if not isinstance(data, dict):  # a list, a scalar, or null
         raise PipelineError([Problem(file, 1, "a pipeline is a mapping with 'name:' and 'operators:'")])
     try:
         spec = PipelineSpec.model_validate(data)
@@ -509,7 +564,7 @@ def record_overwrites(spec: PipelineSpec, path: str) -> str | None:
     target = Path(path).resolve()
     for op in spec.operators:
         for name, value in op.params.items():
-            if isinstance(value, str) and value and Path(value).resolve() == target:
+            if isinstance(value, str) and value and "\0" not in value and Path(value).resolve() == target:
                 return (f"the recording '{path}' is also parameter '{name}' of operator '{op.name}': recording "
                         f"would overwrite it; record to another file")
     return None

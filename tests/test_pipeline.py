@@ -263,3 +263,23 @@ def test_a_cpu_the_process_may_not_run_on_is_refused_with_those_it_may(tmp_path)
     message = only(tmp_path, GOOD.replace("    type: print\n", f"    type: print\n    cpu: {count}\n"))
     assert message == (f"{tmp_path / 'p.yaml'}:9: operator 'sink': cpu {count}, but this process may run on {count} "
                        f"CPU{'s' * (count > 1)}; give 0 to {count - 1} (the n-th of them), or leave it out")
+
+
+@pytest.mark.parametrize("text, line, message", [  # each one found by tests/test_fuzz.py
+    ("[" * 2000 + "]" * 2000, 1, "nested deeper than 100 levels; a pipeline is not that deep"),
+    ("name: good\n\x1f", 2, "YAML syntax error: character 0x1f is not allowed in YAML (of the control characters, "
+                            "only tab and line breaks are)"),
+    ("!", 1, "a pipeline is a mapping with 'name:' and 'operators:'"),
+    ("null", 1, "a pipeline is a mapping with 'name:' and 'operators:'"),
+    (GOOD.replace("count: 3", "count: 1" + "0" * 5000), 5, "'1" + "0" * 19 + "... (5001 characters)' cannot be read "
+                                                           "(Exceeds the limit (4300 digits) for integer string "
+                                                           "conversion); quote it to make it text"),
+    (GOOD.replace("name: good", "name: 2001-13-45"), 1, "'2001-13-45' cannot be read (month must be in 1..12); quote "
+                                                        "it to make it text"),
+    (GOOD.replace("{out: x}", '{out: "\\udc80"}'), 6, "'\\udc80' holds '\\udc80', half of a surrogate pair, which is "
+                                                      "no character; write the character itself"),
+    (GOOD.replace("operators:", 'record: {path: "out/\\0x.mcap"}\noperators:'), 2, "'record.path': Value error, a path "
+                                                                                   "cannot hold a NUL character"),
+])
+def test_yaml_that_python_cannot_hold_is_a_problem_at_its_line(tmp_path, text, line, message):
+    assert f"p.yaml:{line}: {message}" in only(tmp_path, text)
