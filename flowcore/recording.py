@@ -56,7 +56,11 @@ from flowcore import bus, messages
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_BYTES = 9 + 20  # opcode, length, summary_start, summary_offset_start, summary_crc
-_DAMAGE = (McapError, struct.error, ValueError, RuntimeError, zstandard.ZstdError)  # what a broken record raises
+_DAMAGE = (McapError, struct.error, ValueError, RuntimeError, zstandard.ZstdError, OverflowError, MemoryError,
+           OSError)
+"""What a broken record raises: besides the readers' own errors, a damaged length or offset makes the mcap
+reader ask for more bytes than an index can hold (OverflowError) or memory can (MemoryError), or seek before
+the start of the file (OSError: EINVAL)."""
 
 
 DAMAGED_FIX = "`flow inspect` says where, `flow recover` saves the whole records before it"
@@ -326,6 +330,10 @@ class _Scan:
                 self.times[channel_id] = [log_time, log_time, 1]
             else:
                 times[0], times[1], times[2] = min(times[0], log_time), max(times[1], log_time), times[2] + 1
+        elif opcode == Opcode.HEADER:  # read, so that what recover keeps opens in a reader, which reads it first
+            if position != len(MAGIC):
+                raise McapError(f"a header record at byte {position}; the only one follows the magic bytes")
+            Header.read(_stream(body))
         elif opcode == Opcode.SCHEMA:
             schema = Schema.read(_stream(body))
             self.summary.schemas[schema.id] = schema
@@ -376,7 +384,18 @@ def _damaged(opcode: int, position: int, error: Exception) -> str:
 
 
 def _stream(body: bytes) -> ReadDataStream:
-    return ReadDataStream(io.BytesIO(body))
+    return ReadDataStream(_Body(body))
+
+
+class _Body(io.BytesIO):
+    """A record's body, read field by field: a field that runs past its end (a damaged length) is damage. The mcap
+    reader would take the short read, and a reader of the whole file would read on into the next record."""
+
+    def read(self, size: int | None = -1) -> bytes:
+        data = super().read(size)
+        if size is not None and 0 <= size != len(data):
+            raise McapError(f"a field of {size} bytes runs past the end of its record")
+        return data
 
 
 def _opcode_name(opcode: int) -> str:
@@ -507,7 +526,12 @@ def _reader_for(channel: Channel, schema: Schema | None) -> tuple[str, Callable 
             raise _Unreadable(
                 f"schema {schema.name!r} is not a flowcore message type; known: {', '.join(messages.names())}"
             ) from None
-        recorded = json.loads(schema.data)
+        try:
+            recorded = json.loads(schema.data)
+        except ValueError as error:  # not UTF-8, or not JSON
+            raise _Unreadable(f"its {schema.name} schema is not JSON ({error})") from None
+        if not isinstance(recorded, dict):
+            raise _Unreadable(f"its {schema.name} schema is not a JSON object")
         if recorded != ours.schema:
             differing = ", ".join(sorted(set(recorded.get("properties", {})) ^ set(ours.schema["properties"])))
             raise _Unreadable(
@@ -694,8 +718,8 @@ def damage(path) -> str | None:
         return None  # a cut file is read up to its cut, which the scan has found
     with open(recording.path, "rb") as file:
         for index in recording.summary.chunk_indexes:
-            file.seek(index.chunk_start_offset + 9)
-            try:
+            try:  # the summary's offset and length may be damaged too
+                file.seek(index.chunk_start_offset + 9)
                 _chunk_records(file.read(index.chunk_length - 9))
             except _DAMAGE as error:
                 return _damaged(Opcode.CHUNK, index.chunk_start_offset, error)

@@ -5,6 +5,7 @@ import math
 import os
 import re
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -19,6 +20,7 @@ from mcap_ros2.writer import Writer as Ros2Writer
 
 from flowcore import messages
 from flowcore.recording import (
+    MAGIC,
     ReadReport,
     RecordingError,
     RecordingWriter,
@@ -387,6 +389,9 @@ UNREADABLE = {  # (message encoding, schema name, schema encoding, schema data) 
     "has no flowcore conversion; supported: sensor_msgs/JointState, sensor_msgs/Imu",
     ("cdr", "std_msgs/msg/String", "ros2idl", b""): "ROS 2 schema encoding 'ros2idl' is not supported; "
     "flowcore reads 'ros2msg'",
+    ("json", "Scalar", "jsonschema", b'{"type": galse}'): "its Scalar schema is not JSON (Expecting value",
+    ("json", "Scalar", "jsonschema", b"\xf3"): "its Scalar schema is not JSON ('utf-8' codec can't decode",
+    ("json", "Scalar", "jsonschema", b"[1]"): "its Scalar schema is not a JSON object",
 }
 
 
@@ -419,3 +424,48 @@ def test_recover_refuses_to_overwrite_its_input(tmp_path):
     path = write_demo(tmp_path / "demo.mcap", count=2)
     with pytest.raises(RecordingError, match="give an output path other than its input"):
         recover(path, path)
+
+
+def damaged_copy(path: Path, at: int, value: bytes) -> Path:
+    """A copy of the recording ``path`` with ``value`` written over its bytes from ``at``."""
+    data = bytearray(path.read_bytes())
+    data[at : at + len(value)] = value
+    copy = path.with_name(f"damaged-{at}.mcap")
+    copy.write_bytes(bytes(data))
+    return copy
+
+
+def test_damaged_lengths_and_offsets_are_damage_not_a_crash(tmp_path):
+    """Found by tests/test_fuzz.py: a length or offset that the chunks' CRCs do not cover, damaged."""
+    path = write_demo(tmp_path / "demo.mcap", flush_interval_s=0, count=20)  # a chunk per message
+    first, third = _index(path).summary.chunk_indexes[0], _index(path).summary.chunk_indexes[2]
+    records_length = third.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + len("zstd")  # the chunk's own fields
+    huge = damaged_copy(path, records_length, b"\xff" * 8)  # more bytes than an index can hold
+    info = inspect(huge)
+    assert not info.complete and info.message_count == 2 and info.stopped_at == third.chunk_start_offset
+    with pytest.raises(RecordingError, match=r"damaged after 2 messages .*`flow recover` saves"):
+        list(read(huge))
+    index = path.read_bytes().find(struct.pack("<QQQ", first.message_start_time, first.message_end_time,
+                                               first.chunk_start_offset), first.chunk_length)
+    far = damaged_copy(path, index + 16, struct.pack("<Q", 1 << 63))  # the summary's offset of the first chunk
+    assert damage(far).startswith("CHUNK record at byte 9223372036854775808 is damaged")
+    with pytest.raises(RecordingError, match="CHUNK record at byte 9223372036854775808 is damaged"):
+        view(far, RerunConfig(path=str(tmp_path / "far.rrd")))
+    header_library = len(MAGIC) + 9 + 4  # the header record: opcode, length, profile (empty), library
+    long_library = damaged_copy(path, header_library, struct.pack("<I", 3584))  # a string past its record
+    assert inspect(long_library).reason.startswith("HEADER record at byte 8 is damaged (a field of 3584 bytes runs "
+                                                   "past the end of its record)")
+    assert recover(long_library, tmp_path / "fixed.mcap").recovered == 0  # nothing is before the damage
+    assert inspect(tmp_path / "fixed.mcap").complete and list(read(tmp_path / "fixed.mcap")) == []
+
+
+def test_a_summary_rerun_cannot_read_is_refused_by_flow_view_in_our_words(tmp_path):
+    """Found by tests/test_fuzz.py: the first summary record's opcode damaged; flowcore's reader skips it, Rerun's
+    reader raises."""
+    path = write_demo(tmp_path / "demo.mcap", count=5)
+    data = path.read_bytes()
+    summary_start = struct.unpack_from("<Q", data, len(data) - len(MAGIC) - 20)[0]
+    damaged = damaged_copy(path, summary_start, b"\xff")
+    with pytest.raises(RecordingError, match=r"damaged-\d+.mcap: Rerun's MCAP reader: Failed to read MCAP summary.*"
+                                             r"`flow recover` saves"):
+        view(damaged, RerunConfig(path=str(tmp_path / "damaged.rrd")))

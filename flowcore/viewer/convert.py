@@ -75,10 +75,11 @@ def view(mcap_path, config: RerunConfig | None = None, *, progress: Progress | N
     keys = sorted(channel.key for channel in shown)
     check(config.blueprint, keys)
     mapper = Mapper(config)
+    read_report = recording.ReadReport()
+    blocks = _blocks(mcap_path, shown, read_report)  # a damaged file is refused here, before any .rrd is written
     stream, url = open_stream(config, mcap_path.stem)
     total, done = sum(channel.count for channel in shown), 0
-    read_report = recording.ReadReport()
-    for channel, times, payloads in _blocks(mcap_path, shown, read_report):
+    for channel, times, payloads in blocks:
         mapper.add_many(channel.key, channel.type_name, payloads, times)
         done += len(payloads)
         if mapper.pending >= batch:
@@ -99,13 +100,20 @@ def view(mcap_path, config: RerunConfig | None = None, *, progress: Progress | N
 
 def _blocks(path: Path, channels: list[ChannelInfo], report: recording.ReadReport):
     """(channel, event times, payloads) blocks of ``channels``: the JSON ones of a complete file by Rerun's
-    reader, the others by flowcore's; ``report`` tells whether the file is complete."""
+    reader, the others by flowcore's; ``report`` tells whether the file is complete. The file is checked at the
+    call, the blocks read as they are taken."""
     if not channels:
-        return
+        return iter(())
     everything = recording.read(path, keys=[channel.key for channel in channels], report=report)
     fast = [channel for channel in channels if channel.message_encoding == "json"] if report.complete else []
     if fast and (damaged := recording.damage(path)):  # Rerun's reader trusts the summary, and aborts on damage
         raise RecordingError(f"{path}: {damaged}; {recording.DAMAGED_FIX}")
+    return _read_blocks(path, channels, fast, everything)
+
+
+def _read_blocks(path: Path, channels: list[ChannelInfo], fast: list[ChannelInfo], everything):
+    """The blocks of :func:`_blocks`: those of ``fast`` by Rerun's reader, the others from ``everything`` (the read
+    of all ``channels``), or from a read of their own once Rerun's has been through the file."""
     if fast:
         yield from _json_blocks(path, fast)
     rest = [channel for channel in channels if channel not in fast]
@@ -131,20 +139,23 @@ def _json_blocks(path: Path, channels: list[ChannelInfo]):
     """Raw JSON payloads per Rerun chunk. The reader names each chunk by entity path; the static schema chunk
     of that entity gives its MCAP topic (a block that comes before it waits for it)."""
     by_topic = {channel.topic: channel for channel in channels}
-    reader = McapReader(
-        path, decoders=["raw", "schema"], include_topic_regex=[f"^{re.escape(topic)}$" for topic in by_topic]
-    )
     topics: dict[str, str] = {}
     waiting: dict[str, list] = {}
-    for chunk in reader.stream():
-        rows = chunk.to_record_batch()
-        if chunk.is_static:
-            topic = topics[chunk.entity_path] = rows.column("McapChannel:topic")[0][0].as_py()
-            yield from ((by_topic[topic], *block) for block in waiting.pop(chunk.entity_path, []))
-        elif chunk.entity_path in topics:
-            yield by_topic[topics[chunk.entity_path]], *_messages(rows)
-        else:
-            waiting.setdefault(chunk.entity_path, []).append(_messages(rows))
+    try:
+        reader = McapReader(
+            path, decoders=["raw", "schema"], include_topic_regex=[f"^{re.escape(topic)}$" for topic in by_topic]
+        )
+        for chunk in reader.stream():
+            rows = chunk.to_record_batch()
+            if chunk.is_static:
+                topic = topics[chunk.entity_path] = rows.column("McapChannel:topic")[0][0].as_py()
+                yield from ((by_topic[topic], *block) for block in waiting.pop(chunk.entity_path, []))
+            elif chunk.entity_path in topics:
+                yield by_topic[topics[chunk.entity_path]], *_messages(rows)
+            else:
+                waiting.setdefault(chunk.entity_path, []).append(_messages(rows))
+    except (RuntimeError, ValueError) as error:  # damage that the chunks' CRCs do not cover (a record's length)
+        raise RecordingError(f"{path}: Rerun's MCAP reader: {error}; {recording.DAMAGED_FIX}") from None
     if waiting:
         raise RecordingError(f"{path}: Rerun's MCAP reader gave no channel for {', '.join(waiting)}")
 
