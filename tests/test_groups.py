@@ -51,32 +51,49 @@ def start_router() -> tuple[subprocess.Popen, str]:
     return router, line.split()[4].rstrip(";")
 
 
-def test_three_groups_through_the_router_record_what_one_process_records(tmp_path, namespace):
-    alone = tmp_path / "alone.mcap"
-    one = subprocess.run([*FLOW, "run", str(three_groups(tmp_path, namespace, alone))], cwd=ROOT,
+def run_alone(tmp_path: Path, namespace: str) -> list[tuple[str, int, bytes]]:
+    """What the three groups record run in one process, in ``namespace``."""
+    path = tmp_path / "alone.mcap"
+    one = subprocess.run([*FLOW, "run", str(three_groups(tmp_path, namespace, path))], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert one.returncode == 0, one.stderr
+    return recorded(path)
+
+
+def in_namespace(messages: list[tuple[str, int, bytes]], namespace: str, other: str) -> list[tuple[str, int, bytes]]:
+    return [(key.replace(namespace, other), time_ns, payload) for key, time_ns, payload in messages]
+
+
+def run_connected(path: Path, groups: dict[str, tuple[list[str], str]]) -> None:
+    """Run each group of ``path`` behind its command prefix (none, or `ip netns exec HOST`) with ``--connect`` to its
+    endpoint, side by side; every one must finish with 0."""
+    processes: dict[str, subprocess.Popen] = {}
+    try:
+        for group, (prefix, endpoint) in groups.items():
+            processes[group] = subprocess.Popen([*prefix, *FLOW, "run", str(path), "--group", group, "--connect",
+                                                 endpoint], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                                stderr=subprocess.PIPE, text=True)
+        errors = {group: process.communicate(timeout=60)[1] for group, process in processes.items()}
+        assert all(process.returncode == 0 for process in processes.values()), errors
+    finally:
+        for process in processes.values():
+            process.kill()
+
+
+def test_three_groups_through_the_router_record_what_one_process_records(tmp_path, namespace):
+    expected = run_alone(tmp_path, namespace)
+    assert len(expected) == 300
     split = tmp_path / "split.mcap"
     # gossip off: each group meets only the router, as on machines whose loopback the others cannot reach
     path = three_groups(tmp_path, namespace + "s", split, extra="zenoh: {scouting: {gossip: {enabled: false}}}")
     router, endpoint = start_router()
-    groups: dict[str, subprocess.Popen] = {}
     try:
-        groups = {group: subprocess.Popen([*FLOW, "run", str(path), "--group", group, "--connect", endpoint],
-                                          cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-                  for group in ("main", "learner", "sensors")}
-        errors = {group: process.communicate(timeout=60)[1] for group, process in groups.items()}
-        assert all(process.returncode == 0 for process in groups.values()), errors
+        run_connected(path, {group: ([], endpoint) for group in ("main", "learner", "sensors")})
     finally:
-        for process in groups.values():
-            process.kill()
         router.send_signal(signal.SIGINT)
         router_err = router.communicate(timeout=10)[1]
     assert router.returncode == 128 + signal.SIGINT and "Traceback" not in router_err, router_err
-    expected = recorded(alone)
-    assert len(expected) == 300
-    assert recorded(split) == [(key.replace(namespace, namespace + "s"), time_ns, payload)
-                               for key, time_ns, payload in expected]
+    assert recorded(split) == in_namespace(expected, namespace, namespace + "s")
 
 
 def sh(*command: str) -> None:
@@ -115,30 +132,19 @@ def hosts():
 
 
 def test_three_groups_on_three_hosts_meet_through_the_router_on_a_fourth(tmp_path, namespace, hosts):
-    alone = tmp_path / "alone.mcap"
-    one = subprocess.run([*FLOW, "run", str(three_groups(tmp_path, namespace, alone))], cwd=ROOT,
-                         capture_output=True, text=True, timeout=60)
-    assert one.returncode == 0, one.stderr
+    expected = run_alone(tmp_path, namespace)
     split = tmp_path / "hosts.mcap"
     path = three_groups(tmp_path, namespace + "h", split)
     router = subprocess.Popen(["ip", "netns", "exec", hosts[0], *FLOW, "router", "--listen", "tcp/0.0.0.0:7447"],
                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    groups: dict[str, subprocess.Popen] = {}
     try:
         assert router.stdout.readline().startswith("flow router: listening on tcp/0.0.0.0:7447"), router.stderr.read()
-        groups = {group: subprocess.Popen(["ip", "netns", "exec", host, *FLOW, "run", str(path), "--group", group,
-                                           "--connect", f"tcp/10.77.{index}.1:7447"], cwd=ROOT,
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-                  for index, (group, host) in enumerate(zip(("main", "learner", "sensors"), hosts[1:]), 1)}
-        errors = {group: process.communicate(timeout=60)[1] for group, process in groups.items()}
-        assert all(process.returncode == 0 for process in groups.values()), errors
+        run_connected(path, {group: (["ip", "netns", "exec", host], f"tcp/10.77.{index}.1:7447")
+                             for index, (group, host) in enumerate(zip(("main", "learner", "sensors"), hosts[1:]), 1)})
     finally:
-        for process in groups.values():
-            process.kill()
         router.send_signal(signal.SIGINT)
         router.communicate(timeout=10)
-    assert recorded(split) == [(key.replace(namespace, namespace + "h"), time_ns, payload)
-                               for key, time_ns, payload in recorded(alone)]
+    assert recorded(split) == in_namespace(expected, namespace, namespace + "h")
 
 
 def test_router_refuses_what_is_no_endpoint():
@@ -190,18 +196,14 @@ class Spawned:
 
 
 def test_spawn_groups_runs_every_group_under_one_summary_and_records_what_one_process_does(tmp_path, namespace):
-    alone, spawned = tmp_path / "alone.mcap", tmp_path / "spawned.mcap"
-    one = subprocess.run([*FLOW, "run", str(three_groups(tmp_path, namespace, alone))], cwd=ROOT,
-                         capture_output=True, text=True, timeout=60)
-    assert one.returncode == 0, one.stderr
+    expected, spawned = run_alone(tmp_path, namespace), tmp_path / "spawned.mcap"
     run = Spawned(three_groups(tmp_path, namespace + "s", spawned))
     err = run.finish()
     assert run.process.returncode == 0, err
     assert err.count("operator  type") == 1  # one table for the pipeline, its rows in the pipeline's order
     assert [line.split()[0] for line in err.splitlines() if line.split()[:1] in (["gen"], ["learner"], ["sink"])] == [
         "gen", "learner", "sink"]
-    assert recorded(spawned) == [(key.replace(namespace, namespace + "s"), time_ns, payload)
-                                 for key, time_ns, payload in recorded(alone)]
+    assert recorded(spawned) == in_namespace(expected, namespace, namespace + "s")
 
 
 def live_groups(tmp_path: Path, namespace: str, policy: str, lease_s: float = 2.0, more: str = "",
