@@ -10,11 +10,24 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from hypothesis import settings
 
 from flowcore import Field, Operator, Params, pipeline, registry
 from flowcore.runtime import Runtime
 
 _counter = itertools.count()
+
+# Hypothesis profiles for the fuzz tests (tests/test_fuzz.py). ``ci``, the default, runs a bounded and fixed set of
+# examples, the same on every run; ``long`` (``--hypothesis-profile long``, or FLOWCORE_HYPOTHESIS_PROFILE=long)
+# explores many random ones. Neither keeps a database: nothing is written into the repository.
+settings.register_profile("ci", max_examples=40, deadline=None, database=None, derandomize=True, print_blob=True)
+settings.register_profile("long", max_examples=2000, deadline=None, database=None, print_blob=True)
+settings.load_profile(os.environ.get("FLOWCORE_HYPOTHESIS_PROFILE", "ci"))
+
+
+def pytest_configure(config) -> None:
+    config.addinivalue_line("markers", "fuzz: hypothesis-generated input (pipelines, recordings, samples); "
+                                       "`-m fuzz --hypothesis-profile long` runs many more examples")
 
 
 @pytest.fixture
