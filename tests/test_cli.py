@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 from conftest import wait_for
-from flowcore import bus, cli
+from flowcore import bus, cli, pipeline
+from flowcore.runtime.presence import presence_prefix
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -171,9 +172,9 @@ def test_view_of_an_rrd_refuses_what_only_a_recording_can_do(tmp_path, flags):
 
 def test_echo_and_hz_see_a_running_pipeline(tmp_path, namespace):
     process = subprocess.Popen([sys.executable, "-m", "flowcore.cli", "run", str(live_pipeline(tmp_path, namespace))],
-                               cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(1.0)
+        assert process.stdout.readline().startswith(f"{namespace}/x @ ")  # it runs
         echo = flow("echo", f"{namespace}/**", "--count", "5", timeout=30)
         assert echo.returncode == 0, echo.stderr
         lines = echo.stdout.strip().splitlines()
@@ -217,7 +218,12 @@ def test_groups_split_a_pipeline_over_two_processes(tmp_path, namespace):
     # the consumer group starts second; the source group waits for it, so nothing is lost
     sensors = subprocess.Popen([sys.executable, "-m", "flowcore.cli", "run", str(path), "--group", "sensors"],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.0)
+    session = bus.open_session()
+    try:  # the source's group is up first: its operator's token says so
+        ready = f"{presence_prefix(pipeline.load(path))}/ready/gen"
+        assert wait_for(lambda: list(session.liveliness().get(ready, timeout=0.5)), 30), "group sensors never came up"
+    finally:
+        session.close()
     compute = flow("run", str(path), "--group", "compute", timeout=60)
     out, err = sensors.communicate(timeout=30)
     assert sensors.returncode == 0, err
