@@ -13,14 +13,16 @@
 # demonstrator's rest pose (shoulder pitch 0.82, yaw 2.42, roll 1.58, elbow pitch 0.35, elbow roll 1.57 rad at the
 # recording's start) is Baxter's home pose (s0 0, s1 -0.55, e0 0, e1 0.75, w1 1.26), and each angle's range on the
 # recording stays inside the joint's limits:
-#   left_s0 (shoulder yaw, about the vertical)  = -(shoulder_yaw - 2.42)     yaw 1.83..2.72   -> s0 -0.30..0.59  (+-1.70)
+#   left_s0 (shoulder yaw, about the vertical)  = shoulder_yaw - 2.42        yaw 1.83..2.72   -> s0 -0.59..0.30  (+-1.70)
 #   left_s1 (shoulder pitch, raises the arm)    = -(shoulder_pitch - 0.82) - 0.55   pitch 0.82..1.86 -> s1 -1.59..-0.55 (-2.15..1.05)
 #   left_e0 (upper-arm roll)                    = shoulder_roll - 1.58       roll 0.82..1.58  -> e0 -0.76..0     (+-3.05)
 #   left_e1 (elbow bend, 0 straight in both)    = elbow_pitch + 0.40         pitch 0.35..0.94 -> e1 0.75..1.34   (-0.05..2.62)
 #   left_w0 (forearm roll)                      = elbow_roll - 1.57          roll 1.57..2.30  -> w0 0..0.73      (+-3.06)
 #   left_w1, left_w2 (the wrist: the human angles have no wrist)  held at home, 1.26 and 0 (scale 0)
-# The human angles are unsigned (eq. 2), so each sign is the one that moves the robot's joint the way the human's
-# moves from rest over the wiping task; the mujoco operator clips what would leave the limits, and counts it.
+# The human angles are unsigned (eq. 2), so a sign is a choice. The yaw grows as the arm swings out to the side
+# (away from the neck), and a positive s0 turns Baxter's left arm out to its left (+y): so the raise forward and
+# the move out to the left of the wiping task come out as the robot's. The pitch grows as the arm rises, s1 falls.
+# The rolls keep the human's sense from rest. The mujoco operator clips what would leave the limits, and counts it.
 name: teach_by_demo
 description: replayed Kinect + Myo demonstrations -> Kalman fusion -> DTW alignment -> broad learning -> Baxter arm
 namespace: teach_by_demo
@@ -70,7 +72,9 @@ operators:
     outputs: {aligned: aligned/joint_angles, demonstrations: aligned/demonstrations}
   - name: learner
     type: broad_net                                # type: elm for the paper's baseline (condition 3)
-    params: {feature_groups: 6, enhancement_groups: 8, node_budget: 140}   # the paper's m = 6, n = 8
+    # the paper's m = 6 mapped and n = 8 enhancement groups, grown by groups of 10 (eqs. 15-16) while the training
+    # RMSE is above 2 degrees, up to 240 nodes
+    params: {feature_groups: 6, enhancement_groups: 8, target_error: 0.035, node_budget: 240}
     inputs: {aligned: aligned/joint_angles, demonstrations: aligned/demonstrations}
     outputs: {learned: learned/joint_angles, reference: learned/reference, summary: learned/summary}
   - name: retarget
@@ -78,8 +82,8 @@ operators:
     params:
       targets: [left_s0, left_s1, left_e0, left_e1, left_w0, left_w1, left_w2]
       sources: [shoulder_yaw, shoulder_pitch, shoulder_roll, elbow_pitch, elbow_roll, shoulder_pitch, shoulder_pitch]
-      scale: [-1, -1, 1, 1, 1, 0, 0]
-      offset: [2.42, 0.27, -1.58, 0.40, -1.57, 1.26, 0]
+      scale: [1, -1, 1, 1, 1, 0, 0]
+      offset: [-2.42, 0.27, -1.58, 0.40, -1.57, 1.26, 0]
     inputs: {in: learned/joint_angles}
     outputs: {out: robot/command}
   - name: arm

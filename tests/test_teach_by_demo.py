@@ -46,8 +46,10 @@ def test_the_pipeline_learns_the_demonstrated_trajectory_and_the_arm_executes_it
     events = [data for data, _ in first["aligned/demonstrations"]]
     assert len(events) >= 4
     [(summary, _)] = first["learned/summary"]
-    assert summary["data"]["demonstrations"] == len(events) and summary["data"]["nodes"] == 140
-    assert "fallbacks" in summary["data"]
+    assert summary["data"]["demonstrations"] == len(events)
+    grown = summary["data"]["nodes"] - 140  # the paper's 6 x 10 + 8 x 10, then groups of 10 to 2 degrees or 240
+    assert grown % 10 == 0 and (summary["data"]["training_rmse"] <= 0.035 or grown == 100)
+    assert sum(summary["data"]["branches"].values()) == grown // 10 and summary["data"]["fallbacks"] >= 0
     learned, reference = positions(first["learned/joint_angles"]), positions(first["learned/reference"])
     assert first["learned/joint_angles"][0][0]["name"] == JOINTS
     assert len(learned) == events[0]["data"]["samples"] == len(reference)
