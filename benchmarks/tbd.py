@@ -1,21 +1,22 @@
 """Teaching by demonstration on recordings/teaching.mcap: the paper's three conditions, fusion against the Kinect,
 incremental node insertion against a full solve, online DTW, and the pipeline against real time, in one run.
 
-    python -m benchmarks.tbd [--repeats 3]
+    python -m benchmarks.tbd [--repeats 3] [--seeds 5]
 
 Li, Zhong, Yang, Yang, "An Incremental Learning Framework to Enhance Teaching by Demonstration Based on Multimodal
 Sensor Fusion" (Front. Neurorobot. 2020), Figs. 10-12 and Sec. 4.
 
 - **Conditions** (pipelines/teach_by_demo.yaml, run whole, recorded, scored from the recording): 1, Kinect only
   + broad net (the pipeline without its fusion: dtw_align takes the Kinect's angles); 2, fused + broad net (the
-  shipped pipeline, Rerun included: also the speed run); 3, fused + ELM (``type: elm``, 11 hidden neurons). The
+  shipped pipeline; its first seed's run, Rerun included, is the speed run); 3, fused + ELM (``type: elm``, 11
+  hidden neurons); each with the learner seeded 0 .. ``seeds`` - 1 (the fusion and alignment draw nothing). The
   learned trajectory's RMSE and MAE (degrees) per joint against the ground truth: the true angles of the reference
   demonstration (the one dtw_align warps the others onto) at its samples' times, i.e. the truth of what the
   aligned demonstrations are the time base of. The paper scores against the executed robot's joints instead
   (Fig. 12, as areas, without numbers). The start-to-end distance of the executed end-effector path (m): first
   to last ``robot/ee_pose``. The paper's: 0.8825, 0.0135, 0.0778 (its units are not stated).
 - **Fusion**: benchmarks/fusion.py's table (RMSE against the truth per joint; cost per step).
-- **Insertion**: the broad net on condition 2's aligned demonstrations, from the pipeline's 140 nodes (6 x 10
+- **Insertion**: the broad net on condition 2's aligned demonstrations, from 140 nodes (the pipeline's 6 x 10
   mapped, 8 x 10 enhancement) to 860 by groups of 10; at each size shown, one insertion's wall time against a full
   solve of the grown matrix (:func:`operators.teaching.broad_net.ridge_pinv` and the weights, what a fit and the
   guard use), against the pseudo-inverse by the normal equations ``(A^T A + ridge I)^-1 A^T`` (the BLS reference
@@ -64,9 +65,9 @@ CONDITIONS = {1: "Kinect + broad net", 2: "fused + broad net", 3: "fused + ELM"}
 SIZES = (150, 300, 450, 600, 750, 860)
 
 
-def condition_pipeline(condition: int, out: Path) -> pipeline.Pipeline:
-    """pipelines/teach_by_demo.yaml as the condition needs it, recorded to ``out`` (Rerun kept for condition 2
-    only, saved beside ``out``)."""
+def condition_pipeline(condition: int, out: Path, seed: int, viewer: bool) -> pipeline.Pipeline:
+    """pipelines/teach_by_demo.yaml as the condition needs it, its learner seeded with ``seed``, recorded to
+    ``out``, with its Rerun views saved beside it when ``viewer`` (else none)."""
     spec = yaml.safe_load(PIPELINE.read_text())
     spec.update(namespace=f"tbd{condition}x{time.monotonic_ns() % 10**6}", record={"path": str(out)})
     operators = {operator["name"]: operator for operator in spec["operators"]}
@@ -75,7 +76,8 @@ def condition_pipeline(condition: int, out: Path) -> pipeline.Pipeline:
         operators["alignment"]["inputs"]["joints"] = "kinect/joint_angles"
     if condition == 3:
         operators["learner"].update(type="elm", params={})
-    if condition == 2:
+    operators["learner"]["params"]["seed"] = seed
+    if viewer:
         spec["rerun"]["path"] = str(out.with_suffix(".rrd"))
     else:
         del spec["rerun"]
@@ -114,18 +116,22 @@ def score(channels: dict, measured_key: str) -> dict:
             "summary": channels["learned/summary"][0][1]["data"]}
 
 
-def run_conditions(folder: Path) -> tuple[dict[int, dict], dict, dict]:
-    """Every condition's score, condition 2's recording, and the speed run's numbers."""
-    scores, speed, kept = {}, {}, {}
-    for condition in CONDITIONS:
-        out = folder / f"condition{condition}.mcap"
-        seconds, _ = timed_run(condition_pipeline(condition, out))
-        channels = recorded(out)
-        scores[condition] = score(channels, "kinect/joint_angles" if condition == 1 else "fused/joint_angles")
-        if condition == 2:
-            first, last = time_range(RECORDING)
-            speed = {"wall_s": seconds, "recording_s": (last - first) / 1e9}
-            kept = channels
+def run_conditions(folder: Path, seeds: int) -> tuple[dict[int, list[dict]], dict, dict]:
+    """Every condition's scores, one per seed; the first seed's condition 2 recording, and the speed of that run
+    (the shipped pipeline, Rerun included)."""
+    scores: dict[int, list[dict]] = {condition: [] for condition in CONDITIONS}
+    speed, kept = {}, {}
+    for seed in range(seeds):
+        for condition in CONDITIONS:
+            out = folder / f"condition{condition}seed{seed}.mcap"
+            shipped = condition == 2 and seed == 0
+            seconds, _ = timed_run(condition_pipeline(condition, out, seed, viewer=shipped))
+            channels = recorded(out)
+            measured = "kinect/joint_angles" if condition == 1 else "fused/joint_angles"
+            scores[condition].append(score(channels, measured))
+            if shipped:
+                first, last = time_range(RECORDING)
+                speed, kept = {"wall_s": seconds, "recording_s": (last - first) / 1e9}, channels
     return scores, kept, speed
 
 
@@ -166,21 +172,29 @@ def insertion_rows(channels: dict, sizes=SIZES) -> list[dict]:
     return rows
 
 
-def print_conditions(scores: dict[int, dict], names) -> None:
-    print("| condition | joint | RMSE (deg) | MAE (deg) |")
+def print_conditions(scores: dict[int, list[dict]], names) -> None:
+    """Per joint, the mean over the seeds; the distance's mean with its range over the seeds."""
+    seeds = len(scores[1])
+    print(f"| condition | joint | RMSE (deg) | MAE (deg) |   (mean over {seeds} seeds)")
     print("|---|---|---|---|")
-    for condition, result in scores.items():
+    for condition, results in scores.items():
+        rmse, mae = (np.mean([result[key] for result in results], axis=0) for key in ("rmse", "mae"))
         for j, name in enumerate(names):
-            print(f"| {condition}: {CONDITIONS[condition]} | {name} | {result['rmse'][j]:.2f} | {result['mae'][j]:.2f} |")
-        print(f"| {condition}: {CONDITIONS[condition]} | mean | {result['rmse'].mean():.2f} | "
-              f"{result['mae'].mean():.2f} |")
+            print(f"| {condition}: {CONDITIONS[condition]} | {name} | {rmse[j]:.2f} | {mae[j]:.2f} |")
+        print(f"| {condition}: {CONDITIONS[condition]} | mean | {rmse.mean():.2f} | {mae.mean():.2f} |")
     print()
-    print("| condition | ee start-to-end distance (m) | paper | nodes | training RMSE (deg) | guard fallbacks |")
+    print("| condition | ee start-to-end distance (m), mean [min, max] | paper | nodes | training RMSE (deg) | "
+          "guard fallbacks (all seeds) |")
     print("|---|---|---|---|---|---|")
-    for condition, result in scores.items():
-        summary = result["summary"]
-        print(f"| {condition}: {CONDITIONS[condition]} | {result['distance']:.4f} | {PAPER_DISTANCE[condition]} | "
-              f"{summary['nodes']} | {np.degrees(summary['training_rmse']):.2f} | {summary.get('fallbacks', '-')} |")
+    for condition, results in scores.items():
+        distances = [result["distance"] for result in results]
+        summaries = [result["summary"] for result in results]
+        nodes = sorted({summary["nodes"] for summary in summaries})
+        training = np.degrees(np.mean([summary["training_rmse"] for summary in summaries]))
+        fallbacks = sum(summary.get("fallbacks", 0) for summary in summaries)
+        print(f"| {condition}: {CONDITIONS[condition]} | {np.mean(distances):.4f} [{min(distances):.4f}, "
+              f"{max(distances):.4f}] | {PAPER_DISTANCE[condition]} | {'/'.join(map(str, nodes))} | "
+              f"{training:.2f} | {fallbacks if condition != 3 else '-'} |")
 
 
 def print_insertion(rows: list[dict]) -> None:
@@ -199,10 +213,11 @@ def print_insertion(rows: list[dict]) -> None:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats of the fusion and DTW tables")
+    parser.add_argument("--seeds", type=int, default=5, help="learner seeds (0 .. N-1) of each condition")
     args = parser.parse_args(argv)
     streams = read_fusion_streams(RECORDING)
     with tempfile.TemporaryDirectory() as folder:
-        scores, fused_run, speed = run_conditions(Path(folder))
+        scores, fused_run, speed = run_conditions(Path(folder), args.seeds)
     print("## The paper's three conditions (learned trajectory against the truth)\n")
     print_conditions(scores, streams["names"])
     print("\n## Fusion against the Kinect\n")
