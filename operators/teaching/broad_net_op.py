@@ -6,13 +6,14 @@ from __future__ import annotations
 import numpy as np
 
 from flowcore import Field, Operator, Params, Sample
-from operators.teaching.broad_net import ELM, BroadNet, phase_features
+from operators.teaching.broad_net import ELM, RIDGE, BroadNet, phase_features
 
 
 class _TrajectoryParams(Params):
     harmonics: int = Field(0, ge=0, le=8, description="sin/cos pairs of the phase added to the input "
                            "(operators.teaching.broad_net.phase_features); 0: the phase alone")
-    ridge: float = Field(2.0 ** -20, gt=0, description="ridge lambda of the output weights (eq. 14)")
+    ridge: float = Field(RIDGE, gt=0, description="ridge lambda of the output weights (eq. 14); default 2^-20, see "
+                         "operators.teaching.broad_net.RIDGE")
     seed: int = Field(0, description="seeds the network's random maps")
 
 
