@@ -3,6 +3,8 @@ the grown matrix, both branches of eq. 16, the conditioning guard, growth, and t
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -48,14 +50,19 @@ def test_the_c_zero_branch_with_i_plus_dtd_equals_a_full_solve():
     x, y = rng.normal(size=(20, 12)), rng.normal(size=(20, 2))  # more nodes than samples: every new node is in span
     net = BroadNet(feature_groups=2, feature_nodes=6, enhancement_groups=4, enhancement_nodes=10, ridge=TIGHT,
                    shrink=2.0).fit(x, y)
-    for _ in range(2):
-        assert net.add_enhancement_nodes() == "c_zero"
-        assert full_solve_error(net)[0] <= 1e-8
-    # the printed (I - D^T D)^-1 instead: the same insertion, far from the solve
-    d = net.pinv[:-10] @ net.matrix[:, -10:]
-    wrong = np.linalg.solve(np.eye(10) - d.T @ d, d.T @ net.pinv[:-10])
-    weights = np.vstack([net.pinv[:-10] - d @ wrong, wrong]) @ net.targets
-    assert np.linalg.norm(net.matrix @ weights - net.targets) > 1e-3 * np.linalg.norm(net.targets)
+    assert net.add_enhancement_nodes() == "c_zero"
+    before = copy.deepcopy(net)
+    assert net.add_enhancement_nodes() == "c_zero"
+    fitted, weights = full_solve_error(net)
+    # any weights interpolate 20 samples; the ridge solution is the one of least norm, and the branch is exact to
+    # O(ridge / s_min(A)^2) there
+    assert fitted <= 1e-8 and weights <= 1e-4
+    # the same insertion with the printed (I - D^T D)^-1: other weights, far from the ridge solution
+    d = before.pinv @ net.matrix[:, -10:]
+    wrong = np.linalg.solve(np.eye(10) - d.T @ d, d.T @ before.pinv)
+    wrong_weights = np.vstack([before.pinv - d @ wrong, wrong]) @ net.targets
+    solved = ridge_pinv(net.matrix, TIGHT) @ net.targets
+    assert np.linalg.norm(wrong_weights - solved) > 0.1 * np.linalg.norm(solved)
 
 
 def test_the_guard_solves_nearly_dependent_nodes_in_full_and_says_so():

@@ -135,7 +135,7 @@ class BroadNet:
 
     The branch is chosen by C's numerical rank, not by an exact-zero test (rounding makes C nonzero always, and
     ``C^+`` of rounding noise ruins the weights): C counts as zero when its largest singular value is at most
-    ``sqrt(rank_tol * ridge)`` (CᵀC is then negligible beside ``ridge (I + D^T D)``, where both branches agree)
+    ``sqrt(rank_tol * ridge)`` (C^T C is then negligible beside ``ridge (I + D^T D)``, where both branches agree)
     or rounding level, ``max(N, k) eps |H|``. **Conditioning guard**: when the k x k matrix that the branch
     inverts has a condition number above ``max_condition``, or the updated weights leave the ridge normal
     equations unsatisfied by more than ``max_residual`` (relative), the grown matrix is solved in full instead;
