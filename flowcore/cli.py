@@ -1,8 +1,10 @@
 """The ``flow`` command line: run, validate, operators, echo, hz, record, replay, inspect, view, recover, router.
 
-Exit codes: 0 success, 1 runtime failure, 2 invalid pipeline or usage; 128 + the signal's number for a command a
-signal ended, as a shell reports it: 130 Ctrl-C, 143 SIGTERM, and 141 (SIGPIPE) when the reader of its output closed
-it (``flow inspect FILE | head -1``), which ends the command quietly, as it ends a Unix tool.
+Exit codes: 0 success, 1 runtime failure, 2 invalid pipeline or usage; 128 + the signal's number for a run a
+signal cut short, as a shell reports it: 130 Ctrl-C, 143 SIGTERM (``flow run``, ``flow replay``, which end by
+themselves); and 141 (SIGPIPE) for any command whose reader closed its output (``flow inspect FILE | head -1``),
+which ends it quietly, as it ends a Unix tool. The commands that run until Ctrl-C (echo, hz, record, router) end
+with 0 on it or on SIGTERM, as tcpdump does: that is how they are meant to end.
 """
 
 from __future__ import annotations
@@ -25,8 +27,7 @@ from flowcore.recording import RecordingError
 from flowcore.wire import DATA, END, received, type_of_encoding
 
 OK, FAILED, INVALID = 0, 1, 2
-SIGNALLED = 128  # the exit code of a command a signal ended, less the signal's number
-CLOSED_OUTPUT = SIGNALLED + signal.SIGPIPE
+CLOSED_OUTPUT = 128 + signal.SIGPIPE  # a command whose reader closed its output, as a shell reports SIGPIPE
 STOP_LOOK_S = 0.2  # how often a command that runs until Ctrl-C looks whether it was stopped
 
 
@@ -279,8 +280,8 @@ def _listen(args, on_sample) -> int:
     subscriber = session.declare_subscriber(key, callback)
     try:
         done.wait(args.duration)
-    except KeyboardInterrupt:
-        code[0] = SIGNALLED + signal.SIGINT
+    except KeyboardInterrupt:  # how a listener is meant to end
+        pass
     subscriber.undeclare()
     session.close()
     return code[0]
@@ -353,13 +354,7 @@ def cmd_record(args) -> int:
         session.close()
         return INVALID
     deadline = None if args.duration is None else time.monotonic() + args.duration
-    stopped_by = []
-
-    def stop(signum: int) -> None:
-        stopped_by.append(signum)
-        recorder.stop()
-
-    with stopped_by_signals(stop):
+    with stopped_by_signals(lambda signum: recorder.stop()):
         recorder.start()
         print(f"recording {' '.join(args.keyexpr)} to {args.output}; Ctrl-C stops", file=sys.stderr, flush=True)
         while not recorder.done.wait(0.1):
@@ -368,7 +363,7 @@ def cmd_record(args) -> int:
     recorder.close()
     session.close()
     print(recorder.report(), file=sys.stderr)
-    return SIGNALLED + stopped_by[0] if stopped_by else OK
+    return OK
 
 
 def cmd_replay(args) -> int:
@@ -471,7 +466,7 @@ def cmd_router(args) -> int:
         while not stopped_by:
             time.sleep(STOP_LOOK_S)
     session.close()
-    return SIGNALLED + stopped_by[0]
+    return OK
 
 
 def cmd_inspect(args) -> int:

@@ -92,7 +92,7 @@ def test_three_groups_through_the_router_record_what_one_process_records(tmp_pat
     finally:
         router.send_signal(signal.SIGINT)
         router_err = router.communicate(timeout=10)[1]
-    assert router.returncode == 128 + signal.SIGINT and "Traceback" not in router_err, router_err
+    assert router.returncode == 0 and "Traceback" not in router_err, router_err  # Ctrl-C is how it ends
     assert recorded(split) == in_namespace(expected, namespace, namespace + "s")
 
 

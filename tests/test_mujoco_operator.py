@@ -368,7 +368,7 @@ def test_wallclock_stops_within_2_s_of_ctrl_c(tmp_path, namespace):
             timer.cancel()  # a SIGINT outside the block would interrupt pytest itself
     returned = time.monotonic()
     ops = {runner.name: runner.operator for runner in runtime.runners}
-    assert code == 0 and not runtime.faults
+    assert code == 128 + signal.SIGINT and not runtime.faults  # 130: a run Ctrl-C cut short
     assert interrupted and returned - interrupted[0] < 2.0
     assert not ops["arm"]._stepper.is_alive()
     assert len(ops["states"].seen) > 30, "it ran until then"

@@ -77,8 +77,9 @@ class Runtime:
                 runner.outputs.observe(tap.local)
         producers = producers_elsewhere(pipeline, self.groups)
         self.presence = Presence(pipeline, self.session, self.runners, self.stop_event, log, supervised)
-        for source in (source for runner in self.runners for source in runner.inputs.inputs if rejoin):
-            source.joins_late = True
+        if rejoin:
+            for source in (source for runner in self.runners for source in runner.inputs.inputs):
+                source.joins_late = True
         self.watchdog = Watchdog(self.runners, producers, log)
 
     def _nodes(self) -> list[Node]:
