@@ -51,8 +51,6 @@ def cmd_run(args) -> int:
     if unknown:
         print(f"{args.pipeline}: no group {', '.join(unknown)}; its groups: {', '.join(loaded.groups)}", file=sys.stderr)
         return INVALID
-    if args.spawn_groups:
-        return _spawn_groups(loaded, args)
     if args.connect:  # a client of that router, in place of the zenoh: section's connect endpoints (bus.py says why)
         loaded.spec.zenoh = bus.merge(loaded.spec.zenoh, {"mode": "client", "connect": {"endpoints": args.connect}})
     overwritten = args.record and pipeline.record_overwrites(loaded.spec, args.record)
@@ -63,6 +61,8 @@ def cmd_run(args) -> int:
     if isinstance(destination, str):
         print(f"flow run --rerun: {destination}", file=sys.stderr)
         return INVALID
+    if args.spawn_groups:
+        return _spawn_groups(loaded, args)
     try:
         return run_pipeline(loaded, args.group, summary=not args.quiet, record_path=args.record, rerun=destination,
                             supervised=args.supervised, rejoin=args.rejoin, summary_to=args.summary_to)
@@ -85,7 +85,7 @@ def _spawn_groups(loaded: pipeline.Pipeline, args) -> int:
         print("flow run --spawn-groups runs every group; leave --group out", file=sys.stderr)
         return INVALID
     try:
-        supervisor = Supervisor(loaded, args.record, args.rerun, args.connect)
+        supervisor = Supervisor(loaded, args.record, args.rerun, args.connect, summary=not args.quiet)
     except SupervisorError as error:
         print(f"{args.pipeline}: {error}", file=sys.stderr)
         return INVALID

@@ -112,7 +112,8 @@ def closed_pipe() -> int:
     return write
 
 
-@pytest.mark.parametrize("args", [["operators"], ["inspect", "recordings/swivel.mcap"], ["run", "pipelines/hello.yaml"]])
+@pytest.mark.parametrize("args", [["operators"], ["inspect", "recordings/swivel.mcap"], ["run", "pipelines/hello.yaml"],
+                                  ["run", "pipelines/hello.yaml", "--spawn-groups"]])
 def test_a_closed_stdout_ends_a_command_quietly_with_141(args):
     write = closed_pipe()
     try:

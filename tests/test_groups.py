@@ -206,6 +206,20 @@ def test_spawn_groups_runs_every_group_under_one_summary_and_records_what_one_pr
     assert recorded(spawned) == in_namespace(expected, namespace, namespace + "s")
 
 
+def test_spawn_groups_meet_through_a_router_with_connect(tmp_path, namespace):
+    spawned = tmp_path / "spawned.mcap"
+    path = three_groups(tmp_path, namespace, spawned, extra="zenoh: {scouting: {gossip: {enabled: false}}}")
+    router, endpoint = start_router()
+    try:
+        result = subprocess.run([*FLOW, "run", str(path), "--spawn-groups", "--connect", endpoint], cwd=ROOT,
+                                capture_output=True, text=True, timeout=60)
+    finally:
+        router.send_signal(signal.SIGINT)
+        router.communicate(timeout=10)
+    assert result.returncode == 0, result.stderr
+    assert len(recorded(spawned)) == 300
+
+
 def live_groups(tmp_path: Path, namespace: str, policy: str, lease_s: float = 2.0, more: str = "",
                 count: int = 300) -> tuple[Path, Path]:
     """The three groups at 100 Hz for ``count`` samples, the learner's group with ``policy`` (and ``more`` of its

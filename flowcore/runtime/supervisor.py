@@ -68,11 +68,12 @@ class Supervisor:
     """Runs each group of ``pipeline`` as ``flow run FILE --group G`` in a process of its own (:meth:`run`)."""
 
     def __init__(self, pipeline: Pipeline, record_path: str | None = None, rerun: list[str] | None = None,
-                 connect: list[str] | None = None,
+                 connect: list[str] | None = None, summary: bool = True,
                  log: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True)):
         """``record_path``, ``rerun``: ``flow run``'s --record and --rerun, for the group that records;
-        ``connect``: its --connect, for every group."""
-        self.pipeline, self.log = pipeline, log
+        ``connect``: its --connect, for every group (the pipeline's zenoh: section has it already, for the
+        supervisor's own session); ``summary``: print the pipeline's summary at the end."""
+        self.pipeline, self.log, self.print_summary = pipeline, log, summary
         self.connect = [word for endpoint in connect or [] for word in ("--connect", endpoint)]
         recorder = recording_group(pipeline)
         if pipeline.group(recorder).on_failure == "restart" and (record_path or pipeline.spec.record or rerun or
@@ -109,7 +110,8 @@ class Supervisor:
             for watcher in watchers:
                 watcher.undeclare()
             session.close()
-        self.log(self.summary())
+        if self.print_summary:
+            self.log(self.summary())
         self.folder.cleanup()
         if self.interrupted is not None:
             return SIGNALLED + self.interrupted
@@ -161,6 +163,8 @@ class Supervisor:
                                         f"{self.pipeline.group(group.name).lease_s} s; killed")
                 continue
             self._read_summary(group)
+            if code == SIGNALLED + signal.SIGPIPE and self.interrupted is None:  # its stdout's reader had enough
+                self._interrupt(signal.SIGPIPE)
             if code == 0 or self.interrupted is not None or self.failed:
                 group.done = True  # finished, or stopped with the run
             else:
@@ -205,9 +209,10 @@ class Supervisor:
                        and not self.groups[node.spec.group].failures})
 
     def _interrupt(self, signum: int) -> None:
-        """Ctrl-C or SIGTERM: stop every group as it would have stopped it, running alone."""
+        """Ctrl-C or SIGTERM: stop every group as it would have stopped it, running alone; SIGPIPE (a group's
+        stdout was closed by its reader): stop them with SIGTERM, which they do not ignore."""
         self.interrupted = signum
-        self._stop_all(signum)
+        self._stop_all(signal.SIGTERM if signum == signal.SIGPIPE else signum)
 
     def _stop_all(self, signum: int) -> None:
         """Send ``signum`` to every group still running; kill those that have not exited after STOP_WAIT_S."""
