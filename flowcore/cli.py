@@ -462,11 +462,18 @@ def cmd_router(args) -> int:
     stopped_by = []
     with stopped_by_signals(stopped_by.append):
         print(f"flow router: listening on {' '.join(endpoints)}; groups join with `flow run PIPELINE --group G "
-              f"--connect {endpoints[0]}`; Ctrl-C stops", flush=True)
+              f"--connect {_reachable(endpoints[0])}`; Ctrl-C stops", flush=True)
         while not stopped_by:
             time.sleep(STOP_LOOK_S)
     session.close()
     return OK
+
+
+def _reachable(endpoint: str) -> str:
+    """``endpoint`` as another machine connects to it: a wildcard address (every interface) names none."""
+    protocol, _, place = endpoint.partition("#")[0].partition("/")
+    host, _, port = place.rpartition(":")
+    return f"{protocol}/<this machine's address>:{port}" if host in ("0.0.0.0", "[::]") else endpoint
 
 
 def cmd_inspect(args) -> int:

@@ -138,7 +138,9 @@ def test_three_groups_on_three_hosts_meet_through_the_router_on_a_fourth(tmp_pat
     router = subprocess.Popen(["ip", "netns", "exec", hosts[0], *FLOW, "router", "--listen", "tcp/0.0.0.0:7447"],
                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert router.stdout.readline().startswith("flow router: listening on tcp/0.0.0.0:7447"), router.stderr.read()
+        said = router.stdout.readline()
+        assert said.startswith("flow router: listening on tcp/0.0.0.0:7447"), router.stderr.read()
+        assert "--connect tcp/<this machine's address>:7447`" in said  # every interface is no address to connect to
         run_connected(path, {group: (["ip", "netns", "exec", host], f"tcp/10.77.{index}.1:7447")
                              for index, (group, host) in enumerate(zip(("main", "learner", "sensors"), hosts[1:]), 1)})
     finally:
