@@ -17,7 +17,9 @@ joint that barely moves, whose normalised cycle is mostly sensor noise, counts a
 variations are trials of the recording: slower (slow speed, normal range), faster (fast, normal), lower range
 (normal, low), higher range (normal, high), and MIRA's combination, higher range and faster speed (fast, high).
 Rows give mean +- std over the seeds of the per-seed mean over the variation's test cycles, for MIRA's exercise (the
-diagonal arm lift) and Ashary et al.'s (the hammer), beside the paper's values.
+diagonal arm lift) and Ashary et al.'s (the hammer), beside the paper's values. "robot's cycle" puts the robot's own
+reference cycle, the one the subject imitated, in the generated one's place: how far the subjects are from what
+they were shown, a floor the features can hardly take a generator below.
 """
 
 from __future__ import annotations
@@ -59,14 +61,19 @@ def weighted_rmse(generated: np.ndarray, cycles: np.ndarray) -> np.ndarray:
 
 
 def table_2(seeds=range(5), epochs: int | None = None, recording=RECORDING) -> dict:
-    """MIRA's Table 2 on ``recording``: ``{(task, variation): {cell: per-seed RMSEs}}``, and under ``"seconds"``
+    """MIRA's Table 2 on ``recording``: ``{(task, variation): {cell: per-seed RMSEs, "robot": [the RMSE of the
+    robot's own cycle, the one the subject imitated, in the generated one's place]}}``, and under ``"seconds"``
     ``{cell: per-seed training times}``. ``epochs``: the shipped settings' when None."""
     features, cycles, truths = subject_cycles(trials(recording), DFTFeatures())
+    robot = np.concatenate([trial.reference.reshape(trial.truth["cycles"], trial.truth["cycle_samples"], -1)
+                            for trial in trials(recording)])
     train = np.array([truth["split"] == "train" for truth in truths])
     rows = {(task, variation): np.array([truth["split"] == "test" and truth["task"] == task
                                          and (truth["speed"], truth["range"]) == wanted for truth in truths])
             for task in TASKS for variation, wanted in VARIATIONS.items()}
     results: dict = {row: {cell: [] for cell in CELLS} for row in rows}
+    for row, chosen in rows.items():
+        results[row]["robot"] = [float(weighted_rmse(normalised(robot[chosen]), cycles[chosen]).mean())]
     results["seconds"] = {cell: [] for cell in CELLS}
     for seed in seeds:
         for cell in CELLS:
@@ -86,9 +93,12 @@ def format_table_2(results: dict) -> str:
     for task in TASKS:
         lines += [f"\n{task} (test subjects 11-15; {'MIRA' if task == 'diagonal_lift' else 'Ashary et al.'}'s "
                   f"exercise)", "",
-                  "| task variation | LSTM (ours) | GRU (ours) | LSTM (paper) | GRU (paper) |", "|---|---|---|---|---|"]
+                  "| task variation | LSTM (ours) | GRU (ours) | robot's cycle | LSTM (paper) | GRU (paper) |",
+                  "|---|---|---|---|---|---|"]
         for variation in VARIATIONS:
-            ours = [f"{np.mean(v):.3f} ± {np.std(v):.3f}" for v in results[(task, variation)].values()]
+            row = results[(task, variation)]
+            ours = [f"{np.mean(row[cell]):.3f} ± {np.std(row[cell]):.3f}" for cell in CELLS]
+            ours.append(f"{row['robot'][0]:.3f}")
             paper = ["-" if value is None else f"{value:.3f}" for value in PAPER[variation]]
             lines.append(f"| {variation} | {' | '.join(ours)} | {' | '.join(paper)} |")
     seconds = results["seconds"]
