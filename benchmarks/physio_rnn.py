@@ -1,7 +1,7 @@
 """Table 2 of MIRA on recordings/physio.mcap: the RMSE of the generated reference per task variation, LSTM against
 GRU, over seeds.
 
-    python -m benchmarks.physio_rnn [--seeds 5] [--epochs 60]
+    python -m benchmarks.physio_rnn [--seeds 5] [--epochs 60] [--quick]
 
 "MIRA: Multi-Joint Imitation with Recurrent Adaptation for Robot-Assisted Rehabilitation", 2024, Table 2 (average
 RMSE of the generated sequence against the test subjects' trajectories for five task variations; the LSTM and the
@@ -60,10 +60,12 @@ def weighted_rmse(generated: np.ndarray, cycles: np.ndarray) -> np.ndarray:
     return np.sqrt((weights * per_joint).sum(axis=1))
 
 
-def table_2(seeds=range(5), epochs: int | None = None, recording=RECORDING) -> dict:
-    """MIRA's Table 2 on ``recording``: ``{(task, variation): {cell: per-seed RMSEs, "robot": [the RMSE of the
+def table_2(seeds: int = 5, epochs: int | None = None, quick: bool = False, recording=RECORDING) -> dict:
+    """MIRA's Table 2 on ``recording``, trained with seeds 0..``seeds``-1: ``{(task, variation): {cell: per-seed RMSEs, "robot": [the RMSE of the
     robot's own cycle, the one the subject imitated, in the generated one's place]}}``, and under ``"seconds"``
-    ``{cell: per-seed training times}``. ``epochs``: the shipped settings' when None."""
+    ``{cell: per-seed training times}``. ``epochs``: the shipped settings' when None; ``quick``: 3 epochs, a smoke
+    run."""
+    epochs = 3 if quick else epochs
     features, cycles, truths = subject_cycles(trials(recording), DFTFeatures())
     robot = np.concatenate([trial.reference.reshape(trial.truth["cycles"], trial.truth["cycle_samples"], -1)
                             for trial in trials(recording)])
@@ -75,7 +77,7 @@ def table_2(seeds=range(5), epochs: int | None = None, recording=RECORDING) -> d
     for row, chosen in rows.items():
         results[row]["robot"] = [float(weighted_rmse(normalised(robot[chosen]), cycles[chosen]).mean())]
     results["seconds"] = {cell: [] for cell in CELLS}
-    for seed in seeds:
+    for seed in range(seeds):
         for cell in CELLS:
             model = RNNReference(cell, seed=seed, **({} if epochs is None else {"epochs": epochs}))
             start = time.perf_counter()
@@ -108,13 +110,19 @@ def format_table_2(results: dict) -> str:
     return "\n".join(lines)
 
 
+def print_table(results: dict) -> None:
+    """Print :func:`table_2`'s results as :func:`format_table_2` lays them out."""
+    print(format_table_2(results))
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=5, help="train with seeds 0..N-1 (default 5)")
     parser.add_argument("--epochs", type=int, default=None, help="training epochs (default: the shipped models')")
+    parser.add_argument("--quick", action="store_true", help="3 epochs: a smoke run")
     args = parser.parse_args(argv)
     print(f"MIRA Table 2: RMSE of the generated cycle (normalised, joints weighted by range), {args.seeds} seeds")
-    print(format_table_2(table_2(range(args.seeds), args.epochs)))
+    print_table(table_2(args.seeds, args.epochs, args.quick))
 
 
 if __name__ == "__main__":
