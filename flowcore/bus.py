@@ -20,6 +20,13 @@ every machine connect to as its clients (``flow run x.yaml --group G --connect t
 so no group needs to know where the others run, nor reach them. (A peer would not do: a router passes samples
 between two peers only when it knows they are not connected, which a peer tells it by gossip, and gossip would tell
 it loopback addresses that mean another machine's.)
+
+Encrypted links: the router listens on ``tls/HOST:PORT`` with ``transport: {link: {tls: {listen_private_key: KEY,
+listen_certificate: CERT}}}`` (``flow router --config``), and each group's ``zenoh:`` section names the CA that
+signed it, ``transport: {link: {tls: {root_ca_certificate: CA}}}``; a group without it cannot connect. Keys not
+everyone may write: an ``access_control:`` section (``enabled: true``, ``default_permission: allow``, a rule that
+denies ``messages: [put]`` on ``flows: [ingress]`` for some ``key_exprs``, a subject by ``interfaces``, a policy
+joining them) refuses those puts as they arrive and lets the rest flow. tests/test_secure.py runs both.
 """
 
 from __future__ import annotations
