@@ -61,6 +61,25 @@ def test_the_segmenter_closes_a_short_segment_at_the_next_cycle_and_starts_a_tri
     assert (segmenter.trial, segmenter.cycle) == (1, 0)
 
 
+def test_the_segments_are_the_same_whichever_way_the_two_streams_interleave():
+    trial = next(trials(task="hammer"))
+    times = [int(t) for t in trial.times]
+
+    def segments(order):
+        segmenter, closed = Segmenter(cycle_samples=60, lead_samples=10), []
+        for port, k in order:
+            if port == "reference":
+                closed += segmenter.add_reference(times[k], trial.reference[k])
+            else:
+                closed += segmenter.add_subject(times[k] + 1_000_000, trial.subject[k])  # answered 1 ms later
+        return [(s.cycle, s.subject.tolist(), s.reference.tolist(), s.lead.tolist()) for s in closed]
+
+    interleaved = [(port, k) for k in range(180) for port in ("reference", "subject")]
+    by_cycle = [(port, k) for cycle in range(3) for port in ("subject", "reference")  # subjects first, causality kept
+                for k in range(60 * cycle, 60 * cycle + 60)]
+    assert segments(interleaved) == segments(by_cycle) and len(segments(interleaved)) == 3
+
+
 def test_the_operator_gives_the_features_of_each_cycle_of_subject_and_reference():
     out = []
     op = DFTFeaturesOp(DFTFeaturesParams(), emit=lambda port, data, t: out.append((port, data, t)))

@@ -11,6 +11,9 @@ from flowcore import Sample
 from operators.physio.fuzzy_adapt import FuzzyAdapter, anchors_from_costs
 from operators.physio.fuzzy_adapt_op import FuzzyAdapt, FuzzyAdaptParams
 
+NAMES = ["g/shape_1", "g/shape_2", "g/speed", "g/range"]
+
+
 def test_the_papers_example_cost_21_gives_amplitude_1_3_and_frequency_0_7():
     decision = FuzzyAdapter().adapt(21.0, 1.0)
     assert (decision.amplitude, decision.frequency) == (pytest.approx(1.3, abs=1e-6), pytest.approx(0.7, abs=1e-6))
@@ -43,26 +46,27 @@ def test_anchors_scale_the_engine_to_another_cost_unit():
         FuzzyAdapter().adapt(float("nan"), 1.0)
 
 
-def feed(op, time_ns: int, cost: float, relative_range: float) -> None:
+def feed(op, time_ns: int, cost: float, relative_range: float, values) -> None:
     op.on_sample("cost", Sample("c", "cost", time_ns, {"value": cost}, b""))
     op.on_sample("relative_range", Sample("r", "relative_range", time_ns, {"value": relative_range}, b""))
+    op.on_sample("features", Sample("f", "features", time_ns, {"values": values, "name": NAMES}, b""))
 
 
-def test_the_operator_gives_the_scaling_once_a_cycle_and_says_why():
+def test_the_operator_scales_range_and_speed_once_a_cycle_within_its_limits_and_says_so():
     out = []
-    op = FuzzyAdapt(FuzzyAdaptParams(), emit=lambda port, data, t: out.append((port, data, t)))
+    op = FuzzyAdapt(FuzzyAdaptParams(range_limits=[0.5, 1.4]), emit=lambda port, data, t: out.append((port, data, t)))
     op.setup()
-    feed(op, 10, 21.0, 1.0)
-    feed(op, 20, 21.0, 0.85)
-    feed(op, 30, 80.0, 1.0)
-    scaling = [(data["values"], data["name"], t) for port, data, t in out if port == "adaptation"]
-    assert [t for _, _, t in scaling] == [10, 20, 30] and scaling[0][1] == ["amplitude", "frequency"]
-    assert [values for values, _, _ in scaling] == [pytest.approx(v, abs=1e-6) for v in ([1.3, 0.7], [1.0, 0.7],
-                                                                                          [0.7, 1.3])]
+    feed(op, 10, 21.0, 1.0, [1.0, 0.2, 1.0, 0.5])
+    feed(op, 20, 21.0, 1.0, [1.0, 0.2, 1.0, 0.55])
+    feed(op, 30, 80.0, 1.0, [1.0, 0.2, 1.0, 0.5])
+    adapted = [(data["values"], t) for port, data, t in out if port == "adapted"]
+    assert [t for _, t in adapted] == [10, 20, 30]
+    assert adapted[0][0] == pytest.approx([1.0, 0.2, 0.7, 0.65])
+    assert adapted[1][0][3] == pytest.approx(0.7)  # 0.55 x 1.3, held at 1.4 x the first range
+    assert adapted[2][0] == pytest.approx([1.0, 0.2, 1.3, 0.35])
     events = [data for port, data, _ in out if port == "decision"]
     assert [event["data"]["direction"] for event in events] == ["harder", "harder", "easier"]
     assert events[2]["text"] == "cost 80 (high), range x1 (normal): amplitude x0.7, frequency x1.3, easier"
-    assert events[1]["data"]["range_memberships"] == {"low": 1.0, "normal": 0.0, "high": 0.0}
     assert (op.counters["harder"], op.counters["easier"]) == (2, 1)
 
 
@@ -70,11 +74,14 @@ def test_the_operator_drops_what_cannot_be_paired_or_used_and_refuses_bad_parame
     out = []
     op = FuzzyAdapt(FuzzyAdaptParams(), emit=lambda port, data, t: out.append(port))
     op.setup()
-    op.on_sample("cost", Sample("c", "cost", 5, {"value": 21.0}, b""))  # its cycle's range never comes
-    feed(op, 10, 21.0, 1.0)
-    feed(op, 20, -1.0, 1.0)
-    assert op.counters["unpaired"] == 1 and op.counters["refused"] == 1 and out.count("adaptation") == 1
+    op.on_sample("cost", Sample("c", "cost", 5, {"value": 21.0}, b""))  # its cycle's other inputs never come
+    feed(op, 10, 21.0, 1.0, [1.0, 0.2, 1.0, 0.5])
+    op.on_sample("cost", Sample("c", "cost", 20, {"value": 21.0}, b""))
+    op.on_sample("relative_range", Sample("r", "relative_range", 20, {"value": 1.0}, b""))
+    op.on_sample("features", Sample("f", "features", 20, {"values": [1.0, 2.0]}, b""))  # no names
+    assert op.counters["unpaired"] == 1 and op.counters["refused"] == 1 and out.count("adapted") == 1
     for bad, words in (({"cost_anchors": [1.0, 1.0, 2.0]}, "three increasing numbers"),
+                       ({"speed_limits": [2.0, 1.0]}, "0 < least <= most"),
                        ({"amplitude_scales": [1.0, 1.3]}, "three increasing numbers")):
         with pytest.raises(ValidationError, match=words):
             FuzzyAdaptParams(**bad)

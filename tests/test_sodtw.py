@@ -124,7 +124,8 @@ def test_bad_samples_are_counted_and_bad_parameters_refused_by_name():
     op.setup()
     op.on_sample("subject", Sample("s", "subject", 0, {"name": ["elbow_gamma"], "position": [0.1]}, b""))
     op.on_sample("reference", Sample("r", "reference", 1, {"name": ["elbow_theta"], "position": [0.1]}, b""))
-    assert (op.counters["before_reference"], op.counters["refused_reference"]) == (1, 1)
+    op.on_sample("reference", Sample("r", "reference", 2, {"name": ["elbow_gamma"], "position": [0.1]}, b""))
+    assert (op.counters["unplaced_subject"], op.counters["refused_reference"]) == (1, 1)  # before the reference
     for bad, words in (({"lead_samples": 61}, "lead_samples (61) must be at most cycle_samples (60)"),
                        ({"joints": ["cost"]}, "clash with the outputs"),
                        ({"scored_joints": ["wrist"]}, "scored_joints must be some of joints"),

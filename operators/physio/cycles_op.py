@@ -29,8 +29,10 @@ class CycleOperator(Operator):
     """Takes the robot's ``reference`` and the ``subject``'s JointStates, cuts them into segments (one per
     reference cycle) and hands each to :meth:`on_segment` with the event time to emit its results at: the
     segment's last subject sample, or the sample that closed it when later. A sample that lacks a joint or holds
-    NaN is counted (``refused_reference``, ``refused_subject``) and dropped; subject samples before any reference
-    sample are counted (``before_reference``)."""
+    NaN is counted (``refused_reference``, ``refused_subject``) and dropped; subject samples that no segment takes
+    are counted (``unplaced_subject``, :class:`operators.physio.segments.Segmenter` says which). The segments
+    depend on the samples' times only, so the operator may take its inputs as they arrive (``order: arrival``: in
+    a closed loop, where the reference's next cycle waits for this cycle's result)."""
 
     inputs = {"reference": "JointState", "subject": "JointState"}
 
@@ -48,12 +50,10 @@ class CycleOperator(Operator):
         except ValueError:
             self.count(f"refused_{port}")
             return
-        if port == "reference":
-            closed = self.segmenter.add_reference(sample.time_ns, position)
-        else:
-            before = self.segmenter.dropped
-            closed = self.segmenter.add_subject(sample.time_ns, position)
-            self.count("before_reference", self.segmenter.dropped - before)
+        before = self.segmenter.unplaced
+        add = self.segmenter.add_reference if port == "reference" else self.segmenter.add_subject
+        closed = add(sample.time_ns, position)
+        self.count("unplaced_subject", self.segmenter.unplaced - before)
         for segment in closed:
             self.on_segment(segment, max(segment.end_ns, sample.time_ns))
             self.count("segments")

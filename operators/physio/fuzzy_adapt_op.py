@@ -1,12 +1,16 @@
 """The ``fuzzy_adapt`` operator: per cycle, the amplitude and frequency scaling of the exercise from its SODTW cost
-and the subject's relative range (the method: :class:`operators.physio.fuzzy_adapt.FuzzyAdapter`)."""
+and the subject's relative range, applied to the cycle's DFT features (the method:
+:class:`operators.physio.fuzzy_adapt.FuzzyAdapter`)."""
 
 from __future__ import annotations
 
+import numpy as np
 from pydantic import field_validator
 
 from flowcore import Field, Operator, Params, Sample
 from operators.physio.fuzzy_adapt import PAPER_COST_ANCHORS, RANGE_ANCHORS, Adaptation, FuzzyAdapter
+
+INPUTS = ("cost", "relative_range", "features")
 
 
 class FuzzyAdaptParams(Params):
@@ -16,6 +20,9 @@ class FuzzyAdaptParams(Params):
     range_anchors: list[float] = Field(list(RANGE_ANCHORS), description="low, normal and high relative ranges")
     amplitude_scales: list[float] = Field([0.7, 1.0, 1.3], description="amplitude scaling of down, keep, up")
     frequency_scales: list[float] = Field([0.7, 1.0, 1.3], description="frequency scaling of down, keep, up")
+    speed_limits: list[float] = Field([0.5, 2.0], description="least and most adapted speed factor")
+    range_limits: list[float] = Field([0.5, 1.5], description="least and most adapted range of a joint, as a factor "
+                                                              "of its range in the first features taken")
 
     @field_validator("cost_anchors", "range_anchors", "amplitude_scales", "frequency_scales")
     @classmethod
@@ -24,24 +31,44 @@ class FuzzyAdaptParams(Params):
             raise ValueError(f"give three increasing numbers (low, middle, high), got {values}")
         return values
 
+    @field_validator("speed_limits", "range_limits")
+    @classmethod
+    def _limits(cls, limits: list[float]) -> list[float]:
+        if len(limits) != 2 or not 0 < limits[0] <= limits[1]:
+            raise ValueError(f"give the least and the most, 0 < least <= most, got {limits}")
+        return limits
+
 
 class FuzzyAdapt(Operator):
-    """Adapts the exercise to the subject once a cycle: the SODTW ``cost`` (``sodtw``) and the subject's
-    ``relative_range`` (``dft_features``: its range over the robot's) of a cycle go through the papers' Mamdani
-    engine, whose amplitude and frequency scaling go out as ``adaptation`` (a Vector named ``amplitude``,
-    ``frequency``: what ``rnn_reference`` scales the next cycle's range and speed factor by) and ``decision`` (an
-    Event of kind ``adaptation``: the decision in words, and in its data the inputs, their memberships, the scaling
-    and whether it makes the exercise harder, easier or keeps it).
+    """Adapts the exercise to the subject once a cycle: the SODTW ``cost`` and the subject's ``relative_range``
+    (``dft_features``) of a cycle go through the papers' Mamdani engine, and its amplitude and frequency scaling
+    multiply the cycle's ``features`` (``dft_features``' Vector; each ``<joint>/range`` by the amplitude
+    scaling, each ``<joint>/speed`` by the frequency scaling, the range-normalised shape factors unchanged) into
+    the ``adapted`` features, the reference generator's next inputs.
 
-    The two inputs of a cycle carry one event time (``sodtw`` and ``dft_features`` cut the same cycles); the
-    operator decides once both of a time have come, and emits at that time. An input of a time whose other never
-    comes is dropped when a later time is complete (counted ``unpaired``); a negative cost or range is counted
-    (``refused``) and dropped with its cycle. The run summary counts the decisions by direction.
+    The three inputs of a cycle carry one event time (``sodtw`` and ``dft_features`` cut the same cycles); the
+    operator decides once all three of a time have come, and emits at that time: ``adapted`` (Vector, the
+    features' names), ``amplitude`` and ``frequency`` (Scalars) and ``decision`` (an Event of kind
+    ``adaptation``: its text in words, its data the inputs, memberships and scaling). Wire ``features`` to the
+    subject's features (the papers: the network is fed the subject's coefficients, scaled) or to the robot's
+    ``reference_features`` (the robot's own exercise, scaled from cycle to cycle). Scaling that repeats from cycle
+    to cycle is bounded: the adapted speed factor stays within ``speed_limits``, each joint's adapted range
+    within ``range_limits`` times its range in the first features taken.
+
+    Pairing by event time, the operator may take its inputs as they arrive (``order: arrival``): in a closed loop,
+    where the cycle's inputs come at one event time from two producers that go no further until the cycle is
+    answered, an event-time merge would wait on them for a later time that never comes.
+
+    An input of a time whose others never come is dropped when a later time is complete (counted
+    ``unpaired``); features without ``name`` or without ``/range`` and ``/speed`` entries, and a cost or a range
+    that is negative, are counted (``refused``) and dropped with their cycle.
 
     Parameters
     ----------
     cost_anchors, range_anchors, amplitude_scales, frequency_scales
         The engine's (:class:`operators.physio.fuzzy_adapt.FuzzyAdapter`).
+    speed_limits, range_limits
+        Bounds of the adapted features.
 
     Examples
     --------
@@ -50,40 +77,59 @@ class FuzzyAdapt(Operator):
     >>> op.setup()
     >>> op.on_sample("cost", Sample("c", "cost", 5, {"value": 21.0}, b""))
     >>> op.on_sample("relative_range", Sample("r", "relative_range", 5, {"value": 1.0}, b""))
-    >>> [round(value, 3) for value in out[0][1]["values"]], out[1][1]["text"]
-    ([1.3, 0.7], 'cost 21 (low), range x1 (normal): amplitude x1.3, frequency x0.7, harder')
+    >>> features = {"values": [1.0, 0.2, 1.0, 0.77], "name": ["g/shape_1", "g/shape_2", "g/speed", "g/range"]}
+    >>> op.on_sample("features", Sample("f", "features", 5, features, b""))
+    >>> [round(value, 3) for value in out[0][1]["values"]], out[-1][1]["text"]
+    ([1.0, 0.2, 0.7, 1.001], 'cost 21 (low), range x1 (normal): amplitude x1.3, frequency x0.7, harder')
 
     References
     ----------
     See :class:`operators.physio.fuzzy_adapt.FuzzyAdapter`.
     """
 
-    inputs = {"cost": "Scalar", "relative_range": "Scalar"}
-    outputs = {"adaptation": "Vector", "decision": "Event"}
+    inputs = {"cost": "Scalar", "relative_range": "Scalar", "features": "Vector"}
+    outputs = {"adapted": "Vector", "amplitude": "Scalar", "frequency": "Scalar", "decision": "Event"}
     Params = FuzzyAdaptParams
 
     def setup(self) -> None:
         p = self.params
         self.engine = FuzzyAdapter(p.cost_anchors, p.range_anchors, p.amplitude_scales, p.frequency_scales)
         self.pending: dict[int, dict] = {}
+        self.first_ranges: np.ndarray | None = None
 
     def on_sample(self, port: str, sample: Sample) -> None:
         inputs = self.pending.setdefault(sample.time_ns, {})
-        inputs[port] = sample.data["value"]
-        if len(inputs) < len(self.inputs):
+        inputs[port] = sample.data
+        if len(inputs) < len(INPUTS):
             return
         del self.pending[sample.time_ns]
         for time_ns in [t for t in self.pending if t < sample.time_ns]:
             del self.pending[time_ns]
             self.count("unpaired")
-        if min(inputs.values()) < 0:
+        self._decide(inputs, sample.time_ns)
+
+    def _decide(self, inputs: dict, time_ns: int) -> None:
+        names = inputs["features"].get("name") or []
+        values = np.array(inputs["features"]["values"], dtype=float)
+        ranges = np.array([name.endswith("/range") for name in names])
+        speeds = np.array([name.endswith("/speed") for name in names])
+        cost, relative_range = inputs["cost"]["value"], inputs["relative_range"]["value"]
+        if len(names) != len(values) or not ranges.any() or not speeds.any() or min(cost, relative_range) < 0:
             self.count("refused")
             return
-        decision = self.engine.adapt(inputs["cost"], inputs["relative_range"])
-        self.emit("adaptation", {"values": [decision.amplitude, decision.frequency],
-                                 "name": ["amplitude", "frequency"]}, sample.time_ns)
+        decision = self.engine.adapt(cost, relative_range)
+        if self.first_ranges is None:
+            self.first_ranges = values[ranges].copy()
+        adapted = values.copy()
+        low, high = self.params.range_limits
+        adapted[ranges] = np.clip(values[ranges] * decision.amplitude, low * self.first_ranges,
+                                  high * self.first_ranges)
+        adapted[speeds] = np.clip(values[speeds] * decision.frequency, *self.params.speed_limits)
+        self.emit("adapted", {"values": adapted.tolist(), "name": list(names)}, time_ns)
+        self.emit("amplitude", {"value": decision.amplitude}, time_ns)
+        self.emit("frequency", {"value": decision.frequency}, time_ns)
         self.emit("decision", {"kind": "adaptation", "text": _in_words(decision), "data": _as_data(decision)},
-                  sample.time_ns)
+                  time_ns)
         self.count(decision.direction)
 
 

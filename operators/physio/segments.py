@@ -49,12 +49,14 @@ class Segmenter:
 
     The reference is cut into cycles of ``cycle_samples`` samples, counted from the start of each trial: its first
     sample, and the first sample after a gap longer than ``trial_gap_s`` (the recording's trials are 1 s apart,
-    its samples at most 48 ms). A subject sample belongs to the reference cycle of the latest reference sample at
-    or before its time (so the reference port is taken first at equal times). A segment is given out complete
-    when its reference cycle is complete and the subject has as many samples in it (by :meth:`add_subject`, at
-    that subject sample), or, should the subject have fewer, when the reference starts another cycle (by
-    :meth:`add_reference`). Subject samples before any reference sample are dropped and counted in
-    ``dropped``.
+    its samples at most 48 ms). A subject sample belongs, by its time, to the cycle that has begun at or before it
+    and whose next cycle has not: the segment of a cycle runs from the cycle's first reference sample to the next
+    cycle's. A segment is given out complete as soon as its reference cycle is complete and the subject has as many
+    samples in it, by whichever add completes it, or, should the subject have fewer, when the reference starts
+    another cycle; a trial that ends part-way through a cycle leaves that cycle out. So the segments depend on the
+    samples' times, not on the order the two streams interleave (an operator may take them as they arrive).
+    Subject samples that no segment can take (earlier than the first reference sample or than the cycle under way,
+    more than the cycle's samples, or in a cycle left out) are counted in ``unplaced``.
 
     Parameters
     ----------
@@ -87,44 +89,59 @@ class Segmenter:
         self.cycle_samples, self.lead_samples = cycle_samples, lead_samples
         self.trial_gap_ns = round(trial_gap_s * 1e9)
         self.trial, self.cycle = -1, 0
-        self.dropped = 0
+        self.unplaced = 0
         self._reference: list[np.ndarray] = []
         self._reference_times: list[int] = []
         self._previous: list[np.ndarray] = []  # the cycle before, in this trial
         self._subject: list[np.ndarray] = []
         self._subject_times: list[int] = []
+        self._ahead: list[tuple[int, np.ndarray]] = []  # subject samples for a cycle not begun yet
+        self._given_out = False  # the segment of the cycle under way
+        self._start_ns: int | None = None  # the first reference sample's time of the cycle under way
         self._last_reference_ns: int | None = None
 
     def add_reference(self, time_ns: int, position) -> list[Segment]:
-        """Take the reference's next sample; returns the segment that its start of a new cycle closes, if any."""
+        """Take the reference's next sample; returns the segment it completes or its start of a cycle closes."""
         closed = []
         new_trial = self._last_reference_ns is None or time_ns - self._last_reference_ns > self.trial_gap_ns
         if new_trial or len(self._reference) == self.cycle_samples:
-            if self._subject and len(self._reference) == self.cycle_samples:
+            if not self._given_out and len(self._reference) == self.cycle_samples and self._subject:
                 closed.append(self._close())
-            self._subject, self._subject_times = [], []
+            elif not self._given_out:
+                self.unplaced += len(self._subject)
             self._previous = [] if new_trial else self._reference
             self._reference, self._reference_times = [], []
             self.trial, self.cycle = (self.trial + 1, 0) if new_trial else (self.trial, self.cycle + 1)
+            self._start_ns, self._given_out = time_ns, False
+            ahead, self._ahead, self._subject, self._subject_times = self._ahead, [], [], []
+            for subject_ns, subject in ahead:
+                closed += self.add_subject(subject_ns, subject)
         self._reference.append(np.asarray(position, dtype=float))
         self._reference_times.append(time_ns)
         self._last_reference_ns = time_ns
-        return closed
+        return closed + self._if_complete()
 
     def add_subject(self, time_ns: int, position) -> list[Segment]:
         """Take the subject's next sample; returns the segment it completes, if it does."""
-        if self._last_reference_ns is None:
-            self.dropped += 1
+        position = np.asarray(position, dtype=float)
+        if self._start_ns is None or self._given_out:
+            self._ahead.append((time_ns, position))
             return []
-        self._subject.append(np.asarray(position, dtype=float))
+        if time_ns < self._start_ns:
+            self.unplaced += 1
+            return []
+        self._subject.append(position)
         self._subject_times.append(time_ns)
-        if len(self._reference) == self.cycle_samples and len(self._subject) == self.cycle_samples:
-            segment = self._close()
-            self._subject, self._subject_times = [], []
-            return [segment]
-        return []
+        return self._if_complete()
+
+    def _if_complete(self) -> list[Segment]:
+        done = len(self._reference) == self.cycle_samples and len(self._subject) == self.cycle_samples
+        if self._given_out or not done:
+            return []
+        return [self._close()]
 
     def _close(self) -> Segment:
+        self._given_out = True
         reference = np.array(self._reference)
         before = np.array(self._previous) if self._previous else reference
         lead = before[len(before) - self.lead_samples:]
