@@ -220,18 +220,21 @@ class _Recording:
     reason: str = ""
     times: dict[int, list[int]] | None = None  # channel id -> [first log time, last log time, count], when scanned
     metadata: list[Metadata] = field(default_factory=list)
+    data_end: int | None = None  # when scanned: where the whole records of the data section end
 
     @property
     def stopped_at(self) -> int | None:
         return None if self.complete else self.intact
 
-    def open(self):
-        """The file as a complete MCAP stream: as it is, or its intact part followed by a rebuilt summary."""
+    def open(self, rebuilt: bool = False):
+        """The file as a complete MCAP stream: as it is, or its intact part followed by a rebuilt summary.
+        ``rebuilt`` (for a scanned file) rebuilds a complete file's summary too: the scan reads the data section,
+        not the file's own summary, which may be damaged."""
         file = open(self.path, "rb")
-        if self.complete:
+        if self.complete and not rebuilt:
             return file
-        has_header = self.intact > len(MAGIC)
-        return io.BufferedReader(_Spliced(file, self.intact, _summary_section(self.summary, self.intact, has_header)))
+        end = self.data_end if self.complete else self.intact
+        return io.BufferedReader(_Spliced(file, end, _summary_section(self.summary, end, end > len(MAGIC))))
 
 
 def _index(path, scan: bool = False) -> _Recording:
@@ -368,7 +371,7 @@ class _Scan:
         )
         return _Recording(
             self.path, self.size, self.summary, self.complete, self.size if self.complete else self.intact,
-            "" if self.complete else self.reason, self.times, self.metadata,
+            "" if self.complete else self.reason, self.times, self.metadata, self.intact,
         )
 
 
@@ -735,11 +738,11 @@ def time_range(path) -> tuple[int, int] | None:
 
 def recover(src, dst) -> ReadReport:
     """Write ``src`` (typically cut short) to ``dst`` as a complete file: its intact records as they are,
-    then a rebuilt summary and index. Returns what was saved."""
+    then a rebuilt summary and index (a complete file's too: its own may be damaged). Returns what was saved."""
     recording = _index(src, scan=True)  # a file that ends with its footer may still hold a damaged record
     if Path(dst).resolve() == recording.path.resolve():
         raise RecordingError(f"{dst}: recover writes a new file; give an output path other than its input")
-    with recording.open() as stream, open(dst, "wb") as out:
+    with recording.open(rebuilt=True) as stream, open(dst, "wb") as out:
         shutil.copyfileobj(stream, out)
     saved = recording.summary.statistics.message_count
     return ReadReport(recording.complete, saved, recording.stopped_at, recording.reason)
@@ -800,8 +803,8 @@ def attachment(path, name: str) -> str | None:
             for record in SeekingReader(stream).iter_attachments():
                 if record.name == name:
                     return bytes(record.data).decode()
-    except (OSError, McapError, ValueError) as error:
-        raise RecordingError(f"{path}: cannot read its attachments: {error}") from None
+    except _DAMAGE as error:
+        raise RecordingError(f"{path}: cannot read its attachments: {error!r}") from None
     return None
 
 

@@ -451,6 +451,13 @@ def test_damaged_lengths_and_offsets_are_damage_not_a_crash(tmp_path):
     assert damage(far).startswith("CHUNK record at byte 9223372036854775808 is damaged")
     with pytest.raises(RecordingError, match="CHUNK record at byte 9223372036854775808 is damaged"):
         view(far, RerunConfig(path=str(tmp_path / "far.rrd")))
+    assert inspect(far).complete  # the scan reads the data section, whole; recover rebuilds the summary it trusts
+    assert recover(far, tmp_path / "near.mcap").recovered == 41 and list(read(tmp_path / "near.mcap")) == list(read(path))
+    header_end = len(MAGIC) + 9 + struct.unpack_from("<Q", path.read_bytes(), len(MAGIC) + 1)[0]  # attachments next
+    attachment_length = header_end + 9 + 8 + 8 + 4 + len("pipeline.yaml") + 4 + len("application/yaml")
+    huge_attachment = damaged_copy(path, attachment_length, struct.pack("<Q", 10 << 56))  # more than memory holds
+    with pytest.raises(RecordingError, match=r"damaged-\d+.mcap: cannot read its attachments: MemoryError"):
+        attachment(huge_attachment, "pipeline.yaml")
     header_library = len(MAGIC) + 9 + 4  # the header record: opcode, length, profile (empty), library
     long_library = damaged_copy(path, header_library, struct.pack("<I", 3584))  # a string past its record
     assert inspect(long_library).reason.startswith("HEADER record at byte 8 is damaged (a field of 3584 bytes runs "
