@@ -21,6 +21,7 @@ from __future__ import annotations
 import functools
 import io
 import math
+import tokenize
 from typing import Any, List
 
 import numpy as np
@@ -262,7 +263,7 @@ def _npy_header(preamble: bytes) -> tuple[tuple[int, ...], str, np.dtype, int]:
         if np.lib.format.read_magic(stream) != (1, 0):
             raise ValueError("flowcore reads .npy version 1.0")
         shape, fortran_order, dtype = np.lib.format.read_array_header_1_0(stream)
-    except ValueError as error:
+    except (ValueError, tokenize.TokenError) as error:  # NumPy lets tokenize's error out (a bracket left open)
         raise ValueError(f"not an .npy array ({error})") from None
     _numeric(dtype)
     if not all(type(size) is int and size >= 0 for size in shape):  # NumPy's reader lets -2, True through

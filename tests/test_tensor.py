@@ -60,6 +60,8 @@ def npy(header: bytes) -> bytes:
      "its shape (True,) is not whole numbers of at least 0"),
     (npy(b"{'descr': '<f4', 'fortran_order': False, 'shape': (9223372036854775811, 2), }\n") + bytes(24),
      "its header announces 73786976294838206488 bytes of float32 data, 24 follow"),  # NumPy's product wraps to 6
+    (npy(b"{'descr': '<f4', 'fortran_order':(False, 'shape': (1,), }\n") + bytes(4),  # found by tests/test_fuzz.py:
+     "not an .npy array (('EOF in multi-line statement'"),  # NumPy's reader lets tokenize's error out
 ])
 def test_what_is_not_a_numeric_npy_array_is_refused_saying_why(payload, reason):
     with pytest.raises(messages.InvalidPayload) as error:
