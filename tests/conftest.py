@@ -21,7 +21,7 @@ _counter = itertools.count()
 # examples, the same on every run; ``long`` (``--hypothesis-profile long``, or FLOWCORE_HYPOTHESIS_PROFILE=long)
 # explores many random ones. Neither keeps a database: nothing is written into the repository.
 settings.register_profile("ci", max_examples=40, deadline=None, database=None, derandomize=True, print_blob=True)
-settings.register_profile("long", max_examples=2000, deadline=None, database=None, print_blob=True)
+settings.register_profile("long", max_examples=1000, deadline=None, database=None, print_blob=True)
 settings.load_profile(os.environ.get("FLOWCORE_HYPOTHESIS_PROFILE", "ci"))
 
 

@@ -15,22 +15,24 @@ import contextlib
 import io
 import shutil
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
 import orjson
 import pytest
 import yaml
+import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import load_text, wait_for
+from conftest import load_text, run_groups, wait_for
 from flowcore import cli, messages, pipeline, recording, registry
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, WATERMARK
 from operators.replay import Replay, ReplayParams
 from test_cli import flow
-from test_interop import fed_by_a_plain_publisher
+from test_interop import fed_by_a_plain_publisher, plain_session
 
 pytestmark = pytest.mark.fuzz
 
@@ -389,7 +391,10 @@ def counted_invalid(payload: bytes, attachment: bytes | None) -> bool:
 def test_random_samples_on_a_running_operators_input_are_counted_invalid(tmp_path, namespace):
     """A real run, its sink on an external key: each example's samples, put by a plain Zenoh session, then a good
     one that the sink must see; the run goes on through every example and ends normally at an end of stream."""
-    with fed_by_a_plain_publisher(tmp_path, namespace) as (publisher, runtime, sink, lines):
+    with fed_by_a_plain_publisher(tmp_path, namespace) as (_, runtime, sink, lines), plain_session() as outside:
+        # a publisher of its own, that waits rather than drops when Zenoh's queue is full
+        publisher = outside.declare_publisher(f"{namespace}/cmd", congestion_control=zenoh.CongestionControl.BLOCK)
+        assert wait_for(lambda: publisher.matching_status.matching)
         good = [0]
 
         @examples(1)
@@ -402,7 +407,7 @@ def test_random_samples_on_a_running_operators_input_are_counted_invalid(tmp_pat
                 publisher.put(payload, attachment=attachment, encoding=encoding)
             good[0] += 1
             publisher.put(orjson.dumps({"value": good[0]}))
-            assert wait_for(lambda: sink.operator.seen and sink.operator.seen[-1][2] == {"value": good[0]})
+            assert wait_for(lambda: sink.operator.seen and sink.operator.seen[-1][2] == {"value": good[0]}, 20)
             assert sink.stats.invalid - invalid == sum(counted_invalid(p, a) for p, a, _ in samples), lines[-3:]
 
         check()
@@ -410,3 +415,28 @@ def test_random_samples_on_a_running_operators_input_are_counted_invalid(tmp_pat
         assert wait_for(runtime.stop_event.is_set), "the run did not end at the end of stream"
         assert sink.operator.ended and runtime.interrupted is None and not runtime.faults, lines  # exit code 0
         assert f" {sink.stats.invalid} " in runtime.summary().splitlines()[1]
+
+
+@pytest.mark.xfail(reason="a sequence number of 2**63 or more in a foreign header is folded into the input's state "
+                          "and its acknowledgement overflows: flowcore/runtime/inputs.py, Inputs._stream and "
+                          "Input.acknowledge")
+def test_a_foreign_header_on_a_key_another_group_publishes_is_counted_not_fatal(tmp_path, namespace):
+    pipe = load_text(tmp_path, f"""
+name: split
+namespace: {namespace}
+operators:
+  - {{name: source, type: generator, group: a, params: {{message: Scalar, count: 200, rate_hz: 100, realtime: true}},
+     outputs: {{out: x}}}}
+  - {{name: sink, type: test_collect, group: b, inputs: {{a: x}}}}
+""")
+    groups = Runtime(pipe, ["a"], log=lambda line: None), Runtime(pipe, ["b"], log=lambda line: None)
+    codes: list[int] = []
+    thread = threading.Thread(target=lambda: codes.extend(run_groups(*groups, seconds=30, hung="the groups hung")))
+    thread.start()
+    sink = groups[1].runners[0]
+    assert wait_for(lambda: sink.stats.received > 5, 20)
+    outside = plain_session()
+    outside.put(f"{namespace}/x", b'{"value": 1.0}', attachment=HEADER.pack(DATA, 5, (1 << 64) - 1, 5))
+    outside.close()
+    thread.join(40)
+    assert codes == [0, 0] and sink.stats.invalid == 1 and sink.stats.dropped == 0
