@@ -1,12 +1,14 @@
 """Pictures of .rrd files without a display or a browser: the Rerun viewer's own headless mode.
 
-``rerun --headless --screenshot-to`` renders through Vulkan. The .rrd goes in on standard input: a file named on
-the command line is opened through the viewer's catalog, which fetches chunks only as views ask for them, and the
-picture is taken before they arrive (empty plots, "Loading..." logs). on a machine without a GPU, Mesa's software driver
-(lavapipe, Debian package ``mesa-vulkan-drivers``) does it (the GL fallback crashes).
-``RUST_LOG=error`` keeps the viewer's notices off the picture and a private ``XDG_RUNTIME_DIR`` its warnings off
-the terminal; the blueprint's time panel follows the data (``play_state: following``), so the picture shows the
-end of the recording.
+``rerun --headless`` renders through Vulkan. The .rrd goes in on standard input: a file named on the command line
+is opened through the viewer's catalog, which fetches chunks only as views ask for them. The picture is asked for
+through the viewer's control API (``rerun.experimental.ViewerClient``) once the viewer holds everything: nothing
+left loading and every timeline's end the same on three looks in a row. ``--screenshot-to`` alone takes it after
+the first frames, before a large recording has arrived (plots cut short, or flat on a partial range). On a machine
+without a GPU, Mesa's software driver (lavapipe, Debian package ``mesa-vulkan-drivers``) does it (the GL fallback
+crashes). ``RUST_LOG=error`` keeps the viewer's notices off the picture and a private ``XDG_RUNTIME_DIR`` its
+warnings off the terminal; the blueprint's time panel follows the data (``play_state: following``), so the picture
+shows the end of the recording.
 """
 
 from __future__ import annotations
@@ -14,9 +16,11 @@ from __future__ import annotations
 import glob
 import os
 import shutil
+import socket
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 INSTALL_HINT = (
@@ -57,20 +61,56 @@ def screenshot(rrd_path, png_path, *, width: int = 1600, height: int = 900, time
         raise ScreenshotError(f"no Vulkan driver to render {rrd_path} without a display; {INSTALL_HINT}")
     png_path.parent.mkdir(parents=True, exist_ok=True)
     png_path.unlink(missing_ok=True)
-    command = [rerun_executable(), "--headless", "--bind", "127.0.0.1", "--port", "auto",
-               "--window-size", f"{width}x{height}", "--screenshot-to", str(png_path), "-"]
-    with tempfile.TemporaryDirectory(prefix="rerun-runtime-") as runtime_dir, open(rrd_path, "rb") as rrd:
+    port = _free_port()
+    command = [rerun_executable(), "--headless", "--bind", "127.0.0.1", "--port", str(port),
+               "--window-size", f"{width}x{height}", "-"]
+    deadline = time.monotonic() + timeout_s
+    with (tempfile.TemporaryDirectory(prefix="rerun-runtime-") as runtime_dir, open(rrd_path, "rb") as rrd,
+          tempfile.TemporaryFile("w+") as output):
         os.chmod(runtime_dir, 0o700)
         environment = {**os.environ, "RUST_LOG": "error", "XDG_RUNTIME_DIR": runtime_dir}
+        viewer = subprocess.Popen(command, stdin=rrd, env=environment, stdout=output, stderr=output)
         try:
-            done = subprocess.run(command, stdin=rrd, env=environment, capture_output=True, text=True,
-                                  timeout=timeout_s)
-        except subprocess.TimeoutExpired:
+            _when_loaded(viewer, f"rerun+http://127.0.0.1:{port}/proxy", deadline).save_screenshot(str(png_path))
+        except TimeoutError:
             raise ScreenshotError(f"the viewer did not render {rrd_path} within {timeout_s:.0f} s") from None
-    if done.returncode != 0 or not png_path.is_file():
-        output = (done.stderr or done.stdout).strip()[-2000:]
-        raise ScreenshotError(
-            f"the viewer failed to render {rrd_path} (exit status {done.returncode}); if it says no adapter or "
-            f"driver: {INSTALL_HINT}\n{output}"
-        )
+        except Exception as error:  # the viewer ended (no adapter) or refused the request
+            output.seek(0)
+            raise ScreenshotError(
+                f"the viewer failed to render {rrd_path} ({error}); if it says no adapter or driver: "
+                f"{INSTALL_HINT}\n{output.read().strip()[-2000:]}") from None
+        finally:
+            viewer.kill()
+            viewer.wait()
+    if not png_path.is_file():
+        raise ScreenshotError(f"the viewer did not write {png_path}")
     return png_path
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def _when_loaded(viewer: subprocess.Popen, url: str, deadline: float):
+    """A client of the viewer at ``url`` once it holds all of its input (see the module's docstring)."""
+    from rerun.experimental import ViewerClient
+
+    seen, same = None, 0
+    while same < 3:
+        if time.monotonic() > deadline:
+            raise TimeoutError
+        if viewer.poll() is not None:
+            raise RuntimeError(f"it exited with status {viewer.returncode}")
+        try:
+            state = ViewerClient(url).get_state()
+        except Exception:  # not listening yet
+            time.sleep(0.2)
+            continue
+        ends = [[(timeline.name, timeline.end) for timeline in recording.timelines]
+                for recording in state.recordings]
+        same = same + 1 if ends == seen and ends and not state.loading else 0
+        seen = ends
+        time.sleep(0.5)
+    return ViewerClient(url)
