@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pinocchio as pin
 import pyarrow as pa
 import pytest
@@ -602,12 +603,19 @@ def test_demo_recordings_convert_sample_for_sample(tmp_path):
                 assert len(temporal[f"/{key}/points"]["Points3D:positions"]) == counts[key]
 
 
+def _headless_viewers() -> set[int]:
+    return {process.pid for process in psutil.process_iter(["cmdline"])
+            if "--headless" in (process.info["cmdline"] or []) and "rerun" in " ".join(process.info["cmdline"])}
+
+
 def test_screenshot_shows_the_robot_and_the_plots(lab, tmp_path):
     if not vulkan_drivers():
         if os.environ.get("CI"):  # .ci/run installs the driver: missing there is a failure, not a skip
             pytest.fail(f"CI has no Vulkan driver for the headless viewer; {INSTALL_HINT}")
         pytest.skip(f"no Vulkan driver for the headless viewer; {INSTALL_HINT}")
+    viewers = _headless_viewers()
     png = screenshot(lab["report"].rrd, tmp_path / "lab.png")
+    assert _headless_viewers() <= viewers, "a viewer process outlived its screenshot"
     pixels = np.asarray(Image.open(png).convert("RGB")).reshape(-1, 3).astype(int)
     assert len(pixels) >= 1600 * 900
     colours, counts = np.unique(pixels @ [1 << 16, 1 << 8, 1], return_counts=True)

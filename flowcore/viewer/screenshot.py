@@ -16,6 +16,7 @@ from __future__ import annotations
 import glob
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -69,7 +70,9 @@ def screenshot(rrd_path, png_path, *, width: int = 1600, height: int = 900, time
           tempfile.TemporaryFile("w+") as output):
         os.chmod(runtime_dir, 0o700)
         environment = {**os.environ, "RUST_LOG": "error", "XDG_RUNTIME_DIR": runtime_dir}
-        viewer = subprocess.Popen(command, stdin=rrd, env=environment, stdout=output, stderr=output)
+        # A session of its own: the rerun command may be a wrapper that starts the viewer as its child, and both go.
+        viewer = subprocess.Popen(command, stdin=rrd, env=environment, stdout=output, stderr=output,
+                                  start_new_session=True)
         try:
             _when_loaded(viewer, f"rerun+http://127.0.0.1:{port}/proxy", deadline).save_screenshot(str(png_path))
         except TimeoutError:
@@ -80,7 +83,7 @@ def screenshot(rrd_path, png_path, *, width: int = 1600, height: int = 900, time
                 f"the viewer failed to render {rrd_path} ({error}); if it says no adapter or driver: "
                 f"{INSTALL_HINT}\n{output.read().strip()[-2000:]}") from None
         finally:
-            viewer.kill()
+            os.killpg(viewer.pid, signal.SIGKILL)
             viewer.wait()
     if not png_path.is_file():
         raise ScreenshotError(f"the viewer did not write {png_path}")
