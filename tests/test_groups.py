@@ -278,6 +278,9 @@ def test_a_group_killed_under_restart_rejoins_and_what_it_missed_is_counted(tmp_
     assert list(recording.read(recording_path))[-1].payload == b'{"value":3.0}'  # rejoined, it took y to its end
     # none lost without being counted: at most, since what it took after its last acknowledgement counts too
     assert len(kept) + missed(err) >= 600
+    # the new learner took x from where it joined: what went by before is no drop of its, nor an error
+    taken, _, dropped, invalid, errors = re.search(r"^learner +map +(\d+) +(\d+) +(\d+) +(\d+) +(\d+)", err, re.M).groups()
+    assert 0 < int(taken) < 600 and (dropped, invalid, errors) == ("0", "0", "0"), err
 
 
 def test_a_group_that_fails_more_often_than_max_restarts_stops_the_pipeline(tmp_path, namespace):

@@ -205,3 +205,35 @@ def test_block_across_processes_slows_the_producer_and_loses_nothing(tmp_path, n
     assert [time_ns // PERIOD_NS for time_ns in said["times"]] == list(range(count))
     assert dropped_by(errors["sink"], "sink") == 0
     assert_producer_held_within(tap, said["done"], window=32)
+
+
+def test_flow_echo_started_mid_stream_shows_it_from_where_it_joins(tmp_path, namespace):
+    path = tmp_path / "live.yaml"
+    path.write_text(f"""
+name: live
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, rate_hz: 100, count: 100000, realtime: true}}, outputs: {{out: x}}}}
+  - {{name: sink, type: print, inputs: {{in: x}}}}
+""")
+    run = subprocess.Popen([*FLOW, "run", str(path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    printed: list[float] = []  # the event times the pipeline's own sink has printed, s
+
+    def read() -> None:
+        for line in run.stdout:
+            printed.append(float(line.split(" @ ")[1].split()[0]))
+
+    threading.Thread(target=read, daemon=True).start()
+    try:
+        assert wait_for(lambda: len(printed) >= 20, 30), run.stderr.read()  # 0.2 s of the stream went by
+        joined_after = printed[-1]
+        echo = subprocess.run([*FLOW, "echo", f"{namespace}/x", "--count", "5"], cwd=ROOT, capture_output=True,
+                              text=True, timeout=30)
+    finally:
+        run.send_signal(signal.SIGINT)
+        run.communicate(timeout=10)
+    assert echo.returncode == 0 and echo.stderr == "", echo.stderr
+    shown = [float(line.split(" @ ")[1].split()[0]) for line in echo.stdout.splitlines()]
+    assert len(shown) == 5 and shown[0] > joined_after  # none of what went by before it joined
+    assert [round((later - earlier) * 100) for earlier, later in zip(shown, shown[1:])] == [1, 1, 1, 1]  # no gaps
