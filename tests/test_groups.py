@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from flowcore import recording
+from flowcore.runtime.supervisor import restart_delay
 
 ROOT = Path(__file__).resolve().parent.parent
 FLOW = [sys.executable, "-m", "flowcore.cli"]
@@ -340,3 +341,7 @@ def test_the_group_that_records_cannot_be_restarted(tmp_path, namespace):
     result = subprocess.run([*FLOW, "run", str(path), "--spawn-groups"], cwd=ROOT, capture_output=True, text=True,
                             timeout=30)
     assert result.returncode == 2 and "group main records the run" in result.stderr
+
+
+def test_restarts_back_off_by_doubling_up_to_a_cap():
+    assert [restart_delay(restart) for restart in (1, 2, 3, 4, 5, 50, 1000)] == [0.5, 1.0, 2.0, 4.0, 4.0, 4.0, 4.0]

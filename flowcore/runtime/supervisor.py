@@ -7,7 +7,8 @@ by SIGSTOP, cut off) before they said they had ended, and its process is still t
 What follows is its group's ``on_failure`` (:class:`~flowcore.pipeline.GroupSpec`):
 
 - ``stop``: every other group is stopped (SIGTERM), and the run exits 1;
-- ``restart``: the group starts anew after a backoff (``RESTART_BACKOFF_S``, doubled each time) and rejoins the
+- ``restart``: the group starts anew after a backoff (:func:`restart_delay`: doubled each time, up to
+  ``RESTART_BACKOFF_MAX_S``) and rejoins the
   running streams; its producers count what it missed (at most what they sent after its last acknowledgement, until
   it was back); once ``max_restarts`` are spent, as ``stop``;
 - ``continue``: the others run on; the groups that take its keys end those streams themselves
@@ -42,8 +43,16 @@ from flowcore.runtime.stats import table
 
 LOOK_S = 0.05  # how often the supervisor looks at its groups' processes
 RESTART_BACKOFF_S = 0.5  # the wait before a group's first restart; doubled for each next one
+RESTART_BACKOFF_MAX_S = 4.0  # and never longer: max_restarts allows up to 1000, which doubling would spread over ages
 HUNG_GRACE_S = 1.0  # how long a group whose tokens went away may take to exit before it is taken as hung
 STOP_WAIT_S = 10.0  # how long stopped groups may take to close their recordings before they are killed
+
+
+def restart_delay(restart: int) -> float:
+    """The wait before a group's ``restart``-th start anew, s: ``RESTART_BACKOFF_S``, doubled for each restart before
+    it, at most ``RESTART_BACKOFF_MAX_S`` (a group that keeps failing is retried every few seconds, as systemd's and
+    Kubernetes' capped backoffs do, not after minutes, then hours)."""
+    return min(RESTART_BACKOFF_S * 2 ** (restart - 1), RESTART_BACKOFF_MAX_S)
 
 
 class SupervisorError(ValueError):
@@ -186,7 +195,7 @@ class Supervisor:
                     f"for streams that have ended")
         elif spec.on_failure == "restart" and group.restarts < spec.max_restarts:
             group.restarts += 1
-            delay = RESTART_BACKOFF_S * 2 ** (group.restarts - 1)
+            delay = restart_delay(group.restarts)
             group.restart_at = time.monotonic() + delay
             self.log(f"group {group.name}: {why}; started anew in {delay:.1f} s (restart {group.restarts} of "
                      f"{spec.max_restarts}, on_failure: restart)")
