@@ -5,6 +5,8 @@ the text logs below the scene. Plots are grouped so that predictions meet their 
 same name on several keys (``position/a1`` of ``robot/command`` and ``robot/state``; ``swivel_angle`` of
 ``truth/swivel_angle`` and ``predicted/swivel_angle``) share one plot, each line named after its key; every other key gets a plot of its own
 per field. The time panel follows the newest data (``play_state: following``), so a screenshot shows the end.
+A 3-D view draws the trails of its keys (``rerun: trails:``) from the start to the time cursor
+(:data:`TRAIL_RANGE`), every other entity as it is at the cursor.
 
 >>> from flowcore.viewer.mapping import Layout, Series
 >>> layout = Layout(series=(Series("/cmd/position/a1", "cmd", "position/a1", "cmd position"),
@@ -23,14 +25,22 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from flowcore.viewer.config import BlueprintSpec, ContainerSpec, ViewSpec, matches
-from flowcore.viewer.mapping import Extent, Layout, Mapper, Series, entity_path
+from flowcore.viewer.mapping import SEQUENCE, TIME, Extent, Layout, Mapper, Series, entity_path, trail_path
 
 _EYE_OFFSETS = {"+z": ((0.7, -0.7, 0.45), (0.0, 0.0, 1.0)), "+y": ((0.25, 0.25, -1.0), (0.0, 1.0, 0.0))}
 """Camera offset from the centre of the scene (in scene sizes) and the up vector, per up axis."""
 
 
+TRAIL_RANGE = rrb.VisibleTimeRanges([
+    rrb.VisibleTimeRange(timeline, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative())
+    for timeline in (TIME, SEQUENCE)
+])
+"""What a 3-D view shows of a trail entity, on both timelines: every row from the start to the time cursor, so
+the segments sent one per sample make the path so far."""
+
+
 class BlueprintError(ValueError):
-    """A declared blueprint that names keys the pipeline does not have."""
+    """A declared blueprint that names keys the pipeline does not have, or trails it cannot draw."""
 
 
 @dataclass
@@ -80,21 +90,24 @@ def _panels(spec: BlueprintSpec) -> list:
     ]
 
 
-def _scene(name: str, contents: list[str], spec: BlueprintSpec, extent: Extent | None) -> rrb.Spatial3DView:
-    """A 3-D view looking at everything drawn so far, from above and aside, with ``spec.up`` up."""
+def _scene(name: str, contents: list[str], spec: BlueprintSpec, extent: Extent | None,
+           trails: list[str]) -> rrb.Spatial3DView:
+    """A 3-D view looking at everything drawn so far, from above and aside, with ``spec.up`` up, drawing the
+    ``trails`` entities up to the time cursor."""
     eye = None
     if spec.up != "auto" and extent is not None and extent.low is not None:
         centre, size = (extent.low + extent.high) / 2, max(float(np.linalg.norm(extent.high - extent.low)), 0.5)
         offset, up = _EYE_OFFSETS[spec.up]
         eye = rrb.EyeControls3D(position=centre + size * np.array(offset), look_target=centre, eye_up=up)
-    return rrb.Spatial3DView(name=name, contents=contents, eye_controls=eye)
+    overrides = {entity: TRAIL_RANGE for entity in trails}
+    return rrb.Spatial3DView(name=name, contents=contents, eye_controls=eye, overrides=overrides or None)
 
 
 def default_layout(layout: Layout, spec: BlueprintSpec, extent: Extent | None = None):
     """3-D scene, images, tensors and logs beside the plot grid (each part only when there is something to show)."""
     left, shares = [], []
     if layout.scene:
-        left.append(_scene("scene", [f"{entity}/**" for entity in layout.scene], spec, extent))
+        left.append(_scene("scene", [f"{entity}/**" for entity in layout.scene], spec, extent, list(layout.trails)))
         shares.append(3)
     for entity in layout.images:
         left.append(rrb.Spatial2DView(name=entity[1:], origin=entity))
@@ -131,6 +144,22 @@ def check(spec: BlueprintSpec, keys: list[str]) -> None:
         raise BlueprintError("\n".join(problems))
 
 
+def check_trails(trails: list[str], spec: BlueprintSpec, keys_types: dict[str, str]) -> None:
+    """Refuse, before any sample, a trail that would never be drawn: its key is not shown, does not carry Pose, or
+    is in no 3-D view of the declared layout."""
+    poses = ", ".join(sorted(key for key, type_name in keys_types.items() if type_name == "Pose")) or "none"
+    scenes = [view for view in spec.views() if view.view == "3d"]
+    for key in trails:
+        if key not in keys_types:
+            raise BlueprintError(f"rerun.trails: key {key!r} is not one of the keys shown; its Pose keys: {poses}")
+        if keys_types[key] != "Pose":
+            raise BlueprintError(f"rerun.trails: key {key!r} carries {keys_types[key]}; a trail is the path of a "
+                                 f"Pose key (its Pose keys: {poses})")
+        if spec.layout is not None and not any(matches(view.keys, key) for view in scenes):
+            raise BlueprintError(f"rerun.trails: key {key!r} is in no 3-D view of the declared layout; add it to "
+                                 f"the keys of a `view: 3d`")
+
+
 def _declared(part, keys: list[str], layout: Layout, spec: BlueprintSpec, extent: Extent | None):
     if isinstance(part, ContainerSpec):
         items = [_declared(item, keys, layout, spec, extent) for item in part.items]
@@ -142,7 +171,8 @@ def _declared(part, keys: list[str], layout: Layout, spec: BlueprintSpec, extent
     matched = _matching(part, keys)
     name = part.name or ", ".join(part.keys)
     if part.view == "3d":
-        return _scene(name, [f"{entity_path(key)}/**" for key in matched], spec, extent)
+        trails = [trail_path(key) for key in matched if trail_path(key) in layout.trails]
+        return _scene(name, [f"{entity}/**" for entity in (*map(entity_path, matched), *trails)], spec, extent, trails)
     if part.view == "log":
         return rrb.TextLogView(name=name, contents=[f"{entity_path(key)}/**" for key in matched])
     if part.view == "tensor":  # a tensor view shows one tensor: the first key matched

@@ -1,13 +1,15 @@
-"""The ``rerun:`` section of a pipeline: where the views go, which keys are robots, and the blueprint.
+"""The ``rerun:`` section of a pipeline: where the views go, which keys are robots, whose path is drawn, and the
+blueprint.
 
 Keys here are Zenoh key expressions matched against the full keys as published (namespace included);
 :meth:`RerunConfig.in_namespace` prefixes the keys of a pipeline section written relative to its namespace.
 
->>> config = RerunConfig.model_validate({"robots": {"robot/state": "kuka_lwr4"}, "blueprint": {"layout": {
-...     "container": "horizontal", "items": [{"view": "3d", "keys": ["robot/state"]},
-...                                          {"view": "plot", "keys": ["robot/*"], "series": "position/a1"}]}}})
->>> config.in_namespace("demo").robots
-{'demo/robot/state': 'kuka_lwr4'}
+>>> config = RerunConfig.model_validate({"robots": {"robot/state": "kuka_lwr4"}, "trails": ["robot/ee_pose"],
+...     "blueprint": {"layout": {"container": "horizontal", "items": [
+...         {"view": "3d", "keys": ["robot/state", "robot/ee_pose"]},
+...         {"view": "plot", "keys": ["robot/*"], "series": "position/a1"}]}}})
+>>> config.in_namespace("demo").robots, config.in_namespace("demo").trails
+({'demo/robot/state': 'kuka_lwr4'}, ['demo/robot/ee_pose'])
 >>> config.with_destination("connect", "rerun+http://10.0.0.2:9876/proxy").url
 'rerun+http://10.0.0.2:9876/proxy'
 """
@@ -154,6 +156,9 @@ class RerunConfig(_Strict):
         {}, description="JointState key -> robot drawn by forward kinematics: a name (entry points flowcore.robots) "
         "or the path of an MJCF file (.xml)"
     )
+    trails: list[str] = Field(
+        [], description="Pose keys whose path so far is drawn as a line in the 3-D views (an end effector's path)"
+    )
     bones: list[tuple[str, str]] = Field(list(DEFAULT_BONES), description="Points3D name pairs joined by a line")
     axis_length: float = Field(0.1, gt=0, description="length of the axes drawn at a Pose (m)")
     flush_interval_s: float | None = Field(
@@ -183,6 +188,14 @@ class RerunConfig(_Strict):
             if "*" in _check_key_expression(key):
                 raise ValueError(f"robot key {key!r} has a wildcard; bind each JointState key to its robot")
         return robots
+
+    @field_validator("trails")
+    @classmethod
+    def _exact_trail_keys(cls, trails: list[str]) -> list[str]:
+        for key in trails:
+            if "*" in _check_key_expression(key):
+                raise ValueError(f"trail key {key!r} has a wildcard; name each Pose key whose path is drawn")
+        return trails
 
     @model_validator(mode="after")
     def _destination_fits_mode(self) -> RerunConfig:
@@ -223,5 +236,6 @@ class RerunConfig(_Strict):
         return self.model_copy(update={
             "keys": [full(key) for key in self.keys],
             "robots": {full(key): robot for key, robot in self.robots.items()},
+            "trails": [full(key) for key in self.trails],
             "blueprint": self.blueprint.model_copy(update={"layout": prefixed(self.blueprint.layout)}),
         })

@@ -24,7 +24,7 @@ from rerun.chunk import McapReader
 
 from flowcore import recording
 from flowcore.recording import ChannelInfo, RecordingError
-from flowcore.viewer.blueprint import blueprint, check, view_notes
+from flowcore.viewer.blueprint import blueprint, check, check_trails, view_notes
 from flowcore.viewer.config import RerunConfig
 from flowcore.viewer.mapping import Mapper, Problem
 from flowcore.viewer.sink import open_stream
@@ -74,6 +74,7 @@ def view(mcap_path, config: RerunConfig | None = None, *, progress: Progress | N
     shown = [channel for channel in channels if channel.type_name and config.shows(channel.key)]
     keys = sorted(channel.key for channel in shown)
     check(config.blueprint, keys)
+    check_trails(config.trails, config.blueprint, {channel.key: channel.type_name for channel in shown})
     mapper = Mapper(config)
     read_report = recording.ReadReport()
     blocks = _blocks(mcap_path, shown, read_report)  # a damaged file is refused here, before any .rrd is written

@@ -7,6 +7,7 @@ JointState   ``/KEY/position/JOINT`` (and velocity, effort) Scalars, one series 
   + robot    ``/KEY/robot/BODY`` (key bound in ``robots``)  Transform3D per sample; static Capsules3D, Boxes3D,
                                                             Cylinders3D, Ellipsoids3D from the MJCF geoms
 Pose         ``/KEY``                                       Transform3D; static TransformAxes3D
+  + trail    ``/KEY#path`` (key in ``trails``)              LineStrips3D: one segment per sample
 Points3D     ``/KEY/points``, ``/KEY/bones``                Points3D (labelled), LineStrips3D
 Scalar       ``/KEY``                                       Scalars
 Vector       ``/KEY/NAME`` (NAME the index without names)   Scalars
@@ -58,6 +59,13 @@ def entity_path(key: str, *parts: str) -> str:
     return "/" + "/".join(rr.escape_entity_path_part(part) for part in (*key.split("/"), *parts))
 
 
+def trail_path(key: str) -> str:
+    """The entity of the path drawn of the Pose ``key``: ``/KEY#path``, beside the key's entity, not below it (the
+    key's entity carries the pose's transform, which would move everything below it with the pose); ``#`` is in
+    no Zenoh key, so no key's entity is there."""
+    return entity_path(key + "#path")
+
+
 @dataclass(frozen=True)
 class Series:
     """One plotted line: its ``entity``, the ``key`` it comes from, its ``name`` (shared by the same quantity on
@@ -72,13 +80,14 @@ class Series:
 @dataclass(frozen=True)
 class Layout:
     """What the views need to know of the data seen so far: plotted series, 3-D entities, text logs, tensors,
-    images."""
+    images, and the 3-D entities drawn as trails (every row up to the time cursor, not the latest)."""
 
     series: tuple[Series, ...] = ()
     scene: tuple[str, ...] = ()
     logs: tuple[str, ...] = ()
     tensors: tuple[str, ...] = ()
     images: tuple[str, ...] = ()
+    trails: tuple[str, ...] = ()
 
 
 class Extent:
@@ -195,6 +204,9 @@ class _Track:
         return []
 
     def images(self) -> list[str]:
+        return []
+
+    def trails(self) -> list[str]:
         return []
 
     def notes(self) -> list[str]:
@@ -349,20 +361,70 @@ class _Frame:
         self._transforms.send(stream)
 
 
+class _Trail:
+    """The path of a moving point so far, as a line: each sample a LineStrips3D row of one segment, from the
+    previous sample's position to its own (the first sample's segment has both ends at its position).
+
+    The viewer draws the rows from the start to the time cursor (the blueprint's visible time range of the entity,
+    :data:`flowcore.viewer.blueprint.TRAIL_RANGE`), so each position is sent once: O(n) over a run, where a strip of
+    the whole path per sample would be O(n^2). A segment per sample, not a point per sample, keeps the line
+    unbroken however fast the point moves between samples; the viewer moves the time cursor, and the line ends
+    where the point is then. Colour and width are static, sent once: cyan, which no robot here is (the KUKA arm is
+    orange, Baxter's red).
+    """
+
+    COLOR = (0, 190, 255)
+    WIDTH_POINTS = 2.0  # screen points, the same at every zoom
+
+    def __init__(self, entity: str):
+        self.entity = entity
+        self._rows = _Rows()
+        self._last: np.ndarray | None = None  # the position of the last sample added: where the next segment starts
+        self._styled = False
+
+    def add(self, times, sequences, positions: np.ndarray) -> None:
+        starts = np.vstack([positions[:1] if self._last is None else self._last[None], positions[:-1]])
+        self._last = positions[-1]
+        self._rows.append(times, sequences, np.stack([starts, positions], axis=1))  # samples x 2 ends x 3
+
+    def send(self, stream) -> None:
+        if not self._rows.blocks:
+            return
+        if not self._styled:
+            stream.log(self.entity, rr.LineStrips3D.from_fields(
+                colors=[self.COLOR], radii=rr.components.Radius.ui_points(self.WIDTH_POINTS)), static=True)
+            self._styled = True
+        indexes, blocks = self._rows.take()
+        segments = np.concatenate(blocks)
+        stream.send_columns(self.entity, indexes, rr.LineStrips3D.columns(strips=segments).partition(
+            np.ones(len(segments), dtype=int)))
+
+
 class _PoseTrack(_Track):
+    """A Pose: a moving frame drawn with axes, and its path so far when the key is one of ``config.trails``."""
+
     def __init__(self, key, type_name, config, extent):
         super().__init__(key, type_name, config, extent)
         self.frame = _Frame(self.root, config.axis_length, extent)
+        self.trail = _Trail(trail_path(key)) if key in config.trails else None
 
     def add(self, datas, times, sequences):
         quaternions = _quaternions([data["orientation"] for data in datas])
-        self.frame.add(times, sequences, _xyz([data["position"] for data in datas]), quaternions)
+        positions = _xyz([data["position"] for data in datas])
+        self.frame.add(times, sequences, positions, quaternions)
+        if self.trail is not None:
+            self.trail.add(times, sequences, positions)
 
     def send(self, stream):
         self.frame.send(stream)
+        if self.trail is not None:
+            self.trail.send(stream)
 
     def scene(self):
-        return [self.frame.entity]
+        return [self.frame.entity, *self.trails()]
+
+    def trails(self):
+        return [] if self.trail is None else [self.trail.entity]
 
 
 class _ImuTrack(_PlotTrack):
@@ -655,7 +717,7 @@ class Mapper:
         return sorted(self._tracks)
 
     def layout(self) -> Layout:
-        """The series, 3-D entities, logs, tensors and images of the keys seen so far, in key order."""
+        """The series, 3-D entities, logs, tensors, images and trails of the keys seen so far, in key order."""
         tracks = [self._tracks[key] for key in sorted(self._tracks)]
         return Layout(
             tuple(one for track in tracks for one in track.series()),
@@ -663,6 +725,7 @@ class Mapper:
             tuple(entity for track in tracks for entity in track.logs()),
             tuple(entity for track in tracks for entity in track.tensors()),
             tuple(entity for track in tracks for entity in track.images()),
+            tuple(entity for track in tracks for entity in track.trails()),
         )
 
     def _new_track(self, key: str, type_name: str) -> _Track:

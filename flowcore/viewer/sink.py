@@ -29,7 +29,7 @@ from urllib.parse import urlsplit
 
 import rerun as rr
 
-from flowcore.viewer.blueprint import blueprint, check, view_notes
+from flowcore.viewer.blueprint import blueprint, check, check_trails, view_notes
 from flowcore.viewer.config import RerunConfig
 from flowcore.viewer.mapping import Mapper, Problem, check_robots
 
@@ -85,7 +85,8 @@ class RerunSink:
     """Shows samples in Rerun as they arrive, through the same mapping as ``flow view``.
 
     Parameters: ``config`` (the pipeline's ``rerun:`` section, keys in full); ``keys_types`` the keys the pipeline
-    publishes with their message types (a declared blueprint is checked against them here, before any sample);
+    publishes with their message types (a declared blueprint, the robots and the trails are checked against them
+    here, before any sample);
     ``name`` the application id and recording name (the pipeline's name); ``max_pending`` the queued samples at
     which feeding waits for the worker. After :meth:`close`, ``fed`` counts the samples fed and ``problems``
     (key -> :class:`Problem`) those that could not be shown. ``url`` is the address to open in mode serve.
@@ -98,6 +99,7 @@ class RerunSink:
         if keys_types is not None:
             check(config.blueprint, self.keys)
             check_robots(config.robots, keys_types)
+            check_trails(config.trails, config.blueprint, keys_types)
         self.mapper = Mapper(config)
         self.stream, self.url = open_stream(config, name)
         self.fed = 0
