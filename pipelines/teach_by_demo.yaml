@@ -29,6 +29,7 @@ namespace: teach_by_demo
 record: {path: out/teach_by_demo.mcap}
 rerun:
   robots: {robot/state: baxter_arm}
+  trails: [robot/ee_pose]
   blueprint:
     layout:
       container: horizontal
