@@ -603,9 +603,9 @@ def test_demo_recordings_convert_sample_for_sample(tmp_path):
                 assert len(temporal[f"/{key}/points"]["Points3D:positions"]) == counts[key]
 
 
-def _headless_viewers() -> set[int]:
+def _headless_viewers(window_size: str) -> set[int]:
     return {process.pid for process in psutil.process_iter(["cmdline"])
-            if "--headless" in (process.info["cmdline"] or []) and "rerun" in " ".join(process.info["cmdline"])}
+            if {"--headless", window_size} <= set(process.info["cmdline"] or [])}
 
 
 def test_screenshot_shows_the_robot_and_the_plots(lab, tmp_path):
@@ -613,9 +613,8 @@ def test_screenshot_shows_the_robot_and_the_plots(lab, tmp_path):
         if os.environ.get("CI"):  # .ci/run installs the driver: missing there is a failure, not a skip
             pytest.fail(f"CI has no Vulkan driver for the headless viewer; {INSTALL_HINT}")
         pytest.skip(f"no Vulkan driver for the headless viewer; {INSTALL_HINT}")
-    viewers = _headless_viewers()
-    png = screenshot(lab["report"].rrd, tmp_path / "lab.png")
-    assert _headless_viewers() <= viewers, "a viewer process outlived its screenshot"
+    png = screenshot(lab["report"].rrd, tmp_path / "lab.png", width=1601)  # a size no other viewer here has
+    assert not _headless_viewers("1601x900"), "a viewer process outlived its screenshot"
     pixels = np.asarray(Image.open(png).convert("RGB")).reshape(-1, 3).astype(int)
     assert len(pixels) >= 1600 * 900
     colours, counts = np.unique(pixels @ [1 << 16, 1 << 8, 1], return_counts=True)
