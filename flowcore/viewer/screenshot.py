@@ -76,7 +76,10 @@ def screenshot(rrd_path, png_path, *, width: int = 1600, height: int = 900, time
         try:
             _when_loaded(viewer, f"rerun+http://127.0.0.1:{port}/proxy", deadline).save_screenshot(str(png_path))
         except TimeoutError:
-            raise ScreenshotError(f"the viewer did not render {rrd_path} within {timeout_s:.0f} s") from None
+            raise ScreenshotError(
+                f"the viewer did not render {rrd_path} within {timeout_s:.0f} s; the headless viewer takes in a "
+                f"file of some tens of MB at most (it stalls on its input beyond), so picture a shorter run, or open "
+                f"this one with `rerun {rrd_path}`") from None
         except Exception as error:  # the viewer ended (no adapter) or refused the request
             output.seek(0)
             raise ScreenshotError(
