@@ -14,8 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from flowcore import recording
-from flowcore.runtime.supervisor import restart_delay
+from conftest import wait_for
+from flowcore import bus, pipeline, recording
+from flowcore.runtime.presence import presence_prefix
+from flowcore.runtime.supervisor import Supervisor, restart_delay
 
 ROOT = Path(__file__).resolve().parent.parent
 FLOW = [sys.executable, "-m", "flowcore.cli"]
@@ -345,3 +347,26 @@ def test_the_group_that_records_cannot_be_restarted(tmp_path, namespace):
 
 def test_restarts_back_off_by_doubling_up_to_a_cap():
     assert [restart_delay(restart) for restart in (1, 2, 3, 4, 5, 50, 1000)] == [0.5, 1.0, 2.0, 4.0, 4.0, 4.0, 4.0]
+
+
+def test_an_operator_that_said_it_ended_is_no_hang_when_its_tokens_go_in_either_order(tmp_path, namespace):
+    """A group's process closing its session takes its ready and ended tokens away together; on a busy machine the
+    ended one's going can come first, and the process may take more than a second to exit after it: the supervisor
+    took that group as hung and stopped the pipeline."""
+    pipe = pipeline.load(three_groups(tmp_path, namespace, tmp_path / "unused.mcap"))
+    supervisor = Supervisor(pipe)
+    watching, group = bus.open_session(), bus.open_session()
+    try:
+        for state in ("ready", "ended"):
+            watching.liveliness().declare_subscriber(f"{presence_prefix(pipe)}/{state}/*", supervisor._token)
+        tokens = {name: group.liveliness().declare_token(f"{presence_prefix(pipe)}/{name}")
+                  for name in ("ready/learner", "ended/learner", "ready/gen")}
+        assert wait_for(lambda: "learner" in supervisor._ended, 10)
+        for name in ("ended/learner", "ready/learner", "ready/gen"):  # gen, which never said it ended, last
+            tokens[name].undeclare()
+        assert wait_for(lambda: supervisor.groups["sensors"].silent_since is not None, 10)  # all three seen
+        assert supervisor.groups["learner"].silent_since is None
+    finally:
+        group.close()
+        watching.close()
+        supervisor.folder.cleanup()

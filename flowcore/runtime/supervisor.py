@@ -97,8 +97,7 @@ class Supervisor:
         self.interrupted: int | None = None
         self.failed = False  # a group failed and was not brought back
         self._lock = threading.Lock()
-        self._ready: set[str] = set()  # operators whose ready token is up
-        self._ended: set[str] = set()  # operators that said they had ended
+        self._ended: set[str] = set()  # operators that said they had ended (in their group's current process)
 
     def run(self) -> int:
         """Start every group, watch them until all have ended, print the pipeline's summary; the exit code: 0 every
@@ -127,16 +126,17 @@ class Supervisor:
         return 1 if self.failed else 0
 
     def _token(self, token: zenoh.Sample) -> None:
-        """(Zenoh's thread) an operator's ready or ended token came or went."""
+        """(Zenoh's thread) an operator's ready or ended token came or went. One whose ready token goes before it
+        said it had ended went silent (its group died or hung). One that said so stays ended when its tokens go, as
+        its process closes its session: they go in either order, and a process slow to exit after that is no hang."""
         _, state, name = str(token.key_expr).rsplit("/", 2)
         with self._lock:
-            seen = self._ready if state == "ready" else self._ended
-            if token.kind == zenoh.SampleKind.PUT:
-                seen.add(name)
-            else:
-                seen.discard(name)
+            if state == "ended":
+                if token.kind == zenoh.SampleKind.PUT:
+                    self._ended.add(name)
+            elif token.kind == zenoh.SampleKind.DELETE and name not in self._ended:
                 group = self.groups.get(self.operators.get(name))
-                if state == "ready" and name not in self._ended and group is not None:
+                if group is not None:
                     group.silent_since = group.silent_since or time.monotonic()
 
     def _start(self, group: Group) -> None:
