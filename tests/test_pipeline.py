@@ -213,8 +213,12 @@ operators:
 def test_all_problems_are_reported_at_once(tmp_path):
     text = GOOD.replace("type: generator", "type: generatr").replace("inputs: {in: x}", "inputs: {in: x, other: q}")
     text += "  - {name: sink, type: print, inputs: {in: nowhere}}\n"
-    found = problems(tmp_path, text)
-    assert len(found) >= 4, found
+    found = [problem.removeprefix(str(tmp_path / "p.yaml") + ":") for problem in problems(tmp_path, text)]
+    assert [problem.split(";")[0] for problem in found] == [
+        "4: operator 'gen': unknown operator type 'generatr'",
+        "9: operator 'sink' (print) has no input port 'other'",
+        "10: duplicate operator name 'sink' (first at line 7)",
+        "10: operator 'sink' input 'in': nothing publishes key 'nowhere'"], found
 
 
 def test_missing_file(tmp_path):
