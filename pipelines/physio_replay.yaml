@@ -73,9 +73,9 @@ operators:
   - name: adaptation
     type: fuzzy_adapt
     params:
-      # quantiles 1/6, 1/2, 5/6 of the train subjects' per-cycle costs (the papers' 10.9, 36.8, 65 are in their
-      # units): `python -m operators.physio.fuzzy_adapt anchors recordings/physio.mcap`
-      cost_anchors: [0.01141, 0.02698, 0.1905]
+      # quantiles 1/6, 1/2, 5/6 of the hammer train subjects' per-cycle costs (the papers' 10.9, 36.8, 65 are in
+      # their units): `python -m operators.physio.fuzzy_adapt anchors recordings/physio.mcap --task hammer`
+      cost_anchors: [0.009265, 0.0219, 0.1776]
     inputs: {cost: sodtw/cost, relative_range: features/relative_range, features: features/subject}
     outputs: {adapted: features/adapted, amplitude: adaptation/amplitude, frequency: adaptation/frequency,
               decision: adaptation/decision}

@@ -1,0 +1,217 @@
+"""The physiotherapy methods (Ashary et al.; MIRA) on recordings/physio.mcap, in one run.
+
+    python -m benchmarks.physio [--quick] [--repeats 3] [--seeds 5]
+
+A. Ashary, M. M. Rayguru, J. Dowdy, N. Taghavi, D. O. Popa, "Adaptive Motion Imitation for Robot Assisted
+Physiotherapy Using Dynamic Time Warping and Recurrent Neural Network", PETRA 2024 (Table 2: SODTW cost per speed
+mode); "MIRA: Multi-Joint Imitation with Recurrent Adaptation for Robot-Assisted Rehabilitation", 2024 (Table 2:
+RMSE of the generated reference per task variation, LSTM against GRU).
+
+1. **SODTW update per sample.** For references of 60 and 600 samples (4 joints, random), a random subject stream
+   of as many samples. Ours: ``SegmentOnlineDTW.update`` (one ``OnlineDTW`` column per joint, O(m)); the one-joint
+   ``OnlineDTW.update`` beside it (``benchmarks.dtw``). Baseline: what a stream needs without an online DTW,
+   dtaidistance's DTW of each joint's reference against the whole stream so far, recomputed at every sample.
+   Both give the same per-joint costs after every sample (checked). Microseconds per sample, median of
+   ``repeats`` runs; targets: at most 10 us a sample at 600, at least 50 times faster than recomputing.
+2. **SODTW cost per speed mode and per range** (the ``sodtw`` operator's defaults: cycles of 60, a lead of 10,
+   range weights), mean +- std over the 15 subjects of each subject's mean per-cycle cost, per task, next to
+   Ashary et al.'s Table 2 (their units, not ours: the ordering is what compares). Scored two ways: over all four
+   joints, and over the papers' joints (hammer: gamma alone, Ashary et al.; diagonal lift: alpha, beta, theta,
+   MIRA). Target: fast < normal < slow on every row.
+3. **MIRA's Table 2** (from ``benchmarks.physio_rnn``, when it is there): RMSE of the generated reference on the
+   test subjects per task variation, LSTM against GRU, mean +- std over ``seeds`` seeds.
+4. **The closed loop** (``pipelines/physio_adaptation.yaml``): the SODTW cost and the fuzzy decision per cycle.
+5. **The replay pipeline** (``pipelines/physio_replay.yaml``) timed (``benchmarks.timed``): the recording's span
+   over the run's wall time; target at least 20 times real time.
+
+``--quick``: one repeat, references of 60 and 600, the pipelines on their first trials only.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import orjson
+
+from benchmarks.dtw import _per_sample_us as per_sample_us
+from benchmarks.dtw import online_dtw_rows
+from benchmarks.timed import timed_run
+from flowcore import pipeline
+from flowcore.recording import read, time_range
+from operators.dtw import dtw
+from operators.physio.segments import ZENO_JOINTS
+from operators.physio.sodtw import SegmentOnlineDTW, segment_costs
+from operators.physio.trials import RECORDING, trials
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER_TABLE_2 = {"fast": "10.9 ± 0.9", "normal": "36.8 ± 2.9", "slow": "65 ± 5.3"}  # Ashary et al., Table 2
+PAPERS_JOINTS = {"hammer": ("elbow_gamma",), "diagonal_lift": ("shoulder_alpha", "shoulder_beta", "elbow_theta")}
+SPEEDS, RANGES = ("fast", "normal", "slow"), ("low", "normal", "high")
+
+
+def check(name: str, passed: bool, detail: str) -> None:
+    print(f"  [{'PASS' if passed else 'FAIL'}] {name}: {detail}")
+
+
+def mean_std(values, digits: int = 4) -> str:
+    return f"{np.mean(values):.{digits}f} ± {np.std(values):.{digits}f}"
+
+
+def sodtw_update_rows(references=(60, 600), repeats: int = 3, seed: int = 0) -> list[dict]:
+    """One row per reference length (section 1 of the module): our and the baseline's us per sample."""
+    rng = np.random.default_rng(seed)
+    joints = len(ZENO_JOINTS)
+    single = {row["reference"]: row["online_us"] for row in online_dtw_rows(references, channels=1, repeats=repeats)}
+    rows = []
+    for m in references:
+        reference, stream = rng.normal(size=(m, joints)), rng.normal(size=(m, joints))
+        method = SegmentOnlineDTW(joints)
+        ours, baseline = np.empty((m, joints)), np.empty((m, joints))
+
+        def online(j):
+            if j == 0:
+                method.begin(reference)
+            ours[j] = method.update(stream[j])
+
+        def recompute(j):
+            baseline[j] = [dtw(reference[:, joint], stream[:j + 1, joint]) for joint in range(joints)]
+
+        online_us = per_sample_us(online, m, repeats)
+        recompute_us = per_sample_us(recompute, m, repeats)
+        np.testing.assert_allclose(ours, baseline, rtol=1e-10)
+        rows.append({"reference": m, "joint_us": single[m], "online_us": online_us, "recompute_us": recompute_us,
+                     "ratio": recompute_us / online_us})
+    return rows
+
+
+def print_update_rows(rows: list[dict]) -> None:
+    print("\n1. SODTW update per sample (4 joints; us per sample, median of the repeats)")
+    print("| reference (samples) | OnlineDTW.update, one joint | SegmentOnlineDTW.update, 4 joints | dtaidistance, "
+          "whole DTW of 4 joints per sample | ratio |")
+    print("|---|---|---|---|---|")
+    for row in rows:
+        print(f"| {row['reference']} | {row['joint_us']:.2f} | {row['online_us']:.2f} | {row['recompute_us']:.0f} | "
+              f"{row['ratio']:.0f}x |")
+    longest = max(rows, key=lambda row: row["reference"])
+    check(f"SODTW update at {longest['reference']} <= 10 us a sample", longest["online_us"] <= 10,
+          f"{longest['online_us']:.2f} us (one joint {longest['joint_us']:.2f} us)")
+    check(f"SODTW update at {longest['reference']} >= 50x faster than recomputing", longest["ratio"] >= 50,
+          f"{longest['ratio']:.0f}x")
+
+
+def subject_costs(scoring: str) -> dict[tuple, list[float]]:
+    """(task, "speed" | "range", variation) -> each subject's mean per-cycle SODTW cost, over its trials of that
+    variation; ``scoring``: "all" joints or "papers'" joints."""
+    by_subject: dict[tuple, list[float]] = defaultdict(list)
+    for trial in trials():
+        truth = trial.truth
+        selected = None
+        if scoring != "all":
+            selected = [joint in PAPERS_JOINTS[truth["task"]] for joint in ZENO_JOINTS]
+        results = segment_costs(trial.reference, trial.subject, truth["cycle_samples"],
+                                method=SegmentOnlineDTW(len(ZENO_JOINTS), selected=selected))
+        for kind in ("speed", "range"):
+            by_subject[(truth["task"], kind, truth[kind], truth["subject"])] += [r.combined for r in results]
+    grouped: dict[tuple, list[float]] = defaultdict(list)
+    for (task, kind, variation, _), costs in by_subject.items():
+        grouped[(task, kind, variation)].append(float(np.mean(costs)))
+    return grouped
+
+
+def print_cost_tables() -> None:
+    print("\n2. SODTW cost (rad^2) per cycle, mean ± std over the 15 subjects of each subject's mean; Ashary et al.'s "
+          "Table 2 beside (their units)")
+    for scoring in ("all", "papers'"):
+        grouped = subject_costs(scoring)
+        print(f"\nscored over {scoring} joints" + (" (hammer: gamma; diagonal lift: alpha, beta, theta)"
+                                                   if scoring != "all" else " (range weights)"))
+        print("| task | " + " | ".join(SPEEDS) + " | " + " | ".join(f"range {r}" for r in RANGES) + " |")
+        print("|---" * 7 + "|")
+        for task in PAPERS_JOINTS:
+            cells = [mean_std(grouped[(task, "speed", s)]) for s in SPEEDS]
+            cells += [mean_std(grouped[(task, "range", r)]) for r in RANGES]
+            print(f"| {task} | " + " | ".join(cells) + " |")
+        print("| paper (Ashary et al., hammer) | " + " | ".join(PAPER_TABLE_2[s] for s in SPEEDS) + " | - | - | - |")
+        for task in PAPERS_JOINTS:
+            means = [np.mean(grouped[(task, "speed", s)]) for s in SPEEDS]
+            check(f"{task}, {scoring} joints: fast < normal < slow", means[0] < means[1] < means[2],
+                  " < ".join(f"{value:.4f}" for value in means))
+
+
+def print_rnn_table(seeds: int, quick: bool) -> None:
+    try:
+        from benchmarks import physio_rnn
+    except ImportError:
+        print("\n3. MIRA's Table 2: benchmarks/physio_rnn.py is not there yet")
+        return
+    print(f"\n3. MIRA's Table 2 (benchmarks.physio_rnn, {seeds} seeds)")
+    physio_rnn.print_table(physio_rnn.table_2(seeds=seeds, quick=quick))
+
+
+def run_pipeline(name: str, edits: dict[str, str]) -> tuple[float, Path]:
+    """The shipped pipeline ``name`` with ``edits`` (text -> replacement), without Rerun views, timed; its wall
+    time and recording."""
+    text = (ROOT / "pipelines" / name).read_text()
+    for old, new in edits.items():
+        text = text.replace(old, new)
+    lines = text.splitlines()
+    start = lines.index("rerun:")
+    end = next(i for i in range(start + 1, len(lines)) if not lines[i].startswith(" "))
+    path = ROOT / "out" / f"benchmark_{name}"
+    path.parent.mkdir(exist_ok=True)
+    path.write_text("\n".join(lines[:start] + lines[end:]))
+    pipe = pipeline.load(path)
+    seconds, _ = timed_run(pipe)
+    return seconds, ROOT / pipe.spec.record.path
+
+
+def print_closed_loop() -> None:
+    path = ROOT / "pipelines" / "physio_adaptation.yaml"
+    if not path.exists():
+        print("\n4. The closed loop: pipelines/physio_adaptation.yaml is not there yet")
+        return
+    seconds, recording = run_pipeline("physio_adaptation.yaml", {})
+    costs, decisions = [], []
+    for message in read(recording, ["*/sodtw/cost", "*/adaptation/decision"]):
+        data = orjson.loads(message.payload)
+        (costs if message.key.endswith("cost") else decisions).append(data)
+    print(f"\n4. The closed loop (pipelines/physio_adaptation.yaml, {seconds:.1f} s): cost and decision per cycle")
+    print("| cycle | SODTW cost (rad^2) | decision |")
+    print("|---|---|---|")
+    for cycle, (cost, decision) in enumerate(zip(costs, decisions), start=1):
+        print(f"| {cycle} | {cost['value']:.4f} | {decision['text']} |")
+    values = [cost["value"] for cost in costs]
+    if len(values) >= 6:
+        start, settled = values[:3], values[3:]
+        print(f"first three cycles {mean_std(start)}, the {len(settled)} after them {mean_std(settled)} rad^2")
+        check("the cost falls (the cycles after the first three below them, on the mean)",
+              np.mean(settled) < np.mean(start), f"{np.mean(start):.4f} -> {np.mean(settled):.4f}")
+
+
+def print_replay_speed(quick: bool) -> None:
+    edits = {"rate: max": "rate: max\n      end_s: 60"} if quick else {}
+    seconds, recording = run_pipeline("physio_replay.yaml", edits)
+    first, last = time_range(RECORDING)
+    span = (last - first) / 1e9 if not quick else 60.0
+    print(f"\n5. The replay pipeline: {span:.0f} s of recording in {seconds:.1f} s: {span / seconds:.1f}x real time")
+    check("replay pipeline >= 20x real time", span / seconds >= 20, f"{span / seconds:.1f}x")
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seeds", type=int, default=5)
+    args = parser.parse_args(argv)
+    print_update_rows(sodtw_update_rows(repeats=1 if args.quick else args.repeats))
+    print_cost_tables()
+    print_rnn_table(1 if args.quick else args.seeds, args.quick)
+    print_closed_loop()
+    print_replay_speed(args.quick)
+
+
+if __name__ == "__main__":
+    main()
