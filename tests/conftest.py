@@ -79,6 +79,13 @@ def wait_for(condition, seconds: float = 5.0) -> bool:
     return condition()
 
 
+def subscribed_outside(runtime: Runtime, operator: str, port: str) -> bool:
+    """Whether a Zenoh subscriber of another session (a test's own) has reached the publisher of ``operator``'s
+    output ``port``: what it publishes from now on reaches it."""
+    runner = next(runner for runner in runtime.runners if runner.name == operator)
+    return runner.outputs.outputs[port].publisher.matching_status.matching
+
+
 CLOSED_LOOP = Path(__file__).resolve().parent.parent / "pipelines" / "closed_loop.yaml"
 
 

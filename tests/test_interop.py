@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import threading
-import time
 from contextlib import contextmanager
 
 import jsonschema
 import orjson
 import zenoh
 
-from conftest import load_text, wait_for
+from conftest import load_text, subscribed_outside, wait_for
 from flowcore import messages
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, HEADER
@@ -42,7 +41,7 @@ operators:
                              sample.attachment.to_bytes() if sample.attachment else b""))
 
     subscriber = outside.declare_subscriber(f"{namespace}/**", keep)
-    time.sleep(0.5)  # let the subscription reach the pipeline's session
+    assert wait_for(lambda: all(subscribed_outside(runtime, name, "out") for name in ("joints", "scalar")))
     assert runtime.run() == 0
     assert wait_for(lambda: len([r for r in received if r[2]]) >= 300)
     subscriber.undeclare()

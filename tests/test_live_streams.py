@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 
 import psutil
-import pytest
 
 from conftest import run_within, wait_for
 from flowcore import Field, Operator, Params, bus, pipeline, registry

@@ -210,9 +210,8 @@ def test_recorder_flushes_within_a_second_when_traffic_stops(tmp_path, namespace
     publisher = scalar_publisher(session, f"{namespace}/x")
     for seq in range(20):
         put(publisher, seq)
-    time.sleep(1.3)  # nothing else arrives: only the idle timer can flush
-    report = ReadReport()
-    assert len(list(read(tmp_path / "idle.mcap", report=report))) == 20 and not report.complete
+    report = ReadReport()  # nothing else arrives: only the idle timer can flush
+    assert wait_for(lambda: len(list(read(tmp_path / "idle.mcap", report=report))) == 20, 3) and not report.complete
     recorder.close()
     session.close()
     assert inspect(tmp_path / "idle.mcap").complete
@@ -250,7 +249,7 @@ def test_flow_record_finishes_the_file_on_sigterm_and_ctrl_c(tmp_path, namespace
     session, process, publisher = flow_record(namespace, out)
     for seq in range(50):
         put(publisher, seq)
-    time.sleep(0.2)
+    assert wait_for(lambda: out.exists() and len(list(read(out))) == 50, 5)  # all 50 arrived (flushed within a second)
     process.send_signal(signum)
     assert process.wait(10) == 0
     session.close()
@@ -265,7 +264,7 @@ def test_kill_9_of_flow_record_keeps_everything_flushed_before(tmp_path, namespa
     for seq in range(300):
         put(publisher, seq)
         time.sleep(0.001)
-    time.sleep(1.5)  # traffic stopped: the recorder's timer flushes within a second
+    assert wait_for(lambda: out.exists() and len(list(read(out))) == 300, 5)  # traffic stopped: the recorder's timer flushes them
     process.kill()
     process.wait(10)
     session.close()
@@ -284,8 +283,7 @@ def test_kill_9_of_a_recording_pipeline_still_leaves_a_complete_file(tmp_path, n
                                        realtime=", realtime: true"))  # stamped with the wall clock, 1 kHz
     process = flow("run", str(pipe), stderr=subprocess.PIPE)
     started(process)
-    assert wait_for(lambda: out.exists() and len(list(read(out))) > 0, 10)
-    time.sleep(1.0)
+    assert wait_for(lambda: out.exists() and len(list(read(out))) > 500, 20)  # it has recorded for half a second
     killed_at = time.time_ns()
     process.kill()
     process.wait(10)

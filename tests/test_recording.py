@@ -8,7 +8,6 @@ import signal
 import struct
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import jsonschema
@@ -261,9 +260,11 @@ def test_kill_9_loses_at_most_the_last_flush_interval(tmp_path):
     command = [sys.executable, "-c", CRASHING_RECORDER, str(path)]
     recorder = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=env)
     assert recorder.stdout.readline().strip() == "ready"
-    time.sleep(1.5)
+    lines = []
+    while not lines or float(lines[-1].split()[1]) < 1.5:  # it has written for 1.5 s, by its own clock
+        lines.append(recorder.stdout.readline())
     os.kill(recorder.pid, signal.SIGKILL)
-    lines = recorder.communicate()[0].splitlines()
+    lines += recorder.communicate()[0].splitlines()
     progress = [(int(count), float(t)) for count, t in (line.split() for line in lines)]
     written, last = progress[-1]
     flushed_for_sure = max((count for count, t in progress if t <= last - 1.2), default=0)  # default interval 1 s

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from conftest import Lingering, Ticker, load_text, run, run_groups, run_within, wait_for
+from conftest import Lingering, Ticker, load_text, run, run_groups, run_within, subscribed_outside, wait_for
 from flowcore import Operator, bus, messages, registry
 from flowcore.recording import inspect, read
 from flowcore.runtime import Runtime
@@ -145,7 +145,7 @@ def test_a_drop_oldest_handoff_keeps_the_newest_and_closing_it_stops_a_waiting_t
         stopped.set()
 
     threading.Thread(target=take, daemon=True).start()
-    time.sleep(0.05)
+    assert wait_for(lambda: handoff._waiting)  # the taker waits on the empty handoff
     handoff.close()
     assert stopped.wait(2)
 
@@ -164,8 +164,8 @@ operators:
   - {sink}
 """), log=lambda line: None)
     with running(runtime):
-        assert wait_for(lambda: runtime.runners[1].stats.received >= 1, 10)
-        time.sleep(0.2)  # the sink waits on its empty input
+        sink = runtime.runners[1]  # its first sample handled, it waits for the next, a second later
+        assert wait_for(lambda: sink.stats.handled >= 1 and (sink.inputs.awaiting or sink.inputs.order == "arrival"), 10)
     assert runtime.runners[1].operator.ended, "on_end was not called when the run stopped"
 
 
@@ -423,7 +423,7 @@ operators:
     runtime = Runtime(pipe, log=lambda line: None)  # its session listens on the rendezvous the listener meets
     listener = bus.open_session({"connect": {"endpoints": [bus.RENDEZVOUS]}})
     heard = listener.declare_subscriber(f"{namespace}/b", zenoh.handlers.FifoChannel(64))
-    time.sleep(0.2)  # for the subscription to reach the run's session
+    assert wait_for(lambda: subscribed_outside(runtime, "catch", "b"))
     code = runtime.run()
     headers = [HEADER.unpack(sample.attachment.to_bytes()) for sample in iter(heard.try_recv, None)]
     listener.close()

@@ -9,9 +9,11 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import pytest
+from conftest import wait_for
 from test_interop import plain_session
 from test_rerun import read_rrd
 
@@ -34,6 +36,17 @@ operators:
   - {{name: wave, type: generator, params: {{message: Scalar, count: {count}, rate_hz: 200, realtime: {str(realtime).lower()}}}, outputs: {{out: wave}}}}
 """)
     return path
+
+
+def saved_rows(rrd: Path, entity: str) -> int:
+    """How many rows of ``entity`` the views have saved to ``rrd`` so far (every 0.5 s): none while the file is not
+    there or its last save is still being written."""
+    try:
+        with warnings.catch_warnings():  # a file still being written has no footer yet: Rerun says so
+            warnings.simplefilter("ignore")
+            return len(read_rrd(rrd)[0].get(entity, {}).get("sequence", []))
+    except (OSError, ValueError):
+        return 0
 
 
 def children_of(pid: int) -> list[int]:
@@ -85,7 +98,7 @@ def test_views_finish_their_file_when_the_pipeline_is_killed(tmp_path, namespace
     for line in run.stderr:
         if "showing" in line:
             break
-    time.sleep(1.0)
+    assert wait_for(lambda: saved_rows(rrd, f"/{namespace}/wave") > 50, 20)  # they have shown a while
     child, = children_of(run.pid)
     os.kill(run.pid, signal.SIGKILL)
     run.wait()
@@ -150,7 +163,7 @@ operators:
     before = time.time_ns()
     for value in range(5):  # an attachment that is not flowcore's header is no header
         publisher.put(b'{"value": %d}' % value, attachment=b"theirs" if value % 2 else None)
-    time.sleep(0.5)
+    assert wait_for(lambda: saved_rows(rrd, f"/{namespace}/cmd") == 5, 10)  # the views have them all
     runtime.stop()
     run.join(5)
     outside.close()
