@@ -379,7 +379,10 @@ def _chunk_records(body: bytes) -> tuple[Chunk, bytes]:
     """A chunk record's body: the chunk, and its records decompressed, their CRC checked."""
     chunk = Chunk.read(_stream(body))
     stream, length = get_chunk_data_stream(chunk, validate_crc=True)
-    return chunk, stream.read(length)
+    data = stream.read(length)
+    if len(data) != chunk.uncompressed_size:  # the CRC covers the records, not the size (Rerun's reader loops on it)
+        raise McapError(f"its records are {len(data)} bytes, not the {chunk.uncompressed_size} it announces")
+    return chunk, data
 
 
 def _damaged(opcode: int, position: int, error: Exception) -> str:

@@ -477,3 +477,19 @@ def test_a_summary_rerun_cannot_read_is_refused_by_flow_view_in_our_words(tmp_pa
     with pytest.raises(RecordingError, match=r"damaged-\d+.mcap: Rerun's MCAP reader: Failed to read MCAP summary.*"
                                              r"`flow recover` saves"):
         view(damaged, RerunConfig(path=str(tmp_path / "damaged.rrd")))
+
+
+def test_a_chunk_whose_records_are_not_the_size_it_announces_is_damaged(tmp_path):
+    """Found by tests/test_fuzz.py: the size lies outside the CRC, and Rerun's reader looped for ever on it."""
+    path = write_demo(tmp_path / "demo.mcap", flush_interval_s=0, count=20)  # a chunk per message
+    third = _index(path).summary.chunk_indexes[2]
+    uncompressed_size = third.chunk_start_offset + 9 + 8 + 8  # after the opcode, length and the two times
+    size = struct.unpack_from("<Q", path.read_bytes(), uncompressed_size)[0]
+    damaged = damaged_copy(path, uncompressed_size, struct.pack("<Q", size + 4))
+    info = inspect(damaged)
+    assert not info.complete and info.message_count == 2
+    assert info.reason == (f"CHUNK record at byte {third.chunk_start_offset} is damaged (its records are {size} "
+                           f"bytes, not the {size + 4} it announces)") == damage(damaged)
+    with pytest.raises(RecordingError, match="its records are"):
+        view(damaged, RerunConfig(path=str(tmp_path / "damaged.rrd")))
+    assert not (tmp_path / "damaged.rrd").exists()
