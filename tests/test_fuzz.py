@@ -6,7 +6,8 @@ input. Each case must end in the project's own error with a message, a valid res
 never another exception, a traceback or a hang, and nothing written beside the output asked for.
 
 The ``ci`` hypothesis profile (tests/conftest.py, the default) runs a bounded, fixed set of examples;
-``python -m pytest -m fuzz tests/test_fuzz.py --hypothesis-profile long --timeout 0`` runs many random ones.
+``python -m pytest -m fuzz tests/test_fuzz.py --hypothesis-profile long --timeout 1800`` runs many random ones
+(the timeout: a hang is a failure too).
 """
 
 from __future__ import annotations
