@@ -229,11 +229,35 @@ def only_writing(workplace: Path, data: bytes, *outputs: str):
         shutil.rmtree(folder)
 
 
+HUNG_S = 60.0  # a call on one broken file that takes longer has hung: the slowest take about a second
+
+
+def finished(call):
+    """What ``call()`` returns (or raises), run on a thread of its own; one still running after HUNG_S fails the
+    example, which hypothesis then shows, where the test's own timeout would show no example."""
+    outcome: list = []
+
+    def run() -> None:
+        try:
+            outcome.append((call(), None))
+        except BaseException as error:  # raised again in the test's thread
+            outcome.append((None, error))
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(HUNG_S)
+    assert outcome, f"hung: still running after {HUNG_S} s"
+    result, error = outcome[0]
+    if error is not None:
+        raise error
+    return result
+
+
 def flow_in_process(*args: str) -> tuple[int, str, str]:
     """``flow ARGS`` in this process: (exit code, stdout, stderr)."""
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = cli.main(list(args))
+        code = finished(lambda: cli.main(list(args)))
     return code, out.getvalue(), err.getvalue()
 
 
@@ -282,7 +306,7 @@ def test_replay_plays_a_broken_recording_or_refuses_it(recordings, workplace):
                 _, types = Replay.ports(params)
                 replay = Replay(params, emit=lambda port, payload, time_ns: played.append((port, payload)))
                 replay.setup()
-                replay.run()
+                finished(replay.run)
             except recording.RecordingError as error:
                 assert str(broken) in str(error), error
             for port, payload in played:  # a consumer counts what does not decode as invalid
