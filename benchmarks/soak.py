@@ -200,6 +200,10 @@ def restarts(folder: Path, times: int, settle_s: float) -> None:
         psutil.Process(pid).kill()
         index, line = run.wait_line(rf"^group compute: started, pid \d+ \(restart {restart} of {times}\)", index + 1)
         flowing.more_than(flowing.count)  # back: it took samples again
+        if restart % 10 == 0 or restart == times:
+            print(f"after restart {restart}: " + ", ".join(
+                f"{name} {threads} threads {rss / MB:.1f} MB" for name, (threads, rss) in sorted(footprint(run).items())),
+                flush=True)
     took_s = time.monotonic() - began
     time.sleep(settle_s)
     after = footprint(run)
