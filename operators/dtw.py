@@ -1,5 +1,6 @@
 """Dynamic time warping, once for the whole project: whole-sequence DTW and its warping path from dtaidistance's C
-library, and an online DTW that takes the other sequence one sample at a time.
+library, an online DTW that takes the other sequence one sample at a time, and a set of single-channel online DTWs
+stepped together (one per joint).
 
 Both use the accumulated cost of Li, Zhong, Yang, Yang, "An Incremental Learning Framework to Enhance Teaching by
 Demonstration Based on Multimodal Sensor Fusion" (Front. Neurorobot. 2020), eq. 9, with the squared Euclidean
@@ -220,6 +221,91 @@ class OnlineDTW:
         return float(column[index]), index
 
 
+@compiled
+def _channel_columns(references, sample, previous, previous_start, columns, starts, first, open_begin, costs):
+    """:func:`_column` for each channel k on its own: ``references[k]`` (m, 1) against ``sample[k]``, into
+    ``columns[k]`` and ``starts[k]`` from ``previous[k]`` and ``previous_start[k]``, the last cells into ``costs``;
+    False, writing nothing, when a value of the sample is not finite."""
+    for k in range(references.shape[0]):
+        if not np.isfinite(sample[k]):
+            return False
+    for k in range(references.shape[0]):
+        costs[k] = _column(references[k], sample[k:k + 1], previous[k], previous_start[k], columns[k], starts[k],
+                           first, open_begin)
+    return True
+
+
+class ChannelOnlineDTW:
+    """One single-channel :class:`OnlineDTW` per channel of a reference, stepped together: each :meth:`update`
+    takes a sample of d values and adds one column of eq. 9 to each channel's own DTW (channel k of the stream
+    against channel k of the reference, warped on its own), in one compiled call, and returns the d costs so far.
+    The same costs as ``[OnlineDTW(reference[:, k], open_begin) for k in range(d)]`` updated one by one, with the
+    per-call overhead paid once instead of d times: what a per-joint segment online DTW needs.
+
+    Parameters
+    ----------
+    reference
+        Shape (m, d): d channels of m samples (a 1-D array is one channel).
+    open_begin
+        As :class:`OnlineDTW`'s, for every channel.
+
+    Attributes
+    ----------
+    samples
+        Stream samples taken since the start or the last :meth:`reset`.
+    costs
+        ``E_k(m - 1, j)`` of each channel after the last sample (inf before the first).
+
+    Examples
+    --------
+    >>> online = ChannelOnlineDTW([[0.0, 5.0], [1.0, 5.0], [2.0, 5.0]])
+    >>> [online.update(sample).tolist() for sample in [[0.0, 5.0], [1.0, 5.0], [1.0, 5.0], [2.0, 5.0]]]
+    [[5.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 0.0]]
+
+    References
+    ----------
+    See :class:`OnlineDTW`.
+    """
+
+    def __init__(self, reference, open_begin: bool = False):
+        self.reference = reference = as_sequence(reference, "ChannelOnlineDTW: reference")
+        self.open_begin = bool(open_begin)
+        m, d = reference.shape
+        self._references = np.ascontiguousarray(reference.T[:, :, None])
+        self._columns = np.full((2, d, m), np.inf)
+        self._starts = np.zeros((2, d, m), dtype=np.int64)
+        self.costs = np.full(d, np.inf)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream: the next sample is its first."""
+        self._columns[:] = np.inf
+        self._current = 0
+        self.samples = 0
+        self.costs[:] = np.inf
+
+    def update(self, sample) -> np.ndarray:
+        """Take the stream's next sample (d values) and return each channel's cost so far (a view: copy to keep)."""
+        values = np.asarray(sample, dtype=float).reshape(-1)
+        if values.shape != (self.reference.shape[1],):
+            raise ValueError(f"ChannelOnlineDTW.update: a sample must have {self.reference.shape[1]} values (the "
+                             f"reference's channels), got shape {np.shape(sample)}")
+        previous, current = self._current, 1 - self._current
+        if not _channel_columns(self._references, values, self._columns[previous], self._starts[previous],
+                                self._columns[current], self._starts[current], self.samples == 0, self.open_begin,
+                                self.costs):
+            raise ValueError(f"ChannelOnlineDTW.update: the sample holds values that are not finite: {values.tolist()}")
+        self._current = current
+        self.samples += 1
+        return self.costs
+
+    @property
+    def starts(self) -> np.ndarray:
+        """Per channel, the reference index at which the optimal path to ``E_k(m - 1, j)`` began."""
+        return self._starts[self._current][:, -1].copy()
+
+
 with warnings.catch_warnings():  # compile once at import (or load numba's cache), not at a stream's first sample
     warnings.simplefilter("ignore", numba.NumbaWarning)
     OnlineDTW([0.0]).update(0.0)
+    ChannelOnlineDTW([[0.0, 0.0]]).update([0.0, 0.0])

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from operators.dtw import OnlineDTW, dtw
+from operators.dtw import ChannelOnlineDTW, OnlineDTW, dtw
 
 
 def eq9(x, y) -> np.ndarray:
@@ -132,3 +132,23 @@ def test_window_bands_the_path():
 def test_bad_input_is_refused_with_what_would_be_right(call, message):
     with pytest.raises(ValueError, match=message):
         call()
+
+
+@pytest.mark.parametrize("open_begin", [False, True])
+def test_channel_online_dtw_is_one_online_dtw_per_channel_stepped_together(open_begin):
+    rng = np.random.default_rng(6)
+    reference, stream = rng.normal(size=(25, 4)), rng.normal(size=(31, 4))
+    channels = ChannelOnlineDTW(reference, open_begin=open_begin)
+    singles = [OnlineDTW(reference[:, k], open_begin=open_begin) for k in range(4)]
+    for sample in stream:
+        assert channels.update(sample).tolist() == [one.update(value) for one, value in zip(singles, sample)]
+    assert channels.starts.tolist() == [one.start for one in singles]
+    if not open_begin:
+        assert channels.costs == pytest.approx([dtw(reference[:, k], stream[:, k]) for k in range(4)], rel=1e-10)
+    with pytest.raises(ValueError, match="the sample holds values that are not finite"):
+        channels.update([0.0, np.nan, 0.0, 0.0])
+    assert channels.samples == len(stream)  # the refused sample changed nothing
+    with pytest.raises(ValueError, match=r"a sample must have 4 values .* got shape \(3,\)"):
+        channels.update([0.0, 0.0, 0.0])
+    channels.reset()
+    assert channels.samples == 0 and np.isinf(channels.costs).all()
