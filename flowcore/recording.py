@@ -41,6 +41,7 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
+    MessageIndex,
     Metadata,
     MetadataIndex,
     Schema,
@@ -62,6 +63,10 @@ _DAMAGE = (McapError, struct.error, ValueError, RuntimeError, zstandard.ZstdErro
 reader ask for more bytes than an index can hold (OverflowError) or memory can (MemoryError), or seek before
 the start of the file (OSError: EINVAL)."""
 
+
+_SUMMARY_ONLY = {Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX, Opcode.METADATA_INDEX, Opcode.STATISTICS,
+                 Opcode.SUMMARY_OFFSET}  # records of the summary section: in the data section, a damaged opcode
+_PRIVATE_OPCODES = 0x80  # from here on, opcodes are anyone's own records, which readers skip; below, the spec's
 
 DAMAGED_FIX = "`flow inspect` says where, `flow recover` saves the whole records before it"
 """What to do with a recording that holds a damaged record."""
@@ -355,6 +360,10 @@ class _Scan:
             metadata = Metadata.read(_stream(body))
             self.metadata.append(metadata)
             self.summary.metadata_indexes.append(MetadataIndex(position, 9 + len(body), metadata.name))
+        elif opcode == Opcode.MESSAGE_INDEX:  # read, as a reader that streams the file reads it
+            MessageIndex.read(_stream(body))
+        elif opcode in _SUMMARY_ONLY or (opcode < _PRIVATE_OPCODES and _opcode_name(opcode).startswith("unknown")):
+            raise McapError(f"a {_opcode_name(opcode)} record in the data section, where none belongs")
 
     def result(self) -> _Recording:
         counts = {channel_id: times[2] for channel_id, times in self.times.items()}

@@ -493,3 +493,15 @@ def test_a_chunk_whose_records_are_not_the_size_it_announces_is_damaged(tmp_path
     with pytest.raises(RecordingError, match="its records are"):
         view(damaged, RerunConfig(path=str(tmp_path / "damaged.rrd")))
     assert not (tmp_path / "damaged.rrd").exists()
+
+
+def test_a_summary_record_in_the_data_section_is_damage(tmp_path):
+    """Found by tests/test_fuzz.py: an attachment's opcode turned into a chunk index's; kept as it was, it made
+    what recover wrote unreadable."""
+    path = write_demo(tmp_path / "demo.mcap", count=5)
+    header_end = len(MAGIC) + 9 + struct.unpack_from("<Q", path.read_bytes(), len(MAGIC) + 1)[0]  # the attachment
+    damaged = damaged_copy(path, header_end, bytes([0x08]))
+    assert inspect(damaged).reason == (f"CHUNK_INDEX record at byte {header_end} is damaged (a CHUNK_INDEX record in "
+                                       f"the data section, where none belongs)")
+    recover(damaged, tmp_path / "fixed.mcap")
+    assert inspect(tmp_path / "fixed.mcap").complete and list(read(tmp_path / "fixed.mcap")) == []
