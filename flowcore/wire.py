@@ -25,6 +25,7 @@ DATA, WATERMARK, END = 0, 1, 2
 HEADER = struct.Struct("<BqQq")
 HEADER_SIZE = HEADER.size  # looked up once: Struct.size is a descriptor call, too dear for every received sample
 _unpack = HEADER.unpack  # bound once, as HEADER_SIZE is
+SEQ_MASK = (1 << 64) - 1  # a sequence number is a uint64
 NEVER = -(1 << 63)
 """The least event time: the watermark of a producer that promises nothing, and of an input that has received nothing."""
 JSON_MEDIA, NPY_MEDIA = "application/json", "application/x-npy"  # what flowcore's encodings say before the type
@@ -82,7 +83,7 @@ def header_of(zsample, next_seq: int = 0) -> bytes:
         header = attachment.to_bytes()
         if len(header) == HEADER_SIZE:
             return header
-    return HEADER.pack(DATA, zenoh_time_ns(zsample), next_seq, NEVER)
+    return HEADER.pack(DATA, zenoh_time_ns(zsample), next_seq & SEQ_MASK, NEVER)  # after 2**64 - 1 comes 0
 
 
 def received(zsample, next_seq: int) -> tuple[int, int, int, int]:

@@ -122,3 +122,13 @@ def test_a_header_of_a_kind_flowcore_does_not_know_is_counted_not_lost(tmp_path,
     assert sink.stats.invalid == 1 and [data["value"] for _, _, data in sink.operator.seen] == [2]
     assert sink.stats.handled == 1, "the mean handler time is over the one call, not over what was received"
     assert any("a header of kind 7, which is none of data, watermark, end" in line for line in lines)
+
+
+def test_a_plain_sample_after_a_header_of_the_last_sequence_number_is_taken(tmp_path, namespace):
+    """Found by tests/test_fuzz.py: a plain client's sample gets the sequence number after the last one seen, which
+    after 2**64 - 1 is 0, not a header that cannot be packed (the sink raised and the run failed)."""
+    with fed_by_a_plain_publisher(tmp_path, namespace) as (publisher, runtime, sink, lines):
+        publisher.put(orjson.dumps({"value": 1}), attachment=HEADER.pack(DATA, 5, (1 << 64) - 1, 5))
+        publisher.put(orjson.dumps({"value": 2}))
+        assert wait_for(lambda: len(sink.operator.seen) == 2)
+    assert not runtime.faults, lines
