@@ -432,7 +432,8 @@ def test_random_samples_on_a_running_operators_input_are_counted_invalid(tmp_pat
                 publisher.put(payload, attachment=attachment, encoding=encoding)
             good[0] += 1
             publisher.put(orjson.dumps({"value": good[0]}))
-            assert wait_for(lambda: sink.operator.seen and sink.operator.seen[-1][2] == {"value": good[0]}, 20)
+            assert wait_for(lambda: sink.operator.seen and sink.operator.seen[-1][2] == {"value": good[0]}, 20), \
+                lines[-3:]
             assert sink.stats.invalid - invalid == sum(counted_invalid(p, a) for p, a, _ in samples), lines[-3:]
 
         check()
