@@ -24,7 +24,8 @@ RMSE of the generated reference per task variation, LSTM against GRU).
 5. **The replay pipeline** (``pipelines/physio_replay.yaml``) timed (``benchmarks.timed``): the recording's span
    over the run's wall time; target at least 20 times real time.
 
-``--quick``: one repeat, references of 60 and 600, the pipelines on their first trials only.
+``--quick``: one repeat, one seed of 3 epochs, the replay pipeline on its first 60 s only. ``--seeds 0`` leaves
+MIRA's Table 2 out (``python -m benchmarks.physio_rnn`` gives it alone; 5 seeds train for tens of minutes here).
 """
 
 from __future__ import annotations
@@ -40,11 +41,11 @@ from benchmarks.dtw import _per_sample_us as per_sample_us
 from benchmarks.dtw import online_dtw_rows
 from benchmarks.timed import timed_run
 from flowcore import pipeline
-from flowcore.recording import read, time_range
+from flowcore.recording import read
 from operators.dtw import dtw
 from operators.physio.segments import ZENO_JOINTS
 from operators.physio.sodtw import SegmentOnlineDTW, segment_costs
-from operators.physio.trials import RECORDING, trials
+from operators.physio.trials import trials
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER_TABLE_2 = {"fast": "10.9 ± 0.9", "normal": "36.8 ± 2.9", "slow": "65 ± 5.3"}  # Ashary et al., Table 2
@@ -74,7 +75,7 @@ def sodtw_update_rows(references=(60, 600), repeats: int = 3, seed: int = 0) -> 
         def online(j):
             if j == 0:
                 method.begin(reference)
-            ours[j] = method.update(stream[j])
+            ours[j] = method.update(stream[j])  # a view: copied here
 
         def recompute(j):
             baseline[j] = [dtw(reference[:, joint], stream[:j + 1, joint]) for joint in range(joints)]
@@ -142,6 +143,9 @@ def print_cost_tables() -> None:
 
 
 def print_rnn_table(seeds: int, quick: bool) -> None:
+    if not seeds:
+        print("\n3. MIRA's Table 2: left out (--seeds 0); python -m benchmarks.physio_rnn gives it alone")
+        return
     try:
         from benchmarks import physio_rnn
     except ImportError:
@@ -194,9 +198,10 @@ def print_closed_loop() -> None:
 def print_replay_speed(quick: bool) -> None:
     edits = {"rate: max": "rate: max\n      end_s: 60"} if quick else {}
     seconds, recording = run_pipeline("physio_replay.yaml", edits)
-    first, last = time_range(RECORDING)
-    span = (last - first) / 1e9 if not quick else 60.0
-    print(f"\n5. The replay pipeline: {span:.0f} s of recording in {seconds:.1f} s: {span / seconds:.1f}x real time")
+    played = [message.time_ns for message in read(recording, ["*/reference"])]
+    span = (played[-1] - played[0]) / 1e9
+    print(f"\n5. The replay pipeline: {span:.0f} s of recording (its reference's first to last sample) in "
+          f"{seconds:.1f} s: {span / seconds:.1f}x real time")
     check("replay pipeline >= 20x real time", span / seconds >= 20, f"{span / seconds:.1f}x")
 
 
@@ -204,7 +209,8 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--seeds", type=int, default=5, help="of MIRA's Table 2 (0 leaves it out: it trains "
+                                                                 "2 x seeds networks)")
     args = parser.parse_args(argv)
     print_update_rows(sodtw_update_rows(repeats=1 if args.quick else args.repeats))
     print_cost_tables()

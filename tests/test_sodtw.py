@@ -136,5 +136,5 @@ def test_bad_samples_are_counted_and_bad_parameters_refused_by_name():
     with pytest.raises(RuntimeError, match="call begin"):
         method.update([0.0, 0.0])
     method.begin(np.zeros((5, 2)))
-    with pytest.raises(ValueError, match="must have 2 joint angles"):
+    with pytest.raises(ValueError, match="a sample must have 2 values"):
         method.update([0.0])

@@ -8,7 +8,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from operators.dtw import OnlineDTW
+from operators.dtw import ChannelOnlineDTW
 from operators.physio.segments import Segment, Segmenter
 
 
@@ -44,8 +44,8 @@ class SegmentOnlineDTW:
     """SODTW of a subject's joint angles against the robot's reference, one cycle (segment) at a time.
 
     :meth:`begin` starts a segment against a reference cycle (m samples x joints); :meth:`update` takes the
-    subject's next sample and adds one column of eq. 1 per joint (one :class:`operators.dtw.OnlineDTW` per joint:
-    O(m) a sample), returning each joint's cost so far; :meth:`end` gives the segment's :class:`SegmentCost`.
+    subject's next sample and adds one column of eq. 1 per joint (each joint its own online DTW,
+    :class:`operators.dtw.ChannelOnlineDTW`: O(m) a sample and joint), returning each joint's cost so far; :meth:`end` gives the segment's :class:`SegmentCost`.
     Each joint is its own single-joint SODTW (MIRA, eq. 1), and the multi-joint cost is their convex combination
     (eq. 2) with ``kappa_x`` the joint's share of the reference cycle's summed range (:func:`range_weights`), or
     the ``weights`` given. The local cost is the squared difference (``operators.dtw``; eq. 1's norm, squared, as
@@ -54,8 +54,8 @@ class SegmentOnlineDTW:
     **Open beginning.** A subject follows the robot a little late. The papers do not say how SODTW forms its
     segments; here a segment may begin with a ``lead``: the reference samples just before the cycle (the end of the
     cycle before, or, the exercise being periodic, of the cycle itself). The reference of the segment is then the
-    lead followed by the cycle, with an open beginning (``OnlineDTW(open_begin=True)``): the subject's first sample
-    may match any reference sample, the ones before it costing nothing, so a subject who starts up to ``len(lead)``
+    lead followed by the cycle, with an open beginning: the subject's first sample
+    may match any reference sample, the ones before it costing nothing (``open_begin=True``), so a subject who starts up to ``len(lead)``
     samples behind pays nothing for starting late, while the path must still end at the cycle's last sample: a
     lag that lasts through the cycle costs at the end. The delay is where the path began: the lead's length minus
     its start index. Without a lead (``lead`` empty) the path runs from corner to corner.
@@ -104,10 +104,9 @@ class SegmentOnlineDTW:
                 raise ValueError(f"SegmentOnlineDTW: weights must be {joints} numbers >= 0, not all 0, got "
                                  f"{weights.tolist()}")
             self.weights = weights / weights.sum()
-        self._online: list[OnlineDTW] = []
+        self._online: ChannelOnlineDTW | None = None
         self._lead = 0
         self._kappa = np.zeros(joints)
-        self.costs = np.full(joints, np.inf)
 
     def begin(self, cycle, lead=None) -> None:
         """Start a segment against the reference ``cycle`` (m x joints), after the reference samples ``lead``
@@ -117,30 +116,24 @@ class SegmentOnlineDTW:
         if cycle.ndim != 2 or cycle.shape[1] != self.joints or len(cycle) < 1:
             raise ValueError(f"SegmentOnlineDTW.begin: the cycle must be (samples, {self.joints}), got shape "
                              f"{cycle.shape}")
-        reference = np.concatenate([lead, cycle])
-        self._online = [OnlineDTW(reference[:, joint], open_begin=len(lead) > 0) for joint in range(self.joints)]
+        self._online = ChannelOnlineDTW(np.concatenate([lead, cycle]), open_begin=len(lead) > 0)
         self._lead = len(lead)
         self._kappa = self.weights if self.weights is not None else range_weights(cycle, self.selected)
-        self.costs = np.full(self.joints, np.inf)
 
     def update(self, sample) -> np.ndarray:
-        """Take the subject's next sample (joints,) of the segment; returns each joint's cost so far."""
-        sample = np.asarray(sample, dtype=float)
-        if not self._online:
+        """Take the subject's next sample (joints,) of the segment; returns each joint's cost so far (a view,
+        overwritten by the next update)."""
+        if self._online is None:
             raise RuntimeError("SegmentOnlineDTW.update: call begin(cycle) first")
-        if sample.shape != (self.joints,):
-            raise ValueError(f"SegmentOnlineDTW.update: a sample must have {self.joints} joint angles, got shape "
-                             f"{sample.shape}")
-        self.costs = np.array([online.update(value) for online, value in zip(self._online, sample)])
-        return self.costs
+        return self._online.update(sample)
 
     def end(self) -> SegmentCost:
         """The segment's result (after at least one :meth:`update`)."""
-        if not self._online or not self._online[0].samples:
+        if self._online is None or not self._online.samples:
             raise RuntimeError("SegmentOnlineDTW.end: the segment has no subject sample")
-        delays = np.array([self._lead - online.start for online in self._online], dtype=float)
-        return SegmentCost(self.costs.copy(), float(self._kappa @ self.costs), self._kappa.copy(), delays,
-                           float(self._kappa @ delays))
+        costs = self._online.costs.copy()
+        delays = (self._lead - self._online.starts).astype(float)
+        return SegmentCost(costs, float(self._kappa @ costs), self._kappa.copy(), delays, float(self._kappa @ delays))
 
     def score(self, segment: Segment) -> SegmentCost:
         """:meth:`begin`, :meth:`update` with each subject sample and :meth:`end` of one
