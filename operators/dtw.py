@@ -223,15 +223,37 @@ class OnlineDTW:
 
 @compiled
 def _channel_columns(references, sample, previous, previous_start, columns, starts, first, open_begin, costs):
-    """:func:`_column` for each channel k on its own: ``references[k]`` (m, 1) against ``sample[k]``, into
-    ``columns[k]`` and ``starts[k]`` from ``previous[k]`` and ``previous_start[k]``, the last cells into ``costs``;
-    False, writing nothing, when a value of the sample is not finite."""
-    for k in range(references.shape[0]):
+    """:func:`_column` for each channel k on its own: ``references[:, k]`` (m,) against ``sample[k]``, into
+    ``columns[:, k]`` and ``starts[:, k]`` from ``previous[:, k]`` and ``previous_start[:, k]``, the last cells into
+    ``costs``; False, writing nothing, when a value of the sample is not finite.
+
+    The reference index runs outside and the channels inside: each cell waits for the one above it, but the
+    channels' chains are independent, so the processor works on d cells at once instead of one (a 4-channel column
+    costs about what one channel's did)."""
+    m, d = references.shape
+    for k in range(d):
         if not np.isfinite(sample[k]):
             return False
-    for k in range(references.shape[0]):
-        costs[k] = _column(references[k], sample[k:k + 1], previous[k], previous_start[k], columns[k], starts[k],
-                           first, open_begin)
+    for i in range(m):
+        for k in range(d):
+            difference = references[i, k] - sample[k]
+            local = difference * difference
+            if first:
+                if i == 0 or open_begin:
+                    columns[i, k], starts[i, k] = local, i
+                else:
+                    columns[i, k], starts[i, k] = local + columns[i - 1, k], starts[i - 1, k]
+            elif i == 0:
+                columns[i, k], starts[i, k] = local + previous[i, k], previous_start[i, k]
+            else:
+                best, best_start = previous[i - 1, k], previous_start[i - 1, k]  # diagonal first: ties keep it
+                if columns[i - 1, k] < best:
+                    best, best_start = columns[i - 1, k], starts[i - 1, k]
+                if previous[i, k] < best:
+                    best, best_start = previous[i, k], previous_start[i, k]
+                columns[i, k], starts[i, k] = local + best, best_start
+    for k in range(d):
+        costs[k] = columns[m - 1, k]
     return True
 
 
@@ -271,9 +293,9 @@ class ChannelOnlineDTW:
         self.reference = reference = as_sequence(reference, "ChannelOnlineDTW: reference")
         self.open_begin = bool(open_begin)
         m, d = reference.shape
-        self._references = np.ascontiguousarray(reference.T[:, :, None])
-        self._columns = np.full((2, d, m), np.inf)
-        self._starts = np.zeros((2, d, m), dtype=np.int64)
+        self._references = np.ascontiguousarray(reference)
+        self._columns = np.full((2, m, d), np.inf)  # the previous and the current columns, by turns
+        self._starts = np.zeros((2, m, d), dtype=np.int64)
         self.costs = np.full(d, np.inf)
         self.reset()
 
@@ -302,7 +324,7 @@ class ChannelOnlineDTW:
     @property
     def starts(self) -> np.ndarray:
         """Per channel, the reference index at which the optimal path to ``E_k(m - 1, j)`` began."""
-        return self._starts[self._current][:, -1].copy()
+        return self._starts[self._current][-1].copy()
 
 
 with warnings.catch_warnings():  # compile once at import (or load numba's cache), not at a stream's first sample
