@@ -4,6 +4,7 @@ LSTM or GRU generator (the method: :class:`operators.physio.rnn_reference.RNNRef
 from __future__ import annotations
 
 import numpy as np
+import torch
 from pydantic import model_validator
 
 from flowcore import Field, Operator, Params, Sample
@@ -102,6 +103,9 @@ class RNNReferenceOperator(Operator):
 
     def setup(self) -> None:
         p = self.params
+        # One intra-op thread (process-wide, as in_dcnn's training sets it): a generation is under a millisecond,
+        # too small to gain from torch's pool of a thread a core, which would compete with the pipeline's threads.
+        torch.set_num_threads(1)
         self.model = RNNReference.load(p.weights or weights_path(p.cell))
         joints, per_joint = self.model.shape
         if joints != len(p.joints):
