@@ -342,8 +342,6 @@ def test_the_real_commands_refuse_a_damaged_recording_cleanly(recordings, tmp_pa
     assert sorted(path.name for path in tmp_path.iterdir()) == ["damaged.mcap", "notes.txt"]
 
 
-@pytest.mark.xfail(reason="the runtime prints the traceback of a source that raises, even for a RecordingError: "
-                          "flowcore/runtime/runner.py, Runner._work")
 def test_flow_replay_of_a_recording_damaged_midway_stops_without_a_traceback(recordings, tmp_path):
     refused_cleanly("replay", str(damaged_chunk(recordings, tmp_path)), "--rate", "max", "--quiet")
 

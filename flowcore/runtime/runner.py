@@ -15,6 +15,7 @@ import zenoh
 
 from flowcore.operator import Operator
 from flowcore.pipeline import Node, QueueSpec, allowed_cpu
+from flowcore.recording import RecordingError
 from flowcore.runtime.credit import consumer_name
 from flowcore.runtime.inputs import Input, Inputs
 from flowcore.runtime.local import Handoff
@@ -106,7 +107,7 @@ class Runner:
         try:
             self._set_up(operator)
         except Exception as error:
-            self.fail(Fault(self.name, f"setup failed: {error!r}\n{traceback.format_exc()}"))
+            self.fail(Fault(self.name, f"setup failed: {_what_raised(error)}"))
             return
         self.ready.set()
         try:
@@ -122,8 +123,7 @@ class Runner:
                 self.fail(Fault(self.name, f"lost its Zenoh session: {error}"))
                 return
         except Exception as error:
-            raised = Fault(self.name, f"raised {error!r}\n{traceback.format_exc()}")
-            self.fail(_closed_stdout(self.name, error) or raised)
+            self.fail(_closed_stdout(self.name, error) or Fault(self.name, _what_raised(error)))
             return
         self._finish()
 
@@ -233,7 +233,7 @@ class Runner:
         try:
             self._set_up(operator)
         except Exception as error:
-            self.fail(Fault(self.name, f"setup failed on restart: {error!r}\n{traceback.format_exc()}"))
+            self.fail(Fault(self.name, f"setup failed on restart: {_what_raised(error)}"))
             raise Stopped from None
         return operator
 
@@ -247,6 +247,15 @@ class Runner:
             return
         if not self.stop.is_set():
             self.outputs.end()
+
+
+def _what_raised(error: Exception) -> str:
+    """A fault's account of ``error``, which an operator raised outside a handler: a :class:`RecordingError` (a
+    recording it was given cannot be read: bad input, not a bug) by its message, which names the file and the fix;
+    any other error, a bug, by its repr and its traceback."""
+    if isinstance(error, RecordingError):
+        return str(error)
+    return f"raised {error!r}\n{''.join(traceback.format_exception(error))}"
 
 
 def _closed_stdout(operator: str, error: Exception) -> Fault | None:
