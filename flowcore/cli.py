@@ -171,36 +171,67 @@ def cmd_view(args) -> int:
 
 def _recorded_rerun_config(path: Path):
     """The ``rerun:`` section of the pipeline a recording was made by (its pipeline.yaml attachment), in full
-    keys, so ``flow view`` draws the robots that run drew; None when there is none."""
-    import yaml
+    keys, so ``flow view`` draws the robots that run drew; None when there is none, or none usable (an attachment
+    that does not parse, or edited by hand: said in one line). What the run showed but did not record is left to
+    the recording: a declared layout that names such keys gives way to the default layout, and a trail of such a
+    key is left out."""
     from pydantic import ValidationError
 
+    from flowcore.pipeline import parse_yaml
     from flowcore.recorder import PIPELINE_ATTACHMENT
     from flowcore.viewer import BlueprintError, RerunConfig
-    from flowcore.viewer.blueprint import check
+    from flowcore.viewer.blueprint import check, check_trails
 
     try:
         text = recording.attachment(path, PIPELINE_ATTACHMENT)
-        section = yaml.safe_load(text) if text else None
-    except (RecordingError, yaml.YAMLError):
+    except RecordingError:
+        return None  # flow view says what is wrong with the file
+    if not text:
         return None
-    if not isinstance(section, dict) or not isinstance(section.get("rerun"), dict):
+    section, problems = parse_yaml(text, PIPELINE_ATTACHMENT)
+    if problems:
+        return _unusable_rerun_section(path, problems[0])
+    if not isinstance(section, dict) or "rerun" not in section:
         return None
+    namespace = section.get("namespace") or ""
+    if not isinstance(section["rerun"], dict) or not isinstance(namespace, str):
+        return _unusable_rerun_section(path, "its rerun: is not a mapping, or its namespace: not a name")
     try:  # the destination is flow view's to choose; the rest is what the run showed
         config = RerunConfig.model_validate({**section["rerun"], "mode": "save", "path": None, "url": None})
-    except ValidationError:  # an attachment edited by hand: the default views, as without one
-        return None
-    config = config.in_namespace(section.get("namespace") or "")
+    except ValidationError as error:
+        first = error.errors()[0]
+        return _unusable_rerun_section(path, f"rerun.{'.'.join(map(str, first['loc']))}: {first['msg']}")
+    config = config.in_namespace(namespace)
     try:
-        check(config.blueprint, [channel.key for channel in recording.channels(path)
-                                 if channel.type_name and config.shows(channel.key)])
+        recorded = {channel.key: channel.type_name for channel in recording.channels(path)
+                    if channel.type_name and config.shows(channel.key)}
     except RecordingError:
         return config  # flow view says what is wrong with the file
+    try:
+        check(config.blueprint, sorted(recorded))
     except BlueprintError as error:  # the run showed keys it did not record: the default layout, with the robots
         print(f"{path}: the layout of the pipeline that recorded it shows keys it did not record; the default "
               f"layout instead ({error})", file=sys.stderr)
-        return config.model_copy(update={"blueprint": config.blueprint.model_copy(update={"layout": None})})
+        config = config.model_copy(update={"blueprint": config.blueprint.model_copy(update={"layout": None})})
+    undrawn: dict[str, BlueprintError] = {}
+    for key in config.trails:
+        try:
+            check_trails([key], config.blueprint, recorded)
+        except BlueprintError as error:
+            undrawn[key] = error
+    if undrawn:
+        print(f"{path}: the pipeline that recorded it drew trails it cannot draw from the recording; drawn "
+              f"without them ({'; '.join(map(str, undrawn.values()))})", file=sys.stderr)
+        config = config.model_copy(update={"trails": [key for key in config.trails if key not in undrawn]})
     return config
+
+
+def _unusable_rerun_section(path: Path, why) -> None:
+    """Say in one line that the pipeline a recording was made by has no ``rerun:`` section flow view can use, and
+    why: flow view draws the default views instead (None)."""
+    print(f"{path}: the pipeline attached to it has no usable rerun: section ({why}); the default views instead",
+          file=sys.stderr)
+    return None
 
 
 def cmd_validate(args) -> int:

@@ -346,8 +346,6 @@ def test_flow_replay_of_a_recording_damaged_midway_stops_without_a_traceback(rec
     refused_cleanly("replay", str(damaged_chunk(recordings, tmp_path)), "--rate", "max", "--quiet")
 
 
-@pytest.mark.xfail(reason="flow view reads the attachment's rerun: section with yaml.safe_load, which recurses: "
-                          "flowcore/cli.py, _recorded_rerun_config")
 def test_flow_view_of_a_recording_whose_attached_pipeline_nests_deep_refuses_or_shows_it(tmp_path):
     with recording.RecordingWriter(tmp_path / "deep.mcap", attachments={
             "pipeline.yaml": b"rerun: " + b"[" * 5000 + b"]" * 5000}) as writer:

@@ -316,6 +316,23 @@ operators:
     assert f"/{namespace}/recorded" in temporal and f"/{namespace}/live" not in temporal
 
 
+@pytest.mark.parametrize("attached, why", [
+    ("rerun: " + "[" * 200 + "]" * 200, "pipeline.yaml:1: nested deeper than 100 levels"),
+    ("rerun: {keys: [a/**]}\nrerun: {keys: [b/**]}", "pipeline.yaml:2: duplicate key 'rerun' (first at line 1)"),
+    ("rerun: {axis_length: -1}", "rerun.axis_length: Input should be greater than 0"),
+    ("rerun: [lab/**]", "its rerun: is not a mapping"),
+])
+def test_flow_view_of_a_recording_whose_attached_pipeline_is_unusable_draws_the_default_views(tmp_path, capsys,
+                                                                                              attached, why):
+    with RecordingWriter(tmp_path / "odd.mcap", attachments={"pipeline.yaml": attached.encode()}) as writer:
+        writer.write("arm/cost", "Scalar", b'{"value":1}', 1)
+    assert cli.main(["view", str(tmp_path / "odd.mcap"), "-o", str(tmp_path / "odd.rrd")]) == 0
+    said = capsys.readouterr().err
+    assert f"{tmp_path / 'odd.mcap'}: the pipeline attached to it has no usable rerun: section ({why}" in said
+    assert said.count("\n") == 1 and "the default views instead" in said
+    assert "/arm/cost" in read_rrd(tmp_path / "odd.rrd")[0]
+
+
 def test_declared_blueprint_naming_no_key_is_refused(lab, tmp_path):
     config = RerunConfig(path=str(tmp_path / "x.rrd"), blueprint={"layout": {"view": "plot", "keys": ["lab/nope/**"]}})
     with pytest.raises(BlueprintError, match=r"plot view: keys \['lab/nope/\*\*'\] match none of the keys \(lab/arm"):

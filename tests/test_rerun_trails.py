@@ -124,6 +124,30 @@ def test_flow_view_refuses_a_trail_of_a_key_the_recording_lacks(recording, tmp_p
         view(recording, RerunConfig(path=str(tmp_path / "x.rrd"), trails=["lab/arm/hand"]))
 
 
+def test_flow_view_of_a_recording_that_left_out_a_trails_key_draws_the_trails_it_recorded(recording, tmp_path,
+                                                                                           namespace, capsys):
+    """The run drew the trails of hand and tool live but recorded only hand: flow view draws hand's, saying why
+    tool's is left out, as a declared layout that names a key not recorded gives way to the default one."""
+    pipe = load_text(tmp_path, f"""
+name: trails
+namespace: {namespace}
+record: {{path: '{tmp_path / "run.mcap"}', keys: [hand]}}
+rerun: {{trails: [hand, tool]}}
+operators:
+  - {{name: hand, type: replay, params: {{path: '{recording}', rate: max, keys: [lab/arm/ee], remap: {{lab/arm/ee: hand}}}}}}
+  - {{name: tool, type: replay, params: {{path: '{recording}', rate: max, keys: [lab/arm/ee], remap: {{lab/arm/ee: tool}}}}}}
+""")
+    assert Runtime(pipe, log=lambda line: None).run() == 0
+    assert cli.main(["view", str(tmp_path / "run.mcap"), "-o", str(tmp_path / "view.rrd")]) == 0
+    assert f"drawn without them (rerun.trails: key '{namespace}/tool' is not one of the keys shown" in (
+        capsys.readouterr().err)
+    hand, tool = f"/{namespace}/hand\\#path", f"/{namespace}/tool\\#path"
+    assert {hand, tool} <= set(read_rrd(tmp_path / "run.rrd")[0])  # the live run drew both
+    drawn = read_rrd(tmp_path / "view.rrd")[0]
+    assert len(drawn[hand]["LineStrips3D:strips"]) == N and tool not in drawn
+    assert trail_ranges(tmp_path / "view.rrd") == {hand: UP_TO_THE_CURSOR}
+
+
 def test_a_trail_key_names_one_key():
     with pytest.raises(ValidationError, match="trail key 'arm/\\*' has a wildcard; name each Pose key"):
         RerunConfig(trails=["arm/*"])
