@@ -34,8 +34,8 @@ from __future__ import annotations
 import os
 
 # One BLAS thread, set before numpy loads: on the project's shared 2-core machines a multi-threaded OpenBLAS spends
-# more time contending than computing on an insertion's thin products (31 ms one-threaded against 160-280 ms).
-# The full solves and the insertions are timed under the same setting.
+# more time contending than computing on an insertion's thin products (docs/performance.md). The full solves and
+# the insertions are timed under the same setting.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse

@@ -228,8 +228,7 @@ def _channel_columns(references, sample, previous, previous_start, columns, star
     ``costs``; False, writing nothing, when a value of the sample is not finite.
 
     The reference index runs outside and the channels inside: each cell waits for the one above it, but the
-    channels' chains are independent, so the processor works on d cells at once instead of one (a 4-channel column
-    costs about what one channel's did)."""
+    channels' chains are independent, so the processor works on d cells at once instead of one at a time."""
     m, d = references.shape
     for k in range(d):
         if not np.isfinite(sample[k]):

@@ -338,9 +338,9 @@ class NoUpdateCNN(_Model):
         return super()._inputs(poses)[:, None]  # one channel
 
     def _net_changed(self) -> None:
-        # One prediction through torch's modules costs about 80 us in per-call overhead; the same network as
-        # three float64 matrix products (:meth:`_CNN.affine_layers`, with the input normalisation folded into the
-        # first) costs a few, and it is the network's prediction to about 1e-6 rad.
+        # A prediction through torch's modules is mostly per-call overhead; the same network as three float64
+        # matrix products (:meth:`_CNN.affine_layers`, the input normalisation folded into the first) gives the
+        # network's prediction for a fraction of it (docs/performance.md has the numbers).
         (first, first_bias), second, third = self.net.affine_layers()
         scale = 1.0 / self.x_std.reshape(-1)
         weights = first * scale
