@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import load_text
 from pydantic import ValidationError
 
 from flowcore import Sample
+from flowcore.pipeline import PipelineError
 from operators.physio.fuzzy_adapt import FuzzyAdapter, anchors_from_costs
 from operators.physio.fuzzy_adapt_op import FuzzyAdapt, FuzzyAdaptParams
 
@@ -40,8 +42,12 @@ def test_anchors_scale_the_engine_to_another_cost_unit():
     assert anchors_from_costs([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]) == pytest.approx((2.0, 4.0, 6.0))
     with pytest.raises(ValueError, match="do not increase"):
         anchors_from_costs([1.0, 1.0, 1.0, 1.0])
-    with pytest.raises(ValueError, match="three increasing finite numbers"):
+    with pytest.raises(ValueError, match="three increasing numbers"):
         FuzzyAdapter(cost_anchors=(3.0, 2.0, 1.0))
+    with pytest.raises(ValueError, match=r"FuzzyAdapter: cost_anchors\[0\] is -1.0: .* finite and >= 0"):
+        FuzzyAdapter(cost_anchors=(-1.0, 2.0, 3.0))
+    with pytest.raises(ValueError, match=r"FuzzyAdapter: frequency_scales\[2\] is nan: .* finite and > 0"):
+        FuzzyAdapter(frequency_scales=(0.7, 1.0, float("nan")))
     with pytest.raises(ValueError, match="finite and >= 0"):
         FuzzyAdapter().adapt(float("nan"), 1.0)
 
@@ -85,3 +91,22 @@ def test_the_operator_drops_what_cannot_be_paired_or_used_and_refuses_bad_parame
                        ({"amplitude_scales": [1.0, 1.3]}, "three increasing numbers")):
         with pytest.raises(ValidationError, match=words):
             FuzzyAdaptParams(**bad)
+
+
+def test_a_pipeline_with_a_negative_anchor_or_a_zero_scale_is_refused_naming_the_parameter_and_value(tmp_path):
+    text = """\
+name: bad
+operators:
+  - name: adapt
+    type: fuzzy_adapt
+    params: {cost_anchors: [-1.0, 2.0, 3.0], amplitude_scales: [0.0, 1.0, 1.3]}
+    inputs: {cost: c, relative_range: r, features: f}
+"""
+    with pytest.raises(PipelineError) as caught:
+        load_text(tmp_path, text)
+    problems = [str(problem) for problem in caught.value.problems]
+    assert len(problems) == 2, problems
+    assert ":5: operator 'adapt' (fuzzy_adapt): parameter 'cost_anchors'" in problems[0]
+    assert "cost_anchors[0] is -1.0: each of cost_anchors must be finite and >= 0" in problems[0]
+    assert "parameter 'amplitude_scales'" in problems[1] and "amplitude_scales[0] is 0.0" in problems[1]
+    assert "must be finite and > 0" in problems[1]

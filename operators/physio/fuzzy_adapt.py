@@ -53,6 +53,21 @@ class Adaptation(NamedTuple):
         return "harder" if harder > 1e-6 else "easier" if harder < -1e-6 else "same"
 
 
+def three_sets_problem(name: str, values) -> str | None:
+    """What is wrong with ``values`` as the engine's ``name`` (``cost_anchors``, ``range_anchors``: three
+    increasing finite numbers >= 0; ``amplitude_scales``, ``frequency_scales``: > 0), naming the value at fault;
+    None if nothing is."""
+    values = np.asarray(values, dtype=float)
+    not_increasing = f"{name} must be three increasing numbers (low, middle, high), got {values.tolist()}"
+    if values.shape != (3,):
+        return not_increasing
+    least = "> 0" if name.endswith("_scales") else ">= 0"
+    for index, value in enumerate(values):
+        if not np.isfinite(value) or value < 0 or (value == 0 and least == "> 0"):
+            return f"{name}[{index}] is {float(value)!r}: each of {name} must be finite and {least}"
+    return None if np.all(np.diff(values) > 0) else not_increasing
+
+
 def _three_sets(variable, anchors, labels, top: float) -> None:
     """Low, middle and high memberships on ``variable`` from ``anchors`` (a < b < c): low full up to (a + b) / 2
     and gone at b, middle a triangle from (a + b) / 2 over b to (b + c) / 2, high rising from b to full at
@@ -108,13 +123,13 @@ class FuzzyAdapter:
     Parameters
     ----------
     cost_anchors
-        Easy, typical and hard costs, increasing (the papers': 10.9, 36.8, 65; ours from
+        Easy, typical and hard costs, increasing and >= 0 (the papers': 10.9, 36.8, 65; ours from
         :func:`anchors_from_costs`). The cost's universe runs from 0 to twice the hard anchor; larger costs are
         clipped to it.
     range_anchors
-        Low, normal and high relative ranges, increasing; the universe runs from 0 to twice the high one.
+        Low, normal and high relative ranges, increasing and >= 0; the universe runs from 0 to twice the high one.
     amplitude_scales, frequency_scales
-        Centres of the down, keep and up sets, increasing.
+        Centres of the down, keep and up sets, increasing and > 0.
     resolution
         Points of each universe.
 
@@ -139,12 +154,9 @@ class FuzzyAdapter:
                  amplitude_scales=(0.7, 1.0, 1.3), frequency_scales=(0.7, 1.0, 1.3), resolution: int = 1001):
         for name, values in (("cost_anchors", cost_anchors), ("range_anchors", range_anchors),
                              ("amplitude_scales", amplitude_scales), ("frequency_scales", frequency_scales)):
-            values = np.asarray(values, dtype=float)
-            if values.shape != (3,) or not np.all(np.isfinite(values)) or not np.all(np.diff(values) > 0):
-                raise ValueError(f"FuzzyAdapter: {name} must be three increasing finite numbers, got "
-                                 f"{np.asarray(values).tolist()}")
-        if min(cost_anchors) < 0 or min(range_anchors) < 0 or min(amplitude_scales) <= 0 or min(frequency_scales) <= 0:
-            raise ValueError("FuzzyAdapter: cost and range anchors must be >= 0 and scales > 0")
+            problem = three_sets_problem(name, values)
+            if problem:
+                raise ValueError(f"FuzzyAdapter: {problem}")
         if resolution < 11:
             raise ValueError(f"FuzzyAdapter: resolution must be >= 11 points, got {resolution!r}")
         self.cost_anchors, self.range_anchors = tuple(cost_anchors), tuple(range_anchors)

@@ -5,10 +5,16 @@ and the subject's relative range, applied to the cycle's DFT features (the metho
 from __future__ import annotations
 
 import numpy as np
-from pydantic import field_validator
+from pydantic import ValidationInfo, field_validator
 
 from flowcore import Field, Operator, Params, Sample
-from operators.physio.fuzzy_adapt import PAPER_COST_ANCHORS, RANGE_ANCHORS, Adaptation, FuzzyAdapter
+from operators.physio.fuzzy_adapt import (
+    PAPER_COST_ANCHORS,
+    RANGE_ANCHORS,
+    Adaptation,
+    FuzzyAdapter,
+    three_sets_problem,
+)
 
 INPUTS = ("cost", "relative_range", "features")
 
@@ -26,9 +32,10 @@ class FuzzyAdaptParams(Params):
 
     @field_validator("cost_anchors", "range_anchors", "amplitude_scales", "frequency_scales")
     @classmethod
-    def _three(cls, values: list[float]) -> list[float]:
-        if len(values) != 3 or not all(a < b for a, b in zip(values, values[1:])):
-            raise ValueError(f"give three increasing numbers (low, middle, high), got {values}")
+    def _three(cls, values: list[float], info: ValidationInfo) -> list[float]:
+        problem = three_sets_problem(info.field_name, values)
+        if problem:
+            raise ValueError(problem)
         return values
 
     @field_validator("speed_limits", "range_limits")
