@@ -8,7 +8,6 @@ import pytest
 import torch
 
 from flowcore import Sample
-from operators.physio.dft_features import DFTFeatures
 from operators.physio.rnn_reference import RNNReference, normalised, shape_speed_loss, subject_cycles, weights_path
 from operators.physio.rnn_reference_op import RNNReferenceOperator, RNNReferenceParams
 from operators.physio.trials import trials
@@ -50,7 +49,7 @@ def test_a_generated_cycle_has_60_samples_and_the_requested_range(hammer):
 @pytest.mark.parametrize("cell", ["lstm", "gru"])
 def test_the_shipped_weights_load_and_give_the_test_subjects_cycles(cell, hammer):
     """Papers' architecture (five recurrent, five dense layers), small files, and cycles much closer to the unseen
-    subjects' than a still arm (normalised RMSE about 0.25, where a still arm's is 0.6)."""
+    subjects' than a still arm (normalised RMSE under 0.35, where a still arm's is over 0.5)."""
     path = weights_path(cell)
     assert path.stat().st_size < 300_000
     model = RNNReference.load(path)
@@ -85,6 +84,8 @@ def test_training_is_seeded_the_same_seed_gives_the_same_bytes(hammer, tmp_path)
      "centres and ranges must be 4 values"),
     (lambda: RNNReferenceParams(centres=[0.0]), "centres has 1 values; joints names 4"),
     (lambda: RNNReferenceParams(centres=HAMMER_CENTRES, cell="rnn"), "cell"),
+    (lambda: RNNReferenceParams(centres=HAMMER_CENTRES, weights="/missing.pt"),
+     "weights\n.*/missing.pt: no such file; .* leave weights out for the shipped weights"),
     (lambda: RNNReferenceParams(centres=HAMMER_CENTRES, initial_features=[1.0] * 5), "not a whole number of rows"),
     (lambda: _operator(initial_features=[1.0, 1.0, -1.0, 0.1] * 4), "speed factors > 0"),
 ])

@@ -3,9 +3,11 @@ LSTM or GRU generator (the method: :class:`operators.physio.rnn_reference.RNNRef
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
-from pydantic import model_validator
+from pydantic import field_validator, model_validator
 
 from flowcore import Field, Operator, Params, Sample
 from operators.physio.dft_features import feature_names
@@ -28,6 +30,14 @@ class RNNReferenceParams(Params):
     start_time_s: float = Field(0.0, ge=0, description="event time of the initial cycle's first sample (s)")
     clock: bool = Field(False, description="take a clock input, a stream from outside a loop that drives it (any "
                                            "type; the operator ends when it ends)")
+
+    @field_validator("weights")
+    @classmethod
+    def _weights_exist(cls, weights: str | None) -> str | None:
+        if weights is not None and not Path(weights).is_file():
+            raise ValueError(f"{weights}: no such file; give a model saved by RNNReference.save, or leave weights out "
+                             "for the shipped weights of cell")
+        return weights
 
     @model_validator(mode="after")
     def _one_per_joint(self) -> RNNReferenceParams:
