@@ -6,10 +6,9 @@
 # robot's own cycle (its DFT features, as measured) by its cost and the subject's relative range, and the LSTM
 # generates the next cycle from them, which the subject imitates in turn, and the 4-DoF arm plays in MuJoCo. The loop
 # closes at the generator's features input (feedback: each cycle is answered by the adaptation that scored it). The
-# high cost of the first cycles (0.1-0.2 rad^2) makes the exercise faster and smaller until the cost is about the
-# typical one (0.02-0.06 rad^2 from the fourth cycle on: the subject's unsteadiness keeps it moving). A 60 s session
-# (the clock), in lockstep: two runs give the same recording. Leaves out/physio_adaptation.mcap and
-# out/physio_adaptation.rrd: `rerun out/physio_adaptation.rrd`.
+# cost, high at first, makes the exercise faster and smaller until it is about the typical cost (the subject's
+# unsteadiness keeps it moving). A 60 s session (the clock), in lockstep: two runs give the same recording. Leaves
+# out/physio_adaptation.mcap and out/physio_adaptation.rrd: `rerun out/physio_adaptation.rrd`.
 name: physio_adaptation
 description: LSTM reference -> simulated subject -> SODTW, DFT features -> fuzzy adaptation -> LSTM (a closed loop)
   -> simulated 4-DoF arm

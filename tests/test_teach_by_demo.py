@@ -44,12 +44,13 @@ def test_the_pipeline_learns_the_demonstrated_trajectory_and_the_arm_executes_it
     first, second = (recorded(tmp_path, namespace, attempt) for attempt in (0, 1))
     assert first == second
     events = [data for data, _ in first["aligned/demonstrations"]]
-    assert len(events) >= 4
+    assert len(events) == 6  # the recording's 18 demonstrations take 108 s, one each 6 s: 6 in the first 36 s
     [(summary, _)] = first["learned/summary"]
     assert summary["data"]["demonstrations"] == len(events)
     grown = summary["data"]["nodes"] - 140  # the paper's 6 x 10 + 8 x 10, then groups of 10 to 2 degrees or 240
-    assert grown % 10 == 0 and (summary["data"]["training_rmse"] <= 0.035 or grown == 100)
-    assert sum(summary["data"]["branches"].values()) == grown // 10 and summary["data"]["fallbacks"] >= 0
+    # growth does not reach the 2-degree target on these 6 demonstrations: it stops at the 240-node cap
+    assert grown == 100 and summary["data"]["training_rmse"] > 0.035
+    assert sum(summary["data"]["branches"].values()) == grown // 10 and summary["data"]["fallbacks"] == 0
     learned, reference = positions(first["learned/joint_angles"]), positions(first["learned/reference"])
     assert first["learned/joint_angles"][0][0]["name"] == JOINTS
     assert len(learned) == events[0]["data"]["samples"] == len(reference)

@@ -46,12 +46,12 @@ class SODTW(CycleOperator):
     **Segments** are the cycles of the reference: ``cycle_samples`` reference samples from the start of each trial
     (its first sample, or the first after a pause longer than ``trial_gap_s``); a segment is the subject's samples
     from the cycle's first sample time to the next cycle's (:class:`operators.physio.segments.Segmenter`, shared
-    with ``dft_features``). Each subject sample gets one :class:`operators.dtw.OnlineDTW` column per joint
-    against its segment's reference cycle, preceded by ``lead_samples`` of the reference before it with an open
-    beginning (the subject's start delay costs nothing; :class:`operators.physio.sodtw.SegmentOnlineDTW`).
-    OnlineDTW needs its whole reference, and a reference cycle is whole at its last sample, which in an
-    event-time merge comes with the segment's last subject sample: the operator holds the segment's subject
-    samples until then and runs their columns there.
+    with ``dft_features``). Each subject sample adds one column of eq. 1 per joint against its segment's
+    reference cycle (:class:`operators.physio.sodtw.SegmentOnlineDTW`: a :class:`operators.dtw.ChannelOnlineDTW`
+    over the joints), preceded by ``lead_samples`` of the reference before it with an open beginning (the
+    subject's start delay costs nothing). The online DTW needs its whole reference, and a reference cycle is
+    whole at its last sample, which in an event-time merge comes with the segment's last subject sample: the
+    operator holds the segment's subject samples until then and runs their columns there.
 
     **Outputs**, one each per segment, at the event time of its last subject sample (or, should the subject have
     fewer samples than the cycle, at the next cycle's first reference sample): ``cost`` (Scalar, eq. 2's

@@ -35,9 +35,8 @@ def ridge_pinv(matrix: np.ndarray, ridge: float = RIDGE) -> np.ndarray:
 
     Eq. 14 prints ``(lambda I + A A^T)^-1 A^T``, whose factors do not conform for a matrix of more rows than
     columns; ``(lambda I + A^T A)^-1 A^T = A^T (lambda I + A A^T)^-1`` is what is meant. The SVD stays accurate
-    where the normal equations, whose condition number is the square of A's, lose digits: with a one-column input
-    at ridge 2^-30 they differ from it by about 1e-7 in the fitted outputs. This is the one full solve of the
-    module: a fit, and a fallback of the conditioning guard, both use it.
+    where the normal equations, whose condition number is the square of A's, lose digits at a small ridge. This is
+    the one full solve of the module: a fit, and a fallback of the conditioning guard, both use it.
 
     >>> a = np.array([[1.0, 0.0], [0.0, 2.0], [0.0, 0.0]])
     >>> np.round(ridge_pinv(a, 0.0), 6).tolist()
