@@ -154,10 +154,12 @@ def test_bad_shapes_are_refused():
     net = BroadNet(feature_groups=1, feature_nodes=3, enhancement_groups=1, enhancement_nodes=3)
     with pytest.raises(RuntimeError, match="fit it first"):
         net.predict([[0.0]])
-    with pytest.raises(ValueError, match="one target row per sample"):
+    with pytest.raises(ValueError, match="^BroadNet: Y has 4 rows for 5 input samples; give one target row per sample"):
         net.fit(np.zeros((5, 1)), np.zeros((4, 2)))
-    with pytest.raises(ValueError, match="NaN"):
+    with pytest.raises(ValueError, match="^BroadNet: X holds NaN"):
         net.fit([[0.0], [np.nan]], [[0.0], [1.0]])
+    with pytest.raises(ValueError, match=r"^ELM: X must be a non-empty \(samples, features\) array, got shape"):
+        ELM().fit(np.zeros((0, 1)), np.zeros((0, 1)))
     net.fit(np.linspace(0, 1, 10).reshape(-1, 1), np.zeros((10, 2)))
     with pytest.raises(ValueError, match="fit on 1"):
         net.predict(np.zeros((3, 2)))

@@ -100,6 +100,14 @@ class RNNReferenceOperator(Operator):
     >>> period_s = (out[-1][2] - out[1][2]) * 60 / 59 / 1e9  # speed factor 0.7: 2 s / 0.7
     >>> len(targets), round(float(np.ptp(targets[:, 3])), 6), round(period_s, 3)
     (60, 1.0, 2.857)
+
+    References
+    ----------
+    A. Ashary, M. M. Rayguru, J. Dowdy, N. Taghavi, D. O. Popa, "Adaptive Motion Imitation for Robot Assisted
+    Physiotherapy Using Dynamic Time Warping and Recurrent Neural Network", PETRA 2024: eqs. 2 (LSTM) and 3 (DFT
+    features), 60-sample cycles. "MIRA: Multi-Joint Imitation with Recurrent Adaptation for Robot-Assisted
+    Rehabilitation", 2024: eqs. 3-8 (LSTM), 9-12 (GRU). The generator:
+    :class:`operators.physio.rnn_reference.RNNReference`.
     """
 
     inputs = {"features": "Vector", "clock": "*"}

@@ -76,6 +76,14 @@ class Segmenter:
     ...     done += segmenter.add_subject(k * 10**8, [float(k % 3) + 0.1])
     >>> [(s.trial, s.cycle, s.subject[:, 0].round(1).tolist(), s.lead[:, 0].tolist()) for s in done]
     [(0, 0, [0.1, 1.1, 2.1], [2.0]), (0, 1, [0.1, 1.1, 2.1], [2.0])]
+
+    References
+    ----------
+    A. Ashary, M. M. Rayguru, J. Dowdy, N. Taghavi, D. O. Popa, "Adaptive Motion Imitation for Robot Assisted
+    Physiotherapy Using Dynamic Time Warping and Recurrent Neural Network", PETRA 2024: Fig. 2 (the SODTW scheme:
+    eq. 1 over the reference's cycles), Sec. 3 (60-sample cycles). E. Nazzi et al., "Segment online DTW for smart
+    rehabilitation of ASD children", GOODTECHS 2015. The papers do not say how the subject's samples are cut; the
+    rule above (by sample time, against the reference's cycles) is ours.
     """
 
     def __init__(self, cycle_samples: int = 60, trial_gap_s: float = 0.5, lead_samples: int = 0):

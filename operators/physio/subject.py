@@ -20,10 +20,26 @@ class SmoothNoise:
     and uniform phases, drawn once from ``rng``; calling it at ``times`` (s) gives the signal scaled to standard
     deviation ``std``, so one draw serves a whole run, evaluated sample by sample or all at once.
 
+    Parameters
+    ----------
+    rng
+        Draws the frequencies and phases.
+    band_hz
+        Least and most frequency of the sinusoids (Hz).
+    components
+        How many sinusoids; each has variance 1/2, so the sum is divided by ``sqrt(components / 2)``.
+
+    Examples
+    --------
     >>> noise = SmoothNoise(np.random.default_rng(0), (0.1, 0.5))
     >>> times = np.linspace(0.0, 100.0, 20001)
     >>> round(float(noise(times, 2.0).std()), 1), bool(np.allclose(noise(times[7:8], 2.0), noise(times, 2.0)[7]))
     (2.0, True)
+
+    References
+    ----------
+    S. O. Rice, "Mathematical Analysis of Random Noise", Bell System Technical Journal 23, 1944: noise as a sum of
+    sinusoids of random phase. Not from the physiotherapy papers: the subject model is ours.
     """
 
     def __init__(self, rng: np.random.Generator, band_hz: tuple[float, float], components: int = 6):
@@ -189,6 +205,11 @@ class StreamingImitation:
     >>> angles = np.array([imitation.update(t, r) for t, r in zip(times, reference)])
     >>> angles.shape, bool(np.sqrt(np.mean((angles[60:] - reference[60:]) ** 2)) < 0.2)
     ((180, 2), True)
+
+    References
+    ----------
+    Ours, as :class:`SimulatedSubject` is (see its References); the 60-sample cycles are Ashary et al.'s (PETRA
+    2024, Sec. 3).
     """
 
     def __init__(self, subject: SimulatedSubject, cycle_samples: int = 60, normal_period_s: float = 2.0,

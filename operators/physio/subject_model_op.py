@@ -91,6 +91,13 @@ class SubjectModel(Operator):
     >>> port, data, t = out[0]
     >>> port, data["name"], t, [round(value, 1) for value in data["position"]]
     ('subject', ['shoulder_alpha', 'shoulder_beta', 'elbow_theta', 'elbow_gamma'], 1001000000, [0.3, 0.2, 0.1, 1.0])
+
+    References
+    ----------
+    The model is ours (:class:`~operators.physio.subject.SimulatedSubject`), chosen to give the orderings of
+    A. Ashary, M. M. Rayguru, J. Dowdy, N. Taghavi, D. O. Popa, "Adaptive Motion Imitation for Robot Assisted
+    Physiotherapy Using Dynamic Time Warping and Recurrent Neural Network", PETRA 2024: Table 2
+    (fast motion imitated best, slow worst), Figs. 10-11 (the speed and range variations).
     """
 
     inputs = {"reference": "JointState"}

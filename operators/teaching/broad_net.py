@@ -69,21 +69,22 @@ def _with_bias(x: np.ndarray) -> np.ndarray:
     return np.hstack([x, np.ones((len(x), 1))])
 
 
-def _as_inputs(x, name: str = "X") -> np.ndarray:
+def _as_inputs(x, owner: str, name: str = "X") -> np.ndarray:
+    """``x`` as a (samples, features) array; bad input is refused naming ``owner`` (the network's class)."""
     x = np.asarray(x, dtype=float)
     if x.ndim == 1:
         x = x.reshape(-1, 1)
     if x.ndim != 2 or len(x) == 0:
-        raise ValueError(f"{name} must be a non-empty (samples, features) array, got shape {x.shape}")
+        raise ValueError(f"{owner}: {name} must be a non-empty (samples, features) array, got shape {x.shape}")
     if not np.isfinite(x).all():
-        raise ValueError(f"{name} holds NaN or infinity")
+        raise ValueError(f"{owner}: {name} holds NaN or infinity")
     return x
 
 
-def _as_targets(y, samples: int) -> np.ndarray:
-    y = _as_inputs(y, "Y")
+def _as_targets(y, samples: int, owner: str) -> np.ndarray:
+    y = _as_inputs(y, owner, "Y")
     if len(y) != samples:
-        raise ValueError(f"Y has {len(y)} rows for {samples} input samples; give one target row per sample")
+        raise ValueError(f"{owner}: Y has {len(y)} rows for {samples} input samples; give one target row per sample")
     return y
 
 
@@ -226,8 +227,8 @@ class BroadNet:
     def fit(self, x, y) -> "BroadNet":
         """Build the network on inputs ``x`` (N x d) and targets ``y`` (N x q) and solve its output weights
         (Algorithm 1); returns self."""
-        x = _as_inputs(x)
-        self.targets = _as_targets(y, len(x))
+        x = _as_inputs(x, type(self).__name__)
+        self.targets = _as_targets(y, len(x), type(self).__name__)
         self.inputs = x
         self._random = np.random.default_rng(self.seed)
         self.feature_maps = [self._feature_map(x) for _ in range(self.feature_groups)]
@@ -245,7 +246,7 @@ class BroadNet:
     def _checked(self, x) -> np.ndarray:
         if self.matrix is None:
             raise RuntimeError("BroadNet: fit it first")
-        x = _as_inputs(x)
+        x = _as_inputs(x, type(self).__name__)
         if x.shape[1] != self.inputs.shape[1]:
             raise ValueError(f"BroadNet: X has {x.shape[1]} features; the network was fit on {self.inputs.shape[1]}")
         return x
@@ -359,7 +360,7 @@ class BroadNet:
     def add_samples(self, x, y) -> str:
         """Learn the samples ``x`` (n x d), ``y`` (n x q) beside the ones the network has; returns the branch."""
         x = self._checked(x)
-        y = _as_targets(y, len(x))
+        y = _as_targets(y, len(x), type(self).__name__)
         if y.shape[1] != self.targets.shape[1]:
             raise ValueError(f"BroadNet: Y has {y.shape[1]} outputs; the network has {self.targets.shape[1]}")
         new_rows = self._features(x)
@@ -411,7 +412,9 @@ class ELM:
     References
     ----------
     G.-B. Huang, Q.-Y. Zhu, C.-K. Siew, "Extreme Learning Machine: A New Learning Scheme of Feedforward Neural
-    Networks", IJCNN 2004; Li et al. 2020 (condition 3, 11 hidden neurons).
+    Networks", IJCNN 2004: the output weights ``beta = H^+ T``, the least-squares solution of ``H beta = T`` (H the
+    hidden layer's outputs, T the targets), here with the ridge pseudo-inverse of Li et al.'s eq. 14 for H^+. Li et
+    al. 2020 (condition 3, 11 hidden neurons).
     """
 
     def __init__(self, hidden: int = 11, scale: float = 1.0, ridge: float = RIDGE, seed: int = 0):
@@ -428,8 +431,8 @@ class ELM:
         return self.hidden
 
     def fit(self, x, y) -> "ELM":
-        x = _as_inputs(x)
-        self.targets = _as_targets(y, len(x))
+        x = _as_inputs(x, type(self).__name__)
+        self.targets = _as_targets(y, len(x), type(self).__name__)
         random = np.random.default_rng(self.seed)
         self.input_weights = random.uniform(-self.scale, self.scale, (x.shape[1] + 1, self.hidden))
         self.matrix = self._hidden(x)
@@ -442,7 +445,7 @@ class ELM:
     def predict(self, x) -> np.ndarray:
         if self.weights is None:
             raise RuntimeError("ELM: fit it first")
-        x = _as_inputs(x)
+        x = _as_inputs(x, type(self).__name__)
         if x.shape[1] + 1 != self.input_weights.shape[0]:
             raise ValueError(f"ELM: X has {x.shape[1]} features; the network was fit on "
                              f"{self.input_weights.shape[0] - 1}")

@@ -226,10 +226,22 @@ class FilterpyFusion(KalmanFusion):
     rebuilt for each interval), with the same parameters and verbs. Each filter's mean and covariance are copied
     into :attr:`state` after each step, so the properties read the same. filterpy is imported only here.
 
+    Parameters
+    ----------
+    measurement_noise, process_noise, bias_noise, initial_bias_variance, joints
+        As :class:`KalmanFusion`'s.
+
+    Examples
+    --------
     >>> fusion = FilterpyFusion(measurement_noise=0.01, process_noise=1e-4, joints=1)
     >>> fusion.update(0.0, [0.5]); fusion.predict(0.5, velocity=[1.0]); fusion.predict(1.0)
     >>> round(float(fusion.angle[0]), 6), round(float(fusion.variance[0]), 6)
     (1.0, 0.0101)
+
+    References
+    ----------
+    Li, Zhong, Yang, Yang, Front. Neurorobot. 2020: eqs. 4-7, as :class:`KalmanFusion`. R. Labbe, filterpy
+    (``filterpy.kalman.KalmanFilter.predict`` and ``update``).
     """
 
     def __init__(self, *args, **kwargs):
