@@ -395,9 +395,12 @@ SCALAR = messages.get("Scalar")
 
 
 def counted_invalid(payload: bytes, attachment: bytes | None) -> bool:
-    """Whether the input counts the sample invalid: data (a header's or a plain client's) that is not a Scalar, or
-    a header of a kind flowcore does not know."""
-    kind = HEADER.unpack(attachment)[0] if attachment is not None and len(attachment) == HEADER_SIZE else DATA
+    """Whether the input counts the sample invalid: data (a header's or a plain client's) that is not a Scalar, a
+    header of a kind flowcore does not know, or one with a sequence number no producer gives (2**63 or more)."""
+    ours = attachment is not None and len(attachment) == HEADER_SIZE
+    kind, _, seq, _ = HEADER.unpack(attachment) if ours else (DATA, 0, 0, 0)
+    if seq >= 1 << 63:
+        return True
     if kind == WATERMARK:
         return False
     if kind != DATA:
@@ -439,9 +442,6 @@ def test_random_samples_on_a_running_operators_input_are_counted_invalid(tmp_pat
         assert f" {sink.stats.invalid} " in runtime.summary().splitlines()[1]
 
 
-@pytest.mark.xfail(reason="a sequence number of 2**63 or more in a foreign header is folded into the input's state "
-                          "and its acknowledgement overflows: flowcore/runtime/inputs.py, Inputs._stream and "
-                          "Input.acknowledge")
 def test_a_foreign_header_on_a_key_another_group_publishes_is_counted_not_fatal(tmp_path, namespace):
     pipe = load_text(tmp_path, f"""
 name: split

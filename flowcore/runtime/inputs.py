@@ -150,6 +150,12 @@ class Inputs:
             else:
                 payload = zsample.payload.to_bytes()
                 kind, time_ns, seq, producer_watermark = received(zsample, last + 1)
+                if seq > UNLIMITED:  # no producer numbers so far, and no input could acknowledge it (a signed int64)
+                    stats.received += kind == DATA
+                    self._invalid(source, time_ns, f"a header with sequence number {seq}, past any a producer gives "
+                                                   f"(at most {UNLIMITED}): someone else's; left out of the sequence")
+                    yield None
+                    continue
             if seq > last + 1 and not (last < 0 and source.joins_late):  # its producer counts what it missed
                 stats.dropped += samples_lost(last, seq)
             source.last_seq = seq
