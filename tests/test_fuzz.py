@@ -457,8 +457,10 @@ operators:
     thread.start()
     sink = groups[1].runners[0]
     assert wait_for(lambda: sink.stats.received > 5, 20)
-    outside = plain_session()
-    outside.put(f"{namespace}/x", b'{"value": 1.0}', attachment=HEADER.pack(DATA, 5, (1 << 64) - 1, 5))
-    outside.close()
+    with plain_session() as outside:
+        publisher = outside.declare_publisher(f"{namespace}/x")
+        assert wait_for(lambda: publisher.matching_status.matching)  # else the put may reach nobody
+        publisher.put(b'{"value": 1.0}', attachment=HEADER.pack(DATA, 5, (1 << 64) - 1, 5))
+        assert wait_for(lambda: sink.stats.invalid or not thread.is_alive(), 20)
     thread.join(40)
     assert codes == [0, 0] and sink.stats.invalid == 1 and sink.stats.dropped == 0
