@@ -125,10 +125,12 @@ def test_a_header_of_a_kind_flowcore_does_not_know_is_counted_not_lost(tmp_path,
 
 
 def test_a_plain_sample_after_a_header_of_the_last_sequence_number_is_taken(tmp_path, namespace):
-    """Found by tests/test_fuzz.py: a plain client's sample gets the sequence number after the last one seen, which
-    after 2**64 - 1 is 0, not a header that cannot be packed (the sink raised and the run failed)."""
+    """Found by tests/test_fuzz.py: a header whose sequence number no producer reaches (2**63 and beyond, past what
+    an acknowledgement can hold) is counted invalid, and the plain client's sample after it is taken (before, the
+    sink raised on a header it could not pack and the run failed)."""
     with fed_by_a_plain_publisher(tmp_path, namespace) as (publisher, runtime, sink, lines):
         publisher.put(orjson.dumps({"value": 1}), attachment=HEADER.pack(DATA, 5, (1 << 64) - 1, 5))
         publisher.put(orjson.dumps({"value": 2}))
-        assert wait_for(lambda: len(sink.operator.seen) == 2)
+        assert wait_for(lambda: len(sink.operator.seen) == 1 and sink.stats.invalid == 1)
+    assert [data["value"] for _, _, data in sink.operator.seen] == [2]
     assert not runtime.faults, lines
