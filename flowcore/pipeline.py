@@ -100,6 +100,12 @@ class RecordSpec(BaseModel):
         return path
 
 
+def recording_group(groups: list[str]) -> str:
+    """The group whose process records a pipeline's ``record:`` section (and shows its views), of its groups
+    (sorted): 'main' if it has one, else its first."""
+    return "main" if "main" in groups else groups[0]
+
+
 class GroupSpec(BaseModel):
     """What a pipeline does when one of its groups (a process, `flow run --group`) dies or hangs."""
 
@@ -507,9 +513,26 @@ def _resolve(spec: PipelineSpec, data: LineDict, file: str, problems: list[Probl
     for group in sorted(spec.groups.keys() - {op.group for op in spec.operators}):
         problems.append(Problem(file, line_of(data, ("groups", group)), f"group '{group}' has no operators; its "
                                 f"groups: {', '.join(sorted({op.group for op in spec.operators}))}"))
+    _check_groups(spec, data, file, problems)
     if spec.record is not None and not unresolved and keys_usable:
         _check_record(spec, data, nodes, file, problems)
     return nodes
+
+
+def _check_groups(spec: PipelineSpec, data, file: str, problems: list[Problem]) -> None:
+    """A group's max_restarts without on_failure: restart, and a restart for the group that records (its recording
+    would start anew)."""
+    for name, group in spec.groups.items():
+        if "max_restarts" in group.model_fields_set and group.on_failure != "restart":
+            problems.append(Problem(file, line_of(data, ("groups", name, "max_restarts")), f"group '{name}': "
+                                    f"max_restarts is for on_failure: restart (this one has on_failure: "
+                                    f"{group.on_failure}); add on_failure: restart or leave max_restarts out"))
+    names = sorted({op.group for op in spec.operators})
+    recorder = recording_group(names) if names else None
+    if (spec.record or spec.rerun) and recorder in spec.groups and spec.groups[recorder].on_failure == "restart":
+        problems.append(Problem(file, line_of(data, ("groups", recorder, "on_failure")), f"group {recorder} records "
+                                f"the run (and shows its views); started anew, its recording would start anew: give "
+                                f"it on_failure: stop or continue"))
 
 
 def _check_on_error(op: OperatorSpec, input_types: dict[str, str], at: Callable[..., int | None], file: str,

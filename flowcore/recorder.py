@@ -34,7 +34,7 @@ from typing import Callable, Iterable
 import zenoh
 
 from flowcore import bus
-from flowcore.pipeline import Pipeline
+from flowcore.pipeline import Pipeline, recording_group as group_that_records
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
 from flowcore.tap import TapProcess, frames, leave, say
 from flowcore.wire import DATA, END, received, samples_lost, type_of_encoding
@@ -360,8 +360,8 @@ def _key_expr(expression: str) -> zenoh.KeyExpr:
 
 
 def recording_group(pipeline: Pipeline) -> str:
-    """The group whose process records a pipeline's ``record:`` section: 'main' if it has one, else its first."""
-    return "main" if "main" in pipeline.groups else pipeline.groups[0]
+    """The group whose process records a pipeline's ``record:`` section (:func:`flowcore.pipeline.recording_group`)."""
+    return group_that_records(pipeline.groups)
 
 
 def pipeline_keys(pipeline: Pipeline, expressions: list[str]) -> list[str]:

@@ -132,6 +132,21 @@ def test_on_error_on_a_source_is_refused(tmp_path):
     assert "operator 'gen' (generator) has no inputs: on_error is for handling samples" in message and ":7:" in message
 
 
+def test_a_groups_max_restarts_without_restart_is_refused(tmp_path):
+    message = only(tmp_path, GOOD + "groups: {main: {on_failure: continue, max_restarts: 5}}\n")
+    assert "group 'main': max_restarts is for on_failure: restart (this one has on_failure: continue)" in message
+    assert ":10:" in message
+
+
+def test_the_group_that_records_cannot_be_restarted(tmp_path):
+    text = GOOD.replace("  - name: sink\n", "  - name: sink\n    group: learner\n") + (
+        "record: {path: out.mcap}\ngroups:\n  main:\n    on_failure: restart\n  learner: {on_failure: restart}\n")
+    message = only(tmp_path, text)
+    assert "group main records the run" in message and "give it on_failure: stop or continue" in message
+    assert ":14:" in message
+    load_text(tmp_path, text.replace("record: {path: out.mcap}\n", ""))  # without a recording, it may restart
+
+
 def test_max_restarts_without_restart_is_refused(tmp_path):
     message = only(tmp_path, GOOD.replace("    inputs: {in: x}\n", "    inputs: {in: x}\n    max_restarts: 5\n"))
     assert "max_restarts is for on_error: restart (this one has on_error: stop)" in message and ":10:" in message

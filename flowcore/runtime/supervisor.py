@@ -85,8 +85,8 @@ class Supervisor:
         self.pipeline, self.log, self.print_summary = pipeline, log, summary
         self.connect = [word for endpoint in connect or [] for word in ("--connect", endpoint)]
         recorder = recording_group(pipeline)
-        if pipeline.group(recorder).on_failure == "restart" and (record_path or pipeline.spec.record or rerun or
-                                                                pipeline.spec.rerun):
+        # A record: or rerun: section with such a group is refused when the pipeline loads; these are the flags.
+        if pipeline.group(recorder).on_failure == "restart" and (record_path or rerun):
             raise SupervisorError(f"group {recorder} records the run (and shows its views); started anew, its "
                                   f"recording would start anew: give it on_failure: stop or continue")
         self.extra = {recorder: ([*(["--record", record_path] if record_path else []),
