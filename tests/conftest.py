@@ -36,6 +36,14 @@ def namespace() -> str:
     return f"t{os.getpid()}x{next(_counter)}x{time.monotonic_ns() % 100000}"
 
 
+def unavailable(reason: str) -> None:
+    """Skip a test this machine cannot run, saying why; under CI (``.ci/run`` sets CI, on a machine it has set up
+    to run everything: root, network namespaces, a Vulkan driver) fail instead, so nothing is skipped unseen."""
+    if os.environ.get("CI"):
+        pytest.fail(f"CI cannot run this test: {reason}")
+    pytest.skip(reason)
+
+
 def load_text(tmp_path, text: str, name: str = "p.yaml") -> pipeline.Pipeline:
     path = tmp_path / name
     path.write_text(text)

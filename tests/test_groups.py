@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import wait_for
+from conftest import unavailable, wait_for
 from flowcore import bus, pipeline, recording
 from flowcore.runtime.presence import presence_prefix
 from flowcore.runtime.supervisor import Supervisor, restart_delay
@@ -109,7 +109,7 @@ def hosts():
     router's (10.77.N.2 to its 10.77.N.1), which does not forward between them; the names of the four, and the
     router's address on each link."""
     if os.geteuid() != 0:
-        pytest.skip("network namespaces need root")
+        unavailable("network namespaces need root")
     tag = f"fc{os.getpid() % 100000}"
     names = [f"{tag}r", f"{tag}a", f"{tag}b", f"{tag}c"]
     made: list[str] = []
@@ -128,7 +128,7 @@ def hosts():
     except (subprocess.CalledProcessError, FileNotFoundError) as error:
         for name in made:
             subprocess.run(["ip", "netns", "del", name], capture_output=True)
-        pytest.skip(f"this machine does not allow network namespaces and veth pairs: {error}")
+        unavailable(f"this machine does not allow network namespaces and veth pairs: {error}")
     yield names
     for name in made:
         subprocess.run(["ip", "netns", "del", name], capture_output=True)

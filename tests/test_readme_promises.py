@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import load_text, run_within, wait_for
+from conftest import load_text, run_within, unavailable, wait_for
 from flowcore import Operator, bus, cli, pipeline, registry
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, END, HEADER
@@ -139,9 +139,9 @@ def test_the_first_process_listens_on_7447_and_a_later_one_on_a_free_port_connec
         result = subprocess.run(["unshare", "--net", "sh", "-c", f"ip link set lo up && {sys.executable} -c "
                                  f"'{TWO_PROCESSES}'"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     except FileNotFoundError as error:
-        pytest.skip(f"needs unshare: {error}")
+        unavailable(f"needs unshare: {error}")
     if result.returncode != 0 and "unshare" in result.stderr:
-        pytest.skip(f"this machine allows no network namespace here: {result.stderr.strip()}")
+        unavailable(f"this machine allows no network namespace here: {result.stderr.strip()}")
     assert result.returncode == 0, result.stderr
     seen = json.loads(result.stdout)
     assert seen["first"]["listening"] == [7447], seen

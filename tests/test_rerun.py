@@ -21,7 +21,7 @@ from PIL import Image
 from pydantic import ValidationError
 from rerun.chunk import RrdReader
 
-from conftest import load_text
+from conftest import load_text, unavailable
 from flowcore import cli, messages
 from flowcore.runtime import Runtime
 from flowcore.recording import RecordingError, RecordingWriter
@@ -627,9 +627,7 @@ def _headless_viewers(window_size: str) -> set[int]:
 
 def test_screenshot_shows_the_robot_and_the_plots(lab, tmp_path):
     if not vulkan_drivers():
-        if os.environ.get("CI"):  # .ci/run installs the driver: missing there is a failure, not a skip
-            pytest.fail(f"CI has no Vulkan driver for the headless viewer; {INSTALL_HINT}")
-        pytest.skip(f"no Vulkan driver for the headless viewer; {INSTALL_HINT}")
+        unavailable(f"no Vulkan driver for the headless viewer; {INSTALL_HINT}")
     png = screenshot(lab["report"].rrd, tmp_path / "lab.png", width=1601)  # a size no other viewer here has
     assert not _headless_viewers("1601x900"), "a viewer process outlived its screenshot"
     pixels = np.asarray(Image.open(png).convert("RGB")).reshape(-1, 3).astype(int)
