@@ -805,7 +805,3 @@ def main(argv: list[str] | None = None) -> int:
     if code == CLOSED_OUTPUT:  # what is still buffered for the closed pipe goes nowhere, not into a traceback at exit
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return code
-
-
-if __name__ == "__main__":
-    sys.exit(main())
