@@ -284,8 +284,8 @@ def print_targets(results: dict[str, dict], streams: list[dict], fresh: list[dic
 
 def stationary_stream(seed: int) -> tuple[np.ndarray, np.ndarray]:
     """:data:`STATIONARY` samples of subject A, reaching and tracking in turn, from the recording's generator."""
-    from operators.human_arm import HumanArm
     from operators.physio.subject import SmoothNoise
+    from operators.swivel.human_arm import HumanArm
     from recordings import generate
 
     rng, arm, poses, angles = np.random.default_rng([7919, seed]), HumanArm(), [], []

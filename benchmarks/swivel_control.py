@@ -6,11 +6,11 @@ end-effector task alone, in one run.
 Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
 Manipulators", IEEE, eqs. 17-20 (the swivel angle in the null space of the end-effector task).
 
-Rows (``operators.swivel_control.SwivelController`` on kuka_lwr4, driving ``operators.mujoco_sim.ArmSimulator``:
+Rows (``operators.swivel.swivel_control.SwivelController`` on kuka_lwr4, driving ``operators.mujoco_sim.ArmSimulator``:
 position control, 1 kHz, one ``mj_step`` per command ``q + qdot dt`` with velocity qdot):
 
 - ``task_priority``: the exact swivel Jacobian with feedback (the default);
-- ``paper``: eq. 18 with eq. 19's ``u_psi`` signed to agree with psi (``operators.human_arm.swivel_direction``),
+- ``paper``: eq. 18 with eq. 19's ``u_psi`` signed to agree with psi (``operators.swivel.human_arm.swivel_direction``),
   the desired swivel rate fed forward, no feedback;
 - ``paper, u_psi as printed``: eq. 19 as the paper prints it, ``SE x EW``, the opposite direction under this
   project's psi. The term is linear in the rate, so this row is ``paper`` fed the negated rate;
@@ -39,7 +39,7 @@ import time
 import numpy as np
 
 from operators.mujoco_sim import ArmSimulator
-from operators.swivel_control import SwivelController
+from operators.swivel.swivel_control import SwivelController
 
 DT = 0.001  # s: the simulator's step and the controller's
 HAND = [0.35, -0.15, 0.05, 0.0, 0.3, 0.0]  # the human hand pose the circle is centred on (m, rad)

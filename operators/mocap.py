@@ -1,5 +1,5 @@
 """Motion capture of a person (BVH) as a swivel recording: the right arm's shoulder, elbow, wrist and hand, the 6-D
-hand pose and the elbow swivel angle, in the frames and with the sign of :mod:`operators.human_arm`.
+hand pose and the elbow swivel angle, in the frames and with the sign of :mod:`operators.swivel.human_arm`.
 
 :class:`BVHArm` reads a BVH file (parsed by pybvh) into an :class:`ArmCapture` of numpy arrays, usable without the
 runtime; :class:`BVHImporter` is the ``flow import`` importer of ``.bvh`` files (the ``flowcore.importers`` entry
@@ -16,7 +16,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from flowcore import Field, Params
-from operators.human_arm import EULER_NAMES, HAND, euler_from_rotation, quaternion_from_rotation, swivel_angle
+from operators.swivel.human_arm import EULER_NAMES, HAND, euler_from_rotation, quaternion_from_rotation, swivel_angle
 
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 """Metres per unit of a BVH file's offsets and root positions."""
@@ -40,9 +40,9 @@ class ArmCapture(NamedTuple):
     points: np.ndarray
     """(F, 4, 3) shoulder, elbow, wrist and hand (:data:`ARM_POINTS`), m."""
     hand_rotation: np.ndarray
-    """(F, 3, 3) the hand frame of :mod:`operators.human_arm` in the body frame."""
+    """(F, 3, 3) the hand frame of :mod:`operators.swivel.human_arm` in the body frame."""
     swivel: np.ndarray
-    """(F,) elbow swivel angle, rad (:func:`operators.human_arm.swivel_angle`, gravity as the reference)."""
+    """(F,) elbow swivel angle, rad (:func:`operators.swivel.human_arm.swivel_angle`, gravity as the reference)."""
     frames: int
     """Frames in the file."""
     left_out: dict[str, int]
@@ -62,9 +62,9 @@ class BVHArm:
     RightHand; Mixamo's; RightShoulder, RightElbow, RightWrist); the left shoulder is the shoulder's name with Right
     (or R) turned Left (L). The hand point is the end of the hand segment, the wrist's first child (a finger base or
     its End Site); where that child sits at the wrist, the hand continues the forearm and is
-    :data:`operators.human_arm.HAND` long.
+    :data:`operators.swivel.human_arm.HAND` long.
 
-    **Body frame** (each frame; the base frame of :mod:`operators.human_arm`): origin at the right shoulder, z up
+    **Body frame** (each frame; the base frame of :mod:`operators.swivel.human_arm`): origin at the right shoulder, z up
     (the capture's ``up`` axis: gravity is -z), y towards the left shoulder along the horizontal, x = y cross z
     forward. It turns with the line of the shoulders about the vertical, so the hand pose is the hand relative to
     the shoulders; the swivel angle does not depend on it (it depends only on the vertical).
@@ -73,7 +73,7 @@ class BVHArm:
     applied to the frame the hand has in the rest pose, taken to be a T-pose with the palms down (x along the hand
     segment, z up) or, where the rest pose has the arm hanging, the palm against the thigh (z out to the right).
 
-    **Swivel angle**: :func:`operators.human_arm.swivel_angle` of shoulder, elbow and wrist, gravity as the
+    **Swivel angle**: :func:`operators.swivel.human_arm.swivel_angle` of shoulder, elbow and wrist, gravity as the
     reference: right-handed about the shoulder-wrist axis, 0 with the elbow at its lowest point. Frames where it is
     undefined are left out and counted: a straight arm (elbow angle at least ``straight_deg``) and a shoulder-wrist
     axis within ``vertical_deg`` of the vertical (the reference plane is undefined there).

@@ -18,7 +18,8 @@ import numpy as np
 
 from flowcore import messages
 from flowcore.recording import RecordingWriter
-from operators.human_arm import (
+from operators.physio.subject import SimulatedSubject, SmoothNoise
+from operators.swivel.human_arm import (
     EULER_NAMES,
     JOINT_NAMES,
     HumanArm,
@@ -26,7 +27,6 @@ from operators.human_arm import (
     quaternion_from_rotation,
     rotation_from_euler,
 )
-from operators.physio.subject import SimulatedSubject, SmoothNoise
 from operators.teaching.kinect_angles import JOINT_NAMES as KINECT_ANGLES
 from operators.teaching.kinect_angles import SKELETON_POINTS, space_vector_angles
 

@@ -229,4 +229,9 @@ def operator_modules_after(code: str) -> set[str]:
 def test_the_engine_finds_the_importer_by_entry_point_and_imports_no_operator():
     assert operator_modules_after("from flowcore import cli; cli.parser()") == set()
     found = "from flowcore import importing; assert importing.importers()['.bvh'].__name__ == 'BVHImporter'"
-    assert operator_modules_after(found) == {"operators", "operators.mocap", "operators.human_arm"}
+    assert operator_modules_after(found) == {
+        "operators",
+        "operators.mocap",
+        "operators.swivel",
+        "operators.swivel.human_arm",
+    }

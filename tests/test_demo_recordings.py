@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 
 from flowcore import messages
 from flowcore.recording import read
-from operators.human_arm import (
+from operators.swivel.human_arm import (
     FOREARM,
     HAND,
     UPPER_ARM,

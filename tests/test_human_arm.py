@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from operators.human_arm import (
+from operators.swivel.human_arm import (
     DOWN,
     FOREARM,
     HAND,

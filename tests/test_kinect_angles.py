@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from operators.human_arm import HumanArm
+from operators.swivel.human_arm import HumanArm
 from operators.teaching.kinect_angles import JOINT_NAMES, space_vector_angles, vector_angle
 
 # A left arm in the Kinect frame (X to the camera's left, Y up, Z away from the camera): the shoulder at the

@@ -11,9 +11,9 @@ from pydantic import ValidationError
 
 from flowcore import registry
 from flowcore.testing import OperatorHarness
-from operators.human_arm import HumanArm, swivel_angle, swivel_angle_gradient
 from operators.mujoco_sim import ArmSimulator
-from operators.swivel_control import (
+from operators.swivel.human_arm import HumanArm, swivel_angle, swivel_angle_gradient
+from operators.swivel.swivel_control import (
     DEFAULT_OFFSET,
     FLANGE_IN_HAND,
     SwivelControl,

@@ -10,7 +10,7 @@
            -90 .. 90 deg
     gamma  elbow flexion (pitch), positive bends the forearm forward, -5 .. 135 deg
   Zero configuration: arm hanging down along the body. The axes (-y, -x, -z along the upper arm, -y) are those of
-  the first four joints of the human arm in operators/human_arm.py, so a subject's shoulder and elbow angles are
+  the first four joints of the human arm in operators/swivel/human_arm.py, so a subject's shoulder and elbow angles are
   Zeno's joint angles. Child-robot proportions (about half a child's): shoulder
   0.40 m above the base and 0.11 m to the right of the midline, upper arm (shoulder to elbow) 0.11 m, forearm
   (elbow to wrist) 0.10 m, hand (wrist to hand centre, the ee site) 0.04 m; link masses 0.06 / 0.15 / 0.05 / 0.12 kg;

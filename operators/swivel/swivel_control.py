@@ -12,9 +12,15 @@ from pydantic import model_validator
 
 from flowcore import Field, Operator, Params, Sample
 from operators import robots
-from operators.human_arm import EULER_NAMES, rotation_from_euler, swivel_angle, swivel_angle_gradient, swivel_direction
 from operators.mujoco_op import _in_joint_order
 from operators.robots import RobotName
+from operators.swivel.human_arm import (
+    EULER_NAMES,
+    rotation_from_euler,
+    swivel_angle,
+    swivel_angle_gradient,
+    swivel_direction,
+)
 
 # Pinocchio is imported by the methods that compute with it, not with this module: checking a pipeline's
 # parameters needs none of it.
@@ -56,7 +62,7 @@ class SwivelController:
     angle: velocity-level redundancy resolution, one call of :meth:`step` per measured state.
 
     The end-effector pose is the primary task, the elbow swivel angle psi the secondary, resolved in the primary's
-    null space; psi is measured on the robot as on the human (:func:`operators.human_arm.swivel_angle` of the
+    null space; psi is measured on the robot as on the human (:func:`operators.swivel.human_arm.swivel_angle` of the
     robot's ``shoulder``, ``elbow`` and ``wrist`` sites, gravity as the reference), so a swivel angle predicted from
     a human's hand pose is the robot's set-point as it is.
 
@@ -68,7 +74,7 @@ class SwivelController:
 
     **Secondary task**, ``mode="task_priority"`` (the default): the swivel Jacobian
     ``J_psi = dpsi/dE J_E + dpsi/dW J_W + dpsi/dS J_S`` (E, W, S the elbow, wrist and shoulder site position
-    Jacobians; :func:`operators.human_arm.swivel_angle_gradient`; the shoulder term is zero on an arm whose shoulder
+    Jacobians; :func:`operators.swivel.human_arm.swivel_angle_gradient`; the shoulder term is zero on an arm whose shoulder
     site sits on its first axis) and the task-priority solution
 
         N = I - J^# J,   Jt = J_psi N,   qdot = qdot_1 + f Jt^T (psidot_d + k_psi wrap(psi_d - psi) - J_psi qdot_1)
@@ -79,7 +85,7 @@ class SwivelController:
 
     ``mode="paper"``: eqs. 18-20 of the paper, ``qdot = J^# v + f N J_E^+ psidot_d u_psi`` with ``J_E`` the
     elbow position Jacobian and ``u_psi`` eq. 19's elbow direction, its sign made to agree with psi's
-    (:func:`operators.human_arm.swivel_direction`: the paper fixes no sign for psi, and its ``SE x EW`` points
+    (:func:`operators.swivel.human_arm.swivel_direction`: the paper fixes no sign for psi, and its ``SE x EW`` points
     where this psi shrinks, which drives the swivel backwards). It is fed the desired swivel rate alone, as eq. 20
     is: feed-forward only, no feedback on the swivel error (``swivel_gain`` is not used). The primary task is the
     same as above, so the two modes differ only in the null-space term. Kept to compare with (see References).
@@ -97,7 +103,7 @@ class SwivelController:
 
     **Hand mapping** (:meth:`target_from_hand`). A human 6-D hand pose ``[x, y, z, theta_x, theta_y, theta_z]`` (m,
     rad; origin at the human's right shoulder, x forward, y left, z up, ``R = Rz Ry Rx``: the paper's pose, as
-    :mod:`operators.human_arm` defines it) becomes the end-effector target
+    :mod:`operators.swivel.human_arm` defines it) becomes the end-effector target
 
         p_d = S + offset + scale [x, y, z],   R_d = R_hand FLANGE_IN_HAND
 
