@@ -17,7 +17,7 @@ import pytest
 import flowcore
 from conftest import wait_for
 from flowcore import bus, cli, pipeline, registry
-from flowcore.runtime.presence import presence_prefix
+from flowcore.runtime.runs import presence_prefix
 
 ROOT = Path(__file__).resolve().parent.parent
 

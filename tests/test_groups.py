@@ -16,7 +16,7 @@ import pytest
 
 from conftest import unavailable, wait_for
 from flowcore import bus, pipeline, recording
-from flowcore.runtime.presence import presence_prefix
+from flowcore.runtime.runs import presence_prefix
 from flowcore.runtime.supervisor import Supervisor, restart_delay
 
 ROOT = Path(__file__).resolve().parent.parent

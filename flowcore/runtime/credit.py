@@ -21,6 +21,7 @@ import zenoh
 from flowcore.pipeline import Pipeline, QueueSpec
 
 if TYPE_CHECKING:
+    from flowcore.runtime.context import RunContext
     from flowcore.runtime.inputs import Input
 
 UNLIMITED = (1 << 63) - 1  # the sequence limit of an output no block input of the pipeline takes
@@ -42,7 +43,9 @@ class Consumers:
     wake for each), so that no other run of the same pipeline on the machine, which says the same on the same keys,
     can move it."""
 
-    def __init__(self, session: zenoh.Session, presence: str, queues: dict[str, QueueSpec], here: set[str]):
+    def __init__(self, context: RunContext, key: str):
+        """The consumers of ``key``, a full key that an operator of this process publishes."""
+        queues = context.credit[key]
         self.queues = dict(queues)  # operator/port -> its queue
         self.waited = set(queues)  # those waited for
         self.taken = dict.fromkeys(queues, -1)  # operator/port -> the sequence number it acknowledged last
@@ -51,7 +54,8 @@ class Consumers:
         self.missed = dict.fromkeys(queues, 0)  # operator/port -> samples sent while it was gone, at most
         self._gone_after: dict[str, int] = {}  # operator/port -> what it had acknowledged when it went
         self.on_change: Callable[[], None] = lambda: None  # a token came or went: the output looks at credit again
-        remote = [consumer for consumer in queues if consumer.partition("/")[0] not in here]
+        session, presence = context.session, context.presence_prefix
+        remote = [consumer for consumer in queues if consumer.partition("/")[0] not in context.here]
         self.acknowledgements = {
             consumer: session.declare_subscriber(f"{presence}/taken/{consumer}", zenoh.handlers.RingChannel(1))
             for consumer in remote

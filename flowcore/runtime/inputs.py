@@ -19,7 +19,7 @@ import queue
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import InitVar, dataclass, field
 from typing import TYPE_CHECKING, Any, Callable
 
 import zenoh
@@ -30,6 +30,8 @@ from flowcore.runtime.stats import Reports, Stats
 from flowcore.wire import DATA, END, HEADER, NEVER, WATERMARK, Sample, header_of, received, samples_lost
 
 if TYPE_CHECKING:
+    from flowcore.pipeline import Node
+    from flowcore.runtime.context import RunContext
     from flowcore.runtime.loops import Loop
 
 RAN_DRY = object()  # what an arrival merge's reader hands over when its input has nothing queued
@@ -38,68 +40,53 @@ PARKED = object()
 for input: its thread runs another operator meanwhile, and asks again once :attr:`Inputs.parked_on` holds a sample."""
 
 
+@dataclass(slots=True, eq=False)
 class Input:
     """The state of one input port: its channel, watermark, end, what it has acknowledged and, in a merge, its head
-    sample."""
+    sample.
 
-    __slots__ = (
-        "port",
-        "key",
-        "consumer",
-        "type",
-        "channel",
-        "feedback",
-        "head",
-        "watermark",
-        "ended",
-        "last_seq",
-        "gives_credit",
-        "acknowledgements",
-        "acknowledged",
-        "acknowledge_at",
-        "acknowledge_every",
-        "joins_late",
-        "checking",
-        "producer",
-        "producer_zid",
-        "producers",
-        "foreign",
-        "invalid_sent",
-    )
+    ``consumer``: its name in credit, ``operator/port``; ``type_name``: its message type's; ``feedback``: it closes a
+    loop; ``gives_credit``: a block input whose producer is an operator of the pipeline, which waits for its
+    acknowledgements; ``acknowledgements``: where they go when that producer runs in another process (one in this one
+    reads :attr:`acknowledged`); ``queue_size``: its queue's, a quarter of which it acknowledges at a time."""
 
-    def __init__(
-        self,
-        port: str,
-        key: str,
-        consumer: str,
-        type_name: str,
-        channel: Any,
-        feedback: bool,
-        gives_credit: bool,
-        acknowledgements: zenoh.Publisher | None,
-        queue_size: int,
-    ):
-        """``consumer``: its name in credit, ``operator/port``; ``feedback``: it closes a loop; ``gives_credit``: a
-        block input whose producer is an operator of the pipeline, which waits for its acknowledgements;
-        ``acknowledgements``: where they go when that producer runs in another process (one in this one reads
-        :attr:`acknowledged`)."""
-        self.port, self.key, self.consumer, self.channel, self.feedback = port, key, consumer, channel, feedback
+    port: str
+    key: str
+    consumer: str
+    type_name: InitVar[str]
+    channel: Any
+    feedback: bool
+    gives_credit: bool
+    acknowledgements: zenoh.Publisher | None
+    queue_size: InitVar[int]
+    type: messages.MessageType = field(init=False)
+    head: Sample | None = field(default=None, init=False)
+    watermark: int = field(default=NEVER, init=False)
+    ended: bool = field(default=False, init=False)
+    last_seq: int = field(default=-1, init=False)
+    joins_late: bool = field(default=False, init=False)
+    """Its operator rejoins a running stream: what came before its first sample is no drop."""
+    checking: bool = field(default=True, init=False)
+    """Whether the next sample's producer is looked at (the first's, and all once two speak)."""
+    producer: tuple[str, str] | None = field(default=None, init=False)
+    """The run whose samples it takes (run id, in words)."""
+    producer_zid: str = field(default="", init=False)
+    """And the Zenoh session of its process that sent them last."""
+    producers: dict[str, tuple[str, str]] = field(default_factory=dict, init=False)
+    """Zenoh session id -> the run of the process it is."""
+    foreign: dict[tuple[str, str], int] = field(default_factory=dict, init=False)
+    """Another run that publishes its key -> its samples left out."""
+    invalid_sent: int = field(default=0, init=False)
+    """Invalid samples that the pipeline's operator publishing its key sent."""
+    acknowledged: int = field(default=-1, init=False)
+    """The sequence number it acknowledged last."""
+    acknowledge_every: int = field(init=False)
+    acknowledge_at: int = field(init=False)
+
+    def __post_init__(self, type_name: str, queue_size: int) -> None:
         self.type = messages.get(type_name)
-        self.head: Sample | None = None
-        self.watermark = NEVER
-        self.ended = False
-        self.last_seq = -1
-        self.joins_late = False  # its operator rejoins a running stream: what came before its first sample is no drop
-        self.checking = True  # whether the next sample's producer is looked at (the first's, and all once two speak)
-        self.producer: tuple[str, str] | None = None  # the run whose samples it takes (run id, in words)
-        self.producer_zid = ""  # and the Zenoh session of its process that sent them last
-        self.producers: dict[str, tuple[str, str]] = {}  # Zenoh session id -> the run of the process it is
-        self.foreign: dict[tuple[str, str], int] = {}  # another run that publishes its key -> its samples left out
-        self.invalid_sent = 0  # invalid samples that the pipeline's operator publishing its key sent
-        self.gives_credit, self.acknowledgements = gives_credit, acknowledgements
-        self.acknowledged = -1  # the sequence number it acknowledged last
         self.acknowledge_every = max(1, queue_size // ACKNOWLEDGEMENTS_PER_QUEUE)
-        self.acknowledge_at = self.acknowledge_every - 1 if gives_credit else UNLIMITED
+        self.acknowledge_at = self.acknowledge_every - 1 if self.gives_credit else UNLIMITED
 
     def acknowledge(self, seq: int | None = None) -> None:
         """Tell the producer the sequence number taken last (or ``seq``): it may send a queue's worth past it."""
@@ -144,26 +131,13 @@ class Relay:
 class Inputs:
     """An operator's inputs, and the stream of samples its handler gets (:meth:`samples`)."""
 
-    senders: dict[str, tuple[str, str]] = {}
-    """Key -> the operator of the pipeline that publishes it, in words, and that operator's on_error (set by the
-    runtime): an invalid sample it sent is its fault, said and counted (:attr:`Input.invalid_sent`)."""
-
-    @staticmethod
-    def run_of(zid: str) -> tuple[str, str] | None:
-        """The run (id, in words) of the pipeline's process whose Zenoh session is ``zid``, None if there is none
-        now; the runner's looks at the pipeline's process tokens (:func:`flowcore.runtime.runs.run_of`)."""
-        return None
-
-    def __init__(self, name: str, inputs: list[Input], order: str, loop: Loop | None, stats: Stats, report: Reports):
-        """``order``: event_time or arrival; ``loop``: the operator's loop state, when it has feedback inputs."""
-        self.name, self.inputs, self.order, self.loop, self.stats, self.report = (
-            name,
-            inputs,
-            order,
-            loop,
-            stats,
-            report,
-        )
+    def __init__(
+        self, context: RunContext, node: Node, inputs: list[Input], loop: Loop | None, stats: Stats, report: Reports
+    ):
+        """``inputs``: one per input port of ``node``, in its order; ``loop``: the operator's loop state, when it has
+        feedback inputs."""
+        self.context, self.name, self.inputs, self.order = context, node.name, inputs, node.spec.order
+        self.loop, self.stats, self.report = loop, stats, report
         self.awaiting: Wait | None = None  # the input the operator's thread blocks on
         self.shared = False  # its thread runs other operators too: where it would block, it gives PARKED instead
         self.parked_on: Any = None  # on a shared thread: what has to hold a sample before it can go on
@@ -268,11 +242,14 @@ class Inputs:
         zid = str(stamp.get_id())
         run = source.producers.get(zid)
         if run is None:
-            run = source.producers[zid] = self.run_of(zid) or (zid, f"Zenoh session {zid} (no run of this pipeline)")
+            run = source.producers[zid] = self.context.run_of(zid) or (
+                zid,
+                f"Zenoh session {zid} (no run of this pipeline)",
+            )
         if (
             source.producer is None
             or run[0] == source.producer[0]
-            or (run not in source.foreign and self.run_of(source.producer_zid) is None)
+            or (run not in source.foreign and self.context.run_of(source.producer_zid) is None)
         ):
             # its producer's process, or one of its run; or a new run's, the first having gone (a group started anew)
             source.producer, source.producer_zid, source.checking = run, zid, False
@@ -295,7 +272,7 @@ class Inputs:
         """Who sent an invalid sample, in words, when it is the operator of the pipeline that publishes its key (a
         sample handed over in this process, or one of its process's Zenoh session); counted. A plain client's is
         nobody's fault here."""
-        sender = self.senders.get(source.key)
+        sender = self.context.senders.get(source.key)
         if sender is None or not (
             type(zsample) is tuple
             or (zsample.timestamp is not None and str(zsample.timestamp.get_id()) == source.producer_zid)

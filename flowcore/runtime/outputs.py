@@ -6,17 +6,20 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import zenoh
 
 from flowcore import bus, messages
-from flowcore.pipeline import Node, QueueSpec
+from flowcore.pipeline import Node
 from flowcore.runtime.credit import LOOK_AGAIN_S, UNLIMITED, Consumers
 from flowcore.runtime.inputs import Input, Inputs
 from flowcore.runtime.loops import Loop
 from flowcore.runtime.stats import Reports, Stats
 from flowcore.wire import DATA, END, HEADER, NEVER, NPY_MEDIA, WATERMARK
+
+if TYPE_CHECKING:
+    from flowcore.runtime.context import RunContext
 
 PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs
 CHECK_FIRST = 64  # an output's first samples are validated on every emit
@@ -88,24 +91,13 @@ class Outputs:
     """An operator's outputs, and its emit (:meth:`emit`; :meth:`emit_in_loop` for an operator on a loop)."""
 
     def __init__(
-        self,
-        node: Node,
-        session: zenoh.Session,
-        stop: threading.Event,
-        credit: dict[str, dict[str, QueueSpec]],
-        presence: str,
-        here: set[str],
-        inputs: Inputs,
-        stats: Stats,
-        loop: Loop | None,
-        report: Reports,
+        self, context: RunContext, node: Node, inputs: Inputs, loop: Loop | None, stats: Stats, report: Reports
     ):
-        """``credit``: full key -> {``operator/port``: queue} of the block inputs that acknowledge that key's stream
-        (:func:`~flowcore.runtime.credit.credit_of`); ``presence``: the pipeline's liveliness prefix; ``here``: the
-        names of the operators of this process."""
+        """``inputs``: the operator's (its emit looks whether their thread waits); ``loop``: its loop state, when
+        some of its outputs go round a loop."""
         self.name, self.stop, self.inputs, self.stats, self.loop, self.report = (
             node.name,
-            stop,
+            context.stop,
             inputs,
             stats,
             loop,
@@ -114,8 +106,8 @@ class Outputs:
         self.declared = node.output_types
         self.outputs: dict[str, Output] = {}
         for port, key in node.output_keys.items():
-            consumers = Consumers(session, presence, credit[key], here) if credit.get(key) else None
-            publisher = session.declare_publisher(
+            consumers = Consumers(context, key) if context.credit.get(key) else None
+            publisher = context.session.declare_publisher(
                 key, encoding=bus.encoding(node.output_types[port]), congestion_control=zenoh.CongestionControl.BLOCK
             )
             self.outputs[port] = Output(

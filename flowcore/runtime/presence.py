@@ -4,16 +4,17 @@ take its keys have ended, and a group whose producer went away does not wait for
 
 from __future__ import annotations
 
-import threading
 import time
-from typing import Callable
+from typing import TYPE_CHECKING
 
 import zenoh
 
 from flowcore.pipeline import Node, Pipeline
 from flowcore.runtime.runner import Runner
-from flowcore.runtime.runs import presence_prefix
 from flowcore.runtime.stats import Fault
+
+if TYPE_CHECKING:
+    from flowcore.runtime.context import RunContext
 from flowcore.wire import END, HEADER, NEVER
 
 NOTICE_EVERY_S = 5.0  # how often a group that waits for others says what it waits for
@@ -23,25 +24,17 @@ GONE_GRACE_S = 1.0  # how long an operator of another group may be gone before i
 class Presence:
     """The operators of this process as the other groups see them, and the other groups' as this one does."""
 
-    def __init__(
-        self,
-        pipeline: Pipeline,
-        session: zenoh.Session,
-        runners: list[Runner],
-        stop: threading.Event,
-        log: Callable[[str], None],
-        supervised: bool = False,
-    ):
-        """``supervised``: the groups run under ``flow run --spawn-groups``, which starts anew a group whose
-        ``on_failure`` is restart."""
-        self.pipeline, self.session, self.runners, self.stop, self.log = pipeline, session, runners, stop, log
-        self.supervised = supervised
+    def __init__(self, context: RunContext, runners: list[Runner], supervised: bool = False):
+        """``runners``: the operators of this process; ``supervised``: the groups run under ``flow run
+        --spawn-groups``, which starts anew a group whose ``on_failure`` is restart."""
+        self.pipeline, self.session, self.runners = context.pipeline, context.session, runners
+        self.stop, self.log, self.supervised = context.stop, context.log, supervised
         self._awaiting_restart: set[str] = set()  # operators of other groups gone, which the supervisor restarts
         self._ended_for_them: set[str] = set()  # keys whose producer went away, ended here (on_failure: continue)
-        self.prefix = presence_prefix(pipeline)
+        self.prefix = context.presence_prefix
         self.here = {runner.name for runner in runners}
         self.producers = {
-            key: node for node in pipeline.nodes if node.name not in self.here for key in node.output_keys.values()
+            key: node for node in self.pipeline.nodes if node.name not in self.here for key in node.output_keys.values()
         }  # key -> the other group's operator publishing it
         self.tokens: list = []
         self._gone_since: dict[str, float] = {}

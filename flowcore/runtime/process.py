@@ -13,11 +13,13 @@ from typing import Callable
 
 from flowcore import bus, recorder
 from flowcore.pipeline import Node, Pipeline
+from flowcore.runtime.context import RunContext, senders_of
 from flowcore.runtime.credit import credit_of
+from flowcore.runtime.inputs import Input
 from flowcore.runtime.local import Handoff
-from flowcore.runtime.presence import Presence, presence_prefix, producers_elsewhere
+from flowcore.runtime.presence import Presence, producers_elsewhere
 from flowcore.runtime.runner import Runner
-from flowcore.runtime.runs import Announcement, RunConflict, new_run_id
+from flowcore.runtime.runs import Announcement, RunConflict, new_run_id, presence_prefix
 from flowcore.runtime.shared_thread import shared_threads
 from flowcore.runtime.stats import Fault, table
 from flowcore.runtime.watchdog import Watchdog
@@ -72,58 +74,60 @@ class Runtime:
         except RunConflict:
             self.session.close()
             raise
-        self.recorders: list = []  # taps: the recorder and the views, ready before any operator exists
-        published = {key for node in nodes for key in node.output_keys.values()}  # handed over here
+        self.context = RunContext(
+            pipeline=pipeline,
+            session=self.session,
+            stop=self.stop_event,
+            go=self.go,
+            fail=self._fail,
+            log=log,
+            credit=credit_of(pipeline),
+            presence_prefix=presence_prefix(pipeline),
+            local_keys=frozenset(key for node in nodes for key in node.output_keys.values()),
+            here=frozenset(node.name for node in nodes),
+            senders=senders_of(pipeline),
+        )
+        self.recorders = self._open_taps(record_path, views)  # ready before any operator exists
+        threads = shared_threads(self.context, nodes)  # those that operators share (thread: NAME)
+        self.runners = [Runner(self.context, node, threads.get(node.spec.thread)) for node in nodes]
+        self._handed_over = self._wire()
+        self.presence = Presence(self.context, self.runners, supervised)
+        if rejoin:
+            for source in (source for runner in self.runners for source in runner.inputs.inputs):
+                source.joins_late = True
+        self.watchdog = Watchdog(self.runners, producers_elsewhere(pipeline, self.groups), log)
+
+    def _open_taps(self, record_path: str | None, views) -> list:
+        """The run's taps: its recorder and its Rerun views, each in a process of its own, handed directly what the
+        operators here publish. If one cannot start, those started and the session are closed."""
+        pipeline, context, taps = self.pipeline, self.context, []
         try:
-            if tap := recorder.for_run(pipeline, self.session, self.groups, record_path, published, log):
-                self.recorders.append(tap)
+            if tap := recorder.for_run(
+                pipeline, self.session, self.groups, record_path, context.local_keys, context.log
+            ):
+                taps.append(tap)
             if views:
-                self.recorders.append(run_views.viewer_for_run(pipeline, self.session, views, published, log))
+                taps.append(run_views.viewer_for_run(pipeline, self.session, views, context.local_keys, context.log))
         except Exception:
-            for tap in self.recorders:
+            for tap in taps:
                 tap.close()
             self.session.close()
             raise
-        credit, prefix, here = credit_of(pipeline), presence_prefix(pipeline), {node.name for node in nodes}
-        threads = shared_threads(nodes, self.stop_event)  # those that operators share (thread: NAME)
-        self.runners = [
-            Runner(
-                node,
-                self.session,
-                self.stop_event,
-                self.go,
-                self._fail,
-                log,
-                credit,
-                prefix,
-                published,
-                here,
-                threads.get(node.spec.thread),
-            )
-            for node in nodes
-        ]
+        return taps
+
+    def _wire(self) -> list[Input]:
+        """Hand what each operator publishes to the inputs of this process that take it, then to the taps (the
+        inputs first: they wait, the taps do not); the inputs so fed, whose channels the run's stop closes."""
         publisher_of = {key: runner for runner in self.runners for key in runner.node.output_keys.values()}
-        senders = {
-            key: (f"operator '{node.name}' (output '{port}')", node.spec.on_error)
-            for node in pipeline.nodes
-            for port, key in node.output_keys.items()
-        }
-        for runner in self.runners:
-            runner.inputs.senders = senders
-        self._handed_over = [
+        handed_over = [
             source for runner in self.runners for source in runner.inputs.inputs if isinstance(source.channel, Handoff)
-        ]  # the inputs an operator here feeds
-        for source in self._handed_over:  # observers before the taps: these wait, the taps do not
+        ]
+        for source in handed_over:
             publisher_of[source.key].outputs.hand_over(source)
         for runner in self.runners:
             for tap in self.recorders:
                 runner.outputs.observe(tap.local)
-        producers = producers_elsewhere(pipeline, self.groups)
-        self.presence = Presence(pipeline, self.session, self.runners, self.stop_event, log, supervised)
-        if rejoin:
-            for source in (source for runner in self.runners for source in runner.inputs.inputs):
-                source.joins_late = True
-        self.watchdog = Watchdog(self.runners, producers, log)
+        return handed_over
 
     def _nodes(self) -> list[Node]:
         """The operators this process runs: those of its groups."""
@@ -212,7 +216,7 @@ class Runtime:
         if any(runner.stats.foreign and runner.node.spec.on_error != "skip" for runner in self.runners):
             return 1  # it took one run's samples of a key that another run publishes too: said, counted
         if any(
-            source.invalid_sent and runner.inputs.senders[source.key][1] != "skip"
+            source.invalid_sent and self.context.senders[source.key][1] != "skip"
             for runner in self.runners
             for source in runner.inputs.inputs
         ):

@@ -15,16 +15,16 @@ import zenoh
 
 from flowcore.errors import RecordingError
 from flowcore.operator import Operator
-from flowcore.pipeline import Node, QueueSpec, allowed_cpu
+from flowcore.pipeline import Node, allowed_cpu
 from flowcore.runtime.credit import consumer_name
 from flowcore.runtime.inputs import PARKED, Input, Inputs
 from flowcore.runtime.local import Handoff
 from flowcore.runtime.loops import Loop
 from flowcore.runtime.outputs import PUNCTUATE_EVERY, Outputs
-from flowcore.runtime.runs import run_of
 from flowcore.runtime.stats import TIMING_SLOTS, Fault, Reports, Stats
 
 if TYPE_CHECKING:
+    from flowcore.runtime.context import RunContext
     from flowcore.runtime.shared_thread import SharedThread
 
 
@@ -35,82 +35,15 @@ class Stopped(Exception):
 class Runner:
     """Runs one operator on its own thread, or on a thread it shares (:mod:`~flowcore.runtime.shared_thread`)."""
 
-    def __init__(
-        self,
-        node: Node,
-        session: zenoh.Session,
-        stop: threading.Event,
-        go: threading.Event,
-        fail: Callable[[Fault], None],
-        log: Callable[[str], None],
-        credit: dict[str, dict[str, QueueSpec]],
-        presence: str,
-        local: set[str],
-        here: set[str],
-        shared: SharedThread | None = None,
-    ):
-        """``credit``: full key -> {``operator/port``: queue} of the block inputs that acknowledge that key's stream
-        (:func:`~flowcore.runtime.credit.credit_of`); ``presence``: the pipeline's liveliness prefix, under which
-        they acknowledge it (``taken/operator/port``) and their operators' tokens are (``ready/operator``);
-        ``local``: the keys operators of this process publish, which its inputs take through a
-        :class:`~flowcore.runtime.local.Handoff` (wired by the runtime) rather than a Zenoh subscriber; ``here``:
-        the names of the operators of this process; ``shared``: the thread it shares with other operators (``thread:
-        NAME``), which then runs it, each input's channel a mailbox of that thread's."""
-        self.node, self.name = node, node.name
-        self.stop, self.go, self.fail, self.log = stop, go, fail, log
+    def __init__(self, context: RunContext, node: Node, shared: SharedThread | None = None):
+        """``shared``: the thread it shares with other operators (``thread: NAME``), which then runs it, each input's
+        channel a mailbox of that thread's."""
+        self.context, self.node, self.name = context, node, node.name
         self.stats = Stats()
-        self.report = Reports(self.name, log)
+        self.report = Reports(self.name, context.log)
         self.loop = Loop() if node.in_loop else None
-        queue = node.spec.queue
-        make_channel = zenoh.handlers.FifoChannel if queue.policy == "block" else zenoh.handlers.RingChannel
-
-        def channel(key: str):
-            if shared is not None:
-                return shared.mailbox(
-                    key, queue, key in local, lambda: session.declare_subscriber(key, make_channel(queue.size))
-                )
-            if key in local:
-                return Handoff(None if queue.policy == "block" else queue.size)
-            return session.declare_subscriber(key, make_channel(queue.size))
-
-        def gives_credit(port: str, key: str) -> bool:  # not a drop_oldest input, nor a key published outside
-            return consumer_name(self.name, port) in credit.get(key, {})
-
-        def acknowledgements(port: str, key: str) -> zenoh.Publisher | None:
-            if not gives_credit(port, key) or key in local:
-                return None  # no credit, or credit that its producer, in this process, reads from the input
-            return session.declare_publisher(
-                f"{presence}/taken/{consumer_name(self.name, port)}",
-                express=True,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-            )
-
-        feedback = node.feedback
-        self.inputs = Inputs(
-            self.name,
-            [
-                Input(
-                    port,
-                    key,
-                    consumer_name(self.name, port),
-                    node.input_types[port],
-                    channel(key),
-                    port in feedback,
-                    gives_credit(port, key),
-                    acknowledgements(port, key),
-                    queue.size,
-                )
-                for port, key in node.input_keys.items()
-            ],
-            node.spec.order,
-            self.loop,
-            self.stats,
-            self.report,
-        )
-        self.inputs.run_of = lambda zid: run_of(session, presence, zid)  # who publishes what it takes
-        self.outputs = Outputs(
-            node, session, stop, credit, presence, here, self.inputs, self.stats, self.loop, self.report
-        )
+        self.inputs = Inputs(context, node, inputs_of(context, node, shared), self.loop, self.stats, self.report)
+        self.outputs = Outputs(context, node, self.inputs, self.loop, self.stats, self.report)
         self.operator = self._make_operator()
         self._held: list | None = []  # what setup emitted, until the pipeline is subscribed; None after
         self._holding = threading.Lock()
@@ -123,7 +56,7 @@ class Runner:
 
     def _make_operator(self) -> Operator:
         emit = self.outputs.emit_in_loop if self.loop else self.outputs.emit
-        operator = self.node.cls(self.node.params, name=self.name, emit=emit, stop=self.stop)
+        operator = self.node.cls(self.node.params, name=self.name, emit=emit, stop=self.context.stop)
         operator.emit = emit  # the hot path: one Python call per sample less than Operator.emit
         return operator
 
@@ -138,7 +71,7 @@ class Runner:
                 try:
                     os.sched_setaffinity(0, {allowed_cpu(cpu)})
                 except (OSError, IndexError) as error:
-                    self.fail(
+                    self.context.fail(
                         Fault(
                             self.name,
                             f"cannot run on cpu {cpu} ({error}); this process may run on CPUs "
@@ -160,7 +93,7 @@ class Runner:
             if self.inputs.inputs:
                 for _ in self.steps():
                     pass
-            elif not self.stop.is_set():
+            elif not self.context.stop.is_set():
                 self.operator.run()
         except Exception as error:
             if not self.ended_by(error):
@@ -175,7 +108,7 @@ class Runner:
         try:
             self._set_up(operator)
         except Exception as error:
-            self.fail(Fault(self.name, f"setup failed: {_what_raised(error)}"))
+            self.context.fail(Fault(self.name, f"setup failed: {_what_raised(error)}"))
             return None
         self.ready.set()
         return emit
@@ -186,11 +119,11 @@ class Runner:
         if isinstance(error, Stopped):
             return False
         if isinstance(error, zenoh.ZError):
-            if not self.stop.is_set():
-                self.fail(Fault(self.name, f"lost its Zenoh session: {error}"))
+            if not self.context.stop.is_set():
+                self.context.fail(Fault(self.name, f"lost its Zenoh session: {error}"))
                 return False
             return True
-        self.fail(_closed_stdout(self.name, error) or Fault(self.name, _what_raised(error)))
+        self.context.fail(_closed_stdout(self.name, error) or Fault(self.name, _what_raised(error)))
         return False
 
     def steps(self):
@@ -198,7 +131,7 @@ class Runner:
         gives nothing; on a shared thread it gives PARKED where it would block for input, and None after each
         handler call, so that the thread can run another of its operators."""
         operator, stats, outputs, shared = self.operator, self.stats, self.outputs, self.shared is not None
-        clock, stopping, timings = time.perf_counter_ns, self.stop.is_set, stats.keep_timings()
+        clock, stopping, timings = time.perf_counter_ns, self.context.stop.is_set, stats.keep_timings()
         for sample in self.inputs.samples():
             if sample is None:
                 continue
@@ -234,10 +167,10 @@ class Runner:
     def _after_error(self, error: Exception, sample) -> Operator:
         """Apply the operator's ``on_error`` to a handler that raised ``error``: the operator that handles the next
         sample, or Stopped once the run is stopping."""
-        if self.stop.is_set():  # the run stopped under the handler (its emit met the closed session): no fault
+        if self.context.stop.is_set():  # the run stopped under the handler (its emit met the closed session): no fault
             raise Stopped from None
         if closed := _closed_stdout(self.name, error):
-            self.fail(closed)
+            self.context.fail(closed)
             raise Stopped from None
         where = f"on input '{sample.port}' key '{sample.key}' at event time {sample.time_ns}"
         policy, most = self.node.spec.on_error, self.node.spec.max_restarts
@@ -249,14 +182,14 @@ class Runner:
         trace = "".join(traceback.format_exception(error))
         if policy == "restart" and restarts < most:
             self.stats.errors += 1
-            self.log(
+            self.context.log(
                 f"operator '{self.name}': raised {error!r} {where}; skipped, and made anew (restart "
                 f"{restarts + 1} of {most}, on_error: restart)\n{trace}"
             )
             return self._restart()
         spent = f"; no restarts left (max_restarts: {most})" if policy == "restart" else ""
         self.stats.errors += 1
-        self.fail(Fault(self.name, f"raised {error!r} {where}{spent}\n{trace}"))
+        self.context.fail(Fault(self.name, f"raised {error!r} {where}{spent}\n{trace}"))
         raise Stopped from None
 
     def _hold_until_go(self, emit: Callable) -> Callable:
@@ -265,7 +198,7 @@ class Runner:
 
         def hold(port: str, data, time_ns: int | None = None) -> None:
             if threading.get_ident() != self.outputs.handler_thread:
-                self.go.wait()
+                self.context.go.wait()
             with self._holding:
                 if self._held is not None:
                     self._held.append((port, data, time_ns))
@@ -278,7 +211,7 @@ class Runner:
         """After setup: a source, or an operator whose setup emitted, waits for the whole pipeline; then what was held
         goes out, in order, before anything the operator's threads emit from now on."""
         if self._held or not self.inputs.inputs:
-            self.go.wait()
+            self.context.go.wait()
         with self._holding:
             for port, data, time_ns in self._held:
                 emit(port, data, time_ns)
@@ -310,20 +243,66 @@ class Runner:
         try:
             self._set_up(operator)
         except Exception as error:
-            self.fail(Fault(self.name, f"setup failed on restart: {_what_raised(error)}"))
+            self.context.fail(Fault(self.name, f"setup failed on restart: {_what_raised(error)}"))
             raise Stopped from None
         return operator
 
     def finish(self) -> None:
-        if not self.stop.is_set():
+        if not self.context.stop.is_set():
             self.inputs.release()
         try:
             self.operator.on_end()
         except Exception as error:
-            self.fail(Fault(self.name, f"on_end raised {error!r}\n{traceback.format_exc()}"))
+            self.context.fail(Fault(self.name, f"on_end raised {error!r}\n{traceback.format_exc()}"))
             return
-        if not self.stop.is_set():
+        if not self.context.stop.is_set():
             self.outputs.end()
+
+
+def inputs_of(context: RunContext, node: Node, shared: SharedThread | None) -> list[Input]:
+    """The inputs of ``node``'s ports, each with its channel: a :class:`~flowcore.runtime.local.Handoff` for a key
+    an operator of this process publishes (wired by the runtime), a Zenoh subscriber for any other (a bounded
+    FifoChannel for ``block``, a RingChannel for ``drop_oldest``), a mailbox of ``shared`` on a shared thread; and,
+    for a block input whose producer runs in another process, the publisher of its acknowledgements."""
+    session, queue, local_keys = context.session, node.spec.queue, context.local_keys
+    make_channel = zenoh.handlers.FifoChannel if queue.policy == "block" else zenoh.handlers.RingChannel
+
+    def channel(key: str):
+        if shared is not None:
+            return shared.mailbox(
+                key, queue, key in local_keys, lambda: session.declare_subscriber(key, make_channel(queue.size))
+            )
+        if key in local_keys:
+            return Handoff(None if queue.policy == "block" else queue.size)
+        return session.declare_subscriber(key, make_channel(queue.size))
+
+    def acknowledgements(consumer: str, key: str) -> zenoh.Publisher | None:
+        if key in local_keys:
+            return None  # its producer, in this process, reads its credit from the input
+        return session.declare_publisher(
+            f"{context.presence_prefix}/taken/{consumer}",
+            express=True,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+
+    inputs = []
+    for port, key in node.input_keys.items():
+        consumer = consumer_name(node.name, port)
+        gives_credit = consumer in context.credit.get(key, {})  # not a drop_oldest input, nor a key published outside
+        inputs.append(
+            Input(
+                port,
+                key,
+                consumer,
+                node.input_types[port],
+                channel(key),
+                port in node.feedback,
+                gives_credit,
+                acknowledgements(consumer, key) if gives_credit else None,
+                queue.size,
+            )
+        )
+    return inputs
 
 
 def _what_raised(error: Exception) -> str:

@@ -39,6 +39,7 @@ from flowcore.runtime.stats import Fault
 from flowcore.wire import END, header_of
 
 if TYPE_CHECKING:
+    from flowcore.runtime.context import RunContext
     from flowcore.runtime.inputs import Input
     from flowcore.runtime.runner import Runner
 
@@ -128,9 +129,9 @@ class ZenohMailbox:
 class SharedThread:
     """One thread of a process named by operators' ``thread:``, and the operators it runs (:meth:`enlist`)."""
 
-    def __init__(self, name: str, nodes: list[Node], stop: threading.Event):
+    def __init__(self, context: RunContext, name: str, nodes: list[Node]):
         """``nodes``: its operators, in the pipeline's order."""
-        self.name, self.stop = name, stop
+        self.context, self.name, self.stop = context, name, context.stop
         self.keys = {key for node in nodes for key in node.output_keys.values()}  # what its operators publish
         self.cpu = next((node.spec.cpu for node in nodes if node.spec.cpu is not None), None)
         self.rank = {node.name: index for index, node in enumerate(_downstream_first(nodes))}
@@ -207,7 +208,7 @@ class SharedThread:
                 try:
                     os.sched_setaffinity(0, {allowed_cpu(self.cpu)})
                 except (OSError, IndexError) as error:
-                    self.members[0].fail(
+                    self.context.fail(
                         Fault(
                             self.members[0].name,
                             f"thread '{self.name}' cannot run on cpu "
@@ -290,10 +291,10 @@ class SharedThread:
             member.inputs.awaiting = None
 
 
-def shared_threads(nodes: list[Node], stop: threading.Event) -> dict[str, SharedThread]:
-    """The shared threads of the operators this process runs, by name."""
+def shared_threads(context: RunContext, nodes: list[Node]) -> dict[str, SharedThread]:
+    """The shared threads of ``nodes``, the operators this process runs, by name."""
     names = dict.fromkeys(node.spec.thread for node in nodes if node.spec.thread is not None)
-    return {name: SharedThread(name, [node for node in nodes if node.spec.thread == name], stop) for name in names}
+    return {name: SharedThread(context, name, [node for node in nodes if node.spec.thread == name]) for name in names}
 
 
 def _downstream_first(nodes: list[Node]) -> list[Node]:

@@ -37,9 +37,8 @@ import zenoh
 from flowcore import bus
 from flowcore.pipeline import Pipeline
 from flowcore.recorder import recording_group
-from flowcore.runtime.presence import presence_prefix
 from flowcore.runtime.process import SIGNALLED, SUMMARY_HEADER, lease, stopped_by_signals
-from flowcore.runtime.runs import Announcement, RunConflict, new_run_id
+from flowcore.runtime.runs import Announcement, RunConflict, new_run_id, presence_prefix
 from flowcore.runtime.stats import table
 
 LOOK_S = 0.05  # how often the supervisor looks at its groups' processes
