@@ -10,7 +10,7 @@ from pydantic import ValidationError
 from flowcore.files import WriteRefused
 from flowcore.testing import OperatorHarness
 from operators.swivel.in_dcnn import DCNN, INDCNN, WEIGHTS, GuardedHead, NoUpdateCNN, QueryStrategy, load_trajectories
-from operators.swivel.in_dcnn import main as train_or_evaluate
+from operators.swivel.in_dcnn.__main__ import main as train_or_evaluate
 from operators.swivel.in_dcnn_op import InDCNN, InDCNNParams
 
 RNG = np.random.default_rng(3)
@@ -54,6 +54,17 @@ def test_paper_query_stores_hard_samples_and_resets():
     assert [len(samples) for samples in updates] == [101] * len(updates) and len(updates) >= 4
     assert all(i >= 500 for i in updates[-1])  # after the step every sample is hard
     assert query.counts["hard"] == 101 * len(updates) + len(query.store)
+
+
+def test_each_setting_goes_to_its_part_and_the_others_keep_that_parts_defaults():
+    model = INDCNN(update="guarded", zeta=7, margin=0.2, epochs=1)
+    model.learn_many(X[:50], Y[:50])
+    strategy, guard = QueryStrategy(), GuardedHead([0.0])
+    assert (model.strategy.zeta, model.strategy.xi, model.strategy.drift_window) == (7, strategy.xi, 150)
+    assert (model.guard.margin, model.guard.alpha, model.guard.pool_size) == (0.2, guard.alpha, guard.pool_size)
+    assert (model.epochs, model.batch_size, model.prior) == (1, NoUpdateCNN().batch_size, guard.prior)
+    with pytest.raises(TypeError, match="takes no setting spann: the settings are those of QueryStrategy"):
+        INDCNN(spann=5)
 
 
 def test_fc_only_update_changes_only_the_fc_weights():

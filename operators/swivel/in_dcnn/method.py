@@ -1,42 +1,28 @@
-"""IN-DCNN: the elbow swivel angle of a human-like arm from the 6-D hand pose, learnt incrementally, and the
-baselines it is compared with (Su et al., Table I).
+"""IN-DCNN, the method: the elbow swivel angle of a human-like arm from the 6-D hand pose, by a CNN whose fully
+connected layer learns incrementally from the stream (Su et al.), under the paper's update rule or under ours
+(:class:`GuardedHead`).
 
-Every model has the same river-like verbs: ``learn_many(X, y)`` trains it on a batch of hand poses ``X`` (n x 6:
-``[x, y, z, theta_x, theta_y, theta_z]``, m and rad) and swivel angles ``y`` (rad), ``predict_one(pose)`` gives one
-swivel angle, and ``update(pose, measured_swivel)`` tells it the measured angle of a pose it has predicted (only
-:class:`INDCNN`, :class:`DCNN` and :class:`RetrainedDCNN` learn from it). :class:`INDCNN` updates by the paper's rule
-or by ours (:class:`GuardedHead`). The classes know nothing of flowcore; the ``in_dcnn`` operator
-(``operators.swivel.in_dcnn_op``) adapts :class:`INDCNN` to a stream.
-
-The shipped weights (``operators/swivel/weights/in_dcnn.pt``) are regenerated, byte for byte, with::
-
-    python -m operators.swivel.in_dcnn train recordings/swivel.mcap operators/swivel/weights/in_dcnn.pt
-
-and ``python -m operators.swivel.in_dcnn evaluate recordings/swivel.mcap`` prints Table I's RMSE for every model.
+:class:`INDCNN` is the method; :class:`NoUpdateCNN` is the same network trained once and never updated, the
+start of every update; :class:`QueryStrategy` says when an update is due. :class:`SwivelModel` is what every
+model of the comparison shares (the baselines, :mod:`operators.swivel.in_dcnn.baselines`, build on it), with the
+river-like verbs: ``learn_many(X, y)`` trains it on a batch of hand poses ``X`` (n x 6: ``[x, y, z, theta_x,
+theta_y, theta_z]``, m and rad) and swivel angles ``y`` (rad), ``predict_one(pose)`` gives one swivel angle, and
+``update(pose, measured_swivel)`` tells it the measured angle of a pose it has predicted. The classes know nothing
+of flowcore; the ``in_dcnn`` operator (:mod:`operators.swivel.in_dcnn_op`) adapts :class:`INDCNN` to a stream.
 """
 
 from __future__ import annotations
 
-import argparse
 import copy
-import functools
-import time
-from collections import deque
+import inspect
 
 import numpy as np
 import torch
 from river import drift, stats
 from torch import nn
 
-from flowcore.files import WriteRefused
-from operators.swivel.in_dcnn_settings import WEIGHTS as WEIGHTS
 from operators.swivel.in_dcnn_settings import Expansion, Trigger, Update
-from operators.weights_file import check_weights, save_weights
-
-PAPER = (
-    'H. Su, W. Qi, Y. Hu, H. R. Karimi, G. Ferrigno, E. De Momi, "An Incremental Learning Framework for '
-    'Human-like Redundancy Optimization of Anthropomorphic Manipulators", IEEE'
-)
+from operators.weights_file import save_weights
 
 
 def seeded(seed: int) -> torch.Generator:
@@ -58,7 +44,7 @@ def seeded(seed: int) -> torch.Generator:
     return torch.Generator().manual_seed(seed)
 
 
-def _fit(
+def fit(
     module: nn.Module,
     inputs: torch.Tensor,
     targets: torch.Tensor,
@@ -382,9 +368,18 @@ class GuardedHead:
         return None
 
 
-class _Model:
-    """What the models share: normalisation by the training set's statistics, seeded training, one prediction
-    at a time. A subclass gives its network (:meth:`_network`) and its input from raw poses (:meth:`_encode`)."""
+class SwivelModel:
+    """What every model of the comparison shares: normalisation by the training set's statistics, seeded
+    training, one prediction at a time, and no learning from the stream (:meth:`update` returns False). A subclass
+    gives its network (:meth:`_network`) and its input from raw poses (:meth:`_encode`); one that learns from the
+    stream overrides :meth:`update`.
+
+    Parameters
+    ----------
+    epochs, batch_size, lr, seed
+        Passes over the training set, samples per Adam step, Adam's learning rate, and the seed of the initial
+        weights, the shuffling and dropout (:func:`seeded`).
+    """
 
     def __init__(self, *, epochs: int, batch_size: int, lr: float, seed: int):
         if epochs < 1 or batch_size < 2 or lr <= 0:
@@ -419,7 +414,7 @@ class _Model:
 
     def _train(self, module: nn.Module, X: np.ndarray, y: np.ndarray) -> None:
         targets = torch.as_tensor((np.asarray(y) - self.y_mean) / self.y_std, dtype=torch.float32)
-        _fit(
+        fit(
             module, self._inputs(X), targets, epochs=self.epochs, batch_size=self.batch_size, lr=self.lr, seed=self.seed
         )
 
@@ -439,6 +434,18 @@ class _Model:
     def update(self, pose, measured_swivel: float) -> bool:
         """Tell the model the measured swivel angle of ``pose``; True when it has learnt from it (never, here)."""
         return False
+
+
+class Squeezed(nn.Module):
+    """``module`` with its output's last axis, of length one, dropped: a network of one output as a regressor,
+    whose predictions for a batch of n inputs are n numbers, as the squared error against n targets wants."""
+
+    def __init__(self, module: nn.Module):
+        super().__init__()
+        self.module = module
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.module(x).squeeze(-1)
 
 
 class _CNN(nn.Module):
@@ -479,7 +486,7 @@ class _CNN(nn.Module):
         return layers
 
 
-class NoUpdateCNN(_Model):
+class NoUpdateCNN(SwivelModel):
     """The DCNN of Su et al., trained once and never updated: the reference an update has to beat.
 
     The 6-D pose is expanded to 6 x 3 (eq. 1, see :func:`expand`), each of the 18 elements normalised with the
@@ -581,6 +588,12 @@ class NoUpdateCNN(_Model):
         self._net_changed()
 
 
+def _taken(settings: dict, part) -> dict:
+    """The entries of ``settings`` that name parameters of ``part`` (a class), taken out of ``settings``."""
+    names = inspect.signature(part).parameters
+    return {name: settings.pop(name) for name in list(settings) if name in names}
+
+
 class INDCNN(NoUpdateCNN):
     """The incremental DCNN of Su et al.: the convolutions and batch norm stay as trained and only the fully
     connected (FC) layer learns from the stream, by one of two rules (``update``).
@@ -610,8 +623,6 @@ class INDCNN(NoUpdateCNN):
     ----------
     update
         ``"paper"`` or ``"guarded"``.
-    trigger, xi, zeta, quantile, drift_window
-        The query strategy's (:class:`QueryStrategy`).
     fc_epochs
         ``update="paper"``: passes over the training set when the FC layer is retrained with Adam.
     incremental_loss
@@ -619,10 +630,12 @@ class INDCNN(NoUpdateCNN):
     subset_dropout
         ``update="paper"`` with Adam: the probabilities ``(p_1, p_2, p_3)`` that a step changes a weight of the
         small, middle and large third (eqs. 14-16); None: every weight every step.
-    prior, span, margin, min_samples, max_samples, pool_size
-        :class:`GuardedHead`'s (``prior`` is also ``incremental_loss``'s).
-    expansion, epochs, batch_size, lr, seed
-        As :class:`NoUpdateCNN`'s.
+    settings
+        Keywords, each passed to the part it names, whose defaults are that part's own: ``trigger``, ``xi``,
+        ``zeta``, ``quantile`` and ``drift_window`` to the query strategy (:class:`QueryStrategy`); ``prior``,
+        ``span``, ``margin``, ``min_samples``, ``max_samples`` and ``pool_size`` to the guarded update
+        (:class:`GuardedHead`; ``prior`` is also ``incremental_loss``'s); ``expansion``, ``epochs``,
+        ``batch_size``, ``lr`` and ``seed`` to the network (:class:`NoUpdateCNN`).
 
     Examples
     --------
@@ -647,36 +660,31 @@ class INDCNN(NoUpdateCNN):
     def __init__(
         self,
         update: Update = "paper",
-        trigger: Trigger = "paper",
-        xi: float = 0.4,
-        zeta: int = 500,
-        quantile: float = 0.99,
-        drift_window: int = 150,
         fc_epochs: int = 30,
         incremental_loss: bool = False,
         subset_dropout: tuple[float, float, float] | None = None,
-        prior: float = 1.0,
-        span: int = 5,
-        margin: float = 0.1,
-        min_samples: int = 20,
-        max_samples: int = 400,
-        pool_size: int = 8,
-        **cnn,
+        **settings,
     ):
-        super().__init__(**cnn)
         if update not in ("paper", "guarded"):
             raise ValueError(f"update must be 'paper' or 'guarded', not {update!r}")
         if fc_epochs < 1:
             raise ValueError(f"fc_epochs must be >= 1, not {fc_epochs}")
         if subset_dropout is not None and (len(subset_dropout) != 3 or not all(0 <= p <= 1 for p in subset_dropout)):
             raise ValueError(f"subset_dropout must be three probabilities in [0, 1] or None, not {subset_dropout}")
-        self.strategy = QueryStrategy(trigger, xi, zeta, quantile, drift_window)
+        self.strategy = QueryStrategy(**_taken(settings, QueryStrategy))
+        self.guard_params = _taken(settings, GuardedHead)
+        self.prior = GuardedHead(
+            [0.0], **self.guard_params
+        ).prior  # refuses bad values now, not at the first learn_many
+        network = _taken(settings, NoUpdateCNN)
+        if settings:
+            raise TypeError(
+                f"{type(self).__name__} takes no setting {', '.join(sorted(settings))}: the settings are those of "
+                "QueryStrategy, GuardedHead and NoUpdateCNN"
+            )
+        super().__init__(**network)
         self.rule, self.fc_epochs, self.incremental_loss = update, fc_epochs, incremental_loss
         self.subset_dropout = subset_dropout
-        self.guard_params = dict(
-            prior=prior, span=span, margin=margin, min_samples=min_samples, max_samples=max_samples, pool_size=pool_size
-        )
-        GuardedHead([0.0], **self.guard_params)  # refuses bad values now, not at the first learn_many
         self.guard: GuardedHead | None = None
         self.event: str | None = None
         """``update="guarded"``: what the last :meth:`query` did to the FC layer (:meth:`GuardedHead.learn`)."""
@@ -722,7 +730,7 @@ class INDCNN(NoUpdateCNN):
             design = np.c_[features.double().numpy(), np.ones(len(features))]
             start = np.r_[layer.weight.detach().double().numpy()[0], layer.bias.detach().double().numpy()]
             change = np.linalg.solve(
-                design.T @ design + self.guard_params["prior"] * np.eye(len(start)),
+                design.T @ design + self.prior * np.eye(len(start)),
                 design.T @ (targets.double().numpy() - design @ start),
             )
             with torch.no_grad():
@@ -735,8 +743,8 @@ class INDCNN(NoUpdateCNN):
                 eta_1, eta_2 = torch.quantile(squares, torch.tensor([1 / 3, 2 / 3]))
                 subset = (squares >= eta_1).long() + (squares >= eta_2).long()  # eq. 15: W_1, W_2, W_3
                 masked = (layer.weight, torch.tensor(self.subset_dropout, dtype=torch.float32)[subset][None])
-            _fit(
-                _Squeezed(head),
+            fit(
+                Squeezed(head),
                 features,
                 targets,
                 epochs=self.fc_epochs,
@@ -765,343 +773,3 @@ class INDCNN(NoUpdateCNN):
         if training_set is not None:
             self.install(self.retrain(*training_set))
         return training_set is not None
-
-
-class _Squeezed(nn.Module):
-    def __init__(self, module: nn.Module):
-        super().__init__()
-        self.module = module
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.module(x).squeeze(-1)
-
-
-class DCNN(NoUpdateCNN):
-    """The DCNN of Su et al. as the paper defines its online learning (Fig. 5, eq. 8): the same network, every one
-    of its parameters updated by a gradient step on the squared error of each measured sample, with Adam at the
-    paper's rate (``lr``, 0.001) and dropout as in training. Batch normalisation cannot take a batch of one: it
-    keeps the training set's statistics (its scale and shift, parameters, learn). Predictions go through torch's
-    modules, since the weights change at every sample.
-
-    Parameters are :class:`NoUpdateCNN`'s.
-
-    >>> rng = np.random.default_rng(0)
-    >>> X = rng.uniform(-1, 1, (300, 6)); y = 0.3 * X[:, 2]
-    >>> model = DCNN(epochs=3)
-    >>> model.learn_many(X[:200], y[:200])
-    >>> before = abs(model.predict_one(X[200]) - y[200] - 0.5)
-    >>> all(model.update(x, t + 0.5) for x, t in zip(X[200:], y[200:]))
-    True
-    >>> bool(abs(model.predict_one(X[200]) - y[200] - 0.5) < before)
-    True
-
-    References
-    ----------
-    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
-    Manipulators", IEEE: Fig. 5, eq. 8 (DCNN-based online learning), Table I (DCNN).
-    """
-
-    def _net_changed(self) -> None:
-        self.optimizer = None
-
-    def predict_one(self, pose) -> float:
-        return _Model.predict_one(self, pose)
-
-    def update(self, pose, measured_swivel: float) -> bool:
-        if self.optimizer is None:
-            seeded(self.seed + 1)
-            self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.lr)
-        self.net.train()
-        for module in self.net.modules():
-            if isinstance(module, nn.BatchNorm2d):
-                module.eval()
-        target = torch.tensor([(measured_swivel - self.y_mean) / self.y_std], dtype=torch.float32)
-        self.optimizer.zero_grad()
-        nn.functional.mse_loss(self.net(self._input_one(np.asarray(pose, dtype=np.float64))), target).backward()
-        self.optimizer.step()
-        self.net.eval()
-        return True
-
-
-class RetrainedDCNN(INDCNN):
-    """Not the paper's DCNN (that is :class:`DCNN`): at each point where :class:`INDCNN` (``update="paper"``) would
-    update, the whole network is trained again from scratch, on everything seen so far (the training set and every
-    measured sample of the stream). The normalisation keeps the training set's statistics.
-
-    Parameters are :class:`INDCNN`'s (the trigger points); ``epochs`` is that of every retraining.
-
-    >>> rng = np.random.default_rng(0)
-    >>> X = rng.uniform(-1, 1, (300, 6)); y = 0.3 * X[:, 2]
-    >>> model = RetrainedDCNN(zeta=20, epochs=3)
-    >>> model.learn_many(X[:200], y[:200])
-    >>> sum(model.update(x, t + 0.5) for x, t in zip(X[200:], y[200:])) > 0
-    True
-
-    References
-    ----------
-    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
-    Manipulators", IEEE: Table I (DCNN), here retrained rather than learning online.
-    """
-
-    def learn_many(self, X, y) -> None:
-        super().learn_many(X, y)
-        self.seen = [(np.asarray(pose, float), float(angle)) for pose, angle in zip(X, y)]
-
-    def query(self, pose, measured_swivel: float, predicted: float | None = None):
-        self.seen.append((np.asarray(pose, float), measured_swivel))
-        return None if super().query(pose, measured_swivel, predicted) is None else self._training_set(self.seen)
-
-    def retrain(self, X, y) -> dict[str, torch.Tensor]:
-        """A whole new network's state dict, trained from scratch on (X, y)."""
-        seeded(self.seed + self.updates + 1)
-        net = self._network()
-        self._train(net, X, y)
-        return net.state_dict()
-
-
-class FFNN(_Model):
-    """The feed-forward baseline of Su et al.'s Table I: the normalised 6-D pose, one hidden layer of ``hidden``
-    tanh units (the paper's 20), a linear output. Adam replaces MATLAB's Levenberg-Marquardt training.
-
-    Parameters
-    ----------
-    hidden
-        Hidden units.
-    epochs, batch_size, lr, seed
-        As :class:`NoUpdateCNN`'s.
-
-    >>> rng = np.random.default_rng(0)
-    >>> X = rng.uniform(-1, 1, (200, 6)); y = 0.3 * X[:, 2]
-    >>> model = FFNN(epochs=20); model.learn_many(X, y)
-    >>> bool(abs(model.predict_one(X[0]) - y[0]) < 0.1)
-    True
-
-    References
-    ----------
-    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
-    Manipulators", IEEE: Sec. IV, Table I (FFNN, 20 hidden neurons).
-    """
-
-    def __init__(self, hidden: int = 20, epochs: int = 100, batch_size: int = 32, lr: float = 1e-2, seed: int = 0):
-        super().__init__(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed)
-        self.hidden = hidden
-
-    def _network(self) -> nn.Module:
-        return _Squeezed(nn.Sequential(nn.Linear(6, self.hidden), nn.Tanh(), nn.Linear(self.hidden, 1)))
-
-
-class _Cascade(nn.Module):
-    def __init__(self, hidden: int):
-        super().__init__()
-        self.hidden = nn.Sequential(nn.Linear(6, hidden), nn.Tanh())
-        self.out = nn.Linear(hidden + 6, 1)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.out(torch.cat([self.hidden(x), x], dim=-1)).squeeze(-1)
-
-
-class CFNN(FFNN):
-    """The cascade-forward baseline of Su et al.'s Table I: :class:`FFNN` whose output layer takes the input
-    directly as well as the hidden layer (MATLAB's ``cascadeforwardnet``). Parameters are :class:`FFNN`'s.
-
-    >>> rng = np.random.default_rng(0)
-    >>> X = rng.uniform(-1, 1, (200, 6)); y = 0.3 * X[:, 2]
-    >>> model = CFNN(epochs=20); model.learn_many(X, y)
-    >>> bool(abs(model.predict_one(X[0]) - y[0]) < 0.1)
-    True
-
-    References
-    ----------
-    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
-    Manipulators", IEEE: Table I (CFNN).
-    """
-
-    def _network(self) -> nn.Module:
-        return _Cascade(self.hidden)
-
-
-class _LastStep(nn.Module):
-    def __init__(self, units: int, dropout: float):
-        super().__init__()
-        self.lstm = nn.LSTM(6, units, batch_first=True)
-        self.out = nn.Sequential(nn.Dropout(dropout), nn.Linear(units, 1))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.out(self.lstm(x)[0][:, -1]).squeeze(-1)
-
-
-def _windows(poses: torch.Tensor, window: int) -> torch.Tensor:
-    """For each pose, it and the ``window - 1`` before it (the first pose repeated before the start)."""
-    index = np.arange(len(poses))[:, None] - np.arange(window - 1, -1, -1)[None, :]
-    return poses[np.maximum(index, 0)]
-
-
-class LSTMRegressor(_Model):
-    """The LSTM baseline of Su et al.'s Table I: an LSTM layer of 150 units over the last ``window`` normalised
-    poses, dropout 0.3 and a linear output. The paper does not say what sequence the LSTM sees; a short window of
-    consecutive poses (default 10, a third of a second at 30 Hz) gives it the motion without a long memory. In
-    :meth:`learn_many` the rows of ``X`` are consecutive samples; :meth:`predict_one` keeps the poses it has
-    seen, and before ``window`` of them repeats the first.
-
-    Parameters
-    ----------
-    window
-        Poses per input sequence.
-    units
-        LSTM units.
-    epochs, batch_size, lr, seed
-        As :class:`NoUpdateCNN`'s; the defaults are the paper's batch of 50 and rate of 0.01.
-
-    >>> rng = np.random.default_rng(0)
-    >>> X = rng.uniform(-1, 1, (100, 6)); y = 0.3 * X[:, 2]
-    >>> model = LSTMRegressor(units=16, epochs=2); model.learn_many(X, y)
-    >>> isinstance(model.predict_one(X[0]), float)
-    True
-
-    References
-    ----------
-    Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
-    Manipulators", IEEE: Sec. IV (LSTM of 150 neurons, dropout 0.3, Adam, rate 0.01, batch 50), Table I.
-    """
-
-    def __init__(
-        self,
-        window: int = 10,
-        units: int = 150,
-        epochs: int = 10,
-        batch_size: int = 50,
-        lr: float = 1e-2,
-        seed: int = 0,
-    ):
-        super().__init__(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed)
-        self.window, self.units = window, units
-        self.history: deque = deque(maxlen=window)
-
-    def _network(self) -> nn.Module:
-        return _LastStep(self.units, 0.3)
-
-    def _inputs(self, poses: np.ndarray) -> torch.Tensor:
-        return _windows(super()._inputs(poses), self.window)
-
-    def _input_one(self, pose: np.ndarray) -> torch.Tensor:
-        self.history.append(pose)
-        return self._inputs(np.array(self.history))[-1:]
-
-
-MODELS = {
-    "IN-DCNN guarded": functools.partial(INDCNN, update="guarded", trigger="page_hinkley"),
-    "IN-DCNN": INDCNN,
-    "IN-DCNN eq. 12": functools.partial(INDCNN, incremental_loss=True),
-    "IN-DCNN eqs. 14-16": functools.partial(INDCNN, subset_dropout=(0.9, 0.5, 0.1)),
-    "DCNN": DCNN,
-    "no-update CNN": NoUpdateCNN,
-    "DCNN retrained": RetrainedDCNN,
-    "LSTM": LSTMRegressor,
-    "FFNN": FFNN,
-    "CFNN": CFNN,
-}
-"""Table I's models by name; beside them our guarded update (the ``in_dcnn`` operator's default), the paper's
-update with eq. 12's closed form and with eqs. 14-16's masks (probabilities 0.9, 0.5, 0.1 from the smallest
-weights to the largest), the CNN that never updates, and a DCNN retrained from scratch at IN-DCNN's triggers."""
-
-
-def load_trajectories(recording_path) -> dict[str, dict]:
-    """The trajectories of a swivel recording (``recordings/swivel.mcap``): name -> ``{"X": n x 6 hand poses,
-    "y": n swivel angles, "drift": the sample of its subject change or None}``, poses and angles paired by time."""
-    import orjson
-
-    from flowcore.recording import read  # the method needs flowcore only to read a recording
-
-    poses, angles, drifts = {}, {}, {}
-    for message in read(recording_path, keys=["swivel/*/hand_pose", "swivel/*/swivel_angle", "swivel/*/events"]):
-        _, trajectory, stream = message.key.split("/")
-        data = orjson.loads(message.payload)
-        if stream == "hand_pose":
-            poses.setdefault(trajectory, {})[message.time_ns] = data["values"]
-        elif stream == "swivel_angle":
-            angles.setdefault(trajectory, {})[message.time_ns] = data["value"]
-        elif data["kind"] == "subject_change":
-            drifts[trajectory] = data["data"]["sample"]
-    return {
-        name: {
-            "X": np.array([pose[t] for t in sorted(pose) if t in angles[name]]),
-            "y": np.array([angles[name][t] for t in sorted(pose) if t in angles[name]]),
-            "drift": drifts.get(name),
-        }
-        for name, pose in poses.items()
-    }
-
-
-SETTLE = 150
-"""Samples after a drift that an update is given before its RMSE counts (``rmse_settled`` of :func:`evaluate`)."""
-
-
-def evaluate(model, recording_path, trajectories=("test1", "test2", "test3", "test4")) -> dict[str, dict]:
-    """Table I's RMSE of a trained ``model`` on each test trajectory, streamed sample by sample: predict, then
-    :meth:`update` with the measured angle. Each trajectory starts from a copy of ``model`` as trained.
-
-    Returns trajectory -> ``{"rmse", "rmse_before", "rmse_after"`` (around the drift sample, None without one),
-    ``"rmse_settled"`` (from the :data:`SETTLE`-th sample after the drift on), ``"updates", "seconds"}`` (seconds:
-    the whole stream, predictions and updates).
-    """
-    data = load_trajectories(recording_path)
-    results = {}
-    for name in trajectories:
-        streamed = copy.deepcopy(model)
-        X, y, change = data[name]["X"], data[name]["y"], data[name]["drift"]
-        start, errors, updates = time.perf_counter(), np.empty(len(y)), 0
-        for i, (pose, angle) in enumerate(zip(X, y)):
-            errors[i] = streamed.predict_one(pose) - angle
-            updates += streamed.update(pose, angle)
-
-        def rmse(part):
-            return float(np.sqrt(np.mean(part**2))) if len(part) and change is not None else None
-
-        results[name] = {
-            "rmse": float(np.sqrt(np.mean(errors**2))),
-            "rmse_before": rmse(errors[:change]),
-            "rmse_after": rmse(errors[change:]) if change is not None else None,
-            "rmse_settled": rmse(errors[change + SETTLE :]) if change is not None else None,
-            "updates": updates,
-            "seconds": time.perf_counter() - start,
-        }
-    return results
-
-
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m operators.swivel.in_dcnn", description=__doc__.split("\n")[0])
-    commands = parser.add_subparsers(dest="command", required=True)
-    train = commands.add_parser("train", help="train IN-DCNN (defaults) on a recording's train trajectory, save")
-    train.add_argument("recording")
-    train.add_argument("weights")
-    table = commands.add_parser("evaluate", help="Table I: every model's RMSE on test1-4")
-    table.add_argument("recording")
-    args = parser.parse_args(argv)
-    if args.command == "train":
-        try:  # refused before training, not after it
-            check_weights(args.weights, {args.recording: "the recording trained on"})
-        except WriteRefused as error:
-            parser.error(str(error))
-    train_set = load_trajectories(args.recording)["train"]
-    if args.command == "train":
-        model = INDCNN()
-        model.learn_many(train_set["X"], train_set["y"])
-        model.save(args.weights)
-        return
-    for name, kind in MODELS.items():
-        model = kind()
-        start = time.perf_counter()
-        model.learn_many(train_set["X"], train_set["y"])
-        print(f"{name}: trained in {time.perf_counter() - start:.2f} s")
-        for trajectory, result in evaluate(model, args.recording).items():
-            print(
-                f"  {trajectory}: "
-                + ", ".join(
-                    f"{key} {value:.4f}" if isinstance(value, float) else f"{key} {value}"
-                    for key, value in result.items()
-                )
-            )
-
-
-if __name__ == "__main__":
-    main()

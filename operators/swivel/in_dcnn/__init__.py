@@ -1,0 +1,51 @@
+"""IN-DCNN: the elbow swivel angle of a human-like arm from the 6-D hand pose, learnt incrementally, and the
+baselines it is compared with (Su et al., Table I).
+
+- :mod:`~operators.swivel.in_dcnn.method`: the method, :class:`INDCNN` (the paper's update rule, or ours:
+  :class:`GuardedHead`), the network it starts from (:class:`NoUpdateCNN`) and its query strategy.
+- :mod:`~operators.swivel.in_dcnn.baselines`: the comparison's other models (:class:`DCNN`,
+  :class:`RetrainedDCNN`, :class:`FFNN`, :class:`CFNN`, :class:`LSTMRegressor`).
+- :mod:`~operators.swivel.in_dcnn.evaluation`: Table I's models, data and prequential RMSE.
+- ``python -m operators.swivel.in_dcnn`` (:mod:`~operators.swivel.in_dcnn.__main__`): ``train`` regenerates the
+  shipped weights (:data:`WEIGHTS`) byte for byte, ``evaluate`` prints Table I.
+
+Their public names are importable from here. The ``in_dcnn`` operator (:mod:`operators.swivel.in_dcnn_op`) adapts
+:class:`INDCNN` to a stream.
+"""
+
+from operators.swivel.in_dcnn.baselines import CFNN, DCNN, FFNN, LSTMRegressor, RetrainedDCNN
+from operators.swivel.in_dcnn.evaluation import MODELS, SETTLE, evaluate, load_trajectories
+from operators.swivel.in_dcnn.method import (
+    INDCNN,
+    GuardedHead,
+    NoUpdateCNN,
+    QueryStrategy,
+    Squeezed,
+    SwivelModel,
+    expand,
+    fit,
+    seeded,
+)
+from operators.swivel.in_dcnn_settings import WEIGHTS
+
+__all__ = [
+    "CFNN",
+    "DCNN",
+    "FFNN",
+    "INDCNN",
+    "MODELS",
+    "SETTLE",
+    "WEIGHTS",
+    "GuardedHead",
+    "LSTMRegressor",
+    "NoUpdateCNN",
+    "QueryStrategy",
+    "RetrainedDCNN",
+    "Squeezed",
+    "SwivelModel",
+    "evaluate",
+    "expand",
+    "fit",
+    "load_trajectories",
+    "seeded",
+]
