@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -72,6 +73,27 @@ class InDCNNParams(Params):
         if self.subset_dropout is not None and not all(0 <= p <= 1 for p in self.subset_dropout):
             raise ValueError(f"subset_dropout must be three probabilities in [0, 1], not {self.subset_dropout}")
         return self
+
+
+@dataclass
+class Training:
+    """An update of ``update: paper`` from its trigger to its takeover: the FC layer trains on a thread of its
+    own while the old model goes on predicting."""
+
+    trigger: int
+    """Measured samples the operator had taken at the trigger."""
+    trigger_ns: int
+    """Event time of the trigger's sample."""
+    samples: int
+    """Size of the training set."""
+    started: float = field(default_factory=time.perf_counter)
+    """When the training started (``time.perf_counter``, s)."""
+    thread: threading.Thread | None = None
+    """The thread that trains (:meth:`INDCNN.retrain`), once started."""
+    weights: dict | None = None
+    """The FC layer's new weights, once trained."""
+    seconds: float = 0.0
+    """Wall-clock time of the training, once done (s)."""
 
 
 class InDCNN(Operator):
@@ -166,7 +188,7 @@ class InDCNN(Operator):
         self.training_set: list[tuple[list, float]] = []
         self.pending: dict[int, tuple[np.ndarray, float | None]] = {}  # event time -> pose, prediction
         self.measured = 0
-        self.training: dict | None = None
+        self.training: Training | None = None
 
     def on_sample(self, port: str, sample: Sample) -> None:
         if port == "pose":
@@ -234,19 +256,14 @@ class InDCNN(Operator):
         if self.training is not None:
             self.count("updates_skipped")
             return
-        training = {
-            "trigger": self.measured,
-            "trigger_ns": time_ns,
-            "samples": len(training_set[1]),
-            "started": time.perf_counter(),
-        }
+        training = Training(trigger=self.measured, trigger_ns=time_ns, samples=len(training_set[1]))
 
         def train() -> None:
-            training["weights"] = self.model.retrain(*training_set)
-            training["seconds"] = time.perf_counter() - training["started"]
+            training.weights = self.model.retrain(*training_set)
+            training.seconds = time.perf_counter() - training.started
 
-        training["thread"] = threading.Thread(target=train, name=f"{self.name}-update", daemon=True)
-        training["thread"].start()
+        training.thread = threading.Thread(target=train, name=f"{self.name}-update", daemon=True)
+        training.thread.start()
         self.training = training
 
     def _take_over(self, time_ns: int) -> None:
@@ -254,22 +271,22 @@ class InDCNN(Operator):
         if training is None:
             return
         if self.params.takeover == "event_time":
-            if self.measured - training["trigger"] < self.params.takeover_samples:
+            if self.measured - training.trigger < self.params.takeover_samples:
                 return
-            training["thread"].join()
-        elif training["thread"].is_alive():
+            training.thread.join()
+        elif training.thread.is_alive():
             return
-        self.model.install(training["weights"])
+        self.model.install(training.weights)
         self.training = None
         self.count("updates")
-        self.count("training_ms", round(training["seconds"] * 1000))
+        self.count("training_ms", round(training.seconds * 1000))
         self._event(
             "update",
             "FC layer retrained",
             time_ns,
-            samples=training["samples"],
-            duration_s=(time_ns - training["trigger_ns"]) / 1e9,
-            after_samples=self.measured - training["trigger"],
+            samples=training.samples,
+            duration_s=(time_ns - training.trigger_ns) / 1e9,
+            after_samples=self.measured - training.trigger,
         )
 
     def _event(self, kind: str, text: str, time_ns: int, **data) -> None:
@@ -277,4 +294,4 @@ class InDCNN(Operator):
 
     def on_end(self) -> None:
         if self.training is not None:
-            self.training["thread"].join()
+            self.training.thread.join()
