@@ -122,7 +122,7 @@ def load(path: str | Path) -> Sweep:
                 Problem(
                     str(path),
                     line_of(data, e["loc"]),
-                    pipelines._describe(e, pipelines._fields_at(SweepSpec, e["loc"])),
+                    pipelines.describe_error(e, pipelines.fields_at(SweepSpec, e["loc"])),
                 )
                 for e in error.errors()
             ]
@@ -228,7 +228,7 @@ def metric_function(source: str) -> Callable:
 
 
 def measured(result: api.RunResult, metrics: Mapping[str, str]) -> dict[str, Any]:
-    """A finished run's metrics: summary figures, and functions of its :class:`~flowcore.api.Recording` (a dict a
+    """A finished run's metrics: summary figures, and functions of its :class:`~flowcore.arrays.Recording` (a dict a
     function returns is a column per item, ``name.item``)."""
     values: dict[str, Any] = {}
     recorded = api.Recording(result.recording) if result.recording is not None else None

@@ -10,7 +10,7 @@ declares what a pipeline holds, :mod:`~flowcore.pipeline.loading` validates it, 
 """
 
 from flowcore.pipeline.checks import allowed_cpu, record_overwrites
-from flowcore.pipeline.loading import _describe, _fields_at, load, loads, relative_paths_told
+from flowcore.pipeline.loading import describe_error, fields_at, load, loads, relative_paths_told
 from flowcore.pipeline.model import (
     ANY_KEY,
     NAME_PATTERN,
@@ -48,9 +48,9 @@ __all__ = [
     "Problems",
     "QueueSpec",
     "RecordSpec",
-    "_describe",
-    "_fields_at",
     "allowed_cpu",
+    "describe_error",
+    "fields_at",
     "full_key",
     "line_of",
     "load",

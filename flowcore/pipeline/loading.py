@@ -26,7 +26,14 @@ from flowcore.pipeline.problems import PipelineError, Problem, Problems
 from flowcore.pipeline.safe_yaml import LineDict, line_of, parse_yaml
 
 
-def _describe(error: dict, fields: list[str] | None = None, noun: str = "field") -> str:
+def describe_error(error: dict, fields: list[str] | None = None, noun: str = "field") -> str:
+    """One of pydantic's validation errors (an item of ``ValidationError.errors()``) in the words of a problem:
+    an unknown field with the closest of ``fields`` ("did you mean"), a missing one, or a bad value with what was
+    given; ``noun`` names what the fields are ("field", "parameter").
+
+    >>> describe_error({"loc": ("gian",), "type": "extra_forbidden", "msg": ""}, ["gain"], "parameter")
+    "unknown parameter 'gian'; did you mean 'gain'?"
+    """
     loc = ".".join(str(p) for p in error["loc"])
     if not loc:  # a check across fields
         return error["msg"].removeprefix("Value error, ")
@@ -40,8 +47,9 @@ def _describe(error: dict, fields: list[str] | None = None, noun: str = "field")
     return f"'{loc}': {error['msg'].removeprefix('Value error, ')} (got {error.get('input')!r:.60})"
 
 
-def _fields_at(model: type[BaseModel], loc: tuple) -> list[str]:
-    """Field names allowed where an unknown field was found, for the 'did you mean' hint."""
+def fields_at(model: type[BaseModel], loc: tuple) -> list[str]:
+    """The field names ``model`` allows where a validation error's ``loc`` points (an unknown field's siblings),
+    for :func:`describe_error`'s "did you mean"; ``[]`` where that place holds no model."""
     for part in loc[:-1]:
         if isinstance(part, int):
             continue
@@ -102,7 +110,7 @@ def loads(
         spec = PipelineSpec.model_validate(data)
     except ValidationError as error:
         for e in error.errors():
-            problems.add(line_of(data, e["loc"]), _describe(e, _fields_at(PipelineSpec, e["loc"])))
+            problems.add(line_of(data, e["loc"]), describe_error(e, fields_at(PipelineSpec, e["loc"])))
         raise problems.error() from None
     nodes = _resolve(spec, data, problems)
     if problems:
@@ -160,7 +168,7 @@ def _resolve_operator(
         params = cls.Params.model_validate(op.params)
     except ValidationError as error:
         for e in error.errors():
-            detail = _describe(e, list(cls.Params.model_fields), "parameter")
+            detail = describe_error(e, list(cls.Params.model_fields), "parameter")
             detail = relative_paths_told(op.params, problems.file, detail)
             named = e["loc"] and e["type"] != "extra_forbidden"  # "unknown parameter 'x'" names it already
             problems.add(
