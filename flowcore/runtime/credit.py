@@ -14,6 +14,8 @@ publishers send.
 
 from __future__ import annotations
 
+from collections import deque
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable
 
 import zenoh
@@ -34,99 +36,134 @@ with the smallest queue, waited on it for ever."""
 LOOK_AGAIN_S = (5e-5, 1e-3)  # a producer without credit looks again after 50 us, then twice as long, up to 1 ms
 
 
+@dataclass(eq=False)
+class Consumer:
+    """One block input that takes an output's stream, as its producer sees it."""
+
+    name: str
+    """Its name in credit, ``operator/port``."""
+    queue: QueueSpec
+    taken: int = -1
+    """The sequence number it acknowledged last."""
+    waited: bool = True
+    """Whether the producer waits for it (not while it is gone: a group started anew)."""
+    missed: int = 0
+    """At most how many samples were sent while it was gone, over the times it came back."""
+    gone_after: int | None = None
+    """While it is gone: what it had acknowledged when it went."""
+    input: Input | None = None
+    """Of a consumer in this process (wired by the runtime): the input, which the producer reads."""
+    acknowledgements: zenoh.Subscriber | None = None
+    """Of a consumer in another process: the newest acknowledgement it sent (a one-sample ring)."""
+    token: zenoh.Subscriber | None = None
+    """And its operator's liveliness token, which says whether it is there."""
+    token_changes: deque = field(default_factory=lambda: deque(maxlen=1))
+    """The newest change of that token, not yet read: appended by Zenoh's thread, taken by the producer's."""
+
+    def window(self, largest: int) -> int:
+        """How many samples it may have been sent and not yet taken, of payloads of ``largest`` bytes."""
+        return credit_window(self.queue, largest)
+
+
 class Consumers:
-    """The block inputs that take one output's stream: how far each has acknowledged it, and which have gone (not
-    waited for until they speak again: a group started anew). Of an input in another process, from the newest
-    acknowledgement it sent (a one-sample ring: what it says is cumulative, and a ring never blocks Zenoh's thread);
-    of one in this process (:attr:`local`, wired by the runtime), from what the input acknowledged last
-    (:attr:`Input.acknowledged`, as often as it would have sent it: a producer let go for every sample taken would
-    wake for each), so that no other run of the same pipeline on the machine, which says the same on the same keys,
-    can move it."""
+    """The block inputs that take one output's stream (a :class:`Consumer` each): how far each has acknowledged it,
+    and which have gone (not waited for until they speak again: a group started anew). Of an input in another
+    process, from the newest acknowledgement it sent (a one-sample ring: what it says is cumulative, and a ring
+    never blocks Zenoh's thread); of one in this process (:meth:`in_process`, wired by the runtime), from what the
+    input acknowledged last (:attr:`Input.acknowledged`, as often as it would have sent it: a producer let go for
+    every sample taken would wake for each), so that no other run of the same pipeline on the machine, which says
+    the same on the same keys, can move it."""
 
     def __init__(self, context: RunContext, key: str):
         """The consumers of ``key``, a full key that an operator of this process publishes."""
-        queues = context.credit[key]
-        self.queues = dict(queues)  # operator/port -> its queue
-        self.waited = set(queues)  # those waited for
-        self.taken = dict.fromkeys(queues, -1)  # operator/port -> the sequence number it acknowledged last
+        self.consumers = {name: Consumer(name, queue) for name, queue in context.credit[key].items()}
         self.largest = 0  # the largest payload sent so far, bytes
-        self.local: dict[str, Input] = {}  # operator/port -> the input, of the consumers in this process
-        self.missed = dict.fromkeys(queues, 0)  # operator/port -> samples sent while it was gone, at most
-        self._gone_after: dict[str, int] = {}  # operator/port -> what it had acknowledged when it went
         self.on_change: Callable[[], None] = lambda: None  # a token came or went: the output looks at credit again
         session, presence = context.session, context.presence_prefix
-        remote = [consumer for consumer in queues if consumer.partition("/")[0] not in context.here]
-        self.acknowledgements = {
-            consumer: session.declare_subscriber(f"{presence}/taken/{consumer}", zenoh.handlers.RingChannel(1))
-            for consumer in remote
-        }
-        self._token_kinds: dict[str, zenoh.SampleKind] = {}  # the newest change of each one's token, not yet read
-        self.tokens = [
-            session.liveliness().declare_subscriber(
-                f"{presence}/ready/{consumer.partition('/')[0]}", lambda token, name=consumer: self._token(name, token)
+        for consumer in self.consumers.values():
+            operator = consumer.name.partition("/")[0]
+            if operator in context.here:
+                continue
+            consumer.acknowledgements = session.declare_subscriber(
+                f"{presence}/taken/{consumer.name}", zenoh.handlers.RingChannel(1)
             )
-            for consumer in remote
-        ]
+            consumer.token = session.liveliness().declare_subscriber(
+                f"{presence}/ready/{operator}", lambda token, consumer=consumer: self._token(consumer, token)
+            )
+        self._remote = [consumer for consumer in self.consumers.values() if consumer.acknowledgements is not None]
 
-    def _token(self, consumer: str, token: zenoh.Sample) -> None:
+    def in_process(self, source: Input) -> None:
+        """Read the credit of ``source``, an input of this process, from the input, if it is one of these."""
+        if (consumer := self.consumers.get(source.consumer)) is not None:
+            consumer.input = source
+
+    def _token(self, consumer: Consumer, token: zenoh.Sample) -> None:
         """(Zenoh's thread) the consumer's operator came (its group started, or started anew) or went."""
-        self._token_kinds[consumer] = token.kind
+        consumer.token_changes.append(token.kind)
         self.on_change()
 
     def window(self, consumer: str) -> int:
         """How many samples the consumer may have been sent and not yet taken, of payloads the size of the largest."""
-        return credit_window(self.queues[consumer], self.largest)
+        return self.consumers[consumer].window(self.largest)
 
     def window_text(self, consumer: str) -> str:
         """The consumer's credit window, as the pipeline's author would set it."""
-        queue, window = self.queues[consumer], self.window(consumer)
+        queue, window = self.consumers[consumer].queue, self.window(consumer)
         fewer = f", credit for {window} samples of {self.largest} bytes within max_bytes {queue.max_bytes}"
         return f"queue {queue.size}" + (fewer if window < queue.size else "")
 
     def limit(self, next_seq: int) -> int:
         """The last sequence number every one of them has credit for; with some gone, at most a queue past
         ``next_seq``, to listen again for one that comes back."""
-        limit = min((self.taken[consumer] + self.window(consumer) for consumer in self.waited), default=UNLIMITED)
-        if len(self.waited) == len(self.queues):
+        consumers, largest = self.consumers.values(), self.largest
+        limit = min(
+            (consumer.taken + consumer.window(largest) for consumer in consumers if consumer.waited), default=UNLIMITED
+        )
+        if all(consumer.waited for consumer in consumers):
             return limit
-        return min(limit, next_seq + min(self.window(consumer) for consumer in self.queues))
+        return min(limit, next_seq + min(consumer.window(largest) for consumer in consumers))
 
     def refresh(self, next_seq: int) -> int:
         """Read how far those in this process have taken the stream; take in what the others have acknowledged since
         (one that speaks is waited for again), and forget those whose operator has gone (its token was deleted: its
         process died or was stopped); the new limit."""
-        for consumer, source in self.local.items():
-            self.taken[consumer] = source.acknowledged
-        for consumer, acknowledgements in self.acknowledgements.items():
-            if (ack := acknowledgements.try_recv()) is not None:  # the newest: it may be of a stream before this
-                self.taken[consumer] = int.from_bytes(ack.payload.to_bytes(), "little", signed=True)
-                self.waited.add(consumer)
-            if (kind := self._token_kinds.pop(consumer, None)) == zenoh.SampleKind.DELETE:
-                self.waited.discard(consumer)
-                self._gone_after.setdefault(consumer, self.taken[consumer])
-            elif kind is not None and consumer in self._gone_after:  # back: it takes the stream from here on
-                self.missed[consumer] += max(0, next_seq - 1 - self._gone_after.pop(consumer))
-                self.taken[consumer] = max(self.taken[consumer], next_seq - 1)
-                self.waited.add(consumer)
+        for consumer in self.consumers.values():
+            if consumer.input is not None:
+                consumer.taken = consumer.input.acknowledged
+        for consumer in self._remote:
+            if (ack := consumer.acknowledgements.try_recv()) is not None:  # the newest: it may be of a stream before
+                consumer.taken = int.from_bytes(ack.payload.to_bytes(), "little", signed=True)
+                consumer.waited = True
+            kind = consumer.token_changes.pop() if consumer.token_changes else None  # only this thread takes
+            if kind == zenoh.SampleKind.DELETE:
+                consumer.waited = False
+                if consumer.gone_after is None:
+                    consumer.gone_after = consumer.taken
+            elif kind is not None and consumer.gone_after is not None:  # back: it takes the stream from here on
+                consumer.missed += max(0, next_seq - 1 - consumer.gone_after)
+                consumer.gone_after = None
+                consumer.taken = max(consumer.taken, next_seq - 1)
+                consumer.waited = True
         return self.limit(next_seq)
 
     def missed_text(self, key: str, next_seq: int) -> list[str]:
         """What each consumer that went away missed of ``key``'s stream (sent after what it had acknowledged, until
         it came back; to the end, for one still gone), in words; none for those that missed nothing."""
-        missed = {
-            consumer: count + (max(0, next_seq - 1 - self._gone_after[consumer]) if consumer in self._gone_after else 0)
-            for consumer, count in self.missed.items()
-        }
-        return [
-            f"'{consumer}' missed at most {count} samples of {key} while it was gone"
-            + (" (it did not come back)" if consumer in self._gone_after else "")
-            for consumer, count in sorted(missed.items())
-            if count
-        ]
+        lines = []
+        for name, consumer in sorted(self.consumers.items()):
+            gone = consumer.gone_after is not None
+            count = consumer.missed + (max(0, next_seq - 1 - consumer.gone_after) if gone else 0)
+            if count:
+                lines.append(
+                    f"'{name}' missed at most {count} samples of {key} while it was gone"
+                    + (" (it did not come back)" if gone else "")
+                )
+        return lines
 
     def out_of_credit(self, consumer: str, next_seq: int) -> bool:
-        """Whether ``consumer`` is waited for and has no credit for the sample numbered ``next_seq``."""
-        return consumer in self.waited and self.taken[consumer] + self.window(consumer) < next_seq
+        """Whether ``consumer`` is one of these, waited for, and has no credit for the sample numbered ``next_seq``."""
+        found = self.consumers.get(consumer)
+        return found is not None and found.waited and found.taken + found.window(self.largest) < next_seq
 
 
 def credit_window(queue: QueueSpec, largest: int) -> int:

@@ -207,8 +207,8 @@ class Outputs:
         credit by what it acknowledged last (:attr:`Input.acknowledged`)."""
         self.observe({source.key: source.channel.put})
         output = next(self.outputs[port] for port, key in self.keys.items() if key == source.key)
-        if output.consumers is not None and source.consumer in output.consumers.queues:
-            output.consumers.local[source.consumer] = source
+        if output.consumers is not None:
+            output.consumers.in_process(source)
 
     def punctuate(self) -> None:
         """Every PUNCTUATE_EVERY samples handled or emitted, tell idle outputs how far this operator has got (under

@@ -36,6 +36,7 @@ from flowcore.pipeline import Node, QueueSpec, allowed_cpu
 from flowcore.runtime.inputs import PARKED, Wait
 from flowcore.runtime.local import Handoff
 from flowcore.runtime.stats import Fault
+from flowcore.runtime.watchdog import Waiting
 from flowcore.wire import END, header_of
 
 if TYPE_CHECKING:
@@ -172,13 +173,15 @@ class SharedThread:
         self.waiting = False
         self._bell.put(None)
 
-    def held_up(self, runner: Runner, now: float) -> tuple[Runner, str, bool] | None:
+    def held_up(self, runner: Runner, now: float) -> Waiting | None:
         """For the watchdog: the operator whose handler has held this thread for HOLD_NOTICE_S while ``runner`` waits
         behind it, with what that is in words; None if there is none."""
         running, since = self.running, self._running_since(now)
         if running is None or running is runner or now - since < HOLD_NOTICE_S:
             return None
-        return running, f"'{runner.name}' waits on thread '{self.name}' for the handler of '{running.name}'", False
+        return Waiting(
+            runner, running, f"'{runner.name}' waits on thread '{self.name}' for the handler of '{running.name}'"
+        )
 
     def notice_hold(self, now: float, log: Callable[[str], None]) -> None:
         """Say once of a handler call that has held this thread for HOLD_NOTICE_S which operators it holds up."""

@@ -4,8 +4,10 @@ a merge that waits long on another group, and a handler stuck in one call, are r
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 from flowcore.pipeline import Node
+from flowcore.runtime.inputs import Wait
 from flowcore.runtime.runner import Runner
 from flowcore.runtime.stats import Fault
 from flowcore.wire import NEVER
@@ -24,6 +26,33 @@ LOOP_WITHOUT_DELAY = (
 )
 
 
+@dataclass(frozen=True)
+class Waiting:
+    """One operator of this process waiting on another: ``waiter`` on ``on``, ``why`` in words; ``feedback``: for
+    a feedback input (a loop with no sample on its way)."""
+
+    waiter: Runner
+    on: Runner
+    why: str
+    feedback: bool = False
+
+
+@dataclass(frozen=True)
+class Progress:
+    """How far an operator's handler has got, by its counts: a handler stuck in one call changes neither."""
+
+    handled: int
+    received: int
+
+
+@dataclass(frozen=True)
+class Seen:
+    """An operator's progress as the watchdog saw it, and since when (``time.monotonic()``)."""
+
+    progress: Progress
+    since: float
+
+
 class Watchdog:
     """Looks at what the operators of this process wait on (:meth:`deadlock`)."""
 
@@ -31,9 +60,9 @@ class Watchdog:
         """``producers``: key -> the operator of another group that publishes it."""
         self.runners, self.producers, self.log = runners, producers, log
         self.publisher_of = {key: runner for runner in runners for key in runner.node.output_keys.values()}
-        self.noticed: set[tuple[str, float]] = set()  # the merges' waits reported (merge, since)
-        self._progress: dict[Runner, tuple[tuple[int, int], float]] = {}  # (handled, received), and seen since when
-        self._stuck_said: dict[Runner, tuple[int, int]] = {}  # the call whose length was said, by its progress
+        self.noticed: set[Wait] = set()  # the merges' waits reported
+        self._seen: dict[Runner, Seen] = {}
+        self._stuck_said: dict[Runner, Progress] = {}  # the call whose length was said, by its progress
 
     def deadlock(self) -> Fault | None:
         """Operators of this process that have waited on each other in a ring for DEADLOCK_S: an input that blocks
@@ -47,9 +76,9 @@ class Watchdog:
         waits = {runner: self._waits_of(runner, now) for runner in self.runners}
         for runner in sorted(self.runners, key=lambda runner: len(runner.inputs.inputs) < 2):  # reported from a merge
             if ring := _ring(runner, waits):
-                merge = next((waiting for waiting, _, _ in ring if len(waiting.inputs.inputs) > 1), runner)
-                says = "; ".join(why for _, why, _ in ring) + ": each waits on the next, so none can go on. "
-                if any(feedback for _, _, feedback in ring):
+                merge = next((wait.waiter for wait in ring if len(wait.waiter.inputs.inputs) > 1), runner)
+                says = "; ".join(wait.why for wait in ring) + ": each waits on the next, so none can go on. "
+                if any(wait.feedback for wait in ring):
                     return Fault(merge.name, says + LOOP_WITHOUT_DELAY)
                 return Fault(
                     merge.name,
@@ -66,9 +95,8 @@ class Watchdog:
             shared.notice_hold(now, self.log)
         return None
 
-    def _waits_of(self, runner: Runner, now: float) -> list[tuple[Runner, str, bool]]:
-        """The operators of this process that ``runner`` has waited on for DEADLOCK_S, each with what it waits for
-        and whether that is a feedback input."""
+    def _waits_of(self, runner: Runner, now: float) -> list[Waiting]:
+        """What ``runner`` has waited on for DEADLOCK_S: operators of this process."""
         waits = []
         if runner.shared and (behind := runner.shared.held_up(runner, now)):  # another's handler holds its thread
             waits.append(behind)
@@ -79,21 +107,17 @@ class Watchdog:
                     why = f"'{runner.name}' waits for {_answer(runner, source, producer.name)}"
                 else:
                     why = f"'{runner.name}' waits for input '{source.port}' (key {source.key}) from '{producer.name}'"
-                waits.append((producer, why, source.feedback))
+                waits.append(Waiting(runner, producer, why, source.feedback))
         if (held := runner.outputs.held_back) and now - held.since >= DEADLOCK_S:
             output, consumers = held.output, held.output.consumers
             for consumer in self.runners:
                 for source in consumer.inputs.inputs:
                     if consumers.out_of_credit(source.consumer, output.next_seq):
-                        waits.append(
-                            (
-                                consumer,
-                                f"'{runner.name}' waits for '{consumer.name}' to take more of "
-                                f"{source.key} (input '{source.port}', "
-                                f"{consumers.window_text(source.consumer)})",
-                                False,
-                            )
+                        why = (
+                            f"'{runner.name}' waits for '{consumer.name}' to take more of {source.key} (input "
+                            f"'{source.port}', {consumers.window_text(source.consumer)})"
                         )
+                        waits.append(Waiting(runner, consumer, why))
         return waits
 
     def _notice_stuck(self, now: float) -> None:
@@ -108,20 +132,20 @@ class Watchdog:
                 or runner.ended.is_set()
                 or (runner.inputs.awaiting is not None or runner.outputs.held_back is not None)
             ):
-                self._progress.pop(runner, None)
+                self._seen.pop(runner, None)
                 continue
-            progress = (runner.stats.handled, runner.stats.received)
-            seen = self._progress.get(runner)
-            if seen is None or seen[0] != progress:
-                self._progress[runner] = (progress, now)
+            progress = Progress(runner.stats.handled, runner.stats.received)
+            seen = self._seen.get(runner)
+            if seen is None or seen.progress != progress:
+                self._seen[runner] = Seen(progress, now)
                 continue
-            if now - seen[1] < STUCK_NOTICE_S or self._stuck_said.get(runner) == progress:
+            if now - seen.since < STUCK_NOTICE_S or self._stuck_said.get(runner) == progress:
                 continue
             self._stuck_said[runner] = progress
             ended = all(source.ended for source in runner.inputs.inputs)
             what = "on_end" if ended else f"on_sample (the sample at event time {runner.outputs.current_time})"
             self.log(
-                f"operator '{runner.name}': in {what} for {now - seen[1]:.0f} s; a handler that blocks holds up "
+                f"operator '{runner.name}': in {what} for {now - seen.since:.0f} s; a handler that blocks holds up "
                 f"its operator and those it feeds (Ctrl-C stops the run)"
             )
 
@@ -132,10 +156,10 @@ class Watchdog:
             if (awaiting := merge.inputs.awaiting) is None or now - awaiting.since < STALL_NOTICE_S:
                 continue
             waited, since = awaiting.input, awaiting.since
-            if (node := self.producers.get(waited.key)) is None or (merge.name, since) in self.noticed:
+            if (node := self.producers.get(waited.key)) is None or awaiting in self.noticed:
                 continue
             if waited.feedback:  # a loop split over groups: this process cannot see the other side wait
-                self.noticed.add((merge.name, since))
+                self.noticed.add(awaiting)
                 self.log(
                     f"operator '{merge.name}': has waited {now - since:.0f} s for "
                     f"{_answer(merge, waited, node.name)}, in group {node.spec.group}. {LOOP_WITHOUT_DELAY}"
@@ -143,7 +167,7 @@ class Watchdog:
                 continue
             for source in merge.inputs.inputs:
                 if source.head is not None and source.key in node.output_keys.values():
-                    self.noticed.add((merge.name, since))
+                    self.noticed.add(awaiting)
                     self.log(
                         f"operator '{merge.name}': has waited {now - since:.0f} s for input '{waited.port}' (key "
                         f"{waited.key}) to pass event time {source.head.time_ns}; '{node.name}' (group "
@@ -171,17 +195,18 @@ def _holds(runner: Runner) -> str:
     return f"{queue.size} samples" + (f", or {queue.max_bytes} bytes of them" if queue.policy == "block" else "")
 
 
-def _ring(start: Runner, waits: dict[Runner, list[tuple[Runner, str, bool]]]) -> list[tuple[Runner, str, bool]] | None:
-    """Round a ring of waits from ``start`` back to it: each operator that waits, with what it waits for; None if
-    there is no such ring."""
-    path: list[tuple[Runner, str, bool]] = []
+def _ring(start: Runner, waits: dict[Runner, list[Waiting]]) -> list[Waiting] | None:
+    """Round a ring of waits from ``start`` back to it, each operator's wait on the next; None if there is no such
+    ring."""
+    path: list[Waiting] = []
     dead_ends: set[Runner] = set()  # followed all the way: no way back to start from them
 
-    def follow(runner: Runner) -> list[tuple[Runner, str, bool]] | None:
-        for then, why, feedback in waits[runner]:
-            path.append((runner, why, feedback))
+    def follow(runner: Runner) -> list[Waiting] | None:
+        for wait in waits[runner]:
+            path.append(wait)
+            then = wait.on
             if then is start or (
-                then not in dead_ends and then not in (waiting for waiting, _, _ in path) and follow(then)
+                then not in dead_ends and all(then is not seen.waiter for seen in path) and follow(then)
             ):
                 return path
             path.pop()
