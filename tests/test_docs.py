@@ -98,7 +98,7 @@ def test_the_operator_authors_page_runs_as_written(tmp_path, monkeypatch):
             outputs.append(result)
     described, ran = outputs
     assert (
-        "threshold: mypackage.threshold.Threshold" in described.stdout
+        "threshold: mypackage.threshold.ThresholdOperator" in described.stdout
         and "level: float, default 0.5" in described.stdout
         and "inputs:  in (Scalar)" in described.stdout
     )

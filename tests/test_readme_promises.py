@@ -1,12 +1,12 @@
-"""README.md held to its word: its defaults, its promises about faults, the CLI and the bus, each seen in a real run
-(its examples run in tests/test_readme.py)."""
+"""README.md and the pages it links held to their word: the defaults and the promises about faults of
+docs/pipelines.md, the command tables of the README and docs/cli.md, the bus of docs/distributed.md, each seen in a real
+run (their examples run in tests/test_readme.py)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import re
-import subprocess
 import sys
 import textwrap
 import threading
@@ -14,21 +14,21 @@ from pathlib import Path
 
 import pytest
 from test_live_streams import TENSOR_CHANNELS, overload
+from test_readme import in_a_network_namespace, page, said
 
-from conftest import load_text, run_within, unavailable, wait_for
+from conftest import load_text, run_within, wait_for
 from flowcore import Operator, bus, cli, pipeline, registry
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, END, HEADER
 
 ROOT = Path(__file__).resolve().parent.parent
-README = (ROOT / "README.md").read_text()
 
 
 def test_a_block_queue_holds_64_mib_of_large_samples_by_default(tmp_path, namespace):
-    """README: 'a block input queues up to 4096 samples and 64 MiB of payload, whichever comes first'. Of samples
-    of 256 KiB and a .npy header, 255 fit in 64 MiB: while the consumer holds its first sample, the producer sends
-    those and waits."""
-    assert "a block input queues up to 4096 samples and 64 MiB of payload" in README
+    """docs/pipelines.md: 'a block input queues up to 4096 samples and 64 MiB of payload, whichever comes first'. Of
+    samples of 256 KiB and a .npy header, 255 fit in 64 MiB: while the consumer holds its first sample, the producer
+    sends those and waits."""
+    assert said("pipelines.md", "a block input queues up to 4096 samples and 64 MiB of payload, whichever comes first")
     release = tmp_path / "release"
     runtime = Runtime(
         pipeline.load(overload(tmp_path, namespace, "{policy: block}", 400, f"release: '{release}'", tensor=True)),
@@ -49,9 +49,9 @@ def test_a_block_queue_holds_64_mib_of_large_samples_by_default(tmp_path, namesp
 
 
 def test_on_error_restart_allows_three_restarts_by_default(tmp_path, namespace):
-    """README: '`on_error: ... restart` (with `max_restarts: 3`)'. Each instance raises on its first sample: three
-    are made anew, the fourth failure stops the run."""
-    assert "(with\n`max_restarts: 3`)" in README or "(with `max_restarts: 3`)" in README
+    """docs/pipelines.md: '`on_error: ... restart` (with `max_restarts: 3`)'. Each instance raises on its first
+    sample: three are made anew, the fourth failure stops the run."""
+    assert said("pipelines.md", "`on_error: stop | skip | restart` (with `max_restarts: 3`)")
     lines: list[str] = []
     runtime = Runtime(
         load_text(
@@ -86,7 +86,9 @@ registry.register("test_failing_source", Failing)
 
 
 def test_a_source_that_raises_stops_the_run(tmp_path, namespace):
-    """README: 'A source that raises always stops the run'; its consumer ends rather than waiting for the rest."""
+    """docs/pipelines.md: 'A source that raises always stops the run'; its consumer ends rather than waiting for the
+    rest."""
+    assert said("pipelines.md", "A source that raises always stops the run")
     lines: list[str] = []
     runtime = Runtime(
         load_text(
@@ -110,10 +112,12 @@ def commands() -> dict[str, argparse.ArgumentParser]:
     return dict(action.choices)
 
 
-def test_every_command_has_help_and_the_readme_lists_only_commands_that_exist(capsys):
-    """README: 'Every command has `--help`'."""
-    listed = set(re.findall(r"^\| `flow (\w+)", README, re.M))
-    assert listed and listed <= set(commands()), listed - set(commands())
+def test_every_command_has_help_and_the_readme_and_the_cli_page_list_every_command_there_is(capsys):
+    """README and docs/cli.md: 'Every command has `--help`'; each lists every command, and only those."""
+    for name in ("README.md", "cli.md"):
+        assert said(name, "Every command has `--help`"), name
+        listed = set(re.findall(r"^\| `flow (\w+)", page(name), re.M))
+        assert listed == set(commands()), (name, listed ^ set(commands()))
     for name in commands():
         with pytest.raises(SystemExit) as ended:
             cli.main([name, "--help"])
@@ -145,22 +149,15 @@ TWO_PROCESSES = textwrap.dedent("""\
 
 
 def test_the_first_process_listens_on_7447_and_a_later_one_on_a_free_port_connected_to_it():
-    """README: 'The first flowcore process on a machine listens on ... tcp/127.0.0.1:7447; later ones ... find it
-    taken, listen on a free loopback port and connect to 7447'. In a network namespace of their own, so that no
-    other run on this machine holds 7447."""
-    assert "The first flowcore process on a machine listens on Zenoh's standard port" in README
-    try:
-        result = subprocess.run(
-            ["unshare", "--net", "sh", "-c", f"ip link set lo up && {sys.executable} -c '{TWO_PROCESSES}'"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
-    except FileNotFoundError as error:
-        unavailable(f"needs unshare: {error}")
-    if result.returncode != 0 and "unshare" in result.stderr:
-        unavailable(f"this machine allows no network namespace here: {result.stderr.strip()}")
+    """docs/distributed.md: 'The first flowcore process on a machine listens on ... tcp/127.0.0.1:7447; later ones
+    ... find it taken, listen on a free loopback port and connect to 7447'. In a network namespace of their own, so
+    that no other run on this machine holds 7447."""
+    assert said(
+        "distributed.md",
+        "The first flowcore process on a machine listens on Zenoh's standard port `tcp/127.0.0.1:7447`; later ones"
+        " (a second group, `flow echo`) find it taken, listen on a free loopback port and connect to 7447",
+    )
+    result = in_a_network_namespace(f"{sys.executable} -c '{TWO_PROCESSES}'", ROOT, 60)
     assert result.returncode == 0, result.stderr
     seen = json.loads(result.stdout)
     assert seen["first"]["listening"] == [7447], seen
@@ -169,8 +166,13 @@ def test_the_first_process_listens_on_7447_and_a_later_one_on_a_free_port_connec
 
 
 def test_a_payload_that_does_not_decode_is_reported_with_its_key_and_event_time(tmp_path, namespace):
-    """README: 'A payload that does not decode or does not match its type is counted (`invalid`) and reported
-    with key and event time'."""
+    """docs/pipelines.md: 'A payload that does not decode or does not match its type is counted (`invalid`) and
+    reported with key and event time'."""
+    assert said(
+        "pipelines.md",
+        "A payload that does not decode or does not match its type is counted (`invalid`) and reported with key and"
+        " event time",
+    )
     lines: list[str] = []
     runtime = Runtime(
         load_text(
