@@ -45,7 +45,7 @@ def _origin(entry: EntryPoint) -> tuple[str, str]:
 
 
 def _distribution(entry: EntryPoint) -> str:
-    """``entry``'s distribution, version and object, in words: ``flowcore 0.1.0 (operators.basic:Map)``."""
+    """``entry``'s distribution, version and object, in words: ``flowcore 0.1.0 (operators.basic:MapOperator)``."""
     dist = entry.dist
     return f"{dist.name} {dist.version} ({entry.value})" if dist else entry.value
 

@@ -55,7 +55,7 @@ class GeneratorParams(Params):
         return self
 
 
-class Generator(Operator):
+class GeneratorOperator(Operator):
     """Emits a sine, ramp or noise signal at a fixed rate for a number of samples.
 
     As fast as possible (the default) the event times are ``i / rate_hz`` from
@@ -63,7 +63,7 @@ class Generator(Operator):
     the wall clock and stamps them with it, like a live sensor.
 
     >>> from flowcore.testing import OperatorHarness
-    >>> g = OperatorHarness(Generator, message="Scalar", count=3, rate_hz=10, waveform="ramp", amplitude=2.0)
+    >>> g = OperatorHarness(GeneratorOperator, message="Scalar", count=3, rate_hz=10, waveform="ramp", amplitude=2.0)
     >>> g.run()
     >>> [data["value"] for data in g.data("out")], g.times("out")
     ([0.0, 1.0, 2.0], [0, 100000000, 200000000])
@@ -120,13 +120,13 @@ class MapParams(Params):
     offset: float = Field(0.0, description="added to every number after the gain")
 
 
-class Map(Operator):
+class MapOperator(Operator):
     """Passes samples through, applying ``gain * x + offset`` to every number.
 
     With the defaults it is a passthrough: the payload bytes are forwarded as they came.
 
     >>> from flowcore.testing import OperatorHarness
-    >>> m = OperatorHarness(Map, message="Scalar", gain=2.0, offset=1.0)
+    >>> m = OperatorHarness(MapOperator, message="Scalar", gain=2.0, offset=1.0)
     >>> m.feed("in", {"value": 3.0}, time_ns=0)
     >>> m.data("out")
     [{'value': 7.0}]
@@ -165,7 +165,7 @@ class PrintParams(Params):
     width: int = Field(100, ge=20, description="characters of payload shown per line")
 
 
-class Print(Operator):
+class PrintOperator(Operator):
     """Prints samples as ``key @ event time: payload`` on standard output; takes any type."""
 
     inputs = {"in": "*"}

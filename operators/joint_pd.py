@@ -199,7 +199,7 @@ class JointPDParams(Params):
         return [float(g) for g in gain] if isinstance(gain, (list, tuple)) else float(gain)
 
 
-class JointPD(Operator):
+class JointPDOperator(Operator):
     """Torque commands for a robot arm from its measured joint state: PD feedback plus gravity compensation.
 
     One ``command`` per sample on ``state`` (the plant's rate), with the effort of :class:`JointPDController` for
@@ -229,7 +229,7 @@ class JointPD(Operator):
     Examples
     --------
     >>> from flowcore.testing import OperatorHarness
-    >>> op = OperatorHarness(JointPD, robot="zeno_arm", kp=2.0, kd=0.5, gravity_compensation=False)
+    >>> op = OperatorHarness(JointPDOperator, robot="zeno_arm", kp=2.0, kd=0.5, gravity_compensation=False)
     >>> state = {"position": [0.0, 0.0, 0.0, 0.0], "velocity": [0.0, 0.0, 0.0, 0.0]}
     >>> op.feed("state", state, time_ns=0)  # no target yet: held
     >>> op.feed("target", {"position": [0.5, 0.0, 0.0, 0.0]}, time_ns=3)

@@ -46,7 +46,7 @@ class JointTargetsParams(Params):
     )
 
 
-class JointTargets(Operator):
+class JointTargetsOperator(Operator):
     """Emits smooth joint commands (JointState with names, positions and velocities) for a robot arm.
 
     Sinusoids around the robot's home posture, inside its joint limits (:func:`sinusoid_targets`), stamped
@@ -62,7 +62,7 @@ class JointTargets(Operator):
     Examples
     --------
     >>> from flowcore.testing import OperatorHarness
-    >>> targets = OperatorHarness(JointTargets, robot="zeno_arm", rate_hz=10, duration_s=0.3)
+    >>> targets = OperatorHarness(JointTargetsOperator, robot="zeno_arm", rate_hz=10, duration_s=0.3)
     >>> targets.run()
     >>> [(data["name"][0], time_ns) for data, time_ns in zip(targets.data("out"), targets.times("out"))]
     [('shoulder_alpha', 0), ('shoulder_alpha', 100000000), ('shoulder_alpha', 200000000)]

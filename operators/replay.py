@@ -3,7 +3,7 @@
 :class:`RecordingPlayer` is the reading part (no runtime): the messages of an MCAP recording (flowcore's own,
 or a ROS 2 bag, which :func:`flowcore.recording.read` converts) in log-time order, cut to a time range,
 repeated, each with the moment it is due at a given rate. :func:`remap_ports` turns the played channels and a
-``remap`` into output ports, merging channels remapped onto one key. :class:`Replay` is the operator that emits
+``remap`` into output ports, merging channels remapped onto one key. :class:`ReplayOperator` is the operator that emits
 them, and :class:`flowcore.progress.ProgressBar` the line it draws on a terminal.
 """
 
@@ -228,7 +228,7 @@ class ReplayParams(Params):
         return self
 
 
-class Replay(Operator):
+class ReplayOperator(Operator):
     """Plays an MCAP recording into the pipeline: each chosen channel on its own output (those remapped onto one
     key on one), recorded bytes as they are, recorded times as event times, then end of stream.
 
@@ -245,10 +245,10 @@ class Replay(Operator):
     >>> with RecordingWriter(folder.name + "/x.mcap") as recording:
     ...     recording.write("arm/cost", "Scalar", b'{"value":1}', time_ns=7)
     >>> params = ReplayParams(path=folder.name + "/x.mcap", rate="max", remap={"arm/cost": "cost"})
-    >>> Replay.ports(params), Replay.default_output_keys(params)
+    >>> ReplayOperator.ports(params), ReplayOperator.default_output_keys(params)
     (({}, {'arm/cost': 'Scalar'}), {'arm/cost': 'cost'})
     >>> from flowcore.testing import OperatorHarness
-    >>> replay = OperatorHarness(Replay, params)
+    >>> replay = OperatorHarness(ReplayOperator, params)
     >>> replay.run()
     >>> replay.emitted
     [Emitted(port='arm/cost', data=b'{"value":1}', time_ns=7)]

@@ -9,8 +9,7 @@ from pydantic import ValidationError
 
 from flowcore.testing import OperatorHarness
 from operators.physio.dft_features import CycleFeatures, DFTFeatures, fundamental_frequency
-from operators.physio.dft_features_op import DFTFeatures as DFTFeaturesOp
-from operators.physio.dft_features_op import DFTFeaturesParams
+from operators.physio.dft_features_op import DFTFeaturesOperator, DFTFeaturesParams
 from operators.physio.segments import ZENO_JOINTS, Segmenter
 from operators.physio.trials import trials
 
@@ -111,7 +110,7 @@ def test_the_segments_are_the_same_whichever_way_the_two_streams_interleave():
 
 
 def test_the_operator_gives_the_features_of_each_cycle_of_subject_and_reference():
-    op = OperatorHarness(DFTFeaturesOp)
+    op = OperatorHarness(DFTFeaturesOperator)
     out = op.emitted
     trial = next(trials(task="hammer"))
     for time_ns, reference, subject in zip(trial.times, trial.reference, trial.subject):
@@ -127,7 +126,7 @@ def test_the_operator_gives_the_features_of_each_cycle_of_subject_and_reference(
 
 
 def test_a_sample_without_the_joints_is_counted_and_bad_parameters_are_refused_by_name():
-    op = OperatorHarness(DFTFeaturesOp, joints=["elbow_gamma"])
+    op = OperatorHarness(DFTFeaturesOperator, joints=["elbow_gamma"])
     op.feed("subject", {"name": ["shoulder_alpha"], "position": [0.1]}, 0)
     op.feed(
         "reference", {"name": ["elbow_gamma"], "position": [float("nan")]}, 0, as_is=True

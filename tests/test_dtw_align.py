@@ -15,7 +15,7 @@ from flowcore.recording import read
 from flowcore.testing import OperatorHarness
 from operators.dtw import dtw
 from operators.teaching.dtw_align import align_demonstrations, align_to, choose_reference
-from operators.teaching.dtw_align_op import DTWAlign, DTWAlignParams
+from operators.teaching.dtw_align_op import DTWAlignOperator, DTWAlignParams
 from operators.teaching.streams import read_events
 
 RECORDING = Path(__file__).resolve().parent.parent / "recordings" / "teaching.mcap"
@@ -107,7 +107,7 @@ def feed(op: OperatorHarness, samples, events=()):
 
 
 def collected(**params):
-    op = OperatorHarness(DTWAlign, **params)
+    op = OperatorHarness(DTWAlignOperator, **params)
     return op, op.emitted
 
 

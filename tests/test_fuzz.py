@@ -33,7 +33,7 @@ from conftest import load_text, run_groups, wait_for
 from flowcore import cli, messages, pipeline, recording, registry
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, WATERMARK
-from operators.replay import Replay, ReplayParams
+from operators.replay import ReplayOperator, ReplayParams
 
 pytestmark = pytest.mark.fuzz
 
@@ -340,8 +340,8 @@ def test_replay_plays_a_broken_recording_or_refuses_it(recordings, workplace):
             played: list[tuple[str, bytes]] = []
             try:
                 params = ReplayParams(path=str(broken), rate="max")
-                _, types = Replay.ports(params)
-                replay = Replay(params, emit=lambda port, payload, time_ns: played.append((port, payload)))
+                _, types = ReplayOperator.ports(params)
+                replay = ReplayOperator(params, emit=lambda port, payload, time_ns: played.append((port, payload)))
                 replay.setup()
                 finished(replay.run)
             except recording.RecordingError as error:

@@ -12,7 +12,7 @@ from conftest import load_text
 from flowcore.pipeline import PipelineError
 from flowcore.testing import OperatorHarness
 from operators.physio.fuzzy_adapt import FuzzyAdapter, anchors_from_costs
-from operators.physio.fuzzy_adapt_op import FuzzyAdapt, FuzzyAdaptParams
+from operators.physio.fuzzy_adapt_op import FuzzyAdaptOperator, FuzzyAdaptParams
 
 NAMES = ["g/shape_1", "g/shape_2", "g/speed", "g/range"]
 
@@ -89,7 +89,7 @@ def feed(op, time_ns: int, cost: float, relative_range: float, values) -> None:
 
 
 def test_the_operator_scales_range_and_speed_once_a_cycle_within_its_limits_and_says_so():
-    op = OperatorHarness(FuzzyAdapt, range_limits=[0.5, 1.4])
+    op = OperatorHarness(FuzzyAdaptOperator, range_limits=[0.5, 1.4])
     out = op.emitted
     feed(op, 10, 21.0, 1.0, [1.0, 0.2, 1.0, 0.5])
     feed(op, 20, 21.0, 1.0, [1.0, 0.2, 1.0, 0.55])
@@ -106,7 +106,7 @@ def test_the_operator_scales_range_and_speed_once_a_cycle_within_its_limits_and_
 
 
 def test_the_operator_drops_what_cannot_be_paired_or_used_and_refuses_bad_parameters():
-    op = OperatorHarness(FuzzyAdapt)
+    op = OperatorHarness(FuzzyAdaptOperator)
     op.feed("cost", {"value": 21.0}, 5)  # its cycle's other inputs never come
     feed(op, 10, 21.0, 1.0, [1.0, 0.2, 1.0, 0.5])
     op.feed("cost", {"value": 21.0}, 20)

@@ -11,7 +11,7 @@ from flowcore.files import WriteRefused
 from flowcore.testing import OperatorHarness
 from operators.swivel.in_dcnn import DCNN, INDCNN, WEIGHTS, GuardedHead, NoUpdateCNN, QueryStrategy, load_trajectories
 from operators.swivel.in_dcnn.__main__ import main as train_or_evaluate
-from operators.swivel.in_dcnn_op import InDCNN, InDCNNParams
+from operators.swivel.in_dcnn_op import INDCNNOperator, INDCNNParams
 
 RNG = np.random.default_rng(3)
 X = RNG.uniform(-0.5, 0.5, (400, 6))
@@ -128,7 +128,7 @@ def test_saved_weights_load_back(tmp_path):
 
 
 def _run(**params):
-    op = OperatorHarness(InDCNN, **params)
+    op = OperatorHarness(INDCNNOperator, **params)
     for i, (pose, angle) in enumerate(zip(X, Y + 0.4 * (np.arange(len(Y)) >= 250))):
         op.feed("pose", {"values": list(pose)}, i)
         op.feed("swivel", {"value": float(angle)}, i)
@@ -160,7 +160,7 @@ def test_operator_errors_are_predicted_minus_measured_at_the_measured_time():
 
 
 def test_operator_starts_from_the_shipped_weights():
-    op = OperatorHarness(InDCNN)
+    op = OperatorHarness(INDCNNOperator)
     op.feed("pose", {"values": [0.3, -0.2, 0.0, 0.0, 0.0, 0.0]}, 7)
     assert [port for port, _, _ in op.emitted] == ["predicted_swivel"]
 
@@ -184,7 +184,7 @@ def test_operator_starts_from_the_shipped_weights():
 )
 def test_bad_params_name_the_parameter(params, name):
     with pytest.raises(ValidationError, match=name):
-        InDCNNParams(**params)
+        INDCNNParams(**params)
 
 
 def _guarded_stream(head, targets_of, samples=600, challenge_at=(200,)):

@@ -9,7 +9,7 @@ from pydantic import ValidationError
 
 from flowcore import pipeline, registry
 from flowcore.testing import OperatorHarness
-from operators.joint_pd import DEFAULT_KD, DEFAULT_KP, JointPD, JointPDController, JointPDParams
+from operators.joint_pd import DEFAULT_KD, DEFAULT_KP, JointPDController, JointPDOperator, JointPDParams
 from operators.joint_targets import sinusoid_targets
 from operators.robots import load, names
 
@@ -171,7 +171,7 @@ def test_the_params_take_one_gain_or_one_per_joint():
 
 
 def operator(**params) -> tuple[OperatorHarness, list]:
-    op = OperatorHarness(JointPD, **params)
+    op = OperatorHarness(JointPDOperator, **params)
     return op, op.emitted
 
 
@@ -285,8 +285,8 @@ def test_clipped_commands_are_counted():
 
 
 def test_joint_pd_is_a_registered_operator_type():
-    assert registry.resolve("joint_pd") is JointPD
-    assert list(JointPD.inputs) == ["target", "state"]  # a target at the time of a state is taken first
+    assert registry.resolve("joint_pd") is JointPDOperator
+    assert list(JointPDOperator.inputs) == ["target", "state"]  # a target at the time of a state is taken first
     spec = pipeline.loads(
         "name: pd\n"
         "external: {arm/state: JointState}\n"
@@ -295,4 +295,6 @@ def test_joint_pd_is_a_registered_operator_type():
         "  - {name: pd, type: joint_pd, params: {kp: [1, 2, 3, 4, 5, 6, 7]},\n"
         "     inputs: {target: arm/target, state: arm/state}, outputs: {command: arm/command}}\n"
     )
-    assert [node.params.kp for node in spec.nodes if node.cls is JointPD] == [[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]]
+    assert [node.params.kp for node in spec.nodes if node.cls is JointPDOperator] == [
+        [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
+    ]

@@ -14,8 +14,7 @@ from conftest import load_text, run
 from flowcore.recording import read
 from flowcore.testing import OperatorHarness
 from operators.teaching.kalman_fusion import FilterpyFusion, KalmanFusion, fuse
-from operators.teaching.kalman_fusion_op import KINECT_ANGLE_VARIANCE, KalmanFusionParams
-from operators.teaching.kalman_fusion_op import KalmanFusion as FusionOperator
+from operators.teaching.kalman_fusion_op import KINECT_ANGLE_VARIANCE, KalmanFusionOperator, KalmanFusionParams
 from operators.teaching.streams import read_fusion_streams
 
 RECORDING = Path(__file__).resolve().parent.parent / "recordings" / "teaching.mcap"
@@ -74,7 +73,7 @@ def test_a_dropped_angle_is_prediction_only_for_its_joint():
 
 
 def test_the_operator_predicts_through_a_message_that_lacks_a_joint():
-    op = OperatorHarness(FusionOperator, joints=["a", "b"], measurement_noise=[0.01, 0.02], emit_on="velocity")
+    op = OperatorHarness(KalmanFusionOperator, joints=["a", "b"], measurement_noise=[0.01, 0.02], emit_on="velocity")
     op.feed("velocity", {"name": ["b", "a"], "velocity": [1.0, 0.0]}, 0)
     assert op.counters["before_first_angle"] == 1 and not op.emitted
     op.feed("angles", {"name": ["a", "b"], "position": [0.1, 0.2]}, 0)
@@ -88,7 +87,7 @@ def test_the_operator_predicts_through_a_message_that_lacks_a_joint():
 
 
 def test_the_operator_counts_and_drops_a_sample_earlier_than_the_last():
-    op = OperatorHarness(FusionOperator, joints=["a"], measurement_noise=0.01)
+    op = OperatorHarness(KalmanFusionOperator, joints=["a"], measurement_noise=0.01)
     op.feed("angles", {"name": ["a"], "position": [0.1]}, 1_000_000_000)
     op.feed("velocity", {"name": ["a"], "velocity": [5.0]}, 500_000_000)
     op.feed("angles", {"name": ["a"], "velocity": [0.1]}, 1_000_000_000)

@@ -14,7 +14,7 @@ import pytest
 from conftest import load_text, run
 from flowcore import Sample, messages, pipeline, registry
 from flowcore.runtime import Runtime, stopped_by_signals
-from operators.joint_targets import JointTargets, sinusoid_targets
+from operators.joint_targets import JointTargetsOperator, sinusoid_targets
 from operators.mujoco_op import MujocoOperator, MujocoParams
 from operators.mujoco_sim import ArmSimulator
 from operators.robots import Robot, load
@@ -442,7 +442,7 @@ def test_wallclock_stepping_thread_failure_is_raised_on_the_operator_thread():
 
 def test_entry_points_name_the_operators():
     assert registry.resolve("mujoco") is MujocoOperator
-    assert registry.resolve("joint_targets") is JointTargets
+    assert registry.resolve("joint_targets") is JointTargetsOperator
 
 
 def test_robot_demo_pipeline_is_valid():

@@ -11,7 +11,7 @@ from conftest import load_text, run
 from flowcore.recording import read
 from flowcore.testing import OperatorHarness
 from operators.physio.subject import SimulatedSubject, StreamingImitation
-from operators.physio.subject_model_op import SubjectModel, SubjectModelParams
+from operators.physio.subject_model_op import SubjectModelOperator, SubjectModelParams
 
 
 def _wave(phase):
@@ -70,7 +70,7 @@ def test_bad_parameters_are_refused_with_what_would_be_right(make, says):
 
 
 def test_the_operator_refuses_and_counts_samples_it_cannot_answer():
-    op = OperatorHarness(SubjectModel)
+    op = OperatorHarness(SubjectModelOperator)
     names = ["shoulder_alpha", "shoulder_beta", "elbow_theta", "elbow_gamma"]
     for time_ns, data in (
         (5, {"name": names[:3], "position": [0.0] * 3}),

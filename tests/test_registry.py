@@ -27,7 +27,7 @@ def third_party(tmp_path, monkeypatch):
     (info / "entry_points.txt").write_text("[flowcore.operators]\nmap = shadow_ops:Map\nshadow_gain = shadow_ops:Map\n")
     (site / "shadow_ops.py").write_text(
         textwrap.dedent("""\
-        from operators.basic import Map as _Map
+        from operators.basic import MapOperator as _Map
 
         class Map(_Map):
             \"\"\"shadow's map.\"\"\"
@@ -56,7 +56,9 @@ def test_a_third_party_operator_named_like_a_built_in_is_refused_naming_both_dis
         load_text(tmp_path, PIPELINE.format(type="map"))
     message = str(refused.value)
     assert "operator type 'map' is registered by 2 distributions" in message, message
-    assert "flowcore 0.1.0 (operators.basic:Map)" in message and "shadow 1.0 (shadow_ops:Map)" in message, message
+    assert "flowcore 0.1.0 (operators.basic:MapOperator)" in message and "shadow 1.0 (shadow_ops:Map)" in message, (
+        message
+    )
 
 
 def test_a_third_party_operator_of_a_name_of_its_own_resolves_beside_the_built_ins(tmp_path, third_party):

@@ -14,7 +14,7 @@ from pydantic import ValidationError
 from flowcore.testing import OperatorHarness
 from operators.physio.segments import ZENO_JOINTS
 from operators.physio.sodtw import SegmentOnlineDTW, range_weights, segment_costs
-from operators.physio.sodtw_op import SODTW, SODTWParams
+from operators.physio.sodtw_op import SODTWOperator, SODTWParams
 from operators.physio.trials import trials
 
 
@@ -144,7 +144,7 @@ def test_a_late_start_is_absorbed_by_the_open_beginning():
 
 def test_the_operator_scores_each_cycle_at_its_last_sample_with_one_output_per_joint():
     trial = first_trial("hammer", speed="slow")
-    op = OperatorHarness(SODTW)
+    op = OperatorHarness(SODTWOperator)
     out = op.emitted
     for time_ns, reference, subject in zip(trial.times, trial.reference, trial.subject):
         for port, position in (("reference", reference), ("subject", subject)):
@@ -155,7 +155,7 @@ def test_the_operator_scores_each_cycle_at_its_last_sample_with_one_output_per_j
     assert [c for c, _ in costs] == pytest.approx([r.combined for r in wanted], rel=1e-12)
     gamma = [data["value"] for port, data, _ in out if port == "elbow_gamma"]
     assert gamma == pytest.approx([r.joints[3] for r in wanted], rel=1e-12)
-    assert SODTW.ports(SODTWParams())[1] == {
+    assert SODTWOperator.ports(SODTWParams())[1] == {
         "cost": "Scalar",
         "delay": "Scalar",
         "weights": "Vector",
@@ -165,7 +165,7 @@ def test_the_operator_scores_each_cycle_at_its_last_sample_with_one_output_per_j
 
 
 def test_bad_samples_are_counted_and_bad_parameters_refused_by_name():
-    op = OperatorHarness(SODTW, joints=["elbow_gamma"])
+    op = OperatorHarness(SODTWOperator, joints=["elbow_gamma"])
     op.feed("subject", {"name": ["elbow_gamma"], "position": [0.1]}, 0)
     op.feed("reference", {"name": ["elbow_theta"], "position": [0.1]}, 1)
     op.feed("reference", {"name": ["elbow_gamma"], "position": [0.1]}, 2)

@@ -13,13 +13,8 @@ from flowcore import registry
 from flowcore.testing import OperatorHarness
 from operators.mujoco_sim import ArmSimulator
 from operators.swivel.human_arm import HumanArm, swivel_angle, swivel_angle_gradient
-from operators.swivel.swivel_control import (
-    DEFAULT_OFFSET,
-    FLANGE_IN_HAND,
-    SwivelControl,
-    SwivelController,
-    SwivelControlParams,
-)
+from operators.swivel.swivel_control import DEFAULT_OFFSET, FLANGE_IN_HAND, SwivelController
+from operators.swivel.swivel_control_op import SwivelControlOperator, SwivelControlParams
 
 DT = 0.001
 MS = 1_000_000
@@ -264,7 +259,7 @@ def test_the_operator_refuses_bad_parameters_by_name(params, named):
 
 
 def operator(**params) -> tuple[OperatorHarness, list]:
-    op = OperatorHarness(SwivelControl, **params)
+    op = OperatorHarness(SwivelControlOperator, **params)
     return op, op.emitted
 
 
@@ -304,8 +299,8 @@ def test_the_operator_refuses_what_does_not_fit_and_counts_it():
 
 
 def test_the_operator_is_registered_and_declares_its_ports_in_order():
-    assert registry.resolve("swivel_control") is SwivelControl
-    assert list(SwivelControl.inputs) == ["hand", "swivel", "state"]
+    assert registry.resolve("swivel_control") is SwivelControlOperator
+    assert list(SwivelControlOperator.inputs) == ["hand", "swivel", "state"]
 
 
 def test_the_swivel_offset_maps_a_human_swivel_to_the_robots_and_back_and_the_tool_roll_turns_about_the_tool_axis():

@@ -5,8 +5,7 @@ from __future__ import annotations
 
 from flowcore import Field
 from operators.physio.cycles_op import CycleOperator, CycleParams
-from operators.physio.dft_features import DFTFeatures as Method
-from operators.physio.dft_features import feature_names
+from operators.physio.dft_features import DFTFeatures, feature_names
 from operators.physio.segments import Segment
 
 
@@ -16,7 +15,7 @@ class DFTFeaturesParams(CycleParams):
     normalise: bool = Field(True, description="shape factor divided by half the range (dimensionless); false: rad")
 
 
-class DFTFeatures(CycleOperator):
+class DFTFeaturesOperator(CycleOperator):
     """Per cycle of the robot's ``reference``, the DFT features of the ``subject``'s samples over that cycle and of
     the cycle itself: the inputs of the reference generator.
 
@@ -43,7 +42,7 @@ class DFTFeatures(CycleOperator):
     Examples
     --------
     >>> from flowcore.testing import OperatorHarness
-    >>> op = OperatorHarness(DFTFeatures, joints=["elbow_gamma"], cycle_samples=4)
+    >>> op = OperatorHarness(DFTFeaturesOperator, joints=["elbow_gamma"], cycle_samples=4)
     >>> for k in range(4):
     ...     state = {"name": ["elbow_gamma"], "position": [[0.0, 1.0, 0.0, -1.0][k]]}
     ...     op.feed("reference", state, time_ns=k)
@@ -62,7 +61,7 @@ class DFTFeatures(CycleOperator):
     def setup(self) -> None:
         super().setup()
         p = self.params
-        self.method = Method(p.components, p.normal_period_s, p.normalise)
+        self.method = DFTFeatures(p.components, p.normal_period_s, p.normalise)
         self.names = feature_names(self.joints, p.components)
 
     def on_segment(self, segment: Segment, time_ns: int) -> None:

@@ -59,7 +59,7 @@ class FuzzyAdaptParams(Params):
         return limits
 
 
-class FuzzyAdapt(Operator):
+class FuzzyAdaptOperator(Operator):
     """Adapts the exercise to the subject once a cycle: the SODTW ``cost`` and the subject's ``relative_range``
     (``dft_features``) of a cycle go through the papers' Mamdani engine, and its amplitude and frequency scaling
     multiply the cycle's ``features`` (``dft_features``' Vector; each ``<joint>/range`` by the amplitude
@@ -93,7 +93,7 @@ class FuzzyAdapt(Operator):
     Examples
     --------
     >>> from flowcore.testing import OperatorHarness
-    >>> op = OperatorHarness(FuzzyAdapt)
+    >>> op = OperatorHarness(FuzzyAdaptOperator)
     >>> op.feed("cost", {"value": 21.0}, time_ns=5)
     >>> op.feed("relative_range", {"value": 1.0}, time_ns=5)
     >>> features = {"values": [1.0, 0.2, 1.0, 0.77], "name": ["g/shape_1", "g/shape_2", "g/speed", "g/range"]}

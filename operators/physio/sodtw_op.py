@@ -53,7 +53,7 @@ class SODTWParams(CycleParams):
         return self
 
 
-class SODTW(CycleOperator):
+class SODTWOperator(CycleOperator):
     """Scores how closely the ``subject`` imitates the robot's ``reference``, once a cycle: the segment online DTW
     cost (Ashary et al. eq. 1, MIRA eqs. 1-2) per joint and over the joints.
 
@@ -89,7 +89,7 @@ class SODTW(CycleOperator):
     Examples
     --------
     >>> from flowcore.testing import OperatorHarness
-    >>> op = OperatorHarness(SODTW, joints=["elbow_gamma"], cycle_samples=4, lead_samples=0)
+    >>> op = OperatorHarness(SODTWOperator, joints=["elbow_gamma"], cycle_samples=4, lead_samples=0)
     >>> for k, (robot, human) in enumerate(zip([0.0, 1.0, 0.0, -1.0], [0.0, 0.5, 0.0, -1.0])):
     ...     op.feed("reference", {"name": ["elbow_gamma"], "position": [robot]}, time_ns=k)
     ...     op.feed("subject", {"name": ["elbow_gamma"], "position": [human]}, time_ns=k)

@@ -60,7 +60,7 @@ class SubjectModelParams(Params):
         return values
 
 
-class SubjectModel(Operator):
+class SubjectModelOperator(Operator):
     """A simulated subject: answers each ``reference`` sample (a JointState of the robot's joints, by name, in any
     order) with one ``subject`` sample (a JointState in the robot's joint order), stamped ``answer_delay_s`` later.
 
@@ -88,7 +88,7 @@ class SubjectModel(Operator):
     Examples
     --------
     >>> from flowcore.testing import OperatorHarness
-    >>> op = OperatorHarness(SubjectModel)
+    >>> op = OperatorHarness(SubjectModelOperator)
     >>> names = ["elbow_gamma", "elbow_theta", "shoulder_beta", "shoulder_alpha"]
     >>> op.feed("reference", {"name": names, "position": [1.0, 0.1, 0.2, 0.35]}, time_ns=10**9)
     >>> port, t, data = op.emitted[0].port, op.emitted[0].time_ns, op.emitted[0].data

@@ -15,7 +15,7 @@ from flowcore import Field, Operator, Params, Sample
 from operators.swivel.in_dcnn_settings import WEIGHTS, Expansion, Trigger, Update
 
 
-class InDCNNParams(Params):
+class INDCNNParams(Params):
     update: Update = Field(
         "guarded",
         description="guarded: a challenger FC layer served only if it predicts better, "
@@ -96,7 +96,7 @@ class Training:
     """Wall-clock time of the training, once done (s)."""
 
 
-class InDCNN(Operator):
+class INDCNNOperator(Operator):
     """Predicts the elbow swivel angle (rad) of each 6-D hand pose, and learns from the measured angle that
     follows: the IN-DCNN of Su et al. as a stream operator.
 
@@ -144,7 +144,7 @@ class InDCNN(Operator):
     Examples
     --------
     >>> from flowcore.testing import OperatorHarness
-    >>> op = OperatorHarness(InDCNN)
+    >>> op = OperatorHarness(INDCNNOperator)
     >>> op.feed("pose", {"values": [0.3, -0.2, 0.0, 0.0, 0.0, 0.0]}, time_ns=0)
     >>> op.feed("swivel", {"value": -0.3}, time_ns=0)
     >>> [emitted.port for emitted in op.emitted]
@@ -158,7 +158,7 @@ class InDCNN(Operator):
 
     inputs = {"pose": "Vector", "swivel": "Scalar"}
     outputs = {"predicted_swivel": "Scalar", "swivel_error": "Scalar", "drift": "Event"}
-    Params = InDCNNParams
+    Params = INDCNNParams
 
     def setup(self) -> None:
         from operators.swivel.in_dcnn import INDCNN  # torch: imported to run, not to check a pipeline

@@ -52,7 +52,7 @@ class ELMParams(_TrajectoryParams):
     scale: float = Field(10.0, gt=0, description="range of the random input weights and biases")
 
 
-class _TrajectoryLearner(Operator):
+class _TrajectoryOperator(Operator):
     """Learns the task trajectory (joint angles as a function of the phase) from every aligned demonstration and,
     when its inputs end, emits it on ``learned`` (wire it to ``learned/joint_angles``).
 
@@ -162,9 +162,9 @@ class _TrajectoryLearner(Operator):
         """After the fit: nothing, unless the method grows."""
 
 
-class BroadNetOperator(_TrajectoryLearner):
+class BroadNetOperator(_TrajectoryOperator):
     __doc__ = (
-        _TrajectoryLearner.__doc__
+        _TrajectoryOperator.__doc__
         + """
     The network is :class:`operators.teaching.broad_net.BroadNet`, fit on all the samples and then grown by
     enhancement groups (eqs. 15-16) until ``target_error`` or ``node_budget``.
@@ -226,9 +226,9 @@ class BroadNetOperator(_TrajectoryLearner):
         model.grow(self.params.target_error, self.params.node_budget)
 
 
-class ELMOperator(_TrajectoryLearner):
+class ELMOperator(_TrajectoryOperator):
     __doc__ = (
-        _TrajectoryLearner.__doc__
+        _TrajectoryOperator.__doc__
         + """
     The network is :class:`operators.teaching.broad_net.ELM`, the paper's baseline (condition 3).
 

@@ -36,7 +36,7 @@ class DTWAlignParams(Params):
     )
 
 
-class DTWAlign(Operator):
+class DTWAlignOperator(Operator):
     """Collects demonstrations from a stream of joint angles (``joints``: a JointState's ``position``) and, once all
     are in, aligns each onto a reference demonstration by DTW (multi-dimensional over the joints), so that all have
     the reference's length; after Li et al.'s eqs. 8-9 and Fig. 9.
@@ -77,7 +77,7 @@ class DTWAlign(Operator):
     DTW cost, the earlier is the medoid), one after the other from the last sample's time at the first's period:
 
     >>> from flowcore.testing import OperatorHarness
-    >>> op = OperatorHarness(DTWAlign, segment_by="gaps", gap_s=0.5)
+    >>> op = OperatorHarness(DTWAlignOperator, segment_by="gaps", gap_s=0.5)
     >>> for t, angle in [(0, 0.0), (1, 1.0), (2, 2.0), (10, 0.0), (11, 0.0), (12, 1.0), (13, 2.0)]:
     ...     op.feed("joints", {"name": ["elbow"], "position": [angle]}, time_ns=t * 10**8)
     >>> op.end()

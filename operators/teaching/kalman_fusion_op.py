@@ -9,7 +9,7 @@ import numpy as np
 from pydantic import model_validator
 
 from flowcore import Field, Operator, Params, Sample
-from operators.teaching.kalman_fusion import KalmanFusion as Method
+from operators.teaching.kalman_fusion import KalmanFusion
 from operators.teaching.kinect_angles import JOINT_NAMES
 
 KINECT_ANGLE_VARIANCE = [0.002, 0.029, 0.026, 0.0056, 0.10]
@@ -47,9 +47,9 @@ class KalmanFusionParams(Params):
         self.method()
         return self
 
-    def method(self) -> Method:
+    def method(self) -> KalmanFusion:
         """The filter these parameters describe (ValueError naming the parameter when they describe none)."""
-        return Method(
+        return KalmanFusion(
             self.measurement_noise,
             self.process_noise,
             self.bias_noise,
@@ -58,7 +58,7 @@ class KalmanFusionParams(Params):
         )
 
 
-class KalmanFusion(Operator):
+class KalmanFusionOperator(Operator):
     """Fuses measured joint angles (``angles``: a JointState's ``position``, e.g. the Kinect's at 30 Hz, with
     dropouts) with measured angular velocities (``velocity``: a JointState's ``velocity``, e.g. the Myo's at 50 Hz,
     biased), one Kalman filter per joint, after Li et al.'s eqs. 4-7.
@@ -86,7 +86,7 @@ class KalmanFusion(Operator):
     Examples
     --------
     >>> from flowcore.testing import OperatorHarness
-    >>> op = OperatorHarness(KalmanFusion, joints=["elbow"], measurement_noise=0.01)
+    >>> op = OperatorHarness(KalmanFusionOperator, joints=["elbow"], measurement_noise=0.01)
     >>> op.feed("angles", {"name": ["elbow"], "position": [0.5]}, time_ns=0)
     >>> op.feed("velocity", {"name": ["elbow"], "velocity": [1.0]}, time_ns=10_000_000)
     >>> op.feed("angles", {"name": ["elbow"], "position": [0.6]}, time_ns=110_000_000)
