@@ -272,4 +272,7 @@ def test_rerun_serve_says_a_viewer_must_connect_before_the_run_ends(tmp_path, na
     result = flow("run", pipeline_file(tmp_path, namespace), "--rerun", "serve", "--quiet")
     assert result.returncode == 0, result.stderr
     line = next(line for line in result.stderr.splitlines() if line.startswith("showing"))
-    assert "open it with `rerun rerun+http://" in line and "before the run ends: the server stops with the run" in line
+    assert (
+        "open it with `rerun rerun+http://127.0.0.1:9876/relay` on this machine before the run ends: the server "
+        "stops with the run" in line
+    ), line

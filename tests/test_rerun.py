@@ -237,7 +237,7 @@ def test_robot_bodies_follow_mujoco_fk_and_agree_with_pinocchio(lab):
     assert "Capsules3D:lengths" in static["/lab/arm/state/robot/world"]  # the fixed base
 
 
-def test_default_blueprint_scene_beside_grouped_plots_following_the_end(lab):
+def test_default_blueprint_scene_beside_grouped_plots(lab):
     views = blueprint_views(lab["report"].rrd)
     assert views["scene"]["class"] == "3D"
     assert sorted(views["scene"]["query"]) == [
@@ -254,7 +254,6 @@ def test_default_blueprint_scene_beside_grouped_plots_following_the_end(lab):
     }
     assert views["lab/arm/state velocity"]["query"] == [f"/lab/arm/state/velocity/{joint}" for joint in JOINTS]
     assert views["events"]["class"] == "TextLog" and views["events"]["query"] == ["/lab/events"]
-    assert views["time panel"]["TimePanelBlueprint:play_state"] == [[3]]  # following
     assert views["time panel"]["TimePanelBlueprint:timeline"] == [["time"]]
 
 
@@ -421,7 +420,7 @@ def test_the_live_sink_sends_often_to_a_viewer_and_seldom_to_a_file():
     "section, message",
     [
         ({"mode": "spawn", "path": "x.rrd"}, "path is for mode save; mode spawn writes no file"),
-        ({"url": "rerun+http://h:9876/proxy"}, "url is for mode connect"),
+        ({"url": "rerun+http://h:9876/relay"}, "url is for mode connect"),
         ({"robots": {"arm/*": "kuka_lwr4"}}, "robot key 'arm/\\*' has a wildcard"),
         ({"keys": ["a//b"]}, "'a//b' is not a valid Zenoh key expression"),
         ({"flush_interval_s": 0}, "greater than 0"),
@@ -441,6 +440,7 @@ def test_the_live_sink_sends_often_to_a_viewer_and_seldom_to_a_file():
             "shares has 2 values for 1 items",
         ),
         ({"blueprint": {"up": "-z"}}, "'\\+z', '\\+y' or 'auto'"),
+        ({"blueprint": {"play_state": "following"}}, "a Rerun blueprint has no play state .*Remove it"),
     ],
 )
 def test_bad_rerun_section_is_refused_with_the_fix(section, message):
@@ -639,7 +639,7 @@ def test_sink_connects_to_a_running_viewer(tmp_path):
     )
     try:
         wait_for(lambda: listening(port), 20)
-        sink = RerunSink(RerunConfig(mode="connect", url=f"rerun+http://127.0.0.1:{port}/proxy"), {"a": "Scalar"})
+        sink = RerunSink(RerunConfig(mode="connect", url=f"rerun+http://127.0.0.1:{port}/relay"), {"a": "Scalar"})
         for i in range(100):
             sink.feed("a", "Scalar", b'{"value": %d}' % i, T0 + i)
         sink.close()
@@ -648,6 +648,28 @@ def test_sink_connects_to_a_running_viewer(tmp_path):
         os.killpg(viewer.pid, signal.SIGTERM)
         viewer.wait(10)
     assert [row[0] for row in read_rrd(received)[0]["/a"]["Scalars:scalars"]] == list(range(100))
+
+
+def test_serve_listens_on_loopback_only():
+    """Mode serve's gRPC server is for a viewer on this machine (Rerun binds it to 127.0.0.1): another address of
+    the machine refuses the connection."""
+    sink = RerunSink(RerunConfig(mode="serve"), {"a": "Scalar"})
+    try:
+        assert re.fullmatch(r"rerun\+http://127\.0\.0\.1:\d+/relay", sink.url), sink.url
+        port = int(sink.url.rsplit(":", 1)[1].split("/")[0])
+        assert listening(port)
+        others = [
+            address.address
+            for addresses in psutil.net_if_addrs().values()
+            for address in addresses
+            if address.family == socket.AF_INET and not address.address.startswith("127.")
+        ]
+        if not others:
+            unavailable("this machine has no address but loopback to try the server on")
+        with pytest.raises(OSError):
+            socket.create_connection((others[0], port), timeout=2.0).close()
+    finally:
+        sink.close()
 
 
 def test_sink_refuses_destinations_it_cannot_reach(monkeypatch):
@@ -661,10 +683,10 @@ def test_sink_refuses_destinations_it_cannot_reach(monkeypatch):
         RerunSink(RerunConfig())
     with socket.socket() as unused:  # a port nothing listens on
         unused.bind(("127.0.0.1", 0))
-        url = f"rerun+http://127.0.0.1:{unused.getsockname()[1]}/proxy"
+        url = f"rerun+http://127.0.0.1:{unused.getsockname()[1]}/relay"
     with pytest.raises(RerunError, match=f"rerun connect: no viewer listens at {re.escape(url)} .*start one there"):
         RerunSink(RerunConfig(mode="connect", url=url))
-    with pytest.raises(RerunError, match="'http://x' is not a viewer URL like rerun\\+http://127.0.0.1:9876/proxy"):
+    with pytest.raises(RerunError, match="'http://x' is not a viewer URL like rerun\\+http://127.0.0.1:9876/relay"):
         RerunSink(RerunConfig(mode="connect", url="http://x"))
     with pytest.raises(BlueprintError, match="log view: keys"):
         RerunSink(RerunConfig(mode="serve", blueprint={"layout": {"view": "log", "keys": ["x"]}}), {"y": "Event"})
@@ -745,6 +767,20 @@ def test_screenshot_shows_the_robot_and_the_plots(lab, tmp_path):
     red, green, blue = pixels.T
     orange = (red > 180) & (green > 50) & (green < 170) & (blue < 60)  # the arm's capsules (rgba 1 0.45 0)
     assert orange.sum() > 2000
+
+
+def test_screenshot_shows_the_end_of_the_recording(tmp_path):
+    """The viewer plays a recording from its start (a blueprint has no play state): the picture is of the end all
+    the same. A camera key is black for its first 20 pictures, a minute apart, then white for its last."""
+    if not vulkan_drivers():
+        unavailable(f"no Vulkan driver for the headless viewer; {INSTALL_HINT}")
+    with RecordingWriter(tmp_path / "camera.mcap") as recording:
+        for index in range(21):
+            picture = np.full((48, 64), 255 if index == 20 else 0, dtype=np.uint8)
+            recording.write("camera", "Tensor", messages.get("Tensor").encode(picture), T0 + index * 60 * 10**9)
+    png = screenshot(view(tmp_path / "camera.mcap").rrd, tmp_path / "camera.png", width=800, height=600)
+    grey = np.asarray(Image.open(png).convert("L"))
+    assert (grey > 240).mean() > 0.3, (grey > 240).mean()  # the white picture fills much of the window
 
 
 def test_screenshot_without_vulkan_says_what_to_install(lab, tmp_path, monkeypatch):

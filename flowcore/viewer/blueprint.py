@@ -4,7 +4,7 @@ The default puts the 3-D scene (robots, poses, skeletons) beside a grid of plots
 the text logs below the scene. Plots are grouped so that predictions meet their ground truth: series with the
 same name on several keys (``position/a1`` of ``robot/command`` and ``robot/state``; ``swivel_angle`` of
 ``truth/swivel_angle`` and ``predicted/swivel_angle``) share one plot, each line named after its key; every other key gets a plot of its own
-per field. The time panel follows the newest data (``play_state: following``), so a screenshot shows the end.
+per field. The time panel shows the ``timeline`` chosen, collapsed.
 A 3-D view draws the trails of its keys (``rerun: trails:``) from the start to the time cursor
 (:data:`TRAIL_RANGE`), every other entity as it is at the cursor.
 
@@ -88,7 +88,7 @@ def plots(layout: Layout) -> list[Plot]:
 
 def _panels(spec: BlueprintSpec) -> list:
     return [
-        rrb.TimePanel(state=spec.time_panel, timeline=spec.timeline, play_state=spec.play_state),
+        rrb.TimePanel(state=spec.time_panel, timeline=spec.timeline),
         rrb.BlueprintPanel(state=spec.side_panels),
         rrb.SelectionPanel(state=spec.side_panels),
     ]

@@ -10,8 +10,8 @@ Keys here are Zenoh key expressions matched against the full keys as published (
 ...         {"view": "plot", "keys": ["robot/*"], "series": "position/a1"}]}}})
 >>> config.in_namespace("demo").robots, config.in_namespace("demo").trails
 ({'demo/robot/state': 'kuka_lwr4'}, ['demo/robot/ee_pose'])
->>> config.with_destination("connect", "rerun+http://10.0.0.2:9876/proxy").url
-'rerun+http://10.0.0.2:9876/proxy'
+>>> config.with_destination("connect", "rerun+http://10.0.0.2:9876/relay").url
+'rerun+http://10.0.0.2:9876/relay'
 """
 
 from __future__ import annotations
@@ -122,9 +122,6 @@ class BlueprintSpec(_Strict):
 
     layout: Part | None = None
     timeline: Literal["time", "sequence"] = Field("time", description="timeline shown: event time or per-key index")
-    play_state: Literal["following", "playing", "paused"] = Field(
-        "following", description="following: the viewer shows the newest data (and screenshots the end)"
-    )
     up: Literal["+z", "+y", "auto"] = Field(
         "+z",
         description="the 3-D camera's up axis: +z (robots, MuJoCo, ROS), +y (camera frames such as a Kinect's), "
@@ -132,6 +129,16 @@ class BlueprintSpec(_Strict):
     )
     time_panel: PanelState = "collapsed"
     side_panels: PanelState = Field("collapsed", description="the blueprint and selection panels")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_play_state(cls, data):
+        if isinstance(data, dict) and "play_state" in data:
+            raise ValueError(
+                "play_state: a Rerun blueprint has no play state (rerun-sdk 0.47), the viewer has its own; "
+                "`flow view --screenshot` shows the end of the data. Remove it"
+            )
+        return data
 
     def views(self) -> list[ViewSpec]:
         """Every view of the declared layout, depth first."""
@@ -152,7 +159,7 @@ class RerunConfig(_Strict):
     mode: Mode = Field("save", description="save an .rrd (headless), spawn a viewer, serve gRPC, connect to a viewer")
     path: str | None = Field(None, description="save: the .rrd file (the runtime's default: beside the recording)")
     url: str | None = Field(
-        None, description="connect: the viewer's gRPC URL (default rerun+http://127.0.0.1:9876/proxy)"
+        None, description="connect: the viewer's gRPC URL (default rerun+http://127.0.0.1:9876/relay)"
     )
     keys: list[str] = Field(["**"], min_length=1, description="key expressions the sink shows")
     robots: dict[str, str] = Field(

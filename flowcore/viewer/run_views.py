@@ -101,8 +101,8 @@ def viewer_for_run(
         f"showing {', '.join(config.keys)} in Rerun ({config.mode} {where})"
         + ("; it replaces the earlier .rrd there once complete" if replacing else "")
         + (
-            f"; open it with `rerun {viewer.url}` before the run ends: the server stops with the run (for views "
-            f"to open later, save an .rrd)"
+            f"; open it with `rerun {viewer.url}` on this machine before the run ends: the server stops with the "
+            f"run (for views to open later, save an .rrd)"
             if config.mode == "serve"
             else ""
         )

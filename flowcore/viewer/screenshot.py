@@ -4,13 +4,13 @@
 catalog, which reads the file's index at once and fetches the chunks as the views ask for them. Given on standard
 input instead, the whole file goes through the viewer's input channel, which stalls on a recording of about
 100 MB (docs/rerun.md, "Pictures without a display"). The pictures are taken through the viewer's control API
-(``rerun.experimental.ViewerClient``) once it has the recording (nothing left loading, every timeline's end the same
-on three looks in a row), again and again until three in a row are the same: the views have fetched what they
-draw. ``--screenshot-to`` alone takes one after the first frames (plots cut short, or flat). On a machine
-without a GPU, Mesa's software driver (lavapipe, Debian package ``mesa-vulkan-drivers``) does it (the GL fallback
-crashes). ``RUST_LOG=error`` keeps the viewer's notices off the picture and a private ``XDG_RUNTIME_DIR`` its
-warnings off the terminal; the blueprint's time panel follows the data (``play_state: following``), so the picture
-shows the end of the recording.
+(``rerun.Viewer``) once it has the recording (nothing left loading, every timeline's end the same on three looks
+in a row), again and again until three in a row are the same: the views have fetched what they draw.
+``--screenshot-to`` alone takes one after the first frames (plots cut short, or flat). On a machine without a
+GPU, Mesa's software driver (lavapipe, Debian package ``mesa-vulkan-drivers``) does it (the GL fallback crashes).
+``RUST_LOG=error`` keeps the viewer's notices off the picture and a private ``XDG_RUNTIME_DIR`` its warnings off
+the terminal. The viewer plays a file it opens from its start; told to follow the data (a blueprint has no play
+state), it shows the end of the recording, and so does the picture.
 """
 
 from __future__ import annotations
@@ -120,7 +120,8 @@ def _render(rrd_path: Path, png_path: Path, width: int, height: int, timeout_s: 
             command, stdin=subprocess.DEVNULL, env=environment, stdout=output, stderr=output, start_new_session=True
         )
         try:
-            client = _when_loaded(viewer, f"rerun+http://127.0.0.1:{port}/proxy", deadline)
+            client = _when_loaded(viewer, f"rerun+http://127.0.0.1:{port}/relay", deadline)
+            client.set_time(play_state="following")  # the end of the data, not the start it plays from
             _settled_picture(client, Path(runtime_dir), png_path, deadline)
         except TimeoutError:
             raise ScreenshotError(
@@ -166,7 +167,7 @@ def _free_port() -> int:
 
 def _when_loaded(viewer: subprocess.Popen, url: str, deadline: float):
     """A client of the viewer at ``url`` once it holds all of its input (see the module's docstring)."""
-    from rerun.experimental import ViewerClient
+    from rerun import Viewer
 
     seen, same = None, 0
     while same < 3:
@@ -175,7 +176,7 @@ def _when_loaded(viewer: subprocess.Popen, url: str, deadline: float):
         if viewer.poll() is not None:
             raise RuntimeError(f"it exited with status {viewer.returncode}")
         try:
-            state = ViewerClient(url).get_state()
+            state = Viewer(url).get_state()
         except Exception:  # not listening yet
             time.sleep(0.2)
             continue
@@ -183,4 +184,4 @@ def _when_loaded(viewer: subprocess.Popen, url: str, deadline: float):
         same = same + 1 if ends == seen and ends and not state.loading else 0
         seen = ends
         time.sleep(0.5)
-    return ViewerClient(url)
+    return Viewer(url)

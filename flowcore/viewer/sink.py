@@ -33,7 +33,7 @@ from flowcore.viewer.blueprint import blueprint, check, check_trails, view_notes
 from flowcore.viewer.config import RerunConfig
 from flowcore.viewer.mapping import Mapper, Problem, check_robots
 
-DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
+DEFAULT_URL = "rerun+http://127.0.0.1:9876/relay"
 
 
 class RerunError(RuntimeError):
@@ -74,7 +74,7 @@ def open_stream(
             )
         stream.spawn()
     elif config.mode == "serve":
-        url = stream.serve_grpc()
+        url = stream.serve_relay()  # on 127.0.0.1 only
     else:
         url = config.url or DEFAULT_URL
         _check_listening(url)
