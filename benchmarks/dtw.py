@@ -22,7 +22,9 @@ import numpy as np
 from operators.dtw import OnlineDTW, dtw
 
 
-def _per_sample_us(step, samples: int, repeats: int) -> float:
+def per_sample_us(step, samples: int, repeats: int) -> float:
+    """Microseconds per call of ``step(j)`` for ``j`` in ``range(samples)``: the median over ``repeats`` passes of
+    each pass's mean (the median, so that one pass slowed by the machine does not move it)."""
     runs = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -49,9 +51,9 @@ def online_dtw_rows(references=(60, 600), channels: int = 5, repeats: int = 3, s
         def recompute(j):
             costs[j] = dtw(reference, stream[: j + 1])
 
-        online_us = _per_sample_us(ours, m, repeats)
+        online_us = per_sample_us(ours, m, repeats)
         checked = costs.copy()
-        recompute_us = _per_sample_us(recompute, m, repeats)
+        recompute_us = per_sample_us(recompute, m, repeats)
         np.testing.assert_allclose(checked, costs, rtol=1e-10)
         rows.append(
             {"reference": m, "online_us": online_us, "recompute_us": recompute_us, "ratio": recompute_us / online_us}

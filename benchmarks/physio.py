@@ -42,8 +42,7 @@ import numpy as np
 import orjson
 from dtaidistance import dtw as dtaidistance
 
-from benchmarks.dtw import _per_sample_us as per_sample_us
-from benchmarks.dtw import online_dtw_rows
+from benchmarks.dtw import online_dtw_rows, per_sample_us
 from benchmarks.timed import timed_run
 from flowcore import pipeline
 from flowcore.recording import read

@@ -10,7 +10,7 @@ from pydantic import ValidationInfo, field_validator
 
 from flowcore import Field, Operator, Params, Sample
 from operators import robots
-from operators.mujoco_op import _in_joint_order
+from operators.joint_state import in_joint_order
 from operators.robots import RobotName
 
 DEFAULT_KP = 2000.0
@@ -327,8 +327,8 @@ class JointPDOperator(Operator):
         velocity = None if velocity is None else np.asarray(velocity, dtype=float)
         if names is not None and list(names) != self.joint_names:
             order = [self._joint_index[name] for name in names]
-            position = _in_joint_order(position, order)
-            velocity = None if velocity is None else _in_joint_order(velocity, order)
+            position = in_joint_order(position, order)
+            velocity = None if velocity is None else in_joint_order(velocity, order)
         return position, velocity
 
 

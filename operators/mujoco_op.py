@@ -11,6 +11,7 @@ from pydantic import ValidationInfo, field_validator, model_validator
 
 from flowcore import Field, Operator, Params, Sample
 from operators import robots
+from operators.joint_state import in_joint_order
 from operators.robots import Control, RobotName
 
 WALLCLOCK_BATCH_S = 0.002  # wallclock mode steps this much (at least a step) at a time: 500 wake-ups a second
@@ -271,7 +272,7 @@ class MujocoOperator(Operator):
         if sorted(names) != self._sorted_names:
             return None
         order = [self._joint_index[name] for name in names]
-        return _in_joint_order(position, order), _in_joint_order(velocity, order), _in_joint_order(effort, order)
+        return in_joint_order(position, order), in_joint_order(velocity, order), in_joint_order(effort, order)
 
     def _start_position(self, command: tuple) -> np.ndarray:
         """Where a first command starts the arm: its position, or (effort control, none given) initial_position."""
@@ -383,12 +384,3 @@ def _given(data: dict, field: str):
 
 def _array(values) -> np.ndarray | None:
     return None if values is None else np.asarray(values, dtype=float)
-
-
-def _in_joint_order(values, order: list[int]) -> np.ndarray | None:
-    """``values`` whose k-th entry belongs to joint ``order[k]``, rearranged into joint order (None stays None)."""
-    if values is None:
-        return None
-    result = np.empty(len(values))
-    result[order] = values
-    return result

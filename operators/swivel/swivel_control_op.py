@@ -11,7 +11,7 @@ from pydantic import Field as PydanticField
 from pydantic import model_validator
 
 from flowcore import Field, Operator, Params, Sample
-from operators.mujoco_op import _in_joint_order
+from operators.joint_state import in_joint_order
 from operators.robots import RobotName
 from operators.swivel.human_arm import EULER_NAMES
 from operators.swivel.swivel_control import (
@@ -280,5 +280,5 @@ class SwivelControlOperator(Operator):
             self.count("refused_nan")
             return None
         if names and list(names) != self.joint_names:
-            return _in_joint_order(position, [self._joint_index[name] for name in names])
+            return in_joint_order(position, [self._joint_index[name] for name in names])
         return np.asarray(position, dtype=float)

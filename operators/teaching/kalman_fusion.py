@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-# Rows of KalmanFusion's state array.
-_ANGLE, _BIAS, _P00, _P01, _P11, _HELD = range(6)
+ANGLE, BIAS, P00, P01, P11, HELD = range(6)
+"""The rows of :attr:`KalmanFusion.state` (6 x joints, a column per joint), shared with its compiled loops
+(:mod:`operators.teaching.kalman_loops`): the angle estimate (rad), the bias estimate (rad/s), the covariance
+entries P00, P01 and P11 of (angle, bias), and the velocity held since the last measurement (rad/s)."""
 
 
 def _per_joint(value, joints: int, name: str) -> np.ndarray:
@@ -106,7 +108,7 @@ class KalmanFusion:
         self.initial_bias_variance = _per_joint(initial_bias_variance, joints, "initial_bias_variance")
         self.joints = joints
         self.state = np.zeros((6, joints))
-        self.state[_ANGLE] = np.nan
+        self.state[ANGLE] = np.nan
         self.time_s: float | None = None
 
     def predict(self, time_s: float, velocity=None) -> None:
@@ -129,22 +131,22 @@ class KalmanFusion:
     @property
     def angle(self) -> np.ndarray:
         """The fused angle of each joint (rad; NaN before its first angle)."""
-        return self.state[_ANGLE].copy()
+        return self.state[ANGLE].copy()
 
     @property
     def rate(self) -> np.ndarray:
         """The fused angular velocity of each joint: the held velocity less the estimated bias (rad/s)."""
-        return self.state[_HELD] - self.state[_BIAS]
+        return self.state[HELD] - self.state[BIAS]
 
     @property
     def bias(self) -> np.ndarray:
         """The estimated bias of each joint's velocity sensor (rad/s; zeros without a bias state)."""
-        return self.state[_BIAS].copy()
+        return self.state[BIAS].copy()
 
     @property
     def variance(self) -> np.ndarray:
         """The variance of each fused angle (rad^2; NaN before the joint's first angle)."""
-        return np.where(np.isnan(self.state[_ANGLE]), np.nan, self.state[_P00])
+        return np.where(np.isnan(self.state[ANGLE]), np.nan, self.state[P00])
 
     def _advance(self, time_s: float) -> None:
         if self.time_s is not None:
@@ -215,7 +217,7 @@ class FilterpyFusion(KalmanFusion):
         else:
             F, B = np.eye(1), np.array([[dt]])
         for joint, kf in enumerate(self.filters):
-            if np.isnan(self.state[_ANGLE, joint]):
+            if np.isnan(self.state[ANGLE, joint]):
                 continue
             q, qb = self.process_noise[joint], self.bias_noise[joint]
             Q = (
@@ -223,7 +225,7 @@ class FilterpyFusion(KalmanFusion):
                 if self.with_bias
                 else np.array([[q * dt]])
             )
-            kf.predict(u=self.state[_HELD, joint], B=B, F=F, Q=Q)
+            kf.predict(u=self.state[HELD, joint], B=B, F=F, Q=Q)
             self._copy(joint)
 
     def _correct(self, angles: np.ndarray) -> None:
@@ -231,7 +233,7 @@ class FilterpyFusion(KalmanFusion):
             z, r = angles[joint], self.measurement_noise[joint]
             if np.isnan(z):
                 continue
-            if np.isnan(self.state[_ANGLE, joint]):
+            if np.isnan(self.state[ANGLE, joint]):
                 kf.x = np.array([[z], [0.0]]) if self.with_bias else np.array([[z]])
                 kf.P = np.diag([r, self.initial_bias_variance[joint]]) if self.with_bias else np.array([[r]])
             else:
@@ -240,9 +242,9 @@ class FilterpyFusion(KalmanFusion):
 
     def _copy(self, joint: int) -> None:
         kf, state = self.filters[joint], self.state
-        state[_ANGLE, joint], state[_P00, joint] = kf.x[0, 0], kf.P[0, 0]
+        state[ANGLE, joint], state[P00, joint] = kf.x[0, 0], kf.P[0, 0]
         if self.with_bias:
-            state[_BIAS, joint], state[_P01, joint], state[_P11, joint] = kf.x[1, 0], kf.P[0, 1], kf.P[1, 1]
+            state[BIAS, joint], state[P01, joint], state[P11, joint] = kf.x[1, 0], kf.P[0, 1], kf.P[1, 1]
 
 
 def fuse(fusion: KalmanFusion, angle_times_s, angles, velocity_times_s, velocities) -> dict[str, np.ndarray]:
