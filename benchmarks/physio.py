@@ -1,6 +1,6 @@
 """The physiotherapy methods (Ashary et al.; MIRA) on recordings/physio.mcap, in one run.
 
-    python -m benchmarks.physio [--quick] [--repeats 3] [--seeds 5]
+    python -m benchmarks.physio [--quick] [--repeats 3] [--seeds 5] [--sequential | --compare-sequential]
 
 A. Ashary, M. M. Rayguru, J. Dowdy, N. Taghavi, D. O. Popa, "Adaptive Motion Imitation for Robot Assisted
 Physiotherapy Using Dynamic Time Warping and Recurrent Neural Network", PETRA 2024 (Table 2: SODTW cost per speed
@@ -30,6 +30,7 @@ RMSE of the generated reference per task variation, LSTM against GRU).
 
 ``--quick``: one repeat, one seed of 3 epochs, the replay pipeline on its first 60 s only. ``--seeds 0`` leaves
 MIRA's Table 2 out (``python -m benchmarks.physio_rnn`` gives it alone; 5 seeds train for tens of minutes here).
+Its seeds run as Ray tasks (``benchmarks.seeds``), ``--sequential`` one after another in this process.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ import orjson
 from dtaidistance import dtw as dtaidistance
 
 from benchmarks.dtw import online_dtw_rows, per_sample_us
+from benchmarks.seeds import add_arguments
 from benchmarks.timed import timed_run
 from flowcore import pipeline
 from flowcore.recording import read
@@ -220,14 +222,14 @@ def print_cost_tables() -> None:
         print(f"| {task} | " + " | ".join(mean_std(grouped[(task, "deviation", v)]) for v in variations) + " |")
 
 
-def print_rnn_table(seeds: int, quick: bool) -> None:
+def print_rnn_table(seeds: int, quick: bool, options) -> None:
     if not seeds:
         print("\n3. MIRA's Table 2: left out (--seeds 0); python -m benchmarks.physio_rnn gives it alone")
         return
     from benchmarks import physio_rnn
 
     print(f"\n3. MIRA's Table 2 (benchmarks.physio_rnn, {seeds} seeds)")
-    physio_rnn.print_table(physio_rnn.table_2(seeds=seeds, quick=quick))
+    physio_rnn.print_table(physio_rnn.table_2(seeds=seeds, quick=quick, options=options))
 
 
 def run_pipeline(name: str, edits: dict[str, str]) -> tuple[float, Path]:
@@ -292,10 +294,11 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--seeds", type=int, default=5, help="of MIRA's Table 2 (0 leaves it out: it trains 2 x seeds networks)"
     )
+    add_arguments(parser)  # how Table 2's seeds run
     args = parser.parse_args(argv)
     print_update_rows(sodtw_update_rows(repeats=1 if args.quick else args.repeats))
     print_cost_tables()
-    print_rnn_table(1 if args.quick else args.seeds, args.quick)
+    print_rnn_table(1 if args.quick else args.seeds, args.quick, args)
     print_closed_loop()
     print_replay_speed(args.quick)
 

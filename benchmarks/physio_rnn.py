@@ -1,7 +1,7 @@
 """Table 2 of MIRA on recordings/physio.mcap: the error of the generated reference per task variation, LSTM against
 GRU, beside a mean cycle and the robot's own cycle, over seeds.
 
-    python -m benchmarks.physio_rnn [--seeds 5] [--epochs 60] [--quick]
+    python -m benchmarks.physio_rnn [--seeds 5] [--epochs 60] [--quick] [--sequential | --compare-sequential]
 
 "MIRA: Multi-Joint Imitation with Recurrent Adaptation for Robot-Assisted Rehabilitation", 2024, Table 2 (average
 RMSE of the generated sequence against the test subjects' trajectories for five task variations; the LSTM and the
@@ -34,6 +34,9 @@ features, the speed measured over the trial, and the generator makes that cycle 
 
 Rows give mean +- std over the seeds of the per-seed mean over the variation's test cycles, for MIRA's exercise
 (the diagonal arm lift) and Ashary et al.'s (the hammer), the papers' values beside.
+
+The seeds run as Ray tasks (``benchmarks.seeds``), ``--sequential`` one after another in this process (the same
+numbers), ``--compare-sequential`` both ways in one run.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ import time
 
 import numpy as np
 
+from benchmarks.seeds import add_arguments, run_seeds
 from operators.physio.dft_features import DFTFeatures
 from operators.physio.rnn_reference import RNNReference, normalised, subject_cycles
 from operators.physio.trials import RECORDING, trials
@@ -152,12 +156,13 @@ class Deviations:
         return {variation: float(per_item[labels == variation].mean()) for variation in VARIATIONS}
 
 
-def table_2(seeds: int = 5, epochs: int | None = None, quick: bool = False, recording=RECORDING) -> dict:
+def table_2(seeds: int = 5, epochs: int | None = None, quick: bool = False, recording=RECORDING, options=None) -> dict:
     """MIRA's Table 2 on ``recording``, trained with seeds 0..``seeds``-1: ``{(task, metric): {method:
     {variation: [per-seed values]}}}`` with metric ``normalised`` or ``unnormalised`` and the methods of
     :data:`CELLS` and :data:`BASELINES` (the baselines, which do not train, have one value); under ``"speed"``
     ``{task: {variation: (mean measured speed input, the subject's speed factor)}}``; under ``"seconds"`` ``{cell:
-    per-seed training times}``. ``epochs``: the shipped settings' when None; ``quick``: 3 epochs, a smoke run."""
+    per-seed training times}``. ``epochs``: the shipped settings' when None; ``quick``: 3 epochs, a smoke run;
+    ``options``: how the seeds run (:func:`benchmarks.seeds.add_arguments`; None: as Ray tasks)."""
     epochs = 3 if quick else epochs
     extractor = DFTFeatures()
     features, cycles, train_truths = subject_cycles(
@@ -203,23 +208,39 @@ def table_2(seeds: int = 5, epochs: int | None = None, quick: bool = False, reco
             test.by_variation(test.normalised_error(test.robot_cycles)),
             test.by_variation(test.robot_unnormalised(), per_trial=True),
         )
-    for seed in range(seeds):
-        for cell in CELLS:
-            model = RNNReference(cell, seed=seed, **({} if epochs is None else {"epochs": epochs}))
-            start = time.perf_counter()
-            model.learn_many(features, cycles)
-            results["seconds"][cell].append(time.perf_counter() - start)
-            for task, test in tests.items():
-                shapes = model.predict_many(test.features)
-                generated = test.centres[:, None, :] + test.ranges[:, None, :] / 2 * normalised(shapes)
-                _add(
-                    results,
-                    task,
-                    cell,
-                    test.by_variation(test.normalised_error(shapes)),
-                    test.by_variation(test.unnormalised(generated, NORMAL_PERIOD_S / test.speeds), per_trial=True),
-                )
+    per_seed = run_seeds(seed_cells, range(seeds), epochs, features, cycles, tests, options=options, numbers=untimed)
+    for cells in per_seed:
+        for cell, result in cells.items():
+            results["seconds"][cell].append(result["seconds"])
+            for task in tests:
+                _add(results, task, cell, *result[task])
     return results
+
+
+def seed_cells(seed: int, epochs: int | None, features, cycles, tests: dict[str, Deviations]) -> dict[str, dict]:
+    """One seed's generators, each cell trained and tested: cell -> ``{"seconds": training time, task:
+    (normalised error by variation, unnormalised error by variation)}``."""
+    results = {}
+    for cell in CELLS:
+        model = RNNReference(cell, seed=seed, **({} if epochs is None else {"epochs": epochs}))
+        start = time.perf_counter()
+        model.learn_many(features, cycles)
+        results[cell] = {"seconds": time.perf_counter() - start}
+        for task, test in tests.items():
+            shapes = model.predict_many(test.features)
+            generated = test.centres[:, None, :] + test.ranges[:, None, :] / 2 * normalised(shapes)
+            results[cell][task] = (
+                test.by_variation(test.normalised_error(shapes)),
+                test.by_variation(test.unnormalised(generated, NORMAL_PERIOD_S / test.speeds), per_trial=True),
+            )
+    return results
+
+
+def untimed(cells: dict[str, dict]) -> dict[str, dict]:
+    """A seed's results without its training times: what any run of the seed must repeat."""
+    return {
+        cell: {task: errors for task, errors in result.items() if task != "seconds"} for cell, result in cells.items()
+    }
 
 
 def _add(results: dict, task: str, method: str, normalised_values: dict, unnormalised_values: dict) -> None:
@@ -285,9 +306,10 @@ def main(argv=None) -> None:
     parser.add_argument("--seeds", type=int, default=5, help="train with seeds 0..N-1 (default 5)")
     parser.add_argument("--epochs", type=int, default=None, help="training epochs (default: the shipped models')")
     parser.add_argument("--quick", action="store_true", help="3 epochs: a smoke run")
+    add_arguments(parser)
     args = parser.parse_args(argv)
     print(f"MIRA Table 2 on the test subjects' deviation trials, {args.seeds} seeds")
-    print_table(table_2(args.seeds, args.epochs, args.quick))
+    print_table(table_2(args.seeds, args.epochs, args.quick, options=args))
 
 
 if __name__ == "__main__":

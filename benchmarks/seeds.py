@@ -96,13 +96,14 @@ def run_seeds(
     function: Callable,
     seeds: Iterable[int],
     *args,
-    options: argparse.Namespace,
+    options: argparse.Namespace | None,
     numbers: Callable[[Any], Any] = lambda result: result,
 ) -> list:
-    """:func:`map_seeds` as the benchmark's options (:func:`add_arguments`) ask; with ``--compare-sequential``
-    both ways, timed, their ``numbers(result)`` compared (the Ray run's results are returned)."""
-    if not options.compare_sequential:
-        return map_seeds(function, seeds, *args, sequential=options.sequential)
+    """:func:`map_seeds` as the benchmark's options (:func:`add_arguments`; None: through Ray) ask; with
+    ``--compare-sequential`` both ways, timed, their ``numbers(result)`` compared (the Ray run's results are
+    returned)."""
+    if options is None or not options.compare_sequential:
+        return map_seeds(function, seeds, *args, sequential=bool(options and options.sequential))
     seeds = list(seeds)
     start = time.perf_counter()
     parallel = map_seeds(function, seeds, *args, cpu=True)
