@@ -84,7 +84,7 @@ def test_record_section_records_every_key_as_published_and_the_run_ends_with_the
     pipe = load_text(tmp_path, generator_pipeline(namespace, f"record: {{path: '{path}'}}"))
     runtime = Runtime(pipe, log=lambda line: None)
     assert runtime.run() == 0
-    (recorder,) = runtime.recorders
+    (recorder,) = runtime.taps
     assert recorder.done.is_set() and recorder.lost == 0
     info = inspect(path)
     assert info.complete and {c.key: c.count for c in info.channels} == {f"{namespace}/x": 2000, f"{namespace}/y": 2000}
@@ -174,9 +174,9 @@ def test_only_the_main_group_process_records(tmp_path, namespace):
     pipe = load_text(tmp_path, text)
     for groups, records in ((["gpu"], False), (["main"], True)):
         runtime = Runtime(pipe, groups, log=lambda line: None)
-        assert len(runtime.recorders) == records
+        assert len(runtime.taps) == records
         runtime.stop()
-        for recorder in runtime.recorders:
+        for recorder in runtime.taps:
             recorder.close()
             assert inspect(tmp_path / "g.mcap").complete
 

@@ -272,7 +272,7 @@ def test_100k_samples_at_max_rate_all_come_out(tmp_path, namespace):
         tmp_path, replay_pipeline(namespace, f"path: '{source}', rate: max", record=f"record: {{path: '{out}'}}")
     )
     code, _, runtime = run(pipe)
-    assert code == 0 and runtime.recorders[0].lost == 0
+    assert code == 0 and runtime.taps[0].lost == 0
     counts = {c.key: c.count for c in inspect(out).channels}
     assert counts == {f"{namespace}/big/a": 50_000, f"{namespace}/big/b": 50_000}
 

@@ -16,7 +16,7 @@ from conftest import Lingering, Ticker, load_text, run, run_groups, run_within, 
 from flowcore import Operator, bus, messages, registry
 from flowcore.recording import inspect, read
 from flowcore.runtime import Runtime, watchdog
-from flowcore.runtime.local import Handoff
+from flowcore.runtime.handoff import Handoff
 from flowcore.runtime.outputs import Outputs
 from flowcore.wire import DATA, END, HEADER, WATERMARK
 

@@ -58,7 +58,7 @@ def test_views_of_a_pipeline_with_its_own_zenoh_endpoints_get_every_sample(tmp_p
     path = generator_pipeline(tmp_path, namespace, 500, False, "zenoh: {listen: {endpoints: ['tcp/127.0.0.1:0']}}")
     rrd = tmp_path / "shown.rrd"
     runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(rrd)))
-    viewer = runtime.recorders[-1]
+    viewer = runtime.taps[-1]
     assert runtime.run() == 0
     assert viewer._child.poll() is not None, "the views' process outlived the run"
     temporal, _ = read_rrd(rrd)
@@ -81,7 +81,7 @@ def test_a_stopped_run_leaves_complete_views_and_no_process(tmp_path, namespace)
     path = generator_pipeline(tmp_path, namespace, 100_000, True)
     rrd = tmp_path / "stopped.rrd"
     runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(rrd)))
-    viewer = runtime.recorders[-1]
+    viewer = runtime.taps[-1]
     threading.Timer(1.0, runtime.stop).start()
     started = time.monotonic()
     assert runtime.run() == 0
@@ -192,7 +192,7 @@ operators:
 def test_a_views_process_that_dies_does_not_stall_the_pipeline(tmp_path, namespace):
     path = generator_pipeline(tmp_path, namespace, 600, True)
     runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(tmp_path / "died.rrd")))
-    viewer = runtime.recorders[-1]
+    viewer = runtime.taps[-1]
     threading.Timer(0.5, viewer._child.kill).start()
     started = time.monotonic()
     assert runtime.run() == 1

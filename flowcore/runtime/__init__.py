@@ -9,7 +9,7 @@ Its modules, each named for its job:
 - :mod:`~flowcore.runtime.inputs`: input ports and merging them (event time, arrival, feedback);
 - :mod:`~flowcore.runtime.outputs`: emitting, punctuating and ending outputs;
 - :mod:`~flowcore.runtime.credit`: how far a producer may run ahead of its block consumers;
-- :mod:`~flowcore.runtime.local`: the hand-off between operators of one process;
+- :mod:`~flowcore.runtime.handoff`: the hand-off between operators of one process;
 - :mod:`~flowcore.runtime.shared_thread`: operators that share a thread (``thread: NAME``), a call between them;
 - :mod:`~flowcore.runtime.loops`: loops of keys closed by feedback inputs;
 - :mod:`~flowcore.runtime.watchdog`: operators that wait on each other;

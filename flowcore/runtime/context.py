@@ -27,7 +27,7 @@ class RunContext:
     pipeline's liveliness key prefix (:func:`~flowcore.runtime.runs.presence_prefix`), under which block inputs
     acknowledge (``taken/operator/port``) and operators announce themselves (``ready/operator``); ``local_keys``:
     the keys operators of this process publish, which its inputs take from them directly
-    (:mod:`~flowcore.runtime.local`) rather than from a Zenoh subscriber; ``here``: the names of the operators
+    (:mod:`~flowcore.runtime.handoff`) rather than from a Zenoh subscriber; ``here``: the names of the operators
     of this process; ``senders``: key -> the operator of the pipeline that publishes it, in words, and that
     operator's ``on_error`` (an invalid sample it sent is its fault, said and counted)."""
 

@@ -79,16 +79,16 @@ class Consumers:
         self.consumers = {name: Consumer(name, queue) for name, queue in context.credit[key].items()}
         self.largest = 0  # the largest payload sent so far, bytes
         self.on_change: Callable[[], None] = lambda: None  # a token came or went: the output looks at credit again
-        session, presence = context.session, context.presence_prefix
+        session, presence_prefix = context.session, context.presence_prefix
         for consumer in self.consumers.values():
             operator = consumer.name.partition("/")[0]
             if operator in context.here:
                 continue
             consumer.acknowledgements = session.declare_subscriber(
-                f"{presence}/taken/{consumer.name}", zenoh.handlers.RingChannel(1)
+                f"{presence_prefix}/taken/{consumer.name}", zenoh.handlers.RingChannel(1)
             )
             consumer.token = session.liveliness().declare_subscriber(
-                f"{presence}/ready/{operator}", lambda token, consumer=consumer: self._token(consumer, token)
+                f"{presence_prefix}/ready/{operator}", lambda token, consumer=consumer: self._token(consumer, token)
             )
         self._remote = [consumer for consumer in self.consumers.values() if consumer.acknowledgements is not None]
 

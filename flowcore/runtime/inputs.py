@@ -8,7 +8,7 @@ watermark past it. Feedback inputs take part in that merge by the loop's rule (:
 ``order: arrival`` takes them as they come, for live sensors, where waiting for a silent input would stall.
 
 An input's channel is a Zenoh subscriber (a bounded FifoChannel for ``block``, a RingChannel for ``drop_oldest``:
-the newest win, gaps in sequence numbers count the drops), or a :class:`~flowcore.runtime.local.Handoff` from an
+the newest win, gaps in sequence numbers count the drops), or a :class:`~flowcore.runtime.handoff.Handoff` from an
 operator of the same process. What is queued is taken with ``try_recv``, which keeps the GIL; with nothing queued
 the operator's thread blocks in ``recv``.
 """

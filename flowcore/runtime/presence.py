@@ -29,9 +29,10 @@ class Presence:
         --spawn-groups``, which starts anew a group whose ``on_failure`` is restart."""
         self.pipeline, self.session, self.runners = context.pipeline, context.session, runners
         self.stop, self.log, self.supervised = context.stop, context.log, supervised
+        self.local_keys = context.local_keys  # the keys this group's operators publish
         self._awaiting_restart: set[str] = set()  # operators of other groups gone, which the supervisor restarts
         self._ended_for_them: set[str] = set()  # keys whose producer went away, ended here (on_failure: continue)
-        self.prefix = context.presence_prefix
+        self.presence_prefix = context.presence_prefix
         self.here = {runner.name for runner in runners}
         self.producers = {
             key: node for node in self.pipeline.nodes if node.name not in self.here for key in node.output_keys.values()
@@ -55,7 +56,7 @@ class Presence:
         if self.here == everyone:
             return True
         liveliness = self.session.liveliness()
-        self.tokens = [liveliness.declare_token(f"{self.prefix}/ready/{name}") for name in self.here]
+        self.tokens = [liveliness.declare_token(f"{self.presence_prefix}/ready/{name}") for name in self.here]
         last_notice = time.monotonic()
         while not self.stop.is_set():
             missing = everyone - self.present("ready") - self.here - self._sent_samples_here()
@@ -78,12 +79,13 @@ class Presence:
         if not self.tokens or self.stop.is_set():
             return  # the whole pipeline runs in this process, or the run is stopping (its session is closed)
         liveliness = self.session.liveliness()
-        self.tokens += [liveliness.declare_token(f"{self.prefix}/ended/{runner.name}") for runner in self.runners]
-        published = {key for runner in self.runners for key in runner.node.output_keys.values()}
+        self.tokens += [
+            liveliness.declare_token(f"{self.presence_prefix}/ended/{runner.name}") for runner in self.runners
+        ]
         consumers = {
             node.name
             for node in self.pipeline.nodes
-            if node.name not in self.here and published & set(node.input_keys.values())
+            if node.name not in self.here and self.local_keys & set(node.input_keys.values())
         }
         last_notice = time.monotonic()
         while consumers and not self.stop.is_set():
@@ -170,7 +172,7 @@ class Presence:
         """The operators (of any group) whose ``state`` token (ready, ended) is up now; none once the run has
         stopped (its session is closed)."""
         try:
-            replies = self.session.liveliness().get(f"{self.prefix}/{state}/*", timeout=0.5)
+            replies = self.session.liveliness().get(f"{self.presence_prefix}/{state}/*", timeout=0.5)
             return {str(reply.ok.key_expr).rsplit("/", 1)[-1] for reply in replies if reply.ok is not None}
         except zenoh.ZError:
             return set()

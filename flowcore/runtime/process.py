@@ -15,8 +15,8 @@ from flowcore import bus, recorder
 from flowcore.pipeline import Node, Pipeline
 from flowcore.runtime.context import RunContext, senders_of
 from flowcore.runtime.credit import credit_of
+from flowcore.runtime.handoff import Handoff
 from flowcore.runtime.inputs import Input
-from flowcore.runtime.local import Handoff
 from flowcore.runtime.presence import Presence, producers_elsewhere
 from flowcore.runtime.runner import Runner
 from flowcore.runtime.runs import Announcement, RunConflict, new_run_id, presence_prefix
@@ -87,7 +87,7 @@ class Runtime:
             here=frozenset(node.name for node in nodes),
             senders=senders_of(pipeline),
         )
-        self.recorders = self._open_taps(record_path, views)  # ready before any operator exists
+        self.taps = self._open_taps(record_path, views)  # ready before any operator exists
         threads = shared_threads(self.context, nodes)  # those that operators share (thread: NAME)
         self.runners = [Runner(self.context, node, threads.get(node.spec.thread)) for node in nodes]
         self._handed_over = self._wire()
@@ -125,7 +125,7 @@ class Runtime:
         for source in handed_over:
             publisher_of[source.key].outputs.hand_over(source)
         for runner in self.runners:
-            for tap in self.recorders:
+            for tap in self.taps:
                 runner.outputs.observe(tap.local)
         return handed_over
 
@@ -160,7 +160,7 @@ class Runtime:
         command a signal ended."""
         for thread in dict.fromkeys(runner.thread for runner in self.runners):  # a shared thread once
             thread.start()
-        for tap in self.recorders:
+        for tap in self.taps:
             tap.start()
         if not self.presence.wait_ready():
             return self._close()
@@ -177,8 +177,8 @@ class Runtime:
         )
         self.presence.wait_consumers()
         self._watch(
-            lambda: next((tap.done for tap in self.recorders if tap.awaiting_ends), None),
-            lambda: set().union(*(tap.awaited for tap in self.recorders if tap.awaiting_ends)),
+            lambda: next((tap.done for tap in self.taps if tap.awaiting_ends), None),
+            lambda: set().union(*(tap.awaited for tap in self.taps if tap.awaiting_ends)),
         )
         return self._close()
 
@@ -207,7 +207,7 @@ class Runtime:
         deadline = time.monotonic() + CLOSE_WAIT_S
         for runner in self.runners:  # one busy in a long handler is left behind (a daemon thread)
             runner.thread.join(max(0.0, deadline - time.monotonic()))
-        for tap in self.recorders:
+        for tap in self.taps:
             tap.close()
         if self.interrupted is not None:
             return SIGNALLED + self.interrupted
@@ -221,7 +221,7 @@ class Runtime:
             for source in runner.inputs.inputs
         ):
             return 1  # an operator of the pipeline sent invalid samples (its emit checks only some): its on_error
-        return 1 if self.faults or any(tap.failure for tap in self.recorders) else 0
+        return 1 if self.faults or any(tap.failure for tap in self.taps) else 0
 
     def summary(self) -> str:
         """A table per operator: samples in and out, drops, invalid, errors, handler time; a line per loop, and per
@@ -267,7 +267,7 @@ class Runtime:
             for source in runner.inputs.inputs
             for run, count in source.foreign.items()
         ]
-        return loops + missed + foreign + [tap.report() for tap in self.recorders]
+        return loops + missed + foreign + [tap.report() for tap in self.taps]
 
 
 SUMMARY_HEADER = ("operator", "type", "in", "out", "dropped", "invalid", "errors", "mean us", "p99 us", "counters")

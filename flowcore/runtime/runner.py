@@ -17,8 +17,8 @@ from flowcore.errors import RecordingError
 from flowcore.operator import Operator
 from flowcore.pipeline import Node, allowed_cpu
 from flowcore.runtime.credit import consumer_name
+from flowcore.runtime.handoff import Handoff
 from flowcore.runtime.inputs import PARKED, Input, Inputs
-from flowcore.runtime.local import Handoff
 from flowcore.runtime.loops import Loop
 from flowcore.runtime.outputs import PUNCTUATE_EVERY, Outputs
 from flowcore.runtime.stats import TIMING_SLOTS, Fault, Reports, Stats
@@ -260,7 +260,7 @@ class Runner:
 
 
 def inputs_of(context: RunContext, node: Node, shared: SharedThread | None) -> list[Input]:
-    """The inputs of ``node``'s ports, each with its channel: a :class:`~flowcore.runtime.local.Handoff` for a key
+    """The inputs of ``node``'s ports, each with its channel: a :class:`~flowcore.runtime.handoff.Handoff` for a key
     an operator of this process publishes (wired by the runtime), a Zenoh subscriber for any other (a bounded
     FifoChannel for ``block``, a RingChannel for ``drop_oldest``), a mailbox of ``shared`` on a shared thread; and,
     for a block input whose producer runs in another process, the publisher of its acknowledgements."""

@@ -33,8 +33,8 @@ from typing import TYPE_CHECKING, Callable
 import zenoh
 
 from flowcore.pipeline import Node, QueueSpec, allowed_cpu
+from flowcore.runtime.handoff import Handoff
 from flowcore.runtime.inputs import PARKED, Wait
-from flowcore.runtime.local import Handoff
 from flowcore.runtime.stats import Fault
 from flowcore.runtime.watchdog import Waiting
 from flowcore.wire import END, header_of
@@ -52,7 +52,7 @@ class Mailbox(Handoff):
     """An input's channel on a shared thread from an operator of this process: the producer appends each sample's
     header and payload, and rings the thread's bell if it sleeps. From an operator of the same thread it is
     unbounded (it holds what one handler call emitted); from one on another thread it is bounded as a
-    :class:`~flowcore.runtime.local.Handoff` is (credit for ``block``, ``size`` for ``drop_oldest``)."""
+    :class:`~flowcore.runtime.handoff.Handoff` is (credit for ``block``, ``size`` for ``drop_oldest``)."""
 
     __slots__ = ("_thread", "arrivals", "source")
 
@@ -146,10 +146,10 @@ class SharedThread:
         self._noticed = 0  # the step whose long call was said
         self.thread = threading.Thread(target=self._main, name=f"flowcore:thread:{name}", daemon=True)
 
-    def mailbox(self, key: str, queue: QueueSpec, local: bool, subscribe: Callable[[], zenoh.Subscriber]):
-        """The channel of an input of ``key`` with ``queue``: from an operator of this process (``local``) or, through
-        the subscriber ``subscribe`` declares, from Zenoh."""
-        if not local:
+    def mailbox(self, key: str, queue: QueueSpec, local_key: bool, subscribe: Callable[[], zenoh.Subscriber]):
+        """The channel of an input of ``key`` with ``queue``: from an operator of this process (``local_key``) or,
+        through the subscriber ``subscribe`` declares, from Zenoh."""
+        if not local_key:
             mailbox = ZenohMailbox(self, subscribe(), queue.size)
             self.readers.append(mailbox)
             return mailbox

@@ -128,9 +128,10 @@ class Supervisor:
             session.close()
             self.folder.cleanup()
             raise
-        prefix = presence_prefix(self.pipeline)
         watchers = [
-            session.liveliness().declare_subscriber(f"{prefix}/{state}/*", self._token, history=True)
+            session.liveliness().declare_subscriber(
+                f"{presence_prefix(self.pipeline)}/{state}/*", self._token, history=True
+            )
             for state in ("ready", "ended")
         ]
         try:
