@@ -105,6 +105,30 @@ def test_every_link_of_the_readme_and_the_docs_leads_to_a_file_and_heading_that_
                 assert anchor in set(anchors(where.read_text())), (source.name, target)
 
 
+# Paths the pages name as history, not as where something is now.
+FORMER = {"flowcore/runtime.py": "performance.md: the module the runtime package was split from"}
+
+
+def test_every_path_and_module_the_readme_and_the_docs_name_exists():
+    """A file or folder of the repository (`operators/swivel/human_arm.py`) or a module (`operators.robots.load`)
+    named in a code span is there: a move that leaves a page pointing at the old place fails here."""
+    top = "flowcore|operators|pipelines|recordings|tests|benchmarks|docs"
+    for source in [README, *sorted(DOCS.glob("*.md"))]:
+        for span in re.findall(r"`([^`\n]+)`", source.read_text()):
+            for path in re.findall(rf"(?<![\w/.@*])((?:{top})/[\w/.\-]*\w)(?![\w*])", span):
+                assert (ROOT / path).exists() or path in FORMER, (source.name, path)
+            for name in re.findall(r"(?<![\w/.@])((?:flowcore|operators|benchmarks|recordings)(?:\.\w+)+)", span):
+                parts = name.split(".")
+                modules = [i for i in range(1, len(parts) + 1) if module_file(parts[:i]).exists()]
+                assert modules and modules[-1] >= len(parts) - 1, (source.name, name)  # at most an attribute beyond
+
+
+def module_file(parts: list[str]) -> Path:
+    """The file of the module named by ``parts``: a module's .py, or a package's __init__.py."""
+    base = ROOT.joinpath(*parts)
+    return base.with_suffix(".py") if base.with_suffix(".py").exists() else base / "__init__.py"
+
+
 def test_the_test_command_is_what_ci_runs():
     """The README's install and test command are the steps .ci/run takes on a clean clone."""
     command = blocks("README.md", "bash")[1].strip()
