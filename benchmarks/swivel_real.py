@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import inspect
 import subprocess
 import sys
 import tarfile
@@ -56,7 +55,7 @@ import numpy as np
 from flowcore import importing, messages
 from flowcore.recording import RecordingWriter
 from operators.swivel.in_dcnn import INDCNN, SETTLE, NoUpdateCNN, evaluate, load_trajectories
-from operators.swivel.in_dcnn_op import INDCNNParams
+from operators.swivel.in_dcnn_op import INDCNNParams, configured
 
 PACKAGE, VERSION = "bvhTools", "1.6.0"
 CAPTURES = {"A": "testBvhFiles/test.bvh", "B": "testBvhFiles/test2.bvh"}
@@ -67,13 +66,7 @@ SYNTHETIC = Path(__file__).resolve().parent.parent / "recordings" / "swivel.mcap
 
 def default_update(seed: int) -> INDCNN:
     """IN-DCNN configured as the ``in_dcnn`` operator's defaults configure it."""
-    defaults = INDCNNParams()
-    shared = {
-        name: getattr(defaults, name)
-        for name in inspect.signature(INDCNN).parameters
-        if name in INDCNNParams.model_fields and name != "seed"
-    }
-    return INDCNN(**shared, seed=seed)
+    return configured(INDCNNParams(seed=seed))
 
 
 MODELS = {

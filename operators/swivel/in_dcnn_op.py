@@ -75,6 +75,23 @@ class INDCNNParams(Params):
         return self
 
 
+OPERATOR_PARAMETERS = ("weights", "train_samples", "takeover", "takeover_samples")
+"""The parameters of :class:`INDCNNParams` that are the operator's own; every other one is the method's."""
+
+
+def configured(params: INDCNNParams):
+    """The method, :class:`operators.swivel.in_dcnn.INDCNN`, untrained, with the method's parameters of ``params``
+    (all but :data:`OPERATOR_PARAMETERS`): what the operator runs.
+
+    >>> model = configured(INDCNNParams(zeta=7))
+    >>> model.rule, model.strategy.trigger, model.strategy.zeta
+    ('guarded', 'page_hinkley', 7)
+    """
+    from operators.swivel.in_dcnn import INDCNN  # torch: imported to run, not to check a pipeline
+
+    return INDCNN(**params.model_dump(exclude=set(OPERATOR_PARAMETERS)))
+
+
 @dataclass
 class Training:
     """An update of ``update: paper`` from its trigger to its takeover: the FC layer trains on a thread of its
@@ -161,28 +178,8 @@ class INDCNNOperator(Operator):
     Params = INDCNNParams
 
     def setup(self) -> None:
-        from operators.swivel.in_dcnn import INDCNN  # torch: imported to run, not to check a pipeline
-
         p = self.params
-        self.model = INDCNN(
-            update=p.update,
-            trigger=p.trigger,
-            xi=p.xi,
-            zeta=p.zeta,
-            quantile=p.quantile,
-            drift_window=p.drift_window,
-            fc_epochs=p.fc_epochs,
-            incremental_loss=p.incremental_loss,
-            subset_dropout=p.subset_dropout,
-            prior=p.prior,
-            span=p.span,
-            margin=p.margin,
-            min_samples=p.min_samples,
-            max_samples=p.max_samples,
-            pool_size=p.pool_size,
-            expansion=p.expansion,
-            seed=p.seed,
-        )
+        self.model = configured(p)
         if p.train_samples is None:
             self.model.load(p.weights)
         self.training_set: list[tuple[list, float]] = []
