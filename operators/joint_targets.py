@@ -69,7 +69,7 @@ class JointTargetsOperator(Operator):
 
     References
     ----------
-    The README's "Robots" section: the generator of joint targets of pipelines/robot_demo.yaml.
+    docs/methods.md, "Robots": the generator of joint targets of pipelines/robot_demo.yaml.
     """
 
     outputs = {"out": "JointState"}

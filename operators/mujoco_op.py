@@ -181,7 +181,7 @@ class MujocoOperator(Operator):
 
     References
     ----------
-    README.md, "Robots"; MuJoCo documentation, "Simulation" (``mj_step``) and the references of
+    docs/methods.md, "Robots"; MuJoCo documentation, "Simulation" (``mj_step``) and the references of
     :class:`operators.mujoco_sim.ArmSimulator`.
     """
 

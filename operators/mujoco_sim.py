@@ -82,7 +82,7 @@ class ArmSimulator:
 
     References
     ----------
-    README.md, "Robots". MuJoCo documentation: ``intvelocity`` and ``velocity`` actuators; body ``gravcomp`` and
+    docs/methods.md, "Robots". MuJoCo documentation: ``intvelocity`` and ``velocity`` actuators; body ``gravcomp`` and
     joint ``actuatorgravcomp`` and ``actuatorfrcrange`` (XML reference); ``mjData.qfrc_applied`` and the disable
     flag ``mjDSBL_ACTUATION`` (API reference, ``mjtDisableBit``).
     """

@@ -203,3 +203,11 @@ operators:
     sink = runtime.runners[0]
     assert sink.stats.invalid == 1 and [t for _, t, _ in sink.operator.seen] == [124_000_000]
     assert any(f"input 'a' key '{namespace}/x' at event time 123000000:" in line for line in lines), lines
+
+
+def test_the_layout_names_every_module_of_the_runtime():
+    """docs/methods.md, Layout: 'the runtime, a package of modules named for their jobs (...)', every one of them."""
+    row = next(line for line in page("methods.md").splitlines() if line.startswith("| `flowcore/` |"))
+    listed = re.findall(r"`(\w+)`", row.partition("named for their jobs (")[2].partition(")")[0])
+    modules = {path.stem for path in (ROOT / "flowcore" / "runtime").glob("*.py")} - {"__init__"}
+    assert sorted(listed) == sorted(modules), set(listed) ^ modules

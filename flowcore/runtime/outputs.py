@@ -23,7 +23,7 @@ if TYPE_CHECKING:
 
 PUNCTUATE_EVERY = 16  # samples emitted (or handled, emitting none) between watermarks on idle outputs
 CHECK_FIRST = 64  # an output's first samples are validated on every emit
-CHECK_EVERY = 16  # later, one in this many: validating a payload costs more than encoding it (README, Faults)
+CHECK_EVERY = 16  # later, one in this many: validating costs more than encoding (docs/pipelines.md, Faults)
 
 
 class InvalidEmit(messages.InvalidPayload):
