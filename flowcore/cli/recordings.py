@@ -1,0 +1,250 @@
+"""``flow replay``, ``flow inspect``, ``flow view`` and ``flow recover``: a recording played onto Zenoh, described,
+shown as Rerun views, and made whole after a cut."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from flowcore import bus, files, pipeline, recording
+from flowcore.cli.common import FAILED, INVALID, OK, seconds, view_errors
+from flowcore.progress import ProgressBar
+from flowcore.recording import RecordingError
+
+REPLAY_FLAGS = {
+    "start_s": "--start",
+    "end_s": "--end",
+    "parameter 'rate'": "--rate",
+    "parameter 'keys'": "--keys",
+    "; `flow operators replay` lists its parameters": "; `flow replay --help` lists them",
+}
+INSPECT_CODES = (
+    "exit status: 0 the file is complete, 1 it is cut short or damaged (what is whole is listed), 2 unreadable"
+)
+
+
+def cmd_replay(args) -> int:
+    from flowcore.runtime import run_pipeline
+
+    params = {"path": args.file, "rate": args.rate, "loop": args.loop, "start_s": args.start}
+    if args.keys:
+        params["keys"] = args.keys
+    if args.end is not None:
+        params["end_s"] = args.end
+    text = yaml.safe_dump({"name": "replay", "operators": [{"name": "replay", "type": "replay", "params": params}]})
+    try:
+        loaded = pipeline.loads(
+            text, "flow replay"
+        )  # YAML's own writer: a float as JSON writes it (1e+20) reads as text
+    except pipeline.PipelineError as error:
+        for problem in error.problems:
+            print(f"flow replay: {_in_flags(problem.message)}", file=sys.stderr)
+        return INVALID
+    try:
+        return run_pipeline(loaded, summary=not args.quiet)
+    except bus.BusError as error:
+        print(error, file=sys.stderr)
+        return FAILED
+
+
+def _in_flags(message: str) -> str:
+    """A problem of the replay operator's parameters in the words of `flow replay`'s flags, which set them."""
+    for parameter, flag in REPLAY_FLAGS.items():
+        message = message.replace(parameter, flag)
+    return message
+
+
+def _rate(text: str) -> float | str:
+    if text == "max":
+        return text
+    try:
+        return seconds(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"'{text}' is no rate: give a factor of real time (1.0) or max") from None
+
+
+def cmd_inspect(args) -> int:
+    try:
+        info = recording.inspect(args.file)
+    except RecordingError as error:
+        print(f"flow inspect: {error}", file=sys.stderr)
+        return INVALID
+    print(info)
+    return OK if info.complete else FAILED
+
+
+def cmd_view(args) -> int:
+    source = Path(args.file)
+    inputs = {args.file: "the file it views"}
+    if source.suffix == ".rrd":
+        return _picture(args, source, inputs)
+    return _convert(args, source, inputs)
+
+
+def _picture(args, rrd: Path, inputs: dict[str, str]) -> int:
+    """``flow view FILE.rrd --screenshot PNG``: an .rrd is Rerun's own file, which views already; pictured only."""
+    if given := [
+        flag for flag, value in (("--spawn", args.spawn), ("--connect", args.connect), ("-o", args.output)) if value
+    ]:
+        print(
+            f"flow view {rrd}: {' and '.join(given)} convert{'s' * (len(given) == 1)} a .mcap recording; an "
+            f".rrd is Rerun's own file: open it with `rerun {rrd}` (or `flow view {rrd} --screenshot PNG`)",
+            file=sys.stderr,
+        )
+        return INVALID
+    if not rrd.exists():
+        print(f"{rrd}: no such file; give an existing .rrd, or the .mcap recording to convert", file=sys.stderr)
+        return INVALID
+    if not args.screenshot:
+        print(
+            f"flow view {rrd}: an .rrd is Rerun's own file, already views; open it with `rerun {rrd}`, or "
+            f"picture it with `flow view {rrd} --screenshot {rrd.with_suffix('.png')}`",
+            file=sys.stderr,
+        )
+        return INVALID
+    if _screenshot_refused(args.screenshot, inputs):
+        return INVALID
+    return _screenshot(rrd, args.screenshot, inputs)
+
+
+def _convert(args, source: Path, inputs: dict[str, str]) -> int:
+    """``flow view FILE.mcap``: the recording's views (:func:`~flowcore.viewer.destination.recording_views`) saved
+    to an .rrd or sent to a viewer, with a progress bar; then pictured, with ``--screenshot``."""
+    from flowcore.viewer.convert import view
+    from flowcore.viewer.destination import DestinationError, recording_views
+
+    try:
+        config = recording_views(source, spawn=args.spawn, connect=args.connect, output=args.output, inputs=inputs)
+    except DestinationError as error:
+        print(error, file=sys.stderr)
+        return INVALID
+    if config.mode == "save":
+        inputs[config.path] = "the .rrd it writes"
+    if args.screenshot and _screenshot_refused(args.screenshot, inputs):  # before anything is converted
+        return INVALID
+    progress = _Progress(source.name)
+    try:
+        report = view(source, config, progress=progress)
+    except (RecordingError, *view_errors()) as error:
+        print(error, file=sys.stderr)
+        return INVALID
+    progress.close()
+    print(report)
+    if not args.screenshot:
+        return OK
+    if report.rrd is None:
+        print("flow view --screenshot needs an .rrd: leave out --spawn/--connect", file=sys.stderr)
+        return INVALID
+    return _screenshot(report.rrd, args.screenshot, inputs)
+
+
+class _Progress:
+    """A conversion's progress bar on stderr, started once the conversion says how many samples it has, where
+    stderr is a terminal (:meth:`~flowcore.progress.ProgressBar.wanted`)."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.bar = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None and ProgressBar.wanted(sys.stderr):
+            self.bar = ProgressBar(sys.stderr, self.name, 0, total, scale=1, unit="samples")
+        if self.bar is not None:
+            self.bar.update(done, done, time.monotonic())
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _screenshot(rrd: Path, png: str, inputs: dict[str, str]) -> int:
+    """``rrd`` rendered to ``png`` (headless), and said; 1 where it could not be."""
+    from flowcore.viewer.screenshot import ScreenshotError, screenshot
+
+    try:
+        print(f"screenshot: {screenshot(rrd, png, inputs=inputs)}")
+    except ScreenshotError as error:
+        print(error, file=sys.stderr)
+        return FAILED
+    return OK
+
+
+def _screenshot_refused(png: str, inputs: dict[str, str]) -> bool:
+    """Whether ``flow view --screenshot PNG`` must not write ``png`` (one of ``inputs``, a folder, a file other than
+    a PNG: :mod:`flowcore.files`); said in one line."""
+    from flowcore.viewer.screenshot import ScreenshotError, check_target
+
+    try:
+        check_target(png, inputs)
+    except ScreenshotError as error:
+        print(f"flow view {error}", file=sys.stderr)
+        return True
+    return False
+
+
+def cmd_recover(args) -> int:
+    replacing = files.replaces(args.output)
+    try:
+        report = recording.recover(args.input, args.output)
+    except RecordingError as error:
+        print(f"flow recover: {error}", file=sys.stderr)
+        return INVALID
+    except OSError as error:
+        print(f"flow recover: {args.output}: cannot write: {error.strerror}", file=sys.stderr)
+        return INVALID
+    state = "it was complete" if report.complete else f"it was cut at byte {report.stopped_at}: {report.reason}"
+    replaced = " (the earlier recording there replaced)" if replacing else ""
+    print(f"{args.output}{replaced}: {report.recovered} messages recovered from {args.input}; {state}")
+    return OK
+
+
+def add_commands(sub) -> None:
+    """Add ``replay``, ``inspect``, ``view`` and ``recover`` to the ``flow`` command's subcommands."""
+    replay = sub.add_parser("replay", help="publish a recording onto Zenoh, on its recorded keys")
+    replay.add_argument("file", help="MCAP recording (flowcore's or a ROS 2 bag)")
+    replay.add_argument("--rate", type=_rate, default=1.0, help="1.0 real time (default), any factor, or max")
+    replay.add_argument("--keys", nargs="+", metavar="KEYEXPR", help="play only these recorded keys")
+    replay.add_argument("--loop", action="store_true", help="play again and again until Ctrl-C")
+    replay.add_argument("--start", type=float, default=0.0, help="skip this many seconds of the recording")
+    replay.add_argument("--end", type=float, help="stop this many seconds after its start")
+    replay.add_argument("--quiet", action="store_true", help="no summary table at the end")
+    replay.set_defaults(func=cmd_replay)
+
+    inspect = sub.add_parser(
+        "inspect", help="channels, types, counts, rates, time range; complete or cut", epilog=INSPECT_CODES
+    )
+    inspect.add_argument("file")
+    inspect.set_defaults(func=cmd_inspect)
+
+    show = sub.add_parser("view", help="a recording (.mcap) as Rerun views: an .rrd, a viewer, a screenshot")
+    show.add_argument("file", help="MCAP recording, or an .rrd to screenshot")
+    show.add_argument(
+        "-o",
+        "--output",
+        metavar="FILE.rrd",
+        help="the .rrd to write (default: beside the recording); "
+        "an earlier .rrd there is replaced once the new one is complete, any other file refused",
+    )
+    where = show.add_mutually_exclusive_group()
+    where.add_argument("--spawn", action="store_true", help="open a viewer (needs a display)")
+    where.add_argument("--connect", metavar="URL", help="send to a running viewer")
+    show.add_argument(
+        "--screenshot",
+        metavar="PNG",
+        help="render the views to an image, headless (needs Vulkan); "
+        "never over the recording, the .rrd or a file other than a PNG",
+    )
+    show.set_defaults(func=cmd_view)
+
+    recover = sub.add_parser("recover", help="rewrite a cut recording (kill -9, partial copy) as a complete file")
+    recover.add_argument("input")
+    recover.add_argument(
+        "output",
+        help="the complete file to write: never the input; an earlier recording there is "
+        "replaced once the new one is whole, any other file refused",
+    )
+    recover.set_defaults(func=cmd_recover)
