@@ -197,6 +197,16 @@ def _check_keys(
 ) -> None:
     """Each key has one publisher, each input a key that something publishes (or may: ``unresolved``) with the
     type it takes; then the loop rules."""
+    producers = _producers(spec, data, nodes, problems)
+    external = _external(spec, data, producers, problems)
+    _check_inputs(spec, data, nodes, producers, external, unresolved, problems)
+    _check_loops(spec, data, nodes, producers, problems)
+
+
+def _producers(
+    spec: PipelineSpec, data: LineDict, nodes: list[Node], problems: Problems
+) -> dict[str, tuple[Node, str]]:
+    """Each published key -> its operator and output port; a key published twice is a problem (the first kept)."""
     producers: dict[str, tuple[Node, str]] = {}
     for node in nodes:
         here = data["operators"][spec.operators.index(node.spec)]
@@ -210,6 +220,13 @@ def _check_keys(
                 )
             else:
                 producers[key] = (node, port)
+    return producers
+
+
+def _external(
+    spec: PipelineSpec, data: LineDict, producers: dict[str, tuple[Node, str]], problems: Problems
+) -> dict[str, str]:
+    """The pipeline's external keys, in full, -> their types: each a known type, and published by no operator."""
     external = {full_key(spec.namespace, k): v for k, v in spec.external.items()}
     for key, type_name in spec.external.items():
         if type_name not in messages.names():
@@ -224,6 +241,20 @@ def _check_keys(
                 f"'{producer[0].name}.{producer[1]}' too; a key has one publisher: drop it "
                 f"from 'external' or give the output its own key",
             )
+    return external
+
+
+def _check_inputs(
+    spec: PipelineSpec,
+    data: LineDict,
+    nodes: list[Node],
+    producers: dict[str, tuple[Node, str]],
+    external: dict[str, str],
+    unresolved: set[str],
+    problems: Problems,
+) -> None:
+    """Each input takes a key that an operator publishes or that is external (or may be: ``unresolved``), of the
+    type it takes; an any-type input takes the type of what it is wired to."""
     for node in nodes:
         here = data["operators"][spec.operators.index(node.spec)]
         for port, key in node.input_keys.items():
@@ -254,4 +285,3 @@ def _check_keys(
                     f"operator '{node.name}' input '{port}' takes {wanted} but key "
                     f"'{key}' carries {got}; connect a {wanted} output",
                 )
-    _check_loops(spec, data, nodes, producers, problems)

@@ -21,59 +21,79 @@ def _check_loops(
         return line_of(data["operators"][spec.operators.index(node.spec)], ("inputs", port))
 
     if loop := _find_loop(nodes, lambda node: _downstream(nodes, node, False)):
-        names = [node.name for node, _, _ in loop]
-        # the input to mark: one of an operator that has another input to be driven by, not its only one
-        first, port, _ = next((step for step in reversed(loop) if len(step[0].input_keys) > 1), loop[-1])
-        keys = ", ".join(f"{node.name}.{port} takes {node.spec.inputs[port].key}" for node, port, _ in loop)
-        problems.add(
-            line(first, port),
-            f"operators form a loop with no feedback input: "
-            f"{' -> '.join([names[-1]] + names)} ({keys}); mark the input that closes it, the "
-            f"one that takes what the loop's outputs caused (a measured state): 'inputs: {{{port}: "
-            f"{{key: {first.spec.inputs[port].key}, feedback: true}}}}'",
-        )
+        _no_feedback(loop, line, problems)
         return
     for node in nodes:
-        feedback = node.feedback
-        if feedback and feedback == set(node.input_keys):
-            problems.add(
-                line(node, sorted(feedback)[0]),
-                f"operator '{node.name}': every input is "
-                f"feedback; an operator ends when its other inputs end, so at least one must not "
-                f"be feedback (the targets, the stream that drives the loop)",
-            )
-        sources = {producers[node.input_keys[port]][0].name for port in feedback if node.input_keys[port] in producers}
-        if len(sources) > 1:
-            problems.add(
-                line(node, sorted(feedback)[0]),
-                f"operator '{node.name}': its feedback "
-                f"inputs come from {', '.join(sorted(sources))}; an operator's feedback inputs "
-                f"come from one producer, which answers each of its outputs (one loop an "
-                f"operator): close the other loop at another operator",
-            )
-        for port in sorted(feedback):
-            key = node.input_keys[port]
-            producer = producers[key][0] if key in producers else None
-            if producer is None or not _reaches(nodes, node, producer):
-                problems.add(
-                    line(node, port),
-                    f"operator '{node.name}' input '{port}' is feedback "
-                    f"but closes no loop: nothing it emits comes back on key "
-                    f"'{node.spec.inputs[port].key}'; drop "
-                    f"'feedback: true' or wire the loop",
-                )
-                continue
-            node.loop_outputs |= {
-                out_port
-                for out_port, out_key in node.output_keys.items()
-                if any(
-                    _reaches(nodes, consumer, producer)
-                    for consumer, _, taken in _downstream(nodes, node, True)
-                    if taken == out_key
-                )
-            }
+        _check_feedback(node, nodes, producers, line, problems)
     for node in nodes:
         node.in_loop = any(_reaches(nodes, consumer, node) for consumer, _, _ in _downstream(nodes, node, True))
+
+
+def _no_feedback(
+    loop: list[tuple[Node, str, str]], line: Callable[[Node, str], int | None], problems: Problems
+) -> None:
+    """Say that the operators of ``loop`` (each with the input that takes the one before) form a loop with no
+    feedback input, at the input to mark."""
+    names = [node.name for node, _, _ in loop]
+    # the input to mark: one of an operator that has another input to be driven by, not its only one
+    first, port, _ = next((step for step in reversed(loop) if len(step[0].input_keys) > 1), loop[-1])
+    keys = ", ".join(f"{node.name}.{port} takes {node.spec.inputs[port].key}" for node, port, _ in loop)
+    problems.add(
+        line(first, port),
+        f"operators form a loop with no feedback input: "
+        f"{' -> '.join([names[-1]] + names)} ({keys}); mark the input that closes it, the "
+        f"one that takes what the loop's outputs caused (a measured state): 'inputs: {{{port}: "
+        f"{{key: {first.spec.inputs[port].key}, feedback: true}}}}'",
+    )
+
+
+def _check_feedback(
+    node: Node,
+    nodes: list[Node],
+    producers: dict[str, tuple[Node, str]],
+    line: Callable[[Node, str], int | None],
+    problems: Problems,
+) -> None:
+    """Check ``node``'s feedback inputs (not all of its inputs, from one producer, each closing a loop) and mark
+    the outputs that come back to them (:attr:`Node.loop_outputs`)."""
+    feedback = node.feedback
+    if feedback and feedback == set(node.input_keys):
+        problems.add(
+            line(node, sorted(feedback)[0]),
+            f"operator '{node.name}': every input is "
+            f"feedback; an operator ends when its other inputs end, so at least one must not "
+            f"be feedback (the targets, the stream that drives the loop)",
+        )
+    sources = {producers[node.input_keys[port]][0].name for port in feedback if node.input_keys[port] in producers}
+    if len(sources) > 1:
+        problems.add(
+            line(node, sorted(feedback)[0]),
+            f"operator '{node.name}': its feedback "
+            f"inputs come from {', '.join(sorted(sources))}; an operator's feedback inputs "
+            f"come from one producer, which answers each of its outputs (one loop an "
+            f"operator): close the other loop at another operator",
+        )
+    for port in sorted(feedback):
+        key = node.input_keys[port]
+        producer = producers[key][0] if key in producers else None
+        if producer is None or not _reaches(nodes, node, producer):
+            problems.add(
+                line(node, port),
+                f"operator '{node.name}' input '{port}' is feedback "
+                f"but closes no loop: nothing it emits comes back on key "
+                f"'{node.spec.inputs[port].key}'; drop "
+                f"'feedback: true' or wire the loop",
+            )
+            continue
+        node.loop_outputs |= {
+            out_port
+            for out_port, out_key in node.output_keys.items()
+            if any(
+                _reaches(nodes, consumer, producer)
+                for consumer, _, taken in _downstream(nodes, node, True)
+                if taken == out_key
+            )
+        }
 
 
 def _downstream(nodes: list[Node], node: Node, through_feedback: bool) -> list[tuple[Node, str, str]]:

@@ -114,44 +114,9 @@ class _Scan:
         """Note one top-level record at ``position`` (in what is kept); chunks are opened for their schemas,
         channels and message times, and a chunk that fails leaves nothing noted."""
         if opcode == Opcode.CHUNK:
-            chunk, data = _chunk_records(body)
-            before = (
-                dict(self.summary.schemas),
-                dict(self.summary.channels),
-                {channel: list(times) for channel, times in self.times.items()},
-            )
-            offset = 0
-            try:
-                while offset < len(data):
-                    inner, inner_length = struct.unpack_from("<BQ", data, offset)
-                    self._take(inner, data[offset + 9 : offset + 9 + inner_length], -1)
-                    offset += 9 + inner_length
-            except _DAMAGE:
-                self.summary.schemas, self.summary.channels, self.times = before
-                raise
-            self.chunk_count += 1
-            self.summary.chunk_indexes.append(
-                ChunkIndex(
-                    message_start_time=chunk.message_start_time,
-                    message_end_time=chunk.message_end_time,
-                    chunk_start_offset=position,
-                    chunk_length=9 + len(body),
-                    message_index_offsets={},
-                    message_index_length=0,
-                    compression=chunk.compression,
-                    compressed_size=len(chunk.data),
-                    uncompressed_size=chunk.uncompressed_size,
-                )
-            )
+            self._take_chunk(body, position)
         elif opcode == Opcode.MESSAGE:
-            channel_id, _, log_time = struct.unpack_from("<HIQ", body)
-            if channel_id not in self.summary.channels:
-                self._lend_channel(channel_id)
-            times = self.times.get(channel_id)
-            if times is None:
-                self.times[channel_id] = [log_time, log_time, 1]
-            else:
-                times[0], times[1], times[2] = min(times[0], log_time), max(times[1], log_time), times[2] + 1
+            self._take_message(body)
         elif opcode == Opcode.HEADER:  # read, so that what recover keeps opens in a reader, which reads it first
             if position != len(MAGIC):
                 raise McapError(f"a header record at byte {position}; the only one follows the magic bytes")
@@ -163,18 +128,7 @@ class _Scan:
             channel = Channel.read(_stream(body))
             self.summary.channels[channel.id] = channel
         elif opcode == Opcode.ATTACHMENT:
-            attachment = Attachment.read(_stream(body))
-            self.summary.attachment_indexes.append(
-                AttachmentIndex(
-                    position,
-                    9 + len(body),
-                    attachment.log_time,
-                    attachment.create_time,
-                    len(attachment.data),
-                    attachment.name,
-                    attachment.media_type,
-                )
-            )
+            self._take_attachment(body, position)
         elif opcode == Opcode.METADATA:
             metadata = Metadata.read(_stream(body))
             self.metadata.append(metadata)
@@ -183,6 +137,64 @@ class _Scan:
             MessageIndex.read(_stream(body))
         elif opcode in _SUMMARY_ONLY or (opcode < _PRIVATE_OPCODES and _opcode_name(opcode).startswith("unknown")):
             raise McapError(f"a {_opcode_name(opcode)} record in the data section, where none belongs")
+
+    def _take_chunk(self, body: bytes, position: int) -> None:
+        """Note a chunk at ``position`` and the records in it; one of them damaged leaves nothing of it noted."""
+        chunk, data = _chunk_records(body)
+        before = (
+            dict(self.summary.schemas),
+            dict(self.summary.channels),
+            {channel: list(times) for channel, times in self.times.items()},
+        )
+        offset = 0
+        try:
+            while offset < len(data):
+                inner, inner_length = struct.unpack_from("<BQ", data, offset)
+                self._take(inner, data[offset + 9 : offset + 9 + inner_length], -1)
+                offset += 9 + inner_length
+        except _DAMAGE:
+            self.summary.schemas, self.summary.channels, self.times = before
+            raise
+        self.chunk_count += 1
+        self.summary.chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=chunk.message_start_time,
+                message_end_time=chunk.message_end_time,
+                chunk_start_offset=position,
+                chunk_length=9 + len(body),
+                message_index_offsets={},
+                message_index_length=0,
+                compression=chunk.compression,
+                compressed_size=len(chunk.data),
+                uncompressed_size=chunk.uncompressed_size,
+            )
+        )
+
+    def _take_message(self, body: bytes) -> None:
+        """Count a message in its channel's times (first, last, count); its channel lent where none was read."""
+        channel_id, _, log_time = struct.unpack_from("<HIQ", body)
+        if channel_id not in self.summary.channels:
+            self._lend_channel(channel_id)
+        times = self.times.get(channel_id)
+        if times is None:
+            self.times[channel_id] = [log_time, log_time, 1]
+        else:
+            times[0], times[1], times[2] = min(times[0], log_time), max(times[1], log_time), times[2] + 1
+
+    def _take_attachment(self, body: bytes, position: int) -> None:
+        """Index an attachment at ``position`` (its record read whole: a damaged one raises)."""
+        attachment = Attachment.read(_stream(body))
+        self.summary.attachment_indexes.append(
+            AttachmentIndex(
+                position,
+                9 + len(body),
+                attachment.log_time,
+                attachment.create_time,
+                len(attachment.data),
+                attachment.name,
+                attachment.media_type,
+            )
+        )
 
     def _lend_channel(self, channel_id: int) -> None:
         """The channel (and its schema) of a message whose channel record was in a skipped part, from the file's
