@@ -6,7 +6,8 @@ Its modules, each named for its job:
 - :mod:`~flowcore.runtime.process`: the runtime of one process (:class:`Runtime`), its start, watch and close;
 - :mod:`~flowcore.runtime.context`: what the parts of one process's run share (:class:`~flowcore.runtime.context.RunContext`);
 - :mod:`~flowcore.runtime.runner`: one operator on its own thread, its lifecycle and error policy;
-- :mod:`~flowcore.runtime.inputs`: input ports and merging them (event time, arrival, feedback);
+- :mod:`~flowcore.runtime.inputs`: input ports, each sample folded into its port's state and checked;
+- :mod:`~flowcore.runtime.merge`: merging them into the stream the handler gets (event time, arrival, feedback);
 - :mod:`~flowcore.runtime.outputs`: emitting, punctuating and ending outputs;
 - :mod:`~flowcore.runtime.credit`: how far a producer may run ahead of its block consumers;
 - :mod:`~flowcore.runtime.handoff`: the hand-off between operators of one process;

@@ -1,11 +1,6 @@
-"""Inputs: an operator's input ports, and the samples its handler gets from them.
-
-One input gives its samples as they come. Several are merged by event time (``order: event_time``, the default),
-ties broken by port order: an input's watermark is the latest time it is known to have passed (its last sample, or a
-watermark punctuation that a producer sends on an output it has left idle for a while, so a merge never waits on a
-producer that is blocked behind it), and the merge takes the earliest head once every other input has a head or a
-watermark past it. Feedback inputs take part in that merge by the loop's rule (:mod:`flowcore.runtime.loops`).
-``order: arrival`` takes them as they come, for live sensors, where waiting for a silent input would stall.
+"""Inputs: an operator's input ports, each sample folded into its port's state (watermark, end, sequence,
+credit) and checked (its type, its producer) as it comes; :mod:`flowcore.runtime.merge` merges the ports' samples
+into the one stream the handler gets.
 
 An input's channel is a Zenoh subscriber (a bounded FifoChannel for ``block``, a RingChannel for ``drop_oldest``:
 the newest win, gaps in sequence numbers count the drops), or a :class:`~flowcore.runtime.handoff.Handoff` from an
@@ -15,8 +10,6 @@ the operator's thread blocks in ``recv``.
 
 from __future__ import annotations
 
-import queue
-import threading
 import time
 from collections import deque
 from dataclasses import InitVar, dataclass, field
@@ -27,14 +20,13 @@ import zenoh
 from flowcore import messages
 from flowcore.runtime.credit import ACKNOWLEDGEMENTS_PER_QUEUE, UNLIMITED
 from flowcore.runtime.stats import Reports, Stats
-from flowcore.wire import DATA, END, HEADER, NEVER, WATERMARK, Sample, header_of, received, samples_lost
+from flowcore.wire import DATA, END, HEADER, NEVER, WATERMARK, Sample, received, samples_lost
 
 if TYPE_CHECKING:
     from flowcore.pipeline import Node
     from flowcore.runtime.context import RunContext
     from flowcore.runtime.loops import Loop
 
-RAN_DRY = object()  # what an arrival merge's reader hands over when its input has nothing queued
 PARKED = object()
 """What an operator's samples give on a shared thread (:mod:`flowcore.runtime.shared_thread`) where it would block
 for input: its thread runs another operator meanwhile, and asks again once :attr:`Inputs.parked_on` holds a sample."""
@@ -114,22 +106,9 @@ class Wait:
     since: float
 
 
-class Relay:
-    """An input's channel in an arrival merge: the one sample its reader thread has just taken from the input's
-    own channel, for the merge's thread to fold at once."""
-
-    __slots__ = ("sample",)
-
-    def __init__(self):
-        self.sample = None
-
-    def try_recv(self):
-        sample, self.sample = self.sample, None
-        return sample
-
-
 class Inputs:
-    """An operator's inputs, and the stream of samples its handler gets (:meth:`samples`)."""
+    """An operator's inputs: each one's samples as they come (:meth:`stream`), folded into its state, and what its
+    thread waits on; :func:`flowcore.runtime.merge.samples` makes of them the stream its handler gets."""
 
     def __init__(
         self, context: RunContext, node: Node, inputs: list[Input], loop: Loop | None, stats: Stats, report: Reports
@@ -146,15 +125,6 @@ class Inputs:
             None  # an arrival merge on a shared thread: its inputs, in the order they got a sample
         )
 
-    def samples(self):
-        """What the handler gets: the one input's samples (None for one that only moved its state: nothing to
-        merge, the fast path), or the inputs' merged."""
-        if len(self.inputs) == 1:
-            return self._stream(self.inputs[0], before_waiting=self.acknowledge_all)
-        if self.order == "arrival":
-            return self._arrivals_in_turn() if self.shared else self._arrivals()
-        return self._in_time_order()
-
     def acknowledge_all(self) -> None:
         """Before this operator blocks for input, tell each producer how far it has taken: one held back by what
         it has taken goes on. Without it, a producer with credit for fewer samples than the inputs' quarter queue
@@ -169,7 +139,7 @@ class Inputs:
         for source in self.inputs:
             source.release()
 
-    def _stream(self, source: Input, channel: Any = None, before_waiting: Callable[[], None] | None = None):
+    def stream(self, source: Input, channel: Any = None, before_waiting: Callable[[], None] | None = None):
         """The input's samples as its channel (or ``channel``: an arrival merge's relay) gives them, each folded
         into the input's state (its watermark, its end): a Sample for each that carries data, None for one that only
         moves the state. A channel gives Zenoh samples or handed-over (header, payload). What is queued is taken
@@ -296,125 +266,3 @@ class Inputs:
             return source.channel.recv()
         finally:
             self.awaiting = None
-
-    def _in_time_order(self):
-        """The inputs' samples merged by event time: the earliest head that no input can still undercut, pulling
-        as needed. A feedback input that has answered everything the operator sent round its loop cannot undercut
-        any head, and is not pulled (it would wait for an output the operator has yet to make); once the other
-        inputs have ended, its samples later than their end are dropped and counted (:mod:`flowcore.runtime.loops`)."""
-        inputs, loop = self.inputs, self.loop
-        driving = [source for source in inputs if not source.feedback]
-        streams = {source.port: self._stream(source, before_waiting=self.acknowledge_all) for source in inputs}
-        end = None  # once the inputs that drive the loop have all ended: the latest of their ends
-        while True:
-            best, best_index = None, -1
-            for index, source in enumerate(inputs):
-                if source.head is not None and (best is None or source.head.time_ns < best.head.time_ns):
-                    best, best_index = source, index
-            lagging = None  # of the inputs that could still undercut, the one furthest behind
-            for index, source in enumerate(inputs):
-                if source.head is not None or source.ended:
-                    continue
-                watermark = source.watermark
-                if best is not None and (
-                    watermark > best.head.time_ns or (watermark == best.head.time_ns and index > best_index)
-                ):
-                    continue  # it has passed the best head
-                if source.feedback and watermark > loop.last_output:
-                    continue  # the loop has settled: what comes next on it answers an output still to be made
-                if lagging is None or watermark < lagging.watermark:
-                    lagging = source
-            if lagging is not None:  # pulling another would wait on a producer blocked on this one's full queue
-                lagging.head = sample = next(streams[lagging.port])
-                if sample is PARKED:  # on a shared thread, nothing queued for it yet
-                    lagging.head = None
-                    yield PARKED
-                    continue
-                if sample is not None and lagging.feedback and not loop.answers(sample.time_ns):
-                    lagging.head = None
-                    loop.early_feedback += 1
-                    self.report(
-                        "early feedback",
-                        f"feedback input '{lagging.port}' key '{lagging.key}': a sample "
-                        f"at event time {sample.time_ns}, no later than the oldest output still waiting for "
-                        f"its answer (event time {loop.pending[0][0]}); refused and counted. A loop's delay must "
-                        f"be positive, one answer to each output: whatever takes an output of event time t "
-                        f"emits one sample later than t (a plant's step)",
-                    )
-                continue
-            if best is None:
-                return
-            sample, best.head = best.head, None
-            if best.feedback:
-                if end is None and all(source.ended for source in driving):
-                    end = max(source.watermark for source in driving)
-                if end is not None and sample.time_ns > end:
-                    loop.after_end += 1  # after the end of what drives the loop
-                    continue
-            yield sample
-
-    def _arrivals(self):
-        """The inputs' samples as they arrive: each input has a reader thread that takes its samples from its
-        channel, and this thread folds them (:meth:`_stream`, through a :class:`Relay`), in the order they came. It ends when the inputs that
-        are not feedback have ended; what is still coming back round a loop then is not taken."""
-        arrived: queue.SimpleQueue = queue.SimpleQueue()
-
-        def read(source: Input) -> None:
-            channel = source.channel
-            try:
-                while True:  # CPython 3.11 specialises a function entered once only at unconditional jumps back
-                    if (zsample := channel.try_recv()) is None:
-                        arrived.put((source, RAN_DRY))  # this input's producer may be waiting for its credit
-                        zsample = channel.recv()
-                    arrived.put((source, zsample))
-                    if (zsample[0] if type(zsample) is tuple else header_of(zsample))[0] == END:
-                        return
-            except zenoh.ZError:
-                arrived.put((source, None))
-
-        relays = {source.port: Relay() for source in self.inputs}
-        streams = {source.port: self._stream(source, relays[source.port]) for source in self.inputs}
-        for source in self.inputs:
-            threading.Thread(
-                target=read, args=(source,), daemon=True, name=f"flowcore:{self.name}:{source.port}"
-            ).start()
-        open_inputs, loop = sum(not source.feedback for source in self.inputs), self.loop
-        while open_inputs:
-            source, zsample = arrived.get()
-            if zsample is RAN_DRY:  # all it had is folded: say so, whatever the other inputs bring
-                source.acknowledge_all()
-                continue
-            if zsample is None:
-                raise zenoh.ZError("session closed")
-            relays[source.port].sample = zsample
-            sample = next(streams[source.port])
-            if source.ended and not source.feedback:
-                open_inputs -= 1
-            if sample is not None:
-                if source.feedback:
-                    loop.answers(sample.time_ns)  # live, the loop's delay is the wall clock's: only its round trip
-                yield sample
-
-    def _arrivals_in_turn(self):
-        """:meth:`_arrivals` on a shared thread: the inputs' samples in the order they were queued for it (each
-        input's channel notes its sample in :attr:`arrivals`), with no reader threads. It ends when the inputs that
-        are not feedback have ended; what is still coming back round a loop then is not taken."""
-        arrivals, loop = self.arrivals, self.loop
-        streams = {source.port: self._stream(source) for source in self.inputs}
-        open_inputs = sum(not source.feedback for source in self.inputs)
-        while open_inputs:
-            if not arrivals:
-                self.acknowledge_all()
-                self.parked_on, self.parked_input = arrivals, None
-                yield PARKED
-                continue
-            source = arrivals.popleft()
-            sample = next(streams[source.port])
-            if sample is PARKED:  # a drop_oldest channel dropped the sample this arrival noted
-                continue
-            if source.ended and not source.feedback:
-                open_inputs -= 1
-            if sample is not None:
-                if source.feedback:
-                    loop.answers(sample.time_ns)
-                yield sample

@@ -16,6 +16,7 @@ import zenoh
 from flowcore.errors import RecordingError
 from flowcore.operator import Operator
 from flowcore.pipeline import Node, allowed_cpu
+from flowcore.runtime import merge
 from flowcore.runtime.credit import consumer_name
 from flowcore.runtime.handoff import Handoff
 from flowcore.runtime.inputs import PARKED, Input, Inputs
@@ -132,7 +133,7 @@ class Runner:
         handler call, so that the thread can run another of its operators."""
         operator, stats, outputs, shared = self.operator, self.stats, self.outputs, self.shared is not None
         clock, stopping, timings = time.perf_counter_ns, self.context.stop.is_set, stats.keep_timings()
-        for sample in self.inputs.samples():
+        for sample in merge.samples(self.inputs):
             if sample is None:
                 continue
             if sample is PARKED:

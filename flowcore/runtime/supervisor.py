@@ -146,7 +146,7 @@ class Supervisor:
                 watcher.undeclare()
             session.close()
         if self.print_summary:
-            self.log(self.summary())
+            self.log(pipeline_summary(self.pipeline, list(self.groups.values())))
         self.folder.cleanup()
         if self.interrupted is not None:
             return SIGNALLED + self.interrupted
@@ -313,21 +313,22 @@ class Supervisor:
         group.process.kill()
         group.process.wait()
 
-    def summary(self) -> str:
-        """One table for every operator of the pipeline, the lines below each group's, and a line per group that
-        failed or was restarted."""
-        rows, lines = [], []
-        for group in self.groups.values():
-            if group.summary:
-                rows += [tuple(row) for row in group.summary["rows"]]
-                lines += group.summary["lines"]
-        for group in self.groups.values():
-            if group.failures:
-                restarted = f", restarted {group.restarts} time{'s' * (group.restarts != 1)}" if group.restarts else ""
-                lines.append(f"group {group.name}: {'; '.join(group.failures)}{restarted}")
-        order = {node.name: index for index, node in enumerate(self.pipeline.nodes)}
-        rows.sort(key=lambda row: order.get(row[0], len(order)))
-        return "\n".join(([table([SUMMARY_HEADER] + rows)] if rows else []) + lines)
+
+def pipeline_summary(pipeline: Pipeline, groups: list[Group]) -> str:
+    """One table for every operator of ``pipeline``, from its ``groups``' summaries, the lines below each group's,
+    and a line per group that failed or was restarted."""
+    rows, lines = [], []
+    for group in groups:
+        if group.summary:
+            rows += [tuple(row) for row in group.summary["rows"]]
+            lines += group.summary["lines"]
+    for group in groups:
+        if group.failures:
+            restarted = f", restarted {group.restarts} time{'s' * (group.restarts != 1)}" if group.restarts else ""
+            lines.append(f"group {group.name}: {'; '.join(group.failures)}{restarted}")
+    order = {node.name: index for index, node in enumerate(pipeline.nodes)}
+    rows.sort(key=lambda row: order.get(row[0], len(order)))
+    return "\n".join(([table([SUMMARY_HEADER] + rows)] if rows else []) + lines)
 
 
 def _stopped(pid: int) -> bool:
