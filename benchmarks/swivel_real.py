@@ -1,7 +1,7 @@
 """Table I of Su et al. on real motion capture: two BVH captures of a person, imported with ``flow import``, the
 change of capture as the drift; beside it the same models on the synthetic recording, in one run.
 
-    python -m benchmarks.swivel_real [--seeds 5] [--cache DIR] [--quick]
+    python -m benchmarks.swivel_real [--seeds 5] [--cache DIR] [--quick] [--sequential | --compare-sequential]
 
 Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
 Manipulators", IEEE (Table I: RMSE of the swivel angle predicted from the 6-D hand pose, with incremental
@@ -36,7 +36,9 @@ Reported, mean +- std over seeds 0..N-1: the RMSE (rad) of each trajectory, befo
 the 150th sample after the drift on; the updates; and whether each update rule is below the never-updated
 model, on each trajectory and before and after its drift.
 
-``--quick``: one seed, 1000 training samples, the synthetic table left out: a smoke run.
+``--quick``: one seed, 1000 training samples, the synthetic table left out: a smoke run. The seeds' models run as
+Ray tasks (``benchmarks.seeds``), ``--sequential`` one after another in this process (the same numbers),
+``--compare-sequential`` both ways in one run.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.seeds import add_arguments, run_seeds
 from flowcore import importing, messages
 from flowcore.recording import RecordingWriter
 from operators.swivel.in_dcnn import INDCNN, SETTLE, NoUpdateCNN, evaluate, load_trajectories
@@ -165,21 +168,40 @@ def table_recording(data: dict[str, dict], train: int, path: Path) -> dict[str, 
     return {name: drift for name, (_, _, drift) in parts.items() if drift is not None}
 
 
-def run(recording: Path, trajectories: tuple[str, ...], seeds: int, train: int | None) -> dict:
-    """model -> trajectory -> quantity -> [per seed]."""
-    data = load_trajectories(recording)["train"]
+def run(recording: Path, trajectories: tuple[str, ...], seeds: int, train: int | None, options=None) -> dict:
+    """model -> trajectory -> quantity -> [per seed]; the seeds as ``options`` ask (:mod:`benchmarks.seeds`)."""
+    per_seed = run_seeds(seed_models, range(seeds), recording, trajectories, train, options=options, numbers=untimed)
     results = {}
-    for name, make in MODELS.items():
+    for name in MODELS:
         collected = {trajectory: {} for trajectory in trajectories}
-        for seed in range(seeds):
-            model = make(seed)
-            model.learn_many(data["X"][:train], data["y"][:train])
-            for trajectory, result in evaluate(model, recording, trajectories).items():
+        for models in per_seed:
+            for trajectory, result in models[name].items():
                 for quantity, value in result.items():
                     collected[trajectory].setdefault(quantity, []).append(value)
         results[name] = collected
-        print(f"    {name}: done", flush=True)
+    print(f"    {', '.join(MODELS)}: done", flush=True)
     return results
+
+
+def seed_models(seed: int, recording: Path, trajectories: tuple[str, ...], train: int | None) -> dict:
+    """One seed's models, each trained and streamed over ``trajectories``: model -> trajectory -> quantity."""
+    data = load_trajectories(recording)["train"]
+    results = {}
+    for name, make in MODELS.items():
+        model = make(seed)
+        model.learn_many(data["X"][:train], data["y"][:train])
+        results[name] = evaluate(model, recording, trajectories)
+    return results
+
+
+def untimed(models: dict) -> dict:
+    """A seed's results without the streams' wall times: what any run of the seed must repeat."""
+    return {
+        name: {
+            trajectory: {q: v for q, v in result.items() if q != "seconds"} for trajectory, result in streams.items()
+        }
+        for name, streams in models.items()
+    }
 
 
 def mean_std(values) -> str:
@@ -245,6 +267,7 @@ def main(argv=None) -> None:
         help="where the downloaded package and the captures are kept",
     )
     parser.add_argument("--quick", action="store_true", help="1 seed, 1000 training samples, no synthetic table")
+    add_arguments(parser)
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error("--seeds must be at least 1")
@@ -259,11 +282,11 @@ def main(argv=None) -> None:
             f"  split: train A[:{train}], heldout A[{train}:{train + HELD_OUT}], drift A[{train + HELD_OUT}:"
             f"{train + HELD_OUT + BEFORE_DRIFT}] + B (drift at sample {drifts['drift']}); seeds 0..{seeds - 1}"
         )
-        real = run(recording, ("heldout", "drift"), seeds, None)
+        real = run(recording, ("heldout", "drift"), seeds, None, args)
         print_table(f"Real captures (rad), mean ± std over {seeds} seeds", real, ("drift",), recording)
     if not args.quick:
         print("\nsynthetic recording (recordings/swivel.mcap), the same models")
-        synthetic = run(SYNTHETIC, ("test1", "test2", "test3", "test4"), seeds, None)
+        synthetic = run(SYNTHETIC, ("test1", "test2", "test3", "test4"), seeds, None, args)
         print_table(
             f"Synthetic recording (rad), mean ± std over {seeds} seeds", synthetic, ("test3", "test4"), SYNTHETIC
         )
