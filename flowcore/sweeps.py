@@ -341,18 +341,23 @@ def sweep(
 
 
 def execute(checked: Sweep, address: str | None = None, progress: bool | None = None, stream=sys.stderr) -> SweepResult:
-    """Run a checked sweep on Ray (started here unless it is running already, and then shut down again)."""
+    """Run a checked sweep on Ray (started here unless it is running already, and then shut down again);
+    :class:`ConnectionError` when Ray cannot be started or reached at ``address``."""
     ray = ray_module()
     target = files.check(
         checked.output / RESULTS, PARQUET, {checked.pipeline: "the pipeline the sweep runs"}, what="the sweep's table"
     )
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(
-            address=address,
-            log_to_driver=False,
-            **({} if address else {"include_dashboard": False, "_system_config": WORKERS}),
-        )
+        try:
+            ray.init(
+                address=address,
+                log_to_driver=False,
+                **({} if address else {"include_dashboard": False, "_system_config": WORKERS}),
+            )
+        except Exception as error:  # no cluster there, a token it refuses, another Ray: Ray's words, one line
+            said = next((line for line in str(error).splitlines() if line.strip()), type(error).__name__)
+            raise ConnectionError(f"cannot connect to Ray at {address or 'this machine'}: {said}") from None
     task = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_one)
     width = len(str(len(checked.runs) - 1))
     cwd = os.getcwd()
@@ -466,7 +471,8 @@ def add_command(sub) -> None:
 
 
 def cmd_sweep(args) -> int:
-    """Exit codes: 0 every run finished, 1 a run failed, 2 the sweep is invalid or Ray is missing, 130 Ctrl-C."""
+    """Exit codes: 0 every run finished, 1 a run failed, 2 the sweep is invalid, Ray is missing or its cluster
+    cannot be reached, 130 Ctrl-C."""
     try:
         ray_module()
         checked = load(args.file)
@@ -482,7 +488,7 @@ def cmd_sweep(args) -> int:
         checked = Sweep(checked.pipeline, checked.runs, checked.common, checked.metrics, Path(args.output))
     try:
         result = execute(checked, address=args.address)
-    except files.WriteRefused as error:
+    except (files.WriteRefused, ConnectionError) as error:
         print(f"flow sweep: {error}", file=sys.stderr)
         return 2
     print(result)

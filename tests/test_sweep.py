@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import io
+import os
+import re
+import secrets
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -148,6 +154,63 @@ def test_ctrl_c_cancels_every_run_and_exits_130(tmp_path):
         flow.kill()
     assert flow.returncode == 130, err
     assert "cancelled" in out and "Ctrl-C" in out  # the table says which runs were cut short
+
+
+def test_the_progress_line_counts_the_runs_done_failed_and_running(tmp_path):
+    slow = {"source.realtime": True, "source.rate_hz": 20, "source.count": 200, "sink.every": 1000}  # 10 s each
+    runs = [
+        {"gain.gain": 1e308, "source.amplitude": 10.0, "source.realtime": False},  # fails at its first sample
+        {"gain.gain": 1.0},
+        {"gain.gain": 2.0},  # starts when the failed one has ended: two slow runs at once on the two CPUs
+    ]
+    stream = io.StringIO()
+    result = sweeps.execute(sweeps.check(HELLO, runs, slow, {}, tmp_path / "sweep"), progress=True, stream=stream)
+    assert [row["status"] for row in result.rows] == ["failed", "ok", "ok"], result.rows
+    drawn = [re.sub(r", \d+ s$", "", line.strip()) for line in stream.getvalue().split("\r") if line.strip()]
+    assert drawn[-1] == f"sweep |{'#' * 22}| 3/3 done (1 failed), 0 running", drawn
+    assert f"sweep |{'#' * 7}{' ' * 15}| 1/3 done (1 failed), 2 running" in drawn, drawn
+    assert stream.getvalue().endswith(" s\n") and stream.getvalue().count("\n") == 1  # one line, redrawn
+
+
+def test_flow_sweep_runs_on_a_cluster_started_apart_with_its_token(tmp_path):
+    """``ray start --head`` in a folder of its own (its processes stopped with it, not ``ray stop``, which stops
+    every Ray on the machine); the sweep's client has the cluster's token and runs there; without it, a one-line
+    refusal."""
+    folder = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))  # Ray's socket paths must stay short
+    env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)}
+    head = subprocess.Popen(
+        ["ray", "start", "--head", "--block", "--port=0", "--num-cpus=2", "--include-dashboard=false",
+         "--disable-usage-stats", f"--temp-dir={folder}"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True,
+    )  # fmt: skip
+    try:
+        address = None
+        for line in head.stdout:  # until Ray says how to join it: the cluster is up
+            if found := re.search(r"ray start --address='([^']+)'", line):
+                address = found[1]
+                break
+        assert address, "ray start --head did not come up"
+        sweep = tmp_path / "sweep.yaml"
+        sweep.write_text(
+            f"pipeline: {HELLO}\nset: {{source.realtime: false, source.count: 30, sink.every: 1000}}\n"
+            f"grid: {{gain.gain: [1.0, 2.0]}}\nmetrics: {{samples: sink.in, peak: 'pipelines.sweeps.hello_metrics:peak'}}\n"
+            f"output: {tmp_path / 'out'}\n"
+        )
+        command = [sys.executable, "-m", "flowcore.cli", "sweep", str(sweep), "--address", address]
+        flow = subprocess.run(command, capture_output=True, text=True, timeout=180, cwd=ROOT, env=env)
+        assert flow.returncode == 0, flow.stderr
+        assert "Connected to Ray cluster" in flow.stderr and "Started a local Ray" not in flow.stderr
+        frame = __import__("pandas").read_parquet(tmp_path / "out" / "results.parquet")
+        assert list(frame["status"]) == ["ok", "ok"] and list(frame["peak"]) == [1.0, 2.0]
+        assert list(frame["samples"]) == [30, 30]
+        wrong = {**env, "RAY_AUTH_TOKEN": secrets.token_hex(32)}
+        flow = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=ROOT, env=wrong)
+        assert flow.returncode == 2 and "Traceback" not in flow.stderr, flow.stderr
+        assert f"flow sweep: cannot connect to Ray at {address}: " in flow.stderr and "token" in flow.stderr
+    finally:
+        head.terminate()  # ray start --block stops the processes it started
+        head.wait(timeout=60)
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def readme_section() -> str:
