@@ -394,7 +394,7 @@ def _operators(runtime) -> dict[str, OperatorSummary]:
 
 def _recorded(loaded: Pipeline, groups: list[str], record: str | Path | None) -> Path | None:
     """The complete recording a run left, or None."""
-    if record is None and loaded.spec.record is not None and pipelines.recording_group(groups) in groups:
+    if record is None and loaded.spec.record is not None and pipelines.recording_group_among(groups) in groups:
         record = loaded.spec.record.path
     if record is None:
         return None

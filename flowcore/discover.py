@@ -4,7 +4,8 @@
 
 ``flow ps`` lists each process of each running pipeline: its pipeline and namespace, its run, its groups, its
 process id and host, and its operators (``ended`` once one has ended). ``flow info KEY`` says the key's message type
-and which operators publish and take it, of which pipeline, group and process.
+and which operators publish and take it, of which pipeline, group and process; the recorder of a pipeline that
+records the key is one that takes it.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import time
 import zenoh
 
 from flowcore import bus
-from flowcore.runtime.runs import Port, Process, look
+from flowcore.runtime.runs import RECORDER, Port, Process, look
 from flowcore.runtime.stats import table
 
 QUIET_S = 0.5  # a look gathers tokens until none has come for this long: a new session meets the others over links
@@ -93,7 +94,7 @@ def cmd_ps(args: argparse.Namespace) -> int:
     )
     operators: dict[str, dict[str, None]] = {}
     for token in tokens:
-        if isinstance(token, Port):
+        if isinstance(token, Port) and token.operator != RECORDER:
             operators.setdefault(token.zid, {})[token.operator] = None
     if not processes:
         print(NOTHING_FOUND, file=sys.stderr)
@@ -132,7 +133,14 @@ def cmd_info(args: argparse.Namespace) -> int:
     processes = {token.zid: token for token in tokens if isinstance(token, Process)}
     ports = sorted(
         (token for token in tokens if isinstance(token, Port) and wanted.intersects(zenoh.KeyExpr(token.key))),
-        key=lambda port: (port.key, port.direction != "out", port.pipeline, port.operator, port.port),
+        key=lambda port: (
+            port.key,
+            port.direction != "out",
+            port.pipeline,
+            port.operator == RECORDER,  # after the operators that take the key
+            port.operator,
+            port.port,
+        ),
     )
     if not ports:
         print(
@@ -154,7 +162,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def _where(port: Port, process: Process | None) -> str:
-    """An operator's port, its pipeline, group and process, in words."""
+    """An operator's port (or the recorder), its pipeline, group and process, in words."""
     name, namespace = pipeline_names(port.pipeline)
     place = (
         f"group {','.join(process.groups)}, process {process.pid} on {process.host}, run {process.run}"
@@ -162,4 +170,5 @@ def _where(port: Port, process: Process | None) -> str:
         else f"Zenoh session {port.zid}"
     )
     typed = f" ({port.type})" if port.direction == "in" else ""
-    return f"operator '{port.operator}' port '{port.port}'{typed}: pipeline {name} (namespace {namespace}), {place}"
+    what = "the recorder" if port.operator == RECORDER else f"operator '{port.operator}' port '{port.port}'"
+    return f"{what}{typed}: pipeline {name} (namespace {namespace}), {place}"

@@ -35,8 +35,7 @@ import zenoh
 
 from flowcore import bus
 from flowcore.files import WriteRefused, replaces
-from flowcore.pipeline import Pipeline
-from flowcore.pipeline import recording_group as group_that_records
+from flowcore.pipeline import Pipeline, recording_group_among
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
 from flowcore.tap import TapProcess, frames, leave, say
 from flowcore.wire import DATA, END, received, samples_lost, type_of_encoding
@@ -339,6 +338,7 @@ class RecorderProcess(TapProcess):
             errors=lambda kind: RecordingError,
             report=f"recorder: {self.path}",
         )
+        self.tokens: list[zenoh.LivelinessToken] = []  # its inputs, for flow info (for_run declares them)
 
     @property
     def lost(self) -> int:
@@ -368,7 +368,6 @@ def main() -> None:
     unended = set(spec["until_ended"])
     writing = threading.Lock()  # one frame at a time; the flusher waits in between
     finished = threading.Event()
-    failure = None
 
     def flush_when_idle() -> None:
         while not finished.wait(spec["flush_interval_s"]):
@@ -376,23 +375,7 @@ def main() -> None:
                 writer.flush()
 
     threading.Thread(target=flush_when_idle, daemon=True).start()
-    try:
-        for index, headers, payloads in frames(stdin):
-            track = tracks[index]
-            with writing:
-                for (kind, time_ns, seq, _), payload in zip(headers, payloads):
-                    track.follow(seq)
-                    if kind == DATA:
-                        try:
-                            writer.write(track.key, track.type_name, payload, time_ns)
-                        except RecordingError as error:
-                            track.skip(str(error))
-                            continue
-                        track.recorded += 1
-                    elif kind == END:
-                        unended.discard(track.key)
-    except Exception as error:  # a full disk, or a fault: stop reading (the parent lets go of the keys), close the file
-        failure = f"{type(error).__name__}: {error}"
+    failure = _write_frames(stdin, writer, tracks, unended, writing)
     finished.set()
     with writing:
         try:
@@ -409,6 +392,32 @@ def main() -> None:
     leave()
 
 
+def _write_frames(
+    stdin, writer: RecordingWriter, tracks: list[_Track], unended: set[str], writing: threading.Lock
+) -> str | None:
+    """Write the frames on ``stdin`` until end of file, each sample to the key of its subscription's track, one
+    frame at a time under ``writing`` (the idle flusher's lock); ``unended`` loses each key that ends. None, or why
+    it stopped early: a full disk, or a fault (the parent then lets go of the keys, and the file is closed)."""
+    try:
+        for index, headers, payloads in frames(stdin):
+            track = tracks[index]
+            with writing:
+                for (kind, time_ns, seq, _), payload in zip(headers, payloads):
+                    track.follow(seq)
+                    if kind == DATA:
+                        try:
+                            writer.write(track.key, track.type_name, payload, time_ns)
+                        except RecordingError as error:
+                            track.skip(str(error))
+                            continue
+                        track.recorded += 1
+                    elif kind == END:
+                        unended.discard(track.key)
+    except Exception as error:
+        return f"{type(error).__name__}: {error}"
+    return None
+
+
 def _key_expr(expression: str) -> zenoh.KeyExpr:
     try:
         return bus.key_expr(expression)
@@ -416,9 +425,10 @@ def _key_expr(expression: str) -> zenoh.KeyExpr:
         raise RecordingError(f"cannot record: {error}") from None
 
 
-def recording_group(pipeline: Pipeline) -> str:
-    """The group whose process records a pipeline's ``record:`` section (:func:`flowcore.pipeline.recording_group`)."""
-    return group_that_records(pipeline.groups)
+def recording_group_of(pipeline: Pipeline) -> str:
+    """The group whose process records the pipeline's ``record:`` section and shows its views
+    (:func:`~flowcore.pipeline.model.recording_group_among` its groups)."""
+    return recording_group_among(pipeline.groups)
 
 
 def pipeline_keys(pipeline: Pipeline, expressions: list[str]) -> list[str]:
@@ -440,15 +450,18 @@ def for_run(
     """The recorder of one ``flow run`` process, in a process of its own (:class:`RecorderProcess`), or None.
 
     ``record_path`` (``flow run --record PATH``) records every key of the pipeline there; otherwise the
-    pipeline's ``record:`` section is recorded by the process of :func:`recording_group` (its keys relative
+    pipeline's ``record:`` section is recorded by the process of :func:`recording_group_of` (its keys relative
     to the namespace). The ``local`` keys, published by this process's operators, are handed over by them; the
-    others come from ``session``. It finishes once every pipeline key it records has ended.
+    others come from ``session``. It finishes once every pipeline key it records has ended. Its keys are announced
+    as its inputs, for ``flow info`` (:func:`~flowcore.runtime.runs.announce_recorder`).
     """
+    from flowcore.runtime.runs import announce_recorder  # the runtime imports this module
+
     spec = pipeline.spec
     types, published = pipeline.all_key_types(), pipeline.key_types()
     if record_path is not None:
         path, expressions = record_path, sorted(types)
-    elif spec.record is not None and recording_group(pipeline) in groups:
+    elif spec.record is not None and recording_group_of(pipeline) in groups:
         path, expressions = spec.record.path, [pipeline.key(key) for key in spec.record.keys]
     else:
         return None
@@ -458,16 +471,18 @@ def for_run(
         "recorder": {"pipeline": spec.name, "file": pipeline.path, "keys": " ".join(expressions)},
     }
     replacing = replaces(path)
+    recorded = {key: types[key] for key in keys}
     recorder = RecorderProcess(
         session,
         path,
-        {key: types[key] for key in keys},
+        recorded,
         local=local,
         until_ended=[key for key in keys if key in published],
         attachments={PIPELINE_ATTACHMENT: pipeline.source.encode()},
         metadata=metadata,
         inputs=run_inputs(pipeline),
     )
+    recorder.tokens = announce_recorder(session, pipeline, recorded)
     log(
         f"recording {', '.join(expressions)} to {path}"
         + ("; it replaces the earlier recording there once complete" if replacing else "")

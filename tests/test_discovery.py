@@ -52,6 +52,12 @@ def test_ps_and_info_show_the_groups_operators_and_keys_of_a_running_pipeline(tm
         f"key: {namespace}/x",
         f"key: {namespace}/y",
     ], every.stdout
+    recorded = every.stdout.splitlines()[every.stdout.splitlines().index(f"key: {namespace}/y") :]
+    assert recorded[4] == "consumers (2):", every.stdout  # the pipeline records y (its record: section), in group main
+    assert recorded[5].startswith("  operator 'sink' port 'in' (Scalar): pipeline three"), every.stdout
+    assert recorded[6].startswith(
+        f"  the recorder (Scalar): pipeline three (namespace {namespace}), group main, process {pids['main']} on "
+    ), every.stdout  # after the operators
 
 
 def test_info_of_a_key_nobody_has_says_so():

@@ -24,7 +24,7 @@ from flowcore.pipeline.model import (
     QueueSpec,
     RecordSpec,
     full_key,
-    recording_group,
+    recording_group_among,
 )
 from flowcore.pipeline.problems import PipelineError, Problem, Problems
 from flowcore.pipeline.safe_yaml import MAX_DEPTH, MAX_VALUES, LineDict, LineList, line_of, parse_yaml
@@ -57,7 +57,7 @@ __all__ = [
     "loads",
     "parse_yaml",
     "record_overwrites",
-    "recording_group",
+    "recording_group_among",
     "relative_paths_told",
 ]
 

@@ -12,7 +12,7 @@ import zenoh
 
 from flowcore import bus, messages
 from flowcore.pipeline.loops import _check_loops
-from flowcore.pipeline.model import ANY_KEY, Node, OperatorSpec, PipelineSpec, full_key, recording_group
+from flowcore.pipeline.model import ANY_KEY, Node, OperatorSpec, PipelineSpec, full_key, recording_group_among
 from flowcore.pipeline.problems import Problems
 from flowcore.pipeline.safe_yaml import LineDict, line_of
 
@@ -34,7 +34,7 @@ def _check_groups(spec: PipelineSpec, data, problems: Problems) -> None:
                 f"{group.on_failure}); add on_failure: restart or leave max_restarts out",
             )
     names = sorted({op.group for op in spec.operators})
-    recorder = recording_group(names) if names else None
+    recorder = recording_group_among(names) if names else None
     if (spec.record or spec.rerun) and recorder in spec.groups and spec.groups[recorder].on_failure == "restart":
         problems.add(
             line_of(data, ("groups", recorder, "on_failure")),

@@ -120,9 +120,9 @@ class RecordSpec(BaseModel):
         return path
 
 
-def recording_group(groups: list[str]) -> str:
-    """The group whose process records a pipeline's ``record:`` section (and shows its views), of its groups
-    (sorted): 'main' if it has one, else its first."""
+def recording_group_among(groups: list[str]) -> str:
+    """Of a pipeline's group names (sorted), the group whose process records its ``record:`` section (and shows its
+    views): 'main' if it has one, else its first (a pipeline's own: :func:`flowcore.recorder.recording_group_of`)."""
     return "main" if "main" in groups else groups[0]
 
 

@@ -18,7 +18,8 @@ wildcard subscribers of the pipeline's keys do not see:
 - ``process/RUN/ROLE/ZID/PID/HOST/GROUPS``: a process of run RUN (ROLE ``supervisor`` or ``group``), its Zenoh
   session id, process id, host and the groups it runs (comma-separated);
 - ``io/ZID/OPERATOR/DIRECTION/PORT/TYPE/KEY``: an operator's port (DIRECTION ``in`` or ``out``) of that session, its
-  message type (``any`` for ``*``) and its full key, each ``/`` of it written ``%2F`` (:func:`key_chunk`).
+  message type (``any`` for ``*``) and its full key, each ``/`` of it written ``%2F`` (:func:`key_chunk`); the
+  a run's recorder's inputs too, as operator :data:`RECORDER`'s (:func:`announce_recorder`).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ PROCESS, IO = "process", "io"
 PROCESS_ARITY, IO_ARITY = 6, 6  # the chunks of each kind of token after the pipeline's prefix
 LOOK_TIMEOUT_S = 1.0  # how long a look at the tokens may wait for replies
 SETTLE_S = 0.1  # how long a process that claims its groups looks for an earlier run before it goes on
+RECORDER = "(recorder)"  # the operator of the recorder's io tokens: a name no operator can have (NAME_PATTERN)
 
 
 class RunConflict(RuntimeError):
@@ -69,6 +71,24 @@ def key_chunk(key: str) -> str:
 def chunk_key(chunk: str) -> str:
     """The key a :func:`key_chunk` wrote."""
     return chunk.replace("%2F", "/").replace("%25", "%")
+
+
+def io_token(prefix: str, zid: str, operator: str, direction: str, port: str, type_name: str, key: str) -> str:
+    """The key of the ``io`` token of ``operator``'s ``port`` (``direction`` in or out) in the Zenoh session
+    ``zid``: its message type (``*``, any) and its full key, under the pipeline's presence ``prefix``."""
+    type_chunk = "any" if type_name == "*" else type_name
+    return f"{prefix}/{IO}/{zid}/{operator}/{direction}/{port}/{type_chunk}/{key_chunk(key)}"
+
+
+def announce_recorder(session: zenoh.Session, pipeline: Pipeline, types: dict[str, str]) -> list:
+    """The ``io`` tokens of a run's recorder in ``session``: each key it records (-> its message type) an input of
+    operator :data:`RECORDER`, so ``flow info KEY`` lists the recorder among the key's consumers. They live as long
+    as the list (or the session)."""
+    liveliness, prefix, zid = session.liveliness(), presence_prefix(pipeline), str(session.zid())
+    return [
+        liveliness.declare_token(io_token(prefix, zid, RECORDER, "in", "record", type_name, key))
+        for key, type_name in types.items()
+    ]
 
 
 def _host() -> str:
@@ -181,12 +201,8 @@ class Announcement:
                     ("out", node.output_keys, node.output_types),
                 ):
                     for port, key in keys.items():
-                        type_name = "any" if types[port] == "*" else types[port]
-                        self.tokens.append(
-                            liveliness.declare_token(
-                                f"{self.prefix}/{IO}/{zid}/{node.name}/{direction}/{port}/{type_name}/{key_chunk(key)}"
-                            )
-                        )
+                        token = io_token(self.prefix, zid, node.name, direction, port, types[port], key)
+                        self.tokens.append(liveliness.declare_token(token))
         processes = f"{self.prefix}/{PROCESS}/**"
         self.tokens.append(liveliness.declare_subscriber(processes, self._token, history=True))
         deadline = time.monotonic() + SETTLE_S

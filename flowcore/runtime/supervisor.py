@@ -14,7 +14,7 @@ What follows is its group's ``on_failure`` (:class:`~flowcore.pipeline.GroupSpec
 - ``continue``: the others run on; the groups that take its keys end those streams themselves
   (:mod:`~flowcore.runtime.presence`); the run exits 1, since part of it did not run to its end.
 
-The group that records the pipeline (:func:`flowcore.recorder.recording_group`) cannot be restarted (its recording
+The group that records the pipeline (:func:`flowcore.recorder.recording_group_of`) cannot be restarted (its recording
 would start anew): a run that asks for it is refused.
 """
 
@@ -36,7 +36,7 @@ import zenoh
 
 from flowcore import bus
 from flowcore.pipeline import Pipeline
-from flowcore.recorder import recording_group
+from flowcore.recorder import recording_group_of
 from flowcore.runtime.process import SIGNALLED, SUMMARY_HEADER, lease, stopped_by_signals
 from flowcore.runtime.runs import Announcement, RunConflict, new_run_id, presence_prefix
 from flowcore.runtime.stats import table
@@ -98,7 +98,7 @@ class Supervisor:
             "--run-id",
             self.run_id,
         ]
-        recorder = recording_group(pipeline)
+        recorder = recording_group_of(pipeline)
         # A record: or rerun: section with such a group is refused when the pipeline loads; these are the flags.
         if pipeline.group(recorder).on_failure == "restart" and (record_path or rerun):
             raise SupervisorError(

@@ -2,7 +2,7 @@
 
 :func:`view_config` reads the pipeline's ``rerun:`` section (or ``flow run --rerun``) and says whether this process
 shows the views: the process that records the pipeline's ``record:`` section
-(:func:`~flowcore.recorder.recording_group`) does. :func:`viewer_for_run` starts them in a process of their own
+(:func:`~flowcore.recorder.recording_group_of`) does. :func:`viewer_for_run` starts them in a process of their own
 (:class:`~flowcore.viewer.process.ViewerProcess`), fed losslessly like the recorder.
 """
 
@@ -15,7 +15,7 @@ import zenoh
 
 from flowcore.files import replaces
 from flowcore.pipeline import Pipeline
-from flowcore.recorder import recording_group, run_inputs
+from flowcore.recorder import recording_group_of, run_inputs
 from flowcore.viewer.config import RerunConfig
 from flowcore.viewer.process import ViewerProcess
 
@@ -60,7 +60,7 @@ def view_config(
     config = spec.rerun
     if destination is not None:
         config = (config or RerunConfig()).with_destination(*destination)
-    if config is None or recording_group(pipeline) not in groups:
+    if config is None or recording_group_of(pipeline) not in groups:
         return None
     config = config.in_namespace(spec.namespace)
     if config.mode == "save" and config.path is None:
