@@ -1,10 +1,13 @@
 """A benchmark's seeds as Ray tasks, two at a time on two cores, or one after another (``--sequential``): the same
 function of the seed either way, so the same numbers.
 
-Each seed's call runs with one thread for torch and the BLAS in both ways (Ray gives its tasks one, and torch's
-sums over two threads may differ in the last bit from one thread's), in the order of the seeds; what the calls
-return comes back in that order. ``--compare-sequential`` runs the seeds both ways in one run, says whether every
-number the benchmark compares (:func:`numbers`) is the same, and prints both wall times and their ratio.
+Each seed's call runs with torch on one thread in both ways (torch's sums over two threads may differ in the last
+bit from one thread's); numpy's BLAS has one thread in a Ray worker (its environment) and, in this process, the
+pool numpy started with: ``OPENBLAS_NUM_THREADS=1 python -m benchmarks...`` gives both ways one. What the calls
+return comes back in the order of the seeds. ``--compare-sequential`` runs the seeds both ways in one run, says
+whether every number the benchmark compares (:func:`numbers`) is the same, and prints both wall times, their
+ratio, and each seed's CPU seconds both ways: these too depend on what runs beside the seed (two seeds side by side
+on two cores each cost more than one alone), so they are not free of the machine's load.
 
     results = seeds.map_seeds(one_seed, range(4), sequential=args.sequential)
 """

@@ -254,12 +254,21 @@ def test_the_readmes_sweep_commands_print_its_table(tmp_path, monkeypatch):
         flow = subprocess.run(
             [sys.executable, "-m", "flowcore.cli", *command.split()[1:]], capture_output=True, text=True, timeout=300
         )
-        assert flow.returncode == 0, flow.stderr
+        assert flow.returncode == 0, flow.stderr + failed_logs(tmp_path / "out" / "sweeps" / "hello")
         printed = flow.stdout.splitlines()
         assert [line.rsplit(maxsplit=1)[0] for line in printed[:5]] == [
             line.rsplit(maxsplit=1)[0] for line in shown[:5]
         ]  # all but wall_s
         assert printed[5] == shown[5]
+
+
+def failed_logs(output: Path) -> str:
+    """Every failed run's log from a sweep's table, for an assertion's message (a run's traceback is there)."""
+    table = output / sweeps.RESULTS
+    if not table.exists():
+        return ""
+    frame = __import__("pandas").read_parquet(table)
+    return "".join(f"\nrun {row.run}'s log:\n{row.log}" for row in frame.itertuples() if row.status != "ok")
 
 
 def test_the_python_api_pages_sweep_file_is_the_shipped_one():
