@@ -356,7 +356,7 @@ def test_a_failing_writer_lets_go_of_its_keys_and_says_why(tmp_path, namespace, 
         def write(self, key, type_name, payload, time_ns):
             raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(flowcore.recorder, "RecordingWriter", FullDisk)
+    monkeypatch.setattr(flowcore.recorder.tracks, "RecordingWriter", FullDisk)  # what open_writer opens
     session = bus.open_session()
     recorder = Recorder(session, tmp_path / "full.mcap", [f"{namespace}/x"], queue_size=64)
     recorder.start()
@@ -380,7 +380,7 @@ def frame_of(samples: range) -> bytes:
 
 
 def recorder_process(path: Path, written: bytes) -> dict:
-    """The report of the recorder's process (:func:`flowcore.recorder.main`) writing key 0 (``k/x``, Scalar) to
+    """The report of the recorder's process (:func:`flowcore.recorder.run.main`) writing key 0 (``k/x``, Scalar) to
     ``path`` from the frames ``written`` to its standard input, then end of file."""
     spec = {
         "path": str(path),

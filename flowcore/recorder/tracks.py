@@ -1,0 +1,77 @@
+"""What both recorders share: what they know about each key (:class:`Track`), the MCAP writer they open
+(:func:`open_writer`) and their report (:func:`report_of`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable
+
+import zenoh
+
+from flowcore.files import WriteRefused
+from flowcore.recording import RecordingError, RecordingWriter
+from flowcore.wire import samples_lost
+
+_UNSEEN = zenoh.Encoding("flowcore/unseen")  # unequal to any sample's (None would equal the default encoding)
+
+
+class Track:
+    """What the recorder knows about one key: which subscription records it, its type, sequence and counts."""
+
+    __slots__ = ("key", "subscription", "encoding", "type_name", "next_seq", "recorded", "lost", "skipped", "why")
+
+    def __init__(self, key: str, subscription: int, type_name: str = ""):
+        self.key, self.subscription = key, subscription
+        self.encoding = _UNSEEN  # the last encoding seen, and the type it names
+        self.type_name = type_name
+        self.next_seq = 0  # the sequence number expected next; 0 until the key's first sample
+        self.recorded = self.lost = self.skipped = 0
+        self.why = ""
+
+    def follow(self, seq: int) -> None:
+        """Note the sequence number ``seq``: count the samples lost since the last one, except before the key's
+        first sample, which only sets the sequence (joining a live stream late is no loss)."""
+        if self.next_seq:
+            self.lost += samples_lost(self.next_seq - 1, seq)
+        self.next_seq = seq + 1
+
+    def skip(self, why: str) -> None:
+        self.skipped += 1
+        self.why = why
+
+
+def open_writer(target: str | Path, **options) -> RecordingWriter:
+    """A :class:`RecordingWriter` on ``target`` (its folder made); RecordingError says why the file cannot be
+    written (:mod:`flowcore.files`: an input, a file of another kind, a folder, another recorder writing it)."""
+    path = Path(target)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return RecordingWriter(target, **options)
+    except WriteRefused as error:
+        raise RecordingError(str(error)) from None
+    except OSError as error:
+        if (file := next((parent for parent in path.parents if parent.exists()), None)) and not file.is_dir():
+            raise RecordingError(
+                f"{path}: cannot write the recording: {file} is a file, not a folder; record into a folder"
+            ) from None
+        raise RecordingError(f"{path}: cannot write the recording: {error.strerror}") from None
+
+
+def report_of(path: Path, tracks: Iterable[Track], failure: str | None, unended: set[str]) -> str:
+    """A recorder's report: what it recorded on how many keys, lost and refused; why it stopped early."""
+    tracks = list(tracks)
+    recorded, keys = sum(track.recorded for track in tracks), sum(1 for track in tracks if track.recorded)
+    lines = [
+        f"recorder: {recorded} sample{'s' * (recorded != 1)} on {keys} key{'s' * (keys != 1)} to {path}, "
+        f"{sum(track.lost for track in tracks)} lost"
+    ]
+    lines += [
+        f"recorder: not recorded: {track.skipped} samples on '{track.key}': {track.why}"
+        for track in tracks
+        if track.skipped
+    ]
+    if failure:
+        lines.append(f"recorder: failed and stopped taking samples: {failure}")
+    elif unended:
+        lines.append(f"recorder: stopped before the end of stream of {', '.join(sorted(unended))}")
+    return "\n".join(lines)
