@@ -22,6 +22,7 @@ from flowcore.runtime.stats import table
 
 QUIET_S = 0.5  # a look gathers tokens until none has come for this long: a new session meets the others over links
 MOST_S = 5.0  # it makes as it learns of them, within milliseconds on an idle machine, and at most this long
+FIRST_S = 2.0  # until it has met a first peer or token it waits this long: on a loaded machine the first link is late
 LOOK_EVERY_S = 0.05
 EVERYTHING = "@flowcore/**"
 NOTHING_FOUND = (
@@ -47,14 +48,15 @@ def add_commands(sub) -> None:
 
 def gather(connect: list[str] | None = None) -> tuple[list[Process | Port], set[str]]:
     """Every process and port token on the network, looked at until no new one, nor a new Zenoh peer, has come for
-    QUIET_S (at most MOST_S); and the keys of the operators' ``ended`` tokens (``PREFIX/ended/OPERATOR``)."""
+    QUIET_S (FIRST_S while none has come yet; at most MOST_S in all); and the keys of the operators' ``ended`` tokens
+    (``PREFIX/ended/OPERATOR``)."""
     overrides = {"mode": "client", "connect": {"endpoints": connect}} if connect else {}
     session = bus.open_session(overrides)
     try:
         found: dict[Process | Port, None] = {}
         start = last_new = time.monotonic()
         peers: set[str] = set()
-        while (now := time.monotonic()) - last_new < QUIET_S and now - start < MOST_S:
+        while (now := time.monotonic()) - last_new < (QUIET_S if found or peers else FIRST_S) and now - start < MOST_S:
             before = len(found), len(peers)
             found.update(dict.fromkeys(look(session, EVERYTHING)))
             peers.update(str(zid) for zid in [*session.info.peers_zid(), *session.info.routers_zid()])
