@@ -393,8 +393,9 @@ def _operators(runtime) -> dict[str, OperatorSummary]:
 
 
 def _recorded(loaded: Pipeline, groups: list[str], record: str | Path | None) -> Path | None:
-    """The complete recording a run left, or None."""
-    if record is None and loaded.spec.record is not None and pipelines.recording_group_among(groups) in groups:
+    """The complete recording a run of ``groups`` left, or None: the pipeline's ``record:`` file only where one of
+    those groups is the one that records it (else the file there is another run's)."""
+    if record is None and loaded.spec.record is not None and pipelines.recording_group_among(loaded.groups) in groups:
         record = loaded.spec.record.path
     if record is None:
         return None
