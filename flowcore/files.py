@@ -113,6 +113,29 @@ def replaces(target) -> bool:
     return path.is_file() and path.stat().st_size > 0
 
 
+def _umask() -> int:
+    """The process's umask, read without changing it (Linux's /proc), else by setting it and back."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def mode_for(target: Path) -> int:
+    """The permissions a file written to ``target`` gets: those of the file it replaces, else what a plain
+    ``open(target, "w")`` would give (0o666 less the umask), so a recording is as readable as any file the user
+    writes."""
+    try:
+        return stat.S_IMODE(os.stat(target).st_mode)
+    except FileNotFoundError:
+        return 0o666 & ~_umask()
+
+
 def _same(path: Path, other: Path) -> bool:
     try:
         return os.path.samefile(path, other)
@@ -158,11 +181,12 @@ class Output:
             descriptor, name = tempfile.mkstemp(
                 dir=self.target.parent, prefix=f".{self.target.name}.", suffix=f".tmp{self.target.suffix}"
             )
+            os.fchmod(descriptor, mode_for(self.target))  # mkstemp's file is the owner's alone
             self.path, self.file = Path(name), os.fdopen(descriptor, "wb")
             return
         self.path = partial_of(self.target)
         while True:
-            descriptor = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            descriptor = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600)
             try:
                 fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -186,6 +210,7 @@ class Output:
                 f"again"
             )
         os.ftruncate(descriptor, 0)
+        os.fchmod(descriptor, mode_for(self.target))
         self.file = os.fdopen(descriptor, "wb")
 
     def commit(self) -> Path:

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from conftest import wait_for
+from flowcore import files
 from flowcore.files import partial_of
 from flowcore.recording import RecordingWriter, inspect, read
 
@@ -276,3 +277,19 @@ def test_rerun_serve_says_a_viewer_must_connect_before_the_run_ends(tmp_path, na
         "open it with `rerun rerun+http://127.0.0.1:9876/relay` on this machine before the run ends: the server "
         "stops with the run" in line
     ), line
+
+
+@pytest.mark.parametrize("kind", [files.MCAP, files.PNG], ids=["streamed", "written at once"])
+def test_a_written_file_is_as_readable_as_a_plain_open_would_make_it_and_a_replaced_one_keeps_its_mode(tmp_path, kind):
+    target = tmp_path / f"out{kind.suffix}"
+    mask = os.umask(0o022)
+    try:
+        with files.Output(target, kind) as output:
+            output.file.write(kind.magic)
+    finally:
+        os.umask(mask)
+    assert target.stat().st_mode & 0o777 == 0o644  # mkstemp alone gives 0o600: the user's group could not read it
+    target.chmod(0o640)
+    with files.Output(target, kind) as output:
+        output.file.write(kind.magic + b"again")
+    assert target.read_bytes() == kind.magic + b"again" and target.stat().st_mode & 0o777 == 0o640
