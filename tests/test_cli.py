@@ -250,7 +250,7 @@ def test_a_bad_key_expression_is_told_without_zenohs_source_path(command):
 
 
 @pytest.mark.parametrize(
-    "flags", [["--spawn"], ["--connect", "rerun+http://127.0.0.1:9876/proxy"], ["-o", "other.rrd"]]
+    "flags", [["--spawn"], ["--connect", "rerun+http://127.0.0.1:9876/relay"], ["-o", "other.rrd"]]
 )
 def test_view_of_an_rrd_refuses_what_only_a_recording_can_do(tmp_path, flags):
     rrd = tmp_path / "views.rrd"

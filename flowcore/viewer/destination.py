@@ -81,8 +81,8 @@ def recording_views(
     >>> recording = Path(folder.name, "run.mcap")
     >>> recording_views(recording, inputs={}).path == str(recording.with_suffix(".rrd"))
     True
-    >>> recording_views(recording, connect="rerun+http://10.0.0.2:9876/proxy", inputs={}).url
-    'rerun+http://10.0.0.2:9876/proxy'
+    >>> recording_views(recording, connect="rerun+http://10.0.0.2:9876/relay", inputs={}).url
+    'rerun+http://10.0.0.2:9876/relay'
     >>> recording_views(recording, output=str(recording), inputs={str(recording): "the file it views"})
     ... # doctest: +ELLIPSIS
     Traceback (most recent call last):
