@@ -73,11 +73,11 @@ def chunk_key(chunk: str) -> str:
     return chunk.replace("%2F", "/").replace("%25", "%")
 
 
-def io_token(prefix: str, zid: str, operator: str, direction: str, port: str, type_name: str, key: str) -> str:
+def io_token(presence_prefix: str, zid: str, operator: str, direction: str, port: str, type_name: str, key: str) -> str:
     """The key of the ``io`` token of ``operator``'s ``port`` (``direction`` in or out) in the Zenoh session
-    ``zid``: its message type (``*``, any) and its full key, under the pipeline's presence ``prefix``."""
+    ``zid``: its message type (``*``, any) and its full key, under the pipeline's ``presence_prefix``."""
     type_chunk = "any" if type_name == "*" else type_name
-    return f"{prefix}/{IO}/{zid}/{operator}/{direction}/{port}/{type_chunk}/{key_chunk(key)}"
+    return f"{presence_prefix}/{IO}/{zid}/{operator}/{direction}/{port}/{type_chunk}/{key_chunk(key)}"
 
 
 def announce_recorder(session: zenoh.Session, pipeline: Pipeline, types: dict[str, str]) -> list:
@@ -162,10 +162,10 @@ def look(session: zenoh.Session, expression: str) -> list[Process | Port]:
     return [token for token in found if token is not None]
 
 
-def run_of(session: zenoh.Session, prefix: str, zid: str) -> tuple[str, str] | None:
+def run_of(session: zenoh.Session, presence_prefix: str, zid: str) -> tuple[str, str] | None:
     """The run (its id, and the process in words) of the pipeline's process that has the Zenoh session ``zid``;
     None if no such process is there now (it has gone, or the session is another pipeline's or a program's)."""
-    for process in look(session, f"{prefix}/{PROCESS}/*/*/{zid}/*/*/*"):
+    for process in look(session, f"{presence_prefix}/{PROCESS}/*/*/{zid}/*/*/*"):
         if isinstance(process, Process):
             return process.run, f"run {process.run} ({process.describe()})"
     return None
@@ -176,7 +176,7 @@ class Announcement:
 
     def __init__(self, session: zenoh.Session, pipeline: Pipeline, groups: list[str], run: str, role: str = "group"):
         self.session, self.pipeline, self.groups, self.run, self.role = session, pipeline, list(groups), run, role
-        self.prefix = presence_prefix(pipeline)
+        self.presence_prefix = presence_prefix(pipeline)
         self.tokens: list = []
         self.earlier: dict[str, Process] = {}  # token key -> a process of an earlier run that runs one of the groups
 
@@ -187,11 +187,8 @@ class Announcement:
         after, two runs started at once cannot both miss each other: each one's look reaches the other after its
         token."""
         liveliness, zid = self.session.liveliness(), str(self.session.zid())
-        self.tokens.append(
-            liveliness.declare_token(
-                f"{self.prefix}/{PROCESS}/{self.run}/{self.role}/{zid}/{os.getpid()}/{_host()}/{','.join(self.groups)}"
-            )
-        )
+        process = f"{self.run}/{self.role}/{zid}/{os.getpid()}/{_host()}/{','.join(self.groups)}"
+        self.tokens.append(liveliness.declare_token(f"{self.presence_prefix}/{PROCESS}/{process}"))
         if self.role == "group":
             for node in self.pipeline.nodes:
                 if node.spec.group not in self.groups:
@@ -201,9 +198,9 @@ class Announcement:
                     ("out", node.output_keys, node.output_types),
                 ):
                     for port, key in keys.items():
-                        token = io_token(self.prefix, zid, node.name, direction, port, types[port], key)
+                        token = io_token(self.presence_prefix, zid, node.name, direction, port, types[port], key)
                         self.tokens.append(liveliness.declare_token(token))
-        processes = f"{self.prefix}/{PROCESS}/**"
+        processes = f"{self.presence_prefix}/{PROCESS}/**"
         self.tokens.append(liveliness.declare_subscriber(processes, self._token, history=True))
         deadline = time.monotonic() + SETTLE_S
         while not self.earlier and time.monotonic() < deadline:
