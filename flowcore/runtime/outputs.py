@@ -50,6 +50,8 @@ class Output:
         "consumers",
         "largest",
         "loop",
+        "heard",
+        "hearing",
     )
 
     def __init__(
@@ -73,6 +75,10 @@ class Output:
         self.largest = 0 if consumers else UNLIMITED  # the largest payload so far (never larger, without consumers)
         if consumers:
             consumers.on_change = self.look_at_credit
+        # whether a Zenoh subscriber matches its key, so that a data sample put on Zenoh reaches someone: the
+        # status now, then each change as Zenoh's routing makes it (in a ring, no Python thread of Zenoh's)
+        self.hearing = publisher.declare_matching_listener(zenoh.handlers.RingChannel(1))
+        self.heard = publisher.matching_status.matching  # (matching_status itself is always truthy)
 
     def look_at_credit(self) -> None:
         """(any thread) Make the next send look at its consumers' credit: one came or went."""
@@ -163,7 +169,10 @@ class Outputs:
             for observe in output.observers:  # the operators of this process that take it first: they wait for it
                 observe(header, payload)
             try:
-                output.publisher.put(payload, attachment=header)
+                if (status := output.hearing.try_recv()) is not None:
+                    output.heard = status.matching
+                if output.heard:  # a put that no subscriber matches reaches no one, and costs a few times this look
+                    output.publisher.put(payload, attachment=header)
             except zenoh.ZError:
                 if self.stop.is_set():  # the run stopped since the look above, closing the session: no fault
                     return
