@@ -207,10 +207,13 @@ class Supervisor:
             code = group.process.poll()
             if code is None:
                 stopping = self.interrupted is not None or self.failed  # told to stop: it closes its session first
-                if (
-                    not stopping
-                    and group.silent_since is not None
-                    and (now - group.silent_since >= HUNG_GRACE_S or _stopped(group.process.pid))
+                silent = group.silent_since is not None and (
+                    now - group.silent_since >= HUNG_GRACE_S or _stopped(group.process.pid)
+                )
+                # A stopped group cannot close its session: when another group's failure (often its own silence,
+                # seen there first) stops the run, it is still the hung one.
+                if (silent and not stopping) or (
+                    self.failed and self.interrupted is None and _stopped(group.process.pid)
                 ):
                     self._kill(group)
                     self._failed(
