@@ -20,11 +20,11 @@ Its modules, each named for its job:
   what its ``on_failure`` does when it dies or hangs;
 - :mod:`~flowcore.runtime.stats`: the run summary's counts and the faults that stop a run.
 
-Each operator input of a key published in another process is a Zenoh subscriber with a bounded channel; an input of
-a key that an operator of this process publishes takes it from that operator directly (ROS 2's intra-process
-communication does the same); every sample still goes out on Zenoh, for the other groups, taps, ``flow echo`` and
-any Zenoh client. An operator's thread takes what is queued without giving up the GIL and blocks when nothing is:
-a plain thread, not an asyncio loop, which costs less a sample (docs/performance.md).
+Each operator input of a key published in another process is a Zenoh subscriber with a bounded channel; an input of a
+key that an operator of this process publishes takes it from that operator directly (ROS 2's intra-process communication
+does the same); every sample still goes to the taps, and out on Zenoh whenever a subscriber matches its key (the other
+groups, ``flow echo``, any Zenoh client). An operator's thread takes what is queued without giving up the GIL and
+blocks when nothing is: a plain thread, not an asyncio loop, which costs less a sample (docs/performance.md).
 """
 
 from flowcore.runtime.process import Runtime, run_pipeline, stopped_by_signals

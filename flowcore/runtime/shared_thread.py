@@ -1,13 +1,13 @@
 """Operators that share a thread (``thread: NAME``): one thread of their process runs all their handlers, one after
 another, so a sample from one of them to another is a call on that thread rather than a hand-over between two.
 
-Each operator keeps what it has on a thread of its own: its inputs merged by the same rules (event time, ties by
-port order; arrival where ``order: arrival``; a loop's rules, :mod:`flowcore.runtime.loops`), its ``on_error``,
-restarts, counts and handler times, and its outputs, which still go out on Zenoh, to the taps and to operators on
-other threads. What changes is how an operator waits: where it would block for input, its samples give
-:data:`~flowcore.runtime.inputs.PARKED` and the thread runs another of its operators. An emit to an operator on the
-same thread appends the sample to that operator's :class:`Mailbox` and returns; the consumer's handler runs after
-the producer's has returned, never inside it, so nothing recurses. The thread takes one sample at a time, of the
+Each operator keeps what it has on a thread of its own: its inputs merged by the same rules (event time, ties by port
+order; arrival where ``order: arrival``; a loop's rules, :mod:`flowcore.runtime.loops`), its ``on_error``, restarts,
+counts and handler times, and its outputs, which still go to the taps, to operators on other threads and on Zenoh to any
+subscriber of their keys. What changes is how an operator waits: where it would block for input, its samples give
+:data:`~flowcore.runtime.inputs.PARKED` and the thread runs another of its operators. An emit to an operator on the same
+thread appends the sample to that operator's :class:`Mailbox` and returns; the consumer's handler runs after the
+producer's has returned, never inside it, so nothing recurses. The thread takes one sample at a time, of the
 operator furthest downstream that has one (feedback inputs aside, which close loops): what one handler call emitted
 is handled before its producer takes its next sample, so a mailbox holds at most what one call emitted, and a burst
 queues rather than growing without bound. A mailbox between two operators of one thread gives no credit (its
