@@ -102,6 +102,17 @@ def dtw(x, y, window: int | None = None, return_path: bool = False):
     return float(distance) ** 2, np.asarray(path, dtype=np.int64).reshape(-1, 2)
 
 
+def _sample_values(sample, channels: int, caller: str) -> np.ndarray:
+    """``sample`` as a flat float array of the reference's ``channels`` values; a ValueError naming ``caller``
+    when it has another number of values."""
+    values = np.asarray(sample, dtype=float).reshape(-1)
+    if values.shape != (channels,):
+        raise ValueError(
+            f"{caller}: a sample must have {channels} values (the reference's channels), got shape {np.shape(sample)}"
+        )
+    return values
+
+
 @compiled
 def _column(reference, sample, previous, previous_start, column, start, first, open_begin):
     """Write eq. 9's column of one new sample of the other sequence into ``column`` (and, in ``start``, the
@@ -192,12 +203,7 @@ class OnlineDTW:
 
     def update(self, sample) -> float:
         """Take the stream's next sample (a scalar or shape (d,)) and return the cost so far, ``E(m - 1, j)``."""
-        values = np.asarray(sample, dtype=float).reshape(-1)
-        if values.shape != (self.reference.shape[1],):
-            raise ValueError(
-                f"OnlineDTW.update: a sample must have {self.reference.shape[1]} values (the "
-                f"reference's channels), got shape {np.shape(sample)}"
-            )
+        values = _sample_values(sample, self.reference.shape[1], "OnlineDTW.update")
         previous, current = self._current, 1 - self._current
         cost = _column(
             self.reference,
@@ -335,12 +341,7 @@ class ChannelOnlineDTW:
 
     def update(self, sample) -> np.ndarray:
         """Take the stream's next sample (d values) and return each channel's cost so far (a view: copy to keep)."""
-        values = np.asarray(sample, dtype=float).reshape(-1)
-        if values.shape != (self.reference.shape[1],):
-            raise ValueError(
-                f"ChannelOnlineDTW.update: a sample must have {self.reference.shape[1]} values (the "
-                f"reference's channels), got shape {np.shape(sample)}"
-            )
+        values = _sample_values(sample, self.reference.shape[1], "ChannelOnlineDTW.update")
         previous, current = self._current, 1 - self._current
         if not _channel_columns(
             self._references,
