@@ -423,6 +423,20 @@ def _waveform(task: _Task, phase, range_factor: float) -> np.ndarray:
     return np.asarray(task.centres) + range_factor * np.asarray(task.ranges) / 2 * swing
 
 
+def _imitation(subject: SimulatedSubject, task: _Task, times, phase, speed: float, range_factor: float) -> np.ndarray:
+    """``subject``'s imitation of ``task``'s motion at ``range_factor``, followed at ``phase`` (cycles) and ``speed``
+    over ``times``."""
+    return subject.imitate(
+        functools.partial(_waveform, task, range_factor=range_factor),
+        times,
+        phase,
+        speed,
+        range_factor,
+        task.centres,
+        task.ranges,
+    )
+
+
 def _add_trial(recording: Recording, key: str, start: float, times, reference, imitated, truth: dict) -> float:
     """Queue one trial on ``key``'s streams from ``start`` (s): its events with ``truth``, the robot's and the
     subject's joint angles at ``start + times``; returns when the next trial starts (a 1 s gap)."""
@@ -458,15 +472,7 @@ def physio(rng) -> Recording:
                 period = NORMAL_PERIOD_S / speed
                 times = samples * period / CYCLE_SAMPLES
                 reference = _waveform(task, phase, range_factor)
-                imitated = subject.imitate(
-                    functools.partial(_waveform, task, range_factor=range_factor),
-                    times,
-                    phase,
-                    speed,
-                    range_factor,
-                    task.centres,
-                    task.ranges,
-                )
+                imitated = _imitation(subject, task, times, phase, speed, range_factor)
                 truth = {
                     "task": task_name,
                     "subject": number,
@@ -492,15 +498,7 @@ def physio(rng) -> Recording:
             for variation, (speed, range_factor) in DEVIATIONS.items():
                 # the subject moves as if following a robot at its own speed and range: its phase runs ``speed``
                 # times the robot's
-                imitated = subject.imitate(
-                    functools.partial(_waveform, task, range_factor=range_factor),
-                    times,
-                    speed * phase,
-                    speed,
-                    range_factor,
-                    task.centres,
-                    task.ranges,
-                )
+                imitated = _imitation(subject, task, times, speed * phase, speed, range_factor)
                 truth = {
                     "task": task_name,
                     "subject": number,
