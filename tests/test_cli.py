@@ -34,6 +34,20 @@ def flow(*args: str, timeout: float = 60, env: dict | None = None, **kwargs) -> 
     )
 
 
+def flow_process(*args: str, **kwargs) -> subprocess.Popen:
+    """``flow *args`` started in the background from the repository root, stdout and stderr piped as text unless
+    ``kwargs`` say otherwise."""
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
+    return subprocess.Popen([sys.executable, "-m", "flowcore.cli", *args], cwd=ROOT, **{**pipes, **kwargs})
+
+
+def pipeline_file(tmp_path, name: str, namespace: str, *operators: str) -> Path:
+    """The pipeline ``name`` in ``namespace`` with ``operators`` (YAML flow mappings), written to ``<name>.yaml``."""
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(f"name: {name}\nnamespace: {namespace}\noperators:\n" + "".join(f"  - {op}\n" for op in operators))
+    return path
+
+
 def test_hello_pipeline_runs_and_prints_a_summary():
     result = flow("run", "pipelines/hello.yaml")
     assert result.returncode == 0, result.stderr
@@ -146,28 +160,18 @@ def test_operators_lists_and_describes():
 
 
 def live_pipeline(tmp_path, namespace: str, count: int = 100000, extra: str = "") -> Path:
-    path = tmp_path / "live.yaml"
-    path.write_text(
-        textwrap.dedent(f"""\
-        name: live
-        namespace: {namespace}
-        operators:
-          - {{name: gen, type: generator, params: {{message: Scalar, rate_hz: 50, count: {count}, realtime: true}}, outputs: {{out: x}}}}
-          - {{name: sink, type: print, params: {{every: 1000}}, inputs: {{in: x}} {extra}}}
-        """)
+    return pipeline_file(
+        tmp_path,
+        "live",
+        namespace,
+        f"{{name: gen, type: generator, params: {{message: Scalar, rate_hz: 50, count: {count}, realtime: true}}, outputs: {{out: x}}}}",
+        f"{{name: sink, type: print, params: {{every: 1000}}, inputs: {{in: x}} {extra}}}",
     )
-    return path
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_a_run_cleanly_within_two_seconds(tmp_path, namespace, signum):
-    process = subprocess.Popen(
-        [sys.executable, "-m", "flowcore.cli", "run", str(live_pipeline(tmp_path, namespace))],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    process = flow_process("run", str(live_pipeline(tmp_path, namespace)))
     assert process.stdout.readline().startswith(f"{namespace}/x @ ")  # it runs
     sent = time.monotonic()
     process.send_signal(signum)
@@ -216,13 +220,7 @@ def test_echo_into_a_closed_stdout_ends_quietly_with_141(namespace):
     session = bus.open_session()
     publisher = session.declare_publisher(f"{namespace}/plain")
     write = closed_pipe()
-    echo = subprocess.Popen(
-        [sys.executable, "-m", "flowcore.cli", "echo", f"{namespace}/**"],
-        cwd=ROOT,
-        stdout=write,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    echo = flow_process("echo", f"{namespace}/**", stdout=write)
     os.close(write)
     try:
         assert wait_for(lambda: publisher.matching_status.matching, 20), "flow echo never subscribed"
@@ -264,13 +262,7 @@ def test_view_of_an_rrd_refuses_what_only_a_recording_can_do(tmp_path, flags):
 
 
 def test_echo_and_hz_see_a_running_pipeline(tmp_path, namespace):
-    process = subprocess.Popen(
-        [sys.executable, "-m", "flowcore.cli", "run", str(live_pipeline(tmp_path, namespace))],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    process = flow_process("run", str(live_pipeline(tmp_path, namespace)))
     try:
         assert process.stdout.readline().startswith(f"{namespace}/x @ ")  # it runs
         echo = flow("echo", f"{namespace}/**", "--count", "5", timeout=30)
@@ -349,13 +341,7 @@ def test_hz_reports_a_key_once_it_was_heard_for_a_whole_window(namespace):
     """A key put at 50 Hz from half a second after `flow hz` subscribes: its first rate comes a whole window (1 s)
     after its first sample, and every rate is over a window it was heard for (before, the first came at the end of
     the window the key began in, which it had heard only in part)."""
-    hz = subprocess.Popen(
-        [sys.executable, "-m", "flowcore.cli", "hz", f"{namespace}/x", "--duration", "4.5"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    hz = flow_process("hz", f"{namespace}/x", "--duration", "4.5")
     stop = publishing(namespace, ["x"], rate_hz=50, late_s=0.5)
     try:
         lines = [(time.monotonic(), line) for line in hz.stdout]  # each as it comes
@@ -371,13 +357,7 @@ def test_hz_reports_a_key_once_it_was_heard_for_a_whole_window(namespace):
 def test_echo_shows_a_plain_zenoh_clients_sample_at_its_zenoh_time(namespace):
     session = bus.open_session()
     publisher = session.declare_publisher(f"{namespace}/plain")
-    echo = subprocess.Popen(
-        [sys.executable, "-m", "flowcore.cli", "echo", f"{namespace}/**", "--count", "1"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    echo = flow_process("echo", f"{namespace}/**", "--count", "1")
     try:
         assert wait_for(lambda: publisher.matching_status.matching, 20), "flow echo never subscribed"
         sent_s = time.time()
@@ -392,25 +372,16 @@ def test_echo_shows_a_plain_zenoh_clients_sample_at_its_zenoh_time(namespace):
 
 
 def test_groups_split_a_pipeline_over_two_processes(tmp_path, namespace):
-    path = tmp_path / "split.yaml"
-    path.write_text(
-        textwrap.dedent(f"""\
-        name: split
-        namespace: {namespace}
-        operators:
-          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 500, waveform: ramp}}, outputs: {{out: x}}}}
-          - {{name: triple, type: map, group: compute, params: {{message: Scalar, gain: 3}}, inputs: {{in: x}}, outputs: {{out: y}}}}
-          - {{name: sink, type: print, group: compute, params: {{every: 100}}, inputs: {{in: y}}}}
-        """)
+    path = pipeline_file(
+        tmp_path,
+        "split",
+        namespace,
+        "{name: gen, type: generator, group: sensors, params: {message: Scalar, count: 500, waveform: ramp}, outputs: {out: x}}",
+        "{name: triple, type: map, group: compute, params: {message: Scalar, gain: 3}, inputs: {in: x}, outputs: {out: y}}",
+        "{name: sink, type: print, group: compute, params: {every: 100}, inputs: {in: y}}",
     )
     # the consumer group starts second; the source group waits for it, so nothing is lost
-    sensors = subprocess.Popen(
-        [sys.executable, "-m", "flowcore.cli", "run", str(path), "--group", "sensors"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    sensors = flow_process("run", str(path), "--group", "sensors")
     session = bus.open_session()
     try:  # the source's group is up first: its operator's token says so
         ready = f"{presence_prefix(pipeline.load(path))}/ready/gen"
@@ -428,15 +399,12 @@ def test_groups_split_a_pipeline_over_two_processes(tmp_path, namespace):
 
 
 def test_a_group_whose_producer_is_killed_exits_1_saying_so(tmp_path, namespace):
-    path = tmp_path / "split.yaml"
-    path.write_text(
-        textwrap.dedent(f"""\
-        name: killed
-        namespace: {namespace}
-        operators:
-          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 100000, rate_hz: 50, realtime: true}}, outputs: {{out: x}}}}
-          - {{name: sink, type: print, group: compute, inputs: {{in: x}}}}
-        """)
+    path = pipeline_file(
+        tmp_path,
+        "killed",
+        namespace,
+        "{name: gen, type: generator, group: sensors, params: {message: Scalar, count: 100000, rate_hz: 50, realtime: true}, outputs: {out: x}}",
+        "{name: sink, type: print, group: compute, inputs: {in: x}}",
     )
     run = [sys.executable, "-m", "flowcore.cli", "run", str(path), "--group"]
     sensors = subprocess.Popen(run + ["sensors"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -503,16 +471,13 @@ def test_a_third_party_package_adds_an_operator(tmp_path, namespace):
         timeout=180,
     )
     assert install.returncode == 0, install.stderr
-    path = tmp_path / "plugin.yaml"
-    path.write_text(
-        textwrap.dedent(f"""\
-        name: plugin
-        namespace: {namespace}
-        operators:
-          - {{name: gen, type: generator, params: {{message: Scalar, count: 3, waveform: ramp, amplitude: 2}}, outputs: {{out: x}}}}
-          - {{name: neg, type: negate, params: {{scale: 10}}, inputs: {{in: x}}, outputs: {{out: y}}}}
-          - {{name: sink, type: print, inputs: {{in: y}}}}
-        """)
+    path = pipeline_file(
+        tmp_path,
+        "plugin",
+        namespace,
+        "{name: gen, type: generator, params: {message: Scalar, count: 3, waveform: ramp, amplitude: 2}, outputs: {out: x}}",
+        "{name: neg, type: negate, params: {scale: 10}, inputs: {in: x}, outputs: {out: y}}",
+        "{name: sink, type: print, inputs: {in: y}}",
     )
     env = {**os.environ, "PYTHONPATH": str(target)}
     assert "negate" in flow("operators", env=env).stdout
