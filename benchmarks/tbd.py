@@ -223,6 +223,20 @@ def aligned_demonstrations(channels: dict) -> np.ndarray:
     return positions(channels["aligned/joint_angles"]).reshape(len(events), events[0]["samples"], -1)
 
 
+def broad_net_of(params: BroadNetParams, seed: int) -> BroadNet:
+    """An unfitted BroadNet of ``params``' layer sizes, ridge and shrink, seeded with ``seed`` (its other settings
+    at the method's defaults)."""
+    return BroadNet(
+        params.feature_groups,
+        params.feature_nodes,
+        params.enhancement_groups,
+        params.enhancement_nodes,
+        ridge=params.ridge,
+        shrink=params.shrink,
+        seed=seed,
+    )
+
+
 def capacity_rows(channels: dict, seeds: int, time_base: str) -> list[dict]:
     """The learners of the phase over their sizes and seeds, and the two baselines without a learner, on one
     run's aligned demonstrations (condition 2; see the module), against the reference demonstration's truth
@@ -244,15 +258,7 @@ def capacity_rows(channels: dict, seeds: int, time_base: str) -> list[dict]:
 
     def broad_net(nodes: int, seed: int):
         def learn(fitted: np.ndarray) -> np.ndarray:
-            net = BroadNet(
-                broad.feature_groups,
-                broad.feature_nodes,
-                broad.enhancement_groups,
-                broad.enhancement_nodes,
-                ridge=broad.ridge,
-                shrink=broad.shrink,
-                seed=seed,
-            )
+            net = broad_net_of(broad, seed)
             net.fit(np.vstack([phase] * len(fitted)), fitted.reshape(-1, fitted.shape[2]))
             net.grow(0.0, nodes)
             return net.predict(phase)
@@ -311,15 +317,7 @@ def insertion_rows(channels: dict, sizes=SIZES) -> list[dict]:
     targets = positions(channels["aligned/joint_angles"])
     inputs = np.vstack([phase_features(np.linspace(0, 1, length))] * (len(targets) // length))
     p = BroadNetParams()
-    net = BroadNet(
-        p.feature_groups,
-        p.feature_nodes,
-        p.enhancement_groups,
-        p.enhancement_nodes,
-        ridge=p.ridge,
-        shrink=p.shrink,
-        seed=p.seed,
-    ).fit(inputs, targets)
+    net = broad_net_of(p, p.seed).fit(inputs, targets)
     rows, branches = [], Counter()
     while net.nodes < sizes[-1]:
         start = time.perf_counter()
