@@ -52,35 +52,43 @@ def test_yaml_syntax_error_names_the_line(tmp_path):
     assert message.startswith(f"{tmp_path}/p.yaml:") and "YAML syntax error" in message
 
 
-def test_unknown_field_suggests_the_right_one(tmp_path):
-    message = only(tmp_path, GOOD.replace("outputs: {out: x}", "outptus: {out: x}"))
-    assert ":6:" in message and "unknown field 'outptus'" in message and "did you mean 'outputs'" in message
+ONE_MISTAKE = {  # what a mistake in GOOD is (old text, new text) and what its one problem must say
+    "unknown_field": (
+        "outputs: {out: x}",
+        "outptus: {out: x}",
+        ":6:",
+        "unknown field 'outptus'",
+        "did you mean 'outputs'",
+    ),
+    "unknown_top_level_field": ("name: good", "name: good\nnamspace: x", ":2:", "did you mean 'namespace'"),
+    "unknown_operator_type": (
+        "type: generator",
+        "type: generatr",
+        ":4:",
+        "unknown operator type 'generatr'",
+        "did you mean 'generator'",
+    ),
+    "bad_parameter": (
+        "count: 3}",
+        "count: 3, rate_hz: -5}",
+        ":5:",
+        "operator 'gen' (generator): parameter 'rate_hz'",
+        "greater than 0",
+    ),
+    "unknown_parameter": (
+        "{count: 3}",
+        "{cont: 3}",
+        "operator 'gen' (generator): unknown parameter 'cont'; did you mean 'count'",
+    ),
+    "key_nobody_publishes": ("inputs: {in: x}", "inputs: {in: y}", ":9:", "nothing publishes key 'y'", "external"),
+}
 
 
-def test_unknown_top_level_field(tmp_path):
-    message = only(tmp_path, GOOD.replace("name: good", "name: good\nnamspace: x"))
-    assert ":2:" in message and "did you mean 'namespace'" in message
-
-
-def test_unknown_operator_type_suggests_the_closest(tmp_path):
-    message = only(tmp_path, GOOD.replace("type: generator", "type: generatr"))
-    assert ":4:" in message and "unknown operator type 'generatr'" in message and "did you mean 'generator'" in message
-
-
-def test_bad_parameter_names_operator_parameter_and_range(tmp_path):
-    message = only(tmp_path, GOOD.replace("params: {count: 3}", "params: {count: 3, rate_hz: -5}"))
-    assert ":5:" in message and "operator 'gen' (generator): parameter 'rate_hz'" in message
-    assert "greater than 0" in message
-
-
-def test_unknown_parameter_suggests(tmp_path):
-    message = only(tmp_path, GOOD.replace("params: {count: 3}", "params: {cont: 3}"))
-    assert "operator 'gen' (generator): unknown parameter 'cont'; did you mean 'count'" in message
-
-
-def test_key_nobody_publishes(tmp_path):
-    message = only(tmp_path, GOOD.replace("inputs: {in: x}", "inputs: {in: y}"))
-    assert ":9:" in message and "nothing publishes key 'y'" in message and "external" in message
+@pytest.mark.parametrize("mistake", ONE_MISTAKE.values(), ids=ONE_MISTAKE)
+def test_one_mistake_is_one_problem_naming_its_line_and_the_fix(tmp_path, mistake):
+    old, new, *fragments = mistake
+    message = only(tmp_path, GOOD.replace(old, new))
+    assert all(fragment in message for fragment in fragments), message
 
 
 def test_the_hint_for_a_key_nobody_publishes_is_relative_to_the_namespace(tmp_path):
