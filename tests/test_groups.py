@@ -54,18 +54,23 @@ def recorded(path: Path) -> list[tuple[str, int, bytes]]:
     return [(message.key, message.time_ns, message.payload) for message in recording.read(path)]
 
 
-def start_router() -> tuple[subprocess.Popen, str]:
-    """`flow router` on a free loopback port, and the endpoint it says it listens on."""
+def start_router(listen: str = "tcp/127.0.0.1:0", *flags: str, within: tuple = ()) -> tuple[subprocess.Popen, str, str]:
+    """`flow router` listening on ``listen`` (by default a free loopback port) with ``flags``, run by the command
+    ``within`` (as `ip netns exec NAME`); the endpoint it says it listens on, and the whole line that says so (the
+    router is killed when that line is not the one expected)."""
     router = subprocess.Popen(
-        [*FLOW, "router", "--listen", "tcp/127.0.0.1:0"],
+        [*within, *FLOW, "router", "--listen", listen, *flags],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
     line = router.stdout.readline()
-    assert line.startswith("flow router: listening on tcp/127.0.0.1:"), (line, router.stderr.read())
-    return router, line.split()[4].rstrip(";")
+    given = listen.removesuffix("0") if listen.endswith(":0") else listen  # port 0: whichever port it was given
+    if not line.startswith(f"flow router: listening on {given}"):
+        router.kill()
+        raise AssertionError((line, router.stderr.read()))
+    return router, line.split()[4].rstrip(";"), line
 
 
 def run_alone(tmp_path: Path, namespace: str) -> list[tuple[str, int, bytes]]:
@@ -112,7 +117,7 @@ def test_three_groups_through_the_router_record_what_one_process_records(tmp_pat
     split = tmp_path / "split.mcap"
     # gossip off: each group meets only the router, as on machines whose loopback the others cannot reach
     path = three_groups(tmp_path, namespace + "s", split, extra="zenoh: {scouting: {gossip: {enabled: false}}}")
-    router, endpoint = start_router()
+    router, endpoint, _ = start_router()
     try:
         run_connected(path, {group: ([], endpoint) for group in ("main", "learner", "sensors")})
     finally:
@@ -161,16 +166,8 @@ def test_three_groups_on_three_hosts_meet_through_the_router_on_a_fourth(tmp_pat
     expected = run_alone(tmp_path, namespace)
     split = tmp_path / "hosts.mcap"
     path = three_groups(tmp_path, namespace + "h", split)
-    router = subprocess.Popen(
-        ["ip", "netns", "exec", hosts[0], *FLOW, "router", "--listen", "tcp/0.0.0.0:7447"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    router, _, said = start_router("tcp/0.0.0.0:7447", within=("ip", "netns", "exec", hosts[0]))
     try:
-        said = router.stdout.readline()
-        assert said.startswith("flow router: listening on tcp/0.0.0.0:7447"), router.stderr.read()
         assert "--connect tcp/<this machine's address>:7447`" in said  # every interface is no address to connect to
         run_connected(
             path,
@@ -259,7 +256,7 @@ def test_spawn_groups_runs_every_group_under_one_summary_and_records_what_one_pr
 def test_spawn_groups_meet_through_a_router_with_connect(tmp_path, namespace):
     spawned = tmp_path / "spawned.mcap"
     path = three_groups(tmp_path, namespace, spawned, extra="zenoh: {scouting: {gossip: {enabled: false}}}")
-    router, endpoint = start_router()
+    router, endpoint, _ = start_router()
     try:
         result = subprocess.run(
             [*FLOW, "run", str(path), "--spawn-groups", "--connect", endpoint],

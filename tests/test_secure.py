@@ -5,17 +5,13 @@ from __future__ import annotations
 import signal
 import socket
 import subprocess
-import sys
 import textwrap
-from pathlib import Path
 
 import trustme
+from test_groups import FLOW, ROOT, start_router
 
 from conftest import wait_for
 from flowcore import bus, recording
-
-ROOT = Path(__file__).resolve().parent.parent
-FLOW = [sys.executable, "-m", "flowcore.cli"]
 
 
 def free_port() -> int:
@@ -47,17 +43,8 @@ def test_groups_meet_over_tls_and_a_group_without_the_ca_cannot_join(tmp_path, n
           - {{name: sink, type: print, group: main, params: {{every: 1000}}, inputs: {{in: x}}}}
         """)
     secure.write_text(body + f"zenoh: {{transport: {{link: {{tls: {{root_ca_certificate: {folder / 'ca.pem'}}}}}}}}}\n")
-    router = subprocess.Popen(
-        [*FLOW, "router", "--listen", "tls/127.0.0.1:0", "--config", str(folder / "router.yaml")],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    router, endpoint, _ = start_router("tls/127.0.0.1:0", "--config", str(folder / "router.yaml"))
     try:
-        line = router.stdout.readline()
-        assert line.startswith("flow router: listening on tls/127.0.0.1:"), router.stderr.read()
-        endpoint = line.split()[4].rstrip(";")
         groups = [
             subprocess.Popen(
                 [*FLOW, "run", str(secure), "--group", group, "--connect", endpoint],
