@@ -6,13 +6,13 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 import warnings
 from pathlib import Path
 
 import pytest
+from test_cli import flow, flow_process
 from test_interop import plain_session
 from test_rerun import read_rrd
 
@@ -22,7 +22,14 @@ from flowcore.files import partial_of
 from flowcore.runtime import Runtime
 from flowcore.viewer import RerunError
 
-ROOT = Path(__file__).resolve().parent.parent
+
+def showing(path: Path, rrd: Path, *flags: str) -> subprocess.Popen:
+    """`flow run path *flags --rerun save rrd` started (its stderr piped), once it says its views are showing."""
+    run = flow_process("run", str(path), *flags, "--rerun", "save", str(rrd), stdout=None)
+    for line in run.stderr:
+        if "showing" in line:
+            break
+    return run
 
 
 def generator_pipeline(tmp_path: Path, namespace: str, count: int, realtime: bool, zenoh: str = "") -> Path:
@@ -94,15 +101,7 @@ def test_a_stopped_run_leaves_complete_views_and_no_process(tmp_path, namespace)
 def test_views_finish_their_file_when_the_pipeline_is_killed(tmp_path, namespace):
     path = generator_pipeline(tmp_path, namespace, 100_000, True)
     rrd = tmp_path / "killed.rrd"
-    run = subprocess.Popen(
-        [sys.executable, "-m", "flowcore.cli", "run", str(path), "--rerun", "save", str(rrd)],
-        cwd=ROOT,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    for line in run.stderr:
-        if "showing" in line:
-            break
+    run = showing(path, rrd)
     assert wait_for(lambda: saved_rows(rrd, f"/{namespace}/wave") > 50, 20)  # they have shown a while
     (child,) = children_of(run.pid)
     os.kill(run.pid, signal.SIGKILL)
@@ -133,22 +132,8 @@ operators:
   - {{name: triple, type: map, params: {{message: Scalar, gain: 3}}, inputs: {{in: wave}}, outputs: {{out: tripled}}}}
 """)
     rrd = tmp_path / "split.rrd"
-    main = subprocess.Popen(
-        [sys.executable, "-m", "flowcore.cli", "run", str(path), "--group", "main", "--rerun", "save", str(rrd)],
-        cwd=ROOT,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    for line in main.stderr:
-        if "showing" in line:
-            break
-    sensors = subprocess.run(
-        [sys.executable, "-m", "flowcore.cli", "run", str(path), "--group", "sensors"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    main = showing(path, rrd, "--group", "main")
+    sensors = flow("run", str(path), "--group", "sensors", timeout=60)
     assert sensors.returncode == 0, sensors.stderr
     assert main.wait(60) == 0
     temporal, _ = read_rrd(rrd)
