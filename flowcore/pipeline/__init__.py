@@ -9,6 +9,7 @@ declares what a pipeline holds, :mod:`~flowcore.pipeline.loading` validates it, 
 :class:`~flowcore.pipeline.problems.Problems`.
 """
 
+from flowcore.errors import errors_read_as_from
 from flowcore.pipeline.checks import allowed_cpu, record_overwrites
 from flowcore.pipeline.loading import describe_error, fields_at, load, loads, relative_paths_told
 from flowcore.pipeline.model import (
@@ -61,7 +62,4 @@ __all__ = [
     "relative_paths_told",
 ]
 
-for _name in __all__:  # the errors read, in tracebacks, as where they are imported from
-    if isinstance(globals()[_name], type) and issubclass(globals()[_name], Exception):
-        globals()[_name].__module__ = __name__
-del _name
+errors_read_as_from(globals(), __all__)

@@ -18,7 +18,7 @@ reads; :mod:`~flowcore.recording.channels` checks each channel's schema and type
 :mod:`~flowcore.recording.recovery` finds damage and recovers; :mod:`~flowcore.recording.info` inspects.
 """
 
-from flowcore.errors import RecordingError
+from flowcore.errors import RecordingError, errors_read_as_from
 from flowcore.recording.channels import ChannelInfo, channels
 from flowcore.recording.format import DAMAGED_FIX, MAGIC
 from flowcore.recording.index import _index  # noqa: F401 (the tests open files by it)
@@ -48,7 +48,4 @@ __all__ = [
     "versions_metadata",
 ]
 
-for _name in __all__:  # the errors read, in tracebacks, as where they are imported from
-    if isinstance(globals()[_name], type) and issubclass(globals()[_name], Exception):
-        globals()[_name].__module__ = __name__
-del _name
+errors_read_as_from(globals(), __all__)
