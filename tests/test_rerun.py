@@ -7,7 +7,6 @@ import re
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ import rerun as rr
 from PIL import Image
 from pydantic import ValidationError
 from rerun.chunk import RrdReader
+from test_cli import flow
 
 from conftest import load_text, unavailable
 from flowcore import cli, messages
@@ -796,22 +796,7 @@ def test_the_rrd_a_run_writes_live_renders_headless(tmp_path):
     --screenshot`, as the one `flow view` converts is: the robot is drawn."""
     if not vulkan_drivers():
         unavailable(f"no Vulkan driver for the headless viewer; {INSTALL_HINT}")
-    run = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "flowcore.cli",
-            "run",
-            "pipelines/swivel_demo.yaml",
-            "--record",
-            str(tmp_path / "demo.mcap"),
-            "--quiet",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    run = flow("run", "pipelines/swivel_demo.yaml", "--record", str(tmp_path / "demo.mcap"), "--quiet", timeout=120)
     assert run.returncode == 0, run.stderr
     assert cli.main(["view", str(tmp_path / "demo.rrd"), "--screenshot", str(tmp_path / "demo.png")]) == 0
     red, green, blue = np.asarray(Image.open(tmp_path / "demo.png").convert("RGB")).reshape(-1, 3).astype(int).T
@@ -824,22 +809,7 @@ def test_the_readme_picture_is_captioned_with_the_flagships_own_drift_times(tmp_
     the times the drift test fired in that run, as the viewer's time axis shows them (minutes:seconds)."""
     caption = re.search(r"!\[(.*?)\]\(docs/images/swivel_imitation\.png\)", (ROOT / "README.md").read_text())[1]
     out = tmp_path / "flagship.mcap"
-    run = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "flowcore.cli",
-            "run",
-            "pipelines/swivel_imitation.yaml",
-            "--record",
-            str(out),
-            "--quiet",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    run = flow("run", "pipelines/swivel_imitation.yaml", "--record", str(out), "--quiet", timeout=600)
     assert run.returncode == 0, run.stderr
     fired = [
         time.strftime("%M:%S", time.gmtime(message.time_ns // 10**9))
