@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from test_cli import flow
 
 from conftest import unavailable, wait_for
 from flowcore import bus, pipeline, recording
@@ -76,13 +77,7 @@ def start_router(listen: str = "tcp/127.0.0.1:0", *flags: str, within: tuple = (
 def run_alone(tmp_path: Path, namespace: str) -> list[tuple[str, int, bytes]]:
     """What the three groups record run in one process, in ``namespace``."""
     path = tmp_path / "alone.mcap"
-    one = subprocess.run(
-        [*FLOW, "run", str(three_groups(tmp_path, namespace, path))],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    one = flow("run", str(three_groups(tmp_path, namespace, path)), timeout=60)
     assert one.returncode == 0, one.stderr
     return recorded(path)
 
@@ -183,9 +178,7 @@ def test_three_groups_on_three_hosts_meet_through_the_router_on_a_fourth(tmp_pat
 
 
 def test_router_refuses_what_is_no_endpoint():
-    result = subprocess.run(
-        [*FLOW, "router", "--listen", "localhost"], cwd=ROOT, capture_output=True, text=True, timeout=30
-    )
+    result = flow("router", "--listen", "localhost", timeout=30)
     assert result.returncode == 2 and "'localhost' is no Zenoh endpoint: write PROTOCOL/HOST:PORT" in result.stderr
 
 
@@ -258,13 +251,7 @@ def test_spawn_groups_meet_through_a_router_with_connect(tmp_path, namespace):
     path = three_groups(tmp_path, namespace, spawned, extra="zenoh: {scouting: {gossip: {enabled: false}}}")
     router, endpoint, _ = start_router()
     try:
-        result = subprocess.run(
-            [*FLOW, "run", str(path), "--spawn-groups", "--connect", endpoint],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        result = flow("run", str(path), "--spawn-groups", "--connect", endpoint, timeout=60)
     finally:
         router.send_signal(signal.SIGINT)
         router.communicate(timeout=10)
@@ -397,9 +384,7 @@ def test_groups_section_names_groups_of_the_pipeline(tmp_path, namespace):
 def test_the_group_that_records_cannot_be_restarted(tmp_path, namespace):
     path, _ = live_groups(tmp_path, namespace, "restart")
     path.write_text(path.read_text().replace("groups: {learner:", "groups: {main:"))
-    result = subprocess.run(
-        [*FLOW, "run", str(path), "--spawn-groups"], cwd=ROOT, capture_output=True, text=True, timeout=30
-    )
+    result = flow("run", str(path), "--spawn-groups", timeout=30)
     assert result.returncode == 2 and "group main records the run" in result.stderr
 
 

@@ -8,6 +8,7 @@ import subprocess
 import textwrap
 
 import trustme
+from test_cli import flow
 from test_groups import FLOW, ROOT, start_router
 
 from conftest import wait_for
@@ -60,13 +61,7 @@ def test_groups_meet_over_tls_and_a_group_without_the_ca_cannot_join(tmp_path, n
         assert len(list(recording.read(tmp_path / "secure.mcap"))) == 50
         outsider = tmp_path / "outsider.yaml"  # the same pipeline, without the CA's certificate
         outsider.write_text(body.replace(str(tmp_path / "secure.mcap"), str(tmp_path / "outsider.mcap")))
-        refused = subprocess.run(
-            [*FLOW, "run", str(outsider), "--group", "main", "--connect", endpoint],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        refused = flow("run", str(outsider), "--group", "main", "--connect", endpoint, timeout=60)
     finally:
         router.send_signal(signal.SIGINT)
         router.communicate(timeout=10)
