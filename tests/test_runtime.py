@@ -333,18 +333,31 @@ def test_on_error_restart_stops_the_run_once_its_restarts_are_spent(tmp_path, na
     assert not [port for port, _, _ in runtime.runners[2].operator.seen if port == "a"]
 
 
-def test_restart_retires_the_old_instance_and_its_own_thread(tmp_path, namespace):
+def ticking(tmp_path, namespace: str, count: int, rate_hz: float, tick: str, last: str):
+    """The pipeline ``ticking``, with no Ticker made yet: ``count`` Scalars at ``rate_hz`` of wall-clock time into
+    a test_ticker (``tick``: more of its YAML fields) and on, over key y, into ``last`` (an operator's YAML)."""
     Ticker.made.clear()
-    pipe = load_text(
+    return load_text(
         tmp_path,
         f"""
 name: ticking
 namespace: {namespace}
 operators:
-  - {{name: gen, type: generator, params: {{message: Scalar, count: 5, rate_hz: 20, realtime: true}}, outputs: {{out: x}}}}
-  - {{name: tick, type: test_ticker, inputs: {{in: x}}, outputs: {{out: y}}, on_error: restart}}
-  - {{name: sink, type: test_collect, inputs: {{a: y}}, order: arrival}}
+  - {{name: gen, type: generator, params: {{message: Scalar, count: {count}, rate_hz: {rate_hz}, realtime: true}}, outputs: {{out: x}}}}
+  - {{name: tick, type: test_ticker, inputs: {{in: x}}, outputs: {{out: y}}{tick}}}
+  - {last}
 """,
+    )
+
+
+def test_restart_retires_the_old_instance_and_its_own_thread(tmp_path, namespace):
+    pipe = ticking(
+        tmp_path,
+        namespace,
+        5,
+        20,
+        ", on_error: restart",
+        "{name: sink, type: test_collect, inputs: {a: y}, order: arrival}",
     )
     runtime = Runtime(pipe, log=lambda line: None)
     assert runtime.run() == 0
@@ -856,17 +869,13 @@ def test_a_thread_of_an_operator_held_back_when_the_run_stops_ends_quietly(tmp_p
     """It waits for room in its emit; the stop closes the session it looks at."""
     raised: list = []
     monkeypatch.setattr(threading, "excepthook", raised.append)
-    Ticker.made.clear()
-    pipe = load_text(
+    pipe = ticking(
         tmp_path,
-        f"""
-name: ticking
-namespace: {namespace}
-operators:
-  - {{name: gen, type: generator, params: {{message: Scalar, count: 100, rate_hz: 1, realtime: true}}, outputs: {{out: x}}}}
-  - {{name: tick, type: test_ticker, inputs: {{in: x}}, outputs: {{out: y}}}}
-  - {{name: slow, type: test_sleepy, params: {{seconds: 5}}, inputs: {{in: y}}, queue: {{size: 32}}}}
-""",
+        namespace,
+        100,
+        1,
+        "",
+        "{name: slow, type: test_sleepy, params: {seconds: 5}, inputs: {in: y}, queue: {size: 32}}",
     )
     runtime = Runtime(pipe, log=lambda line: None)
     thread = threading.Thread(target=runtime.run)
