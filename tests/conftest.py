@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import itertools
 import os
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -80,6 +82,20 @@ def run_groups(*runtimes: Runtime, seconds: float, hung: str) -> list[int]:
             runtime.stop()
         pytest.fail(hung)
     return [codes[i] for i in range(len(runtimes))]
+
+
+def pip_install(package: Path, target: Path) -> None:
+    """Install the package in folder ``package`` (no dependencies, no build isolation) into folder ``target``, as a
+    user's operator package would be: the test fails with pip's words if it cannot."""
+    installed = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target"]
+        + [str(target), "."],
+        cwd=package,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert installed.returncode == 0, installed.stderr
 
 
 def wait_for(condition, seconds: float = 5.0) -> bool:

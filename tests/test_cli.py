@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 import flowcore
-from conftest import wait_for
+from conftest import pip_install, wait_for
 from flowcore import bus, cli, pipeline, registry
 from flowcore.runtime.runs import presence_prefix
 
@@ -453,24 +453,7 @@ def test_a_third_party_package_adds_an_operator(tmp_path, namespace):
         """)
     )
     target = tmp_path / "site"
-    install = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "install",
-            "--quiet",
-            "--no-deps",
-            "--no-build-isolation",
-            "--target",
-            str(target),
-            str(package),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=180,
-    )
-    assert install.returncode == 0, install.stderr
+    pip_install(package, target)
     path = pipeline_file(
         tmp_path,
         "plugin",

@@ -19,6 +19,8 @@ from pathlib import Path
 
 from packaging.requirements import Requirement
 
+from conftest import pip_install
+
 ROOT = Path(__file__).resolve().parent.parent
 PAGE = ROOT / "docs" / "operators.md"
 
@@ -65,25 +67,7 @@ def test_the_operator_authors_page_runs_as_written(tmp_path, monkeypatch):
             )
             assert result.returncode == 0, (line, result.stderr)
             if where[-1] == ".":
-                installed = subprocess.run(
-                    [
-                        sys.executable,
-                        "-m",
-                        "pip",
-                        "install",
-                        "--quiet",
-                        "--no-deps",
-                        "--no-build-isolation",
-                        "--target",
-                        str(site),
-                        ".",
-                    ],
-                    cwd=package,
-                    capture_output=True,
-                    text=True,
-                    timeout=300,
-                )
-                assert installed.returncode == 0, installed.stderr
+                pip_install(package, site)
         else:
             assert command[0] == "flow", line
             result = subprocess.run(
