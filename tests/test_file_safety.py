@@ -282,14 +282,22 @@ def test_rerun_serve_says_a_viewer_must_connect_before_the_run_ends(tmp_path, na
 @pytest.mark.parametrize("kind", [files.MCAP, files.PNG], ids=["streamed", "written at once"])
 def test_a_written_file_is_as_readable_as_a_plain_open_would_make_it_and_a_replaced_one_keeps_its_mode(tmp_path, kind):
     target = tmp_path / f"out{kind.suffix}"
+    mask = os.umask(0o027)
+    try:
+        with files.Output(target, kind) as output:
+            output.file.write(kind.magic)
+    finally:
+        os.umask(mask)
+    assert target.stat().st_mode & 0o777 == 0o640  # the umask's (mkstemp alone gives 0o600: no group could read it)
+    target.unlink()
     mask = os.umask(0o022)
     try:
         with files.Output(target, kind) as output:
             output.file.write(kind.magic)
     finally:
         os.umask(mask)
-    assert target.stat().st_mode & 0o777 == 0o644  # mkstemp alone gives 0o600: the user's group could not read it
-    target.chmod(0o640)
+    assert target.stat().st_mode & 0o777 == 0o644
+    target.chmod(0o604)
     with files.Output(target, kind) as output:
         output.file.write(kind.magic + b"again")
-    assert target.read_bytes() == kind.magic + b"again" and target.stat().st_mode & 0o777 == 0o640
+    assert target.read_bytes() == kind.magic + b"again" and target.stat().st_mode & 0o777 == 0o604
