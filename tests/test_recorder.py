@@ -257,6 +257,28 @@ def test_flow_record_stops_after_count_with_a_complete_file(tmp_path, namespace)
     assert info.metadata["recorder"] == {"command": "flow record", "keys": f"{namespace}/**"}
 
 
+def test_flow_record_onto_a_disk_that_fills_exits_1_saying_why(tmp_path, namespace):
+    out = tmp_path / "big.mcap"
+
+    def small_files() -> None:  # ignored SIGXFSZ makes the writes fail instead of killing the command
+        resource.setrlimit(resource.RLIMIT_FSIZE, (100_000, 100_000))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    session = bus.open_session()
+    process = flow(
+        "record", f"{namespace}/**", "-o", str(out), "--duration", "3", stderr=subprocess.PIPE, preexec_fn=small_files
+    )
+    started(process)
+    publisher = scalar_publisher(session, f"{namespace}/x")
+    assert wait_for(lambda: publisher.matching_status.matching)
+    for seq in range(20_000):  # about 1 MB of recording, ten times what the command may write
+        put(publisher, seq)
+    _, err = process.communicate(timeout=30)
+    session.close()
+    assert "failed and stopped taking samples: OSError: [Errno 27] File too large" in err
+    assert process.returncode == 1, err
+
+
 def test_flow_record_duration_without_traffic_and_bad_key_expression(tmp_path, namespace):
     out = tmp_path / "empty.mcap"
     assert flow("record", f"{namespace}/**", "-o", str(out), "--duration", "0.3").wait(10) == 0

@@ -166,7 +166,7 @@ def cmd_record(args) -> int:
     recorder.close()
     session.close()
     print(recorder.report(), file=sys.stderr)
-    return OK
+    return FAILED if recorder.failure else OK  # a full disk: what was taken is kept, but the command failed
 
 
 def add_commands(sub) -> None:
