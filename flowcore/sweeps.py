@@ -300,6 +300,11 @@ def sweep(
     return execute(checked, address=address, progress=progress)
 
 
+def _first_line(error: BaseException) -> str:
+    """An error's first non-blank line (Ray's run to many), or its type's name when it says nothing."""
+    return next((line for line in str(error).splitlines() if line.strip()), type(error).__name__)
+
+
 def execute(checked: Sweep, address: str | None = None, progress: bool | None = None, stream=sys.stderr) -> SweepResult:
     """Run a checked sweep on Ray (started here unless it is running already, and then shut down again);
     :class:`ConnectionError` when Ray cannot be started or reached at ``address``."""
@@ -316,8 +321,12 @@ def execute(checked: Sweep, address: str | None = None, progress: bool | None = 
                 **({} if address else {"include_dashboard": False, "_system_config": WORKERS}),
             )
         except Exception as error:  # no cluster there, a token it refuses, another Ray: Ray's words, one line
-            said = next((line for line in str(error).splitlines() if line.strip()), type(error).__name__)
-            raise ConnectionError(f"cannot connect to Ray at {address or 'this machine'}: {said}") from None
+            if address:
+                raise ConnectionError(
+                    f"cannot connect to Ray at {address}: {_first_line(error)}; check the cluster from this shell with "
+                    f"`ray status --address {address}`, or leave --address out to start Ray on this machine"
+                ) from None
+            raise ConnectionError(f"cannot start Ray on this machine: {_first_line(error)}") from None
     task = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_one)
     width = len(str(len(checked.runs) - 1))
     cwd = os.getcwd()
@@ -343,7 +352,7 @@ def execute(checked: Sweep, address: str | None = None, progress: bool | None = 
                     rows[index].update(ray.get(ref))
                 except Exception as error:  # the worker died (killed, out of memory): the run failed, not the sweep
                     rows[index].update(
-                        status="failed", error=f"{type(error).__name__}: {str(error).splitlines()[0]}", exit_code=1
+                        status="failed", error=f"{type(error).__name__}: {_first_line(error)}", exit_code=1
                     )
             bar.draw(rows)
     except KeyboardInterrupt:
