@@ -10,6 +10,21 @@ from flowcore.runtime import Runtime
 from flowcore.wire import DATA, HEADER
 
 
+class CountingPublisher:
+    """A publisher that counts the data samples put through it, and is the Zenoh publisher otherwise."""
+
+    def __init__(self, publisher):
+        self.publisher, self.data_puts = publisher, 0
+
+    def put(self, payload, *, attachment=None, **options):
+        if attachment is not None and HEADER.unpack(bytes(attachment))[0] == DATA:
+            self.data_puts += 1
+        return self.publisher.put(payload, attachment=attachment, **options)
+
+    def __getattr__(self, name):
+        return getattr(self.publisher, name)
+
+
 def test_a_subscriber_that_comes_during_a_run_gets_what_is_emitted_once_it_matches(tmp_path, namespace):
     pipe = load_text(
         tmp_path,
@@ -24,10 +39,12 @@ operators:
     runtime = Runtime(pipe, log=lambda line: None)
     output = runtime.runners[0].outputs.outputs["out"]
     assert not output.heard  # no subscriber yet: what it emits goes to no one, and is not put
+    output.publisher = counting = CountingPublisher(output.publisher)
     run = threading.Thread(target=runtime.run)
     run.start()
     try:
         assert wait_for(lambda: output.next_seq >= 3, 10)
+        assert counting.data_puts == 0  # emitted while nobody listened: skipped, not put
         heard = runtime.session.declare_subscriber(f"{namespace}/x", zenoh.handlers.FifoChannel(1024))
         assert wait_for(lambda: subscribed_outside(runtime, "gen", "out"), 10)
         matched = output.next_seq  # every sample numbered from here on is emitted after the subscriber matched
@@ -40,3 +57,4 @@ operators:
         runtime.stop()
         run.join(10)
     assert set(range(matched + 1, matched + 5)) <= set(numbers), (matched, numbers)
+    assert counting.data_puts >= 4  # and put once somebody did
