@@ -19,6 +19,7 @@ import pytest
 import flowcore
 from flowcore import sweeps
 from flowcore.recording import channels
+from flowcore.sweep_table import Progress
 
 ray = pytest.importorskip("ray")
 
@@ -278,3 +279,20 @@ def test_the_python_api_pages_sweep_file_is_the_shipped_one():
     assert re.findall(r"```(\w*)\n.*?```", page, re.S) == ["yaml"]  # its one block: held to the shipped file
     block = re.findall(r"```yaml\n(.*?)```", page, re.S)[0]
     assert block == (ROOT / "pipelines" / "sweeps" / "hello_sweep.yaml").read_text()
+
+
+def test_the_progress_line_counts_as_running_the_cpus_in_use_at_most_the_runs_left():
+    class Cluster:  # Ray's view: 2 CPUs, one of them free
+        def is_initialized(self):
+            return True
+
+        def cluster_resources(self):
+            return {"CPU": 2.0}
+
+        def available_resources(self):
+            return {"CPU": 1.0}
+
+    bar = Progress(io.StringIO(), 3, Cluster(), wanted=False)
+    assert "1/3 done (0 failed), 1 running" in bar.line([{"status": "ok"}, {}, {}])
+    assert "2/3 done (1 failed), 1 running" in bar.line([{"status": "ok"}, {"status": "failed"}, {}])
+    assert "3/3 done (1 failed), 0 running" in bar.line([{"status": "ok"}, {"status": "failed"}, {"status": "ok"}])
