@@ -8,7 +8,6 @@ import sys
 import threading
 import time
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Callable
 
 from flowcore import bus, recorder
@@ -311,8 +310,9 @@ def run_pipeline(
     code, runtime = run_to_end(
         pipeline, groups, record_path=record_path, rerun=rerun, supervised=supervised, rejoin=rejoin, run_id=run_id
     )
-    if summary_to:
-        Path(summary_to).write_text(json.dumps({"rows": runtime.summary_rows(), "lines": runtime.summary_lines()}))
+    if summary_to:  # a new file only (the supervisor's, in its own folder): never one that is there already
+        with open(summary_to, "x") as file:
+            file.write(json.dumps({"rows": runtime.summary_rows(), "lines": runtime.summary_lines()}))
     elif summary:
         print(runtime.summary(), file=sys.stderr, flush=True)
     return code
