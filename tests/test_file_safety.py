@@ -17,6 +17,7 @@ import pytest
 from conftest import wait_for
 from flowcore import files
 from flowcore.files import partial_of
+from flowcore.pipeline import PipelineError, load
 from flowcore.recording import RecordingWriter, inspect, read
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -127,6 +128,32 @@ def test_a_record_or_rerun_section_naming_the_pipeline_itself_is_refused(tmp_pat
     assert result.returncode == 2, result.stderr
     assert f"{pipe}: is the pipeline run ({pipe})" in result.stderr
     assert unchanged(pipe, before)
+
+
+@pytest.mark.parametrize(
+    "target, why",
+    [
+        ("p.yaml", "is the pipeline run"),
+        ("notes.txt", "exists and is not an MCAP recording"),
+        ("folder", "is a folder; name the file to write in it"),
+    ],
+    ids=["the pipeline itself", "a file of another kind", "a folder"],
+)
+def test_validating_a_pipeline_refuses_a_record_path_the_recorder_would_refuse(tmp_path, namespace, target, why):
+    """The pipeline's check of its record: path is the one rule of flowcore.files: what a run would refuse to
+    write, `flow validate` refuses at the line (its own copy compared the path with parameters only)."""
+    (tmp_path / "notes.txt").write_text("my notes\n")
+    (tmp_path / "folder").mkdir()
+    pipe = tmp_path / "p.yaml"
+    pipe.write_text(
+        PIPELINE.format(
+            namespace=namespace, extra=f"record: {{path: '{tmp_path / target}'}}", count=20, rate=1000, realtime="false"
+        )
+    )
+    with pytest.raises(PipelineError) as refused:
+        load(pipe)
+    assert f"{pipe}:3: record: path {tmp_path / target}: {why}" in str(refused.value), refused.value
+    assert (tmp_path / "notes.txt").read_text() == "my notes\n"
 
 
 def test_flow_recover_refuses_its_input_as_its_output(tmp_path):

@@ -150,8 +150,8 @@ operators:
 """
     with pytest.raises(
         PipelineError,
-        match=r"p.yaml:4: the recording '.*source.mcap' is also parameter 'path' of "
-        r"operator 'replay': recording would overwrite it",
+        match=r"p.yaml:4: record: path .*source.mcap: is parameter 'path' of operator 'replay' \(.*source.mcap\); "
+        r"this command never writes over its own input",
     ):
         load_text(tmp_path, text)
     (tmp_path / "ok.yaml").write_text(text.replace(f"record: {{path: '{source}'}}\n", ""))

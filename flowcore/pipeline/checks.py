@@ -10,7 +10,7 @@ from typing import Callable
 
 import zenoh
 
-from flowcore import bus, messages
+from flowcore import bus, files, messages
 from flowcore.pipeline.loops import _check_loops
 from flowcore.pipeline.model import ANY_KEY, Node, OperatorSpec, PipelineSpec, full_key, recording_group_among
 from flowcore.pipeline.problems import Problems
@@ -146,7 +146,8 @@ def allowed_cpu(index: int) -> int:
 
 
 def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], problems: Problems) -> None:
-    """Every recorded key expression is valid and matches a key of the pipeline; the file is no input."""
+    """Every recorded key expression is valid and matches a key of the pipeline; the file may be written
+    (:func:`flowcore.files.check`: none of the files the run reads, no folder, no file of another kind)."""
     keys = [zenoh.KeyExpr(key) for node in nodes for key in node.output_keys.values()]
     keys += [zenoh.KeyExpr(full_key(spec.namespace, key)) for key in spec.external]
     for index, key in enumerate(spec.record.keys):
@@ -159,22 +160,22 @@ def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], problem
         if not any(expression.intersects(k) for k in keys):
             known = ", ".join(sorted(str(k) for k in keys))
             problems.add(line, f"record key '{key}' matches none of the pipeline's keys ({known}); record one of them")
-    overwritten = record_overwrites(spec, spec.record.path)
-    if overwritten:
-        problems.add(line_of(data, ("record", "path")), overwritten)
+    try:
+        files.check(spec.record.path, files.MCAP, files_read(spec, problems.file), what="record: path")
+    except files.WriteRefused as error:
+        problems.add(line_of(data, ("record", "path")), str(error))
 
 
-def record_overwrites(spec: PipelineSpec, path: str) -> str | None:
-    """Why recording to ``path`` would overwrite a file an operator reads (a replayed recording), or None."""
-    target = Path(path).resolve()
+def files_read(spec: PipelineSpec, file: str) -> dict[str, str]:
+    """The files a run of ``spec`` (read from ``file``) reads, described for :func:`flowcore.files.check`: the
+    pipeline's YAML and every operator parameter that names an existing file (a replayed recording, weights). A
+    run writes over none of them."""
+    inputs = {file: "the pipeline run"} if file and Path(file).is_file() else {}
     for op in spec.operators:
         for name, value in op.params.items():
-            if isinstance(value, str) and value and "\0" not in value and Path(value).resolve() == target:
-                return (
-                    f"the recording '{path}' is also parameter '{name}' of operator '{op.name}': recording "
-                    f"would overwrite it; record to another file"
-                )
-    return None
+            if isinstance(value, str) and value and "\0" not in value and Path(value).is_file():
+                inputs[value] = f"parameter '{name}' of operator '{op.name}'"
+    return inputs
 
 
 def _usable_key(key: str, problems: Problems, line: int | None, exact: str = "operator ports take exact keys") -> bool:

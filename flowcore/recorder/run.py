@@ -13,7 +13,7 @@ from typing import Callable
 import zenoh
 
 from flowcore.files import replaces
-from flowcore.pipeline import Pipeline, recording_group_among
+from flowcore.pipeline import Pipeline, files_read, recording_group_among
 from flowcore.recorder.tracks import Track, open_writer, report_of
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
 from flowcore.tap import TapProcess, frames, leave, say
@@ -215,10 +215,5 @@ def for_run(
 
 def run_inputs(pipeline: Pipeline) -> dict[str, str]:
     """The files a run reads, described: its pipeline's YAML and every operator parameter that names an existing
-    file (a replayed recording, weights). A run writes over none of them (:mod:`flowcore.files`)."""
-    inputs = {pipeline.path: "the pipeline run"} if pipeline.path and Path(pipeline.path).is_file() else {}
-    for op in pipeline.spec.operators:
-        for name, value in op.params.items():
-            if isinstance(value, str) and value and "\0" not in value and Path(value).is_file():
-                inputs[value] = f"parameter '{name}' of operator '{op.name}'"
-    return inputs
+    file (:func:`flowcore.pipeline.files_read`). A run writes over none of them (:mod:`flowcore.files`)."""
+    return files_read(pipeline.spec, pipeline.path)
