@@ -225,6 +225,13 @@ def test_record_into_a_folder_asks_for_the_file_name(tmp_path, namespace, folder
     assert not (tmp_path / "newdir").exists() and (tmp_path / "existing").is_dir()
 
 
+def test_flow_record_refused_leaves_no_folder_behind(tmp_path):
+    """A refused write makes nothing: the recorder's folder is made only once the file may be written there."""
+    result = flow("record", "nobody/**", "-o", f"{tmp_path}/new/sub/", "--duration", "0.2")
+    assert result.returncode == 2 and "is a folder; name the file to write in it" in result.stderr, result.stderr
+    assert one_line(result.stderr) and list(tmp_path.iterdir()) == []
+
+
 def test_flow_view_screenshot_into_a_folder_is_a_one_line_error(tmp_path):
     mcap = recording(tmp_path / "x.mcap")
     result = flow("view", mcap, "--screenshot", tmp_path)

@@ -41,11 +41,11 @@ class Track:
 
 
 def open_writer(target: str | Path, **options) -> RecordingWriter:
-    """A :class:`RecordingWriter` on ``target`` (its folder made); RecordingError says why the file cannot be
-    written (:mod:`flowcore.files`: an input, a file of another kind, a folder, another recorder writing it)."""
+    """A :class:`RecordingWriter` on ``target`` (its folder made once the file may be written there);
+    RecordingError says why the file cannot be written (:mod:`flowcore.files`: an input, a file of another kind, a
+    folder, another recorder writing it), and a refused one leaves nothing behind."""
     path = Path(target)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
         return RecordingWriter(target, **options)
     except WriteRefused as error:
         raise RecordingError(str(error)) from None
