@@ -1,8 +1,11 @@
 """IN-DCNN: the elbow swivel angle of a human-like arm from the 6-D hand pose, learnt incrementally, and the
 baselines it is compared with (Su et al., Table I).
 
-- :mod:`~operators.swivel.in_dcnn.method`: the method, :class:`INDCNN` (the paper's update rule, or ours:
-  :class:`GuardedHead`), the network it starts from (:class:`NoUpdateCNN`) and its query strategy.
+- :mod:`~operators.swivel.in_dcnn.method`: the method, :class:`INDCNN`, under the paper's update rule or ours.
+- :mod:`~operators.swivel.in_dcnn.network`: the network it starts from, trained once (:class:`NoUpdateCNN`), and
+  what every model of the comparison shares (:class:`SwivelModel`, :func:`expand`, :func:`seeded`, :func:`fit`).
+- :mod:`~operators.swivel.in_dcnn.query`: when an update is due (:class:`QueryStrategy`: eq. 13, or a detector).
+- :mod:`~operators.swivel.in_dcnn.guarded`: our update rule of the FC layer (:class:`GuardedHead`).
 - :mod:`~operators.swivel.in_dcnn.baselines`: the comparison's other models (:class:`DCNN`,
   :class:`RetrainedDCNN`, :class:`FFNN`, :class:`CFNN`, :class:`LSTMRegressor`).
 - :mod:`~operators.swivel.in_dcnn.evaluation`: Table I's models, data and prequential RMSE.
@@ -15,17 +18,10 @@ Their public names are importable from here. The ``in_dcnn`` operator (:mod:`ope
 
 from operators.swivel.in_dcnn.baselines import CFNN, DCNN, FFNN, LSTMRegressor, RetrainedDCNN
 from operators.swivel.in_dcnn.evaluation import MODELS, SETTLE, evaluate, load_trajectories
-from operators.swivel.in_dcnn.method import (
-    INDCNN,
-    GuardedHead,
-    NoUpdateCNN,
-    QueryStrategy,
-    Squeezed,
-    SwivelModel,
-    expand,
-    fit,
-    seeded,
-)
+from operators.swivel.in_dcnn.guarded import GuardedHead
+from operators.swivel.in_dcnn.method import INDCNN
+from operators.swivel.in_dcnn.network import NoUpdateCNN, Squeezed, SwivelModel, expand, fit, seeded
+from operators.swivel.in_dcnn.query import QueryStrategy
 from operators.swivel.in_dcnn_settings import WEIGHTS
 
 __all__ = [

@@ -1,8 +1,8 @@
 """The baselines IN-DCNN is compared with (Su et al., Table I): the paper's DCNN learning online, a DCNN trained
 again from scratch at IN-DCNN's triggers, and the FFNN, CFNN and LSTM regressors. Each is a
-:class:`operators.swivel.in_dcnn.method.SwivelModel`, with its verbs (``learn_many``, ``predict_one``,
+:class:`operators.swivel.in_dcnn.network.SwivelModel`, with its verbs (``learn_many``, ``predict_one``,
 ``update``); only :class:`DCNN` and :class:`RetrainedDCNN` learn from the stream. The CNN that never updates,
-the reference of every update, is the method's :class:`operators.swivel.in_dcnn.method.NoUpdateCNN`.
+the reference of every update, is the method's :class:`operators.swivel.in_dcnn.network.NoUpdateCNN`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from operators.swivel.in_dcnn.method import INDCNN, NoUpdateCNN, Squeezed, SwivelModel, seeded
+from operators.swivel.in_dcnn.method import INDCNN
+from operators.swivel.in_dcnn.network import NoUpdateCNN, Squeezed, SwivelModel, seeded
 
 
 class DCNN(NoUpdateCNN):

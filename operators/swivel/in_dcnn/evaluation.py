@@ -12,7 +12,8 @@ import time
 import numpy as np
 
 from operators.swivel.in_dcnn.baselines import CFNN, DCNN, FFNN, LSTMRegressor, RetrainedDCNN
-from operators.swivel.in_dcnn.method import INDCNN, NoUpdateCNN
+from operators.swivel.in_dcnn.method import INDCNN
+from operators.swivel.in_dcnn.network import NoUpdateCNN
 
 MODELS = {
     "IN-DCNN guarded": functools.partial(INDCNN, update="guarded", trigger="page_hinkley"),
