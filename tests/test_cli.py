@@ -109,6 +109,30 @@ def test_version_names_flowcore_and_its_version():
     assert result.returncode == 0 and result.stdout.strip() == f"flow (flowcore) {flowcore.__version__}"
 
 
+@pytest.mark.parametrize(
+    "flags, said",
+    [
+        (
+            ["--spawn", "--screenshot", "x.png"],
+            "--spawn sends the views to a viewer and saves no .rrd, which --screenshot",
+        ),
+        (
+            ["--connect", "rerun+http://127.0.0.1:9/relay", "-o", "{tmp}/x.rrd"],
+            "--connect sends the views to a viewer and",
+        ),
+    ],
+    ids=["spawn and screenshot", "connect and -o"],
+)
+def test_view_flags_that_save_nothing_to_picture_are_refused_before_anything_is_read(tmp_path, flags, said):
+    """--spawn and --connect save no .rrd, which -o names and --screenshot pictures: refused with the fix before
+    the recording is read (the screenshot was refused after the whole conversion, -o ignored)."""
+    missing = tmp_path / "not-there.mcap"  # read, it would be refused as missing
+    result = flow("view", str(missing), *(flag.format(tmp=tmp_path) for flag in flags))
+    assert result.returncode == 2, result.stderr
+    assert said in result.stderr and f"leave out {flags[0]}" in result.stderr, result.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_view_spawn_without_a_display_suggests_what_flow_view_takes(tmp_path):
     env = {name: value for name, value in os.environ.items() if name not in ("DISPLAY", "WAYLAND_DISPLAY")}
     result = flow("view", "recordings/teaching.mcap", "--spawn", env=env)

@@ -117,6 +117,9 @@ def _convert(args, source: Path, inputs: dict[str, str]) -> int:
     from flowcore.viewer.convert import view
     from flowcore.viewer.destination import DestinationError, recording_views
 
+    if refused := _sent_and_saved(args):
+        print(refused, file=sys.stderr)
+        return INVALID
     try:
         config = recording_views(source, spawn=args.spawn, connect=args.connect, output=args.output, inputs=inputs)
     except DestinationError as error:
@@ -136,10 +139,21 @@ def _convert(args, source: Path, inputs: dict[str, str]) -> int:
     print(report)
     if not args.screenshot:
         return OK
-    if report.rrd is None:
-        print("flow view --screenshot needs an .rrd: leave out --spawn/--connect", file=sys.stderr)
-        return INVALID
     return _screenshot(report.rrd, args.screenshot, inputs)
+
+
+def _sent_and_saved(args) -> str | None:
+    """Why ``flow view``'s flags cannot go together, with the fix, before anything is read: ``--spawn`` and
+    ``--connect`` send the views to a viewer and save no .rrd, which ``-o`` names and ``--screenshot`` pictures."""
+    sent = "--spawn" if args.spawn else "--connect" if args.connect else None
+    saved = " and ".join(flag for flag, value in (("-o", args.output), ("--screenshot", args.screenshot)) if value)
+    if sent is None or not saved:
+        return None
+    return (
+        f"flow view: {sent} sends the views to a viewer and saves no .rrd, which {saved} "
+        f"{'need' if ' and ' in saved else 'needs'}: leave out {sent} (the views are saved to an .rrd"
+        f"{', then pictured' if args.screenshot else ''}), or leave out {saved}"
+    )
 
 
 class _Progress:
