@@ -432,17 +432,23 @@ def test_flow_replay_takes_a_rate_written_with_an_exponent(tmp_path):
     [
         (
             ["--start", "0.01", "--end", "0.005"],
-            "--end (0.005) must come after --start (0.01); `flow replay --help` lists them",
+            "flow replay: --end 0.005 must come after --start 0.01: give a later --end, or leave it out; "
+            "`flow replay --help` lists the flags",
         ),
-        (["--rate", "1e-300"], "--rate: rate is a factor of real time of at least 0.001"),
+        (["--rate", "1e-300"], "flow replay: --rate 1e-300: rate is a factor of real time of at least 0.001"),
+        (["--start", "-1"], "flow replay: --start -1.0: Input should be greater than or equal to 0"),
     ],
+    ids=["end before start", "rate", "start"],
 )
 def test_flow_replay_names_its_own_flags_in_what_it_refuses(tmp_path, flags, message):
+    """Each refused value is told by the flag that gave it and what it must be, in one line: not in the words of
+    the replay operator's parameters (start_s, `flow operators replay`) that the flags set."""
     write_two_channels(tmp_path / "in.mcap", count=5)
     process = flow("replay", str(tmp_path / "in.mcap"), *flags, stderr=subprocess.PIPE)
     assert process.wait(20) == 2
     err = process.stderr.read()
-    assert message in err and "start_s" not in err and "flow operators" not in err, err
+    assert message in err and err.count("\n") == 1, err
+    assert "start_s" not in err and "operator 'replay'" not in err and "flow operators" not in err, err
 
 
 def test_flow_inspect_and_recover_a_cut_recording(tmp_path, capsys):

@@ -10,18 +10,12 @@ from pathlib import Path
 
 import yaml
 
-from flowcore import bus, files, pipeline, recording
+from flowcore import bus, files, pipeline, recording, registry
 from flowcore.cli.common import FAILED, INVALID, OK, seconds, view_errors
 from flowcore.progress import ProgressBar
 from flowcore.recording import RecordingError
 
-REPLAY_FLAGS = {
-    "start_s": "--start",
-    "end_s": "--end",
-    "parameter 'rate'": "--rate",
-    "parameter 'keys'": "--keys",
-    "; `flow operators replay` lists its parameters": "; `flow replay --help` lists them",
-}
+REPLAY_FLAGS = {"rate": "--rate", "start_s": "--start", "end_s": "--end"}  # replay parameter -> the flag setting it
 INSPECT_CODES = (
     "exit status: 0 the file is complete, 1 it is cut short or damaged (what is whole is listed), 2 unreadable"
 )
@@ -35,6 +29,9 @@ def cmd_replay(args) -> int:
         params["keys"] = args.keys
     if args.end is not None:
         params["end_s"] = args.end
+    if refused := _flag_refused(params):
+        print(f"flow replay: {refused}; `flow replay --help` lists the flags", file=sys.stderr)
+        return INVALID
     text = yaml.safe_dump({"name": "replay", "operators": [{"name": "replay", "type": "replay", "params": params}]})
     try:
         loaded = pipeline.loads(
@@ -42,7 +39,7 @@ def cmd_replay(args) -> int:
         )  # YAML's own writer: a float as JSON writes it (1e+20) reads as text
     except pipeline.PipelineError as error:
         for problem in error.problems:
-            print(f"flow replay: {_in_flags(problem.message)}", file=sys.stderr)
+            print(f"flow replay: {problem.message}", file=sys.stderr)
         return INVALID
     try:
         return run_pipeline(loaded, summary=not args.quiet)
@@ -51,11 +48,22 @@ def cmd_replay(args) -> int:
         return FAILED
 
 
-def _in_flags(message: str) -> str:
-    """A problem of the replay operator's parameters in the words of `flow replay`'s flags, which set them."""
-    for parameter, flag in REPLAY_FLAGS.items():
-        message = message.replace(parameter, flag)
-    return message
+def _flag_refused(params: dict) -> str | None:
+    """What the replay operator's parameters refuse of the values ``flow replay``'s flags gave them (``params``),
+    named by the flag, or None. Its one rule across parameters is that the end comes after the start."""
+    from pydantic import ValidationError
+
+    try:
+        registry.resolve("replay").Params.model_validate(params)
+    except ValidationError as error:
+        first = error.errors()[0]
+        if not first["loc"]:
+            return (
+                f"--end {params['end_s']} must come after --start {params['start_s']}: give a later --end, or "
+                f"leave it out"
+            )
+        return f"{REPLAY_FLAGS[first['loc'][0]]} {first['input']}: {first['msg'].removeprefix('Value error, ')}"
+    return None
 
 
 def _rate(text: str) -> float | str:
