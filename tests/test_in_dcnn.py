@@ -1,5 +1,7 @@
 """IN-DCNN (operators/swivel): the query strategy, the FC-only update, seeding, and the in_dcnn operator."""
 
+import dataclasses
+import inspect
 import shutil
 
 import numpy as np
@@ -9,9 +11,19 @@ from pydantic import ValidationError
 
 from flowcore.files import WriteRefused
 from flowcore.testing import OperatorHarness
-from operators.swivel.in_dcnn import DCNN, INDCNN, WEIGHTS, GuardedHead, NoUpdateCNN, QueryStrategy, load_trajectories
+from operators.swivel.in_dcnn import (
+    DCNN,
+    INDCNN,
+    MODELS,
+    WEIGHTS,
+    GuardedHead,
+    NoUpdateCNN,
+    QueryStrategy,
+    load_trajectories,
+)
 from operators.swivel.in_dcnn.__main__ import main as train_or_evaluate
-from operators.swivel.in_dcnn_op import INDCNNOperator, INDCNNParams
+from operators.swivel.in_dcnn_op import OPERATOR_PARAMETERS, INDCNNOperator, INDCNNParams
+from operators.swivel.in_dcnn_settings import DEFAULTS
 
 RNG = np.random.default_rng(3)
 X = RNG.uniform(-0.5, 0.5, (400, 6))
@@ -185,6 +197,24 @@ def test_operator_starts_from_the_shipped_weights():
 def test_bad_params_name_the_parameter(params, name):
     with pytest.raises(ValidationError, match=name):
         INDCNNParams(**params)
+
+
+def test_the_operators_defaults_are_the_methods_but_the_update_and_trigger_it_chooses():
+    """Each default is written once, in DEFAULTS: the signatures of the method's parts and the operator's
+    parameters read it. One written again in a signature or in a Field and then changed fails here, as does an
+    operator parameter that is not the method's; and Table I's guarded model is the operator's default."""
+    signatures = {
+        name: parameter.default
+        for part in (INDCNN, QueryStrategy, GuardedHead, NoUpdateCNN)
+        for name, parameter in inspect.signature(part).parameters.items()
+        if parameter.default is not inspect.Parameter.empty
+    }
+    assert signatures == dataclasses.asdict(DEFAULTS)
+    operator = {name: field.default for name, field in INDCNNParams.model_fields.items()}
+    chosen = {
+        name: value for name, value in operator.items() if name not in OPERATOR_PARAMETERS and signatures[name] != value
+    }
+    assert chosen == {"update": "guarded", "trigger": "page_hinkley"} == MODELS["IN-DCNN guarded"].keywords
 
 
 def _guarded_stream(head, targets_of, samples=600, challenge_at=(200,)):

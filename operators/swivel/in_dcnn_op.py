@@ -12,10 +12,14 @@ import numpy as np
 from pydantic import model_validator
 
 from flowcore import Field, Operator, Params, Sample
-from operators.swivel.in_dcnn_settings import WEIGHTS, Expansion, Trigger, Update
+from operators.swivel.in_dcnn_settings import DEFAULTS, WEIGHTS, Expansion, Trigger, Update
 
 
 class INDCNNParams(Params):
+    """The operator's parameters: the method's, each with the method's default (:data:`DEFAULTS`) but ``update``
+    and ``trigger``, where the operator's default is ours (the guarded update, started by Page-Hinkley) and the
+    method's the paper's; then the operator's own (:data:`OPERATOR_PARAMETERS`)."""
+
     update: Update = Field(
         "guarded",
         description="guarded: a challenger FC layer served only if it predicts better, "
@@ -25,36 +29,49 @@ class INDCNNParams(Params):
         "page_hinkley",
         description="when to update: a river detector, or eq. 13's query strategy (paper: it fires without drift too)",
     )
-    xi: float = Field(0.4, gt=0, description="factor of the error quantile in eq. 13's threshold")
-    zeta: int = Field(500, ge=1, description="an update is due once more than this many hard samples are stored")
-    quantile: float = Field(0.99, gt=0, lt=1, description="level of the streaming quantile of past errors")
+    xi: float = Field(DEFAULTS.xi, gt=0, description="factor of the error quantile in eq. 13's threshold")
+    zeta: int = Field(
+        DEFAULTS.zeta, ge=1, description="an update is due once more than this many hard samples are stored"
+    )
+    quantile: float = Field(DEFAULTS.quantile, gt=0, lt=1, description="level of the streaming quantile of past errors")
     drift_window: int = Field(
-        150, ge=1, description="update paper, adwin/page_hinkley: samples after a detection to train on"
+        DEFAULTS.drift_window,
+        ge=1,
+        description="update paper, adwin/page_hinkley: samples after a detection to train on",
     )
     fc_epochs: int = Field(
-        30, ge=1, description="update paper: passes over the training set when the FC layer is retrained"
+        DEFAULTS.fc_epochs,
+        ge=1,
+        description="update paper: passes over the training set when the FC layer is retrained",
     )
-    incremental_loss: bool = Field(False, description="update paper: the FC layer minimises eq. 11 in closed form")
+    incremental_loss: bool = Field(
+        DEFAULTS.incremental_loss, description="update paper: the FC layer minimises eq. 11 in closed form"
+    )
     subset_dropout: tuple[float, float, float] | None = Field(
-        None, description="update paper: probabilities that a step changes a small, middle, large weight (eqs. 14-16)"
+        DEFAULTS.subset_dropout,
+        description="update paper: probabilities that a step changes a small, middle, large weight (eqs. 14-16)",
     )
-    prior: float = Field(1.0, gt=0, description="precision of the new FC layer's prior about the old one")
-    span: int = Field(5, ge=1, description="update guarded: samples over which each layer's squared error is averaged")
+    prior: float = Field(DEFAULTS.prior, gt=0, description="precision of the new FC layer's prior about the old one")
+    span: int = Field(
+        DEFAULTS.span, ge=1, description="update guarded: samples over which each layer's squared error is averaged"
+    )
     margin: float = Field(
-        0.1,
+        DEFAULTS.margin,
         ge=0,
         lt=1,
         description="update guarded: a layer takes over if its error is below (1 - margin) times the served one's",
     )
     min_samples: int = Field(
-        20, ge=1, description="update guarded: samples a challenger learns before it may take over"
+        DEFAULTS.min_samples, ge=1, description="update guarded: samples a challenger learns before it may take over"
     )
     max_samples: int = Field(
-        400, ge=1, description="update guarded: a challenger not served after this many is dropped"
+        DEFAULTS.max_samples, ge=1, description="update guarded: a challenger not served after this many is dropped"
     )
-    pool_size: int = Field(8, ge=2, description="update guarded: most FC layers kept, the trained one included")
-    seed: int = Field(0, description="seeds the initial training (train_samples) and every update")
-    expansion: Expansion = Field("sample", description="over what eq. 1's mean and deviation are taken")
+    pool_size: int = Field(
+        DEFAULTS.pool_size, ge=2, description="update guarded: most FC layers kept, the trained one included"
+    )
+    seed: int = Field(DEFAULTS.seed, description="seeds the initial training (train_samples) and every update")
+    expansion: Expansion = Field(DEFAULTS.expansion, description="over what eq. 1's mean and deviation are taken")
     weights: str | None = Field(str(WEIGHTS), description="trained model to start from (a path)")
     train_samples: int | None = Field(None, ge=2, description="instead of weights: train on the first N pairs")
     takeover: Literal["event_time", "live"] = Field(

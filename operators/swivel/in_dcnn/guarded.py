@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from operators.swivel.in_dcnn_settings import DEFAULTS
+
 
 class GuardedHead:
     """A linear output layer over fixed features, recalibrated online under a guard, with a pool of earlier layers
@@ -73,12 +75,12 @@ class GuardedHead:
     def __init__(
         self,
         weights,
-        prior: float = 1.0,
-        span: int = 5,
-        margin: float = 0.1,
-        min_samples: int = 20,
-        max_samples: int = 400,
-        pool_size: int = 8,
+        prior: float = DEFAULTS.prior,
+        span: int = DEFAULTS.span,
+        margin: float = DEFAULTS.margin,
+        min_samples: int = DEFAULTS.min_samples,
+        max_samples: int = DEFAULTS.max_samples,
+        pool_size: int = DEFAULTS.pool_size,
     ):
         if (
             prior <= 0

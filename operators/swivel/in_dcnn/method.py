@@ -21,7 +21,7 @@ import torch
 from operators.swivel.in_dcnn.guarded import GuardedHead
 from operators.swivel.in_dcnn.network import NoUpdateCNN, Squeezed, SwivelModel, expand, fit, seeded
 from operators.swivel.in_dcnn.query import QueryStrategy
-from operators.swivel.in_dcnn_settings import Update
+from operators.swivel.in_dcnn_settings import DEFAULTS, Update
 
 __all__ = [
     "INDCNN",
@@ -107,10 +107,10 @@ class INDCNN(NoUpdateCNN):
 
     def __init__(
         self,
-        update: Update = "paper",
-        fc_epochs: int = 30,
-        incremental_loss: bool = False,
-        subset_dropout: tuple[float, float, float] | None = None,
+        update: Update = DEFAULTS.update,
+        fc_epochs: int = DEFAULTS.fc_epochs,
+        incremental_loss: bool = DEFAULTS.incremental_loss,
+        subset_dropout: tuple[float, float, float] | None = DEFAULTS.subset_dropout,
         **settings,
     ):
         if update not in ("paper", "guarded"):

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from operators.swivel.in_dcnn_settings import Expansion
+from operators.swivel.in_dcnn_settings import DEFAULTS, Expansion
 from operators.weights_file import save_weights
 
 
@@ -274,7 +274,12 @@ class NoUpdateCNN(SwivelModel):
     """
 
     def __init__(
-        self, expansion: Expansion = "sample", epochs: int = 30, batch_size: int = 32, lr: float = 1e-3, seed: int = 0
+        self,
+        expansion: Expansion = DEFAULTS.expansion,
+        epochs: int = DEFAULTS.epochs,
+        batch_size: int = DEFAULTS.batch_size,
+        lr: float = DEFAULTS.lr,
+        seed: int = DEFAULTS.seed,
     ):
         if expansion not in ("sample", "training"):
             raise ValueError(f"expansion must be 'sample' or 'training', not {expansion!r}")

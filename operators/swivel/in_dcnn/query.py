@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from river import drift, stats
 
-from operators.swivel.in_dcnn_settings import Trigger
+from operators.swivel.in_dcnn_settings import DEFAULTS, Trigger
 
 
 class QueryStrategy:
@@ -65,11 +65,11 @@ class QueryStrategy:
 
     def __init__(
         self,
-        trigger: Trigger = "paper",
-        xi: float = 0.4,
-        zeta: int = 500,
-        quantile: float = 0.99,
-        drift_window: int = 150,
+        trigger: Trigger = DEFAULTS.trigger,
+        xi: float = DEFAULTS.xi,
+        zeta: int = DEFAULTS.zeta,
+        quantile: float = DEFAULTS.quantile,
+        drift_window: int = DEFAULTS.drift_window,
     ):
         if trigger not in ("paper", "adwin", "page_hinkley"):
             raise ValueError(f"trigger must be 'paper', 'adwin' or 'page_hinkley', not {trigger!r}")
