@@ -113,6 +113,21 @@ def replaces(target) -> bool:
     return path.is_file() and path.stat().st_size > 0
 
 
+def replacing(target, kind: Kind) -> str:
+    """What a command that writes ``kind`` to ``target`` adds to the line saying so at its start: that it replaces
+    the earlier file there once complete (:func:`replaces`), else nothing.
+
+    >>> import tempfile
+    >>> earlier = Path(tempfile.mkdtemp(), "run.mcap")
+    >>> replacing(earlier, MCAP)
+    ''
+    >>> _ = earlier.write_bytes(MCAP.magic)
+    >>> replacing(earlier, MCAP)
+    '; it replaces the earlier MCAP recording there once complete'
+    """
+    return f"; it replaces the earlier {kind.name.split(' ', 1)[1]} there once complete" if replaces(target) else ""
+
+
 def _umask() -> int:
     """The process's umask, read without changing it (Linux's /proc), else by setting it and back."""
     try:

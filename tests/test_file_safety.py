@@ -208,7 +208,7 @@ def test_an_earlier_recording_is_replaced_as_said_at_the_start(tmp_path, namespa
     recording(mcap, count=3)
     result = flow("run", pipe, "--record", mcap)
     assert result.returncode == 0, result.stderr
-    assert f"to {mcap}; it replaces the earlier recording there once complete" in result.stderr
+    assert f"to {mcap}; it replaces the earlier MCAP recording there once complete" in result.stderr
     assert inspect(mcap).message_count == 20 and not partial_of(mcap).exists()
 
 

@@ -154,11 +154,11 @@ def cmd_record(args) -> int:
         session.close()
         return INVALID
     deadline = None if args.duration is None else time.monotonic() + args.duration
-    replacing = "; it replaces the earlier recording there once complete" if files.replaces(args.output) else ""
+    replaced = files.replacing(args.output, files.MCAP)
     with stopped_by_signals(lambda signum: recorder.stop()):
         recorder.start()
         print(
-            f"recording {' '.join(args.keyexpr)} to {args.output}{replacing}; Ctrl-C stops", file=sys.stderr, flush=True
+            f"recording {' '.join(args.keyexpr)} to {args.output}{replaced}; Ctrl-C stops", file=sys.stderr, flush=True
         )
         while not recorder.done.wait(0.1):
             if deadline is not None and time.monotonic() >= deadline:

@@ -12,7 +12,7 @@ from typing import Callable
 
 import zenoh
 
-from flowcore.files import replaces
+from flowcore.files import MCAP, replacing
 from flowcore.pipeline import Pipeline, files_read, recording_group_among
 from flowcore.recorder.tracks import Track, open_writer, report_of
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
@@ -193,7 +193,7 @@ def for_run(
         "versions": versions_metadata(),
         "recorder": {"pipeline": spec.name, "file": pipeline.path, "keys": " ".join(expressions)},
     }
-    replacing = replaces(path)
+    replaced = replacing(path, MCAP)  # said before the recorder starts writing
     recorded = {key: types[key] for key in keys}
     recorder = RecorderProcess(
         session,
@@ -206,10 +206,7 @@ def for_run(
         inputs=run_inputs(pipeline),
     )
     recorder.tokens = announce_recorder(session, pipeline, recorded)
-    log(
-        f"recording {', '.join(expressions)} to {path}"
-        + ("; it replaces the earlier recording there once complete" if replacing else "")
-    )
+    log(f"recording {', '.join(expressions)} to {path}{replaced}")
     return recorder
 
 

@@ -115,6 +115,6 @@ def _rrd(source: Path, output: str | None, inputs: dict[str, str], say: Callable
         files.check(path, files.RRD, inputs, what="flow view -o" if output else "flow view")
     except files.WriteRefused as error:
         raise DestinationError(str(error)) from None
-    if files.replaces(path):
-        say(f"flow view: {path} (an earlier .rrd) is replaced once the new one is complete")
+    if replaced := files.replacing(path, files.RRD):
+        say(f"flow view: saving the views to {path}{replaced}")
     return path

@@ -13,7 +13,7 @@ from typing import Callable
 
 import zenoh
 
-from flowcore.files import replaces
+from flowcore.files import RRD, replacing
 from flowcore.pipeline import Pipeline
 from flowcore.recorder import recording_group_of, run_inputs
 from flowcore.viewer.config import RerunConfig
@@ -86,7 +86,7 @@ def viewer_for_run(
     inputs = run_inputs(pipeline)
     if pipeline.spec.record:
         inputs[pipeline.spec.record.path] = "the run's recording"
-    replacing = config.mode == "save" and replaces(config.path)
+    replaced = replacing(config.path, RRD) if config.mode == "save" else ""
     viewer = ViewerProcess(
         session,
         config,
@@ -99,7 +99,7 @@ def viewer_for_run(
     where = config.path or viewer.url or config.url or config.mode
     log(
         f"showing {', '.join(config.keys)} in Rerun ({config.mode} {where})"
-        + ("; it replaces the earlier .rrd there once complete" if replacing else "")
+        + replaced
         + (
             f"; open it with `rerun {viewer.url}` on this machine before the run ends: the server stops with the "
             f"run (for views to open later, save an .rrd)"
