@@ -79,7 +79,8 @@ class INDCNN(NoUpdateCNN):
         ``update="paper"`` with Adam: the probabilities ``(p_1, p_2, p_3)`` that a step changes a weight of the
         small, middle and large third (eqs. 14-16); None: every weight every step.
     settings
-        Keywords, each passed to the part it names, whose defaults are that part's own: ``trigger``, ``xi``,
+        Keywords, each passed to the part it names, whose defaults are that part's own (all of them written once,
+        in :data:`operators.swivel.in_dcnn_settings.DEFAULTS`): ``trigger``, ``xi``,
         ``zeta``, ``quantile`` and ``drift_window`` to the query strategy (:class:`QueryStrategy`); ``prior``,
         ``span``, ``margin``, ``min_samples``, ``max_samples`` and ``pool_size`` to the guarded update
         (:class:`GuardedHead`; ``prior`` is also ``incremental_loss``'s); ``expansion``, ``epochs``,
