@@ -29,6 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 from flowcore.wire import Sample
 
 EmitFn = Callable[[str, Any, "int | None"], None]
+WantedFn = Callable[[str], bool]
 
 
 INT64_MAX = (1 << 63) - 1
@@ -68,6 +69,14 @@ def _nowhere(port: str, data: Any, time_ns: int | None = None) -> None:
     pass
 
 
+def _everyone(port: str) -> bool:
+    return True
+
+
+def _no_one(port: str) -> bool:
+    return False
+
+
 _RETIRED = threading.Event()
 _RETIRED.set()
 
@@ -92,12 +101,16 @@ class Operator:
         name: str | None = None,
         emit: EmitFn | None = None,
         stop: threading.Event | None = None,
+        wanted: WantedFn | None = None,
     ):
+        """``emit``, ``stop`` and ``wanted`` are the runtime's (:meth:`emit`, :attr:`stopping`, :meth:`wanted`);
+        without them what it emits goes nowhere, it stops never, and every output is wanted."""
         self.params = params if params is not None else type(self).Params()
         self.name = name or type(self).__name__
         self.counters: Counter[str] = Counter()
         self._emit = emit or _nowhere
         self._stop = stop or threading.Event()
+        self._wanted = wanted or _everyone
 
     @classmethod
     def ports(cls, params: Params) -> tuple[dict[str, str], dict[str, str]]:
@@ -128,6 +141,21 @@ class Operator:
         """
         self._emit(port, data, time_ns)
 
+    def wanted(self, port: str) -> bool:
+        """Whether what the operator would emit on output ``port`` reaches anyone now: false when nothing takes it
+        (no operator of the pipeline takes its key, nothing records or views it, no Zenoh subscriber matches it, or
+        the port is not wired), so that a handler may skip computing it. The answer is for now only: a subscriber
+        may come (or go) during a run, so ask at each emit it would spare, not once in ``setup``; asking is cheap.
+        Emitting what no one wants is still allowed, and goes nowhere. Outside the runtime (a test's harness, a
+        plain call) every output is wanted.
+
+        >>> class Arm(Operator):
+        ...     outputs = {"state": "Scalar", "pose": "Scalar"}
+        >>> Arm().wanted("pose"), Arm(wanted=lambda port: port == "state").wanted("pose")
+        (True, False)
+        """
+        return self._wanted(port)
+
     def count(self, what: str, n: int = 1) -> None:
         """Add ``n`` to a named counter reported in the run summary (``clipped``, ``refused``...)."""
         self.counters[what] += n
@@ -143,7 +171,9 @@ class Operator:
 
     def retire(self) -> None:
         """The runtime's, when ``on_error: restart`` replaces this instance: from now on it is stopping (a thread
-        of its own sees that at its next look or wait), what it emits goes nowhere and what it counts is its own."""
+        of its own sees that at its next look or wait), what it emits goes nowhere (and nothing is wanted) and what it
+        counts is its own."""
         self._stop = _RETIRED
         self.emit = self._emit = _nowhere
+        self._wanted = _no_one
         self.counters = Counter()

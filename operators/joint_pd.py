@@ -256,7 +256,9 @@ class JointPDOperator(Operator):
         self.controller = JointPDController(p.robot, p.kp, p.kd, p.gravity_compensation)
         self.joint_names = list(self.controller.joint_names)
         self._joint_index = {name: index for index, name in enumerate(self.joint_names)}
+        self._joint_count = len(self.joint_names)
         self._sorted_names = sorted(self.joint_names)
+        self._hold_velocity = p.hold == "velocity"
         self._unanswered: tuple[np.ndarray, np.ndarray] | None = None
         self._clipped = 0
         self._held: tuple[np.ndarray, np.ndarray, int] | None = None  # the target's position, velocity, event time
@@ -290,7 +292,7 @@ class JointPDOperator(Operator):
 
     def _command(self, position: np.ndarray, velocity: np.ndarray, time_ns: int) -> None:
         controller = self.controller
-        if self.params.hold == "velocity":
+        if self._hold_velocity:
             target, target_velocity, since_ns = self._held
             controller.position_target = target + target_velocity * ((time_ns - since_ns) * 1e-9)
         effort = controller.effort(position, velocity)
@@ -310,22 +312,26 @@ class JointPDOperator(Operator):
     def _joint_values(self, data: dict, velocity_required: bool) -> tuple[np.ndarray, np.ndarray | None] | None:
         """(position, velocity) in the robot's joint order, or None (counted) when they do not fit the robot."""
         position, velocity, names = _given(data.get("position")), _given(data.get("velocity")), _given(data.get("name"))
-        count = len(self.joint_names)
+        if names is not None and not isinstance(names, list):
+            names = list(names)  # (a decoded payload's names are a list already)
+        count = self._joint_count
+        reordered = names is not None and names != self.joint_names
         if (
             position is None
             or len(position) != count
             or (velocity is None and velocity_required)
             or (velocity is not None and len(velocity) != count)
-            or (names is not None and list(names) != self.joint_names and sorted(names) != self._sorted_names)
+            or (reordered and sorted(names) != self._sorted_names)
         ):
             self.count("refused_malformed")
             return None
-        if not all(map(math.isfinite, list(position) + ([] if velocity is None else list(velocity)))):
+        # checks on a few numbers: plain Python, which costs less than numpy's all() at this size
+        if not all(map(math.isfinite, position)) or (velocity is not None and not all(map(math.isfinite, velocity))):
             self.count("refused_nan")
             return None
         position = np.asarray(position, dtype=float)
         velocity = None if velocity is None else np.asarray(velocity, dtype=float)
-        if names is not None and list(names) != self.joint_names:
+        if reordered:
             order = [self._joint_index[name] for name in names]
             position = in_joint_order(position, order)
             velocity = None if velocity is None else in_joint_order(velocity, order)

@@ -197,7 +197,9 @@ class MujocoOperator(Operator):
         robot = self.sim.robot
         self.joint_names = list(robot.joint_names)
         self._joint_index = {name: index for index, name in enumerate(robot.joint_names)}
+        self._joint_count = len(self.joint_names)
         self._sorted_names = sorted(self.joint_names)
+        self._frame_id = p.frame_id
         self._effort = p.control == "effort"
         self._initial_position = np.asarray(robot.home if p.initial_position is None else p.initial_position, float)
         self.step_ns = round(self.sim.timestep * 1e9)
@@ -220,7 +222,8 @@ class MujocoOperator(Operator):
         return time.monotonic_ns() + self._wall_minus_monotonic_ns
 
     def on_sample(self, port: str, sample: Sample) -> None:
-        self._raise_if_the_stepper_failed()
+        if self._stepper_error is not None:
+            self._raise_if_the_stepper_failed()
         command = self._command(sample.data)
         with self._lock:
             if self.start_ns is None:
@@ -257,18 +260,24 @@ class MujocoOperator(Operator):
             if not self.stopping:
                 self._advance_to(self._now_ns())
 
-    def _command(self, data: dict) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None] | None:
-        """(position, velocity, effort) in the robot's joint order, each None when not given; None when the command
+    def _command(self, data: dict) -> tuple | None:
+        """(position, velocity, effort) in the robot's joint order, each None when not given, as given (what is
+        applied is made an array where it is applied: the simulator's commands take lists); None when the command
         does not fit the robot or lacks what the control applies."""
         position, velocity, effort = _given(data, "position"), _given(data, "velocity"), _given(data, "effort")
         names = _given(data, "name")
-        count = len(self.joint_names)
-        if (effort if self._effort else position) is None:
+        if names is not None and not isinstance(names, list):
+            names = list(names)  # (a decoded payload's names are a list already)
+        count = self._joint_count
+        if (
+            (effort if self._effort else position) is None
+            or (position is not None and len(position) != count)
+            or (velocity is not None and len(velocity) != count)
+            or (effort is not None and len(effort) != count)
+        ):
             return None
-        if any(values is not None and len(values) != count for values in (position, velocity, effort)):
-            return None
-        if names is None or list(names) == self.joint_names:
-            return _array(position), _array(velocity), _array(effort)
+        if names is None or names == self.joint_names:
+            return position, velocity, effort
         if sorted(names) != self._sorted_names:
             return None
         order = [self._joint_index[name] for name in names]
@@ -357,6 +366,8 @@ class MujocoOperator(Operator):
             {"name": self.joint_names, "position": position, "velocity": velocity, "effort": effort},
             time_ns,
         )
+        if not self.wanted("ee_pose"):  # its forward kinematics, for no one
+            return
         position, orientation = self.sim.ee_pose()
         (x, y, z), (qx, qy, qz, qw) = position.tolist(), orientation.tolist()
         self.emit(
@@ -364,12 +375,14 @@ class MujocoOperator(Operator):
             {
                 "position": {"x": x, "y": y, "z": z},
                 "orientation": {"x": qx, "y": qy, "z": qz, "w": qw},
-                "frame_id": self.params.frame_id,
+                "frame_id": self._frame_id,
             },
             time_ns,
         )
 
     def _report_counts(self) -> None:
+        if self.sim.counts == self._reported:
+            return
         for what, total in self.sim.counts.items():
             if total != self._reported[what]:
                 self.count(what, total - self._reported[what])
@@ -380,7 +393,3 @@ def _given(data: dict, field: str):
     """``data[field]``, or None when absent or empty (a JointState's empty list means "not given", as in ROS)."""
     values = data.get(field)
     return None if values is None or len(values) == 0 else values
-
-
-def _array(values) -> np.ndarray | None:
-    return None if values is None else np.asarray(values, dtype=float)
