@@ -125,6 +125,10 @@ class Outputs:
                 loop if port in node.loop_outputs else None,
             )
         self.keys = node.output_keys
+        taken = [zenoh.KeyExpr(key) for other in context.pipeline.nodes for key in other.input_keys.values()]
+        self.consumed = {
+            port for port, key in self.keys.items() if any(k.intersects(zenoh.KeyExpr(key)) for k in taken)
+        }
         self.is_source = not node.input_keys  # a source's own time is its watermark
         self.current_time = 0  # the event time of the sample being handled: an emit's default
         self.watermark = NEVER  # how far the operator has got: no emit of its will be earlier
@@ -188,6 +192,25 @@ class Outputs:
                 self.punctuate()
         finally:
             lock.release()
+
+    def taken(self, port: str) -> bool:
+        """(the operator's :meth:`~flowcore.operator.Operator.wanted`) Whether a sample emitted on ``port`` now reaches
+        anyone: an operator of the pipeline takes its key (in this process or another), an observer here is handed
+        it (a tap: the recorder, a view), or a Zenoh subscriber matches its key; false for a declared port that is
+        not wired. For now only: a subscriber may come or go."""
+        output = self.outputs.get(port)
+        if output is None:
+            if port in self.declared:
+                return False
+            raise KeyError(
+                f"operator '{self.name}' has no output port '{port}'; its outputs: {', '.join(self.declared) or 'none'}"
+            )
+        if output.observers or port in self.consumed:
+            return True
+        with self.lock:  # as in emit, which reads the same ring: its latest status wins
+            if (status := output.hearing.try_recv()) is not None:
+                output.heard = status.matching
+            return output.heard
 
     def emit_in_loop(self, port: str, data: Any, time_ns: int | None = None) -> None:
         """:meth:`emit` for an operator on a loop: a handler's emit earlier than the sample it handles is refused and

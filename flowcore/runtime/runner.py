@@ -57,7 +57,9 @@ class Runner:
 
     def _make_operator(self) -> Operator:
         emit = self.outputs.emit_in_loop if self.loop else self.outputs.emit
-        operator = self.node.cls(self.node.params, name=self.name, emit=emit, stop=self.context.stop)
+        operator = self.node.cls(
+            self.node.params, name=self.name, emit=emit, stop=self.context.stop, wanted=self.outputs.taken
+        )
         operator.emit = emit  # the hot path: one Python call per sample less than Operator.emit
         return operator
 
