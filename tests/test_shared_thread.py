@@ -240,6 +240,30 @@ operators:
     assert len(runner(runtime, "control").operator.seen) == 3
 
 
+def test_many_short_handler_calls_in_a_row_on_a_shared_thread_are_no_hold(tmp_path, namespace, monkeypatch):
+    """An operator with nothing downstream of it that can go on takes its samples one after another without handing
+    the thread back: 300 calls of 3 ms in a row, longer than the watchdog's notice, are steps, not one held call."""
+    monkeypatch.setattr(shared_thread, "HOLD_NOTICE_S", 0.3)
+    text = f"""
+name: steps
+namespace: {namespace}
+operators:
+  - {{name: source, type: generator, params: {{message: Scalar, count: 300, rate_hz: 100}}, outputs: {{out: raw}}}}
+  - {{name: trainer, type: test_sleepy, thread: t, queue: {{size: 1000}}, params: {{seconds: 0.003}},
+     inputs: {{in: raw}}}}
+  - {{name: control, type: test_depth, thread: t, queue: {{size: 1000}}, inputs: {{in: raw}}}}
+"""
+    lines: list[str] = []
+    runtime = Runtime(load_text(tmp_path, text), log=lines.append)
+    steps = []
+    original = runtime.runners[1].shared.goes_on
+    runtime.runners[1].shared.goes_on = lambda member: steps.append(original(member)) or steps[-1]
+    assert run_within(runtime, 60, "the run did not end") == 0
+    assert steps.count(True) > 100  # it went on from one sample to the next on the thread, many times over
+    assert not [line for line in lines if "has held thread" in line], lines
+    assert runner(runtime, "trainer").operator.handled == 300 and len(runner(runtime, "control").operator.seen) == 300
+
+
 def test_a_loop_on_one_thread_with_nothing_on_its_way_fails_saying_so(tmp_path, namespace):
     """Controller and plant parked on each other on one thread (the plant emits no first state): the watchdog sees
     the ring as it does across two threads."""

@@ -28,9 +28,9 @@ later than that end are dropped and counted: the same run drops the same ones.
 
 from __future__ import annotations
 
-import time
 from array import array
 from collections import deque
+from time import perf_counter_ns
 
 from flowcore.runtime.stats import TIMING_SLOTS, TIMING_WINDOW, percentile
 from flowcore.wire import NEVER
@@ -55,7 +55,7 @@ class Loop:
         """An output that goes round the loop was emitted at event time ``time_ns``."""
         if time_ns > self.last_output:
             self.last_output = time_ns
-            self.pending.append((time_ns, time.perf_counter_ns()))
+            self.pending.append((time_ns, perf_counter_ns()))
 
     def answers(self, time_ns: int) -> bool:
         """Take in a feedback sample of event time ``time_ns``: it answers every output still waiting that is earlier
@@ -63,13 +63,15 @@ class Loop:
         no answer to them, but a zero-delay echo or a second answer to an output already answered, either of which
         breaks the loop's contract."""
         pending = self.pending
-        if pending and pending[0][0] >= time_ns:
+        if not pending:
+            return True
+        if pending[0][0] >= time_ns:
             return False
-        if pending:
-            now = time.perf_counter_ns()
-            while pending and pending[0][0] < time_ns:
-                self.round_trips[self.answered & TIMING_SLOTS] = now - pending.popleft()[1]
-                self.answered += 1
+        now, trips, answered = perf_counter_ns(), self.round_trips, self.answered
+        while pending and pending[0][0] < time_ns:
+            trips[answered & TIMING_SLOTS] = now - pending.popleft()[1]
+            answered += 1
+        self.answered = answered
         return True
 
     def summary(self, operator: str) -> str | None:

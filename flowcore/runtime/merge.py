@@ -27,10 +27,16 @@ def samples(inputs: Inputs):
     """What the handler gets: the one input's samples (None for one that only moved its state: nothing to
     merge, the fast path), or the inputs' merged."""
     if len(inputs.inputs) == 1:
-        return inputs.stream(inputs.inputs[0], before_waiting=inputs.acknowledge_all)
+        return inputs.stream(inputs.inputs[0], before_waiting=acknowledging(inputs))
     if inputs.order == "arrival":
         return by_arrival_in_turn(inputs) if inputs.shared else by_arrival(inputs)
     return by_event_time(inputs)
+
+
+def acknowledging(inputs: Inputs):
+    """What the operator does before it waits for input: acknowledge what it has taken, if any of its inputs gives
+    credit (:meth:`Inputs.acknowledge_all`); None if none does."""
+    return inputs.acknowledge_all if any(source.gives_credit for source in inputs.inputs) else None
 
 
 def by_event_time(inputs: Inputs):
@@ -39,22 +45,22 @@ def by_event_time(inputs: Inputs):
     any head, and is not pulled (it would wait for an output the operator has yet to make); once the other
     inputs have ended, its samples later than their end are dropped and counted (:mod:`flowcore.runtime.loops`)."""
     sources, loop = inputs.inputs, inputs.loop
+    numbered = tuple(enumerate(sources))
     driving = [source for source in sources if not source.feedback]
-    streams = {source.port: inputs.stream(source, before_waiting=inputs.acknowledge_all) for source in sources}
+    before_waiting = acknowledging(inputs)
+    streams = {source.port: inputs.stream(source, before_waiting=before_waiting) for source in sources}
     end = None  # once the inputs that drive the loop have all ended: the latest of their ends
     while True:
-        best, best_index = None, -1
-        for index, source in enumerate(sources):
-            if source.head is not None and (best is None or source.head.time_ns < best.head.time_ns):
-                best, best_index = source, index
+        best, best_index, best_time = None, -1, 0
+        for index, source in numbered:
+            if (head := source.head) is not None and (best is None or head.time_ns < best_time):
+                best, best_index, best_time = source, index, head.time_ns
         lagging = None  # of the inputs that could still undercut, the one furthest behind
-        for index, source in enumerate(sources):
+        for index, source in numbered:
             if source.head is not None or source.ended:
                 continue
             watermark = source.watermark
-            if best is not None and (
-                watermark > best.head.time_ns or (watermark == best.head.time_ns and index > best_index)
-            ):
+            if best is not None and (watermark > best_time or (watermark == best_time and index > best_index)):
                 continue  # it has passed the best head
             if source.feedback and watermark > loop.last_output:
                 continue  # the loop has settled: what comes next on it answers an output still to be made
@@ -66,6 +72,8 @@ def by_event_time(inputs: Inputs):
                 lagging.head = None
                 yield PARKED
                 continue
+            if lagging.ended and end is None and driving and all(source.ended for source in driving):
+                end = max(source.watermark for source in driving)  # the last of them ended: their watermarks stay
             if sample is not None and lagging.feedback and not loop.answers(sample.time_ns):
                 lagging.head = None
                 loop.early_feedback += 1
@@ -81,12 +89,9 @@ def by_event_time(inputs: Inputs):
         if best is None:
             return
         sample, best.head = best.head, None
-        if best.feedback:
-            if end is None and all(source.ended for source in driving):
-                end = max(source.watermark for source in driving)
-            if end is not None and sample.time_ns > end:
-                loop.after_end += 1  # after the end of what drives the loop
-                continue
+        if best.feedback and end is not None and sample.time_ns > end:
+            loop.after_end += 1  # after the end of what drives the loop
+            continue
         yield sample
 
 

@@ -18,6 +18,8 @@ from flowcore.runtime.loops import Loop
 from flowcore.runtime.stats import Reports, Stats
 from flowcore.wire import DATA, END, HEADER, NEVER, NPY_MEDIA, WATERMARK
 
+_pack = HEADER.pack  # bound once: an emit packs a header for every sample
+
 if TYPE_CHECKING:
     from flowcore.runtime.context import RunContext
 
@@ -66,7 +68,10 @@ class Output:
         """``message_type``: what its payloads are, encoded and validated as its consumers validate them; ``loop``:
         the loop state its samples go round and come back to, if they do."""
         self.port, self.key, self.publisher, self.consumers, self.loop = port, key, publisher, consumers, loop
-        self.type, self.encode, self.read = message_type, message_type.encode, message_type.read
+        self.type, self.read = message_type, message_type.read
+        # a JSON type that keeps the base encoding: the module's function, one Python call less a sample
+        plain = type(message_type).encode is messages.MessageType.encode
+        self.encode = messages.encode if plain else message_type.encode
         self.checks_all = message_type.media_type == NPY_MEDIA  # a Tensor's check reads its header only: a few us
         self.next_seq = 0  # the sequence number of the next sample, watermark or end
         self.busy = False  # it sent a sample since the last punctuation
@@ -94,7 +99,7 @@ class Hold:
 
 
 class Outputs:
-    """An operator's outputs, and its emit (:meth:`emit`; :meth:`emit_in_loop` for an operator on a loop)."""
+    """An operator's outputs, and its emit (:meth:`emit`)."""
 
     def __init__(
         self, context: RunContext, node: Node, inputs: Inputs, loop: Loop | None, stats: Stats, report: Reports
@@ -140,7 +145,17 @@ class Outputs:
         self.handler_thread: int | None = None  # the ident of the thread that runs the operator's handlers
 
     def emit(self, port: str, data: Any, time_ns: int | None = None) -> None:
-        """Publish ``data`` on ``port`` at event time ``time_ns`` (that of the sample being handled by default)."""
+        """Publish ``data`` on ``port`` at event time ``time_ns`` (that of the sample being handled by default). For
+        an operator on a loop, a handler's emit earlier than the sample it handles is refused and counted, so the loop
+        stays in event-time order (:mod:`flowcore.runtime.loops`)."""
+        if (
+            time_ns is not None
+            and self.loop is not None
+            and time_ns < self.watermark
+            and threading.get_ident() == self.handler_thread
+        ):
+            self._refuse_late(port, time_ns)
+            return
         output = self.outputs.get(port)
         if output is None:
             if port in self.declared:
@@ -169,7 +184,7 @@ class Outputs:
             if seq > output.limit and not self._await_credit(output, time_ns):
                 return
             source = self.is_source
-            header = HEADER.pack(DATA, time_ns, seq, time_ns if source else self.watermark)
+            header = _pack(DATA, time_ns, seq, time_ns if source else self.watermark)
             for observe in output.observers:  # the operators of this process that take it first: they wait for it
                 observe(header, payload)
             try:
@@ -212,19 +227,15 @@ class Outputs:
                 output.heard = status.matching
             return output.heard
 
-    def emit_in_loop(self, port: str, data: Any, time_ns: int | None = None) -> None:
-        """:meth:`emit` for an operator on a loop: a handler's emit earlier than the sample it handles is refused and
-        counted, so the loop stays in event-time order (:mod:`flowcore.runtime.loops`)."""
-        if time_ns is not None and time_ns < self.watermark and threading.get_ident() == self.handler_thread:
-            self.loop.late_emits += 1
-            self.report(
-                "late emit",
-                f"output '{port}': an emit at event time {time_ns}, earlier than the sample it "
-                f"handles (event time {self.watermark}); refused and counted. An operator on a "
-                f"loop emits at or after the time of what it handles, so the loop stays in order",
-            )
-            return
-        self.emit(port, data, time_ns)
+    def _refuse_late(self, port: str, time_ns: int) -> None:
+        """Count and say an emit of an operator on a loop earlier than the sample its handler handles."""
+        self.loop.late_emits += 1
+        self.report(
+            "late emit",
+            f"output '{port}': an emit at event time {time_ns}, earlier than the sample it "
+            f"handles (event time {self.watermark}); refused and counted. An operator on a "
+            f"loop emits at or after the time of what it handles, so the loop stays in order",
+        )
 
     def observe(self, observers: dict[str, Callable[[bytes, bytes], None]]) -> None:
         """Also hand what this operator publishes on these keys (header, payload) to their observers, before it

@@ -56,7 +56,7 @@ class Runner:
             shared.enlist(self)
 
     def _make_operator(self) -> Operator:
-        emit = self.outputs.emit_in_loop if self.loop else self.outputs.emit
+        emit = self.outputs.emit
         operator = self.node.cls(
             self.node.params, name=self.name, emit=emit, stop=self.context.stop, wanted=self.outputs.taken
         )
@@ -131,10 +131,12 @@ class Runner:
 
     def steps(self):
         """Handle the operator's samples until its inputs end or the run stops. On its own thread this generator
-        gives nothing; on a shared thread it gives PARKED where it would block for input, and None after each
-        handler call, so that the thread can run another of its operators."""
-        operator, stats, outputs, shared = self.operator, self.stats, self.outputs, self.shared is not None
+        gives nothing; on a shared thread it gives PARKED where it would block for input, and None after a handler
+        call that left another of its operators to run first (:meth:`SharedThread.goes_on`)."""
+        stats, outputs = self.stats, self.outputs
+        handle = self.operator.on_sample
         clock, stopping, timings = time.perf_counter_ns, self.context.stop.is_set, stats.keep_timings()
+        goes_on = self.shared.goes_on if self.shared is not None else None
         for sample in merge.samples(self.inputs):
             if sample is None:
                 continue
@@ -147,7 +149,7 @@ class Runner:
             emitted = stats.emitted
             started = clock()
             try:
-                operator.on_sample(sample.port, sample)
+                handle(sample.port, sample)
             except Exception as error:
                 failure = error
             else:
@@ -157,14 +159,14 @@ class Runner:
             timings[call & TIMING_SLOTS] = took
             stats.handled = call + 1
             if failure is not None:
-                operator = self._after_error(failure, sample)
+                handle = self._after_error(failure, sample).on_sample
                 failure = None  # it holds this frame (its traceback does): a cycle only the collector would free
             if stats.emitted == emitted:  # a sample that emitted was counted by its emits
                 outputs.since_punctuation += 1
             if outputs.since_punctuation >= PUNCTUATE_EVERY:
                 with outputs.lock:
                     outputs.punctuate()
-            if shared:
+            if goes_on is not None and not goes_on(self):
                 yield None
 
     def _after_error(self, error: Exception, sample) -> Operator:

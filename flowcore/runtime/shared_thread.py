@@ -34,7 +34,7 @@ import zenoh
 
 from flowcore.pipeline import Node, QueueSpec, allowed_cpu
 from flowcore.runtime.handoff import Handoff
-from flowcore.runtime.inputs import PARKED, Wait
+from flowcore.runtime.inputs import Wait
 from flowcore.runtime.stats import Fault
 from flowcore.runtime.watchdog import Waiting
 from flowcore.wire import END, header_of
@@ -137,6 +137,7 @@ class SharedThread:
         self.cpu = next((node.spec.cpu for node in nodes if node.spec.cpu is not None), None)
         self.rank = {node.name: index for index, node in enumerate(_downstream_first(nodes))}
         self.members: list[Runner] = []
+        self.live: list[Runner] = []  # the members that have not ended, furthest downstream first
         self.readers: list[ZenohMailbox] = []
         self.waiting = False  # it sleeps on its bell: whoever queues a sample for it rings it
         self._bell: SimpleQueue = SimpleQueue()
@@ -237,7 +238,7 @@ class SharedThread:
             threading.Thread(
                 target=reader.read, daemon=True, name=f"flowcore:thread:{self.name}:{reader.source.consumer}"
             ).start()
-        live, steps = [], {}
+        live, steps = self.live, {}
         for member, emit in zip(self.members, emits):
             try:
                 member.release(emit)
@@ -262,8 +263,7 @@ class SharedThread:
             member.inputs.parked_on = None
             self.running, self.calls = member, self.calls + 1
             try:
-                if next(steps[member]) is PARKED:
-                    continue
+                next(steps[member])  # PARKED, or None once it has handled a sample and another goes first
             except StopIteration:
                 live.remove(member)
                 self._ended(member, None)
@@ -272,6 +272,19 @@ class SharedThread:
                 self._ended(member, error)
             finally:
                 self.running = None
+
+    def goes_on(self, member: Runner) -> bool:
+        """(its handler's step, between two samples) Whether ``member``, which has just handled one, is still the one
+        to take the next: no operator further downstream can go on. It then takes it at once, as this thread's next
+        step, rather than handing the thread back only to be picked again."""
+        for other in self.live:
+            if other is member:
+                self.calls += 1
+                return True
+            parked = other.inputs.parked_on
+            if parked is None or parked:
+                return False
+        return False
 
     def _ended(self, member: Runner, error: Exception | None) -> None:
         """``member``'s inputs have ended (``error`` None) or ``error`` ended it: end it as its own thread would."""
