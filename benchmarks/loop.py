@@ -6,6 +6,10 @@ Lockstep (rate max), one process:
 
 - the two-operator loop of the tests (a controller that halves the error, a plant that integrates; Scalars), its
   iterations per second against the same two steps of arithmetic in a plain Python loop;
+- the halving loop's floor: its two handlers called in a bare Python loop, once with prepared samples and an emit
+  that only keeps what it is given (the operators' own cost), once with what a hop on this Operator API must do
+  besides (each emit encodes its payload and packs a header; each sample is parsed and validated from those bytes
+  into a Sample), in no engine at all: what bounds the pipeline's rows;
 - pipelines/closed_loop.yaml (a PD + gravity controller, ``joint_pd``, answering every 1 ms state of a
   torque-driven KUKA LWR4+, ``mujoco``), against :class:`~operators.joint_pd.JointPDController` and
   :class:`~operators.mujoco_sim.ArmSimulator` (one ``mj_step`` a command) called in a plain Python loop: the ratio
@@ -34,17 +38,19 @@ import time
 
 import numpy as np
 
-from flowcore import pipeline
+from flowcore import messages, pipeline
 from flowcore.runtime import Runtime
 from flowcore.runtime.stats import TIMING_WINDOW, percentile
+from flowcore.wire import DATA, HEADER, Sample
 from operators.joint_pd import JointPDController
 from operators.joint_targets import sinusoid_targets
 from operators.mujoco_sim import ArmSimulator
-from tests.conftest import closed_loop_text  # also registers test_halver and test_integrator
+from tests.conftest import Halver, Integrator, closed_loop_text  # also registers test_halver and test_integrator
 
 PLACES = ("any CPU", "one CPU", "one thread")  # where a loop's two operators run: see the module's docstring
 PLACE_SETTING = {"any CPU": "", "one CPU": "cpu: 0", "one thread": "thread: loop"}
 LOOP_OF = {"plain halving loop": "halving loop", "plain PD + mj_step loop": "PD + MuJoCo loop"}  # its pipeline's rows
+FLOORS = {"handlers alone": False, "handlers + a hop's bytes": True}  # the halving loop's floor rows: hop or not
 
 
 def halving_pipeline(seconds: float, tag: str, place: str) -> pipeline.Pipeline:
@@ -109,6 +115,37 @@ def plain_halving_iterations(iterations: int) -> float:
     return iterations / (time.perf_counter() - start)
 
 
+def halving_floor_iterations(iterations: int, hop: bool) -> float:
+    """The halving loop's two handlers (test_halver, test_integrator) called in a bare Python loop, 30 Hz targets
+    held over 1 ms steps. ``hop`` False: prepared samples and an emit that only keeps what it is given; True: each
+    emit encodes its payload and packs a header, and each sample handed on is parsed and validated from those bytes
+    into a Sample, as any hop between two operators of this Operator API must (a handler sees data and payload)."""
+    scalar, handed = messages.get("Scalar"), []
+    encode, read, pack, unpack = scalar.encode, scalar.read, HEADER.pack, HEADER.unpack
+
+    def emit(port: str, data, time_ns: int | None = None) -> None:
+        handed.append((pack(DATA, time_ns or 0, 0, 0), encode(data)) if hop else data)
+
+    def taken(key: str) -> Sample:
+        if not hop:
+            handed.pop()
+            return prepared[key]
+        header, payload = handed.pop()
+        return Sample(key, key, unpack(header)[1], read(payload), payload)
+
+    controller, plant = Halver(emit=emit), Integrator(emit=emit)
+    controller.setup(), plant.setup()
+    prepared = {key: Sample(key, key, 0, {"value": 0.0}, b"") for key in ("target", "state", "command")}
+    handle_controller, handle_plant = controller.on_sample, plant.on_sample
+    start = time.perf_counter()
+    for step in range(iterations):
+        if step % 33 == 0:
+            handle_controller("target", prepared["target"])
+        handle_controller("state", taken("state"))
+        handle_plant("command", taken("command"))
+    return iterations / (time.perf_counter() - start)
+
+
 def plain_pd_iterations(seconds: float) -> float:
     """The PD + gravity controller and one mj_step a command, in a plain Python loop, on the same targets."""
     sim, controller = ArmSimulator("kuka_lwr4", control="effort"), JointPDController("kuka_lwr4")
@@ -139,6 +176,9 @@ def main() -> None:
         for plain, measure_plain, amount, make in loops:
             rate = measure_plain(amount)
             results.setdefault(plain, []).append((rate, rate))
+            for floor, hop in FLOORS.items() if make is halving_pipeline else ():
+                floor_rate = halving_floor_iterations(20 * amount, hop)
+                results.setdefault(f"{LOOP_OF[plain]} floor, {floor}", []).append((floor_rate, floor_rate))
             for n, place in enumerate(PLACES):
                 label = f"{LOOP_OF[plain]}, {place}"
                 results.setdefault(label, []).append(iterations(make(args.seconds, f"r{index}x{n}{plain[6]}", place)))
@@ -148,20 +188,21 @@ def main() -> None:
         f"thread: loop, as pipelines/closed_loop.yaml ships; 'run': over the pipeline's run(), start-up included; "
         f"'steady': from the controller's first handler call to its last"
     )
-    print(f"{'':32s} {'run it/s':>10s} {'x real time':>12s} {'vs plain':>9s} {'steady it/s':>12s} {'vs plain':>9s}")
+    print(f"{'':44s} {'run it/s':>10s} {'x real time':>12s} {'vs plain':>9s} {'steady it/s':>12s} {'vs plain':>9s}")
     for plain in LOOP_OF:
         print(
-            f"{plain:32s} {statistics.median(rate for rate, _ in results[plain]):10,.0f} "
+            f"{plain:44s} {statistics.median(rate for rate, _ in results[plain]):10,.0f} "
             f"{statistics.median(rate for rate, _ in results[plain]) / 1000:12.1f}"
         )
-        for place in PLACES:
-            runs = results[f"{LOOP_OF[plain]}, {place}"]
+        floors = [f" floor, {floor}" for floor in FLOORS] if plain == "plain halving loop" else []
+        for place in floors + [f", {place}" for place in PLACES]:
+            runs = results[f"{LOOP_OF[plain]}{place}"]
             rate, steady = (statistics.median(run[which] for run in runs) for which in (0, 1))
             ratios = [
                 statistics.median(ours[which] / base[0] for ours, base in zip(runs, results[plain])) for which in (0, 1)
             ]
             print(
-                f"{LOOP_OF[plain] + ', ' + place:32s} {rate:10,.0f} {rate / 1000:12.1f} {ratios[0]:9.3f} "
+                f"{LOOP_OF[plain] + place:44s} {rate:10,.0f} {rate / 1000:12.1f} {ratios[0]:9.3f} "
                 f"{steady:12,.0f} {ratios[1]:9.3f}"
             )
     _, _, runtime = pipeline_iterations(closed_loop_pipeline(args.live_seconds, "live", live=True))
