@@ -162,17 +162,19 @@ def test_an_invalid_payload_its_emit_did_not_check_is_blamed_on_its_sender_by_th
     tmp_path, namespace, monkeypatch, groups
 ):
     """Emits are checked only now and then past an output's first samples: what an unchecked one sent wrong, its
-    consumer counts invalid, names the operator that sent it, and the run exits 1 (the sender's on_error: stop)."""
+    consumer counts invalid, names the operator that sent it, and applies that operator's on_error: stop, the
+    run stops there (a stream of 1000 s at 100 Hz ends within seconds), exit 1."""
     monkeypatch.setattr(outputs, "CHECK_FIRST", 1)
-    monkeypatch.setattr(outputs, "CHECK_EVERY", 1000)
+    monkeypatch.setattr(outputs, "CHECK_EVERY", 1 << 40)  # no emit is checked after the first
     lines: list[str] = []
+    source = "count: 5" if groups else "count: 100000, rate_hz: 100, realtime: true"  # group a does not stop with b
     pipe = load_text(
         tmp_path,
         f"""
 name: unchecked
 namespace: {namespace}
 operators:
-  - {{name: gen, type: generator, group: a, params: {{message: Scalar, count: 5}}, outputs: {{out: x}}}}
+  - {{name: gen, type: generator, group: a, params: {{message: Scalar, {source}}}, outputs: {{out: x}}}}
   - {{name: bad, type: test_emits_text, group: a, inputs: {{in: x}}, outputs: {{out: y}}}}
   - {{name: sink, type: test_collect, group: {"b" if groups else "a"}, inputs: {{a: y}}}}
 """,
@@ -182,9 +184,9 @@ operators:
         codes = run_groups(*runtimes, seconds=30, hung="the groups did not end")
     else:
         runtimes = [Runtime(pipe, log=lines.append)]
-        codes = [run_within(runtimes[0], 20, "the run did not end")]
+        codes = [run_within(runtimes[0], 20, "the run did not stop at the invalid sample")]
     sink = next(runner for runtime in runtimes for runner in runtime.runners if runner.name == "sink")
-    assert sink.stats.invalid == 4 and len(sink.operator.seen) == 1, lines
+    assert sink.stats.invalid >= 1 and len(sink.operator.seen) == 1, lines
     assert codes[-1] == 1, (codes, lines)
     assert any(
         f"input 'a' key '{namespace}/y'" in line
@@ -192,3 +194,20 @@ operators:
         and "sent by operator 'bad' (output 'out'), which emitted what its type refuses" in line
         for line in lines
     ), lines
+    assert (
+        f"operator 'sink': input 'a' key '{namespace}/y' got what its type refuses from operator 'bad' (output "
+        f"'out'), whose on_error: stop stops the run" in lines
+    ), lines
+
+
+def test_an_unchecked_invalid_payload_of_a_sender_with_on_error_skip_is_counted_and_the_run_goes_on(
+    tmp_path, namespace, monkeypatch
+):
+    """The sender's on_error: skip applies where its consumer finds what its emit did not check: counted there,
+    and the run goes on to its end, exit 0."""
+    monkeypatch.setattr(outputs, "CHECK_FIRST", 1)
+    monkeypatch.setattr(outputs, "CHECK_EVERY", 1000)
+    code, runtime, lines = invalid_emits(tmp_path, namespace, "skip")
+    bad, sink = runtime.runners[1], runtime.runners[2]
+    assert code == 0 and (bad.stats.errors, sink.stats.invalid, len(sink.operator.seen)) == (0, 4, 1), lines
+    assert not any("stops the run" in line for line in lines), lines

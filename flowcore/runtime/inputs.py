@@ -19,7 +19,7 @@ import zenoh
 
 from flowcore import messages
 from flowcore.runtime.credit import ACKNOWLEDGEMENTS_PER_QUEUE, UNLIMITED
-from flowcore.runtime.stats import Reports, Stats
+from flowcore.runtime.stats import Fault, Reports, Stats
 from flowcore.wire import DATA, END, HEADER, NEVER, WATERMARK, Sample, received, samples_lost
 
 if TYPE_CHECKING:
@@ -249,6 +249,14 @@ class Inputs:
         ):
             return ""
         source.invalid_sent += 1
+        if sender[1] == "stop" and source.invalid_sent == 1:  # its on_error, as at its emit (which checks some)
+            self.context.fail(
+                Fault(
+                    self.name,
+                    f"input '{source.port}' key '{source.key}' got what its type refuses from {sender[0]}, "
+                    f"whose on_error: stop stops the run",
+                )
+            )
         return f"; sent by {sender[0]}, which emitted what its type refuses"
 
     def _invalid(self, source: Input, time_ns: int, why: str) -> None:
