@@ -20,7 +20,7 @@ import zenoh
 from flowcore import messages
 from flowcore.runtime.credit import ACKNOWLEDGEMENTS_PER_QUEUE, UNLIMITED
 from flowcore.runtime.stats import Fault, Reports, Stats
-from flowcore.wire import DATA, END, HEADER, NEVER, WATERMARK, Sample, received, samples_lost
+from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, NEVER, WATERMARK, Sample, received, samples_lost
 
 if TYPE_CHECKING:
     from flowcore.pipeline import Node
@@ -164,7 +164,12 @@ class Inputs:
                 kind, time_ns, seq, producer_watermark = unpack(header)
             else:
                 payload = zsample.payload.to_bytes()
-                kind, time_ns, seq, producer_watermark = received(zsample, last + 1)
+                attachment = zsample.attachment  # our header, read here: received() is two calls for each sample
+                header = attachment.to_bytes() if attachment is not None else b""
+                if len(header) == HEADER_SIZE:
+                    kind, time_ns, seq, producer_watermark = unpack(header)
+                else:  # a plain Zenoh client's
+                    kind, time_ns, seq, producer_watermark = received(zsample, last + 1)
                 if seq > UNLIMITED:  # no producer numbers so far, and no input could acknowledge it (a signed int64)
                     stats.received += kind == DATA
                     self._invalid(
