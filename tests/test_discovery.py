@@ -1,11 +1,15 @@
-"""`flow ps` and `flow info` against a running pipeline of three groups, each in a process of its own."""
+"""`flow ps` and `flow info` against a running pipeline of three groups, each in a process of its own.
+
+The pipeline and the looks meet at a router of their own on a free port (`--connect`): a session that meets the
+others at 7447 would meet whatever else runs on the machine too (another test's pipeline holding 7447, going away
+mid-look), and learn of the pipeline's processes only through it, peer by peer."""
 
 from __future__ import annotations
 
 import signal
 import subprocess
 
-from test_groups import FLOW, ROOT, Spawned, three_groups
+from test_groups import FLOW, ROOT, Spawned, start_router, three_groups
 
 
 def flow(*words: str) -> subprocess.CompletedProcess:
@@ -16,16 +20,21 @@ def test_ps_and_info_show_the_groups_operators_and_keys_of_a_running_pipeline(tm
     path = three_groups(
         tmp_path, namespace, tmp_path / "seen.mcap", count=100000, every=10, source=", rate_hz: 100, realtime: true"
     )
-    run = Spawned(path)
+    router, endpoint, _ = start_router()
     try:
-        pids = {group: run.pid(group) for group in ("learner", "main", "sensors")}
-        run.wait_line(run.out, rf"^{namespace}/y @ ")  # the stream flows through every group
-        listed = flow("ps")
-        key = flow("info", f"{namespace}/x")
-        every = flow("info", f"{namespace}/*")
+        run = Spawned(path, "--connect", endpoint)
+        try:
+            pids = {group: run.pid(group) for group in ("learner", "main", "sensors")}
+            run.wait_line(run.out, rf"^{namespace}/y @ ")  # the stream flows through every group
+            listed = flow("ps", "--connect", endpoint)
+            key = flow("info", f"{namespace}/x", "--connect", endpoint)
+            every = flow("info", f"{namespace}/*", "--connect", endpoint)
+        finally:
+            run.process.send_signal(signal.SIGINT)
+            run.finish()
     finally:
-        run.process.send_signal(signal.SIGINT)
-        run.finish()
+        router.kill()
+        router.wait(10)
     assert listed.returncode == 0, listed.stderr
     rows = [line.split() for line in listed.stdout.splitlines() if line.split()[1:2] == [namespace]]
     run_ids = {row[2] for row in rows}

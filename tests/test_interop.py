@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import threading
 from contextlib import contextmanager
 
@@ -10,16 +11,26 @@ import orjson
 import zenoh
 
 from conftest import load_text, subscribed_outside, wait_for
-from flowcore import messages
+from flowcore import bus, messages
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, HEADER
 
 
-def plain_session() -> zenoh.Session:
+def plain_session(endpoint: str = bus.RENDEZVOUS) -> zenoh.Session:
+    """A plain zenoh-python session, connected to ``endpoint``: the port where the first flowcore process listens,
+    or a pipeline's own listener (:func:`free_endpoint`)."""
     config = zenoh.Config()
-    config.insert_json5("connect/endpoints", '["tcp/127.0.0.1:7447"]')
+    config.insert_json5("connect/endpoints", orjson.dumps([endpoint]).decode())
     config.insert_json5("scouting/multicast/enabled", "false")
     return zenoh.open(config)
+
+
+def free_endpoint() -> str:
+    """A loopback endpoint on a port free now: a pipeline whose zenoh: section listens there meets only the
+    sessions that connect to it, and no other run on the machine (as 7447 would)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
 def test_plain_subscriber_receives_schema_valid_samples(tmp_path, namespace):

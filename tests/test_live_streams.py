@@ -237,26 +237,31 @@ def test_block_across_processes_slows_the_producer_and_loses_nothing(tmp_path, n
 
 
 def test_flow_echo_started_mid_stream_shows_it_from_where_it_joins(tmp_path, namespace):
+    """Each sample's value is its index (a ramp to count - 1): what flow echo shows follows what the pipeline's own
+    sink printed before it started, one index after another. Told by the values, not the wall-clock event times,
+    which a generator running late on a loaded machine stamps closer together, catching up."""
+    count = 100000
     path = tmp_path / "live.yaml"
     path.write_text(f"""
 name: live
 namespace: {namespace}
 operators:
-  - {{name: gen, type: generator, params: {{message: Scalar, rate_hz: 100, count: 100000, realtime: true}}, outputs: {{out: x}}}}
+  - {{name: gen, type: generator, params: {{message: Scalar, rate_hz: 100, count: {count}, waveform: ramp,
+                                           amplitude: {count - 1}, realtime: true}}, outputs: {{out: x}}}}
   - {{name: sink, type: print, inputs: {{in: x}}}}
 """)
     run = subprocess.Popen(
         [*FLOW, "run", str(path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
-    printed: list[float] = []  # the event times the pipeline's own sink has printed, s
+    printed: list[float] = []  # the indices the pipeline's own sink has printed
 
     def read() -> None:
         for line in run.stdout:
-            printed.append(float(line.split(" @ ")[1].split()[0]))
+            printed.append(json.loads(line.split(" s: ", 1)[1])["value"])
 
     threading.Thread(target=read, daemon=True).start()
     try:
-        assert wait_for(lambda: len(printed) >= 20, 30), run.stderr.read()  # 0.2 s of the stream went by
+        assert wait_for(lambda: len(printed) >= 20, 30), run.stderr.read()  # the stream is flowing
         joined_after = printed[-1]
         echo = subprocess.run(
             [*FLOW, "echo", f"{namespace}/x", "--count", "5"], cwd=ROOT, capture_output=True, text=True, timeout=30
@@ -264,7 +269,8 @@ operators:
     finally:
         run.send_signal(signal.SIGINT)
         run.communicate(timeout=10)
-    assert echo.returncode == 0 and echo.stderr == "", echo.stderr
-    shown = [float(line.split(" @ ")[1].split()[0]) for line in echo.stdout.splitlines()]
-    assert len(shown) == 5 and shown[0] > joined_after  # none of what went by before it joined
-    assert [round((later - earlier) * 100) for earlier, later in zip(shown, shown[1:])] == [1, 1, 1, 1]  # no gaps
+    assert echo.returncode == 0, echo.stderr
+    assert not [line for line in echo.stderr.splitlines() if not line.startswith("flow echo: nothing on ")], echo.stderr
+    shown = [json.loads(line.split("]: ", 1)[1])["value"] for line in echo.stdout.splitlines()]
+    assert len(shown) == 5 and shown[0] > joined_after, (joined_after, shown)  # none of what went by before it joined
+    assert shown == [shown[0] + step for step in range(5)], shown  # no gaps

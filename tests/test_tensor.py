@@ -10,7 +10,7 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 from rerun.chunk import RrdReader
-from test_interop import plain_session
+from test_interop import free_endpoint, plain_session
 from test_rerun import blueprint_views
 
 from conftest import load_text, run, wait_for
@@ -101,12 +101,13 @@ def test_tensors_flow_between_operators_into_mcap_and_rerun(tmp_path, namespace)
     """A generator's 1000-channel tensors go through a map (gain 2) to a collector; a plain Zenoh client sees
     them with their encoding; the recording holds them as npy messages; the live views and ``flow view`` show
     each one as a Rerun Tensor."""
-    mcap, rrd = tmp_path / "run.mcap", tmp_path / "live.rrd"
+    mcap, rrd, endpoint = tmp_path / "run.mcap", tmp_path / "live.rrd", free_endpoint()
     pipe = load_text(
         tmp_path,
         f"""
 name: tensors
 namespace: {namespace}
+zenoh: {{listen: {{endpoints: ['{endpoint}']}}}}
 record: {{path: '{mcap}'}}
 operators:
   - {{name: gen, type: generator, params: {{message: Tensor, channels: 1000, count: 20, waveform: ramp}}, outputs: {{out: raw}}}}
@@ -115,7 +116,7 @@ operators:
 """,
     )
     runtime = Runtime(pipe, log=lambda line: None, rerun=("save", str(rrd)))
-    outside = plain_session()
+    outside = plain_session(endpoint)  # the pipeline's own listener: no other run's process in between
     seen: list[tuple[str, bytes]] = []
     lock = threading.Lock()
 
@@ -124,9 +125,9 @@ operators:
             seen.append((str(sample.encoding), sample.payload.to_bytes()))
 
     subscriber = outside.declare_subscriber(f"{namespace}/doubled", keep)
-    assert wait_for(lambda: runtime.runners[1].outputs.outputs["out"].publisher.matching_status.matching)
+    assert wait_for(lambda: runtime.runners[1].outputs.outputs["out"].publisher.matching_status.matching, 30)
     assert runtime.run() == 0
-    assert wait_for(lambda: len(seen) >= 21)  # 20 samples and the end of stream
+    assert wait_for(lambda: len(seen) >= 21, 30)  # 20 samples and the end of stream
     subscriber.undeclare()
     outside.close()
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 from test_cli import flow, flow_process
-from test_interop import plain_session
+from test_interop import free_endpoint, plain_session
 from test_rerun import read_rrd
 
 from conftest import wait_for
@@ -142,10 +142,11 @@ operators:
 
 
 def test_views_show_a_plain_zenoh_clients_samples_stamped_by_zenoh(tmp_path, namespace):
-    path = tmp_path / "outside.yaml"
+    path, endpoint = tmp_path / "outside.yaml", free_endpoint()
     path.write_text(f"""
 name: outside
 namespace: {namespace}
+zenoh: {{listen: {{endpoints: ['{endpoint}']}}}}
 external: {{cmd: Scalar, other: Scalar}}
 operators:
   - {{name: show, type: print, inputs: {{in: other}}}}
@@ -154,11 +155,9 @@ operators:
     runtime = Runtime(pipeline.load(path), log=lambda line: None, rerun=("save", str(rrd)))
     run = threading.Thread(target=runtime.run)
     run.start()
-    outside = plain_session()
+    outside = plain_session(endpoint)  # the pipeline's own listener: no other run's process in between
     publisher = outside.declare_publisher(f"{namespace}/cmd")
-    deadline = time.monotonic() + 10
-    while not publisher.matching_status.matching and time.monotonic() < deadline:  # the views' subscription,
-        time.sleep(0.01)  # cmd's only one
+    assert wait_for(lambda: publisher.matching_status.matching, 30)  # the views' subscription, cmd's only one
     before = time.time_ns()
     for value in range(5):  # an attachment that is not flowcore's header is no header
         publisher.put(b'{"value": %d}' % value, attachment=b"theirs" if value % 2 else None)
