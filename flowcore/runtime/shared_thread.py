@@ -54,18 +54,14 @@ class Mailbox(Handoff):
     unbounded (it holds what one handler call emitted); from one on another thread it is bounded as a
     :class:`~flowcore.runtime.handoff.Handoff` is (credit for ``block``, ``size`` for ``drop_oldest``)."""
 
-    __slots__ = ("_thread", "arrivals", "source")
+    __slots__ = ("_thread", "arrivals", "source", "queued")
 
     def __init__(self, thread: SharedThread, size: int | None):
         super().__init__(size)
         self._thread = thread
         self.arrivals: deque | None = None  # an arrival merge's: which input got each sample, in order
         self.source: Input | None = None
-
-    @property
-    def queued(self) -> deque:
-        """What is queued for the input: the thread takes it up again once this is not empty."""
-        return self._samples
+        self.queued = self._samples  # what is queued for the input: the thread takes it up again once this is not empty
 
     def put(self, header: bytes, payload: bytes) -> None:
         """Queue one sample (the producer's thread, under its emit lock)."""
@@ -85,7 +81,7 @@ class ZenohMailbox:
     Zenoh subscriber as an operator of its own would have, whose samples a reader thread moves here, at most
     ``size`` at a time (it waits for room, so Zenoh's channel fills and pushes back as it would)."""
 
-    __slots__ = ("_thread", "_subscriber", "_samples", "_room", "arrivals", "source")
+    __slots__ = ("_thread", "_subscriber", "_samples", "_room", "arrivals", "source", "queued")
 
     def __init__(self, thread: SharedThread, subscriber: zenoh.Subscriber, size: int):
         self._thread, self._subscriber = thread, subscriber
@@ -93,11 +89,7 @@ class ZenohMailbox:
         self._room = threading.Semaphore(size)
         self.arrivals: deque | None = None
         self.source: Input | None = None
-
-    @property
-    def queued(self) -> deque:
-        """What is queued for the input: the thread takes it up again once this is not empty."""
-        return self._samples
+        self.queued = self._samples  # as a Mailbox's
 
     def try_recv(self):
         if not self._samples:
