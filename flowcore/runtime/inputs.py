@@ -147,6 +147,7 @@ class Inputs:
         input has one such generator, which folds every sample in one frame with its names looked up once
         (docs/performance.md)."""
         stats, read, key, port, unpack = self.stats, source.type.read, source.key, source.port, HEADER.unpack
+        new_sample = object.__new__
         try_recv = (channel or source.channel).try_recv
         while True:
             zsample = try_recv()
@@ -193,9 +194,16 @@ class Inputs:
                 if time_ns > source.watermark:
                     source.watermark = time_ns
                 try:
-                    sample = Sample(key, port, time_ns, read(payload), payload)
+                    data = read(payload)
                 except ValueError as error:  # what the type's reader raises
                     self._invalid(source, time_ns, source.type.why(error) + self._sent_by(source, zsample))
+                else:  # Sample(...) without its __init__: CPython 3.11 calls a class's Python __init__ unspecialised
+                    sample = new_sample(Sample)
+                    sample.key = key
+                    sample.port = port
+                    sample.time_ns = time_ns
+                    sample.data = data
+                    sample.payload = payload
             elif kind == WATERMARK or kind == END:
                 source.watermark = max(source.watermark, producer_watermark)
                 source.ended = kind == END
