@@ -50,9 +50,15 @@ def cmd_replay(args) -> int:
 
 def _flag_refused(params: dict) -> str | None:
     """What the replay operator's parameters refuse of the values ``flow replay``'s flags gave them (``params``),
-    named by the flag, or None. Its one rule across parameters is that the end comes after the start."""
+    named by the flag, or None. Its one rule across parameters is that the end comes after the start; ``--keys``
+    are Zenoh key expressions."""
     from pydantic import ValidationError
 
+    for key in params.get("keys", []):
+        try:
+            bus.key_expr(key)
+        except ValueError as error:
+            return f"--keys: {error}"
     try:
         registry.resolve("replay").Params.model_validate(params)
     except ValidationError as error:
