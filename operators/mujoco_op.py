@@ -115,7 +115,7 @@ class MujocoOperator(Operator):
     first command's). Values come for every joint; with ``name`` they may come in any order; empty lists mean "not
     given", as in ROS. ``state`` carries the measured joint positions and velocities and the torques that drive
     the joints as ``effort`` (the actuators', gravity compensation included, or the applied command); ``ee_pose``
-    the end-effector pose.
+    the end-effector pose, computed only while something takes it (:meth:`~flowcore.operator.Operator.wanted`).
 
     **Start.** With ``initial_state`` the simulation starts in ``setup``, at rest at ``initial_position`` (the
     robot's ``home`` keyframe by default), and publishes its state and pose at once, before any command: stamped
