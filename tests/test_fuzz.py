@@ -471,10 +471,9 @@ def counted_invalid(payload: bytes, attachment: bytes | None) -> bool:
 def test_random_samples_on_a_running_operators_input_are_counted_invalid(tmp_path, namespace):
     """A real run, its sink on an external key: each example's samples, put by a plain Zenoh session, then a good
     one that the sink must see; the run goes on through every example and ends normally at an end of stream."""
-    with fed_by_a_plain_publisher(tmp_path, namespace) as (_, runtime, sink, lines), plain_session() as outside:
-        # a publisher of its own, that waits rather than drops when Zenoh's queue is full
-        publisher = outside.declare_publisher(f"{namespace}/cmd", congestion_control=zenoh.CongestionControl.BLOCK)
-        assert wait_for(lambda: publisher.matching_status.matching)
+    with fed_by_a_plain_publisher(  # a publisher that waits rather than drops when Zenoh's queue is full
+        tmp_path, namespace, congestion_control=zenoh.CongestionControl.BLOCK
+    ) as (publisher, runtime, sink, lines):
         good = [0]
 
         @examples(1)

@@ -34,18 +34,20 @@ def free_endpoint() -> str:
 
 
 def test_plain_subscriber_receives_schema_valid_samples(tmp_path, namespace):
+    endpoint = free_endpoint()
     pipe = load_text(
         tmp_path,
         f"""
 name: interop
 namespace: {namespace}
+zenoh: {{listen: {{endpoints: ['{endpoint}']}}}}
 operators:
   - {{name: joints, type: generator, params: {{message: JointState, channels: 7, count: 200, rate_hz: 200, realtime: true}}, outputs: {{out: arm/joints}}}}
   - {{name: scalar, type: generator, params: {{message: Scalar, count: 200, rate_hz: 200, realtime: true}}, outputs: {{out: arm/scalar}}}}
 """,
     )
     runtime = Runtime(pipe, log=lambda line: None)
-    outside = plain_session()
+    outside = plain_session(endpoint)
     received: list[tuple[str, str, bytes, bytes]] = []
     lock = threading.Lock()
 
@@ -76,14 +78,17 @@ operators:
 
 
 @contextmanager
-def fed_by_a_plain_publisher(tmp_path, namespace):
+def fed_by_a_plain_publisher(tmp_path, namespace, **publisher_options):
     """A running pipeline whose collecting operator takes the external key ``cmd``, and a plain zenoh-python
-    publisher on that key that it has matched: yields (publisher, runtime, the operator's runner, log lines)."""
+    publisher on that key (with ``publisher_options``), connected to the pipeline's own listener, that it has
+    matched: yields (publisher, runtime, the operator's runner, log lines)."""
+    endpoint = free_endpoint()
     pipe = load_text(
         tmp_path,
         f"""
 name: fed
 namespace: {namespace}
+zenoh: {{listen: {{endpoints: ['{endpoint}']}}}}
 external: {{cmd: Scalar}}
 operators:
   - {{name: sink, type: test_collect, inputs: {{a: cmd}}}}
@@ -93,10 +98,10 @@ operators:
     runtime = Runtime(pipe, log=lines.append)
     thread = threading.Thread(target=runtime.run)
     thread.start()
-    outside = plain_session()
-    publisher = outside.declare_publisher(f"{namespace}/cmd")
+    outside = plain_session(endpoint)
+    publisher = outside.declare_publisher(f"{namespace}/cmd", **publisher_options)
     try:
-        assert wait_for(lambda: publisher.matching_status.matching)
+        assert wait_for(lambda: publisher.matching_status.matching, 30)
         yield publisher, runtime, runtime.runners[0], lines
     finally:
         runtime.stop()
