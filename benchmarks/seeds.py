@@ -2,12 +2,16 @@
 function of the seed either way, so the same numbers.
 
 Each seed's call runs with torch on one thread in both ways (torch's sums over two threads may differ in the last
-bit from one thread's); numpy's BLAS has one thread in a Ray worker (its environment) and, in this process, the
-pool numpy started with: ``OPENBLAS_NUM_THREADS=1 python -m benchmarks...`` gives both ways one. What the calls
-return comes back in the order of the seeds. ``--compare-sequential`` runs the seeds both ways in one run, says
-whether every number the benchmark compares (:func:`numbers`) is the same, and prints both wall times, their
-ratio, and each seed's CPU seconds both ways: these too depend on what runs beside the seed (two seeds side by side
-on two cores each cost more than one alone), so they are not free of the machine's load.
+bit from one thread's); numpy's BLAS has one thread in a Ray worker (:data:`ONE_THREAD`, its environment) and, in
+this process, the pool numpy started with: ``OPENBLAS_NUM_THREADS=1 python -m benchmarks...`` gives both ways one.
+The workers get that environment as Ray's own processes do, from this process while Ray starts, not as a job's
+``runtime_env``: Ray starts a worker for each CPU before any task, without a job's environment, and for a job that
+has one it would start each worker again. What the calls return comes back in the order of the seeds.
+``--compare-sequential`` runs the seeds both ways in one run, says whether every number the benchmark compares
+(:func:`numbers`) is the same, and prints both wall times, their ratio, each seed's CPU and wall seconds both ways,
+and how long the Ray way took before its first seed began (Ray's start, its workers', their imports) and after its
+last ended. A seed's CPU seconds too depend on what runs beside it (two seeds side by side on two cores each cost
+more than one alone), so they are not free of the machine's load.
 
     results = seeds.map_seeds(one_seed, range(4), sequential=args.sequential)
 """
@@ -20,13 +24,15 @@ import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, NamedTuple
 
 import numpy as np
 
 from flowcore import sweeps
 
 ROOT = Path(__file__).resolve().parent.parent
+ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+"""The Ray workers' BLAS and OpenMP on one thread each (read when a library loads, so too late for this process)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,40 +65,55 @@ def one_thread():
             torch.set_num_threads(threads)
 
 
-def _call(function: Callable, seed: int, args: tuple, cpu: bool = False) -> Any:
-    """``function(seed, *args)`` on one thread; with ``cpu``, (its result, the CPU seconds its process spent on it)."""
+@contextmanager
+def environment(variables: dict[str, str]):
+    """``os.environ`` with ``variables`` set within the block, and as it was after it."""
+    before = {name: os.environ.get(name) for name in variables}
+    os.environ.update(variables)
+    try:
+        yield
+    finally:
+        for name, value in before.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+class Timed(NamedTuple):
+    """A seed's result, the CPU seconds its process spent on it, and when it began and ended (``time.time()``)."""
+
+    result: Any
+    cpu_s: float
+    began: float
+    ended: float
+
+
+def _call(function: Callable, seed: int, args: tuple, timed: bool = False) -> Any:
+    """``function(seed, *args)`` on one thread; with ``timed``, as :class:`Timed`."""
     with one_thread():
-        start = time.process_time()
+        began, start = time.time(), time.process_time()
         result = function(seed, *args)
-        return (result, time.process_time() - start) if cpu else result
+        return Timed(result, time.process_time() - start, began, time.time()) if timed else result
 
 
-def map_seeds(function: Callable, seeds: Iterable[int], *args, sequential: bool = False, cpu: bool = False) -> list:
+def map_seeds(function: Callable, seeds: Iterable[int], *args, sequential: bool = False, timed: bool = False) -> list:
     """``[function(seed, *args) for seed in seeds]``, as Ray tasks (one CPU each, no retries; Ray started on this
-    machine at the first call unless it runs already, until the process exits) unless ``sequential``; with ``cpu``,
-    each as (result, CPU seconds)."""
+    machine at the first call unless it runs already, until the process exits; its workers with :data:`ONE_THREAD`
+    and this repository on their path) unless ``sequential``; with ``timed``, each as :class:`Timed`."""
     seeds = list(seeds)
     if sequential:
-        return [_call(function, seed, args, cpu) for seed in seeds]
+        return [_call(function, seed, args, timed) for seed in seeds]
     try:
         import ray
     except ImportError:
         raise SystemExit('the seeds run as Ray tasks: pip install -e ".[cluster]", or give --sequential') from None
     if not ray.is_initialized():  # once for the benchmark's process: Ray stops when it exits
-        ray.init(
-            include_dashboard=False,
-            _system_config=sweeps.WORKERS,
-            runtime_env={
-                "env_vars": {
-                    "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
-                    "OPENBLAS_NUM_THREADS": "1",
-                    "OMP_NUM_THREADS": "1",
-                    "MKL_NUM_THREADS": "1",
-                }
-            },
-        )
+        path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+        with environment({"PYTHONPATH": path, **ONE_THREAD}):  # Ray's processes, the workers among them, inherit it
+            ray.init(include_dashboard=False, _system_config=sweeps.WORKERS)
     task = ray.remote(num_cpus=1, max_retries=0)(_call)
-    return ray.get([task.remote(function, seed, args, cpu) for seed in seeds])
+    return ray.get([task.remote(function, seed, args, timed) for seed in seeds])
 
 
 def run_seeds(
@@ -108,21 +129,28 @@ def run_seeds(
     if options is None or not options.compare_sequential:
         return map_seeds(function, seeds, *args, sequential=bool(options and options.sequential))
     seeds = list(seeds)
-    start = time.perf_counter()
-    parallel = map_seeds(function, seeds, *args, cpu=True)
-    through_ray = time.perf_counter() - start
-    start = time.perf_counter()
-    one_by_one = map_seeds(function, seeds, *args, sequential=True, cpu=True)
-    sequential = time.perf_counter() - start
-    same = all(identical(numbers(a), numbers(b)) for (a, _), (b, _) in zip(parallel, one_by_one))
+    began = time.time()
+    parallel = map_seeds(function, seeds, *args, timed=True)
+    ended = time.time()
+    one_by_one = map_seeds(function, seeds, *args, sequential=True, timed=True)
+    through_ray, sequential = ended - began, time.time() - ended
+    same = all(identical(numbers(a.result), numbers(b.result)) for a, b in zip(parallel, one_by_one))
+
+    def each(runs: list[Timed], seconds: Callable[[Timed], float]) -> str:
+        return ", ".join(f"{seconds(run):.1f}" for run in runs)
+
     print(
         f"seeds {seeds[0]}..{seeds[-1]}: through Ray {through_ray:.1f} s (Ray's start included), one after another "
         f"{sequential:.1f} s: {sequential / through_ray:.2f}x; the numbers {'identical' if same else 'DIFFER'}; "
-        f"CPU s a seed, through Ray {', '.join(f'{cpu:.1f}' for _, cpu in parallel)}, one after another "
-        f"{', '.join(f'{cpu:.1f}' for _, cpu in one_by_one)}",
+        f"CPU s a seed, through Ray {each(parallel, lambda run: run.cpu_s)}, one after another "
+        f"{each(one_by_one, lambda run: run.cpu_s)}; wall s a seed, through Ray "
+        f"{each(parallel, lambda run: run.ended - run.began)}, one after another "
+        f"{each(one_by_one, lambda run: run.ended - run.began)}; through Ray the first seed began "
+        f"{min(run.began for run in parallel) - began:.1f} s after the start (Ray's, its workers', their imports), "
+        f"the last ended {ended - max(run.ended for run in parallel):.1f} s before the end",
         flush=True,
     )
-    return [result for result, _ in parallel]
+    return [run.result for run in parallel]
 
 
 def identical(a: Any, b: Any) -> bool:
