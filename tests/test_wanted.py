@@ -2,6 +2,7 @@
 of the pipeline takes its key, a tap records it, or a Zenoh subscriber matches it. The arm of
 pipelines/closed_loop.yaml computes its end-effector pose only then."""
 
+import threading
 from collections import Counter
 
 import zenoh
@@ -66,6 +67,36 @@ def test_a_subscribed_pose_is_computed_and_heard(tmp_path, namespace):
             break
         poses += HEADER.unpack(sample.attachment.to_bytes())[0] == DATA
     assert emits["state"] > 150 and emits["ee_pose"] == poses == emits["state"], (emits, poses)
+
+
+def test_a_subscriber_that_comes_during_a_run_gets_the_pose_from_then_on(tmp_path, namespace):
+    pipe = load_text(
+        tmp_path,
+        f"""
+name: wanted
+namespace: {namespace}
+external: {{robot/command: JointState}}
+operators:
+  - {{name: arm, type: mujoco, params: {{robot: zeno_arm, control: effort, mode: wallclock, rate_hz: 100,
+     initial_state: true}}, inputs: {{command: robot/command}}, outputs: {{state: robot/state, ee_pose: robot/ee_pose}}}}
+""",
+    )
+    runtime = Runtime(pipe, log=lambda line: None)
+    emits = counting_emits(runtime, "arm")
+    run = threading.Thread(target=runtime.run)
+    run.start()
+    try:
+        assert wait_for(lambda: emits["state"] >= 5, 10)
+        assert emits["ee_pose"] == 0  # nobody takes it yet: not computed
+        heard = runtime.session.declare_subscriber(f"{namespace}/robot/ee_pose", zenoh.handlers.FifoChannel(1000))
+        assert wait_for(lambda: emits["ee_pose"] >= 5, 10)  # asked at each state: computed once someone came
+        poses = 0
+        while (sample := heard.try_recv()) is not None:
+            poses += HEADER.unpack(sample.attachment.to_bytes())[0] == DATA
+    finally:
+        runtime.stop()
+        run.join(10)
+    assert poses >= 4, (poses, emits)
 
 
 def test_an_output_is_wanted_when_an_operator_of_another_group_takes_it(tmp_path, namespace):
