@@ -170,14 +170,16 @@ def main() -> None:
     results: dict[str, list[float]] = {}
     for index in range(args.rounds):
         loops = (
-            ("plain halving loop", plain_halving_iterations, round(args.seconds * 1000), halving_pipeline),
+            # the plain halving loop over 200 times the pipeline's steps: 10 s of them take a plain loop ~1 ms, too
+            # short a time to measure on a shared machine
+            ("plain halving loop", plain_halving_iterations, 200 * round(args.seconds * 1000), halving_pipeline),
             ("plain PD + mj_step loop", plain_pd_iterations, args.seconds, closed_loop_pipeline),
         )
         for plain, measure_plain, amount, make in loops:
             rate = measure_plain(amount)
             results.setdefault(plain, []).append((rate, rate))
             for floor, hop in FLOORS.items() if make is halving_pipeline else ():
-                floor_rate = halving_floor_iterations(20 * amount, hop)
+                floor_rate = halving_floor_iterations(amount // 10, hop)
                 results.setdefault(f"{LOOP_OF[plain]} floor, {floor}", []).append((floor_rate, floor_rate))
             for n, place in enumerate(PLACES):
                 label = f"{LOOP_OF[plain]}, {place}"
