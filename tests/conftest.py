@@ -14,7 +14,7 @@ import pytest
 import zenoh
 from hypothesis import settings
 
-from flowcore import Field, Operator, Params, pipeline, registry
+from flowcore import Field, Operator, Params, bus, pipeline, registry
 from flowcore.runtime import Runtime
 
 _counter = itertools.count()
@@ -39,6 +39,21 @@ def pytest_configure(config) -> None:
 def namespace() -> str:
     """A namespace no other test (or leftover process) publishes on."""
     return f"t{os.getpid()}x{next(_counter)}x{time.monotonic_ns() % 100000}"
+
+
+@pytest.fixture
+def router() -> str:
+    """The endpoint of a Zenoh router of the test's own (what `flow router` runs) on a free loopback port: a
+    pipeline whose zenoh: section is :func:`meeting_at` it meets only the sessions that connect there (its groups, a
+    plain session of the test's), not another run on the machine, as through the rendezvous on 7447."""
+    session, [endpoint] = bus.open_router([bus.LOOPBACK])
+    yield endpoint
+    session.close()
+
+
+def meeting_at(endpoint: str) -> str:
+    """The zenoh: line of a pipeline whose groups meet only at ``endpoint``, as `flow run --connect` makes them."""
+    return f"zenoh: {{mode: client, connect: {{endpoints: ['{endpoint}']}}}}"
 
 
 def unavailable(reason: str) -> None:

@@ -14,9 +14,11 @@ from pathlib import Path
 
 import pytest
 from test_cli import flow
+from test_live_streams import WITH_TEST_OPERATORS
 
-from conftest import unavailable, wait_for
+from conftest import meeting_at, unavailable, wait_for
 from flowcore import bus, pipeline, recording
+from flowcore.runtime import Runtime
 from flowcore.runtime.runs import presence_prefix
 from flowcore.runtime.supervisor import Supervisor, restart_delay
 
@@ -415,3 +417,45 @@ def test_an_operator_that_said_it_ended_is_no_hang_when_its_tokens_go_in_either_
         group.close()
         watching.close()
         supervisor.folder.cleanup()
+
+
+def test_a_producer_held_back_by_a_consumer_group_killed_by_kill_9_runs_to_its_end(tmp_path, namespace, router):
+    """The consumer's group, in a process of its own, is there before the producer's (its operator's token came
+    before the producer listened for it), and is killed while the producer waits for its credit: the producer hears
+    the token go (a router tells a listener of a token's going only if it told it of its coming), says what the
+    consumer missed and runs to its end."""
+    path = tmp_path / "held.yaml"
+    path.write_text(
+        textwrap.dedent(f"""\
+        name: held
+        namespace: {namespace}
+        {meeting_at(router)}
+        operators:
+          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 3000}}, outputs: {{out: x}}}}
+          - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.01}}, inputs: {{in: x}}, queue: {{size: 32}}}}
+        """)
+    )
+    pipe = pipeline.load(path)
+    command = [*WITH_TEST_OPERATORS, "run", str(path), "--group", "compute"]
+    consumer = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        with bus.open_session({"mode": "client", "connect": {"endpoints": [router]}}) as outside:
+            ready = f"{presence_prefix(pipe)}/ready/slow"
+            assert wait_for(lambda: list(outside.liveliness().get(ready, timeout=1.0)), 30), "the consumer never came"
+        lines: list[str] = []
+        sensors = Runtime(pipe, ["sensors"], log=lines.append)
+        gen, codes = sensors.runners[0], []
+        producer = threading.Thread(target=lambda: codes.append(sensors.run()))
+        producer.start()
+        assert wait_for(lambda: gen.outputs.held_back is not None, 30), "the consumer never held the producer back"
+        consumer.kill()
+        producer.join(10)
+        if producer.is_alive():
+            sensors.stop()
+            pytest.fail(f"the producer waited for ever on a consumer killed by kill -9 (it sent {gen.stats.emitted})")
+    finally:
+        consumer.kill()
+        consumer.wait()
+    assert codes == [0] and gen.stats.emitted == 3000, lines
+    said = sensors.summary_lines()
+    assert any("'slow/in' missed at most" in line and "(it did not come back)" in line for line in said), said

@@ -12,12 +12,23 @@ import numpy as np
 import pytest
 import zenoh
 
-from conftest import Lingering, Ticker, load_text, run, run_groups, run_within, subscribed_outside, wait_for
+from conftest import (
+    Lingering,
+    Ticker,
+    load_text,
+    meeting_at,
+    run,
+    run_groups,
+    run_within,
+    subscribed_outside,
+    wait_for,
+)
 from flowcore import Operator, bus, messages, registry
 from flowcore.recording import inspect, read
 from flowcore.runtime import Runtime, watchdog
 from flowcore.runtime.handoff import Handoff
 from flowcore.runtime.outputs import Outputs
+from flowcore.runtime.runs import presence_prefix
 from flowcore.wire import DATA, END, HEADER, WATERMARK
 
 
@@ -595,15 +606,17 @@ operators:
 
 
 def slow_consumer_groups(
-    tmp_path, namespace: str, count: int, seconds: float, pace: str = ""
+    tmp_path, namespace: str, count: int, seconds: float, pace: str = "", zenoh: str = ""
 ) -> tuple[Runtime, Runtime]:
     """Group compute (a consumer that sleeps ``seconds`` a sample, queue 32) and group sensors (``count``
-    samples as fast as it may, or as ``pace``'s generator parameters say), each with a session of its own."""
+    samples as fast as it may, or as ``pace``'s generator parameters say), each with a session of its own (its
+    ``zenoh:`` section's, if any)."""
     pipe = load_text(
         tmp_path,
         f"""
 name: paced
 namespace: {namespace}
+{zenoh}
 operators:
   - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: {count}{pace}}}, outputs: {{out: x}}}}
   - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: {seconds}}}, inputs: {{in: x}}, queue: {{size: 32}}}}
@@ -887,8 +900,8 @@ def test_a_thread_of_an_operator_held_back_when_the_run_stops_ends_quietly(tmp_p
     assert not Ticker.made[0].thread.is_alive() and raised == []
 
 
-def test_a_producer_held_back_by_a_consumer_whose_group_goes_away_goes_on(tmp_path, namespace):
-    compute, sensors = slow_consumer_groups(tmp_path, namespace, count=300, seconds=0.05)
+def test_a_producer_held_back_by_a_consumer_whose_group_goes_away_goes_on(tmp_path, namespace, router):
+    compute, sensors = slow_consumer_groups(tmp_path, namespace, count=300, seconds=0.05, zenoh=meeting_at(router))
     threading.Thread(target=compute.run, daemon=True).start()
     codes = []
     producer = threading.Thread(target=lambda: codes.append(sensors.run()))
@@ -901,6 +914,32 @@ def test_a_producer_held_back_by_a_consumer_whose_group_goes_away_goes_on(tmp_pa
         sensors.stop()
         pytest.fail("the producer waited for ever on a consumer that had gone")
     assert codes == [0] and sensors.runners[0].stats.emitted == 300
+
+
+def test_an_acknowledgement_read_after_its_consumer_went_does_not_hold_the_producer_back(tmp_path, namespace, router):
+    """What the consumer acknowledged before its group went can be read after its token's going (they come by
+    different ways): the producer must not wait for it again, as it would for one whose token came back."""
+    compute, sensors = slow_consumer_groups(
+        tmp_path, namespace, count=600, seconds=0.05, pace=", rate_hz: 200, realtime: true", zenoh=meeting_at(router)
+    )
+    threading.Thread(target=compute.run, daemon=True).start()
+    codes = []
+    producer = threading.Thread(target=lambda: codes.append(sensors.run()))
+    producer.start()
+    gen = sensors.runners[0]
+    assert wait_for(lambda: gen.outputs.held_back is not None, 20), "the consumer never held the producer back"
+    consumer = gen.outputs.outputs["out"].consumers.consumers["slow/in"]
+    compute.session.close()  # as its process dying would
+    assert wait_for(lambda: not consumer.waited, 10), "the producer did not hear its consumer go"
+    with bus.open_session({"mode": "client", "connect": {"endpoints": [router]}}) as late:
+        late.put(
+            f"{presence_prefix(sensors.pipeline)}/taken/slow/in", consumer.taken.to_bytes(8, "little", signed=True)
+        )
+        producer.join(15)
+    if producer.is_alive():
+        sensors.stop()
+        pytest.fail(f"a late acknowledgement held the producer back for ever (it sent {gen.stats.emitted})")
+    assert codes == [0] and gen.stats.emitted == 600
 
 
 def stopped_once_busy(runtime: Runtime) -> tuple[int, float]:

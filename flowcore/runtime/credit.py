@@ -67,7 +67,7 @@ class Consumer:
 
 class Consumers:
     """The block inputs that take one output's stream (a :class:`Consumer` each): how far each has acknowledged it,
-    and which have gone (not waited for until they speak again: a group started anew). Of an input in another
+    and which have gone (not waited for until their token is back: a group started anew). Of an input in another
     process, from the newest acknowledgement it sent (a one-sample ring: what it says is cumulative, and a ring
     never blocks Zenoh's thread); of one in this process (:meth:`in_process`, wired by the runtime), from what the
     input acknowledged last (:attr:`Input.acknowledged`, as often as it would have sent it: a producer let go for
@@ -88,7 +88,9 @@ class Consumers:
                 f"{presence_prefix}/taken/{consumer.name}", zenoh.handlers.RingChannel(1)
             )
             consumer.token = session.liveliness().declare_subscriber(
-                f"{presence_prefix}/ready/{operator}", lambda token, consumer=consumer: self._token(consumer, token)
+                f"{presence_prefix}/ready/{operator}",
+                lambda token, consumer=consumer: self._token(consumer, token),
+                history=True,  # without, a client of a router could miss a token there before it and then its going
             )
         self._remote = [consumer for consumer in self.consumers.values() if consumer.acknowledgements is not None]
 
@@ -124,16 +126,16 @@ class Consumers:
         return min(limit, next_seq + min(consumer.window(largest) for consumer in consumers))
 
     def refresh(self, next_seq: int) -> int:
-        """Read how far those in this process have taken the stream; take in what the others have acknowledged since
-        (one that speaks is waited for again), and forget those whose operator has gone (its token was deleted: its
-        process died or was stopped); the new limit."""
+        """Read how far those in this process have taken the stream; take in what the others have acknowledged since,
+        forget those whose operator has gone (its token was deleted: its process died or was stopped) and wait again
+        for one whose token is back; the new limit. An acknowledgement waits for no one again: one that a consumer
+        sent before it died can be read after its token's deletion."""
         for consumer in self.consumers.values():
             if consumer.input is not None:
                 consumer.taken = consumer.input.acknowledged
         for consumer in self._remote:
             if (ack := consumer.acknowledgements.try_recv()) is not None:  # the newest: it may be of a stream before
                 consumer.taken = int.from_bytes(ack.payload.to_bytes(), "little", signed=True)
-                consumer.waited = True
             kind = consumer.token_changes.pop() if consumer.token_changes else None  # only this thread takes
             if kind == zenoh.SampleKind.DELETE:
                 consumer.waited = False
