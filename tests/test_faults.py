@@ -8,7 +8,7 @@ import threading
 
 import pytest
 
-from conftest import load_text, run_groups, run_within, wait_for
+from conftest import load_text, meeting_at, run_groups, run_within, wait_for
 from flowcore import Operator, registry
 from flowcore.runtime import Runtime, outputs, watchdog
 
@@ -159,7 +159,7 @@ operators:
 
 @pytest.mark.parametrize("groups", [False, True], ids=["one process", "two groups"])
 def test_an_invalid_payload_its_emit_did_not_check_is_blamed_on_its_sender_by_the_consumer(
-    tmp_path, namespace, monkeypatch, groups
+    tmp_path, namespace, monkeypatch, groups, router
 ):
     """Emits are checked only now and then past an output's first samples: what an unchecked one sent wrong, its
     consumer counts invalid, names the operator that sent it, and applies that operator's on_error: stop, the
@@ -173,6 +173,7 @@ def test_an_invalid_payload_its_emit_did_not_check_is_blamed_on_its_sender_by_th
         f"""
 name: unchecked
 namespace: {namespace}
+{meeting_at(router) if groups else ""}
 operators:
   - {{name: gen, type: generator, group: a, params: {{message: Scalar, {source}}}, outputs: {{out: x}}}}
   - {{name: bad, type: test_emits_text, group: a, inputs: {{in: x}}, outputs: {{out: y}}}}

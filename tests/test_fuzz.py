@@ -29,7 +29,7 @@ from hypothesis import strategies as st
 from test_cli import flow
 from test_interop import fed_by_a_plain_publisher, plain_session
 
-from conftest import load_text, run_groups, wait_for
+from conftest import load_text, meeting_at, run_groups, wait_for
 from flowcore import cli, messages, pipeline, recording, registry
 from flowcore.runtime import Runtime
 from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, WATERMARK
@@ -513,12 +513,13 @@ def test_random_samples_on_a_running_operators_input_are_counted_invalid(tmp_pat
         assert f" {sink.stats.invalid} " in runtime.summary().splitlines()[1]
 
 
-def test_a_foreign_header_on_a_key_another_group_publishes_is_counted_not_fatal(tmp_path, namespace):
+def test_a_foreign_header_on_a_key_another_group_publishes_is_counted_not_fatal(tmp_path, namespace, router):
     pipe = load_text(
         tmp_path,
         f"""
 name: split
 namespace: {namespace}
+{meeting_at(router)}
 operators:
   - {{name: source, type: generator, group: a, params: {{message: Scalar, count: 200, rate_hz: 100, realtime: true}},
      outputs: {{out: x}}}}
@@ -531,7 +532,7 @@ operators:
     thread.start()
     sink = groups[1].runners[0]
     assert wait_for(lambda: sink.stats.received > 5, 20)
-    with plain_session() as outside:
+    with plain_session(router) as outside:
         publisher = outside.declare_publisher(f"{namespace}/x")
         assert wait_for(lambda: publisher.matching_status.matching)  # else the put may reach nobody
         publisher.put(b'{"value": 1.0}', attachment=HEADER.pack(DATA, 5, (1 << 64) - 1, 5))
