@@ -12,7 +12,7 @@ from pathlib import Path
 import orjson
 from test_groups import FLOW, ROOT, Spawned, recorded, three_groups
 
-from conftest import load_text, run_groups, wait_for
+from conftest import load_text, meeting_at, run_groups, wait_for
 from flowcore import bus
 from flowcore.runtime import Runtime
 from flowcore.runtime.runs import RunConflict
@@ -79,12 +79,13 @@ def test_a_second_run_under_another_namespace_runs_beside_the_first_and_neither_
     assert [payload for _, _, payload in ours] == [payload for key, _, payload in theirs if key == f"{namespace}b/y"]
 
 
-def test_a_group_started_twice_is_refused_naming_the_run_that_has_it(tmp_path, namespace):
+def test_a_group_started_twice_is_refused_naming_the_run_that_has_it(tmp_path, namespace, router):
     pipe = load_text(
         tmp_path,
         f"""
 name: twice
 namespace: {namespace}
+{meeting_at(router)}
 operators:
   - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 5}}, outputs: {{out: x}}}}
   - {{name: sink, type: test_collect, group: main, inputs: {{a: x}}}}
@@ -111,7 +112,7 @@ operators:
 
 
 def test_an_input_given_a_keys_samples_by_a_second_producer_leaves_them_out_says_so_and_fails_the_run(
-    tmp_path, namespace
+    tmp_path, namespace, router
 ):
     """A program of its own puts flowcore samples on the key the pipeline's generator publishes: the consumer takes
     the generator's 100, counts the 5 others apart (not as drops), names both producers, and its run exits 1."""
@@ -120,6 +121,7 @@ def test_an_input_given_a_keys_samples_by_a_second_producer_leaves_them_out_says
         textwrap.dedent(f"""\
         name: shared
         namespace: {namespace}
+        {meeting_at(router)}
         operators:
           - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 100, rate_hz: 50, realtime: true}}, outputs: {{out: x}}}}
           - {{name: sink, type: test_collect, group: main, inputs: {{a: x}}}}
@@ -128,7 +130,7 @@ def test_an_input_given_a_keys_samples_by_a_second_producer_leaves_them_out_says
     lines: list[str] = []
     producer, consumer = Runtime(pipe, ["sensors"], log=lambda line: None), Runtime(pipe, ["main"], log=lines.append)
     sink = consumer.runners[0]
-    other = bus.open_session({"connect": {"endpoints": [bus.RENDEZVOUS]}})
+    other = bus.open_session({"mode": "client", "connect": {"endpoints": [router]}})
     intruder = other.declare_publisher(f"{namespace}/x", encoding=bus.encoding("Scalar"))
 
     def intrude() -> None:

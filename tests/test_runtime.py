@@ -584,7 +584,7 @@ def running(*runtimes: Runtime):
             thread.join(10)
 
 
-def test_a_burst_into_a_merge_in_another_group_does_not_leave_it_waiting(tmp_path, namespace):
+def test_a_burst_into_a_merge_in_another_group_does_not_leave_it_waiting(tmp_path, namespace, router):
     """As above, across sessions: the producer waits for the merge to take its samples, so the merge must say
     how far it has taken ``fine`` before it waits on ``idle``."""
     pipe = load_text(
@@ -592,6 +592,7 @@ def test_a_burst_into_a_merge_in_another_group_does_not_leave_it_waiting(tmp_pat
         f"""
 name: bursting
 namespace: {namespace}
+{meeting_at(router)}
 operators:
   - {{name: gen, type: generator, group: work, params: {{message: Scalar, count: 20}}, outputs: {{out: x}}}}
   - {{name: up, type: test_burst, group: work, params: {{factor: 100}}, inputs: {{in: x}}, outputs: {{fine: f, idle: e}}}}
@@ -668,10 +669,10 @@ def how_far_ahead(sent, taken, after: int, every_s: float) -> list[int]:
     return ahead
 
 
-def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tmp_path, namespace):
+def test_a_producer_runs_at_most_a_queue_ahead_of_a_consumer_in_another_group(tmp_path, namespace, router):
     """Zenoh's own buffers between sessions hold thousands of small samples: without the consumer's word the
     producer would be done before the consumer had taken a tenth."""
-    compute, sensors = slow_consumer_groups(tmp_path, namespace, count=5000, seconds=0.002)
+    compute, sensors = slow_consumer_groups(tmp_path, namespace, zenoh=meeting_at(router), count=5000, seconds=0.002)
     with running(compute, sensors):
         ahead = how_far_ahead(sensors.runners[0].stats, compute.runners[0].stats, after=50, every_s=0.01)
     assert 0 < max(ahead) <= 32, ahead
@@ -681,7 +682,7 @@ LARGE = "message: Tensor, channels: 8192"  # 65,664 bytes a sample: 64 KiB of fl
 
 
 @pytest.mark.parametrize("apart", [False, True], ids=["one process", "two groups"])
-def test_a_producer_of_large_samples_runs_at_most_max_bytes_ahead_of_its_consumer(tmp_path, namespace, apart):
+def test_a_producer_of_large_samples_runs_at_most_max_bytes_ahead_of_its_consumer(tmp_path, namespace, router, apart):
     """A queue of 4096 such samples would hold 256 MiB: the producer stops once what its consumer has not taken
     would pass the consumer's max_bytes, here 3 samples."""
     pipe = load_text(
@@ -689,6 +690,7 @@ def test_a_producer_of_large_samples_runs_at_most_max_bytes_ahead_of_its_consume
         f"""
 name: large
 namespace: {namespace}
+{meeting_at(router)}
 operators:
   - {{name: gen, type: generator, group: sensors, params: {{{LARGE}, count: 400}}, outputs: {{out: x}}}}
   - {{name: slow, type: test_sleepy, group: {"compute" if apart else "sensors"}, params: {{seconds: 0.002}},
@@ -828,11 +830,16 @@ operators:
     assert len(waits) <= 400 // 8 + 2, f"held back {len(waits)} times for 400 samples through a queue of 32"
 
 
-def test_a_producer_waits_again_for_a_consumer_group_started_anew(tmp_path, namespace):
+def test_a_producer_waits_again_for_a_consumer_group_started_anew(tmp_path, namespace, router):
     """Once the first consumer's group has gone, the producer does not wait for it; the new one, once heard
     from, holds it back again."""
     compute, sensors = slow_consumer_groups(
-        tmp_path, namespace, count=100_000, seconds=0.002, pace=", rate_hz: 2000, realtime: true"
+        tmp_path,
+        namespace,
+        zenoh=meeting_at(router),
+        count=100_000,
+        seconds=0.002,
+        pace=", rate_hz: 2000, realtime: true",
     )
     producer = sensors.runners[0]
     with running(compute, sensors):
@@ -844,7 +851,7 @@ def test_a_producer_waits_again_for_a_consumer_group_started_anew(tmp_path, name
             assert wait_for(lambda: producer.outputs.held_back is not None, 20), "the new consumer did not hold it back"
 
 
-def test_a_producer_group_started_anew_feeds_the_consumer_group_that_ran_on(tmp_path, namespace):
+def test_a_producer_group_started_anew_feeds_the_consumer_group_that_ran_on(tmp_path, namespace, router):
     """The new producer numbers its samples from 0 again: the consumer must say how far it has taken the new
     stream, not wait to reach the old one's numbers (the producer would wait for ever after a queue)."""
 
@@ -854,6 +861,7 @@ def test_a_producer_group_started_anew_feeds_the_consumer_group_that_ran_on(tmp_
             f"""
 name: restarted
 namespace: {namespace}
+{meeting_at(router)}
 operators:
   - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: {count}}}, outputs: {{out: x}}}}
   - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.001}}, inputs: {{in: x}}, queue: {{size: 32}}}}
@@ -1026,12 +1034,13 @@ def test_arrival_order_takes_every_input_as_it_comes_and_ends(tmp_path, namespac
         assert len(times) == 300 and times == sorted(times), f"input {port} lost or reordered samples"
 
 
-def test_a_group_whose_partner_came_and_went_ends_instead_of_waiting(tmp_path, namespace):
+def test_a_group_whose_partner_came_and_went_ends_instead_of_waiting(tmp_path, namespace, router):
     pipe = load_text(
         tmp_path,
         f"""
 name: quick
 namespace: {namespace}
+{meeting_at(router)}
 operators:
   - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 3}}, outputs: {{out: x}}}}
   - {{name: sink, type: test_collect, group: compute, inputs: {{a: x}}}}
@@ -1047,13 +1056,14 @@ operators:
     assert [data["value"] for _, _, data in compute.runners[0].operator.seen] == [0, 1, 2]
 
 
-def test_a_group_stays_until_the_groups_that_take_its_keys_have_ended(tmp_path, namespace):
+def test_a_group_stays_until_the_groups_that_take_its_keys_have_ended(tmp_path, namespace, router):
     """Closing a session can drop what is still on its way, so the source group waits for its consumer."""
     pipe = load_text(
         tmp_path,
         f"""
 name: linger
 namespace: {namespace}
+{meeting_at(router)}
 operators:
   - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 100}}, outputs: {{out: x}}}}
   - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.01}}, inputs: {{in: x}}}}
@@ -1098,12 +1108,13 @@ def codes_once_the_producer_goes(consumer: Runtime, producer: Runtime, ready) ->
     return codes
 
 
-def test_a_group_whose_producer_goes_away_before_its_end_fails_instead_of_hanging(tmp_path, namespace):
+def test_a_group_whose_producer_goes_away_before_its_end_fails_instead_of_hanging(tmp_path, namespace, router):
     pipe = load_text(
         tmp_path,
         f"""
 name: orphan
 namespace: {namespace}
+{meeting_at(router)}
 operators:
   - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 1000, rate_hz: 20, realtime: true}}, outputs: {{out: x}}}}
   - {{name: sink, type: test_collect, group: compute, inputs: {{a: x}}}}
@@ -1118,7 +1129,7 @@ operators:
     )
 
 
-def test_a_recording_of_a_key_whose_producer_goes_away_ends_with_what_it_has(tmp_path, namespace):
+def test_a_recording_of_a_key_whose_producer_goes_away_ends_with_what_it_has(tmp_path, namespace, router):
     """The recorder (a tap) waits for the end of stream of another group's key: that group dies instead."""
     path = tmp_path / "orphan.mcap"
     pipe = load_text(
@@ -1126,6 +1137,7 @@ def test_a_recording_of_a_key_whose_producer_goes_away_ends_with_what_it_has(tmp
         f"""
 name: taped
 namespace: {namespace}
+{meeting_at(router)}
 record: {{path: '{path}', keys: [x]}}
 operators:
   - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 1000, rate_hz: 20, realtime: true}}, outputs: {{out: x}}}}
