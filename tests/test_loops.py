@@ -10,7 +10,7 @@ import numpy as np
 import orjson
 import pytest
 
-from conftest import closed_loop_text, load_text, run, run_groups, run_within, wait_for
+from conftest import closed_loop_text, load_text, meeting_at, run, run_groups, run_within, wait_for
 from flowcore.pipeline import PipelineError
 from flowcore.recording import read
 from flowcore.runtime import Runtime, watchdog
@@ -27,13 +27,15 @@ def loop_text(
     plant: str = "",
     groups: tuple[str, str] = ("main", "main"),
     rate_hz: float = 100.0,
+    zenoh: str = "",
 ) -> str:
     """A source of ``targets`` Scalar targets at ``rate_hz``, a controller that halves the error and a plant that
-    integrates (1 ms a step), the plant's state fed back to the controller."""
+    integrates (1 ms a step), the plant's state fed back to the controller; ``zenoh``: its zenoh: line, if any."""
     return f"""
 name: halving
 namespace: {namespace}
 {record}
+{zenoh}
 operators:
   - {{name: targets, type: generator, group: {groups[0]}, params: {{message: Scalar, count: {targets}, rate_hz: {rate_hz}}},
      outputs: {{out: target}}}}
@@ -184,14 +186,21 @@ def test_the_halving_loop_gives_exactly_the_closed_form_trajectory_and_ends_with
     assert "1 feedback samples after the end of the other inputs, dropped" in summary
 
 
-def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run_in_one_process_or_two(tmp_path, namespace):
+def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run_in_one_process_or_two(
+    tmp_path, namespace, router
+):
     recordings = []
     for attempt, groups in enumerate((("main", "main"), ("main", "main"), ("main", "plant"), ("main", "plant"))):
         out = tmp_path / f"run{attempt}.mcap"
         pipe = load_text(
             tmp_path,
             loop_text(
-                f"{namespace}x{attempt}", 10_000, record=f"record: {{path: '{out}'}}", groups=groups, rate_hz=1000.0
+                f"{namespace}x{attempt}",
+                10_000,
+                record=f"record: {{path: '{out}'}}",
+                groups=groups,
+                rate_hz=1000.0,
+                zenoh=meeting_at(router),
             ),
             name=f"p{attempt}.yaml",
         )
@@ -277,11 +286,11 @@ def test_the_same_loop_runs_live_on_the_wall_clock_and_the_summary_shows_its_rou
 
 
 def test_a_plant_whose_group_starts_first_keeps_its_initial_state_for_the_controller_that_starts_later(
-    tmp_path, namespace
+    tmp_path, namespace, router
 ):
     """What setup emits (the initial state) goes out only once every group is subscribed: sent before the
     controller's group was there, it would be lost, and the loop would never start."""
-    pipe = load_text(tmp_path, loop_text(namespace, 20, groups=("main", "plant")))
+    pipe = load_text(tmp_path, loop_text(namespace, 20, groups=("main", "plant"), zenoh=meeting_at(router)))
     plant = Runtime(pipe, groups=["plant"], log=lambda line: None)
     codes: dict[str, int] = {}
     first = threading.Thread(target=lambda: codes.__setitem__("plant", plant.run()))
@@ -298,10 +307,12 @@ def test_a_plant_whose_group_starts_first_keeps_its_initial_state_for_the_contro
 
 
 def test_split_over_groups_a_loop_with_nothing_on_its_way_says_so_instead_of_waiting_silently(
-    tmp_path, namespace, monkeypatch
+    tmp_path, namespace, monkeypatch, router
 ):
     monkeypatch.setattr(watchdog, "STALL_NOTICE_S", 0.5)
-    pipe = load_text(tmp_path, loop_text(namespace, 5, plant="emit_first: false", groups=("main", "plant")))
+    pipe = load_text(
+        tmp_path, loop_text(namespace, 5, plant="emit_first: false", groups=("main", "plant"), zenoh=meeting_at(router))
+    )
     lines: list[str] = []
     controller = Runtime(pipe, groups=["main"], log=lines.append)
     plant = Runtime(pipe, groups=["plant"], log=lambda line: None)

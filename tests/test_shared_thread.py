@@ -10,7 +10,7 @@ import threading
 import pytest
 from test_loops import by_key, closed_form, loop_text, runner, values
 
-from conftest import load_text, run, run_groups, run_within, unavailable
+from conftest import load_text, meeting_at, run, run_groups, run_within, unavailable
 from flowcore import registry
 from flowcore.operator import Operator
 from flowcore.pipeline import PipelineError
@@ -66,7 +66,7 @@ def on_one_thread(text: str, *operators: str, thread: str = "loop") -> str:
 # --- the same run on one thread as on several --------------------------------------------------------------------
 
 
-def test_a_loop_on_one_thread_records_what_it_records_on_two_byte_for_byte(tmp_path, namespace):
+def test_a_loop_on_one_thread_records_what_it_records_on_two_byte_for_byte(tmp_path, namespace, router):
     """The halving loop, lockstep: controller and plant on one thread, on two, and on one thread fed by a source in
     another process (a group of its own), record the same payloads, event times and sequence numbers."""
     recordings = []
@@ -74,7 +74,8 @@ def test_a_loop_on_one_thread_records_what_it_records_on_two_byte_for_byte(tmp_p
         ((False, ("main", "main")), (True, ("main", "main")), (True, ("source", "main")))
     ):
         out = tmp_path / f"run{attempt}.mcap"
-        text = loop_text(f"{namespace}x{attempt}", 2_000, record=f"record: {{path: '{out}'}}", rate_hz=1000.0)
+        record = f"record: {{path: '{out}'}}"
+        text = loop_text(f"{namespace}x{attempt}", 2_000, record=record, rate_hz=1000.0, zenoh=meeting_at(router))
         if groups[0] != "main":
             text = text.replace("type: generator, group: main", f"type: generator, group: {groups[0]}")
         if shared:
