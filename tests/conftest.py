@@ -56,6 +56,11 @@ def meeting_at(endpoint: str) -> str:
     return f"zenoh: {{mode: client, connect: {{endpoints: ['{endpoint}']}}}}"
 
 
+def client_of(endpoint: str) -> zenoh.Session:
+    """A Zenoh session of the test's own that meets the others only at ``endpoint`` (a :func:`router`'s)."""
+    return bus.open_session({"mode": "client", "connect": {"endpoints": [endpoint]}})
+
+
 def unavailable(reason: str) -> None:
     """Skip a test this machine cannot run, saying why; under CI (``.ci/run`` sets CI, on a machine it has set up
     to run everything: root, network namespaces, a Vulkan driver) fail instead, so nothing is skipped unseen."""

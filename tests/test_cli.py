@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 import flowcore
-from conftest import pip_install, wait_for
+from conftest import client_of, pip_install, wait_for
 from flowcore import bus, cli, pipeline, registry
 from flowcore.runtime.runs import presence_prefix
 
@@ -395,7 +395,7 @@ def test_echo_shows_a_plain_zenoh_clients_sample_at_its_zenoh_time(namespace):
     assert abs(float(rest.split()[0]) - sent_s) < 5 and rest.endswith(": no header")
 
 
-def test_groups_split_a_pipeline_over_two_processes(tmp_path, namespace):
+def test_groups_split_a_pipeline_over_two_processes(tmp_path, namespace, router):
     path = pipeline_file(
         tmp_path,
         "split",
@@ -405,14 +405,14 @@ def test_groups_split_a_pipeline_over_two_processes(tmp_path, namespace):
         "{name: sink, type: print, group: compute, params: {every: 100}, inputs: {in: y}}",
     )
     # the consumer group starts second; the source group waits for it, so nothing is lost
-    sensors = flow_process("run", str(path), "--group", "sensors")
-    session = bus.open_session()
+    sensors = flow_process("run", str(path), "--group", "sensors", "--connect", router)
+    session = client_of(router)
     try:  # the source's group is up first: its operator's token says so
         ready = f"{presence_prefix(pipeline.load(path))}/ready/gen"
         assert wait_for(lambda: list(session.liveliness().get(ready, timeout=0.5)), 30), "group sensors never came up"
     finally:
         session.close()
-    compute = flow("run", str(path), "--group", "compute", timeout=60)
+    compute = flow("run", str(path), "--group", "compute", "--connect", router, timeout=60)
     out, err = sensors.communicate(timeout=30)
     assert sensors.returncode == 0, err
     assert compute.returncode == 0, compute.stderr
@@ -422,7 +422,7 @@ def test_groups_split_a_pipeline_over_two_processes(tmp_path, namespace):
     assert summary and summary[0][2:5] == ["500", "500", "0"]
 
 
-def test_a_group_whose_producer_is_killed_exits_1_saying_so(tmp_path, namespace):
+def test_a_group_whose_producer_is_killed_exits_1_saying_so(tmp_path, namespace, router):
     path = pipeline_file(
         tmp_path,
         "killed",
@@ -431,8 +431,11 @@ def test_a_group_whose_producer_is_killed_exits_1_saying_so(tmp_path, namespace)
         "{name: sink, type: print, group: compute, inputs: {in: x}}",
     )
     run = [sys.executable, "-m", "flowcore.cli", "run", str(path), "--group"]
-    sensors = subprocess.Popen(run + ["sensors"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    compute = subprocess.Popen(run + ["compute"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    sensors = subprocess.Popen(run + ["sensors", "--connect", router], cwd=ROOT, **quiet)
+    compute = subprocess.Popen(
+        run + ["compute", "--connect", router], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         assert compute.stdout.readline().startswith(f"{namespace}/x @ ")  # (it may not have seen gen's token yet)
         sensors.kill()

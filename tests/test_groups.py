@@ -16,7 +16,7 @@ import pytest
 from test_cli import flow
 from test_live_streams import WITH_TEST_OPERATORS
 
-from conftest import meeting_at, unavailable, wait_for
+from conftest import client_of, meeting_at, unavailable, wait_for
 from flowcore import bus, pipeline, recording
 from flowcore.runtime import Runtime
 from flowcore.runtime.runs import presence_prefix
@@ -439,7 +439,7 @@ def test_a_producer_held_back_by_a_consumer_group_killed_by_kill_9_runs_to_its_e
     command = [*WITH_TEST_OPERATORS, "run", str(path), "--group", "compute"]
     consumer = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        with bus.open_session({"mode": "client", "connect": {"endpoints": [router]}}) as outside:
+        with client_of(router) as outside:
             ready = f"{presence_prefix(pipe)}/ready/slow"
             assert wait_for(lambda: list(outside.liveliness().get(ready, timeout=1.0)), 30), "the consumer never came"
         lines: list[str] = []

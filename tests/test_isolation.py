@@ -12,7 +12,7 @@ from pathlib import Path
 import orjson
 from test_groups import FLOW, ROOT, Spawned, recorded, three_groups
 
-from conftest import load_text, meeting_at, run_groups, wait_for
+from conftest import client_of, load_text, meeting_at, run_groups, wait_for
 from flowcore import bus
 from flowcore.runtime import Runtime
 from flowcore.runtime.runs import RunConflict
@@ -130,7 +130,7 @@ def test_an_input_given_a_keys_samples_by_a_second_producer_leaves_them_out_says
     lines: list[str] = []
     producer, consumer = Runtime(pipe, ["sensors"], log=lambda line: None), Runtime(pipe, ["main"], log=lines.append)
     sink = consumer.runners[0]
-    other = bus.open_session({"mode": "client", "connect": {"endpoints": [router]}})
+    other = client_of(router)
     intruder = other.declare_publisher(f"{namespace}/x", encoding=bus.encoding("Scalar"))
 
     def intrude() -> None:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import psutil
 
-from conftest import run_within, wait_for
+from conftest import client_of, run_within, wait_for
 from flowcore import Field, Operator, Params, bus, pipeline, registry
 from flowcore.runtime import Runtime
 from flowcore.wire import END, received
@@ -95,10 +95,10 @@ operators:
 
 class Tap:
     """A plain subscriber on the producer's key, in the test's own session: when each sequence number went by, and
-    whether the end of stream has."""
+    whether the end of stream has; connected to ``router`` if one is given."""
 
-    def __init__(self, key: str):
-        self.session = bus.open_session()
+    def __init__(self, key: str, router: str | None = None):
+        self.session = client_of(router) if router else bus.open_session()
         self.seen: dict[int, float] = {}
         self.ended = threading.Event()
         self.subscriber = self.session.declare_subscriber(key, self._take)
@@ -113,11 +113,12 @@ class Tap:
         self.session.close()
 
 
-def run_two_groups(path: Path, seconds: float = 60) -> dict[str, str]:
-    """The pipeline's two groups in processes of their own (which know this module's operators), side by side; their stderr, once both have exited with 0."""
+def run_two_groups(path: Path, router: str, seconds: float = 60) -> dict[str, str]:
+    """The pipeline's two groups in processes of their own (which know this module's operators), side by side, met at
+    ``router``; their stderr, once both have exited with 0."""
     processes = {
         group: subprocess.Popen(
-            [*WITH_TEST_OPERATORS, "run", str(path), "--group", group],
+            [*WITH_TEST_OPERATORS, "run", str(path), "--group", group, "--connect", router],
             cwd=ROOT,
             stderr=subprocess.PIPE,
             stdout=subprocess.DEVNULL,
@@ -173,7 +174,7 @@ def test_drop_oldest_keeps_the_newest_samples_in_bounded_memory_and_counts_the_d
     assert sink.operator.rss_at_release - sink.operator.rss_at_setup < 40 << 20  # 100 MiB went by
 
 
-def test_drop_oldest_across_processes_keeps_the_newest_samples_in_bounded_memory(tmp_path, namespace):
+def test_drop_oldest_across_processes_keeps_the_newest_samples_in_bounded_memory(tmp_path, namespace, router):
     """The consumer's group in a process of its own, the producer's in another: 100 MiB go by while it holds its
     first sample; what it takes then is the newest, its process holds a few queues' worth, the rest is counted."""
     release, report, count = tmp_path / "release", tmp_path / "report.json", 400
@@ -185,11 +186,11 @@ def test_drop_oldest_across_processes_keeps_the_newest_samples_in_bounded_memory
         f"release: '{release}', report: '{report}'",
         tensor=True,
     )
-    tap = Tap(f"{namespace}/x")
+    tap = Tap(f"{namespace}/x", router)
     try:
         releaser = threading.Thread(target=lambda: tap.ended.wait(60) and release.touch(), daemon=True)
         releaser.start()
-        errors = run_two_groups(path)
+        errors = run_two_groups(path, router)
     finally:
         tap.close()
     said = json.loads(report.read_text())
@@ -221,12 +222,12 @@ def test_block_slows_a_producer_ten_times_faster_than_its_consumer_and_loses_not
     assert_producer_held_within(tap, sink.operator.done, window=32)
 
 
-def test_block_across_processes_slows_the_producer_and_loses_nothing(tmp_path, namespace):
+def test_block_across_processes_slows_the_producer_and_loses_nothing(tmp_path, namespace, router):
     count, report = 300, tmp_path / "report.json"
     path = overload(tmp_path, namespace, "{size: 32}", count, f"seconds: 0.002, report: '{report}'")
-    tap = Tap(f"{namespace}/x")
+    tap = Tap(f"{namespace}/x", router)
     try:
-        errors = run_two_groups(path)
+        errors = run_two_groups(path, router)
         assert wait_for(tap.ended.is_set)
     finally:
         tap.close()

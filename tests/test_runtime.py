@@ -15,6 +15,7 @@ import zenoh
 from conftest import (
     Lingering,
     Ticker,
+    client_of,
     load_text,
     meeting_at,
     run,
@@ -939,7 +940,7 @@ def test_an_acknowledgement_read_after_its_consumer_went_does_not_hold_the_produ
     consumer = gen.outputs.outputs["out"].consumers.consumers["slow/in"]
     compute.session.close()  # as its process dying would
     assert wait_for(lambda: not consumer.waited, 10), "the producer did not hear its consumer go"
-    with bus.open_session({"mode": "client", "connect": {"endpoints": [router]}}) as late:
+    with client_of(router) as late:
         late.put(
             f"{presence_prefix(sensors.pipeline)}/taken/slow/in", consumer.taken.to_bytes(8, "little", signed=True)
         )

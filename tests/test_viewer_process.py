@@ -122,7 +122,7 @@ def test_views_that_cannot_start_say_why_before_any_operator(tmp_path, namespace
         Runtime(pipeline.load(path), log=lambda line: None, rerun=("spawn", None))
 
 
-def test_views_show_the_keys_of_a_group_in_another_process(tmp_path, namespace):
+def test_views_show_the_keys_of_a_group_in_another_process(tmp_path, namespace, router):
     path = tmp_path / "split.yaml"
     path.write_text(f"""
 name: split
@@ -132,8 +132,8 @@ operators:
   - {{name: triple, type: map, params: {{message: Scalar, gain: 3}}, inputs: {{in: wave}}, outputs: {{out: tripled}}}}
 """)
     rrd = tmp_path / "split.rrd"
-    main = showing(path, rrd, "--group", "main")
-    sensors = flow("run", str(path), "--group", "sensors", timeout=60)
+    main = showing(path, rrd, "--group", "main", "--connect", router)
+    sensors = flow("run", str(path), "--group", "sensors", "--connect", router, timeout=60)
     assert sensors.returncode == 0, sensors.stderr
     assert main.wait(60) == 0
     temporal, _ = read_rrd(rrd)
