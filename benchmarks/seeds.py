@@ -99,8 +99,9 @@ def _call(function: Callable, seed: int, args: tuple, timed: bool = False) -> An
 
 def map_seeds(function: Callable, seeds: Iterable[int], *args, sequential: bool = False, timed: bool = False) -> list:
     """``[function(seed, *args) for seed in seeds]``, as Ray tasks (one CPU each, no retries; Ray started on this
-    machine at the first call unless it runs already, until the process exits; its workers with :data:`ONE_THREAD`
-    and this repository on their path) unless ``sequential``; with ``timed``, each as :class:`Timed`."""
+    machine at the first call unless it runs already, until the process exits, even where ``RAY_ADDRESS`` names a
+    cluster; its workers with :data:`ONE_THREAD` and this repository on their path) unless ``sequential``; with
+    ``timed``, each as :class:`Timed`."""
     seeds = list(seeds)
     if sequential:
         return [_call(function, seed, args, timed) for seed in seeds]
@@ -110,8 +111,10 @@ def map_seeds(function: Callable, seeds: Iterable[int], *args, sequential: bool 
         raise SystemExit('the seeds run as Ray tasks: pip install -e ".[cluster]", or give --sequential') from None
     if not ray.is_initialized():  # once for the benchmark's process: Ray stops when it exits
         path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
-        with environment({"PYTHONPATH": path, **ONE_THREAD}):  # Ray's processes, the workers among them, inherit it
-            ray.init(include_dashboard=False, _system_config=sweeps.WORKERS)
+        # Ray's processes, the workers among them, inherit the environment: a Ray of this machine, whatever
+        # RAY_ADDRESS names
+        with environment({"PYTHONPATH": path, **ONE_THREAD}):
+            ray.init(address="local", include_dashboard=False, _system_config=sweeps.WORKERS)
     task = ray.remote(num_cpus=1, max_retries=0)(_call)
     return ray.get([task.remote(function, seed, args, timed) for seed in seeds])
 

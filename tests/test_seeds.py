@@ -36,9 +36,9 @@ seeds.run_seeds(probe, range(2), options=compare, numbers=lambda result: result[
 """
 
 
-def test_the_workers_run_on_one_thread_and_none_is_started_twice(tmp_path):
-    environment = {name: value for name, value in os.environ.items() if name not in ("PYTHONPATH", "RAY_ADDRESS")}
-    environment["PYTHONPATH"] = str(ROOT)  # the driver's own; the workers get the repository from map_seeds
+def test_the_workers_run_on_this_machine_on_one_thread_and_none_is_started_twice(tmp_path):
+    environment = {**os.environ, "PYTHONPATH": str(ROOT)}  # the driver's own; the workers get it from map_seeds
+    environment["RAY_ADDRESS"] = "127.0.0.1:9"  # no cluster there: the seeds start a Ray of this machine all the same
     done = subprocess.run(
         [sys.executable, "-c", SCRIPT], cwd=tmp_path, env=environment, capture_output=True, text=True, timeout=300
     )
