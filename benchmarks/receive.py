@@ -1,6 +1,6 @@
 """The receiving loop's parts, one on top of the other, on a channel filled across two Zenoh sessions.
 
-A publisher in one session puts SAMPLES small samples (7 float64 as a JSON Vector, with flowcore's header) over TCP
+A publisher in one session puts ``--samples`` small samples (7 float64 as a JSON Vector, with flowcore's header) over TCP
 loopback into a FifoChannel of a subscriber in another, large enough to hold them all; then one loop drains it, and
 the thread's CPU time a sample is printed. Each loop adds one part to the one before:
 
@@ -11,7 +11,7 @@ the thread's CPU time a sample is printed. Each loop adds one part to the one be
   input's state, the validation, the Sample), through :func:`flowcore.runtime.merge.samples` as an operator of one
   input gets it; the run context is a stand-in that knows one run.
 
-The loops alternate over ROUNDS, the minimum is shown. For instruction counts, which the machine's load does not
+The parts alternate over ``--rounds`` rounds, each on a channel filled anew; the best is shown. For instruction counts, which the machine's load does not
 move, run it under ``valgrind --tool=callgrind --separate-threads=yes`` with ``--only PART`` at two sample counts:
 the main thread's difference over the difference in samples is the fill and the part, and ``--only fill`` gives the
 fill alone. Run: ``python -m benchmarks.receive``.
