@@ -1,8 +1,8 @@
 """The receiving loop's parts, one on top of the other, on a channel filled across two Zenoh sessions.
 
-A publisher in one session puts ``--samples`` small samples (7 float64 as a JSON Vector, with flowcore's header) over TCP
-loopback into a FifoChannel of a subscriber in another, large enough to hold them all; then one loop drains it, and
-the thread's CPU time a sample is printed. Each loop adds one part to the one before:
+A publisher in one session puts ``--samples`` small samples (7 float64 as a JSON Vector, with flowcore's header)
+over TCP loopback into a FifoChannel of a subscriber in another, large enough to hold them all; then one loop drains
+it, and the thread's CPU time a sample is printed. Each loop adds one part to the one before:
 
 - ``take``: ``try_recv`` and the payload's and the attachment's bytes (what raw zenoh-python's callback pays);
 - ``unpack``: and the header's fields;
@@ -11,10 +11,10 @@ the thread's CPU time a sample is printed. Each loop adds one part to the one be
   input's state, the validation, the Sample), through :func:`flowcore.runtime.merge.samples` as an operator of one
   input gets it; the run context is a stand-in that knows one run.
 
-The parts alternate over ``--rounds`` rounds, each on a channel filled anew; the best is shown. For instruction counts, which the machine's load does not
-move, run it under ``valgrind --tool=callgrind --separate-threads=yes`` with ``--only PART`` at two sample counts:
-the main thread's difference over the difference in samples is the fill and the part, and ``--only fill`` gives the
-fill alone. Run: ``python -m benchmarks.receive``.
+The parts alternate over ``--rounds`` rounds, each on a channel filled anew; the best is shown. For instruction
+counts, which the machine's load does not move, run it under ``valgrind --tool=callgrind --separate-threads=yes``
+with ``--only PART`` at two sample counts: the main thread's difference over the difference in samples is the fill
+and the part, and ``--only fill`` gives the fill alone. Run: ``python -m benchmarks.receive``.
 """
 
 from __future__ import annotations
