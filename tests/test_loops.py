@@ -186,21 +186,14 @@ def test_the_halving_loop_gives_exactly_the_closed_form_trajectory_and_ends_with
     assert "1 feedback samples after the end of the other inputs, dropped" in summary
 
 
-def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run_in_one_process_or_two(
-    tmp_path, namespace, router
-):
+def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run_in_one_process_or_two(tmp_path, namespace):
     recordings = []
     for attempt, groups in enumerate((("main", "main"), ("main", "main"), ("main", "plant"), ("main", "plant"))):
         out = tmp_path / f"run{attempt}.mcap"
         pipe = load_text(
             tmp_path,
             loop_text(
-                f"{namespace}x{attempt}",
-                10_000,
-                record=f"record: {{path: '{out}'}}",
-                groups=groups,
-                rate_hz=1000.0,
-                zenoh=meeting_at(router),
+                f"{namespace}x{attempt}", 10_000, record=f"record: {{path: '{out}'}}", groups=groups, rate_hz=1000.0
             ),
             name=f"p{attempt}.yaml",
         )
