@@ -29,6 +29,7 @@ from __future__ import annotations
 import importlib
 import itertools
 import os
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -386,6 +387,13 @@ def add_command(sub) -> None:
     command.set_defaults(func=cmd_sweep)
 
 
+def _cut_short(checked: Sweep) -> str:
+    """Where a run cut short by Ctrl-C left what it recorded."""
+    return (
+        f"a cut-short run's recording is {checked.output / 'runs'}/RUN/recording.mcap.partial (`flow recover` saves it)"
+    )
+
+
 def cmd_sweep(args) -> int:
     """Exit codes: 0 every run finished, 1 a run failed, 2 the sweep is invalid, Ray is missing or its cluster
     cannot be reached, 130 Ctrl-C."""
@@ -402,11 +410,19 @@ def cmd_sweep(args) -> int:
         return 2
     if args.output:
         checked = Sweep(checked.pipeline, checked.runs, checked.common, checked.metrics, Path(args.output))
+    # Ctrl-C cancels the sweep even where the shell that started it ignores SIGINT (a script's background job), as it
+    # stops `flow run`; a second Ctrl-C, while the runs are cancelled and Ray shut down, ends the command at once.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         result = execute(checked, address=args.address)
     except (files.WriteRefused, ConnectionError) as error:
         print(f"flow sweep: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"flow sweep: stopped by Ctrl-C at once, without the table; {_cut_short(checked)}", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGINT, previous)
     print(result)
     if result.table_path is not None:
         print(f"table: {result.table_path}; recordings: {checked.output / 'runs'}")
@@ -414,5 +430,6 @@ def cmd_sweep(args) -> int:
         own = {name: value for name, value in row.items() if name in checked.runs[row["run"]]}
         print(f"run {row['run']} {own}: {row['status']}: {row['error']}", file=sys.stderr)
     if result.interrupted:
+        print(f"flow sweep: Ctrl-C cancelled the runs not done; {_cut_short(checked)}", file=sys.stderr)
         return 130
     return 1 if result.failed else 0

@@ -143,6 +143,7 @@ def test_ctrl_c_cancels_every_run_and_exits_130(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),  # as a script's background job starts it
     )
     try:
         deadline = time.monotonic() + 90
@@ -155,6 +156,25 @@ def test_ctrl_c_cancels_every_run_and_exits_130(tmp_path):
         flow.kill()
     assert flow.returncode == 130, err
     assert "cancelled" in out and "Ctrl-C" in out  # the table says which runs were cut short
+    assert f"recording is {output / 'runs'}/RUN/recording.mcap.partial" in err, err
+    deadline = time.monotonic() + 30
+    while _writing_into(output) and time.monotonic() < deadline:
+        time.sleep(0.1)  # a killed run's process is gone once the kernel has reaped it
+    assert not _writing_into(output), f"processes still write into the sweep's folder: {_writing_into(output)}"
+
+
+def _writing_into(folder: Path) -> dict[int, list[str]]:
+    """The processes with a file under ``folder`` open, each with those files (Linux's /proc)."""
+    holders: dict[int, list[str]] = {}
+    for fd_dir in Path("/proc").glob("[0-9]*/fd"):
+        try:
+            opened = [os.readlink(fd) for fd in fd_dir.iterdir()]
+        except OSError:  # gone, or not ours to look into
+            continue
+        inside = [name for name in opened if name.startswith(f"{folder}/")]
+        if inside:
+            holders[int(fd_dir.parent.name)] = inside
+    return holders
 
 
 def test_the_progress_line_counts_the_runs_done_failed_and_running(tmp_path):
