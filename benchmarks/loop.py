@@ -126,7 +126,7 @@ def halving_floor_iterations(iterations: int, hop: bool) -> float:
     def emit(port: str, data, time_ns: int | None = None) -> None:
         handed.append((pack(DATA, time_ns or 0, 0, 0), encode(data)) if hop else data)
 
-    def taken(key: str) -> Sample:
+    def received(key: str) -> Sample:
         if not hop:
             handed.pop()
             return prepared[key]
@@ -141,8 +141,8 @@ def halving_floor_iterations(iterations: int, hop: bool) -> float:
     for step in range(iterations):
         if step % 33 == 0:
             handle_controller("target", prepared["target"])
-        handle_controller("state", taken("state"))
-        handle_plant("command", taken("command"))
+        handle_controller("state", received("state"))
+        handle_plant("command", received("command"))
     return iterations / (time.perf_counter() - start)
 
 
@@ -179,7 +179,7 @@ def main() -> None:
             rate = measure_plain(amount)
             results.setdefault(plain, []).append((rate, rate))
             for floor, hop in FLOORS.items() if make is halving_pipeline else ():
-                floor_rate = halving_floor_iterations(amount // 10, hop)
+                floor_rate = halving_floor_iterations(amount // 10, hop)  # 20 times the pipeline's steps
                 results.setdefault(f"{LOOP_OF[plain]} floor, {floor}", []).append((floor_rate, floor_rate))
             for n, place in enumerate(PLACES):
                 label = f"{LOOP_OF[plain]}, {place}"

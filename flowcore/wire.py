@@ -41,6 +41,7 @@ class Sample:
     operator's input port.
     """
 
+    # Inputs.stream makes a Sample without this __init__ and sets each slot itself: a new field goes there too
     __slots__ = ("key", "port", "time_ns", "data", "payload")
 
     def __init__(self, key: str, port: str, time_ns: int, data: dict, payload: bytes):

@@ -162,8 +162,9 @@ def test_an_invalid_payload_its_emit_did_not_check_is_blamed_on_its_sender_by_th
     tmp_path, namespace, monkeypatch, groups, router
 ):
     """Emits are checked only now and then past an output's first samples: what an unchecked one sent wrong, its
-    consumer counts invalid, names the operator that sent it, and applies that operator's on_error: stop, the
-    run stops there (a stream of 1000 s at 100 Hz ends within seconds), exit 1."""
+    consumer counts invalid, names the operator that sent it, and applies that operator's on_error: stop, exit 1.
+    In one process the run stops there (a stream of 1000 s at 100 Hz ends within seconds); across groups the
+    consumer's group says the fault and exits 1 (its source is short: group a does not stop with b)."""
     monkeypatch.setattr(outputs, "CHECK_FIRST", 1)
     monkeypatch.setattr(outputs, "CHECK_EVERY", 1 << 40)  # no emit is checked after the first
     lines: list[str] = []
@@ -211,4 +212,17 @@ def test_an_unchecked_invalid_payload_of_a_sender_with_on_error_skip_is_counted_
     code, runtime, lines = invalid_emits(tmp_path, namespace, "skip")
     bad, sink = runtime.runners[1], runtime.runners[2]
     assert code == 0 and (bad.stats.errors, sink.stats.invalid, len(sink.operator.seen)) == (0, 4, 1), lines
+    assert not any("stops the run" in line for line in lines), lines
+
+
+def test_an_unchecked_invalid_payload_of_a_sender_with_on_error_restart_goes_on_and_fails_the_run(
+    tmp_path, namespace, monkeypatch
+):
+    """The sender's on_error: restart, where its consumer finds what its emit did not check: the consumer cannot
+    make the sender anew, so the run goes on to its end (every sample counted) and exits 1, not 0."""
+    monkeypatch.setattr(outputs, "CHECK_FIRST", 1)
+    monkeypatch.setattr(outputs, "CHECK_EVERY", 1000)
+    code, runtime, lines = invalid_emits(tmp_path, namespace, "restart")
+    bad, sink = runtime.runners[1], runtime.runners[2]
+    assert code == 1 and (bad.stats.errors, sink.stats.invalid, len(sink.operator.seen)) == (0, 4, 1), lines
     assert not any("stops the run" in line for line in lines), lines

@@ -70,7 +70,7 @@ class Output:
         self.port, self.key, self.publisher, self.consumers, self.loop = port, key, publisher, consumers, loop
         self.type, self.read = message_type, message_type.read
         # a JSON type that keeps the base encoding: the module's function, one Python call less a sample
-        plain = type(message_type).encode is messages.MessageType.encode
+        plain = getattr(message_type.encode, "__func__", None) is messages.MessageType.encode
         self.encode = messages.encode if plain else message_type.encode
         self.checks_all = message_type.media_type == NPY_MEDIA  # a Tensor's check reads its header only: a few us
         self.next_seq = 0  # the sequence number of the next sample, watermark or end
