@@ -459,3 +459,43 @@ def test_a_producer_held_back_by_a_consumer_group_killed_by_kill_9_runs_to_its_e
     assert codes == [0] and gen.stats.emitted == 3000, lines
     said = sensors.summary_lines()
     assert any("'slow/in' missed at most" in line and "(it did not come back)" in line for line in said), said
+
+
+def test_a_group_sees_the_token_of_a_consumer_of_another_group_up_until_it_goes_through_a_router(
+    tmp_path, namespace, router
+):
+    """The source's group, a client of a router, looks for its consumer's ready token while it waits for it to end,
+    right after saying it has ended itself: each look sees the token as long as it is up, in each of ten fresh
+    sessions, and none once it has gone. (A liveliness get asked anew at each look came back without it.)"""
+    path = tmp_path / "looks.yaml"
+    path.write_text(
+        textwrap.dedent(f"""\
+        name: looks
+        namespace: {namespace}
+        {meeting_at(router)}
+        operators:
+          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 10}}, outputs: {{out: x}}}}
+          - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.01}}, inputs: {{in: x}}}}
+        """)
+    )
+    pipe = pipeline.load(path)
+    prefix = presence_prefix(pipe)
+    with client_of(router) as consumer:
+        token = consumer.liveliness().declare_token(f"{prefix}/ready/slow")
+        missed = []
+        for session in range(10):
+            sensors = Runtime(pipe, ["sensors"], log=lambda line: None)
+            try:
+                assert wait_for(lambda: "slow" in sensors.presence.present("ready"), 10), "the consumer never came"
+                ended = sensors.session.liveliness().declare_token(f"{prefix}/ended/gen")
+                for look in range(10):
+                    if "slow" not in sensors.presence.present("ready"):
+                        missed.append((session, look))
+                    time.sleep(0.02)
+                ended.undeclare()
+                if session == 9:
+                    token.undeclare()
+                    assert wait_for(lambda: "slow" not in sensors.presence.present("ready"), 10), "its going unseen"
+            finally:
+                sensors.stop()
+    assert not missed, f"(session, look) where the consumer's token, up, was not seen: {missed}"

@@ -1057,14 +1057,15 @@ operators:
     assert [data["value"] for _, _, data in compute.runners[0].operator.seen] == [0, 1, 2]
 
 
-def test_a_group_stays_until_the_groups_that_take_its_keys_have_ended(tmp_path, namespace):
-    """Closing a session can drop what is still on its way, so the source group waits for its consumer. (As peers,
-    met at 7447: through a router, where the source's look for its consumer's token can miss it, it fails.)"""
+def test_a_group_stays_until_the_groups_that_take_its_keys_have_ended(tmp_path, namespace, router):
+    """Closing a session can drop what is still on its way, so the source group waits for its consumer (the groups
+    meet through a router, as `flow run --connect` makes them)."""
     pipe = load_text(
         tmp_path,
         f"""
 name: linger
 namespace: {namespace}
+{meeting_at(router)}
 operators:
   - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 100}}, outputs: {{out: x}}}}
   - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.01}}, inputs: {{in: x}}}}

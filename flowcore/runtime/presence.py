@@ -4,6 +4,7 @@ take its keys have ended, and a group whose producer went away does not wait for
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import TYPE_CHECKING
 
@@ -38,6 +39,13 @@ class Presence:
             key: node for node in self.pipeline.nodes if node.name not in self.here for key in node.output_keys.values()
         }  # key -> the other group's operator publishing it
         self.tokens: list = []
+        self._up: set[str] = set()  # the tokens up now, as "state/name"
+        self._up_lock = threading.Lock()
+        self._subscriber = None  # told of the tokens' puts and deletes, where other groups run some operators
+        if self.here != {node.name for node in self.pipeline.nodes}:
+            self._subscriber = self.session.liveliness().declare_subscriber(
+                f"{self.presence_prefix}/*/*", self._on_token, history=True
+            )
         self._gone_since: dict[str, float] = {}
         self._ended: set[str] = set()
 
@@ -168,14 +176,26 @@ class Presence:
             if source.last_seq >= 0 and source.key in self.producers
         }
 
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        """A presence token put (declared) or deleted (undeclared, or its process gone: killed, or cut off)."""
+        token = str(sample.key_expr).removeprefix(f"{self.presence_prefix}/")
+        with self._up_lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._up.add(token)
+            else:
+                self._up.discard(token)
+
     def present(self, state: str) -> set[str]:
         """The operators (of any group) whose ``state`` token (ready, ended) is up now; none once the run has
-        stopped (its session is closed)."""
-        try:
-            replies = self.session.liveliness().get(f"{self.presence_prefix}/{state}/*", timeout=0.5)
-            return {str(reply.ok.key_expr).rsplit("/", 1)[-1] for reply in replies if reply.ok is not None}
-        except zenoh.ZError:
+        stopped (its session is closed).
+
+        A liveliness subscriber with history keeps the tokens up: it is told of each one up when it is declared and
+        of each put and delete since, so a token stays up here until its delete comes. A liveliness get, asked
+        anew at each look, is not: through a router it can come back without a token that is up."""
+        if self.stop.is_set():
             return set()
+        with self._up_lock:
+            return {token.split("/", 1)[1] for token in self._up if token.split("/", 1)[0] == state}
 
 
 def producers_elsewhere(pipeline: Pipeline, groups: list[str]) -> dict[str, Node]:
