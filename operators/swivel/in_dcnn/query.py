@@ -1,5 +1,6 @@
 """When IN-DCNN should learn again, and from which samples: eq. 13's query strategy of Su et al., or a drift
-detector of river on the prediction error (:class:`QueryStrategy`). It needs river, not torch.
+detector of river on the prediction error (:class:`QueryStrategy`). The module imports river and no torch itself
+(the package's ``__init__`` loads torch).
 """
 
 from __future__ import annotations
