@@ -32,6 +32,7 @@ import os
 import signal
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -387,6 +388,47 @@ def add_command(sub) -> None:
     command.set_defaults(func=cmd_sweep)
 
 
+CTRL_C = 128 + signal.SIGINT  # the exit code of a command Ctrl-C cut short, as a shell reports it
+
+
+@contextmanager
+def _ctrl_c_cancels(checked: Sweep):
+    """Within the block, a first Ctrl-C raises KeyboardInterrupt (which cancels the runs), even where the shell that
+    started the command ignores SIGINT (a script's background job), as Ctrl-C stops ``flow run``; a second ends the
+    process at once, :data:`CTRL_C`, without waiting for the cancelling and Ray's shutdown."""
+
+    def force(signum, frame):
+        os.write(sys.stderr.fileno(), f"flow sweep: a second Ctrl-C: stopped at once; {_cut_short(checked)}\n".encode())
+        _kill_local_ray()
+        os._exit(CTRL_C)
+
+    def first(signum, frame):
+        signal.signal(signal.SIGINT, force)
+        os.write(sys.stderr.fileno(), b"flow sweep: Ctrl-C: cancelling the runs (Ctrl-C again: at once)\n")
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, first)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _kill_local_ray() -> None:
+    """Kill the Ray this process started (its head's processes and theirs: agents, workers, a run's), if any."""
+    import psutil  # a dependency of Ray's
+
+    node = getattr(sys.modules.get("ray._private.worker"), "_global_node", None)
+    heads = [info.process.pid for infos in getattr(node, "all_processes", {}).values() for info in infos]
+    for pid in heads:
+        try:
+            head = psutil.Process(pid)
+            for process in [*head.children(recursive=True), head]:
+                process.kill()
+        except psutil.Error:  # gone already
+            continue
+
+
 def _cut_short(checked: Sweep) -> str:
     """Where a run cut short by Ctrl-C left what it recorded."""
     return (
@@ -410,19 +452,20 @@ def cmd_sweep(args) -> int:
         return 2
     if args.output:
         checked = Sweep(checked.pipeline, checked.runs, checked.common, checked.metrics, Path(args.output))
-    # Ctrl-C cancels the sweep even where the shell that started it ignores SIGINT (a script's background job), as it
-    # stops `flow run`; a second Ctrl-C, while the runs are cancelled and Ray shut down, ends the command at once.
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        result = execute(checked, address=args.address)
-    except (files.WriteRefused, ConnectionError) as error:
-        print(f"flow sweep: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"flow sweep: stopped by Ctrl-C at once, without the table; {_cut_short(checked)}", file=sys.stderr)
-        return 130
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    with _ctrl_c_cancels(checked):
+        try:
+            result = execute(checked, address=args.address)
+        except (files.WriteRefused, ConnectionError) as error:
+            print(f"flow sweep: {error}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:  # while Ray started or shut down: no table
+            print(f"flow sweep: stopped by Ctrl-C; {_cut_short(checked)}", file=sys.stderr)
+            return CTRL_C
+        return _report(checked, result)
+
+
+def _report(checked: Sweep, result: SweepResult) -> int:
+    """Print a finished or cancelled sweep's table and its runs that did not succeed; the exit code."""
     print(result)
     if result.table_path is not None:
         print(f"table: {result.table_path}; recordings: {checked.output / 'runs'}")
@@ -431,5 +474,5 @@ def cmd_sweep(args) -> int:
         print(f"run {row['run']} {own}: {row['status']}: {row['error']}", file=sys.stderr)
     if result.interrupted:
         print(f"flow sweep: Ctrl-C cancelled the runs not done; {_cut_short(checked)}", file=sys.stderr)
-        return 130
+        return CTRL_C
     return 1 if result.failed else 0

@@ -130,7 +130,9 @@ def test_without_ray_flow_sweep_says_how_to_install_it(tmp_path):
     assert 'flow sweep runs on Ray, which is not installed: pip install -e ".[cluster]"' in flow.stderr
 
 
-def test_ctrl_c_cancels_every_run_and_exits_130(tmp_path):
+def _long_sweep_recording(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
+    """`flow sweep` of four runs of a minute each, started with SIGINT ignored (as a script's background job starts
+    it), once a run records; and its output folder."""
     sweep = tmp_path / "long.yaml"
     output = tmp_path / "out"
     sweep.write_text(
@@ -143,13 +145,27 @@ def test_ctrl_c_cancels_every_run_and_exits_130(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),  # as a script's background job starts it
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
+    deadline = time.monotonic() + 90
+    while not list(output.glob("runs/*/recording.mcap.partial")) and time.monotonic() < deadline:
+        time.sleep(0.1)  # until a run records: it has started
+    if not list(output.glob("runs/*/recording.mcap.partial")):
+        flow.kill()
+        pytest.fail(f"no run started within 90 s: {flow.communicate()[1]}")
+    return flow, output
+
+
+def _assert_nothing_writes_into(output: Path) -> None:
+    deadline = time.monotonic() + 30
+    while _writing_into(output) and time.monotonic() < deadline:
+        time.sleep(0.1)  # a killed run's process is gone once the kernel has reaped it
+    assert not _writing_into(output), f"processes still write into the sweep's folder: {_writing_into(output)}"
+
+
+def test_ctrl_c_cancels_every_run_and_exits_130(tmp_path):
+    flow, output = _long_sweep_recording(tmp_path)
     try:
-        deadline = time.monotonic() + 90
-        while not list(output.glob("runs/*/recording.mcap.partial")) and time.monotonic() < deadline:
-            time.sleep(0.1)  # until a run records: it has started
-        assert list(output.glob("runs/*/recording.mcap.partial")), "no run started within 90 s"
         flow.send_signal(signal.SIGINT)
         out, err = flow.communicate(timeout=60)
     finally:
@@ -157,10 +173,24 @@ def test_ctrl_c_cancels_every_run_and_exits_130(tmp_path):
     assert flow.returncode == 130, err
     assert "cancelled" in out and "Ctrl-C" in out  # the table says which runs were cut short
     assert f"recording is {output / 'runs'}/RUN/recording.mcap.partial" in err, err
-    deadline = time.monotonic() + 30
-    while _writing_into(output) and time.monotonic() < deadline:
-        time.sleep(0.1)  # a killed run's process is gone once the kernel has reaped it
-    assert not _writing_into(output), f"processes still write into the sweep's folder: {_writing_into(output)}"
+    _assert_nothing_writes_into(output)
+
+
+def test_a_second_ctrl_c_while_the_runs_are_cancelled_stops_the_sweep_at_once(tmp_path):
+    flow, output = _long_sweep_recording(tmp_path)
+    try:
+        flow.send_signal(signal.SIGINT)
+        said = []
+        while not said or "cancelling the runs" not in said[-1]:
+            said.append(flow.stderr.readline())
+            assert said[-1], f"flow sweep ended before it said it cancels: {said}"
+        flow.send_signal(signal.SIGINT)
+        out, err = flow.communicate(timeout=60)
+    finally:
+        flow.kill()
+    assert flow.returncode == 130, err
+    assert "a second Ctrl-C: stopped at once" in err and not out, (out, err)  # no table: it did not wait for one
+    _assert_nothing_writes_into(output)
 
 
 def _writing_into(folder: Path) -> dict[int, list[str]]:
