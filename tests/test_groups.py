@@ -465,7 +465,7 @@ def test_a_group_sees_the_token_of_a_consumer_of_another_group_up_until_it_goes_
     tmp_path, namespace, router
 ):
     """The source's group, a client of a router, looks for its consumer's ready token while it waits for it to end,
-    right after saying it has ended itself: each look sees the token as long as it is up, in each of ten fresh
+    right after saying it has ended itself: each look sees the token as long as it is up, in each of twenty fresh
     sessions, and none once it has gone. (A liveliness get asked anew at each look came back without it.)"""
     path = tmp_path / "looks.yaml"
     path.write_text(
@@ -483,17 +483,20 @@ def test_a_group_sees_the_token_of_a_consumer_of_another_group_up_until_it_goes_
     with client_of(router) as consumer:
         token = consumer.liveliness().declare_token(f"{prefix}/ready/slow")
         missed = []
-        for session in range(10):
+        for session in range(20):
             sensors = Runtime(pipe, ["sensors"], log=lambda line: None)
             try:
-                assert wait_for(lambda: "slow" in sensors.presence.present("ready"), 10), "the consumer never came"
-                ended = sensors.session.liveliness().declare_token(f"{prefix}/ended/gen")
-                for look in range(10):
+                came_by = time.monotonic() + 10
+                while "slow" not in sensors.presence.present("ready"):  # once seen, each look counts
+                    assert time.monotonic() < came_by, "the consumer's token never came"
+                    time.sleep(0.01)
+                for look in range(5):  # each right after a token of its own, as a group that has ended says so
+                    ended = sensors.session.liveliness().declare_token(f"{prefix}/ended/gen")
                     if "slow" not in sensors.presence.present("ready"):
                         missed.append((session, look))
                     time.sleep(0.02)
-                ended.undeclare()
-                if session == 9:
+                    ended.undeclare()
+                if session == 19:
                     token.undeclare()
                     assert wait_for(lambda: "slow" not in sensors.presence.present("ready"), 10), "its going unseen"
             finally:
