@@ -28,7 +28,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Collection, Mapping
 
 import yaml
 from pydantic import ValidationError
@@ -167,18 +167,20 @@ def load(
     source: str | Path | Pipeline,
     overrides: Mapping[str, Any] | None = None,
     said: Callable[[str], str] = lambda name: f"overrides[{name!r}]",
+    replaced: Collection[str] = (),
 ) -> Pipeline:
     """A pipeline (a file, or one parsed already) with ``overrides`` (``OPERATOR.PARAMETER`` -> value) set, checked
     as its YAML is: :class:`~flowcore.pipeline.PipelineError` lists every problem, each naming the file, the
-    operator's line and the override (``said`` writes it as the user did)."""
+    operator's line and the override (``said`` writes it as the user did). ``replaced``: the sections (``record``,
+    ``rerun``) whose file the run writes elsewhere, as :func:`flowcore.pipeline.loads` takes them."""
     if isinstance(source, Pipeline) and not overrides:
         return source
     path = source.path if isinstance(source, Pipeline) else str(source)
     edit = _Overrides(overrides or {}, path, said)
     if isinstance(source, Pipeline):
-        loaded = pipelines.loads(source.source, source.path, edit)
+        loaded = pipelines.loads(source.source, source.path, edit, replaced)
     else:
-        loaded = pipelines.load(source, edit)
+        loaded = pipelines.load(source, edit, replaced)
     return dataclasses.replace(loaded, source=edit.source(loaded.source))
 
 
@@ -200,16 +202,22 @@ def prepare(
     record: str | Path | None = None,
     isolated: bool = False,
     views: bool = True,
+    rerun_given: bool = False,
     said: Callable[[str], str] = lambda option: f"overrides[{option!r}]" if "." in option else option,
 ) -> Pipeline:
     """The pipeline a run runs, checked before anything starts: loaded with its ``overrides``; in ``namespace``
     (every key under it, in place of the pipeline's: ``flow run --namespace``); a client of the routers
     ``connect`` names (``flow run --connect``); or ``isolated``, with a Zenoh session of its own that meets no
     other process (a run beside others of the same pipeline; ``flow echo`` does not see it either); without its
-    Rerun views unless ``views``. Refused: an invalid pipeline or override (:class:`PipelineError`), ``groups``
+    Rerun views unless ``views``; ``rerun_given``: the views go where ``flow run --rerun`` says, not to the
+    ``rerun:`` section's path (checked where they start). A ``record`` target, like ``rerun_given``, stands in for
+    the section's path, which is then not checked. Refused: an invalid pipeline or override (:class:`PipelineError`), ``groups``
     it does not have, a namespace that is no key, a ``record`` target that must not be written
     (:class:`RunRefused`); ``said`` words the options as the caller wrote them."""
-    loaded = load(source, overrides, said)
+    replaced = {"record"} if record is not None else set()
+    if rerun_given or not views:
+        replaced.add("rerun")
+    loaded = load(source, overrides, said, replaced)
     if unknown := sorted(set(groups or []) - set(loaded.groups)):
         raise RunRefused(f"{loaded.path}: no group {', '.join(unknown)}; its groups: {', '.join(loaded.groups)}")
     if namespace:
@@ -226,10 +234,8 @@ def prepare(
     spec = loaded.spec.model_copy(update={"zenoh": zenoh, **({} if views else {"rerun": None})})
     loaded = dataclasses.replace(loaded, spec=spec)
     if record is not None:
-        from flowcore.recorder import run_inputs
-
         try:
-            files.check(record, files.MCAP, run_inputs(loaded), what=said("record"))
+            files.check(record, files.MCAP, pipelines.run_inputs(loaded.spec, loaded.path), what=said("record"))
         except files.WriteRefused as error:
             raise RunRefused(str(error)) from None
     return loaded

@@ -52,19 +52,30 @@ class WriteRefused(Exception):
 
 @dataclass(frozen=True)
 class Kind:
-    """What a command writes: its name in messages, the bytes such a file starts with, and whether it streams (a
-    recording written as it arrives, whose ``.partial`` is kept when cut short)."""
+    """What a command writes: what messages call it (``noun``, after ``article``), the bytes such a file starts
+    with, whether it streams (a recording written as it arrives, whose ``.partial`` is kept when cut short), and its
+    suffix.
 
-    name: str
+    >>> MCAP.name, MCAP.noun
+    ('an MCAP recording', 'MCAP recording')
+    """
+
+    noun: str
     magic: bytes
     streamed: bool
     suffix: str
+    article: str = "a"
+
+    @property
+    def name(self) -> str:
+        """The noun with its article: "an MCAP recording"."""
+        return f"{self.article} {self.noun}"
 
 
-MCAP = Kind("an MCAP recording", b"\x89MCAP", True, ".mcap")
-RRD = Kind("a Rerun .rrd", b"RRF", True, ".rrd")
-PNG = Kind("a PNG picture", b"\x89PNG\r\n\x1a\n", False, ".png")
-RECOVERED = Kind("an MCAP recording", b"\x89MCAP", False, ".mcap")  # flow recover: written at once, not streamed
+MCAP = Kind("MCAP recording", b"\x89MCAP", True, ".mcap", "an")
+RRD = Kind("Rerun .rrd", b"RRF", True, ".rrd")
+PNG = Kind("PNG picture", b"\x89PNG\r\n\x1a\n", False, ".png")
+RECOVERED = Kind("MCAP recording", b"\x89MCAP", False, ".mcap", "an")  # flow recover: written at once, not streamed
 
 PARTIAL = ".partial"
 
@@ -113,19 +124,19 @@ def replaces(target) -> bool:
     return path.is_file() and path.stat().st_size > 0
 
 
-def replacing(target, kind: Kind) -> str:
+def replaced_note(target, kind: Kind) -> str:
     """What a command that writes ``kind`` to ``target`` adds to the line saying so at its start: that it replaces
     the earlier file there once complete (:func:`replaces`), else nothing.
 
     >>> import tempfile
     >>> earlier = Path(tempfile.mkdtemp(), "run.mcap")
-    >>> replacing(earlier, MCAP)
+    >>> replaced_note(earlier, MCAP)
     ''
     >>> _ = earlier.write_bytes(MCAP.magic)
-    >>> replacing(earlier, MCAP)
+    >>> replaced_note(earlier, MCAP)
     '; it replaces the earlier MCAP recording there once complete'
     """
-    return f"; it replaces the earlier {kind.name.split(' ', 1)[1]} there once complete" if replaces(target) else ""
+    return f"; it replaces the earlier {kind.noun} there once complete" if replaces(target) else ""
 
 
 def _umask() -> int:

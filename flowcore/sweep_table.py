@@ -11,7 +11,7 @@ from typing import Any
 from flowcore import files
 from flowcore.runtime.stats import table
 
-PARQUET = files.Kind("a Parquet table", b"PAR1", False, ".parquet")
+PARQUET = files.Kind("Parquet table", b"PAR1", False, ".parquet")
 
 
 @dataclass

@@ -44,8 +44,8 @@ def namespace() -> str:
 @pytest.fixture
 def router() -> str:
     """The endpoint of a Zenoh router of the test's own (what `flow router` runs) on a free loopback port: a
-    pipeline whose zenoh: section is :func:`meeting_at` it meets only the sessions that connect there (its groups, a
-    plain session of the test's), not another run on the machine, as through the rendezvous on 7447."""
+    pipeline whose zenoh: line is ``meeting_at(endpoint)`` meets only the sessions that connect there (its groups,
+    a plain session of the test's), not another run on the machine, as through the rendezvous on 7447."""
     session, [endpoint] = bus.open_router([bus.LOOPBACK])
     yield endpoint
     session.close()

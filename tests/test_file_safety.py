@@ -156,6 +156,49 @@ def test_validating_a_pipeline_refuses_a_record_path_the_recorder_would_refuse(t
     assert (tmp_path / "notes.txt").read_text() == "my notes\n"
 
 
+@pytest.mark.parametrize(
+    "target, why",
+    [
+        ("p.yaml", "is the pipeline run"),
+        ("notes.txt", "exists and is not a Rerun .rrd"),
+        ("run.mcap", "is the run's recording"),
+    ],
+    ids=["the pipeline itself", "a file of another kind", "the record: section's recording"],
+)
+def test_validating_a_pipeline_refuses_a_rerun_save_path_a_run_would_refuse(tmp_path, namespace, target, why):
+    """rerun: {mode: save, path: ...} is checked at load by the same rule as record: path, the recording among
+    what it must not write over."""
+    (tmp_path / "notes.txt").write_text("my notes\n")
+    pipe = tmp_path / "p.yaml"
+    extra = f"record: {{path: '{tmp_path / 'run.mcap'}'}}\nrerun: {{mode: save, path: '{tmp_path / target}'}}"
+    pipe.write_text(PIPELINE.format(namespace=namespace, extra=extra, count=20, rate=1000, realtime="false"))
+    with pytest.raises(PipelineError) as refused:
+        load(pipe)
+    assert f"{pipe}:4: rerun: path {tmp_path / target}: {why}" in str(refused.value), refused.value
+    assert (tmp_path / "notes.txt").read_text() == "my notes\n"
+
+
+def test_a_record_or_views_target_given_in_place_of_the_sections_is_checked_in_place_of_theirs(tmp_path, namespace):
+    """flow run --record, flowcore.run(record=...) and a sweep's runs write elsewhere than the YAML's record: path
+    (flow run --rerun, views=False: its rerun: path): the file there is not theirs to refuse, the one given is
+    (flow validate still refuses the YAML's)."""
+    from flowcore.api import RunRefused, prepare
+
+    (tmp_path / "notes.txt").write_text("my notes\n")
+    pipe = tmp_path / "p.yaml"
+    extra = f"record: {{path: '{tmp_path / 'notes.txt'}'}}\nrerun: {{mode: save, path: '{tmp_path / 'notes.txt'}'}}"
+    pipe.write_text(PIPELINE.format(namespace=namespace, extra=extra, count=20, rate=1000, realtime="false"))
+    with pytest.raises(PipelineError):
+        load(pipe)
+    assert prepare(pipe, record=tmp_path / "new.mcap", rerun_given=True).spec.record is not None
+    assert prepare(pipe, record=tmp_path / "new.mcap", views=False).spec.rerun is None
+    with pytest.raises(PipelineError, match="rerun: path"):
+        prepare(pipe, record=tmp_path / "new.mcap")  # the views still save to the section's path
+    with pytest.raises(RunRefused, match=f"record {pipe}: is the pipeline run"):
+        prepare(pipe, record=pipe, views=False)
+    assert (tmp_path / "notes.txt").read_text() == "my notes\n"
+
+
 def test_flow_recover_refuses_its_input_as_its_output(tmp_path):
     mcap = recording(tmp_path / "x.mcap")
     before = mcap.read_bytes()
@@ -210,6 +253,21 @@ def test_an_earlier_recording_is_replaced_as_said_at_the_start(tmp_path, namespa
     assert result.returncode == 0, result.stderr
     assert f"to {mcap}; it replaces the earlier MCAP recording there once complete" in result.stderr
     assert inspect(mcap).message_count == 20 and not partial_of(mcap).exists()
+
+
+@pytest.mark.parametrize("command", ["view", "run"])
+def test_an_earlier_rrd_is_replaced_as_said_at_the_start(tmp_path, namespace, command):
+    """flow view -o and flow run --rerun save name the .rrd they replace by its kind's noun."""
+    rrd = tmp_path / "views.rrd"
+    rrd.write_bytes(b"RRF2 an earlier one")
+    if command == "view":
+        result = flow("view", recording(tmp_path / "x.mcap"), "-o", rrd)
+    else:
+        result = flow("run", pipeline_file(tmp_path, namespace, count=5), "--rerun", "save", rrd)
+    assert result.returncode == 0, result.stderr
+    said = "; it replaces the earlier Rerun .rrd there once complete"
+    assert f"{rrd}{')' * (command == 'run')}{said}" in result.stderr, result.stderr
+    assert rrd.read_bytes() != b"RRF2 an earlier one"
 
 
 # --- folders --------------------------------------------------------------------------------------------------

@@ -438,8 +438,9 @@ def test_flow_replay_takes_a_rate_written_with_an_exponent(tmp_path):
         (["--rate", "1e-300"], "flow replay: --rate 1e-300: rate is a factor of real time of at least 0.001"),
         (["--start", "-1"], "flow replay: --start -1.0: Input should be greater than or equal to 0"),
         (["--keys", "a//b"], "flow replay: --keys: 'a//b' is not a valid Zenoh key expression"),
+        (["--start", "5"], "in.mcap: --start 5.0 s in is past its end: its messages span 0.013 s"),
     ],
-    ids=["end before start", "rate", "start", "keys"],
+    ids=["end before start", "rate", "start", "keys", "start past the end"],
 )
 def test_flow_replay_names_its_own_flags_in_what_it_refuses(tmp_path, flags, message):
     """Each refused value is told by the flag that gave it and what it must be, in one line: not in the words of

@@ -154,7 +154,7 @@ def cmd_record(args) -> int:
         session.close()
         return INVALID
     deadline = None if args.duration is None else time.monotonic() + args.duration
-    replaced = files.replacing(args.output, files.MCAP)
+    replaced = files.replaced_note(args.output, files.MCAP)
     with stopped_by_signals(lambda signum: recorder.stop()):
         recorder.start()
         print(

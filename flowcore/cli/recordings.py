@@ -38,8 +38,9 @@ def cmd_replay(args) -> int:
             text, "flow replay"
         )  # YAML's own writer: a float as JSON writes it (1e+20) reads as text
     except pipeline.PipelineError as error:
-        for problem in error.problems:
-            print(f"flow replay: {problem.message}", file=sys.stderr)
+        for problem in error.problems:  # told as the flags set it, not as the replay operator's parameters
+            message = problem.message.removeprefix("operator 'replay' (replay): ")
+            print(f"flow replay: {message.replace('a start ', '--start ', 1)}", file=sys.stderr)
         return INVALID
     try:
         return run_pipeline(loaded, summary=not args.quiet)

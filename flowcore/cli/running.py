@@ -39,6 +39,11 @@ def cmd_run(args) -> int:
     except ValueError as error:
         print(f"flow run --set: {error}", file=sys.stderr)
         return INVALID
+    try:
+        destination = run_destination(args.rerun)
+    except DestinationError as error:
+        print(f"flow run --rerun: {error}", file=sys.stderr)
+        return INVALID
     try:  # what flowcore.run checks too (flowcore.api)
         loaded = prepare(
             args.pipeline,
@@ -47,17 +52,13 @@ def cmd_run(args) -> int:
             namespace=args.namespace,
             connect=args.connect,
             record=args.record,
+            rerun_given=destination is not None,
             said=cli_words,
         )
     except pipeline.PipelineError as error:
         return _told(error, args.pipeline)
     except RunRefused as error:
         print(error, file=sys.stderr)
-        return INVALID
-    try:
-        destination = run_destination(args.rerun)
-    except DestinationError as error:
-        print(f"flow run --rerun: {error}", file=sys.stderr)
         return INVALID
     if args.spawn_groups:
         return _spawn_groups(loaded, args)

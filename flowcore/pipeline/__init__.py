@@ -10,7 +10,7 @@ declares what a pipeline holds, :mod:`~flowcore.pipeline.loading` validates it, 
 """
 
 from flowcore.errors import errors_read_as_from
-from flowcore.pipeline.checks import allowed_cpu, files_read
+from flowcore.pipeline.checks import allowed_cpu, run_inputs
 from flowcore.pipeline.loading import describe_error, fields_at, load, loads, relative_paths_told
 from flowcore.pipeline.model import (
     ANY_KEY,
@@ -52,7 +52,6 @@ __all__ = [
     "allowed_cpu",
     "describe_error",
     "fields_at",
-    "files_read",
     "full_key",
     "line_of",
     "load",
@@ -60,6 +59,7 @@ __all__ = [
     "parse_yaml",
     "recording_group_among",
     "relative_paths_told",
+    "run_inputs",
 ]
 
 errors_read_as_from(globals(), __all__)

@@ -146,8 +146,7 @@ def allowed_cpu(index: int) -> int:
 
 
 def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], problems: Problems) -> None:
-    """Every recorded key expression is valid and matches a key of the pipeline; the file may be written
-    (:func:`flowcore.files.check`: none of the files the run reads, no folder, no file of another kind)."""
+    """Every recorded key expression is valid and matches a key of the pipeline."""
     keys = [zenoh.KeyExpr(key) for node in nodes for key in node.output_keys.values()]
     keys += [zenoh.KeyExpr(full_key(spec.namespace, key)) for key in spec.external]
     for index, key in enumerate(spec.record.keys):
@@ -160,13 +159,30 @@ def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], problem
         if not any(expression.intersects(k) for k in keys):
             known = ", ".join(sorted(str(k) for k in keys))
             problems.add(line, f"record key '{key}' matches none of the pipeline's keys ({known}); record one of them")
-    try:
-        files.check(spec.record.path, files.MCAP, files_read(spec, problems.file), what="record: path")
-    except files.WriteRefused as error:
-        problems.add(line_of(data, ("record", "path")), str(error))
 
 
-def files_read(spec: PipelineSpec, file: str) -> dict[str, str]:
+def _check_writes(spec: PipelineSpec, data: LineDict, problems: Problems, replaced: frozenset[str]) -> None:
+    """The files a run writes may be written (:func:`flowcore.files.check`: none of the files the run reads, no
+    folder, no file of another kind): the ``record:`` section's recording and the .rrd of ``rerun: {mode: save,
+    path: ...}``, which writes over none of them nor the recording. A section named in ``replaced`` writes where its
+    caller says in place of its path (``flow run --record``, ``--rerun``), and the caller checks that path."""
+    inputs = run_inputs(spec, problems.file)
+    if spec.record is not None and "record" not in replaced:
+        try:
+            files.check(spec.record.path, files.MCAP, inputs, what="record: path")
+        except files.WriteRefused as error:
+            problems.add(line_of(data, ("record", "path")), str(error))
+    rerun = spec.rerun
+    if rerun is not None and rerun.mode == "save" and rerun.path is not None and "rerun" not in replaced:
+        if spec.record is not None and "record" not in replaced:
+            inputs = {**inputs, spec.record.path: "the run's recording"}
+        try:
+            files.check(rerun.path, files.RRD, inputs, what="rerun: path")
+        except files.WriteRefused as error:
+            problems.add(line_of(data, ("rerun", "path")), str(error))
+
+
+def run_inputs(spec: PipelineSpec, file: str) -> dict[str, str]:
     """The files a run of ``spec`` (read from ``file``) reads, described for :func:`flowcore.files.check`: the
     pipeline's YAML and every operator parameter that names an existing file (a replayed recording, weights). A
     run writes over none of them."""

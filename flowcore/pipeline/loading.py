@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import difflib
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Collection
 
 from pydantic import BaseModel, ValidationError
 
@@ -19,6 +19,7 @@ from flowcore.pipeline.checks import (
     _check_queue,
     _check_record,
     _check_threads,
+    _check_writes,
     _usable_key,
 )
 from flowcore.pipeline.model import ANY_KEY, Node, OperatorSpec, Pipeline, PipelineSpec, full_key
@@ -65,9 +66,13 @@ def fields_at(model: type[BaseModel], loc: tuple) -> list[str]:
     return list(model.model_fields)
 
 
-def load(path: str | Path, edit: Callable[[LineDict, list[Problem]], None] | None = None) -> Pipeline:
-    """Read and validate a pipeline file; raise :class:`PipelineError` with every problem. ``edit``: as
-    :func:`loads` takes it."""
+def load(
+    path: str | Path,
+    edit: Callable[[LineDict, list[Problem]], None] | None = None,
+    replaced: Collection[str] = (),
+) -> Pipeline:
+    """Read and validate a pipeline file; raise :class:`PipelineError` with every problem. ``edit``,
+    ``replaced``: as :func:`loads` takes them."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -90,14 +95,19 @@ def load(path: str | Path, edit: Callable[[LineDict, list[Problem]], None] | Non
                 )
             ]
         ) from None
-    return loads(text, str(path), edit)
+    return loads(text, str(path), edit, replaced)
 
 
 def loads(
-    text: str, file: str = "<pipeline>", edit: Callable[[LineDict, list[Problem]], None] | None = None
+    text: str,
+    file: str = "<pipeline>",
+    edit: Callable[[LineDict, list[Problem]], None] | None = None,
+    replaced: Collection[str] = (),
 ) -> Pipeline:
     """Validate a pipeline's text. ``edit`` changes the parsed document (its lines kept) before it is validated,
-    adding a problem for each change it refuses (:mod:`flowcore.api`'s overrides of parameters)."""
+    adding a problem for each change it refuses (:mod:`flowcore.api`'s overrides of parameters). ``replaced``: the
+    sections, of ``record`` and ``rerun``, whose file the run writes elsewhere (``flow run --record``,
+    ``--rerun``): their paths are not checked as files to write, the one given in their place is, by the caller."""
     data, found = parse_yaml(text, file)
     problems = Problems(file, found)
     if data is None and problems:
@@ -113,6 +123,7 @@ def loads(
             problems.add(line_of(data, e["loc"]), describe_error(e, fields_at(PipelineSpec, e["loc"])))
         raise problems.error() from None
     nodes = _resolve(spec, data, problems)
+    _check_writes(spec, data, problems, frozenset(replaced))
     if problems:
         raise problems.error()
     return Pipeline(spec, nodes, text, file)

@@ -30,7 +30,6 @@ from flowcore.recorder.run import (
     for_run,
     pipeline_keys,
     recording_group_of,
-    run_inputs,
 )
 
 __all__ = [
@@ -40,5 +39,4 @@ __all__ = [
     "for_run",
     "pipeline_keys",
     "recording_group_of",
-    "run_inputs",
 ]

@@ -12,8 +12,8 @@ from typing import Callable
 
 import zenoh
 
-from flowcore.files import MCAP, replacing
-from flowcore.pipeline import Pipeline, files_read, recording_group_among
+from flowcore.files import MCAP, replaced_note
+from flowcore.pipeline import Pipeline, recording_group_among, run_inputs
 from flowcore.recorder.tracks import Track, open_writer, report_of
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
 from flowcore.tap import TapProcess, frames, leave, say
@@ -193,7 +193,7 @@ def for_run(
         "versions": versions_metadata(),
         "recorder": {"pipeline": spec.name, "file": pipeline.path, "keys": " ".join(expressions)},
     }
-    replaced = replacing(path, MCAP)  # said before the recorder starts writing
+    replaced = replaced_note(path, MCAP)  # said before the recorder starts writing
     recorded = {key: types[key] for key in keys}
     recorder = RecorderProcess(
         session,
@@ -203,14 +203,8 @@ def for_run(
         until_ended=[key for key in keys if key in published],
         attachments={PIPELINE_ATTACHMENT: pipeline.source.encode()},
         metadata=metadata,
-        inputs=run_inputs(pipeline),
+        inputs=run_inputs(pipeline.spec, pipeline.path),
     )
     recorder.tokens = announce_recorder(session, pipeline, recorded)
     log(f"recording {', '.join(expressions)} to {path}{replaced}")
     return recorder
-
-
-def run_inputs(pipeline: Pipeline) -> dict[str, str]:
-    """The files a run reads, described: its pipeline's YAML and every operator parameter that names an existing
-    file (:func:`flowcore.pipeline.files_read`). A run writes over none of them (:mod:`flowcore.files`)."""
-    return files_read(pipeline.spec, pipeline.path)

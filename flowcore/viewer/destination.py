@@ -115,6 +115,6 @@ def _rrd(source: Path, output: str | None, inputs: dict[str, str], say: Callable
         files.check(path, files.RRD, inputs, what="flow view -o" if output else "flow view")
     except files.WriteRefused as error:
         raise DestinationError(str(error)) from None
-    if replaced := files.replacing(path, files.RRD):
+    if replaced := files.replaced_note(path, files.RRD):
         say(f"flow view: saving the views to {path}{replaced}")
     return path

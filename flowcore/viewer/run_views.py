@@ -13,9 +13,9 @@ from typing import Callable
 
 import zenoh
 
-from flowcore.files import RRD, replacing
-from flowcore.pipeline import Pipeline
-from flowcore.recorder import recording_group_of, run_inputs
+from flowcore.files import RRD, replaced_note
+from flowcore.pipeline import Pipeline, run_inputs
+from flowcore.recorder import recording_group_of
 from flowcore.viewer.config import RerunConfig
 from flowcore.viewer.process import ViewerProcess
 
@@ -83,10 +83,10 @@ def viewer_for_run(
     """
     published = pipeline.key_types()
     shown = {key: type_name for key, type_name in pipeline.all_key_types().items() if config.shows(key)}
-    inputs = run_inputs(pipeline)
+    inputs = run_inputs(pipeline.spec, pipeline.path)
     if pipeline.spec.record:
         inputs[pipeline.spec.record.path] = "the run's recording"
-    replaced = replacing(config.path, RRD) if config.mode == "save" else ""
+    replaced = replaced_note(config.path, RRD) if config.mode == "save" else ""
     viewer = ViewerProcess(
         session,
         config,
