@@ -48,6 +48,7 @@ RESULTS = "results.parquet"
 INSTALL = 'pip install -e ".[cluster]"'
 LOOK_S = 0.5  # how often the progress line is redrawn while runs go on
 WORKERS = {"worker_niceness": 0}
+REPLACED = ("record", "rerun")  # a run records to its own folder, with no views: the sections' files are not its
 """A local Ray's workers at the priority of the command that started it: Ray lowers theirs to nice 15 by default,
 which on a busy machine leaves a run a fraction of the CPU that the same run started by hand gets (and a source
 paced at real time late)."""
@@ -168,13 +169,13 @@ def check(
     said = dict(said or {})
     problems: list[Problem] = []
     try:
-        operators = [node.name for node in api.load(pipeline).nodes]
+        operators = [node.name for node in api.load(pipeline, replaced=REPLACED).nodes]
     except PipelineError as error:
         raise SweepError(error.problems) from None
     for run in runs or [{}]:
         overrides = {**(common or {}), **run}
         try:
-            api.load(pipeline, overrides, lambda name: said.get(name, (f"overrides[{name!r}]", None))[0])
+            api.load(pipeline, overrides, lambda name: said.get(name, (f"overrides[{name!r}]", None))[0], REPLACED)
         except PipelineError as error:
             for problem in error.problems:  # an override's problem at its line in the sweep, the pipeline's beside
                 name = next(

@@ -17,7 +17,8 @@ from pathlib import Path
 import pytest
 
 import flowcore
-from flowcore import sweeps
+from flowcore import api, sweeps
+from flowcore.pipeline import PipelineError
 from flowcore.recording import channels
 from flowcore.sweep_table import Progress
 
@@ -118,6 +119,22 @@ def test_a_bad_sweep_is_refused_with_file_and_line_before_anything_starts(tmp_pa
     )
     assert flow.returncode == 2 and "4 problems; nothing was started" in flow.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_sweep_of_a_pipeline_whose_record_section_names_a_users_file_is_not_refused_for_it(tmp_path):
+    """A sweep's runs record to their own folders with no views, so the pipeline's record: and rerun: paths are
+    none of theirs: a record: path naming a user's notes (which a run of the pipeline itself would refuse to write
+    over) does not refuse the sweep, and the notes are left as they were."""
+    notes = tmp_path / "notes.txt"
+    notes.write_text("mine\n")
+    pipeline = tmp_path / "hello.yaml"
+    pipeline.write_text(HELLO.read_text() + f"record: {{path: {notes}}}\n")
+    with pytest.raises(PipelineError, match="not an MCAP recording"):
+        api.load(pipeline)  # the pipeline's own run would refuse it
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text(f"pipeline: {pipeline}\nset: {FAST}\ngrid: {{gain.gain: [1, 2]}}\noutput: {tmp_path / 'out'}\n")
+    assert len(sweeps.load(sweep).runs) == 2
+    assert notes.read_text() == "mine\n"
 
 
 def test_without_ray_flow_sweep_says_how_to_install_it(tmp_path):
