@@ -202,27 +202,15 @@ operators:
     ), lines
 
 
-def test_an_unchecked_invalid_payload_of_a_sender_with_on_error_skip_is_counted_and_the_run_goes_on(
-    tmp_path, namespace, monkeypatch
+@pytest.mark.parametrize("on_error, code", [("skip", 0), ("restart", 1)])
+def test_an_unchecked_invalid_payload_of_a_sender_that_does_not_stop_is_counted_and_the_run_goes_on(
+    tmp_path, namespace, monkeypatch, on_error, code
 ):
-    """The sender's on_error: skip applies where its consumer finds what its emit did not check: counted there,
-    and the run goes on to its end, exit 0."""
+    """The sender's on_error where its consumer finds what its emit did not check: counted there, and the run goes
+    on to its end; skip exits 0, restart 1 (the consumer cannot make the sender anew)."""
     monkeypatch.setattr(outputs, "CHECK_FIRST", 1)
     monkeypatch.setattr(outputs, "CHECK_EVERY", 1000)
-    code, runtime, lines = invalid_emits(tmp_path, namespace, "skip")
+    exit_code, runtime, lines = invalid_emits(tmp_path, namespace, on_error)
     bad, sink = runtime.runners[1], runtime.runners[2]
-    assert code == 0 and (bad.stats.errors, sink.stats.invalid, len(sink.operator.seen)) == (0, 4, 1), lines
-    assert not any("stops the run" in line for line in lines), lines
-
-
-def test_an_unchecked_invalid_payload_of_a_sender_with_on_error_restart_goes_on_and_fails_the_run(
-    tmp_path, namespace, monkeypatch
-):
-    """The sender's on_error: restart, where its consumer finds what its emit did not check: the consumer cannot
-    make the sender anew, so the run goes on to its end (every sample counted) and exits 1, not 0."""
-    monkeypatch.setattr(outputs, "CHECK_FIRST", 1)
-    monkeypatch.setattr(outputs, "CHECK_EVERY", 1000)
-    code, runtime, lines = invalid_emits(tmp_path, namespace, "restart")
-    bad, sink = runtime.runners[1], runtime.runners[2]
-    assert code == 1 and (bad.stats.errors, sink.stats.invalid, len(sink.operator.seen)) == (0, 4, 1), lines
+    assert exit_code == code and (bad.stats.errors, sink.stats.invalid, len(sink.operator.seen)) == (0, 4, 1), lines
     assert not any("stops the run" in line for line in lines), lines
