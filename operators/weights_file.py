@@ -25,7 +25,7 @@ from typing import Mapping
 
 from flowcore.files import Kind, Output, WriteRefused, check
 
-WEIGHTS = Kind("a PyTorch weights file (torch.save's archive)", b"PK\x03\x04", False, ".pt")
+WEIGHTS = Kind("PyTorch weights file (torch.save's archive)", b"PK\x03\x04", False, ".pt")
 
 
 def check_weights(path, inputs: Mapping[str, object] | None = None) -> Path:
