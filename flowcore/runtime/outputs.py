@@ -160,9 +160,7 @@ class Outputs:
         if output is None:
             if port in self.declared:
                 return  # declared but not wired in this pipeline
-            raise KeyError(
-                f"operator '{self.name}' has no output port '{port}'; its outputs: {', '.join(self.declared) or 'none'}"
-            )
+            raise self._no_port(port)
         if self.stop.is_set():
             return
         if self.inputs.awaiting is not None:  # its handler's thread waits: this is a thread of the operator's own
@@ -217,15 +215,19 @@ class Outputs:
         if output is None:
             if port in self.declared:
                 return False
-            raise KeyError(
-                f"operator '{self.name}' has no output port '{port}'; its outputs: {', '.join(self.declared) or 'none'}"
-            )
+            raise self._no_port(port)
         if output.observers or port in self.consumed:
             return True
         with self.lock:  # as in emit, which reads the same ring: its latest status wins
             if (status := output.hearing.try_recv()) is not None:
                 output.heard = status.matching
             return output.heard
+
+    def _no_port(self, port: str) -> KeyError:
+        """The error for a port the operator does not declare, with the ones it does."""
+        return KeyError(
+            f"operator '{self.name}' has no output port '{port}'; its outputs: {', '.join(self.declared) or 'none'}"
+        )
 
     def _refuse_late(self, port: str, time_ns: int) -> None:
         """Count and say an emit of an operator on a loop earlier than the sample its handler handles."""
