@@ -36,6 +36,23 @@ def closed_loop(tmp_path, namespace: str, seconds: float = 0.2, record: bool = F
     return load_text(tmp_path, text, "closed_loop.yaml")
 
 
+def arm_alone(tmp_path, namespace: str, params: str, outputs: str) -> pipeline.Pipeline:
+    """A pipeline of the mujoco arm alone (zeno_arm, effort control, ``params`` besides), its commands from outside
+    and its ``outputs`` wired as given."""
+    params = f", {params}" if params else ""
+    return load_text(
+        tmp_path,
+        f"""
+name: wanted
+namespace: {namespace}
+external: {{robot/command: JointState}}
+operators:
+  - {{name: arm, type: mujoco, params: {{robot: zeno_arm, control: effort{params}}},
+     inputs: {{command: robot/command}}, outputs: {outputs}}}
+""",
+    )
+
+
 def test_the_arm_computes_no_pose_that_nothing_takes(tmp_path, namespace):
     runtime = Runtime(closed_loop(tmp_path, namespace), log=lambda line: None)
     emits = counting_emits(runtime, "arm")
@@ -70,16 +87,11 @@ def test_a_subscribed_pose_is_computed_and_heard(tmp_path, namespace):
 
 
 def test_a_subscriber_that_comes_during_a_run_gets_the_pose_from_then_on(tmp_path, namespace):
-    pipe = load_text(
+    pipe = arm_alone(
         tmp_path,
-        f"""
-name: wanted
-namespace: {namespace}
-external: {{robot/command: JointState}}
-operators:
-  - {{name: arm, type: mujoco, params: {{robot: zeno_arm, control: effort, mode: wallclock, rate_hz: 100,
-     initial_state: true}}, inputs: {{command: robot/command}}, outputs: {{state: robot/state, ee_pose: robot/ee_pose}}}}
-""",
+        namespace,
+        "mode: wallclock, rate_hz: 100, initial_state: true",
+        "{state: robot/state, ee_pose: robot/ee_pose}",
     )
     runtime = Runtime(pipe, log=lambda line: None)
     emits = counting_emits(runtime, "arm")
@@ -123,17 +135,7 @@ operators:
 
 
 def test_an_unwired_output_is_not_wanted_outside_the_runtime_every_output_is(tmp_path, namespace):
-    pipe = load_text(
-        tmp_path,
-        f"""
-name: wanted
-namespace: {namespace}
-external: {{robot/command: JointState}}
-operators:
-  - {{name: arm, type: mujoco, params: {{robot: zeno_arm, control: effort}}, inputs: {{command: robot/command}},
-     outputs: {{state: robot/state}}}}
-""",
-    )
+    pipe = arm_alone(tmp_path, namespace, "", "{state: robot/state}")
     runtime = Runtime(pipe, log=lambda line: None)
     try:
         arm = runtime.runners[0].operator
