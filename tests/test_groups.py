@@ -419,22 +419,28 @@ def test_an_operator_that_said_it_ended_is_no_hang_when_its_tokens_go_in_either_
         supervisor.folder.cleanup()
 
 
+def sensors_and_slow(path, namespace: str, router: str, count: int, slow_extra: str = ""):
+    """Write at ``path`` a pipeline meeting at ``router``: group sensors' generator of ``count`` Scalars feeds
+    group compute's slow consumer (10 ms a sample; ``slow_extra`` adds to its entry)."""
+    path.write_text(
+        textwrap.dedent(f"""\
+        name: {path.stem}
+        namespace: {namespace}
+        {meeting_at(router)}
+        operators:
+          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: {count}}}, outputs: {{out: x}}}}
+          - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.01}}, inputs: {{in: x}}{slow_extra}}}
+        """)
+    )
+    return path
+
+
 def test_a_producer_held_back_by_a_consumer_group_killed_by_kill_9_runs_to_its_end(tmp_path, namespace, router):
     """The consumer's group, in a process of its own, is there before the producer's (its operator's token came
     before the producer listened for it), and is killed while the producer waits for its credit: the producer hears
     the token go (a router tells a listener of a token's going only if it told it of its coming), says what the
     consumer missed and runs to its end."""
-    path = tmp_path / "held.yaml"
-    path.write_text(
-        textwrap.dedent(f"""\
-        name: held
-        namespace: {namespace}
-        {meeting_at(router)}
-        operators:
-          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 3000}}, outputs: {{out: x}}}}
-          - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.01}}, inputs: {{in: x}}, queue: {{size: 32}}}}
-        """)
-    )
+    path = sensors_and_slow(tmp_path / "held.yaml", namespace, router, 3000, ", queue: {size: 32}")
     pipe = pipeline.load(path)
     command = [*WITH_TEST_OPERATORS, "run", str(path), "--group", "compute"]
     consumer = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -467,17 +473,7 @@ def test_a_group_sees_the_token_of_a_consumer_of_another_group_up_until_it_goes_
     """The source's group, a client of a router, looks for its consumer's ready token while it waits for it to end,
     right after saying it has ended itself: each look sees the token as long as it is up, in each of twenty fresh
     sessions, and none once it has gone. (A liveliness get asked anew at each look came back without it.)"""
-    path = tmp_path / "looks.yaml"
-    path.write_text(
-        textwrap.dedent(f"""\
-        name: looks
-        namespace: {namespace}
-        {meeting_at(router)}
-        operators:
-          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 10}}, outputs: {{out: x}}}}
-          - {{name: slow, type: test_sleepy, group: compute, params: {{seconds: 0.01}}, inputs: {{in: x}}}}
-        """)
-    )
+    path = sensors_and_slow(tmp_path / "looks.yaml", namespace, router, 10)
     pipe = pipeline.load(path)
     prefix = presence_prefix(pipe)
     with client_of(router) as consumer:
