@@ -20,8 +20,9 @@ Ray's retries off (``max_retries=0``), isolated: a Zenoh session of its own on l
 process, so runs of one pipeline on one machine never see each other's samples, and its keys stay the pipeline's
 (every run's recording has the same keys); its recording in a folder of its own. Every run's overrides are checked
 before any starts. A run that fails is a row with its status, its error and its overrides; the others go on.
-Ctrl-C cancels every run (exit 130). Ray runs locally by default (``ray.init()``); ``address`` is an existing
-cluster's (``HOST:PORT``), whose nodes see the same files at the same paths (the working directory is each run's).
+Ctrl-C cancels every run (exit 130), and so does SIGTERM, as a cluster's scheduler stops a job (143). Ray runs
+locally by default (``ray.init()``); ``address`` is an existing cluster's (``HOST:PORT``), whose nodes see the same
+files at the same paths (the working directory is each run's).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import itertools
 import os
 import signal
 import sys
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -52,6 +54,11 @@ REPLACED = ("record", "rerun")  # a run records to its own folder, with no views
 """A local Ray's workers at the priority of the command that started it: Ray lowers theirs to nice 15 by default,
 which on a busy machine leaves a run a fraction of the CPU that the same run started by hand gets (and a source
 paced at real time late)."""
+
+
+STOPS = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
+"""The signals that cancel a sweep, as its messages name them: SIGTERM is how a cluster's scheduler (SLURM,
+Kubernetes) stops a job."""
 
 
 class SweepError(ValueError):
@@ -308,9 +315,17 @@ def _first_line(error: BaseException) -> str:
     return next((line for line in str(error).splitlines() if line.strip()), type(error).__name__)
 
 
-def execute(checked: Sweep, address: str | None = None, progress: bool | None = None, stream=sys.stderr) -> SweepResult:
+def execute(
+    checked: Sweep,
+    address: str | None = None,
+    progress: bool | None = None,
+    stream=sys.stderr,
+    cancelled_by: Callable[[], str] = lambda: STOPS[signal.SIGINT],
+) -> SweepResult:
     """Run a checked sweep on Ray (started here unless it is running already, and then shut down again);
-    :class:`ConnectionError` when Ray cannot be started or reached at ``address``."""
+    :class:`ConnectionError` when Ray cannot be started or reached at ``address``. A KeyboardInterrupt while the runs
+    go on cancels those not done: they are rows ``cancelled`` whose error is ``cancelled_by()`` (what raised it: Ray
+    raises a KeyboardInterrupt of its own for a signal handler's exception), and the result is ``interrupted``."""
     ray = ray_module()
     target = files.check(
         checked.output / RESULTS, PARQUET, {checked.pipeline: "the pipeline the sweep runs"}, what="the sweep's table"
@@ -318,11 +333,12 @@ def execute(checked: Sweep, address: str | None = None, progress: bool | None = 
     started_here = not ray.is_initialized()
     if started_here:
         try:
-            ray.init(
-                address=address,
-                log_to_driver=False,
-                **({} if address else {"include_dashboard": False, "_system_config": WORKERS}),
-            )
+            with _sigterm_kept():
+                ray.init(
+                    address=address,
+                    log_to_driver=False,
+                    **({} if address else {"include_dashboard": False, "_system_config": WORKERS}),
+                )
         except Exception as error:  # no cluster there, a token it refuses, another Ray: Ray's words, one line
             if address:
                 raise ConnectionError(
@@ -362,12 +378,26 @@ def execute(checked: Sweep, address: str | None = None, progress: bool | None = 
         interrupted = True
         for ref, index in pending.items():
             ray.cancel(ref, force=True)
-            rows[index].update(status="cancelled", error="Ctrl-C")
+            rows[index].update(status="cancelled", error=cancelled_by())
     finally:
         bar.close(rows)
         if started_here:
             ray.shutdown()
     return SweepResult(rows, write_table(rows, target), interrupted)
+
+
+@contextmanager
+def _sigterm_kept():
+    """Within the block (``ray.init``), Ray puts SIGTERM handlers of its own in place: one that exits at once (15),
+    and under it abseil's failure handler, which aborts the process 3 s after a SIGTERM. After the block a handler
+    the caller has set (``flow sweep``'s, which cancels the runs and writes the table) is put back, in place of both.
+    Where the caller left the default, Ray's stay: its exit shuts down the Ray the sweep started."""
+    held = signal.getsignal(signal.SIGTERM)
+    try:
+        yield
+    finally:
+        if held not in (signal.SIG_DFL, None) and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, held)
 
 
 def add_command(sub) -> None:
@@ -389,30 +419,38 @@ def add_command(sub) -> None:
     command.set_defaults(func=cmd_sweep)
 
 
-CTRL_C = 128 + signal.SIGINT  # the exit code of a command Ctrl-C cut short, as a shell reports it
+SIGNALLED = 128  # the exit code of a command a signal cut short, less the signal's number (the shell's convention)
 
 
 @contextmanager
-def _ctrl_c_cancels(checked: Sweep):
-    """Within the block, a first Ctrl-C raises KeyboardInterrupt (which cancels the runs), even where the shell that
-    started the command ignores SIGINT (a script's background job), as Ctrl-C stops ``flow run``; a second ends the
-    process at once, :data:`CTRL_C`, without waiting for the cancelling and Ray's shutdown."""
+def _signals_cancel(checked: Sweep):
+    """Within the block, a first Ctrl-C or SIGTERM raises KeyboardInterrupt (which cancels the runs), even where the
+    shell that started the command ignores SIGINT (a script's background job), as they stop ``flow run``; a second
+    of either ends the process at once, :data:`SIGNALLED` + its number, without waiting for the cancelling and Ray's
+    shutdown. Yields what stopped the sweep: a function of no arguments giving the first signal's number (SIGINT
+    before any)."""
+    came: list[int] = []
 
     def force(signum, frame):
-        os.write(sys.stderr.fileno(), f"flow sweep: a second Ctrl-C: stopped at once; {_cut_short(checked)}\n".encode())
+        said = f"flow sweep: {STOPS[signum]} while the runs were cancelled: stopped at once; {_cut_short(checked)}"
+        os.write(sys.stderr.fileno(), f"{said}\n".encode())
         _kill_local_ray()
-        os._exit(CTRL_C)
+        os._exit(SIGNALLED + signum)
 
     def first(signum, frame):
-        signal.signal(signal.SIGINT, force)
-        os.write(sys.stderr.fileno(), b"flow sweep: Ctrl-C: cancelling the runs (Ctrl-C again: at once)\n")
+        for stop in STOPS:
+            signal.signal(stop, force)
+        came.append(signum)
+        said = f"flow sweep: {STOPS[signum]}: cancelling the runs (Ctrl-C or SIGTERM again: at once)"
+        os.write(sys.stderr.fileno(), f"{said}\n".encode())
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGINT, first)
+    previous = {stop: signal.signal(stop, first) for stop in STOPS}
     try:
-        yield
+        yield lambda: came[0] if came else signal.SIGINT
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for stop, handler in previous.items():
+            signal.signal(stop, handler)
 
 
 def _kill_local_ray() -> None:
@@ -431,7 +469,7 @@ def _kill_local_ray() -> None:
 
 
 def _cut_short(checked: Sweep) -> str:
-    """Where a run cut short by Ctrl-C left what it recorded."""
+    """Where a run cut short by Ctrl-C or SIGTERM left what it recorded."""
     return (
         f"a cut-short run's recording is {checked.output / 'runs'}/RUN/recording.mcap.partial (`flow recover` saves it)"
     )
@@ -439,7 +477,7 @@ def _cut_short(checked: Sweep) -> str:
 
 def cmd_sweep(args) -> int:
     """Exit codes: 0 every run finished, 1 a run failed, 2 the sweep is invalid, Ray is missing or its cluster
-    cannot be reached, 130 Ctrl-C."""
+    cannot be reached, 130 Ctrl-C, 143 SIGTERM."""
     try:
         ray_module()
         checked = load(args.file)
@@ -453,20 +491,24 @@ def cmd_sweep(args) -> int:
         return 2
     if args.output:
         checked = Sweep(checked.pipeline, checked.runs, checked.common, checked.metrics, Path(args.output))
-    with _ctrl_c_cancels(checked):
+    with _signals_cancel(checked) as stopped_by:
         try:
-            result = execute(checked, address=args.address)
+            result = execute(checked, address=args.address, cancelled_by=lambda: STOPS[stopped_by()])
         except (files.WriteRefused, ConnectionError) as error:
             print(f"flow sweep: {error}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:  # while Ray started or shut down: no table
-            print(f"flow sweep: stopped by Ctrl-C; {_cut_short(checked)}", file=sys.stderr)
-            return CTRL_C
-        return _report(checked, result)
+            result = None
+        signum = stopped_by()
+        if result is None:
+            print(f"flow sweep: stopped by {STOPS[signum]}; {_cut_short(checked)}", file=sys.stderr)
+            return SIGNALLED + signum
+        return _report(checked, result, signum)
 
 
-def _report(checked: Sweep, result: SweepResult) -> int:
-    """Print a finished or cancelled sweep's table and its runs that did not succeed; the exit code."""
+def _report(checked: Sweep, result: SweepResult, signum: int) -> int:
+    """Print a finished or cancelled sweep's table and its runs that did not succeed; the exit code (``signum``: the
+    signal that cancelled the runs, where one did)."""
     print(result)
     if result.table_path is not None:
         print(f"table: {result.table_path}; recordings: {checked.output / 'runs'}")
@@ -474,6 +516,6 @@ def _report(checked: Sweep, result: SweepResult) -> int:
         own = {name: value for name, value in row.items() if name in checked.runs[row["run"]]}
         print(f"run {row['run']} {own}: {row['status']}: {row['error']}", file=sys.stderr)
     if result.interrupted:
-        print(f"flow sweep: Ctrl-C cancelled the runs not done; {_cut_short(checked)}", file=sys.stderr)
-        return CTRL_C
+        print(f"flow sweep: {STOPS[signum]} cancelled the runs not done; {_cut_short(checked)}", file=sys.stderr)
+        return SIGNALLED + signum
     return 1 if result.failed else 0

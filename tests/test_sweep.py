@@ -180,33 +180,44 @@ def _assert_nothing_writes_into(output: Path) -> None:
     assert not _writing_into(output), f"processes still write into the sweep's folder: {_writing_into(output)}"
 
 
-def test_ctrl_c_cancels_every_run_and_exits_130(tmp_path):
+CTRL_C_AND_SIGTERM = pytest.mark.parametrize(  # SIGTERM: how a cluster's scheduler (SLURM, Kubernetes) ends a job
+    "signum, said, code", [(signal.SIGINT, "Ctrl-C", 130), (signal.SIGTERM, "SIGTERM", 143)], ids=["ctrl-c", "sigterm"]
+)
+
+
+@CTRL_C_AND_SIGTERM
+def test_ctrl_c_or_sigterm_cancels_every_run_and_exits_128_plus_its_number(tmp_path, signum, said, code):
     flow, output = _long_sweep_recording(tmp_path)
     try:
-        flow.send_signal(signal.SIGINT)
+        flow.send_signal(signum)
         out, err = flow.communicate(timeout=60)
     finally:
         flow.kill()
-    assert flow.returncode == 130, err
-    assert "cancelled" in out and "Ctrl-C" in out  # the table says which runs were cut short
+    assert flow.returncode == code, err
+    assert "cancelled" in out and said in out  # the table says which runs were cut short, and by what
+    assert f"flow sweep: {said} cancelled the runs not done" in err, err
     assert f"recording is {output / 'runs'}/RUN/recording.mcap.partial" in err, err
+    frame = __import__("pandas").read_parquet(output / "results.parquet")
+    assert set(frame["status"]) == {"cancelled"} and set(frame["error"]) == {said}, frame  # minute-long runs
     _assert_nothing_writes_into(output)
 
 
-def test_a_second_ctrl_c_while_the_runs_are_cancelled_stops_the_sweep_at_once(tmp_path):
+@CTRL_C_AND_SIGTERM
+def test_a_second_ctrl_c_or_sigterm_while_the_runs_are_cancelled_stops_the_sweep_at_once(tmp_path, signum, said, code):
     flow, output = _long_sweep_recording(tmp_path)
     try:
-        flow.send_signal(signal.SIGINT)
-        said = []
-        while not said or "cancelling the runs" not in said[-1]:
-            said.append(flow.stderr.readline())
-            assert said[-1], f"flow sweep ended before it said it cancels: {said}"
-        flow.send_signal(signal.SIGINT)
+        flow.send_signal(signum)
+        lines = []
+        while not lines or "cancelling the runs" not in lines[-1]:
+            lines.append(flow.stderr.readline())
+            assert lines[-1], f"flow sweep ended before it said it cancels: {lines}"
+        flow.send_signal(signum)
         out, err = flow.communicate(timeout=60)
     finally:
         flow.kill()
-    assert flow.returncode == 130, err
-    assert "a second Ctrl-C: stopped at once" in err and not out, (out, err)  # no table: it did not wait for one
+    assert flow.returncode == code, err
+    assert f"{said} while the runs were cancelled: stopped at once" in err, err
+    assert not out, out  # no table: it did not wait for one
     _assert_nothing_writes_into(output)
 
 
