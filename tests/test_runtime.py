@@ -24,7 +24,7 @@ from conftest import (
     subscribed_outside,
     wait_for,
 )
-from flowcore import Operator, bus, messages, registry
+from flowcore import Operator, Params, bus, messages, registry
 from flowcore.recording import inspect, read
 from flowcore.runtime import Runtime, watchdog
 from flowcore.runtime.handoff import Handoff
@@ -850,6 +850,65 @@ def test_a_producer_waits_again_for_a_consumer_group_started_anew(tmp_path, name
         again = Runtime(compute.pipeline, groups=["compute"], log=lambda line: None)  # once it has gone
         with running(again):
             assert wait_for(lambda: producer.outputs.held_back is not None, 20), "the new consumer did not hold it back"
+
+
+class Gated(Operator):
+    """A source that emits ``burst`` samples each time the test releases ``Gated.gate``, and nothing between: a
+    producer that sends seldom (an episode at a time), so it looks at its consumers' credit seldom too."""
+
+    outputs = {"out": "Scalar"}
+    gate = threading.Semaphore(0)
+
+    class Params(Params):
+        burst: int = 1
+
+    def run(self) -> None:
+        sent = 0
+        while not self.stopping:
+            if Gated.gate.acquire(timeout=0.05):
+                for _ in range(self.params.burst):
+                    self.emit("out", {"value": float(sent)}, sent * 1_000_000)
+                    sent += 1
+
+
+registry.register("test_gated", Gated)
+
+
+def test_a_consumer_group_gone_and_back_between_two_emits_is_not_waited_for_as_it_was(tmp_path, namespace, router):
+    """The consumer's token goes and comes back while its producer sends nothing, so the producer hears both at
+    its next send: it must count what the consumer that went had not acknowledged as missed, and not wait for the
+    new one to acknowledge samples it was never sent (it would wait for ever, out of credit)."""
+    Gated.gate = threading.Semaphore(0)
+    pipe = load_text(
+        tmp_path,
+        f"""
+name: seldom
+namespace: {namespace}
+{meeting_at(router)}
+operators:
+  - {{name: gen, type: test_gated, group: sensors, params: {{burst: 32}}, outputs: {{out: x}}}}
+  - {{name: slow, type: test_lingering, group: compute, inputs: {{in: x}}, queue: {{size: 32}}}}
+""",
+    )
+    compute, sensors = (Runtime(pipe, groups=[group], log=lambda line: None) for group in ("compute", "sensors"))
+    gen, key = sensors.runners[0], f"{namespace}/x"
+    consumers = gen.outputs.outputs["out"].consumers
+    with running(compute, sensors):
+        assert wait_for(lambda: "slow" in sensors.presence.present("ready"), 20)
+        Gated.gate.release()  # 0 to 31, a queue's worth: the consumer takes 0 and holds it, acknowledging none
+        assert wait_for(lambda: gen.stats.emitted == 32, 10)
+        compute.session.close()  # as its process dying would
+        assert wait_for(lambda: "slow" not in sensors.presence.present("ready"), 10)
+        again = Runtime(pipe, groups=["compute"], log=lambda line: None)  # its group started anew
+        with running(again):
+            assert wait_for(lambda: "slow" in sensors.presence.present("ready"), 20)
+            Gated.gate.release()  # 32 on: the consumer that went left the producer no credit
+            assert wait_for(lambda: again.runners[0].stats.received >= 1, 10), (
+                f"the producer waited for the new consumer, out of credit (it sent {gen.stats.emitted})"
+            )
+            assert consumers.missed_text(key, gen.outputs.outputs["out"].next_seq) == [
+                f"'slow/in' missed at most 32 samples of {key} while it was gone"
+            ]
 
 
 def test_a_producer_group_started_anew_feeds_the_consumer_group_that_ran_on(tmp_path, namespace, router):

@@ -57,8 +57,10 @@ class Consumer:
     """Of a consumer in another process: the newest acknowledgement it sent (a one-sample ring)."""
     token: zenoh.Subscriber | None = None
     """And its operator's liveliness token, which says whether it is there."""
-    token_changes: deque = field(default_factory=lambda: deque(maxlen=1))
-    """The newest change of that token, not yet read: appended by Zenoh's thread, taken by the producer's."""
+    token_changes: deque = field(default_factory=deque)
+    """Every change of that token not yet read, in order: appended by Zenoh's thread, taken by the producer's. All of
+    them, not the newest only: a group gone and started anew between two of the producer's looks (one that sends
+    seldom) is a deletion and a put, and the deletion says what the consumer that went had not acknowledged."""
 
     def window(self, largest: int) -> int:
         """How many samples it may have been sent and not yet taken, of payloads of ``largest`` bytes."""
@@ -128,24 +130,26 @@ class Consumers:
     def refresh(self, next_seq: int) -> int:
         """Read how far those in this process have taken the stream; take in what the others have acknowledged since,
         forget those whose operator has gone (its token was deleted: its process died or was stopped) and wait again
-        for one whose token is back; the new limit. An acknowledgement waits for no one again: one that a consumer
-        sent before it died can be read after its token's deletion."""
+        for one whose token is back; the new limit. Every change of a token since the last look counts, in order: one
+        gone and back since then missed what it had not acknowledged when it went, and the new one is waited for
+        from ``next_seq`` on, not for samples it was never sent. An acknowledgement waits for no one again: one that a
+        consumer sent before it died can be read after its token's deletion."""
         for consumer in self.consumers.values():
             if consumer.input is not None:
                 consumer.taken = consumer.input.acknowledged
         for consumer in self._remote:
             if (ack := consumer.acknowledgements.try_recv()) is not None:  # the newest: it may be of a stream before
                 consumer.taken = int.from_bytes(ack.payload.to_bytes(), "little", signed=True)
-            kind = consumer.token_changes.pop() if consumer.token_changes else None  # only this thread takes
-            if kind == zenoh.SampleKind.DELETE:
-                consumer.waited = False
-                if consumer.gone_after is None:
-                    consumer.gone_after = consumer.taken
-            elif kind is not None and consumer.gone_after is not None:  # back: it takes the stream from here on
-                consumer.missed += max(0, next_seq - 1 - consumer.gone_after)
-                consumer.gone_after = None
-                consumer.taken = max(consumer.taken, next_seq - 1)
-                consumer.waited = True
+            while consumer.token_changes:  # only this thread takes
+                if consumer.token_changes.popleft() == zenoh.SampleKind.DELETE:
+                    consumer.waited = False
+                    if consumer.gone_after is None:
+                        consumer.gone_after = consumer.taken
+                elif consumer.gone_after is not None:  # back: it takes the stream from here on
+                    consumer.missed += max(0, next_seq - 1 - consumer.gone_after)
+                    consumer.gone_after = None
+                    consumer.taken = max(consumer.taken, next_seq - 1)
+                    consumer.waited = True
         return self.limit(next_seq)
 
     def missed_text(self, key: str, next_seq: int) -> list[str]:
