@@ -56,7 +56,12 @@ class Consumer:
     acknowledgements: zenoh.Subscriber | None = None
     """Of a consumer in another process: the newest acknowledgement it sent (a one-sample ring)."""
     token: zenoh.Subscriber | None = None
-    """And its operator's liveliness token, which says whether it is there."""
+    """And its operator's liveliness token, which says whether it is there. Zenoh tells of the key, not of each token
+    on it: the first put, and the deletion of the last one; a second process's token on the key while the first
+    one's is up is neither, so it is not told apart from the first. No group is started anew so: `flow run` refuses
+    to start a group while it meets an earlier process's tokens of that group (:mod:`~flowcore.runtime.runs`), and
+    the supervisor starts one anew once the old process has exited, which ends its tokens at once (its links
+    close; no lease to wait)."""
     token_changes: deque = field(default_factory=deque)
     """Every change of that token not yet read, in order: appended by Zenoh's thread, taken by the producer's. All of
     them, not the newest only: a group gone and started anew between two of the producer's looks (one that sends
