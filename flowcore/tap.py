@@ -10,7 +10,9 @@ publisher wait.
   (:meth:`flowcore.runtime.Runner.observe`): each sample is an append, and every ``FRAME_SAMPLES`` samples (or at
   its end of stream) the operator's thread writes the frame.
 - Keys published elsewhere (another group's process, a plain Zenoh client) come from a subscription of the
-  pipeline's session.
+  pipeline's session. A tap given ``run_of`` (the recorder) takes each such key's samples of one run only, as an
+  input does (:class:`~flowcore.producers.Stream`): another run's or program's that publishes the key too are
+  left out, said once and counted in its report (:attr:`TapProcess.foreign`).
 - A thread of its own writes what is left every ``FORWARD_EVERY_S``: the subscriptions' samples, and the
   unfinished frames of keys that publish slowly.
 
@@ -53,6 +55,7 @@ from typing import Callable, Iterator
 
 import zenoh
 
+from flowcore.producers import Stream
 from flowcore.wire import END, HEADER, header_of
 
 FRAME_SAMPLES = 256  # an operator's samples per frame: one write per 256 samples of a busy key
@@ -137,8 +140,10 @@ class TapProcess:
     operators publish (they hand their samples over through :attr:`local`, key -> ``put(header, payload)``; the
     other keys are subscribed to); ``until_ended`` the keys after whose end of stream the tap is finished;
     ``what`` names the child in messages ("the views' process"); ``errors`` maps the kind of error a child
-    answers with to the exception raised. :attr:`ready` is the child's answer; :attr:`final` its last report
-    once it has exited.
+    answers with to the exception raised; ``run_of`` (the run of a Zenoh session's process, as
+    :meth:`~flowcore.runtime.context.RunContext.run_of`), when given, keeps each subscribed key to one run's
+    samples, the others' left out, counted and said once to ``log``. :attr:`ready` is the child's answer;
+    :attr:`final` its last report once it has exited.
     """
 
     def __init__(
@@ -153,10 +158,13 @@ class TapProcess:
         what: str,
         errors: Callable[[str], type[Exception]],
         report: str,
+        run_of: Callable[[str], tuple[str, str] | None] | None = None,
+        log: Callable[[str], None] | None = None,
     ):
         self.failure: str | None = None  # why the tap stopped early (a full disk, a viewer that went away)
         self.final: dict = {}
         self._report, self._what, self._errors = report, what, errors
+        self._run_of, self._log = run_of, log
         self._keys = list(keys)
         self._open = set(until_ended)
         self._waits = bool(self._open)
@@ -185,6 +193,9 @@ class TapProcess:
             for index, key in enumerate(self._keys)
             if key not in local
         ]
+        self.streams = {index: Stream() for index, _ in self._channels} if run_of else {}
+        """Key index -> whose samples of that subscribed key it takes, and whose it left out."""
+        self._next_seq = dict.fromkeys(self.streams, 0)
         self._forwarder = threading.Thread(target=self._forward, name=f"flowcore:{module}", daemon=True)
         self._watcher = threading.Thread(target=self._watch, name=f"flowcore:{module}:report", daemon=True)
 
@@ -243,15 +254,39 @@ class TapProcess:
             handover.flush()
         for index, subscriber in self._channels:
             headers, payloads = [], []
+            stream = self.streams.get(index)
             try:
                 for zsample in iter(subscriber.try_recv, None):
-                    headers.append(header_of(zsample))  # a plain Zenoh client's sample gets a data header
+                    header = header_of(zsample)  # a plain Zenoh client's sample gets a data header
+                    if stream is not None and self._foreign(index, stream, zsample, header):
+                        continue
+                    headers.append(header)
                     payloads.append(zsample.payload.to_bytes())
             except zenoh.ZError:  # closed with the session, and now empty
                 live = False
             if headers:
                 self._frames.write(index, headers, payloads)
         return live
+
+    def _foreign(self, index: int, stream: Stream, zsample: zenoh.Sample, header: bytes) -> bool:
+        """Whether a sample of a subscribed key is another run's than the one whose stream the tap takes (looked at
+        for the first and for one out of sequence, as an input does); the first of each other run's is said."""
+        seq = HEADER.unpack(header)[2]
+        expected, self._next_seq[index] = self._next_seq[index], seq + 1
+        if not (stream.checking or seq != expected) or (run := stream.other_run(zsample, self._run_of)) is None:
+            return False
+        if stream.foreign[run] == 1:
+            self._log(
+                f"{self._what}: key '{self._keys[index]}' has samples from two producers: {stream.producer[1]}, "
+                f"whose stream it takes, and {run[1]}; the second's are left out and counted. Two runs share the "
+                f"key: give one another namespace (flow run --namespace NAME)"
+            )
+        return True
+
+    @property
+    def foreign(self) -> int:
+        """The samples of subscribed keys it left out as another run's (:attr:`streams`)."""
+        return sum(sum(stream.foreign.values()) for stream in self.streams.values())
 
     def close(self, timeout: float | None = 30.0) -> None:
         """Write what is left, tell the child to finish, and wait until it has (its file is complete)."""
@@ -269,7 +304,16 @@ class TapProcess:
             self._child.wait()
 
     def report(self) -> str:
-        return self._report
+        """The child's report, and a line per other run whose samples of a key it left out."""
+        return "\n".join(
+            [self._report]
+            + [
+                f"{self._what}: left out {count} samples on '{self._keys[index]}' of {run[1]}, which publishes the "
+                f"key too (it took {stream.producer[1]}'s)"
+                for index, stream in self.streams.items()
+                for run, count in stream.foreign.items()
+            ]
+        )
 
 
 # --- in the child ------------------------------------------------------------------------------------------

@@ -38,6 +38,27 @@ def live(tmp_path: Path, namespace: str, recording: Path, count: int = 200) -> P
     return three_groups(tmp_path, namespace, recording, count=count, source=", rate_hz: 100, realtime: true")
 
 
+def with_intruder(router: str, namespace: str, producer: Runtime, other: Runtime, ready) -> tuple[list[int], str]:
+    """Run the two groups while a program of its own, once ``ready()``, puts 5 flowcore samples (value 99,
+    numbered 0 to 4) on the key x that the producer's generator publishes: their exit codes, and the program's
+    Zenoh session id."""
+    client = client_of(router)
+    intruder = client.declare_publisher(f"{namespace}/x", encoding=bus.encoding("Scalar"))
+
+    def intrude() -> None:
+        assert wait_for(lambda: ready() and intruder.matching_status.matching, 10)
+        for seq in range(5):
+            intruder.put(b'{"value": 99.0}', attachment=HEADER.pack(DATA, seq, 1000 + seq, seq))
+
+    thread = threading.Thread(target=intrude)
+    thread.start()
+    codes = run_groups(producer, other, seconds=30, hung="the run with a second producer did not end")
+    thread.join(10)
+    zid = str(client.zid())
+    client.close()
+    return codes, zid
+
+
 def test_a_second_spawn_groups_run_of_a_pipeline_is_refused_and_the_first_keeps_its_own_streams(tmp_path, namespace):
     first_recording, second_recording = tmp_path / "first.mcap", tmp_path / "second.mcap"
     path = live(tmp_path, namespace, first_recording)
@@ -130,20 +151,9 @@ def test_an_input_given_a_keys_samples_by_a_second_producer_leaves_them_out_says
     lines: list[str] = []
     producer, consumer = Runtime(pipe, ["sensors"], log=lambda line: None), Runtime(pipe, ["main"], log=lines.append)
     sink = consumer.runners[0]
-    other = client_of(router)
-    intruder = other.declare_publisher(f"{namespace}/x", encoding=bus.encoding("Scalar"))
-
-    def intrude() -> None:
-        assert wait_for(lambda: len(getattr(sink.operator, "seen", [])) >= 1 and intruder.matching_status.matching, 10)
-        for seq in range(5):
-            intruder.put(b'{"value": 99.0}', attachment=HEADER.pack(DATA, seq, 1000 + seq, seq))
-
-    thread = threading.Thread(target=intrude)
-    thread.start()
-    codes = run_groups(producer, consumer, seconds=30, hung="the run with a second producer did not end")
-    thread.join(10)
-    intruder_zid = str(other.zid())
-    other.close()
+    codes, intruder_zid = with_intruder(
+        router, namespace, producer, consumer, lambda: len(getattr(sink.operator, "seen", [])) >= 1
+    )
     assert codes == [0, 1], lines
     seen = [data["value"] for _, _, data in sink.operator.seen]
     assert len(seen) == 100 and 99.0 not in seen
@@ -154,3 +164,42 @@ def test_an_input_given_a_keys_samples_by_a_second_producer_leaves_them_out_says
     assert any("left out 5 samples of Zenoh session" in line for line in consumer.summary_lines()), (
         consumer.summary_lines()
     )
+
+
+def test_a_recorder_given_a_keys_samples_by_a_second_producer_leaves_them_out_says_so_and_fails_the_run(
+    tmp_path, namespace, router
+):
+    """The group that records x takes it from another group's process, and no operator of its own takes it (only
+    the recorder could see the second producer): the recording holds the generator's 100 samples and none of the
+    program's 5, nor a loss their sequence numbers would have made up; the report names the other producer, and
+    the run exits 1."""
+    path = tmp_path / "recorded.mcap"
+    pipe = load_text(
+        tmp_path,
+        textwrap.dedent(f"""\
+        name: shared
+        namespace: {namespace}
+        record: {{path: {path}, keys: [x]}}
+        {meeting_at(router)}
+        operators:
+          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 100, rate_hz: 50, realtime: true}}, outputs: {{out: x}}}}
+          - {{name: tick, type: generator, group: main, params: {{message: Scalar, count: 1}}, outputs: {{out: z}}}}
+        """),
+    )
+    lines: list[str] = []
+    producer, recording_group = (
+        Runtime(pipe, ["sensors"], log=lambda line: None),
+        Runtime(pipe, ["main"], log=lines.append),
+    )
+    [recorder] = recording_group.taps
+    codes, intruder_zid = with_intruder(
+        router, namespace, producer, recording_group, lambda: recorder.streams[0].producer is not None
+    )
+    assert codes == [0, 1], lines
+    messages = recorded(path)
+    assert len(messages) == 100 and b'{"value": 99.0}' not in {payload for _, _, payload in messages}
+    said = "\n".join(lines)
+    assert f"key '{namespace}/x' has samples from two producers: run " in said, said
+    report = "\n".join(recording_group.summary_lines())
+    assert f"recorder: 100 samples on 1 key to {path}, 0 lost" in report, report
+    assert f"left out 5 samples on '{namespace}/x' of Zenoh session {intruder_zid} (no run of this pipeline)" in report

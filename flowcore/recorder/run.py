@@ -30,7 +30,8 @@ class RecorderProcess(TapProcess):
     Parameters: ``session`` the pipeline's session; ``path`` the MCAP file; ``types`` the keys recorded ->
     their message types; ``local`` the keys this process's operators publish; ``until_ended`` the keys after
     whose end of stream the recording is finished; ``attachments``, ``metadata``, ``flush_interval_s`` and
-    ``inputs`` as for :class:`~flowcore.recording.RecordingWriter`. A file that cannot be written (or must not be:
+    ``inputs`` as for :class:`~flowcore.recording.RecordingWriter`; ``run_of`` and ``log`` as for
+    :class:`~flowcore.tap.TapProcess`: a key published elsewhere is recorded from one run only. A file that cannot be written (or must not be:
     :mod:`flowcore.files`) raises RecordingError here.
     """
 
@@ -46,6 +47,8 @@ class RecorderProcess(TapProcess):
         metadata: dict[str, dict[str, str]],
         flush_interval_s: float = 1.0,
         inputs: dict[str, str] | None = None,
+        run_of: Callable[[str], tuple[str, str] | None] | None = None,
+        log: Callable[[str], None] | None = None,
     ):
         self.path = Path(path)
         spec = {
@@ -67,6 +70,8 @@ class RecorderProcess(TapProcess):
             what="the recorder's process",
             errors=lambda kind: RecordingError,
             report=f"recorder: {self.path}",
+            run_of=run_of,
+            log=log,
         )
         self.tokens: list[zenoh.LivelinessToken] = []  # its inputs, for flow info (for_run declares them)
 
@@ -175,10 +180,11 @@ def for_run(
     ``record_path`` (``flow run --record PATH``) records every key of the pipeline there; otherwise the
     pipeline's ``record:`` section is recorded by the process of :func:`recording_group_of` (its keys relative
     to the namespace). The ``local`` keys, published by this process's operators, are handed over by them; the
-    others come from ``session``. It finishes once every pipeline key it records has ended. Its keys are announced
+    others come from ``session``, each from one run only: another run's samples of the key (or another program's
+    that numbers them as flowcore does) are left out, said and counted in its report. It finishes once every pipeline key it records has ended. Its keys are announced
     as its inputs, for ``flow info`` (:func:`~flowcore.runtime.runs.announce_recorder`).
     """
-    from flowcore.runtime.runs import announce_recorder  # the runtime imports this module
+    from flowcore.runtime.runs import announce_recorder, presence_prefix, run_of  # the runtime imports this module
 
     spec = pipeline.spec
     types, published = pipeline.all_key_types(), pipeline.key_types()
@@ -204,6 +210,8 @@ def for_run(
         attachments={PIPELINE_ATTACHMENT: pipeline.source.encode()},
         metadata=metadata,
         inputs=run_inputs(pipeline.spec, pipeline.path),
+        run_of=lambda zid: run_of(session, presence_prefix(pipeline), zid),
+        log=log,
     )
     recorder.tokens = announce_recorder(session, pipeline, recorded)
     log(f"recording {', '.join(expressions)} to {path}{replaced}")

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import zenoh
 
 from flowcore import messages
+from flowcore.producers import Stream
 from flowcore.runtime.credit import ACKNOWLEDGEMENTS_PER_QUEUE, UNLIMITED
 from flowcore.runtime.stats import Fault, Reports, Stats
 from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, NEVER, WATERMARK, Sample, received, samples_lost
@@ -33,7 +34,7 @@ for input: its thread runs another operator meanwhile, and asks again once :attr
 
 
 @dataclass(slots=True, eq=False)
-class Input:
+class Input(Stream):
     """The state of one input port: its channel, watermark, end, what it has acknowledged and, in a merge, its head
     sample.
 
@@ -58,16 +59,6 @@ class Input:
     last_seq: int = field(default=-1, init=False)
     joins_late: bool = field(default=False, init=False)
     """Its operator rejoins a running stream: what came before its first sample is no drop."""
-    checking: bool = field(default=True, init=False)
-    """Whether the next sample's producer is looked at (the first's, and all once two speak)."""
-    producer: tuple[str, str] | None = field(default=None, init=False)
-    """The run whose samples it takes (run id, in words)."""
-    producer_zid: str = field(default="", init=False)
-    """And the Zenoh session of its process that sent them last."""
-    producers: dict[str, tuple[str, str]] = field(default_factory=dict, init=False)
-    """Zenoh session id -> the run of the process it is."""
-    foreign: dict[tuple[str, str], int] = field(default_factory=dict, init=False)
-    """Another run that publishes its key -> its samples left out."""
     invalid_sent: int = field(default=0, init=False)
     """Invalid samples that the pipeline's operator publishing its key sent."""
     acknowledged: int = field(default=-1, init=False)
@@ -215,33 +206,14 @@ class Inputs:
 
     def _foreign(self, source: Input, zsample: zenoh.Sample) -> bool:
         """Whether a sample out of sequence (or the first) comes from another run than the one whose samples the
-        input takes: another run of the pipeline, or another program, that publishes its key. A producer's identity
-        is its Zenoh session's, which stamps its samples; a group started anew is a new session of the same run, or of
-        a run of its own once the first producer's process has gone. Such samples are left out and counted apart (:attr:`Input.foreign`), not taken for drops; from the first on,
-        every sample is looked at."""
-        stamp = zsample.timestamp
-        if stamp is None or zsample.attachment is None:  # a plain client's: no sequence, no claim to the stream
-            return False
-        zid = str(stamp.get_id())
-        run = source.producers.get(zid)
+        input takes (:meth:`~flowcore.producers.Stream.other_run`): another run of the pipeline, or another
+        program, that publishes its key. Such samples are left out and counted apart, not taken for drops; the
+        first of each other run's is said."""
+        run = source.other_run(zsample, self.context.run_of)
         if run is None:
-            run = source.producers[zid] = self.context.run_of(zid) or (
-                zid,
-                f"Zenoh session {zid} (no run of this pipeline)",
-            )
-        if (
-            source.producer is None
-            or run[0] == source.producer[0]
-            or (run not in source.foreign and self.context.run_of(source.producer_zid) is None)
-        ):
-            # its producer's process, or one of its run; or a new run's, the first having gone (a group started anew)
-            source.producer, source.producer_zid, source.checking = run, zid, False
             return False
-        source.checking = True
-        count = source.foreign.get(run, 0)
-        source.foreign[run] = count + 1
         self.stats.foreign += 1
-        if not count:
+        if source.foreign[run] == 1:
             self.report(
                 "foreign",
                 f"input '{source.port}' key '{source.key}' receives samples from two producers: "

@@ -214,6 +214,8 @@ class Runtime:
             return REFUSED
         if any(runner.stats.foreign and runner.node.spec.on_error != "skip" for runner in self.runners):
             return 1  # it took one run's samples of a key that another run publishes too: said, counted
+        if any(tap.foreign for tap in self.taps):
+            return 1  # its recorder, likewise, left another run's samples out of the recording
         if any(
             source.invalid_sent and self.context.senders[source.key][1] != "skip"
             for runner in self.runners
