@@ -1,6 +1,7 @@
-"""Whose samples of a key a reader takes when two producers publish it (:class:`Stream`): an input's, and a run's
-recorder's for the keys it subscribes to (:mod:`flowcore.tap`). Two runs that share a key would otherwise mix their
-streams in what the operator is handed, or in the recording, with nothing said."""
+"""Whose samples of a key a reader takes when two producers publish it (:class:`Stream`): an input's, and a
+recorder's for the keys it subscribes to (:class:`Streams`: a run's recorder, :mod:`flowcore.tap`, and ``flow
+record``'s). Two runs that share a key would otherwise mix their streams in what the operator is handed, or in the
+recording, with nothing said."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import zenoh
+
+NOBODY = "no run of this pipeline"  # what a Zenoh session that announces no run of the pipeline is
 
 
 @dataclass(slots=True, eq=False)
@@ -30,19 +33,20 @@ class Stream:
     """Another run that publishes its key -> its samples left out."""
 
     def other_run(
-        self, zsample: zenoh.Sample, run_of: Callable[[str], tuple[str, str] | None]
+        self, zsample: zenoh.Sample, run_of: Callable[[str], tuple[str, str] | None], nobody: str = NOBODY
     ) -> tuple[str, str] | None:
         """None when ``zsample`` is of the run whose stream is taken (or the first, or a plain client's); else the
         other run it is of (id, in words), its sample counted in :attr:`foreign`. ``run_of``: the run of a Zenoh
-        session's process (:func:`flowcore.runtime.runs.run_of`), None if there is none now. Looked at for the first sample and for one
-        out of sequence (:attr:`checking` says whether every one must be)."""
+        session's process (:func:`flowcore.runtime.runs.run_of`), None if there is none now; ``nobody``: what a
+        session of no run is, in words. Looked at for the first sample and for one out of sequence (:attr:`checking`
+        says whether every one must be)."""
         stamp = zsample.timestamp
         if stamp is None or zsample.attachment is None:
             return None
         zid = str(stamp.get_id())
         run = self.producers.get(zid)
         if run is None:
-            run = self.producers[zid] = run_of(zid) or (zid, f"Zenoh session {zid} (no run of this pipeline)")
+            run = self.producers[zid] = run_of(zid) or (zid, f"Zenoh session {zid} ({nobody})")
         if (
             self.producer is None
             or run[0] == self.producer[0]
@@ -54,3 +58,54 @@ class Stream:
         self.checking = True
         self.foreign[run] = self.foreign.get(run, 0) + 1
         return run
+
+
+class Streams:
+    """The keys a recorder subscribes to, each kept to one run's samples (a :class:`Stream` each): another run's are
+    left out, the first of them said to ``log`` and all counted for the report.
+
+    ``what`` names the recorder in its lines ("the recorder's process"); ``run_of`` and ``nobody`` as for
+    :meth:`Stream.other_run`."""
+
+    def __init__(
+        self,
+        what: str,
+        run_of: Callable[[str], tuple[str, str] | None],
+        log: Callable[[str], None] | None,
+        nobody: str = NOBODY,
+    ):
+        self.what, self.run_of, self.log, self.nobody = what, run_of, log, nobody
+        self.streams: dict[str, Stream] = {}
+        self._next_seq: dict[str, int] = {}  # key -> the sequence number of its stream's next sample
+
+    def left_out(self, key: str, zsample: zenoh.Sample, seq: int) -> bool:
+        """Whether the sample of ``key`` numbered ``seq`` is another run's than the one whose stream is taken
+        (looked at for the first and for one out of sequence, as an input does)."""
+        stream = self.streams.get(key) or self.streams.setdefault(key, Stream())
+        expected, self._next_seq[key] = self._next_seq.get(key, 0), seq + 1
+        if not (stream.checking or seq != expected):
+            return False
+        if (run := stream.other_run(zsample, self.run_of, self.nobody)) is None:
+            return False
+        if stream.foreign[run] == 1 and self.log is not None:
+            self.log(
+                f"{self.what}: key '{key}' has samples from two producers: {stream.producer[1]}, whose stream it "
+                f"takes, and {run[1]}; the second's are left out and counted. Two runs share the key: give one "
+                f"another namespace (flow run --namespace NAME)"
+            )
+        return True
+
+    @property
+    def count(self) -> int:
+        """The samples left out as another run's."""
+        return sum(sum(stream.foreign.values()) for stream in self.streams.values())
+
+    def lines(self) -> list[str]:
+        """A line for the report per key and other run whose samples were left out."""
+        return [
+            f"{self.what}: left out {count} sample{'s' * (count != 1)} on '{key}' of {run[1]}, which publishes the key "
+            f"too (it took "
+            f"{stream.producer[1]}'s)"
+            for key, stream in self.streams.items()
+            for run, count in stream.foreign.items()
+        ]

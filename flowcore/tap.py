@@ -12,7 +12,7 @@ publisher wait.
 - Keys published elsewhere (another group's process, a plain Zenoh client) come from a subscription of the
   pipeline's session. A tap given ``run_of`` (the recorder) takes each such key's samples of one run only, as an
   input does (:class:`~flowcore.producers.Stream`): another run's or program's that publishes the key too are
-  left out, said once and counted in its report (:attr:`TapProcess.foreign`).
+  left out, said once and counted in its report (:attr:`TapProcess.streams`).
 - A thread of its own writes what is left every ``FORWARD_EVERY_S``: the subscriptions' samples, and the
   unfinished frames of keys that publish slowly.
 
@@ -55,7 +55,7 @@ from typing import Callable, Iterator
 
 import zenoh
 
-from flowcore.producers import Stream
+from flowcore.producers import Streams
 from flowcore.wire import END, HEADER, header_of
 
 FRAME_SAMPLES = 256  # an operator's samples per frame: one write per 256 samples of a busy key
@@ -164,7 +164,6 @@ class TapProcess:
         self.failure: str | None = None  # why the tap stopped early (a full disk, a viewer that went away)
         self.final: dict = {}
         self._report, self._what, self._errors = report, what, errors
-        self._run_of, self._log = run_of, log
         self._keys = list(keys)
         self._open = set(until_ended)
         self._waits = bool(self._open)
@@ -193,9 +192,8 @@ class TapProcess:
             for index, key in enumerate(self._keys)
             if key not in local
         ]
-        self.streams = {index: Stream() for index, _ in self._channels} if run_of else {}
-        """Key index -> whose samples of that subscribed key it takes, and whose it left out."""
-        self._next_seq = dict.fromkeys(self.streams, 0)
+        self.streams = Streams(what, run_of, log) if run_of else None
+        """Whose samples of each subscribed key it takes, and whose it left out (given ``run_of``)."""
         self._forwarder = threading.Thread(target=self._forward, name=f"flowcore:{module}", daemon=True)
         self._watcher = threading.Thread(target=self._watch, name=f"flowcore:{module}:report", daemon=True)
 
@@ -254,11 +252,11 @@ class TapProcess:
             handover.flush()
         for index, subscriber in self._channels:
             headers, payloads = [], []
-            stream = self.streams.get(index)
+            key, streams = self._keys[index], self.streams
             try:
                 for zsample in iter(subscriber.try_recv, None):
                     header = header_of(zsample)  # a plain Zenoh client's sample gets a data header
-                    if stream is not None and self._foreign(index, stream, zsample, header):
+                    if streams is not None and streams.left_out(key, zsample, HEADER.unpack(header)[2]):
                         continue
                     headers.append(header)
                     payloads.append(zsample.payload.to_bytes())
@@ -268,25 +266,10 @@ class TapProcess:
                 self._frames.write(index, headers, payloads)
         return live
 
-    def _foreign(self, index: int, stream: Stream, zsample: zenoh.Sample, header: bytes) -> bool:
-        """Whether a sample of a subscribed key is another run's than the one whose stream the tap takes (looked at
-        for the first and for one out of sequence, as an input does); the first of each other run's is said."""
-        seq = HEADER.unpack(header)[2]
-        expected, self._next_seq[index] = self._next_seq[index], seq + 1
-        if not (stream.checking or seq != expected) or (run := stream.other_run(zsample, self._run_of)) is None:
-            return False
-        if stream.foreign[run] == 1:
-            self._log(
-                f"{self._what}: key '{self._keys[index]}' has samples from two producers: {stream.producer[1]}, "
-                f"whose stream it takes, and {run[1]}; the second's are left out and counted. Two runs share the "
-                f"key: give one another namespace (flow run --namespace NAME)"
-            )
-        return True
-
     @property
     def foreign(self) -> int:
         """The samples of subscribed keys it left out as another run's (:attr:`streams`)."""
-        return sum(sum(stream.foreign.values()) for stream in self.streams.values())
+        return self.streams.count if self.streams is not None else 0
 
     def close(self, timeout: float | None = 30.0) -> None:
         """Write what is left, tell the child to finish, and wait until it has (its file is complete)."""
@@ -305,15 +288,7 @@ class TapProcess:
 
     def report(self) -> str:
         """The child's report, and a line per other run whose samples of a key it left out."""
-        return "\n".join(
-            [self._report]
-            + [
-                f"{self._what}: left out {count} samples on '{self._keys[index]}' of {run[1]}, which publishes the "
-                f"key too (it took {stream.producer[1]}'s)"
-                for index, stream in self.streams.items()
-                for run, count in stream.foreign.items()
-            ]
-        )
+        return "\n".join([self._report] + (self.streams.lines() if self.streams is not None else []))
 
 
 # --- in the child ------------------------------------------------------------------------------------------

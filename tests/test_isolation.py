@@ -193,7 +193,7 @@ def test_a_recorder_given_a_keys_samples_by_a_second_producer_leaves_them_out_sa
     )
     [recorder] = recording_group.taps
     codes, intruder_zid = with_intruder(
-        router, namespace, producer, recording_group, lambda: recorder.streams[0].producer is not None
+        router, namespace, producer, recording_group, lambda: f"{namespace}/x" in recorder.streams.streams
     )
     assert codes == [0, 1], lines
     messages = recorded(path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import resource
 import signal
 import subprocess
@@ -287,6 +288,42 @@ def test_flow_record_duration_without_traffic_and_bad_key_expression(tmp_path, n
     assert process.wait(10) == 2
     assert "flow record: cannot record: 'a//b' is not a valid Zenoh key expression" in process.stderr.read()
     assert not (tmp_path / "bad.mcap").exists()
+
+
+def test_flow_record_of_a_key_that_a_run_publishes_leaves_a_second_producers_samples_out_says_so_and_exits_1(
+    tmp_path, namespace
+):
+    """A program puts a flowcore sample on the key a run publishes: the recording holds the run's stream alone,
+    with no loss made up of the other's sequence number, and the command names both."""
+    out = tmp_path / "two.mcap"
+    process = flow("record", f"{namespace}/**", "-o", str(out), stderr=subprocess.PIPE)
+    started(process)
+    said: list[str] = []
+    reader = threading.Thread(target=lambda: said.extend(iter(process.stderr.readline, "")), daemon=True)
+    reader.start()
+    run = Runtime(load_text(tmp_path, generator_pipeline(namespace, count=100000, realtime=", realtime: true")))
+    running = threading.Thread(target=run.run)
+    running.start()
+    other = bus.open_session()
+    try:
+        assert wait_for(lambda: len(list(read(partial_of(out)))) >= 10, 10)  # the run's stream is the one it takes
+        put(scalar_publisher(other, f"{namespace}/x"), 7, value=99.0)
+        assert wait_for(lambda: any("has samples from two producers" in line for line in said), 10), said
+    finally:
+        process.send_signal(signal.SIGINT)
+        run.stop()
+        running.join(10)
+    assert process.wait(10) == 1
+    reader.join(10)
+    other_zid = str(other.zid())
+    other.close()
+    err = "".join(said)
+    values = [json.loads(m.payload)["value"] for m in read(out) if m.key == f"{namespace}/x"]
+    assert values == [seq / 99999 for seq in range(len(values))], values  # one ramp, none of the other's
+    assert f"the recorder: key '{namespace}/x' has samples from two producers: run " in err, err
+    assert f", whose stream it takes, and Zenoh session {other_zid} (no flowcore run)" in err, err
+    assert re.search(rf"recorder: \d+ samples on 2 keys to {re.escape(str(out))}, 0 lost", err), err
+    assert f"the recorder: left out 1 sample on '{namespace}/x' of Zenoh session {other_zid}" in err, err
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])

@@ -148,7 +148,14 @@ def cmd_record(args) -> int:
         "recorder": {"command": "flow record", "keys": " ".join(args.keyexpr)},
     }
     try:
-        recorder = Recorder(session, args.output, args.keyexpr, limit=args.count, metadata=metadata)
+        recorder = Recorder(
+            session,
+            args.output,
+            args.keyexpr,
+            limit=args.count,
+            metadata=metadata,
+            log=lambda line: print(line, file=sys.stderr, flush=True),
+        )
     except RecordingError as error:
         print(f"flow record: {error}", file=sys.stderr)
         session.close()
@@ -166,7 +173,8 @@ def cmd_record(args) -> int:
     recorder.close()
     session.close()
     print(recorder.report(), file=sys.stderr)
-    return FAILED if recorder.failure else OK  # a full disk: what was taken is kept, but the command failed
+    # a full disk, or another run's samples left out of a key: what was taken is kept, but the command failed
+    return FAILED if recorder.failure or recorder.foreign else OK
 
 
 def add_commands(sub) -> None:

@@ -7,11 +7,12 @@ import threading
 import time
 from itertools import islice
 from pathlib import Path
-from typing import Iterable
+from typing import Callable, Iterable
 
 import zenoh
 
 from flowcore import bus
+from flowcore.producers import Streams
 from flowcore.recorder.tracks import Track, open_writer, report_of
 from flowcore.recording import RecordingError
 from flowcore.wire import DATA, END, received, type_of_encoding
@@ -26,7 +27,10 @@ class Recorder:
 
     ``types`` gives the message type of keys whose samples carry no flowcore encoding (a pipeline's external
     keys); ``until_ended`` lists keys after whose end of stream the recorder finishes by itself; ``limit``
-    stops it after that many samples. It is subscribed when the constructor returns; :meth:`start` starts
+    stops it after that many samples. Each key is recorded from one run only, the first whose samples it gets:
+    another run's (or another program's that numbers its samples as flowcore does) are left out, said to ``log``
+    and counted in its report (:attr:`foreign`); a run is known by the tokens of ``flow run``'s processes
+    (:mod:`flowcore.runtime.runs`), of whichever pipeline. It is subscribed when the constructor returns; :meth:`start` starts
     its thread, :meth:`close` stops it (what is queued is still written) and finishes the file.
     """
 
@@ -43,8 +47,14 @@ class Recorder:
         metadata: dict[str, dict[str, str]] | None = None,
         queue_size: int = QUEUE_SIZE,
         flush_interval_s: float = 1.0,
+        log: Callable[[str], None] | None = None,
     ):
+        from flowcore.runtime.runs import run_of  # the runtime imports the recorder
+
         self.path = Path(path)
+        self._streams = Streams(
+            "the recorder", lambda zid: run_of(session, "@flowcore/**", zid), log, nobody="no flowcore run"
+        )
         expressions = [_key_expr(expression) for expression in key_exprs]
         self._types = types or {}
         self._open = set(until_ended)
@@ -152,6 +162,8 @@ class Recorder:
                 continue  # another of our key expressions matches it too: that subscription records it
             expected = track.next_seq  # a plain Zenoh client's sample, numbered none, gets this one: no loss
             kind, time_ns, seq, _ = received(zsample, expected)
+            if self._streams.left_out(key, zsample, seq):
+                continue
             if seq != expected:
                 track.follow(seq)
             else:
@@ -191,6 +203,11 @@ class Recorder:
     # --- what happened ----------------------------------------------------------------------------
 
     @property
+    def foreign(self) -> int:
+        """Samples left out as another run's than the one whose stream of their key it records."""
+        return self._streams.count
+
+    @property
     def lost(self) -> int:
         """Samples that never reached the recorder (sequence gaps); 0 when every publisher blocks."""
         return sum(track.lost for track in self._tracks.values())
@@ -201,7 +218,8 @@ class Recorder:
 
     def report(self) -> str:
         """What was recorded, lost and refused, for the end of a run."""
-        return report_of(self.path, self._tracks.values(), self.failure, self._open)
+        lines = [report_of(self.path, self._tracks.values(), self.failure, self._open), *self._streams.lines()]
+        return "\n".join(lines)
 
 
 def _key_expr(expression: str) -> zenoh.KeyExpr:
