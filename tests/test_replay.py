@@ -15,7 +15,7 @@ import pytest
 import zenoh
 from test_recording import write_ros2_bag
 
-from conftest import load_text, run
+from conftest import load_text, run, unavailable
 from flowcore import Operator, Params, bus, cli, messages, registry
 from flowcore.pipeline import PipelineError
 from flowcore.recording import RecordingError, RecordingWriter, inspect, read
@@ -410,6 +410,40 @@ def test_flow_replay_publishes_the_recording_for_outside_subscribers(tmp_path, n
     subscriber.undeclare()
     session.close()
     assert got == [(m.key, "application/json;Scalar", m.payload) for m in read(source, [f"{namespace}/arm/a"])]
+
+
+def test_a_second_flow_replay_beside_one_running_is_refused_in_one_line_with_exit_2(tmp_path, namespace):
+    """Every `flow replay` is a run of one pipeline, so a second beside one running is refused, as a second `flow
+    run` is: one line naming the running replay, with no advice of a `flow run --namespace` it cannot take. Both
+    run in a network namespace of their own, where the first is the only process that can hold the rendezvous
+    (another program's session there, going away, would leave the two apart)."""
+    if os.geteuid() != 0:
+        unavailable("a network namespace of its own needs root")
+    first_file, second_file = tmp_path / "first.mcap", tmp_path / "second.mcap"
+    for path, key in ((first_file, "arm"), (second_file, "other")):  # recordings of keys of their own
+        with RecordingWriter(path) as recording:
+            for i in range(100):
+                recording.write(f"{namespace}/{key}", "Scalar", messages.encode({"value": i}), i * MS)
+    flow_command = f"{sys.executable} -m flowcore.cli"
+    script = f"""
+        ip link set lo up
+        {flow_command} replay {first_file} --loop --quiet 2> first.err &
+        first=$!
+        echo $first > first.pid
+        tries=0  # until the first replay listens on the rendezvous, its run announced as it opened its session
+        until ss -ltn | grep -q '127.0.0.1:7447 ' || [ $tries -ge 3000 ]; do tries=$((tries + 1)); done
+        {flow_command} replay {second_file} --quiet 2> second.err
+        echo $? > second.code
+        kill -TERM $first  # not Ctrl-C's SIGINT, which a script's background commands ignore
+        wait $first
+    """
+    done = subprocess.run(["unshare", "--net", "sh", "-c", script], cwd=tmp_path, env=ENV, timeout=120)
+    if done.returncode and not (tmp_path / "second.code").exists():
+        unavailable(f"this machine does not allow network namespaces (unshare --net exited {done.returncode})")
+    err, first_pid = (tmp_path / "second.err").read_text(), (tmp_path / "first.pid").read_text().strip()
+    assert (tmp_path / "second.code").read_text().strip() == "2", (err, (tmp_path / "first.err").read_text())
+    assert err.startswith("flow replay: pipeline 'replay' (no namespace) is running already: run ")
+    assert f"(process {first_pid} on " in err and "--namespace" not in err and len(err.splitlines()) == 1, err
 
 
 def test_flow_replay_inspect_and_recover_refuse_bad_files_with_exit_2(tmp_path):

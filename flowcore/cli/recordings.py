@@ -23,6 +23,7 @@ INSPECT_CODES = (
 
 def cmd_replay(args) -> int:
     from flowcore.runtime import run_pipeline
+    from flowcore.runtime.runs import RunConflict
 
     params = {"path": args.file, "rate": args.rate, "loop": args.loop, "start_s": args.start}
     if args.keys:
@@ -44,6 +45,9 @@ def cmd_replay(args) -> int:
         return INVALID
     try:
         return run_pipeline(loaded, summary=not args.quiet)
+    except RunConflict as error:  # another `flow replay` runs: every replay is a run of this one pipeline
+        print(f"flow replay: {error}", file=sys.stderr)
+        return INVALID
     except bus.BusError as error:
         print(error, file=sys.stderr)
         return FAILED

@@ -30,6 +30,7 @@ import re
 import socket
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import zenoh
 
@@ -243,8 +244,12 @@ class Announcement:
                 for run, processes in runs.items()
             )
             + ". A second run on the same keys would mix its streams with that run's; nothing was started. "
-            f"Wait for it to end (`flow ps` shows what runs), or run this one apart under another namespace: "
-            f"`flow run {self.pipeline.path} --namespace {other}`"
+            "Wait for it to end (`flow ps` shows what runs)"
+            + (
+                f", or run this one apart under another namespace: `flow run {self.pipeline.path} --namespace {other}`"
+                if Path(self.pipeline.path).is_file()
+                else ""  # a command's own pipeline (`flow replay`'s), which no --namespace moves
+            )
         )
 
     def close(self) -> None:
