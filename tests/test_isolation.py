@@ -10,6 +10,7 @@ import threading
 from pathlib import Path
 
 import orjson
+import pytest
 from test_groups import FLOW, ROOT, Spawned, recorded, three_groups
 
 from conftest import client_of, load_text, meeting_at, run_groups, wait_for
@@ -36,6 +37,23 @@ def exact(err: str, count: int) -> None:
 
 def live(tmp_path: Path, namespace: str, recording: Path, count: int = 200) -> Path:
     return three_groups(tmp_path, namespace, recording, count=count, source=", rate_hz: 100, realtime: true")
+
+
+def generating(tmp_path: Path, namespace: str, router: str, name: str, other: str, record: Path | None = None):
+    """A pipeline meeting at ``router``: group sensors' generator of 100 Scalars at 50 Hz on x, and ``other``, an
+    operator (a YAML flow mapping) of group main; recording x to ``record``, if given."""
+    return load_text(
+        tmp_path,
+        textwrap.dedent(f"""\
+        name: {name}
+        namespace: {namespace}
+        {f"record: {{path: {record}, keys: [x]}}" if record else ""}
+        {meeting_at(router)}
+        operators:
+          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 100, rate_hz: 50, realtime: true}}, outputs: {{out: x}}}}
+          - {other}
+        """),
+    )
 
 
 def with_intruder(router: str, namespace: str, producer: Runtime, other: Runtime, ready) -> tuple[list[int], str]:
@@ -137,16 +155,8 @@ def test_an_input_given_a_keys_samples_by_a_second_producer_leaves_them_out_says
 ):
     """A program of its own puts flowcore samples on the key the pipeline's generator publishes: the consumer takes
     the generator's 100, counts the 5 others apart (not as drops), names both producers, and its run exits 1."""
-    pipe = load_text(
-        tmp_path,
-        textwrap.dedent(f"""\
-        name: shared
-        namespace: {namespace}
-        {meeting_at(router)}
-        operators:
-          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 100, rate_hz: 50, realtime: true}}, outputs: {{out: x}}}}
-          - {{name: sink, type: test_collect, group: main, inputs: {{a: x}}}}
-        """),
+    pipe = generating(
+        tmp_path, namespace, router, "shared", "{name: sink, type: test_collect, group: main, inputs: {a: x}}"
     )
     lines: list[str] = []
     producer, consumer = Runtime(pipe, ["sensors"], log=lambda line: None), Runtime(pipe, ["main"], log=lines.append)
@@ -174,18 +184,8 @@ def test_a_recorder_given_a_keys_samples_by_a_second_producer_leaves_them_out_sa
     program's 5, nor a loss their sequence numbers would have made up; the report names the other producer, and
     the run exits 1."""
     path = tmp_path / "recorded.mcap"
-    pipe = load_text(
-        tmp_path,
-        textwrap.dedent(f"""\
-        name: shared
-        namespace: {namespace}
-        record: {{path: {path}, keys: [x]}}
-        {meeting_at(router)}
-        operators:
-          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 100, rate_hz: 50, realtime: true}}, outputs: {{out: x}}}}
-          - {{name: tick, type: generator, group: main, params: {{message: Scalar, count: 1}}, outputs: {{out: z}}}}
-        """),
-    )
+    tick = "{name: tick, type: generator, group: main, params: {message: Scalar, count: 1}, outputs: {out: z}}"
+    pipe = generating(tmp_path, namespace, router, "shared", tick, record=path)
     lines: list[str] = []
     producer, recording_group = (
         Runtime(pipe, ["sensors"], log=lambda line: None),
@@ -203,3 +203,33 @@ def test_a_recorder_given_a_keys_samples_by_a_second_producer_leaves_them_out_sa
     report = "\n".join(recording_group.summary_lines())
     assert f"recorder: 100 samples on 1 key to {path}, 0 lost" in report, report
     assert f"left out 5 samples on '{namespace}/x' of Zenoh session {intruder_zid} (no run of this pipeline)" in report
+
+
+def test_the_command_a_refusal_advises_runs_beside_the_first_run_and_records_apart(tmp_path, namespace, router):
+    """The refusal's advice, run as it is written, from where the refused run was started: the second run goes
+    beside the first, under the other namespace, its recording another file than the pipeline's `record:` one,
+    which the first still writes."""
+    first_recording = tmp_path / "first.mcap"
+    sink = "{name: sink, type: print, group: main, params: {every: 1000}, inputs: {in: x}}"
+    pipe = generating(tmp_path, namespace, router, "advised", sink, record=first_recording)
+    first = Runtime(pipe, log=lambda line: None)
+    running = threading.Thread(target=first.run)
+    running.start()
+    try:
+        try:
+            Runtime(pipe, log=lambda line: None).stop()
+        except RunConflict as error:
+            refusal = str(error)
+        else:
+            pytest.fail("a second run beside the first was not refused")
+        advice = re.search(r"`(flow run [^`]+)`", refusal.split("nothing was started")[1])
+        assert advice, refusal
+        second = subprocess.run(
+            [*FLOW, *advice[1].split()[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=60
+        )
+    finally:
+        first.stop()
+        running.join(30)
+    assert second.returncode == 0, (advice[1], second.stderr)
+    assert {key for key, _, _ in recorded(tmp_path / f"{namespace}2.mcap")} == {f"{namespace}2/x"}
+    assert {key for key, _, _ in recorded(first_recording)} == {f"{namespace}/x"}  # the first's, apart

@@ -246,7 +246,8 @@ class Announcement:
             + ". A second run on the same keys would mix its streams with that run's; nothing was started. "
             "Wait for it to end (`flow ps` shows what runs)"
             + (
-                f", or run this one apart under another namespace: `flow run {self.pipeline.path} --namespace {other}`"
+                f", or run this one apart under another namespace: `flow run {self.pipeline.path} --namespace {other}"
+                + (f" --record {other}.mcap`, its recording another file than the first's" if spec.record else "`")
                 if Path(self.pipeline.path).is_file()
                 else ""  # a command's own pipeline (`flow replay`'s), which no --namespace moves
             )
