@@ -6,10 +6,16 @@ mid-look), and learn of the pipeline's processes only through it, peer by peer."
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 
 from test_groups import FLOW, ROOT, Spawned, start_router, three_groups
+
+from conftest import load_text, meeting_at
+from flowcore import messages
+from flowcore.recording import RecordingWriter
+from flowcore.runtime import Runtime
 
 
 def flow(*words: str) -> subprocess.CompletedProcess:
@@ -75,3 +81,37 @@ def test_info_of_a_key_nobody_has_says_so():
         result.returncode == 1
         and "no operator of a running flowcore pipeline publishes or takes nobody/here" in result.stderr
     ), result.stderr
+
+
+def test_ps_and_info_show_a_replay_which_names_its_ports_after_the_keys_it_plays(tmp_path, namespace, router):
+    """`flow replay`'s pipeline, one replay operator whose outputs are the recorded keys: its port names hold a '/'
+    as its keys do, and its operator was missing from `flow ps` and from the producers of the key `flow info`
+    gave."""
+    source = tmp_path / "played.mcap"
+    with RecordingWriter(source) as recording:
+        recording.write(f"{namespace}/arm/a", "Scalar", messages.encode({"value": 1}), 1)
+    replay = load_text(
+        tmp_path,
+        f"""
+name: replay
+{meeting_at(router)}
+operators:
+  - {{name: replay, type: replay, params: {{path: {source}}}}}
+""",
+    )
+    run = Runtime(replay, log=lambda line: None)  # announced once constructed
+    try:
+        listed = flow("ps", "--connect", router)
+        key = flow("info", f"{namespace}/arm/a", "--connect", router)
+    finally:
+        run.stop()
+    row = next(line.split() for line in listed.stdout.splitlines() if line.split()[:1] == ["replay"])
+    assert row[3:5] == ["main", str(os.getpid())] and row[6] == "replay", listed.stdout
+    assert key.returncode == 0, key.stderr
+    assert key.stdout.splitlines()[:4] == [
+        f"key: {namespace}/arm/a",
+        "type: Scalar",
+        "producers (1):",
+        f"  operator 'replay' port '{namespace}/arm/a': pipeline replay (namespace -), group main, process "
+        f"{os.getpid()} on {key.stdout.split(' on ')[1].split(',')[0]}, run {row[2]}",
+    ], key.stdout

@@ -18,8 +18,8 @@ wildcard subscribers of the pipeline's keys do not see:
 - ``process/RUN/ROLE/ZID/PID/HOST/GROUPS``: a process of run RUN (ROLE ``supervisor`` or ``group``), its Zenoh
   session id, process id, host and the groups it runs (comma-separated);
 - ``io/ZID/OPERATOR/DIRECTION/PORT/TYPE/KEY``: an operator's port (DIRECTION ``in`` or ``out``) of that session, its
-  message type (``any`` for ``*``) and its full key, each ``/`` of it written ``%2F`` (:func:`key_chunk`); the
-  a run's recorder's inputs too, as operator :data:`RECORDER`'s (:func:`announce_recorder`).
+  message type (``any`` for ``*``) and its full key, each ``/`` of the port and the key written ``%2F``
+  (:func:`key_chunk`: a replay's ports are named after the keys it plays); a run's recorder's inputs too, as operator :data:`RECORDER`'s (:func:`announce_recorder`).
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def io_token(presence_prefix: str, zid: str, operator: str, direction: str, port
     """The key of the ``io`` token of ``operator``'s ``port`` (``direction`` in or out) in the Zenoh session
     ``zid``: its message type (``*``, any) and its full key, under the pipeline's ``presence_prefix``."""
     type_chunk = "any" if type_name == "*" else type_name
-    return f"{presence_prefix}/{IO}/{zid}/{operator}/{direction}/{port}/{type_chunk}/{key_chunk(key)}"
+    return f"{presence_prefix}/{IO}/{zid}/{operator}/{direction}/{key_chunk(port)}/{type_chunk}/{key_chunk(key)}"
 
 
 def announce_recorder(session: zenoh.Session, pipeline: Pipeline, types: dict[str, str]) -> list:
@@ -150,9 +150,8 @@ def parse(key_expr: str) -> Process | Port | None:
                 return Process(prefix, run, role, zid, pid, host, tuple(groups.split(",")))
             if kind == IO:
                 zid, operator, direction, port, type_name, key = fields
-                return Port(
-                    prefix, zid, operator, direction, port, "*" if type_name == "any" else type_name, chunk_key(key)
-                )
+                type_name = "*" if type_name == "any" else type_name
+                return Port(prefix, zid, operator, direction, chunk_key(port), type_name, chunk_key(key))
     return None
 
 
