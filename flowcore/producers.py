@@ -39,19 +39,23 @@ class Stream:
         other run it is of (id, in words), its sample counted in :attr:`foreign`. ``run_of``: the run of a Zenoh
         session's process (:func:`flowcore.runtime.runs.run_of`), None if there is none now; ``nobody``: what a
         session of no run is, in words. Looked at for the first sample and for one out of sequence (:attr:`checking`
-        says whether every one must be)."""
+        says whether every one must be). A sample that no look can place, its session closed (the run is stopping),
+        is taken as it would have been without the check, not lost."""
         stamp = zsample.timestamp
         if stamp is None or zsample.attachment is None:
             return None
         zid = str(stamp.get_id())
-        run = self.producers.get(zid)
-        if run is None:
-            run = self.producers[zid] = run_of(zid) or (zid, f"Zenoh session {zid} ({nobody})")
-        if (
-            self.producer is None
-            or run[0] == self.producer[0]
-            or (run not in self.foreign and run_of(self.producer_zid) is None)
-        ):
+        try:
+            run = self.producers.get(zid) or run_of(zid) or (zid, f"Zenoh session {zid} ({nobody})")
+            self.producers[zid] = run
+            took = (
+                self.producer is None
+                or run[0] == self.producer[0]
+                or (run not in self.foreign and run_of(self.producer_zid) is None)
+            )
+        except zenoh.ZError:
+            return None
+        if took:
             # its producer's process, or one of its run; or a new run's, the first having gone (a group started anew)
             self.producer, self.producer_zid, self.checking = run, zid, False
             return None
