@@ -355,7 +355,8 @@ def run(
         Where the run's lines go (stderr by default).
 
     Raises :class:`~flowcore.pipeline.PipelineError` and :class:`RunRefused` before anything starts;
-    :class:`~flowcore.runtime.runs.RunConflict` when another run of the pipeline runs on the same keys.
+    :class:`~flowcore.runtime.runs.RunConflict` when another run of the pipeline runs on the same keys, or a run
+    of another pipeline publishes one of its keys.
     """
     from flowcore.runtime.process import run_to_end
 

@@ -3,6 +3,7 @@ stays apart, and an input that receives a key's samples from a second producer s
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import textwrap
@@ -15,6 +16,7 @@ from test_groups import FLOW, ROOT, Spawned, recorded, three_groups
 
 from conftest import client_of, load_text, meeting_at, run_groups, wait_for
 from flowcore import bus
+from flowcore.recording import RecordingWriter
 from flowcore.runtime import Runtime
 from flowcore.runtime.runs import RunConflict
 from flowcore.wire import DATA, HEADER
@@ -39,15 +41,18 @@ def live(tmp_path: Path, namespace: str, recording: Path, count: int = 200) -> P
     return three_groups(tmp_path, namespace, recording, count=count, source=", rate_hz: 100, realtime: true")
 
 
-def generating(tmp_path: Path, namespace: str, router: str, name: str, other: str, record: Path | None = None):
+def generating(
+    tmp_path: Path, namespace: str, router: str, name: str, other: str, record: Path | None = None, extra: str = ""
+):
     """A pipeline meeting at ``router``: group sensors' generator of 100 Scalars at 50 Hz on x, and ``other``, an
-    operator (a YAML flow mapping) of group main; recording x to ``record``, if given."""
+    operator (a YAML flow mapping) of group main; recording x to ``record``, if given; ``extra``, a line more."""
     return load_text(
         tmp_path,
         textwrap.dedent(f"""\
         name: {name}
         namespace: {namespace}
         {f"record: {{path: {record}, keys: [x]}}" if record else ""}
+        {extra}
         {meeting_at(router)}
         operators:
           - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 100, rate_hz: 50, realtime: true}}, outputs: {{out: x}}}}
@@ -233,3 +238,36 @@ def test_the_command_a_refusal_advises_runs_beside_the_first_run_and_records_apa
     assert second.returncode == 0, (advice[1], second.stderr)
     assert {key for key, _, _ in recorded(tmp_path / f"{namespace}2.mcap")} == {f"{namespace}2/x"}
     assert {key for key, _, _ in recorded(first_recording)} == {f"{namespace}/x"}  # the first's, apart
+
+
+def test_a_run_that_would_publish_a_key_another_pipeline_publishes_is_refused_naming_it(tmp_path, namespace, router):
+    """A copy of a running pipeline under another name, and a replay of its recording: each would publish the
+    running one's key x, and is refused before it starts, naming the operator and run that publish it. A replay of
+    the key it takes from outside (its external y) is what a replay is for, and goes."""
+    sinks = "{name: sink, type: print, group: main, inputs: {in: x}}"
+    sinks += "\n          - {name: outside, type: print, group: main, inputs: {in: y}}"  # as the template's lines
+    live = generating(tmp_path, namespace, router, "live", sinks, extra="external: {y: Scalar}")
+    copy = generating(tmp_path, namespace, router, "copy", "{name: other, type: print, inputs: {in: x}}")
+    played = tmp_path / "played.mcap"
+    with RecordingWriter(played) as recording:
+        for key in ("x", "y"):
+            recording.write(f"{namespace}/{key}", "Scalar", b'{"value": 1.0}', 1)
+
+    def replay(key: str):
+        params = f"{{path: {played}, keys: [{namespace}/{key}]}}"
+        text = f"name: replay\n{meeting_at(router)}\noperators:\n  - {{name: replay, type: replay, params: {params}}}\n"
+        return load_text(tmp_path, text, "replay.yaml")
+
+    running = Runtime(live, log=lambda line: None)
+    try:
+        for second in (copy, replay("x")):
+            with pytest.raises(RunConflict) as refused:
+                Runtime(second, log=lambda line: None).stop()
+            assert re.match(
+                rf"key {namespace}/x is published already by operator 'gen' of pipeline 'live' \(run \S+, group "
+                rf"main,sensors \(process {os.getpid()} on \S+\)\)\. A second run on the same keys would mix",
+                str(refused.value),
+            ), refused.value
+        Runtime(replay("y"), log=lambda line: None).stop()
+    finally:
+        running.stop()

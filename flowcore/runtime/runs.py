@@ -10,7 +10,9 @@ process, before it opens a recording or starts an operator, says which groups it
 looks for another run's process that runs one of them; if one started earlier, this run is refused, saying what
 runs and how to run both (``flow run P --namespace NAME``, :func:`in_namespace`: every key under another
 namespace). Each operator's ports are announced too (``io`` tokens: port, message type, key), for
-:mod:`flowcore.discover`.
+:mod:`flowcore.discover`, and for the same look across pipelines: a run that would publish a key an earlier run of
+any pipeline publishes (a copy of the pipeline under another name, a ``flow replay`` of its recording) is refused
+too.
 
 The tokens, under the pipeline's presence prefix ``@flowcore/NAMESPACE/NAME`` (:func:`presence_prefix`), which
 wildcard subscribers of the pipeline's keys do not see:
@@ -179,13 +181,19 @@ class Announcement:
         self.presence_prefix = presence_prefix(pipeline)
         self.tokens: list = []
         self.earlier: dict[str, Process] = {}  # token key -> a process of an earlier run that runs one of the groups
+        self.published = {
+            key for node in pipeline.nodes if node.spec.group in self.groups for key in node.output_keys.values()
+        }
+        self.processes: dict[str, Process] = {}  # token key -> a process of any pipeline, for the ports' runs
+        self.producers: dict[str, Port] = {}  # token key -> an output port on a key published here (ours too)
 
     def claim(self) -> None:
         """Declare the tokens, then refuse (:class:`RunConflict`) if an earlier run of the pipeline runs one of
-        these groups. A new session meets the others' tokens over links it makes as it learns of them, within
-        milliseconds: it looks for SETTLE_S, and goes on watching (:attr:`conflict`). Declared first and looked
-        after, two runs started at once cannot both miss each other: each one's look reaches the other after its
-        token."""
+        these groups, or an earlier run of any pipeline publishes one of the keys they publish (a copy of the
+        pipeline under another name, a ``flow replay`` of its recording). A new session meets the others' tokens
+        over links it makes as it learns of them, within milliseconds: it looks for SETTLE_S, and goes on watching
+        (:attr:`conflict`). Declared first and looked after, two runs started at once cannot both miss each other:
+        each one's look reaches the other after its token."""
         liveliness, zid = self.session.liveliness(), str(self.session.zid())
         process = f"{self.run}/{self.role}/{zid}/{os.getpid()}/{_host()}/{','.join(self.groups)}"
         self.tokens.append(liveliness.declare_token(f"{self.presence_prefix}/{PROCESS}/{process}"))
@@ -200,11 +208,11 @@ class Announcement:
                     for port, key in keys.items():
                         token = io_token(self.presence_prefix, zid, node.name, direction, port, types[port], key)
                         self.tokens.append(liveliness.declare_token(token))
-        processes = f"{self.presence_prefix}/{PROCESS}/**"
-        self.tokens.append(liveliness.declare_subscriber(processes, self._token, history=True))
+        everything = "@flowcore/**"  # every pipeline's processes and ports
+        self.tokens.append(liveliness.declare_subscriber(everything, self._token, history=True))
         deadline = time.monotonic() + SETTLE_S
-        while not self.earlier and time.monotonic() < deadline:
-            for reply in self.session.liveliness().get(processes, timeout=LOOK_TIMEOUT_S):
+        while self.conflict is None and time.monotonic() < deadline:
+            for reply in self.session.liveliness().get(everything, timeout=LOOK_TIMEOUT_S):
                 if reply.ok is not None:
                     self._token(reply.ok)
             time.sleep(0.01)
@@ -213,36 +221,64 @@ class Announcement:
             raise RunConflict(conflict)
 
     def _token(self, token: zenoh.Sample) -> None:
-        """(Zenoh's thread, or the claim's) a process token came or went: note one of an earlier run that runs one
-        of these groups while it is there."""
+        """(Zenoh's thread, or the claim's) a token came or went: note, while it is there, a process of an earlier
+        run of the pipeline that runs one of these groups; every process; and each port that publishes one of
+        these groups' keys (:attr:`conflict` leaves out those of this run)."""
         key = str(token.key_expr)
-        process = parse(key)
+        found = parse(key)
         if token.kind == zenoh.SampleKind.DELETE:
-            self.earlier.pop(key, None)
-        elif isinstance(process, Process) and process.run < self.run and set(process.groups) & set(self.groups):
-            self.earlier[key] = process
+            for noted in (self.earlier, self.processes, self.producers):
+                noted.pop(key, None)
+        elif isinstance(found, Process):
+            self.processes[key] = found
+            if found.pipeline == self.presence_prefix and found.run < self.run and set(found.groups) & set(self.groups):
+                self.earlier[key] = found
+        elif isinstance(found, Port) and found.direction == "out" and found.key in self.published:
+            self.producers[key] = found
 
     @property
     def conflict(self) -> str | None:
-        """Why this run may not go on (an earlier run of one of its groups is there), or None."""
+        """Why this run may not go on (an earlier run of one of its groups is there, or one that publishes one of
+        its keys), or None."""
         earlier = sorted(dict(self.earlier).values(), key=lambda process: (process.run, process.role != "supervisor"))
-        return self._refusal(earlier) if earlier else None
+        if earlier:
+            return self._refusal(self._running(earlier))
+        processes = {(process.pipeline, process.zid): process for process in dict(self.processes).values()}
+        clashes = sorted(
+            (
+                (port.key, port, process)
+                for port in dict(self.producers).values()
+                if (process := processes.get((port.pipeline, port.zid))) is not None and process.run < self.run
+            ),
+            key=lambda clash: clash[0],
+        )
+        return self._refusal(self._publishing(clashes)) if clashes else None
 
-    def _refusal(self, earlier: list[Process]) -> str:
+    def _running(self, earlier: list[Process]) -> str:
         spec = self.pipeline.spec
         where = f"namespace '{spec.namespace}'" if spec.namespace else "no namespace"
-        other = f"{spec.namespace or spec.name}2"
         runs: dict[str, list[Process]] = {}
         for process in earlier:
             runs.setdefault(process.run, []).append(process)
+        return f"pipeline '{spec.name}' ({where}) is running already: " + "; ".join(
+            f"run {run}, started {max(0.0, time.time() - processes[0].started):.0f} s ago, "
+            + ", ".join(process.describe() for process in processes)
+            for run, processes in runs.items()
+        )
+
+    @staticmethod
+    def _publishing(clashes: list[tuple[str, Port, Process]]) -> str:
+        return "; ".join(
+            f"key {key} is published already by operator '{port.operator}' of pipeline "
+            f"'{port.pipeline.rsplit('/', 1)[1]}' (run {process.run}, {process.describe()})"
+            for key, port, process in clashes
+        )
+
+    def _refusal(self, what: str) -> str:
+        spec = self.pipeline.spec
+        other = f"{spec.namespace or spec.name}2"
         return (
-            f"pipeline '{spec.name}' ({where}) is running already: "
-            + "; ".join(
-                f"run {run}, started {max(0.0, time.time() - processes[0].started):.0f} s ago, "
-                + ", ".join(process.describe() for process in processes)
-                for run, processes in runs.items()
-            )
-            + ". A second run on the same keys would mix its streams with that run's; nothing was started. "
+            what + ". A second run on the same keys would mix its streams with that run's; nothing was started. "
             "Wait for it to end (`flow ps` shows what runs)"
             + (
                 f", or run this one apart under another namespace: `flow run {self.pipeline.path} --namespace {other}"
