@@ -31,6 +31,8 @@ class Stream:
     """Zenoh session id -> the run of the process it is."""
     foreign: dict[tuple[str, str], int] = field(default_factory=dict, init=False)
     """Another run that publishes its key -> its samples left out."""
+    replaced: set[tuple[str, str]] = field(default_factory=set, init=False)
+    """The producers whose stream gave way to another's, taken for gone: one that sends again had not gone."""
 
     def other_run(
         self, zsample: zenoh.Sample, run_of: Callable[[str], tuple[str, str] | None], nobody: str = NOBODY
@@ -48,20 +50,34 @@ class Stream:
         try:
             run = self.producers.get(zid) or run_of(zid) or (zid, f"Zenoh session {zid} ({nobody})")
             self.producers[zid] = run
-            took = (
-                self.producer is None
-                or run[0] == self.producer[0]
-                or (run not in self.foreign and run_of(self.producer_zid) is None)
-            )
+            if (
+                self.producer is not None
+                and run[0] != self.producer[0]
+                and run not in self.foreign
+                and run not in self.replaced
+            ):
+                self._look_again(run_of)  # a second producer: is the first still there, and whose is it?
         except zenoh.ZError:
             return None
-        if took:
+        if self.producer is None or run[0] == self.producer[0]:
             # its producer's process, or one of its run; or a new run's, the first having gone (a group started anew)
             self.producer, self.producer_zid, self.checking = run, zid, False
             return None
         self.checking = True
         self.foreign[run] = self.foreign.get(run, 0) + 1
         return run
+
+    def _look_again(self, run_of: Callable[[str], tuple[str, str] | None]) -> None:
+        """Look at the producer whose stream is taken once more: one whose run an earlier look missed (its token
+        was not there yet) is its run's from now on; one of no run now (a run's process that has gone, a group
+        started anew by hand, or a program, which no token tells gone) gives way (None: the next producer's stream
+        is taken), and if it sends again it is a second producer."""
+        current = run_of(self.producer_zid)
+        if current is not None:
+            self.producer = self.producers[self.producer_zid] = current
+        else:
+            self.replaced.add(self.producer)
+            self.producer = None
 
 
 class Streams:

@@ -227,6 +227,32 @@ def test_recorder_counts_gaps_skips_watermarks_and_names_what_it_cannot_record(t
     assert f"'{namespace}/odd'" in report and "unknown message type 'Nope'" in report
 
 
+def test_recorder_says_so_when_a_program_whose_stream_gave_way_to_another_puts_on_the_key_again(tmp_path, namespace):
+    """Two programs of no run put numbered flowcore samples on one key. No token tells whether a program has gone,
+    so the second's stream is taken as a new producer's (a group started anew); the first, sending again, is a
+    second producer: its samples are left out and said. (The stream went to whichever had sent last, both
+    recorded, nothing said.)"""
+    recording, first, second = bus.open_session(), bus.open_session(), bus.open_session()
+    first_zid, second_zid = str(first.zid()), str(second.zid())
+    lines: list[str] = []
+    recorder = Recorder(recording, tmp_path / "two.mcap", [f"{namespace}/**"], log=lines.append)
+    recorder.start()
+    publishers = [scalar_publisher(session, f"{namespace}/x") for session in (first, second)]
+    assert wait_for(lambda: all(publisher.matching_status.matching for publisher in publishers))
+    for count, (publisher, seq) in enumerate(((publishers[0], 0), (publishers[1], 100)), 1):
+        put(publisher, seq)
+        assert wait_for(lambda count=count: recorder.counts() == {f"{namespace}/x": count})
+    for seq in (1, 2):
+        put(publishers[0], seq)
+    assert wait_for(lambda: recorder.foreign == 2)
+    recorder.close()
+    for session in (recording, first, second):
+        session.close()
+    assert [m.payload for m in read(tmp_path / "two.mcap")] == [messages.encode({"value": v}) for v in (0, 100)]
+    assert f"has samples from two producers: Zenoh session {second_zid} (no flowcore run), whose stream it " in lines[0]
+    assert f"left out 2 samples on '{namespace}/x' of Zenoh session {first_zid}" in recorder.report()
+
+
 def test_recorder_flushes_within_a_second_when_traffic_stops(tmp_path, namespace):
     session = bus.open_session()
     recorder = Recorder(session, tmp_path / "idle.mcap", [f"{namespace}/**"])
