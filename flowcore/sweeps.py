@@ -31,6 +31,7 @@ import importlib
 import itertools
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -49,6 +50,7 @@ from flowcore.sweep_table import PARQUET, Progress, SweepResult, write_table
 RESULTS = "results.parquet"
 INSTALL = 'pip install -e ".[cluster]"'
 LOOK_S = 0.5  # how often the progress line is redrawn while runs go on
+ANSWER_S = 5.0  # how long a cluster's address has to accept a connection before flow sweep gives up on it
 WORKERS = {"worker_niceness": 0}
 REPLACED = ("record", "rerun")  # a run records to its own folder, with no views: the sections' files are not its
 """A local Ray's workers at the priority of the command that started it: Ray lowers theirs to nice 15 by default,
@@ -333,6 +335,8 @@ def execute(
     started_here = not ray.is_initialized()
     if started_here:
         try:
+            if address:
+                _answers(address)
             with _sigterm_kept():
                 ray.init(
                     address=address,
@@ -384,6 +388,22 @@ def execute(
         if started_here:
             ray.shutdown()
     return SweepResult(rows, write_table(rows, target), interrupted)
+
+
+def _answers(address: str) -> None:
+    """Nothing where something accepts a connection at a cluster's address, as Ray resolves it (this machine's own
+    names to its IP) within ANSWER_S; ConnectionError saying so where nothing does. Ray would retry its connection
+    20 times there, about 40 s each, before it gave up."""
+    from ray._private.services import canonicalize_bootstrap_address
+
+    resolved = canonicalize_bootstrap_address(address)  # None: "auto" found no cluster, Ray starts one
+    if resolved is None:
+        return
+    host, _, port = resolved.rpartition(":")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=ANSWER_S).close()
+    except OSError as error:
+        raise ConnectionError(f"nothing answers at {resolved} ({error})") from None
 
 
 @contextmanager

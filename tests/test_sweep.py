@@ -8,6 +8,7 @@ import re
 import secrets
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -290,6 +291,21 @@ def test_flow_sweep_runs_on_a_cluster_started_apart_with_its_token(tmp_path):
         head.terminate()  # ray start --block stops the processes it started
         head.wait(timeout=60)
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_flow_sweep_at_an_address_where_no_cluster_runs_says_so_at_once(tmp_path):
+    """docs/python_api.md: a cluster that 'cannot be reached' is exit 2, `flow sweep: cannot connect to Ray at
+    HOST:PORT: ...`, one line. The README's command with nothing listening there (a port held, not listened on):
+    Ray itself retries its connection 20 times, about 40 s each, printing a warning each time."""
+    cluster = next(line for line in re.findall(r"```bash\n(.*?)```", readme_section(), re.S) if "--address" in line)
+    with socket.socket() as held:
+        held.bind(("", 0))
+        address = f"127.0.0.1:{held.getsockname()[1]}"
+        command = [sys.executable, "-m", "flowcore.cli", *cluster.replace("127.0.0.1:6379", address).split()[1:]]
+        flow = subprocess.run(command, capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert flow.returncode == 2 and flow.stdout == "", flow.stderr
+    assert flow.stderr.startswith(f"flow sweep: cannot connect to Ray at {address}: nothing answers at "), flow.stderr
+    assert "Connection refused" in flow.stderr and len(flow.stderr.splitlines()) == 1, flow.stderr
 
 
 def readme_section() -> str:
