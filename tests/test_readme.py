@@ -13,7 +13,9 @@ import yaml
 from test_rerun import read_rrd
 
 from conftest import load_text, run, unavailable
-from flowcore import recording, registry
+from flowcore import pipeline, recording, registry
+from flowcore.recorder.run import recording_group_of
+from flowcore.viewer.run_views import view_config
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
@@ -82,6 +84,22 @@ def test_the_readme_is_a_door():
     assert len(text.splitlines()) <= 260, len(text.splitlines())
     linked = set(re.findall(r"\]\(docs/([\w.]+\.md)", text))
     assert linked == {path.name for path in DOCS.glob("*.md")}, {path.name for path in DOCS.glob("*.md")} ^ linked
+
+
+def test_the_pipelines_table_says_what_each_pipeline_records_and_shows(monkeypatch):
+    """README, Pipelines: a row for each file of pipelines/, naming the recording a run of it leaves ("records") and
+    the .rrd its views are saved to ("shows"), each where the pipeline has one and only there."""
+    monkeypatch.chdir(ROOT)  # the pipelines' paths, as the README runs them
+    rows = re.findall(r"^\| `(pipelines/\w+\.yaml)` \| (.*) \|$", page("README.md"), re.M)
+    assert sorted(name for name, _ in rows) == sorted(
+        f"pipelines/{path.name}" for path in ROOT.glob("pipelines/*.yaml")
+    )
+    for name, row in rows:
+        loaded = pipeline.load(name)
+        views = view_config(loaded, [recording_group_of(loaded)], None, None)
+        said = [re.findall(rf"{verb} `([^`]+)`", row) for verb in ("records", "shows")]
+        leaves = [[loaded.spec.record.path] if loaded.spec.record else [], [views.path] if views else []]
+        assert said == leaves, name
 
 
 def anchors(text: str) -> set[str]:
