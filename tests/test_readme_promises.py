@@ -125,6 +125,26 @@ def test_every_command_has_help_and_the_readme_and_the_cli_page_list_every_comma
         assert capsys.readouterr().out.startswith(f"usage: flow {name} "), name
 
 
+def test_the_cli_page_has_every_option_of_every_command():
+    """README: '[docs/cli.md](docs/cli.md) has every option'; each option a command's --help lists is on a row of
+    that command (--help aside, and those it hides: the supervisor's, for the processes it starts)."""
+    assert said("README.md", "[docs/cli.md](docs/cli.md) has every option")
+    for name, command in commands().items():
+        rows = " ".join(line for line in page("cli.md").splitlines() if line.startswith(f"| `flow {name} "))
+        options = [action for action in command._actions if action.option_strings and action.help != argparse.SUPPRESS]
+        missing = [
+            action.option_strings[-1]
+            for action in options
+            if not isinstance(action, argparse._HelpAction) and not set(action.option_strings) & words(rows)
+        ]
+        assert missing == [], (name, missing)
+
+
+def words(text: str) -> set[str]:
+    """The options a text names: ``--count``, ``-o``."""
+    return set(re.findall(r"(?<![\w-])(--?[a-z][\w-]*)", text))
+
+
 TWO_PROCESSES = textwrap.dedent("""\
     import json, subprocess, sys, time
     import psutil
