@@ -57,4 +57,5 @@ def test_spawn_without_a_display_is_refused_before_anything_starts():
     result = flow("run", "pipelines/hello.yaml", "--rerun", "spawn", env=headless)
     assert result.returncode == 2
     assert "neither DISPLAY nor WAYLAND_DISPLAY is set; use save PATH" in result.stderr
+    assert result.stderr.startswith("pipelines/hello.yaml: rerun spawn needs a display"), result.stderr  # once
     assert "hello/doubled @" not in result.stdout

@@ -107,8 +107,9 @@ def _ended(path: str, run: Callable[[], int]) -> int:
     except RunConflict as error:
         print(f"{path}: {error}", file=sys.stderr)
         return INVALID
-    except view_errors() as error:
-        print(f"{path}: rerun: {error}", file=sys.stderr)
+    except view_errors() as error:  # most say already that they are the views' ("rerun spawn needs a display")
+        said = str(error)
+        print(f"{path}: {said if said.startswith('rerun') else 'rerun: ' + said}", file=sys.stderr)
         return INVALID
     except bus.BusError as error:
         print(f"{path}: {error}", file=sys.stderr)
