@@ -94,7 +94,7 @@ class Recording:
             close = difflib.get_close_matches(key, self.keys, 1)
             raise KeyError(
                 f"{self.path}: no key '{key}'"
-                + (f"; did you mean '{close[0]}'?" if close else "")
+                + (f"; did you mean '{close[0]}'?" if close else ";")
                 + f" its keys: {', '.join(self.keys) or 'none'}"
             )
         if channel.type_name is None:

@@ -167,6 +167,8 @@ def test_recording_types_and_frames(tmp_path):
     assert list(recorded.to_pandas("a/cost")["value"]) == [4.0, 3.0, 2.0, 1.0, 0.0]
     with pytest.raises(KeyError, match="no key 'a/cots'; did you mean 'a/cost'?"):
         recorded["a/cots"]
+    with pytest.raises(KeyError, match="no key 'b'; its keys: a/cost, a/joints, a/event"):
+        recorded["b"]
 
 
 def test_a_cut_recording_reads_as_the_whole_ones_beginning(tmp_path, namespace):
