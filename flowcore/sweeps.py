@@ -393,9 +393,12 @@ def execute(
 def _answers(address: str) -> None:
     """Nothing where something accepts a connection at a cluster's address, as Ray resolves it (this machine's own
     names to its IP) within ANSWER_S; ConnectionError saying so where nothing does. Ray would retry its connection
-    20 times there, about 40 s each, before it gave up."""
+    20 times there, about 40 s each, before it gave up. An address with a scheme (``ray://``, Ray Client's) is left
+    to Ray."""
     from ray._private.services import canonicalize_bootstrap_address
 
+    if "://" in address:
+        return
     resolved = canonicalize_bootstrap_address(address)  # None: "auto" found no cluster, Ray starts one
     if resolved is None:
         return

@@ -306,6 +306,7 @@ def test_flow_sweep_at_an_address_where_no_cluster_runs_says_so_at_once(tmp_path
     assert flow.returncode == 2 and flow.stdout == "", flow.stderr
     assert flow.stderr.startswith(f"flow sweep: cannot connect to Ray at {address}: nothing answers at "), flow.stderr
     assert "Connection refused" in flow.stderr and len(flow.stderr.splitlines()) == 1, flow.stderr
+    assert sweeps._answers("ray://127.0.0.1:1") is None  # Ray Client's address: Ray's own to reach or refuse
 
 
 def readme_section() -> str:
