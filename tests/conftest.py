@@ -218,6 +218,30 @@ class Sleepy(Operator):
         self.handled += 1
 
 
+class SlowToRejoin(Operator):
+    """A consumer whose setup, started anew (``setups`` already holds a line: it was set up before), waits until
+    the file ``release`` exists, as a model loaded from disk would take its time; each setup appends a line to
+    ``setups`` as it begins, and each sample's event time is appended to ``log`` as it is taken."""
+
+    inputs = {"in": "*"}
+
+    class Params(Params):
+        setups: str = ""
+        release: str = ""
+        log: str = ""
+
+    def setup(self) -> None:
+        again = os.path.exists(self.params.setups)
+        with open(self.params.setups, "a") as setups:
+            setups.write(f"{os.getpid()}\n")
+        while again and not os.path.exists(self.params.release) and not self.wait(0.01):
+            pass
+
+    def on_sample(self, port, sample) -> None:
+        with open(self.params.log, "a") as log:
+            log.write(f"{sample.time_ns}\n")
+
+
 class Burst(Operator):
     """Emits ``factor`` samples on ``fine`` for each one it takes, and nothing on ``idle``."""
 
@@ -362,6 +386,7 @@ for _name, _cls in (
     ("test_boom", Boom),
     ("test_sleepy", Sleepy),
     ("test_burst", Burst),
+    ("test_slow_to_rejoin", SlowToRejoin),
     ("test_split", Split),
     ("test_ticker", Ticker),
     ("test_lingering", Lingering),

@@ -467,6 +467,76 @@ def test_a_producer_held_back_by_a_consumer_group_killed_by_kill_9_runs_to_its_e
     assert any("'slow/in' missed at most" in line and "(it did not come back)" in line for line in said), said
 
 
+@pytest.mark.parametrize("shared", [False, True], ids=["its own thread", "a shared thread"])
+def test_a_group_started_anew_with_a_slow_setup_has_what_it_missed_counted_once_by_its_producer(
+    tmp_path, namespace, shared
+):
+    """A consumer group killed and started anew (as the supervisor does, `--rejoin`) whose operator takes long to
+    set up, while its producer runs on at 1 kHz: what went by meanwhile is the producer's to count (it counts from
+    what the gone consumer had acknowledged until its ready token is back), not also the consumer's. A subscriber
+    declared before the setup filled its queue during it, lost the rest on its side and counted them as drops too."""
+    count, files = 8000, {name: tmp_path / name for name in ("setups", "release", "log")}
+    path = tmp_path / "rejoin.yaml"
+    thread = ", thread: both" if shared else ""  # and a printer of the same stream on its thread
+    printer = f"- {{name: show, type: print, group: compute, params: {{every: 100000}}, inputs: {{in: x}}{thread}}}"
+    path.write_text(
+        textwrap.dedent(f"""\
+        name: rejoin
+        namespace: {namespace}
+        operators:
+          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: {count}, rate_hz: 1000, realtime: true}}, outputs: {{out: x}}}}
+          - {{name: slow, type: test_slow_to_rejoin, group: compute, params: {{setups: {files["setups"]}, release: {files["release"]}, log: {files["log"]}}}, inputs: {{in: x}}, queue: {{size: 32}}{thread}}}
+          {printer if shared else ""}
+        """)
+    )
+    pipe = pipeline.load(path)
+
+    def compute(*more: str) -> subprocess.Popen:
+        command = [*WITH_TEST_OPERATORS, "run", str(path), "--group", "compute", *more]
+        return subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    def taken() -> list[int]:
+        return [int(line) for line in files["log"].read_text().split()] if files["log"].exists() else []
+
+    first = compute()
+    lines: list[str] = []
+    sensors = Runtime(pipe, ["sensors"], log=lines.append)
+    gen, codes = sensors.runners[0], []
+    producer = threading.Thread(target=lambda: codes.append(sensors.run()))
+    producer.start()
+    again = None
+    try:
+        assert wait_for(lambda: len(taken()) >= 100, 30), "the first consumer took nothing"
+        first.kill()
+        first.wait()
+        again = compute("--rejoin")
+        assert wait_for(lambda: len(files["setups"].read_text().split()) == 2, 30), "the group never started anew"
+        began = gen.stats.emitted
+        assert wait_for(lambda: gen.stats.emitted >= began + 2500, 30)  # many queues' worth go by in the setup
+        assert gen.stats.emitted < count - 1000, "the stream ended before the group could rejoin it: nothing tested"
+        files["release"].touch()
+        _, err = again.communicate(timeout=60)
+        producer.join(30)
+    finally:
+        for process in (first, again):
+            if process is not None:
+                process.kill()
+        if producer.is_alive():
+            sensors.stop()
+    assert codes == [0] and again.returncode == 0, (lines, err)
+    row = re.search(r"^slow +test_slow_to_rejoin +(\d+) +(\d+) +(\d+)", err, re.M)
+    assert row is not None and int(row[1]) > 0, err
+    said = " ".join(sensors.summary_lines())
+    producer_count = sum(int(n) for n in re.findall(r"'slow/in' missed at most (\d+) samples", said))
+    lost = count - len(set(taken()))
+    assert row[3] == "0", f"the consumer counted {row[3]} drops too; its producer: {said}; really lost {lost}"
+    assert not shared or re.search(r"^show +print +\d+ +\d+ +0 ", err, re.M), err  # nor the printer, its thread's
+    assert lost <= producer_count, f"{lost} lost, the producer said {said}"
+    # and it counts what really went by, but for what was sent between the consumer's subscribing and its
+    # token's coming back, and what the consumer that went took after its last acknowledgement (a few samples)
+    assert producer_count - lost < 100, f"{lost} lost, the producer said {said}"
+
+
 def test_a_group_sees_the_token_of_a_consumer_of_another_group_up_until_it_goes_through_a_router(
     tmp_path, namespace, router
 ):

@@ -29,7 +29,9 @@ class RunContext:
     the keys operators of this process publish, which its inputs take from them directly
     (:mod:`~flowcore.runtime.handoff`) rather than from a Zenoh subscriber; ``here``: the names of the operators
     of this process; ``senders``: key -> the operator of the pipeline that publishes it, in words, and that
-    operator's ``on_error`` (an invalid sample it sent is its fault, said and counted)."""
+    operator's ``on_error`` (an invalid sample it sent is its fault, said and counted); ``rejoin``: these groups
+    were started anew and join running streams, so each input from Zenoh subscribes only once its operator is set
+    up (:meth:`~flowcore.runtime.inputs.Inputs.subscribe`)."""
 
     pipeline: Pipeline
     session: zenoh.Session
@@ -42,6 +44,7 @@ class RunContext:
     local_keys: frozenset[str]
     here: frozenset[str]
     senders: dict[str, tuple[str, str]]
+    rejoin: bool = False
 
     def run_of(self, zid: str) -> tuple[str, str] | None:
         """The run (id, in words) of the pipeline's process whose Zenoh session is ``zid``, None if there is none

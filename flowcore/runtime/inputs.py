@@ -58,13 +58,17 @@ class Input(Stream):
     ended: bool = field(default=False, init=False)
     last_seq: int = field(default=-1, init=False)
     joins_late: bool = field(default=False, init=False)
-    """Its operator rejoins a running stream: what came before its first sample is no drop."""
+    """Its operator rejoins a running stream (its group was started anew): what came before its first sample is no
+    drop of its, but its producer's to count as missed (:meth:`~flowcore.runtime.credit.Consumers.missed_text`)."""
     invalid_sent: int = field(default=0, init=False)
     """Invalid samples that the pipeline's operator publishing its key sent."""
     acknowledged: int = field(default=-1, init=False)
     """The sequence number it acknowledged last."""
     acknowledge_every: int = field(init=False)
     acknowledge_at: int = field(init=False)
+    declare: Callable[[], Any] | None = field(default=None, init=False)
+    """Of an input from Zenoh in a group started anew: what declares its subscriber and gives its channel, once its
+    operator is set up (:meth:`Inputs.subscribe`); None once done, and for any other input."""
 
     def __post_init__(self, type_name: str, queue_size: int) -> None:
         self.type = messages.get(type_name)
@@ -124,6 +128,15 @@ class Inputs:
         the others may never let it block.)"""
         for source in self.inputs:
             source.acknowledge_all()
+
+    def subscribe(self) -> None:
+        """In a group started anew, once its operator is set up and before its ready token goes up: declare the
+        Zenoh subscribers of its inputs (:attr:`Input.declare`). Until the token is back its producers do not wait
+        for it and count what they send meanwhile as missed; a subscriber declared before a long setup filled its
+        queue during it and lost the rest on its side too, which the input then counted again as its drops."""
+        for source in self.inputs:
+            if source.declare is not None:
+                source.channel, source.declare = source.declare(), None
 
     def release(self) -> None:
         """The operator has ended: no producer waits for its inputs any more."""

@@ -85,15 +85,13 @@ class Runtime:
             local_keys=frozenset(key for node in nodes for key in node.output_keys.values()),
             here=frozenset(node.name for node in nodes),
             senders=senders_of(pipeline),
+            rejoin=rejoin,
         )
         self.taps = self._open_taps(record_path, views)  # ready before any operator exists
         threads = shared_threads(self.context, nodes)  # those that operators share (thread: NAME)
         self.runners = [Runner(self.context, node, threads.get(node.spec.thread)) for node in nodes]
         self._handed_over = self._wire()
         self.presence = Presence(self.context, self.runners, supervised)
-        if rejoin:
-            for source in (source for runner in self.runners for source in runner.inputs.inputs):
-                source.joins_late = True
         self.watchdog = Watchdog(self.runners, producers_elsewhere(pipeline, self.groups), log)
 
     def _open_taps(self, record_path: str | None, views) -> list:

@@ -9,7 +9,7 @@ import sys
 import threading
 import time
 import traceback
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import zenoh
 
@@ -104,14 +104,21 @@ class Runner:
         self.finish()
 
     def set_up(self) -> Callable | None:
-        """Set the operator up, holding what it emits until the pipeline is subscribed; then it is ready. Its emit
-        (for :meth:`release`), or None when setup failed (the run is failed)."""
+        """Set the operator up, holding what it emits until the pipeline is subscribed; then, in a group started
+        anew, subscribe its inputs from Zenoh (:meth:`Inputs.subscribe`); then it is ready. Its emit (for
+        :meth:`release`), or None when setup failed (the run is failed) or the run stopped meanwhile."""
         operator, emit = self.operator, self.operator.emit
         operator.emit = self._hold_until_go(emit)
         try:
             self._set_up(operator)
         except Exception as error:
             self.context.fail(Fault(self.name, f"setup failed: {_what_raised(error)}"))
+            return None
+        try:
+            self.inputs.subscribe()  # in a group started anew: only now, before its ready token
+        except zenoh.ZError as error:  # its session is closed: the run stopped during the setup, or it was lost
+            if not self.context.stop.is_set():
+                self.context.fail(Fault(self.name, f"lost its Zenoh session during its setup: {error}"))
             return None
         self.ready.set()
         return emit
@@ -268,18 +275,24 @@ def inputs_of(context: RunContext, node: Node, shared: SharedThread | None) -> l
     """The inputs of ``node``'s ports, each with its channel: a :class:`~flowcore.runtime.handoff.Handoff` for a key
     an operator of this process publishes (wired by the runtime), a Zenoh subscriber for any other (a bounded
     FifoChannel for ``block``, a RingChannel for ``drop_oldest``), a mailbox of ``shared`` on a shared thread; and,
-    for a block input whose producer runs in another process, the publisher of its acknowledgements."""
+    for a block input whose producer runs in another process, the publisher of its acknowledgements. In a group
+    started anew (``context.rejoin``) a Zenoh subscriber is declared only once the operator is set up
+    (:attr:`Input.declare`)."""
     session, queue, local_keys = context.session, node.spec.queue, context.local_keys
     make_channel = zenoh.handlers.FifoChannel if queue.policy == "block" else zenoh.handlers.RingChannel
 
-    def channel(key: str):
+    def channel(key: str) -> tuple[Any, Callable[[], Any] | None]:
+        """The input's channel, and for one from Zenoh what declares its subscriber and gives the channel then."""
+
+        def declare() -> zenoh.Subscriber:
+            return session.declare_subscriber(key, make_channel(queue.size))
+
         if shared is not None:
-            return shared.mailbox(
-                key, queue, key in local_keys, lambda: session.declare_subscriber(key, make_channel(queue.size))
-            )
+            mailbox = shared.mailbox(key, queue, key in local_keys, declare)
+            return mailbox, None if key in local_keys else mailbox.listen
         if key in local_keys:
-            return Handoff(None if queue.policy == "block" else queue.size)
-        return session.declare_subscriber(key, make_channel(queue.size))
+            return Handoff(None if queue.policy == "block" else queue.size), None
+        return None, declare
 
     def acknowledgements(consumer: str, key: str) -> zenoh.Publisher | None:
         if key in local_keys:
@@ -294,19 +307,24 @@ def inputs_of(context: RunContext, node: Node, shared: SharedThread | None) -> l
     for port, key in node.input_keys.items():
         consumer = consumer_name(node.name, port)
         gives_credit = consumer in context.credit.get(key, {})  # not a drop_oldest input, nor a key published outside
-        inputs.append(
-            Input(
-                port,
-                key,
-                consumer,
-                node.input_types[port],
-                channel(key),
-                port in node.feedback,
-                gives_credit,
-                acknowledgements(consumer, key) if gives_credit else None,
-                queue.size,
-            )
+        given, declare = channel(key)
+        source = Input(
+            port,
+            key,
+            consumer,
+            node.input_types[port],
+            given,
+            port in node.feedback,
+            gives_credit,
+            acknowledgements(consumer, key) if gives_credit else None,
+            queue.size,
         )
+        source.joins_late = context.rejoin  # what came before it joined is no drop of its
+        if declare is not None and context.rejoin:
+            source.declare = declare
+        elif declare is not None:
+            source.channel = declare()
+        inputs.append(source)
     return inputs
 
 

@@ -79,17 +79,25 @@ class Mailbox(Handoff):
 class ZenohMailbox:
     """An input's channel on a shared thread for a key published in another process, or outside the pipeline: a
     Zenoh subscriber as an operator of its own would have, whose samples a reader thread moves here, at most
-    ``size`` at a time (it waits for room, so Zenoh's channel fills and pushes back as it would)."""
+    ``size`` at a time (it waits for room, so Zenoh's channel fills and pushes back as it would). Its subscriber is
+    the one ``subscribe`` declares (:meth:`listen`): as the input is made (:func:`~flowcore.runtime.runner.inputs_of`)
+    or, in a group started anew, once its operator is set up."""
 
-    __slots__ = ("_thread", "_subscriber", "_samples", "_room", "arrivals", "source", "queued")
+    __slots__ = ("_thread", "_subscribe", "_subscriber", "_samples", "_room", "arrivals", "source", "queued")
 
-    def __init__(self, thread: SharedThread, subscriber: zenoh.Subscriber, size: int):
-        self._thread, self._subscriber = thread, subscriber
+    def __init__(self, thread: SharedThread, subscribe: Callable[[], zenoh.Subscriber], size: int):
+        self._thread, self._subscribe = thread, subscribe
+        self._subscriber: zenoh.Subscriber | None = None
         self._samples: deque = deque()
         self._room = threading.Semaphore(size)
         self.arrivals: deque | None = None
         self.source: Input | None = None
         self.queued = self._samples  # as a Mailbox's
+
+    def listen(self) -> ZenohMailbox:
+        """Declare its subscriber: samples come from now on (before its reader thread starts)."""
+        self._subscriber = self._subscribe()
+        return self
 
     def try_recv(self):
         if not self._samples:
@@ -141,9 +149,9 @@ class SharedThread:
 
     def mailbox(self, key: str, queue: QueueSpec, local_key: bool, subscribe: Callable[[], zenoh.Subscriber]):
         """The channel of an input of ``key`` with ``queue``: from an operator of this process (``local_key``) or,
-        through the subscriber ``subscribe`` declares, from Zenoh."""
+        through the subscriber ``subscribe`` declares (:meth:`ZenohMailbox.listen`), from Zenoh."""
         if not local_key:
-            mailbox = ZenohMailbox(self, subscribe(), queue.size)
+            mailbox = ZenohMailbox(self, subscribe, queue.size)
             self.readers.append(mailbox)
             return mailbox
         bounded = key not in self.keys and queue.policy == "drop_oldest"
