@@ -11,6 +11,7 @@ import textwrap
 import threading
 import time
 from pathlib import Path
+from typing import Callable
 
 import pytest
 from test_cli import flow
@@ -467,17 +468,15 @@ def test_a_producer_held_back_by_a_consumer_group_killed_by_kill_9_runs_to_its_e
     assert any("'slow/in' missed at most" in line and "(it did not come back)" in line for line in said), said
 
 
-@pytest.mark.parametrize("shared", [False, True], ids=["its own thread", "a shared thread"])
-def test_a_group_started_anew_with_a_slow_setup_has_what_it_missed_counted_once_by_its_producer(
-    tmp_path, namespace, shared
-):
-    """A consumer group killed and started anew (as the supervisor does, `--rejoin`) whose operator takes long to
-    set up, while its producer runs on at 1 kHz: what went by meanwhile is the producer's to count (it counts from
-    what the gone consumer had acknowledged until its ready token is back), not also the consumer's. A subscriber
-    declared before the setup filled its queue during it, lost the rest on its side and counted them as drops too."""
-    count, files = 8000, {name: tmp_path / name for name in ("setups", "release", "log")}
+def started_anew_slowly(tmp_path: Path, namespace: str, count: int, shared: bool, set_up: Callable[[Runtime], bool]):
+    """A producer group (run here) at 1 kHz and a consumer group (``shared``: its operator on a thread it shares
+    with a printer) in a process of its own, killed once it has taken 100 samples and started anew (as the
+    supervisor does, `--rejoin`); the new one's setup lasts until ``set_up(producer's runtime)`` comes true. The
+    producer's runtime and exit codes, the new consumer's exit code and stderr, and the event times of the samples
+    that either consumer took."""
+    files = {name: tmp_path / name for name in ("setups", "release", "log")}
     path = tmp_path / "rejoin.yaml"
-    thread = ", thread: both" if shared else ""  # and a printer of the same stream on its thread
+    thread = ", thread: both" if shared else ""
     printer = f"- {{name: show, type: print, group: compute, params: {{every: 100000}}, inputs: {{in: x}}{thread}}}"
     path.write_text(
         textwrap.dedent(f"""\
@@ -489,7 +488,6 @@ def test_a_group_started_anew_with_a_slow_setup_has_what_it_missed_counted_once_
           {printer if shared else ""}
         """)
     )
-    pipe = pipeline.load(path)
 
     def compute(*more: str) -> subprocess.Popen:
         command = [*WITH_TEST_OPERATORS, "run", str(path), "--group", "compute", *more]
@@ -499,9 +497,7 @@ def test_a_group_started_anew_with_a_slow_setup_has_what_it_missed_counted_once_
         return [int(line) for line in files["log"].read_text().split()] if files["log"].exists() else []
 
     first = compute()
-    lines: list[str] = []
-    sensors = Runtime(pipe, ["sensors"], log=lines.append)
-    gen, codes = sensors.runners[0], []
+    sensors, codes = Runtime(pipeline.load(path), ["sensors"], log=lambda line: None), []
     producer = threading.Thread(target=lambda: codes.append(sensors.run()))
     producer.start()
     again = None
@@ -511,11 +507,13 @@ def test_a_group_started_anew_with_a_slow_setup_has_what_it_missed_counted_once_
         first.wait()
         again = compute("--rejoin")
         assert wait_for(lambda: len(files["setups"].read_text().split()) == 2, 30), "the group never started anew"
-        began = gen.stats.emitted
-        assert wait_for(lambda: gen.stats.emitted >= began + 2500, 30)  # many queues' worth go by in the setup
-        assert gen.stats.emitted < count - 1000, "the stream ended before the group could rejoin it: nothing tested"
+        assert wait_for(lambda: set_up(sensors), 30)
         files["release"].touch()
-        _, err = again.communicate(timeout=60)
+        try:
+            _, err = again.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            again.kill()
+            pytest.fail(f"the group started anew never ended: {again.communicate()[1]}")
         producer.join(30)
     finally:
         for process in (first, again):
@@ -523,18 +521,55 @@ def test_a_group_started_anew_with_a_slow_setup_has_what_it_missed_counted_once_
                 process.kill()
         if producer.is_alive():
             sensors.stop()
-    assert codes == [0] and again.returncode == 0, (lines, err)
+    return sensors, codes, again.returncode, err, taken()
+
+
+@pytest.mark.parametrize("shared", [False, True], ids=["its own thread", "a shared thread"])
+def test_a_group_started_anew_with_a_slow_setup_has_what_it_missed_counted_once_by_its_producer(
+    tmp_path, namespace, shared
+):
+    """While the consumer's operator is set up anew, its producer runs on: what goes by meanwhile is the producer's
+    to count (from what the gone consumer had acknowledged until its ready token is back), not also the consumer's.
+    A subscriber declared before the setup filled its queue during it, lost the rest on its side and counted them
+    as drops too."""
+    count, began = 8000, []
+
+    def set_up(sensors: Runtime) -> bool:  # many queues' worth go by in the setup
+        emitted = sensors.runners[0].stats.emitted
+        began.append(emitted)
+        return emitted >= began[0] + 2500
+
+    sensors, codes, code, err, taken = started_anew_slowly(tmp_path, namespace, count, shared, set_up)
+    assert began[-1] < count - 1000, "the stream ended before the group could rejoin it: nothing tested"
+    assert codes == [0] and code == 0, err
     row = re.search(r"^slow +test_slow_to_rejoin +(\d+) +(\d+) +(\d+)", err, re.M)
     assert row is not None and int(row[1]) > 0, err
     said = " ".join(sensors.summary_lines())
     producer_count = sum(int(n) for n in re.findall(r"'slow/in' missed at most (\d+) samples", said))
-    lost = count - len(set(taken()))
+    lost = count - len(set(taken))
     assert row[3] == "0", f"the consumer counted {row[3]} drops too; its producer: {said}; really lost {lost}"
     assert not shared or re.search(r"^show +print +\d+ +\d+ +0 ", err, re.M), err  # nor the printer, its thread's
     assert lost <= producer_count, f"{lost} lost, the producer said {said}"
     # and it counts what really went by, but for what was sent between the consumer's subscribing and its
     # token's coming back, and what the consumer that went took after its last acknowledgement (a few samples)
     assert producer_count - lost < 100, f"{lost} lost, the producer said {said}"
+
+
+@pytest.mark.parametrize("shared", [False, True], ids=["its own thread", "a shared thread"])
+def test_a_group_started_anew_whose_stream_ended_during_its_setup_ends_too(tmp_path, namespace, shared):
+    """The producer runs to its end and exits while the consumer's operator is set up anew (it does not wait for a
+    consumer that is gone): the end of stream, sent before the consumer subscribed, is kept for it, and it ends
+    cleanly rather than waiting for ever."""
+    ended = []  # whether the producer had ended, each time the setup looked
+
+    def set_up(sensors: Runtime) -> bool:
+        ended.append(sensors.runners[0].ended.is_set())
+        return ended[-1]
+
+    sensors, codes, code, err, taken = started_anew_slowly(tmp_path, namespace, 3000, shared, set_up)
+    assert not ended[0], "the stream ended before the group started anew: nothing tested"
+    assert codes == [0] and code == 0, err
+    assert re.search(r"^slow +test_slow_to_rejoin +0 +0 +0 ", err, re.M), err  # it took the end, and nothing else
 
 
 def test_a_group_sees_the_token_of_a_consumer_of_another_group_up_until_it_goes_through_a_router(

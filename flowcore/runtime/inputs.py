@@ -21,7 +21,18 @@ from flowcore import messages
 from flowcore.producers import Stream
 from flowcore.runtime.credit import ACKNOWLEDGEMENTS_PER_QUEUE, UNLIMITED
 from flowcore.runtime.stats import Fault, Reports, Stats
-from flowcore.wire import DATA, END, HEADER, HEADER_SIZE, NEVER, WATERMARK, Sample, received, samples_lost
+from flowcore.wire import (
+    DATA,
+    END,
+    HEADER,
+    HEADER_SIZE,
+    NEVER,
+    WATERMARK,
+    Sample,
+    header_of,
+    received,
+    samples_lost,
+)
 
 if TYPE_CHECKING:
     from flowcore.pipeline import Node
@@ -93,6 +104,41 @@ class Input(Stream):
             self.acknowledge(UNLIMITED)
 
 
+class EndFirst:
+    """The channel of an input of a group started anew whose stream ended while its operator was set up, before
+    it subscribed: that end of stream, which a watch of the key kept meanwhile (:func:`subscribe_with_end_kept`),
+    then what the subscriber got (another run's end, left out, would not end it)."""
+
+    __slots__ = ("_end", "_subscriber")
+
+    def __init__(self, end: zenoh.Sample, subscriber: zenoh.Subscriber):
+        self._end, self._subscriber = end, subscriber
+
+    def try_recv(self) -> zenoh.Sample | None:
+        end, self._end = self._end, None
+        return end if end is not None else self._subscriber.try_recv()
+
+    def recv(self) -> zenoh.Sample:
+        end, self._end = self._end, None
+        return end if end is not None else self._subscriber.recv()
+
+
+def subscribe_with_end_kept(session: zenoh.Session, key: str, declare: Callable[[], zenoh.Subscriber]):
+    """For an input of a group started anew, whose subscriber ``declare`` makes only once its operator is set up
+    (:meth:`Inputs.subscribe`): a watch of ``key`` from now until then, which keeps an end of stream sent
+    meanwhile (its producer ended during the setup; thrown away, the input would wait for it for ever), and what
+    makes the input's channel then: the subscriber, after that end if one came (:class:`EndFirst`)."""
+    ends: list = []
+    watch = session.declare_subscriber(key, lambda zsample: header_of(zsample)[0] == END and ends.append(zsample))
+
+    def subscribe() -> Any:
+        subscriber = declare()  # then the watch goes: no end falls between the two
+        watch.undeclare()
+        return EndFirst(ends[0], subscriber) if ends else subscriber
+
+    return subscribe
+
+
 @dataclass(frozen=True)
 class Wait:
     """An operator's thread blocked on an input, since a ``time.monotonic()``."""
@@ -133,7 +179,8 @@ class Inputs:
         """In a group started anew, once its operator is set up and before its ready token goes up: declare the
         Zenoh subscribers of its inputs (:attr:`Input.declare`). Until the token is back its producers do not wait
         for it and count what they send meanwhile as missed; a subscriber declared before a long setup filled its
-        queue during it and lost the rest on its side too, which the input then counted again as its drops."""
+        queue during it and lost the rest on its side too, which the input then counted again as its drops. An end of
+        stream sent during the setup is kept for the input (:func:`subscribe_with_end_kept`)."""
         for source in self.inputs:
             if source.declare is not None:
                 source.channel, source.declare = source.declare(), None

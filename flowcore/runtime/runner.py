@@ -19,7 +19,7 @@ from flowcore.pipeline import Node, allowed_cpu
 from flowcore.runtime import merge
 from flowcore.runtime.credit import consumer_name
 from flowcore.runtime.handoff import Handoff
-from flowcore.runtime.inputs import PARKED, Input, Inputs
+from flowcore.runtime.inputs import PARKED, Input, Inputs, subscribe_with_end_kept
 from flowcore.runtime.loops import Loop
 from flowcore.runtime.outputs import PUNCTUATE_EVERY, Outputs
 from flowcore.runtime.stats import TIMING_SLOTS, Fault, Reports, Stats
@@ -287,12 +287,15 @@ def inputs_of(context: RunContext, node: Node, shared: SharedThread | None) -> l
         def declare() -> zenoh.Subscriber:
             return session.declare_subscriber(key, make_channel(queue.size))
 
-        if shared is not None:
-            mailbox = shared.mailbox(key, queue, key in local_keys, declare)
-            return mailbox, None if key in local_keys else mailbox.listen
         if key in local_keys:
+            if shared is not None:
+                return shared.mailbox(key, queue, True, declare), None
             return Handoff(None if queue.policy == "block" else queue.size), None
-        return None, declare
+        subscribe = subscribe_with_end_kept(session, key, declare) if context.rejoin else declare
+        if shared is not None:
+            mailbox = shared.mailbox(key, queue, False, subscribe)
+            return mailbox, mailbox.listen
+        return None, subscribe
 
     def acknowledgements(consumer: str, key: str) -> zenoh.Publisher | None:
         if key in local_keys:
