@@ -220,8 +220,9 @@ class Sleepy(Operator):
 
 class SlowToRejoin(Operator):
     """A consumer whose setup, started anew (``setups`` already holds a line: it was set up before), waits until
-    the file ``release`` exists, as a model loaded from disk would take its time; each setup appends a line to
-    ``setups`` as it begins, and each sample's event time is appended to ``log`` as it is taken."""
+    the file ``release`` exists, as a model loaded from disk would take its time (nor does it look whether the
+    run stops meanwhile); each setup appends a line to ``setups`` as it begins, and each sample's event time is
+    appended to ``log`` as it is taken."""
 
     inputs = {"in": "*"}
 
@@ -234,8 +235,8 @@ class SlowToRejoin(Operator):
         again = os.path.exists(self.params.setups)
         with open(self.params.setups, "a") as setups:
             setups.write(f"{os.getpid()}\n")
-        while again and not os.path.exists(self.params.release) and not self.wait(0.01):
-            pass
+        while again and not os.path.exists(self.params.release):
+            time.sleep(0.01)
 
     def on_sample(self, port, sample) -> None:
         with open(self.params.log, "a") as log:

@@ -17,7 +17,7 @@ import pytest
 from test_cli import flow
 from test_live_streams import WITH_TEST_OPERATORS
 
-from conftest import client_of, meeting_at, unavailable, wait_for
+from conftest import client_of, load_text, meeting_at, unavailable, wait_for
 from flowcore import bus, pipeline, recording
 from flowcore.runtime import Runtime
 from flowcore.runtime.runs import presence_prefix
@@ -570,6 +570,37 @@ def test_a_group_started_anew_whose_stream_ended_during_its_setup_ends_too(tmp_p
     assert not ended[0], "the stream ended before the group started anew: nothing tested"
     assert codes == [0] and code == 0, err
     assert re.search(r"^slow +test_slow_to_rejoin +0 +0 +0 ", err, re.M), err  # it took the end, and nothing else
+
+
+@pytest.mark.filterwarnings("error::pytest.PytestUnhandledThreadExceptionWarning")
+def test_a_group_started_anew_stopped_during_its_setup_stops_quietly(tmp_path, namespace):
+    """Ctrl-C while the operator of a group started anew is set up, before its inputs subscribe: the run stops with
+    130, and once the setup returns (its session closed under it) no fault of the operator's is said and nothing
+    is raised on its thread."""
+    setups = tmp_path / "setups"
+    setups.write_text("0\n")  # set up before: this setup waits for the release
+    pipe = load_text(
+        tmp_path,
+        textwrap.dedent(f"""\
+        name: stopped
+        namespace: {namespace}
+        operators:
+          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 10}}, outputs: {{out: x}}}}
+          - {{name: slow, type: test_slow_to_rejoin, group: compute, params: {{setups: {setups}, release: {tmp_path / "release"}, log: {tmp_path / "log"}}}, inputs: {{in: x}}}}
+        """),
+    )
+    lines: list[str] = []
+    compute, codes = Runtime(pipe, ["compute"], log=lines.append, rejoin=True), []
+    thread = threading.Thread(target=lambda: codes.append(compute.run()))
+    thread.start()
+    assert wait_for(lambda: len(setups.read_text().split()) == 2, 10), "the setup never began"
+    compute.stop(signal.SIGINT)
+    thread.join(10)
+    assert codes == [130], lines
+    (tmp_path / "release").touch()
+    compute.runners[0].thread.join(10)
+    assert not compute.runners[0].thread.is_alive(), "the setup never returned"
+    assert lines == []
 
 
 def test_a_group_sees_the_token_of_a_consumer_of_another_group_up_until_it_goes_through_a_router(
