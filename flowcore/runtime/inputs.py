@@ -106,21 +106,19 @@ class Input(Stream):
 
 class EndFirst:
     """The channel of an input of a group started anew whose stream ended while its operator was set up, before
-    it subscribed: that end of stream, which a watch of the key kept meanwhile (:func:`subscribe_with_end_kept`),
-    then what the subscriber got (another run's end, left out, would not end it)."""
+    it subscribed: the ends of stream that a watch of the key kept meanwhile (:func:`subscribe_with_end_kept`), in
+    the order they came, then what the subscriber gets."""
 
-    __slots__ = ("_end", "_subscriber")
+    __slots__ = ("_ends", "_subscriber")
 
-    def __init__(self, end: zenoh.Sample, subscriber: zenoh.Subscriber):
-        self._end, self._subscriber = end, subscriber
+    def __init__(self, ends: deque, subscriber: zenoh.Subscriber):
+        self._ends, self._subscriber = ends, subscriber
 
     def try_recv(self) -> zenoh.Sample | None:
-        end, self._end = self._end, None
-        return end if end is not None else self._subscriber.try_recv()
+        return self._ends.popleft() if self._ends else self._subscriber.try_recv()
 
     def recv(self) -> zenoh.Sample:
-        end, self._end = self._end, None
-        return end if end is not None else self._subscriber.recv()
+        return self._ends.popleft() if self._ends else self._subscriber.recv()
 
 
 def subscribe_with_end_kept(session: zenoh.Session, key: str, declare: Callable[[], zenoh.Subscriber]):
@@ -128,13 +126,13 @@ def subscribe_with_end_kept(session: zenoh.Session, key: str, declare: Callable[
     (:meth:`Inputs.subscribe`): a watch of ``key`` from now until then, which keeps an end of stream sent
     meanwhile (its producer ended during the setup; thrown away, the input would wait for it for ever), and what
     makes the input's channel then: the subscriber, after that end if one came (:class:`EndFirst`)."""
-    ends: list = []
+    ends: deque = deque()
     watch = session.declare_subscriber(key, lambda zsample: header_of(zsample)[0] == END and ends.append(zsample))
 
     def subscribe() -> Any:
         subscriber = declare()  # then the watch goes: no end falls between the two
         watch.undeclare()
-        return EndFirst(ends[0], subscriber) if ends else subscriber
+        return EndFirst(ends, subscriber) if ends else subscriber
 
     return subscribe
 
