@@ -240,26 +240,38 @@ class Output:
         self.file = os.fdopen(descriptor, "wb")
 
     def commit(self) -> Path:
-        """The file is complete: rename it over the target (the lock is held until then) and close it."""
-        if not self.file.closed:
-            self.file.flush()
-        if self.path != self.target:
-            os.replace(self.path, self.target)
+        """The file is complete: rename it over the target (the lock is held until then) and close it. When its
+        last bytes cannot be written (a full disk), it is abandoned and the error raised: the target stays as it
+        was."""
+        try:
+            if not self.file.closed:
+                self.file.flush()
+            if self.path != self.target:
+                os.replace(self.path, self.target)
+        except BaseException:
+            self.abandon()
+            raise
         self.file.close()
         return self.target
 
     def abandon(self) -> None:
         """The write failed: the target stays as it was. A streamed recording's partial file stays (what it holds
         is recoverable); any other temporary file is removed."""
-        if self.path != self.target and not self.kind.streamed:
-            self.path.unlink(missing_ok=True)
-        self.file.close()
+        self._close(remove=self.path != self.target and not self.kind.streamed)
 
     def discard(self) -> None:
         """Nothing worth keeping was written (a write that failed at its start): remove the temporary file."""
-        if self.path != self.target:
+        self._close(remove=self.path != self.target)
+
+    def _close(self, remove: bool) -> None:
+        """Close the file of a failed write, ``remove`` it first; bytes still buffered that cannot be written (the
+        failure itself, often) are let go: the file is given up already."""
+        if remove:
             self.path.unlink(missing_ok=True)
-        self.file.close()
+        try:
+            self.file.close()
+        except OSError:
+            pass
 
     def __enter__(self) -> Output:
         return self

@@ -78,6 +78,18 @@ def one_line(text: str) -> bool:
     return len(text.strip().splitlines()) == 1 and "Traceback" not in text
 
 
+def no_bigger_files_than(size: int):
+    """For a subprocess: files of at most ``size`` bytes, a write past it failing (SIGXFSZ ignored), as on a full
+    disk."""
+    import resource
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (size, size))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    return limit
+
+
 # --- never over an input --------------------------------------------------------------------------------------
 
 
@@ -309,17 +321,11 @@ def test_flow_view_of_an_rrd_with_nothing_to_do_says_what_to_do(tmp_path):
 
 
 def test_a_recording_that_fails_mid_run_leaves_the_earlier_one_whole(tmp_path, namespace):
-    import resource
-
     mcap = recording(tmp_path / "run.mcap")
     before = mcap.read_bytes()
     pipe = pipeline_file(tmp_path, namespace, count=50_000, rate=1e6)
-
-    def small_files() -> None:  # inherited by the recorder's process; ignored SIGXFSZ makes writes fail instead
-        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-
-    result = flow("run", pipe, "--record", mcap, timeout=120, preexec_fn=small_files)
+    # the limit is inherited by the recorder's process
+    result = flow("run", pipe, "--record", mcap, timeout=120, preexec_fn=no_bigger_files_than(200_000))
     assert result.returncode == 1 and "File too large" in result.stderr, result.stderr
     assert unchanged(mcap, before)
 
@@ -393,3 +399,14 @@ def test_a_written_file_is_as_readable_as_a_plain_open_would_make_it_and_a_repla
     with files.Output(target, kind) as output:
         output.file.write(kind.magic + b"again")
     assert target.read_bytes() == kind.magic + b"again" and target.stat().st_mode & 0o777 == 0o604
+
+
+def test_a_recover_that_fails_at_its_last_write_leaves_no_temporary_file(tmp_path):
+    """The last bytes of a file written at once reach the disk when it is committed: a full disk there removes the
+    temporary file as a failure before it does (flow recover left a hidden .NAME.*.tmp.mcap beside the target)."""
+    source, earlier = recording(tmp_path / "x.mcap", count=50), recording(tmp_path / "out.mcap", count=2)
+    before = earlier.read_bytes()
+    result = flow("recover", source, earlier, preexec_fn=no_bigger_files_than(1000))
+    assert result.returncode == 2 and f"flow recover: {earlier}: cannot write: File too large" in result.stderr
+    assert unchanged(earlier, before)
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["out.mcap", "x.mcap"]
