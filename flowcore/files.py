@@ -15,8 +15,9 @@ A recording that is streamed (the recorder's MCAP, a run's .rrd) is written to `
 exclusive lock while it is written: a second command writing the same target at the same time is refused at its
 start, and a run killed outright (kill -9 of the recorder itself) leaves its partial recording there, readable by
 ``flow recover TARGET.partial TARGET``. Such a leftover MCAP is never written over: the next recording to that
-target is refused until it is recovered or removed. Other outputs (a screenshot, a recovered file) go to a hidden
-temporary file beside the target, removed if the write fails.
+target is refused until it is recovered or removed, and a ``TARGET.partial`` that flowcore did not leave there (a
+link, a hard link, a file of another kind) is never written through. Other outputs (a screenshot, a recovered
+file) go to a hidden temporary file beside the target, removed if the write fails.
 
 A target that is a device or a pipe (``/dev/null``, ``/dev/stdout``) is written in place: it cannot be renamed over.
 
@@ -37,6 +38,7 @@ exists and is not an MCAP recording
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import os
 import stat
@@ -172,8 +174,18 @@ def _same(path: Path, other: Path) -> bool:
 def _is(path: Path, kind: Kind) -> bool:
     """Whether ``path`` holds what ``kind`` writes (by its first bytes), or nothing at all."""
     with open(path, "rb") as file:
-        head = file.read(len(kind.magic))
+        return _holds(file.read(len(kind.magic)), kind)
+
+
+def _holds(head: bytes, kind: Kind) -> bool:
+    """Whether a file starting with ``head`` holds what ``kind`` writes, or nothing at all."""
     return not head or head == kind.magic
+
+
+_NOT_MADE = (
+    "%s, where this command writes until the file is complete (flowcore writes over no file it did not make); "
+    "move it away, then write again"
+)
 
 
 def in_place(path: Path) -> bool:
@@ -192,8 +204,8 @@ class Output:
     commits on success and abandons on an exception.
 
     A streamed ``kind`` is written to ``TARGET.partial`` under an exclusive lock, taken here: WriteRefused when
-    another command holds it, or when a leftover partial MCAP of a recording cut short is there (it is never
-    written over). Other kinds go to a hidden temporary file beside the target.
+    another command holds it, when a leftover partial MCAP of a recording cut short is there (it is never
+    written over), or when the partial path is a link, a hard link or a file of another kind. Other kinds go to a hidden temporary file beside the target.
     """
 
     def __init__(self, target, kind: Kind, *, what: str = ""):
@@ -212,7 +224,12 @@ class Output:
             return
         self.path = partial_of(self.target)
         while True:
-            descriptor = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600)
+            try:
+                descriptor = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600)
+            except OSError as error:
+                if error.errno != errno.ELOOP:
+                    raise
+                raise WriteRefused(f"{said}: {self.path} {_NOT_MADE % 'is a link'}") from None
             try:
                 fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -228,7 +245,15 @@ class Output:
             if same:
                 break
             os.close(descriptor)  # the one before renamed it away between our open and our lock: take a new one
-        if os.fstat(descriptor).st_size and kind is MCAP:
+        leftover = os.fstat(descriptor)
+        if not stat.S_ISREG(leftover.st_mode) or leftover.st_nlink > 1:
+            os.close(descriptor)  # truncating it would empty the file under its other name
+            held = "is a hard link" if stat.S_ISREG(leftover.st_mode) else "is not a file"
+            raise WriteRefused(f"{said}: {self.path} {_NOT_MADE % held}")
+        if leftover.st_size and not _holds(os.pread(descriptor, len(kind.magic), 0), kind):
+            os.close(descriptor)
+            raise WriteRefused(f"{said}: {self.path} {_NOT_MADE % f'exists and is not {kind.name}'}")
+        if leftover.st_size and kind is MCAP:
             os.close(descriptor)
             raise WriteRefused(
                 f"{said}: {self.path} is left by a recording that was cut short (killed); save what "

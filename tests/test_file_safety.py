@@ -410,3 +410,23 @@ def test_a_recover_that_fails_at_its_last_write_leaves_no_temporary_file(tmp_pat
     assert result.returncode == 2 and f"flow recover: {earlier}: cannot write: File too large" in result.stderr
     assert unchanged(earlier, before)
     assert sorted(path.name for path in tmp_path.iterdir()) == ["out.mcap", "x.mcap"]
+
+
+@pytest.mark.parametrize("leftover", ["link", "hard link", "file"])
+def test_a_streamed_write_never_writes_through_a_partial_file_it_did_not_make(tmp_path, leftover):
+    """TARGET.partial, where a run's .rrd is written, may be a link to another of the user's .rrd files (truncated
+    and written over through it) or a file of another kind: the write is refused and the file kept."""
+    rrd, partial = tmp_path / "views.rrd", partial_of(tmp_path / "views.rrd")
+    mine = tmp_path / ("notes.txt" if leftover == "file" else "other.rrd")
+    mine.write_bytes(b"my notes\n" if leftover == "file" else b"RRF2 my other views")
+    before = mine.read_bytes()
+    if leftover == "link":
+        partial.symlink_to(mine)
+    else:
+        os.link(mine, partial)
+    if leftover == "file":
+        mine.unlink()  # the partial is the one name of a file flowcore did not write
+    result = flow("view", recording(tmp_path / "x.mcap"), "-o", rrd)
+    assert result.returncode == 2 and f"{rrd}: {partial} " in result.stderr and one_line(result.stderr), result.stderr
+    assert "writes over no file it did not make" in result.stderr
+    assert partial.read_bytes() == before and not rrd.exists()
