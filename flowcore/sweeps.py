@@ -27,6 +27,7 @@ files at the same paths (the working directory is each run's).
 
 from __future__ import annotations
 
+import fcntl
 import importlib
 import itertools
 import os
@@ -327,7 +328,39 @@ def execute(
     """Run a checked sweep on Ray (started here unless it is running already, and then shut down again);
     :class:`ConnectionError` when Ray cannot be started or reached at ``address``. A KeyboardInterrupt while the runs
     go on cancels those not done: they are rows ``cancelled`` whose error is ``cancelled_by()`` (what raised it: Ray
-    raises a KeyboardInterrupt of its own for a signal handler's exception), and the result is ``interrupted``."""
+    raises a KeyboardInterrupt of its own for a signal handler's exception), and the result is ``interrupted``.
+    The output folder is held until the table is written (:func:`_held`): a second sweep into it meanwhile is
+    :class:`~flowcore.files.WriteRefused` before anything starts."""
+    with _held(checked.output):
+        return _execute(checked, address, progress, stream, cancelled_by)
+
+
+@contextmanager
+def _held(output: Path):
+    """Within the block, ``output`` (made if need be) is held with an exclusive lock, which goes with the process:
+    another sweep's runs would replace this one's recordings under its table, and its table this one's."""
+    if output.exists() and not output.is_dir():
+        raise files.WriteRefused(f"{output}: is a file, not a folder; give the folder the sweep's runs go to")
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+        descriptor = os.open(output, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError as error:
+        raise files.WriteRefused(f"{output}: cannot write the sweep's runs there: {error.strerror}") from None
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(descriptor)
+        raise files.WriteRefused(
+            f"{output}: another sweep is writing into it now; wait until it has finished, or give another output"
+        ) from None
+    try:
+        yield
+    finally:
+        os.close(descriptor)
+
+
+def _execute(checked: Sweep, address, progress, stream, cancelled_by) -> SweepResult:
+    """:func:`execute`, its output held."""
     ray = ray_module()
     target = files.check(
         checked.output / RESULTS, PARQUET, {checked.pipeline: "the pipeline the sweep runs"}, what="the sweep's table"

@@ -12,13 +12,15 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
 import flowcore
-from flowcore import api, sweeps
+from conftest import wait_for
+from flowcore import api, files, sweeps
 from flowcore.pipeline import PipelineError
 from flowcore.recording import channels
 from flowcore.sweep_table import Progress
@@ -391,3 +393,37 @@ def test_the_progress_line_counts_as_running_the_cpus_in_use_at_most_the_runs_le
     assert "1/3 done (0 failed), 1 running" in bar.line([{"status": "ok"}, {}, {}])
     assert "2/3 done (1 failed), 1 running" in bar.line([{"status": "ok"}, {"status": "failed"}, {}])
     assert "3/3 done (1 failed), 0 running" in bar.line([{"status": "ok"}, {"status": "failed"}, {"status": "ok"}])
+
+
+def test_a_second_sweep_into_the_folder_of_one_going_on_is_refused_at_its_start(tmp_path):
+    """Two sweeps into one folder at once: the second's runs replaced the first's recordings under the first's
+    table (and the last table written won); it is refused before it starts, the first's runs and table its own."""
+    output, done = tmp_path / "sweep", {}
+    live = {"source.realtime": True, "source.rate_hz": 40, "source.count": 120, "sink.every": 1000}
+    first = threading.Thread(
+        target=lambda: done.update(
+            result=flowcore.sweep(HELLO, runs=[{"gain.gain": 1.0}], overrides=live, output=output, progress=False)
+        )
+    )
+    first.start()
+    try:
+        assert wait_for(lambda: (output / "runs").is_dir(), 60)
+        with pytest.raises(files.WriteRefused, match=f"{output}: another sweep is writing into it now"):
+            flowcore.sweep(HELLO, runs=[{"gain.gain": 7.0}], overrides=FAST, output=output, progress=False)
+        assert first.is_alive()  # refused while the first went on, not after it
+    finally:
+        first.join(120)
+    (row,) = done["result"].rows
+    assert row["status"] == "ok" and row["gain.gain"] == 1.0, row
+    assert {channel.key: channel.count for channel in channels(row["recording"])}["hello/signal"] == 120
+    assert list(__import__("pandas").read_parquet(output / "results.parquet")["gain.gain"]) == [1.0]
+    again = flowcore.sweep(HELLO, runs=[{"gain.gain": 7.0}], overrides=FAST, output=output, progress=False)
+    assert [row["status"] for row in again.rows] == ["ok"]  # once it has finished, the folder is free
+
+
+def test_a_sweep_whose_output_is_a_file_is_refused_at_its_start(tmp_path):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    with pytest.raises(files.WriteRefused, match=f"{notes}: is a file, not a folder; give the folder"):
+        flowcore.sweep(HELLO, runs=[{}], overrides=FAST, output=notes, progress=False)
+    assert notes.read_text() == "my notes\n"
