@@ -8,17 +8,19 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from conftest import wait_for
-from flowcore import files
+from conftest import load_text, run_within, wait_for
+from flowcore import Operator, files, registry
 from flowcore.files import partial_of
 from flowcore.pipeline import PipelineError, load
 from flowcore.recording import RecordingWriter, inspect, read
+from flowcore.runtime import Runtime
 
 ROOT = Path(__file__).resolve().parent.parent
 PIPELINE = """name: safe
@@ -430,3 +432,51 @@ def test_a_streamed_write_never_writes_through_a_partial_file_it_did_not_make(tm
     assert result.returncode == 2 and f"{rrd}: {partial} " in result.stderr and one_line(result.stderr), result.stderr
     assert "writes over no file it did not make" in result.stderr
     assert partial.read_bytes() == before and not rrd.exists()
+
+
+def test_a_run_whose_views_cannot_start_leaves_the_earlier_recording_whole(tmp_path, namespace):
+    """The recorder starts before the views: a views' tap refused (no viewer listening, no display for spawn, an
+    .rrd path refused) stopped the run at its start, and the recorder, told to finish, replaced the earlier
+    recording with an empty one."""
+    mcap = recording(tmp_path / "run.mcap")
+    before = mcap.read_bytes()
+    with socket.socket() as probe:  # a port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        nobody = f"rerun+http://127.0.0.1:{probe.getsockname()[1]}/relay"
+    result = flow("run", pipeline_file(tmp_path, namespace), "--record", mcap, "--rerun", "connect", nobody)
+    assert result.returncode == 2 and f"no viewer listens at {nobody}" in result.stderr, result.stderr
+    assert unchanged(mcap, before) and sorted(path.name for path in tmp_path.iterdir()) == ["p.yaml", "run.mcap"]
+
+
+class FailsInSetup(Operator):
+    outputs = {"out": "Scalar"}
+
+    def setup(self) -> None:
+        raise RuntimeError("no such device")
+
+
+registry.register("test_fails_in_setup", FailsInSetup)
+
+
+def test_a_run_that_stops_before_its_sources_go_keeps_the_earlier_recording_and_rrd(tmp_path, namespace):
+    """An operator that fails in its setup ends the run before any source goes: the recorder and the views, both
+    started, keep nothing; what was at their paths stays as it was (it was replaced by empty files)."""
+    mcap, rrd = recording(tmp_path / "run.mcap"), tmp_path / "run.rrd"
+    rrd.write_bytes(b"RRF2 earlier views")
+    before = mcap.read_bytes()
+    pipe = load_text(
+        tmp_path,
+        f"""
+name: unready
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 5}}, outputs: {{out: x}}}}
+  - {{name: broken, type: test_fails_in_setup, outputs: {{out: y}}}}
+""",
+    )
+    lines: list[str] = []
+    runtime = Runtime(pipe, log=lines.append, record_path=str(mcap), rerun=("save", str(rrd)))
+    assert run_within(runtime, 60, "the run did not end") == 1 and "no such device" in "\n".join(lines), lines
+    assert "nothing recorded, the run did not start" in runtime.summary(), runtime.summary()
+    assert unchanged(mcap, before) and rrd.read_bytes() == b"RRF2 earlier views"
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["p.yaml", "run.mcap", "run.rrd"]

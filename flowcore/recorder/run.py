@@ -16,7 +16,7 @@ from flowcore.files import MCAP, replaced_note
 from flowcore.pipeline import Pipeline, recording_group_among, run_inputs
 from flowcore.recorder.tracks import Track, open_writer, report_of
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
-from flowcore.tap import TapProcess, frames, leave, say
+from flowcore.tap import Abandoned, TapProcess, frames, leave, say
 from flowcore.wire import DATA, END
 
 PIPELINE_ATTACHMENT = "pipeline.yaml"
@@ -83,7 +83,8 @@ class RecorderProcess(TapProcess):
 
 def main() -> None:
     """The child of a :class:`RecorderProcess`: write the frames on standard input to the MCAP file its first
-    line (a JSON spec) names, until end of file; flush at least every ``flush_interval_s`` even when idle."""
+    line (a JSON spec) names, until end of file; flush at least every ``flush_interval_s`` even when idle. Told
+    the run never started (:class:`~flowcore.tap.Abandoned`), it removes its file: the one at the path stays."""
     stdin = sys.stdin.buffer
     spec = json.loads(stdin.readline())
     path = Path(spec["path"])
@@ -110,7 +111,14 @@ def main() -> None:
                 writer.flush()
 
     threading.Thread(target=flush_when_idle, daemon=True).start()
-    failure = _write_frames(stdin, writer, tracks, unended, writing)
+    try:
+        failure = _write_frames(stdin, writer, tracks, unended, writing)
+    except Abandoned:
+        finished.set()
+        with writing:
+            writer.discard()
+        say({"report": f"recorder: nothing recorded, the run did not start; {path} is as it was", "failure": None})
+        leave()
     finished.set()
     with writing:
         try:
@@ -148,6 +156,8 @@ def _write_frames(
                         track.recorded += 1
                     elif kind == END:
                         unended.discard(track.key)
+    except Abandoned:
+        raise
     except Exception as error:
         return f"{type(error).__name__}: {error}"
     return None

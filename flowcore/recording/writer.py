@@ -129,6 +129,13 @@ class RecordingWriter:
             else:
                 self._output.abandon()
 
+    def discard(self) -> None:
+        """Keep nothing (the run it recorded never started): the file is removed unfinished, ``path`` stays as it
+        was; calling it after :meth:`close` does nothing."""
+        if not self._closed:
+            self._closed = True
+            self._output.discard()
+
     def _open_channel(self, key: str, type_name: str) -> _OpenChannel:
         if key in self._channels:
             raise RecordingError(

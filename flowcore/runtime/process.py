@@ -37,7 +37,9 @@ class Runtime:
     A run that records (``record:`` or ``flow run --record``) starts its :mod:`~flowcore.recorder` before any
     operator exists, and ends once the recorder has seen the end of every pipeline key it records and has closed
     the file. The recorder and the Rerun views (:mod:`flowcore.viewer.process`) are taps in processes of their own
-    (:mod:`flowcore.tap`), handed the samples published here by their operators and subscribed to the others."""
+    (:mod:`flowcore.tap`), handed the samples published here by their operators and subscribed to the others. A
+    run that stops before its sources go (a tap that cannot start, a run refused, Ctrl-C while it waits for its
+    operators) records nothing: an earlier recording and .rrd at its paths stay as they were."""
 
     def __init__(
         self,
@@ -63,6 +65,7 @@ class Runtime:
         self.faults: list[Fault] = []
         self.interrupted: int | None = None  # the signal that stopped the run (SIGPIPE: its stdout was closed)
         self.refused = False  # an earlier run of its groups was seen before its sources went: it stopped, unstarted
+        self.went = False  # whether its sources were let go: before, a tap closed keeps nothing (flowcore.tap)
         self._lock = threading.Lock()
         nodes = self._nodes()
         views = run_views.view_config(pipeline, self.groups, rerun, record_path)
@@ -107,7 +110,7 @@ class Runtime:
                 taps.append(run_views.viewer_for_run(pipeline, self.session, views, context.local_keys, context.log))
         except Exception:
             for tap in taps:
-                tap.close()
+                tap.close(started=False)  # an earlier recording there stays as it was
             self.session.close()
             raise
         return taps
@@ -165,6 +168,7 @@ class Runtime:
             self.log(conflict)
             self.refused = True
             return self._close()
+        self.went = True
         self.go.set()
         self._watch(
             lambda: next((runner.ended for runner in self.runners if not runner.ended.is_set()), None),
@@ -205,7 +209,7 @@ class Runtime:
         for runner in self.runners:  # one busy in a long handler is left behind (a daemon thread)
             runner.thread.join(max(0.0, deadline - time.monotonic()))
         for tap in self.taps:
-            tap.close()
+            tap.close(started=self.went)
         if self.interrupted is not None:
             return SIGNALLED + self.interrupted
         if self.refused:

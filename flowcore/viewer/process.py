@@ -15,7 +15,7 @@ import sys
 
 import zenoh
 
-from flowcore.tap import TapProcess, frames, leave, say
+from flowcore.tap import Abandoned, TapProcess, frames, leave, say
 from flowcore.wire import DATA
 
 NICENESS = 10
@@ -91,6 +91,10 @@ def main() -> None:
             if data:  # not watermarks, ends
                 shown_payloads, times = zip(*data)
                 sink.feed_many(*keys[index], list(shown_payloads), list(times))
+    except Abandoned:  # the run never started: no .rrd, an earlier one stays
+        sink.close(kept=False)
+        say({"report": "rerun: nothing shown, the run did not start", "failure": None})
+        leave()
     except Exception as error:  # the viewer went away, or a fault: the parent finds the pipe closed and lets go
         failure = str(error) if isinstance(error, RerunError) else f"{type(error).__name__}: {error}"
     try:

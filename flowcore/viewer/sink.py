@@ -83,15 +83,18 @@ def open_stream(
     return stream, url, output
 
 
-def close_stream(stream: rr.RecordingStream, output: files.Output | None, complete: bool = True) -> None:
+def close_stream(
+    stream: rr.RecordingStream, output: files.Output | None, complete: bool = True, kept: bool = True
+) -> None:
     """Send what is left and let go of the stream; the .rrd of :func:`open_stream`, ``complete``, replaces its
-    target (else it stays beside it, as ``PATH.partial``). Raises RuntimeError when the viewer went away."""
+    target (else it stays beside it, as ``PATH.partial``; not ``kept``, it is removed: the target stays as it was).
+    Raises RuntimeError when the viewer went away."""
     try:
         stream.flush()
     finally:
         stream.disconnect()
         if output is not None:
-            output.commit() if complete else output.abandon()
+            output.commit() if complete and kept else output.abandon() if kept else output.discard()
 
 
 def _check_listening(url: str) -> None:
@@ -170,15 +173,16 @@ class RerunSink:
         self._pending.append((key, type_name, payloads, times))
         self.fed += len(payloads)
 
-    def close(self) -> None:
-        """Send everything queued, the final blueprint, and close the stream (the .rrd file is complete after)."""
+    def close(self, kept: bool = True) -> None:
+        """Send everything queued, the final blueprint, and close the stream (the .rrd file is complete after; not
+        ``kept``, removed: an earlier .rrd at its path stays)."""
         if not self._stop.is_set():
             self._stop.set()
             self._worker.join()
             if self._error is None:  # the 3-D views now look at everything that was drawn
                 self._send_blueprint()
             try:
-                close_stream(self.stream, self._output, complete=self._error is None)
+                close_stream(self.stream, self._output, complete=self._error is None, kept=kept)
             except RuntimeError as error:  # the viewer went away
                 self._error = error
         if self._error is not None:
