@@ -292,11 +292,13 @@ class TapProcess:
         """The samples of subscribed keys it left out as another run's (:attr:`streams`)."""
         return self.streams.count if self.streams is not None else 0
 
-    def close(self, timeout: float | None = 30.0, started: bool = True) -> None:
-        """Write what is left, tell the child to finish, and wait until it has (its file is complete). Not
-        ``started`` (the run never started), a child written nothing yet keeps nothing (:data:`ABANDON`)."""
-        if not started:
-            self._frames.abandon()
+    def abandon(self) -> None:
+        """The run never started: a child written nothing yet keeps nothing (:data:`ABANDON`), and nothing more
+        is written to it; :meth:`close` still waits for it."""
+        self._frames.abandon()
+
+    def close(self, timeout: float | None = 30.0) -> None:
+        """Write what is left, tell the child to finish, and wait until it has (its file is complete)."""
         self._stop.set()
         if self._forwarder.is_alive():
             self._forwarder.join(timeout)

@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -458,25 +459,35 @@ class FailsInSetup(Operator):
 registry.register("test_fails_in_setup", FailsInSetup)
 
 
-def test_a_run_that_stops_before_its_sources_go_keeps_the_earlier_recording_and_rrd(tmp_path, namespace):
-    """An operator that fails in its setup ends the run before any source goes: the recorder and the views, both
-    started, keep nothing; what was at their paths stays as it was (it was replaced by empty files)."""
+@pytest.mark.parametrize("stop", ["an operator fails its setup", "Ctrl-C while it waits for another group"])
+def test_a_run_that_stops_before_its_sources_go_keeps_the_earlier_recording_and_rrd(tmp_path, namespace, stop):
+    """A run stopped before any source goes: the recorder and the views, both started, keep nothing; what was at
+    their paths stays as it was (the stop closed the session, and the taps, their subscriptions ended, replaced
+    them by empty files)."""
     mcap, rrd = recording(tmp_path / "run.mcap"), tmp_path / "run.rrd"
     rrd.write_bytes(b"RRF2 earlier views")
     before = mcap.read_bytes()
+    second = "{name: broken, type: test_fails_in_setup, outputs: {out: y}}"
+    if stop.startswith("Ctrl-C"):
+        second = "{name: gain, type: map, group: other, inputs: {in: x}, outputs: {out: y}}"
     pipe = load_text(
         tmp_path,
         f"""
 name: unready
 namespace: {namespace}
 operators:
-  - {{name: gen, type: generator, params: {{message: Scalar, count: 5}}, outputs: {{out: x}}}}
-  - {{name: broken, type: test_fails_in_setup, outputs: {{out: y}}}}
+  - {{name: gen, type: generator, params: {{count: 5}}, outputs: {{out: x}}}}
+  - {second}
 """,
     )
     lines: list[str] = []
-    runtime = Runtime(pipe, log=lines.append, record_path=str(mcap), rerun=("save", str(rrd)))
-    assert run_within(runtime, 60, "the run did not end") == 1 and "no such device" in "\n".join(lines), lines
+    runtime = Runtime(pipe, ["main"], log=lines.append, record_path=str(mcap), rerun=("save", str(rrd)))
+    if stop.startswith("Ctrl-C"):
+        threading.Thread(
+            target=lambda: wait_for(lambda: runtime.runners[0].ready.is_set(), 30) and runtime.stop(signal.SIGINT)
+        ).start()
+    code = run_within(runtime, 60, "the run did not end")
+    assert code == (130 if stop.startswith("Ctrl-C") else 1), lines
     assert "nothing recorded, the run did not start" in runtime.summary(), runtime.summary()
     assert unchanged(mcap, before) and rrd.read_bytes() == b"RRF2 earlier views"
     assert sorted(path.name for path in tmp_path.iterdir()) == ["p.yaml", "run.mcap", "run.rrd"]

@@ -179,7 +179,8 @@ def test_only_the_main_group_process_records(tmp_path, namespace):
         runtime.stop()
         for recorder in runtime.taps:
             recorder.close()
-            assert inspect(tmp_path / "g.mcap").complete
+            assert recorder.path == tmp_path / "g.mcap"
+    assert not (tmp_path / "g.mcap").exists()  # stopped before its sources went, it recorded nothing
 
 
 # --- the Recorder on live traffic --------------------------------------------------------------------

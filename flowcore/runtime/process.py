@@ -110,7 +110,8 @@ class Runtime:
                 taps.append(run_views.viewer_for_run(pipeline, self.session, views, context.local_keys, context.log))
         except Exception:
             for tap in taps:
-                tap.close(started=False)  # an earlier recording there stays as it was
+                tap.abandon()  # an earlier recording there stays as it was
+                tap.close()
             self.session.close()
             raise
         return taps
@@ -143,11 +144,15 @@ class Runtime:
         self.stop()
 
     def stop(self, signum: int | None = None) -> None:
-        """Stop every operator: sources return, blocked inputs wake, recordings close. ``signum``: the signal that
-        stops it (Ctrl-C's SIGINT, SIGTERM, or SIGPIPE for a closed stdout), which sets the exit code."""
+        """Stop every operator: sources return, blocked inputs wake, recordings close (before the sources went,
+        they keep nothing: :meth:`flowcore.tap.TapProcess.abandon`). ``signum``: the signal that stops it (Ctrl-C's
+        SIGINT, SIGTERM, or SIGPIPE for a closed stdout), which sets the exit code."""
         if not self.stop_event.is_set():
             self.interrupted = signum
             self.stop_event.set()
+            if not self.went:  # before the session's end closes their subscriptions, and they finish their files
+                for tap in getattr(self, "taps", []):
+                    tap.abandon()
             self.go.set()
             self.session.close()
             for source in self._handed_over:
@@ -209,7 +214,7 @@ class Runtime:
         for runner in self.runners:  # one busy in a long handler is left behind (a daemon thread)
             runner.thread.join(max(0.0, deadline - time.monotonic()))
         for tap in self.taps:
-            tap.close(started=self.went)
+            tap.close()
         if self.interrupted is not None:
             return SIGNALLED + self.interrupted
         if self.refused:
