@@ -32,10 +32,12 @@ from pathlib import Path
 import numpy as np
 import psutil
 
-from flowcore import bus
+from flowcore import bus, files
 
 FLOW = [sys.executable, "-m", "flowcore.cli"]
 MB = 1 << 20
+SERIES = files.Kind("memory series (soak's CSV)", b"process,seconds,rss_bytes\n", False, ".csv")
+"""What ``--series`` writes: it replaces an earlier series, and no other file (:mod:`flowcore.files`)."""
 
 
 def pipeline_text(count: int, live: bool, restarts: int = 0, namespace: str = "soak") -> str:
@@ -156,10 +158,11 @@ def stream(folder: Path, minutes: float, every_s: float, calibrate: int, series:
                 f"| {slope_mb_per_min(*zip(*tenth)):+.3f} | {slope_mb_per_min(*zip(*half)):+.3f} |"
             )
     if series:
-        series.write_text(
-            "process,seconds,rss_bytes\n"
-            + "".join(f"{name},{at:.1f},{rss}\n" for name, taken in samples.items() for at, rss in taken)
-        )
+        with files.Output(series, SERIES) as out:
+            out.file.write(
+                SERIES.magic
+                + "".join(f"{name},{at:.1f},{rss}\n" for name, taken in samples.items() for at, rss in taken).encode()
+            )
     sent, took, sank = counts["gen"][1], counts["learner"][0], counts["sink"][0]
     print(
         f"loss under block: gen sent {sent:,}, learner took {took:,} (lost {sent - took}), sink took {sank:,} "
@@ -245,7 +248,7 @@ def restarts(folder: Path, times: int, settle_s: float) -> None:
         print(f"| {name} | {threads_before} | {threads_after} | {rss_before / MB:.1f} | {rss_after / MB:.1f} |")
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=10.0, help="how long the stream runs (default 10)")
     parser.add_argument("--restarts", type=int, default=50, help="how many times compute is killed (default 50)")
@@ -254,7 +257,12 @@ def main() -> None:
     parser.add_argument("--settle", type=float, default=5.0, help="seconds each footprint waits to settle")
     parser.add_argument("--series", type=Path, help="a CSV file for every memory sample of the stream")
     parser.add_argument("--skip", choices=["stream", "restarts"], help="leave one part out")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    if args.series:
+        try:  # refused before minutes of soak, not after them
+            files.check(args.series, SERIES, what="--series")
+        except files.WriteRefused as error:
+            parser.error(str(error))
     with tempfile.TemporaryDirectory() as folder:
         if args.skip != "stream":
             stream(Path(folder), args.minutes, args.every, args.calibrate, args.series)

@@ -491,3 +491,15 @@ operators:
     assert "nothing recorded, the run did not start" in runtime.summary(), runtime.summary()
     assert unchanged(mcap, before) and rrd.read_bytes() == b"RRF2 earlier views"
     assert sorted(path.name for path in tmp_path.iterdir()) == ["p.yaml", "run.mcap", "run.rrd"]
+
+
+def test_the_soak_benchmark_refuses_a_series_over_a_file_it_did_not_make_at_its_start(tmp_path, capsys):
+    """benchmarks/soak.py --series wrote its CSV over whatever file was there, after minutes of soak."""
+    from benchmarks import soak
+
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    with pytest.raises(SystemExit) as exited:
+        soak.main(["--series", str(notes)])
+    assert exited.value.code == 2 and notes.read_text() == "my notes\n"
+    assert f"--series {notes}: exists and is not a memory series (soak's CSV)" in capsys.readouterr().err
