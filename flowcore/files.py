@@ -7,7 +7,8 @@ recover``) asks :func:`check` first and writes through :class:`Output`. The rule
 - never over an existing file of another kind than the command writes: an MCAP recording may replace an earlier
   MCAP recording, an .rrd an .rrd, a PNG a PNG (told by the file's first bytes, not its name), and an empty file
   holds nothing to lose; a YAML, a script, anything else is refused, named, with what to do;
-- never into a folder named as the file (``--record out/``): the file's name is asked for;
+- never into a folder named as the file (``--record out/``): the file's name is asked for; nor below a file
+  (``notes.txt/run.mcap``);
 - the bytes go to a temporary file beside the target, renamed over it only once complete, so a write that fails
   or is interrupted leaves the earlier file whole.
 
@@ -100,6 +101,9 @@ def check(target, kind: Kind, inputs: Mapping[str, object] | None = None, *, wha
     path = Path(text)
     if text.endswith(("/", os.sep)) or path.is_dir():
         raise WriteRefused(f"{said}: is a folder; name the file to write in it, e.g. {path / ('NAME' + kind.suffix)}")
+    above = next((parent for parent in path.parents if os.path.lexists(parent)), None)
+    if above is not None and not above.is_dir():
+        raise WriteRefused(f"{said}: {above} is a file, not a folder; give a path in a folder")
     for source, description in (inputs or {}).items():
         if _same(path, Path(source)):
             raise WriteRefused(

@@ -19,6 +19,7 @@ exists and is not a PyTorch weights file (
 from __future__ import annotations
 
 import io
+import os
 import zipfile
 from pathlib import Path
 from typing import Mapping
@@ -31,13 +32,16 @@ WEIGHTS = Kind("PyTorch weights file (torch.save's archive)", b"PK\x03\x04", Fal
 def check_weights(path, inputs: Mapping[str, object] | None = None) -> Path:
     """``path`` as a Path once weights may be written there (:func:`flowcore.files.check`; a zip archive that
     torch.save did not write is not weights either); else WriteRefused. ``inputs``: the command's inputs,
-    described (``{"run.mcap": "the recording trained on"}``)."""
+    described (``{"run.mcap": "the recording trained on"}``). A folder that cannot be written is refused too."""
     target = check(path, WEIGHTS, inputs)
     if target.is_file() and target.stat().st_size and not _written_by_torch(target):
         raise WriteRefused(
             f"{path}: exists and is a zip archive that torch.save did not write (flowcore writes over "
             f"no file it did not make); give another path, or move that file away first"
         )
+    folder = next(parent for parent in target.absolute().parents if parent.is_dir())
+    if not os.access(folder, os.W_OK):  # told before the training, not after it
+        raise WriteRefused(f"{path}: {folder} cannot be written (read-only, or not yours); give another path")
     return target
 
 

@@ -260,7 +260,7 @@ def test_a_recording_inside_a_file_says_that_the_parent_is_a_file(tmp_path):
     (tmp_path / "notes.txt").write_text("")
     result = flow("run", "pipelines/hello.yaml", "--record", str(tmp_path / "notes.txt" / "x.mcap"))
     assert result.returncode == 2
-    assert f"{tmp_path / 'notes.txt'} is a file, not a folder; record into a folder" in result.stderr
+    assert f"{tmp_path / 'notes.txt'} is a file, not a folder; give a path in a folder" in result.stderr
 
 
 @pytest.mark.parametrize("command", ["echo", "hz"])

@@ -503,3 +503,15 @@ def test_the_soak_benchmark_refuses_a_series_over_a_file_it_did_not_make_at_its_
         soak.main(["--series", str(notes)])
     assert exited.value.code == 2 and notes.read_text() == "my notes\n"
     assert f"--series {notes}: exists and is not a memory series (soak's CSV)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["recover", "view"])
+def test_a_path_below_a_file_is_refused_naming_the_file(tmp_path, command):
+    """flow recover and flow view -o said only "File exists" for notes.txt/x.mcap."""
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    target = notes / ("x.mcap" if command == "recover" else "x.rrd")
+    result = flow(command, recording(tmp_path / "x.mcap"), *(["-o"] if command == "view" else []), target)
+    assert result.returncode == 2 and one_line(result.stderr), result.stderr
+    assert f"{target}: {notes} is a file, not a folder; give a path in a folder" in result.stderr
+    assert notes.read_text() == "my notes\n"

@@ -327,7 +327,8 @@ def test_training_writes_over_neither_its_recording_nor_a_file_it_did_not_make_a
     recording.write_bytes(b"\x89MCAP0\r\n a recording")
     mine = tmp_path / "notes.pt"
     mine.write_text("mine")
-    for weights in (recording, mine, tmp_path):  # the recording; a file it did not make; a folder
+    for weights in (recording, mine, tmp_path, mine / "w.pt"):  # the recording; a file it did not make; a folder;
+        # a path below a file (it trained, then failed to make the folder, with a traceback)
         with pytest.raises(SystemExit) as refused:  # refused at once, before any training
             train_or_evaluate(["train", str(recording), str(weights)])
         assert refused.value.code == 2

@@ -50,10 +50,6 @@ def open_writer(target: str | Path, **options) -> RecordingWriter:
     except WriteRefused as error:
         raise RecordingError(str(error)) from None
     except OSError as error:
-        if (file := next((parent for parent in path.parents if parent.exists()), None)) and not file.is_dir():
-            raise RecordingError(
-                f"{path}: cannot write the recording: {file} is a file, not a folder; record into a folder"
-            ) from None
         raise RecordingError(f"{path}: cannot write the recording: {error.strerror}") from None
 
 

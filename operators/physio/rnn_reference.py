@@ -301,7 +301,10 @@ def main(argv=None) -> None:
     for cell, target in targets.items():
         model = RNNReference(cell)
         model.learn_many(features, cycles)
-        model.save(target)
+        try:
+            model.save(target)
+        except OSError as error:  # a full disk: one line, not a traceback
+            parser.error(f"{target}: cannot write the weights: {error.strerror}")
 
 
 if __name__ == "__main__":

@@ -37,7 +37,10 @@ def main(argv=None) -> None:
     if args.command == "train":
         model = INDCNN()
         model.learn_many(train_set["X"], train_set["y"])
-        model.save(args.weights)
+        try:
+            model.save(args.weights)
+        except OSError as error:  # a full disk: one line, not a traceback
+            parser.error(f"{args.weights}: cannot write the weights: {error.strerror}")
         return
     for name, kind in MODELS.items():
         model = kind()
