@@ -331,6 +331,10 @@ def test_a_recording_that_fails_mid_run_leaves_the_earlier_one_whole(tmp_path, n
     result = flow("run", pipe, "--record", mcap, timeout=120, preexec_fn=no_bigger_files_than(200_000))
     assert result.returncode == 1 and "File too large" in result.stderr, result.stderr
     assert unchanged(mcap, before)
+    said = f"recorder: {mcap} is as it was; what was written before the failure is in {partial_of(mcap)} (`flow "
+    assert said + f"recover {partial_of(mcap)} {mcap}` saves its whole chunks)" in result.stderr, result.stderr
+    saved = flow("recover", partial_of(mcap), tmp_path / "saved.mcap")  # (it said only why it failed)
+    assert saved.returncode == 0 and inspect(tmp_path / "saved.mcap").complete, saved.stderr
 
 
 def test_a_recorder_killed_leaves_its_partial_recording_which_recover_saves(tmp_path, namespace):

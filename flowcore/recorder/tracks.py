@@ -8,7 +8,7 @@ from typing import Iterable
 
 import zenoh
 
-from flowcore.files import WriteRefused
+from flowcore.files import WriteRefused, partial_of
 from flowcore.recording import RecordingError, RecordingWriter
 from flowcore.wire import samples_lost
 
@@ -54,7 +54,8 @@ def open_writer(target: str | Path, **options) -> RecordingWriter:
 
 
 def report_of(path: Path, tracks: Iterable[Track], failure: str | None, unended: set[str]) -> str:
-    """A recorder's report: what it recorded on how many keys, lost and refused; why it stopped early."""
+    """A recorder's report: what it recorded on how many keys, lost and refused; why it stopped early, and then
+    where what it recorded is kept and how to save it."""
     tracks = list(tracks)
     recorded, keys = sum(track.recorded for track in tracks), sum(1 for track in tracks if track.recorded)
     lines = [
@@ -68,6 +69,11 @@ def report_of(path: Path, tracks: Iterable[Track], failure: str | None, unended:
     ]
     if failure:
         lines.append(f"recorder: failed and stopped taking samples: {failure}")
+        if (partial := partial_of(path)).is_file() and partial.stat().st_size:
+            lines.append(
+                f"recorder: {path} is as it was; what was written before the failure is in {partial} (`flow "
+                f"recover {partial} {path}` saves its whole chunks)"
+            )
     elif unended:
         lines.append(f"recorder: stopped before the end of stream of {', '.join(sorted(unended))}")
     return "\n".join(lines)
