@@ -261,8 +261,8 @@ class Output:
             os.close(descriptor)
             raise WriteRefused(
                 f"{said}: {self.path} is left by a recording that was cut short (killed); save what "
-                f"it holds with `flow recover {self.path} {self.target}`, or remove it, then record "
-                f"again"
+                f"it holds with `flow recover {self.path} {self.target}`, then remove it (or remove it "
+                f"unsaved), and record again"
             )
         os.ftruncate(descriptor, 0)
         os.fchmod(descriptor, mode_for(self.target))

@@ -355,6 +355,9 @@ def test_a_recorder_killed_leaves_its_partial_recording_which_recover_saves(tmp_
     saved = flow("recover", partial_of(mcap), mcap)
     assert saved.returncode == 0, saved.stderr
     assert len(list(read(mcap))) == 300
+    assert f"{partial_of(mcap)} is kept as it was: remove it once you have looked at {mcap}" in saved.stdout
+    # (the next recording's refusal told to recover it again) and the refusal says to remove it once saved
+    assert "then remove it (or remove it unsaved), and record again" in again.stderr
 
 
 def test_two_runs_recording_to_one_path_at_once_the_second_is_refused_at_its_start(tmp_path, namespace):

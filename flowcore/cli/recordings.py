@@ -4,6 +4,7 @@ shown as Rerun views, and made whole after a cut."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -232,6 +233,12 @@ def cmd_recover(args) -> int:
     state = "it was complete" if report.complete else f"it was cut at byte {report.stopped_at}: {report.reason}"
     replaced = " (the earlier recording there replaced)" if replacing else ""
     print(f"{args.output}{replaced}: {report.recovered} messages recovered from {args.input}; {state}")
+    partial = files.partial_of(args.output)
+    if partial.exists() and os.path.samefile(args.input, partial):
+        print(
+            f"{args.input} is kept as it was: remove it once you have looked at {args.output} (a recording to "
+            f"{args.output} is refused while it is there)"
+        )
     return OK
 
 
