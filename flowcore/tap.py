@@ -35,9 +35,10 @@ every published key it awaits has ended.
 Protocol: the parent writes a JSON spec line; the child answers a JSON line (``{"error": ..., "kind": ...}``
 when it cannot start: the parent raises it before any operator exists), reads frames until end of file, and
 writes its report as a last JSON line (``report``, ``failure`` and what else it tells) before it exits. A frame
-of key index :data:`ABANDON` and no samples, the last the parent writes and only in place of any other, says the
-run never started (a tap beside it could not, the run was refused or stopped first): the child keeps nothing of
-what it writes, an earlier file there stays as it was (:func:`frames` raises :class:`Abandoned`). Its
+of key index :data:`GO` and no samples says the run's sources go (:meth:`TapProcess.went`); a child that reaches
+end of file having read no frame at all, not even that one, keeps nothing of what it writes, and an earlier file
+at its path stays as it was: the run never started (a tap beside it could not, the run was refused, stopped, or
+killed first). Its
 standard input is its lifeline: end of file (a finished or stopped run, or a parent that died, even by kill -9)
 makes it finish its file and exit, so nothing hangs. It runs in a session of its own, so a Ctrl-C at the
 terminal reaches only the parent. A child that dies during the run makes the parent let go of its keys and
@@ -67,11 +68,7 @@ QUEUE_SIZE = 16384  # a subscription's samples between two takes; a publisher th
 FRAME = struct.Struct("<HI")
 PIPE_SIZE = 1 << 20  # a few frames of every key fit in the pipe, so the parent seldom waits on the child
 _F_SETPIPE_SZ = 1031  # Linux's fcntl; elsewhere the pipe keeps its default size
-ABANDON = 0xFFFF  # the key index of the frame saying the run never started (no key has it: at most 65535 keys)
-
-
-class Abandoned(Exception):
-    """The run never started: the tap keeps nothing (read from :data:`ABANDON`'s frame)."""
+GO = 0xFFFF  # the key index of the frame saying the run's sources go (no key has it: at most 65535 keys)
 
 
 class _Frames:
@@ -82,7 +79,6 @@ class _Frames:
         self._pipe, self._ended = pipe, ended
         self._lock = threading.Lock()
         self.gone = False
-        self.written = False  # whether a frame was written
 
     def write(self, index: int, headers: list[bytes], payloads: list[bytes]) -> None:
         """One frame; an end of stream, the last sample a key ever has, is told to ``ended(index)`` once its frame
@@ -99,19 +95,16 @@ class _Frames:
             if headers[-1][0] == END:
                 self._ended(index)
 
-    def abandon(self) -> None:
-        """Tell the child that the run never started, if it has been written no frame yet; nothing is written
-        after."""
+    def go(self) -> None:
+        """Tell the child that the run's sources go."""
         with self._lock:
-            if not self.gone and not self.written:
-                self._send(FRAME.pack(ABANDON, 0))
-            self.gone = True
+            if not self.gone:
+                self._send(FRAME.pack(GO, 0))
 
     def _send(self, frame: bytes) -> None:
         try:
             self._pipe.write(frame)
             self._pipe.flush()
-            self.written = True
         except (BrokenPipeError, ValueError):  # the child has gone: its report says why
             self.gone = True
 
@@ -292,10 +285,9 @@ class TapProcess:
         """The samples of subscribed keys it left out as another run's (:attr:`streams`)."""
         return self.streams.count if self.streams is not None else 0
 
-    def abandon(self) -> None:
-        """The run never started: a child written nothing yet keeps nothing (:data:`ABANDON`), and nothing more
-        is written to it; :meth:`close` still waits for it."""
-        self._frames.abandon()
+    def went(self) -> None:
+        """The run's sources go (:data:`GO`): from now on, what the child writes is kept, even if nothing comes."""
+        self._frames.go()
 
     def close(self, timeout: float | None = 30.0) -> None:
         """Write what is left, tell the child to finish, and wait until it has (its file is complete)."""
@@ -320,15 +312,17 @@ class TapProcess:
 # --- in the child ------------------------------------------------------------------------------------------
 
 
-def frames(stream) -> Iterator[tuple[int, list[tuple[int, int, int, int]], list[bytes]]]:
+def frames(stream, went: Callable[[], None]) -> Iterator[tuple[int, list[tuple[int, int, int, int]], list[bytes]]]:
     """The frames on ``stream`` (the child's standard input, after the spec line) until end of file: key index,
     unpacked headers (kind, event time, sequence number, producer watermark) and payloads. A frame cut short (the
-    parent was killed while writing it) ends them as end of file does: the frames before it are whole.
-    :class:`Abandoned` at :data:`ABANDON`'s frame."""
+    parent was killed while writing it) ends them as end of file does: the frames before it are whole. ``went()``
+    is called at every frame read (:data:`GO`'s, which is not yielded, among them): a child never called keeps
+    nothing."""
     while len(head := stream.read(FRAME.size)) == FRAME.size:
+        went()
         index, count = FRAME.unpack(head)
-        if index == ABANDON:
-            raise Abandoned
+        if index == GO:
+            continue
         lengths, headers = stream.read(4 * count), stream.read(HEADER.size * count)
         if len(lengths) < 4 * count or len(headers) < HEADER.size * count:
             return

@@ -522,3 +522,48 @@ def test_a_path_below_a_file_is_refused_naming_the_file(tmp_path, command):
     assert result.returncode == 2 and one_line(result.stderr), result.stderr
     assert f"{target}: {notes} is a file, not a folder; give a path in a folder" in result.stderr
     assert notes.read_text() == "my notes\n"
+
+
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGHUP], ids=["kill -9", "its terminal closed"])
+def test_a_run_killed_before_its_sources_go_leaves_the_earlier_recording_whole(tmp_path, namespace, signum):
+    """A run waiting for another group's operators is killed (kill -9, or SIGHUP: its terminal or ssh went): its
+    recorder, in a process of its own, reads the end of its input as a finished run's and replaced the earlier
+    recording with an empty one; told nothing of a start, it keeps nothing."""
+    mcap = recording(tmp_path / "run.mcap")
+    before = mcap.read_bytes()
+    pipe = tmp_path / "p.yaml"
+    pipe.write_text(
+        f"""name: waits
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{count: 5}}, outputs: {{out: x}}}}
+  - {{name: gain, type: map, group: other, inputs: {{in: x}}, outputs: {{out: y}}}}
+"""
+    )
+    run = start("run", pipe, "--group", "main", "--record", mcap)
+    try:
+        assert wait_for(lambda: partial_of(mcap).exists(), 30), "the recorder never started"
+    finally:
+        run.send_signal(signum)
+        run.communicate(timeout=30)
+    assert wait_for(lambda: not partial_of(mcap).exists(), 30), "the recorder never finished"
+    assert unchanged(mcap, before) and sorted(path.name for path in tmp_path.iterdir()) == ["p.yaml", "run.mcap"]
+
+
+def test_a_run_that_went_replaces_the_earlier_recording_even_with_nothing_recorded(tmp_path, namespace):
+    """The recording of a run whose sources went is the run's, as it said at its start, though nothing came on
+    the keys it records (an external key nobody publishes): told the run went, the recorder keeps it."""
+    mcap = recording(tmp_path / "run.mcap")
+    pipe = tmp_path / "p.yaml"
+    pipe.write_text(
+        f"""name: quiet
+namespace: {namespace}
+external: {{{namespace}/ext: Scalar}}
+record: {{path: '{mcap}', keys: [{namespace}/ext]}}
+operators:
+  - {{name: gen, type: generator, params: {{message: Scalar, count: 5}}, outputs: {{out: x}}}}
+"""
+    )
+    result = flow("run", pipe)
+    assert result.returncode == 0 and "it replaces the earlier MCAP recording" in result.stderr, result.stderr
+    assert "did not start" not in result.stderr and inspect(mcap).message_count == 0

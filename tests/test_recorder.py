@@ -517,5 +517,5 @@ def test_a_tap_hears_of_an_end_of_stream_only_once_its_frame_is_in_the_pipe():
         frames.write(3, [HEADER.pack(DATA, 5, 0, 5), HEADER.pack(END, 5, 1, 5)], [b'{"value": 1}', b""])
     assert [
         (index, [kind for kind, *_ in headers], payloads)
-        for index, headers, payloads in tap_frames(io.BytesIO(in_pipe[0]))
+        for index, headers, payloads in tap_frames(io.BytesIO(in_pipe[0]), lambda: None)
     ] == [(3, [DATA, END], [b'{"value": 1}', b""])]

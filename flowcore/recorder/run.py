@@ -16,7 +16,7 @@ from flowcore.files import MCAP, replaced_note
 from flowcore.pipeline import Pipeline, recording_group_among, run_inputs
 from flowcore.recorder.tracks import Track, open_writer, report_of
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
-from flowcore.tap import Abandoned, TapProcess, frames, leave, say
+from flowcore.tap import TapProcess, frames, leave, say
 from flowcore.wire import DATA, END
 
 PIPELINE_ATTACHMENT = "pipeline.yaml"
@@ -83,8 +83,9 @@ class RecorderProcess(TapProcess):
 
 def main() -> None:
     """The child of a :class:`RecorderProcess`: write the frames on standard input to the MCAP file its first
-    line (a JSON spec) names, until end of file; flush at least every ``flush_interval_s`` even when idle. Told
-    the run never started (:class:`~flowcore.tap.Abandoned`), it removes its file: the one at the path stays."""
+    line (a JSON spec) names, until end of file; flush at least every ``flush_interval_s`` even when idle. At end
+    of file with no frame read, not even :data:`~flowcore.tap.GO`'s (the run never started), it removes its file:
+    the one at the path stays."""
     stdin = sys.stdin.buffer
     spec = json.loads(stdin.readline())
     path = Path(spec["path"])
@@ -111,15 +112,14 @@ def main() -> None:
                 writer.flush()
 
     threading.Thread(target=flush_when_idle, daemon=True).start()
-    try:
-        failure = _write_frames(stdin, writer, tracks, unended, writing)
-    except Abandoned:
-        finished.set()
+    went = threading.Event()
+    failure = _write_frames(stdin, writer, tracks, unended, writing, went.set)
+    finished.set()
+    if not went.is_set():
         with writing:
             writer.discard()
         say({"report": f"recorder: nothing recorded, the run did not start; {path} is as it was", "failure": None})
         leave()
-    finished.set()
     with writing:
         try:
             writer.close(complete=failure is None)
@@ -136,13 +136,19 @@ def main() -> None:
 
 
 def _write_frames(
-    stdin, writer: RecordingWriter, tracks: list[Track], unended: set[str], writing: threading.Lock
+    stdin,
+    writer: RecordingWriter,
+    tracks: list[Track],
+    unended: set[str],
+    writing: threading.Lock,
+    went: Callable[[], None],
 ) -> str | None:
     """Write the frames on ``stdin`` until end of file, each sample to the key of its subscription's track, one
-    frame at a time under ``writing`` (the idle flusher's lock); ``unended`` loses each key that ends. None, or why
-    it stopped early: a full disk, or a fault (the parent then lets go of the keys, and the file is closed)."""
+    frame at a time under ``writing`` (the idle flusher's lock); ``unended`` loses each key that ends; ``went`` as
+    for :func:`~flowcore.tap.frames`. None, or why it stopped early: a full disk, or a fault (the parent then lets
+    go of the keys, and the file is closed)."""
     try:
-        for index, headers, payloads in frames(stdin):
+        for index, headers, payloads in frames(stdin, went):
             track = tracks[index]
             with writing:
                 for (kind, time_ns, seq, _), payload in zip(headers, payloads):
@@ -156,8 +162,6 @@ def _write_frames(
                         track.recorded += 1
                     elif kind == END:
                         unended.discard(track.key)
-    except Abandoned:
-        raise
     except Exception as error:
         return f"{type(error).__name__}: {error}"
     return None

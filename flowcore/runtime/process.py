@@ -65,7 +65,6 @@ class Runtime:
         self.faults: list[Fault] = []
         self.interrupted: int | None = None  # the signal that stopped the run (SIGPIPE: its stdout was closed)
         self.refused = False  # an earlier run of its groups was seen before its sources went: it stopped, unstarted
-        self.went = False  # whether its sources were let go: before, a tap closed keeps nothing (flowcore.tap)
         self._lock = threading.Lock()
         nodes = self._nodes()
         views = run_views.view_config(pipeline, self.groups, rerun, record_path)
@@ -110,8 +109,7 @@ class Runtime:
                 taps.append(run_views.viewer_for_run(pipeline, self.session, views, context.local_keys, context.log))
         except Exception:
             for tap in taps:
-                tap.abandon()  # an earlier recording there stays as it was
-                tap.close()
+                tap.close()  # told nothing of a start: an earlier recording there stays as it was
             self.session.close()
             raise
         return taps
@@ -144,15 +142,11 @@ class Runtime:
         self.stop()
 
     def stop(self, signum: int | None = None) -> None:
-        """Stop every operator: sources return, blocked inputs wake, recordings close (before the sources went,
-        they keep nothing: :meth:`flowcore.tap.TapProcess.abandon`). ``signum``: the signal that stops it (Ctrl-C's
-        SIGINT, SIGTERM, or SIGPIPE for a closed stdout), which sets the exit code."""
+        """Stop every operator: sources return, blocked inputs wake, recordings close. ``signum``: the signal that
+        stops it (Ctrl-C's SIGINT, SIGTERM, or SIGPIPE for a closed stdout), which sets the exit code."""
         if not self.stop_event.is_set():
             self.interrupted = signum
             self.stop_event.set()
-            if not self.went:  # before the session's end closes their subscriptions, and they finish their files
-                for tap in getattr(self, "taps", []):
-                    tap.abandon()
             self.go.set()
             self.session.close()
             for source in self._handed_over:
@@ -173,7 +167,8 @@ class Runtime:
             self.log(conflict)
             self.refused = True
             return self._close()
-        self.went = True
+        for tap in self.taps:  # before any sample: what they write is kept from now on
+            tap.went()
         self.go.set()
         self._watch(
             lambda: next((runner.ended for runner in self.runners if not runner.ended.is_set()), None),

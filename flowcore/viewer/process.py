@@ -12,10 +12,11 @@ from __future__ import annotations
 import json
 import os
 import sys
+import threading
 
 import zenoh
 
-from flowcore.tap import Abandoned, TapProcess, frames, leave, say
+from flowcore.tap import TapProcess, frames, leave, say
 from flowcore.wire import DATA
 
 NICENESS = 10
@@ -84,19 +85,19 @@ def main() -> None:
         say({"error": str(error), "kind": type(error).__name__})
         return
     say({"url": sink.url})
-    failure = None
+    failure, went = None, threading.Event()
     try:
-        for index, headers, payloads in frames(stdin):
+        for index, headers, payloads in frames(stdin, went.set):
             data = [(payload, time_ns) for (kind, time_ns, _, _), payload in zip(headers, payloads) if kind == DATA]
             if data:  # not watermarks, ends
                 shown_payloads, times = zip(*data)
                 sink.feed_many(*keys[index], list(shown_payloads), list(times))
-    except Abandoned:  # the run never started: no .rrd, an earlier one stays
+    except Exception as error:  # the viewer went away, or a fault: the parent finds the pipe closed and lets go
+        failure = str(error) if isinstance(error, RerunError) else f"{type(error).__name__}: {error}"
+    if not went.is_set():  # the run never started: no .rrd, an earlier one stays
         sink.close(kept=False)
         say({"report": "rerun: nothing shown, the run did not start", "failure": None})
         leave()
-    except Exception as error:  # the viewer went away, or a fault: the parent finds the pipe closed and lets go
-        failure = str(error) if isinstance(error, RerunError) else f"{type(error).__name__}: {error}"
     try:
         sink.close()  # what came is shown, and the .rrd is complete
     except RerunError as error:
