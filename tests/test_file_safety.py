@@ -567,3 +567,14 @@ operators:
     result = flow("run", pipe)
     assert result.returncode == 0 and "it replaces the earlier MCAP recording" in result.stderr, result.stderr
     assert "did not start" not in result.stderr and inspect(mcap).message_count == 0
+
+
+def test_an_rrd_that_fails_at_its_last_write_leaves_the_earlier_one_whole(tmp_path):
+    """Rerun writes the .rrd on a thread of its own, and says that it failed (a full disk) only at the last flush:
+    flow view renamed the .rrd cut short over the earlier one all the same, and ended in a traceback."""
+    rrd = tmp_path / "views.rrd"
+    rrd.write_bytes(b"RRF2 earlier views")
+    source = recording(tmp_path / "x.mcap", count=200_000)
+    result = flow("view", source, "-o", rrd, timeout=120, preexec_fn=no_bigger_files_than(500_000))
+    assert result.returncode == 2 and f"{rrd}: the .rrd could not be written whole" in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr and rrd.read_bytes() == b"RRF2 earlier views"

@@ -27,7 +27,7 @@ from flowcore.recording import ChannelInfo, RecordingError
 from flowcore.viewer.blueprint import blueprint, check, check_trails, view_notes
 from flowcore.viewer.config import RerunConfig
 from flowcore.viewer.mapping import Mapper, Problem
-from flowcore.viewer.sink import close_stream, open_stream
+from flowcore.viewer.sink import RerunError, close_stream, open_stream
 
 Progress = Callable[[int, int], None]
 """Called with (samples done, samples in all) after each block of samples."""
@@ -69,8 +69,8 @@ def view(
     """Convert the recording ``mcap_path`` into Rerun views sent where ``config`` says (default: save an .rrd
     beside the recording); ``progress`` is told how far it got. Raises RecordingError for a file that is not a
     readable recording, BlueprintError or RobotError for a configuration that does not fit it, RerunError for an
-    .rrd it must not write (the recording itself, a file other than an .rrd: :mod:`flowcore.files`). The .rrd is
-    written beside its target and renamed once complete."""
+    .rrd it must not write (the recording itself, a file other than an .rrd: :mod:`flowcore.files`) or could not
+    write whole (a full disk). The .rrd is written beside its target and renamed once complete."""
     started = time.perf_counter()
     mcap_path = Path(mcap_path)
     config = config or RerunConfig()
@@ -99,7 +99,10 @@ def view(
         stream.send_blueprint(blueprint(config.blueprint, mapper.layout(), keys, mapper.extent))
         complete = True
     finally:
-        close_stream(stream, output, complete)
+        try:
+            close_stream(stream, output, complete)
+        except RuntimeError as error:  # a full disk, a viewer gone: one line
+            raise RerunError(str(error)) from None
     skipped = {channel.key: channel.problem for channel in channels if channel.problem}
     rrd = Path(config.path) if config.mode == "save" else None
     cut = "" if read_report.complete else f"at byte {read_report.stopped_at}: {read_report.reason}"

@@ -88,9 +88,17 @@ def close_stream(
 ) -> None:
     """Send what is left and let go of the stream; the .rrd of :func:`open_stream`, ``complete``, replaces its
     target (else it stays beside it, as ``PATH.partial``; not ``kept``, it is removed: the target stays as it was).
-    Raises RuntimeError when the viewer went away."""
+    Raises RuntimeError when the viewer went away, or the .rrd could not be written whole (a full disk: it is not
+    complete then, and replaces nothing)."""
     try:
         stream.flush()
+    except RuntimeError as error:
+        complete = False
+        if output is None:
+            raise
+        raise RuntimeError(
+            f"{output.target}: the .rrd could not be written whole ({error}); what was there is as it was"
+        ) from None
     finally:
         stream.disconnect()
         if output is not None:
