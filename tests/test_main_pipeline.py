@@ -59,3 +59,30 @@ def test_spawn_without_a_display_is_refused_before_anything_starts():
     assert "neither DISPLAY nor WAYLAND_DISPLAY is set; use save PATH" in result.stderr
     assert result.stderr.startswith("pipelines/hello.yaml: rerun spawn needs a display"), result.stderr  # once
     assert "hello/doubled @" not in result.stdout
+
+
+def test_views_refused_at_the_start_leave_the_earlier_recording_as_it_was(tmp_path):
+    """The README's few-second pipeline run again with views that cannot start (spawn on a machine without a display,
+    connect where no viewer listens, the .rrd saved over the recording itself, a blueprint naming no key it has):
+    each run is refused, exit 2, and the recording of the run before stays whole; the recorder is not started, so it
+    writes no empty recording over it."""
+    earlier, demo = tmp_path / "demo.mcap", "pipelines/swivel_demo.yaml"
+    first = flow("run", demo, "--record", str(earlier), "--rerun", "save", str(tmp_path / "a.rrd"))
+    assert first.returncode == 0, first.stderr
+    kept = earlier.read_bytes()
+    misfit = tmp_path / "misfit.yaml"  # `flow validate` passes it: only the views find that no key fits
+    misfit.write_text(
+        (ROOT / demo).read_text().replace("rerun:\n", "rerun:\n  blueprint: {layout: {view: log, keys: [nobody/*]}}\n")
+    )
+    headless = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    for refused in (
+        [demo, "--rerun", "spawn"],
+        [demo, "--rerun", "connect", "rerun+http://127.0.0.1:1/proxy"],
+        [demo, "--rerun", "save", earlier],
+        [misfit],
+    ):
+        result = flow("run", *map(str, refused), "--record", str(earlier), env=headless)
+        assert result.returncode == 2, result.stderr
+        assert earlier.read_bytes() == kept, refused
+        assert not any(line.startswith("recording ") for line in result.stderr.splitlines()), result.stderr
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["a.rrd", "demo.mcap", "misfit.yaml"]  # no partial

@@ -97,16 +97,23 @@ class Runtime:
         self.watchdog = Watchdog(self.runners, producers_elsewhere(pipeline, self.groups), log)
 
     def _open_taps(self, record_path: str | None, views) -> list:
-        """The run's taps: its recorder and its Rerun views, each in a process of its own, handed directly what the
-        operators here publish. If one cannot start, those started and the session are closed."""
+        """The run's taps: its Rerun views and its recorder, each in a process of its own, handed directly what the
+        operators here publish. If one cannot start, those started and the session are closed, told nothing of a
+        start, so they keep nothing (an earlier recording and .rrd there stay as they were). The views start first:
+        refused (no display to spawn on, no viewer at the URL, an .rrd over the run's recording), no recorder is
+        started at all."""
         pipeline, context, taps = self.pipeline, self.context, []
         try:
+            if views:
+                taps.append(
+                    run_views.viewer_for_run(
+                        pipeline, self.session, views, context.local_keys, context.log, record_path
+                    )
+                )
             if tap := recorder.for_run(
                 pipeline, self.session, self.groups, record_path, context.local_keys, context.log
             ):
-                taps.append(tap)
-            if views:
-                taps.append(run_views.viewer_for_run(pipeline, self.session, views, context.local_keys, context.log))
+                taps.insert(0, tap)  # its report first in the summary, as ever
         except Exception:
             for tap in taps:
                 tap.close()  # told nothing of a start: an earlier recording there stays as it was

@@ -70,22 +70,27 @@ def view_config(
 
 
 def viewer_for_run(
-    pipeline: Pipeline, session: zenoh.Session, config: RerunConfig, local: set[str], log: Callable[[str], None]
+    pipeline: Pipeline,
+    session: zenoh.Session,
+    config: RerunConfig,
+    local: set[str],
+    log: Callable[[str], None],
+    record_path: str | None = None,
 ) -> ViewerProcess:
     """The live Rerun views of :func:`view_config`, in a process of their own fed losslessly, like a recording.
 
     The keys shown come from ``session``, and directly from this process's operators for the ``local`` keys they
     publish; the views are finished once every shown key this pipeline publishes has ended. ``log`` gets one line
     saying what is shown where (in mode serve: that a viewer must connect before the run ends). An .rrd saved is
-    never one of the run's inputs nor its ``record:`` section's recording, and replaces only an earlier .rrd
-    (:mod:`flowcore.files`; a recording of ``flow run --record`` there is being written by the recorder, which
-    holds it).
+    never one of the run's inputs nor its recording (its ``record:`` section's, or ``record_path``: ``flow run
+    --record``), and replaces only an earlier .rrd (:mod:`flowcore.files`).
     """
     published = pipeline.key_types()
     shown = {key: type_name for key, type_name in pipeline.all_key_types().items() if config.shows(key)}
     inputs = run_inputs(pipeline.spec, pipeline.path)
-    if pipeline.spec.record:
-        inputs[pipeline.spec.record.path] = "the run's recording"
+    for recorded in (pipeline.spec.record.path if pipeline.spec.record else None, record_path):
+        if recorded:
+            inputs[recorded] = "the run's recording"
     replaced = replaced_note(config.path, RRD) if config.mode == "save" else ""
     viewer = ViewerProcess(
         session,
