@@ -70,9 +70,14 @@ def test_views_refused_at_the_start_leave_the_earlier_recording_as_it_was(tmp_pa
     first = flow("run", demo, "--record", str(earlier), "--rerun", "save", str(tmp_path / "a.rrd"))
     assert first.returncode == 0, first.stderr
     kept = earlier.read_bytes()
-    misfit = tmp_path / "misfit.yaml"  # `flow validate` passes it: only the views find that no key fits
+    misfit = tmp_path / "misfit.yaml"
     misfit.write_text(
         (ROOT / demo).read_text().replace("rerun:\n", "rerun:\n  blueprint: {layout: {view: log, keys: [nobody/*]}}\n")
+    )
+    checked = flow("validate", str(misfit))  # as a run's views would refuse it
+    assert checked.returncode == 2, checked.stderr
+    assert f"{misfit}:9: rerun.blueprint: log view: keys ['nobody/*'] match none of the keys (robot/command," in (
+        checked.stderr
     )
     headless = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     for refused in (

@@ -161,6 +161,16 @@ def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], problem
             problems.add(line, f"record key '{key}' matches none of the pipeline's keys ({known}); record one of them")
 
 
+def _check_blueprint(spec: PipelineSpec, data: LineDict, nodes: list[Node], problems: Problems) -> None:
+    """Every view of the ``rerun:`` section's declared layout matches a key it shows, as the views check when a run
+    starts them."""
+    config = spec.rerun.in_namespace(spec.namespace)
+    keys = {key for node in nodes for key in node.output_keys.values()}
+    keys |= {full_key(spec.namespace, key) for key in spec.external}
+    for problem in config.blueprint.unmatched(sorted(key for key in keys if config.shows(key))):
+        problems.add(line_of(data, ("rerun", "blueprint")), problem)
+
+
 def _check_writes(spec: PipelineSpec, data: LineDict, problems: Problems, replaced: frozenset[str]) -> None:
     """The files a run writes may be written (:func:`flowcore.files.check`: none of the files the run reads, no
     folder, no file of another kind): the ``record:`` section's recording and the .rrd of ``rerun: {mode: save,

@@ -12,6 +12,7 @@ from pydantic import BaseModel, ValidationError
 from flowcore import registry
 from flowcore.operator import Operator
 from flowcore.pipeline.checks import (
+    _check_blueprint,
     _check_cpu,
     _check_groups,
     _check_keys,
@@ -161,6 +162,8 @@ def _resolve(spec: PipelineSpec, data: LineDict, problems: Problems) -> list[Nod
     _check_groups(spec, data, problems)
     if spec.record is not None and not unresolved and keys_usable:
         _check_record(spec, data, nodes, problems)
+    if spec.rerun is not None and not unresolved and keys_usable:
+        _check_blueprint(spec, data, nodes, problems)
     return nodes
 
 

@@ -140,12 +140,7 @@ def _matching(view: ViewSpec, keys: list[str]) -> list[str]:
 
 def check(spec: BlueprintSpec, keys: list[str]) -> None:
     """Refuse a declared layout whose views name keys the pipeline (or recording) does not have."""
-    problems = []
-    for view in spec.views():
-        if not _matching(view, keys):
-            title = f"{view.view} view {view.name!r}" if view.name else f"{view.view} view"
-            problems.append(f"rerun.blueprint: {title}: keys {view.keys} match none of the keys ({', '.join(keys)})")
-    if problems:
+    if problems := spec.unmatched(keys):
         raise BlueprintError("\n".join(problems))
 
 

@@ -144,6 +144,17 @@ class BlueprintSpec(_Strict):
         """Every view of the declared layout, depth first."""
         return _views(self.layout)
 
+    def unmatched(self, keys: list[str]) -> list[str]:
+        """A problem for each view of the declared layout whose keys match none of ``keys`` (the keys shown)."""
+        problems = []
+        for view in self.views():
+            if not any(matches(view.keys, key) for key in keys):
+                title = f"{view.view} view {view.name!r}" if view.name else f"{view.view} view"
+                problems.append(
+                    f"rerun.blueprint: {title}: keys {view.keys} match none of the keys ({', '.join(keys)})"
+                )
+        return problems
+
 
 def _views(part) -> list[ViewSpec]:
     if part is None:
