@@ -71,14 +71,7 @@ def test_views_refused_at_the_start_leave_the_earlier_recording_as_it_was(tmp_pa
     assert first.returncode == 0, first.stderr
     kept = earlier.read_bytes()
     misfit = tmp_path / "misfit.yaml"
-    misfit.write_text(
-        (ROOT / demo).read_text().replace("rerun:\n", "rerun:\n  blueprint: {layout: {view: log, keys: [nobody/*]}}\n")
-    )
-    checked = flow("validate", str(misfit))  # as a run's views would refuse it
-    assert checked.returncode == 2, checked.stderr
-    assert f"{misfit}:9: rerun.blueprint: log view: keys ['nobody/*'] match none of the keys (robot/command," in (
-        checked.stderr
-    )
+    misfit.write_text(misfits()["blueprint"][0])
     headless = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     for refused in (
         [demo, "--rerun", "spawn"],
@@ -91,3 +84,33 @@ def test_views_refused_at_the_start_leave_the_earlier_recording_as_it_was(tmp_pa
         assert earlier.read_bytes() == kept, refused
         assert not any(line.startswith("recording ") for line in result.stderr.splitlines()), result.stderr
     assert sorted(path.name for path in tmp_path.iterdir()) == ["a.rrd", "demo.mcap", "misfit.yaml"]  # no partial
+
+
+def misfits() -> dict[str, tuple[str, str]]:
+    """pipelines/swivel_demo.yaml with views that fit no key they show, each with the refusal at its line (9)."""
+    demo = (ROOT / "pipelines" / "swivel_demo.yaml").read_text()
+    return {
+        "blueprint": (
+            demo.replace("rerun:\n", "rerun:\n  blueprint: {layout: {view: log, keys: [nobody/*]}}\n"),
+            "rerun.blueprint: log view: keys ['nobody/*'] match none of the keys (robot/command, robot/ee_pose,",
+        ),
+        "trails": (
+            demo.replace("rerun:\n", "rerun:\n  trails: [robot/state]\n"),
+            "rerun.trails: key 'robot/state' carries JointState; a trail is the path of a Pose key (its Pose keys: "
+            "robot/ee_pose)",
+        ),
+        "robots": (
+            demo.replace("robot/state: kuka_lwr4", "robot/ee_pose: kuka_lwr4"),
+            "rerun.robots: key 'robot/ee_pose' carries Pose; a robot is drawn from a JointState key",
+        ),
+    }
+
+
+def test_flow_validate_refuses_views_that_fit_no_key_as_a_run_would(tmp_path):
+    """README: '`flow validate` and `flow run` check everything before anything starts'; what a run's views refuse
+    at their start (a layout's view, a robot, a trail that fits no key shown), flow validate refuses at its line."""
+    for name, (text, said) in misfits().items():
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(text)
+        checked = flow("validate", str(path))
+        assert checked.returncode == 2 and f"{path}:9: {said}" in checked.stderr, checked.stderr

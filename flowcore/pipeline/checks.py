@@ -15,6 +15,7 @@ from flowcore.pipeline.loops import _check_loops
 from flowcore.pipeline.model import ANY_KEY, Node, OperatorSpec, PipelineSpec, full_key, recording_group_among
 from flowcore.pipeline.problems import Problems
 from flowcore.pipeline.safe_yaml import LineDict, line_of
+from flowcore.viewer.config import unfit_robots, unfit_trails
 
 
 def _check_groups(spec: PipelineSpec, data, problems: Problems) -> None:
@@ -161,14 +162,21 @@ def _check_record(spec: PipelineSpec, data: LineDict, nodes: list[Node], problem
             problems.add(line, f"record key '{key}' matches none of the pipeline's keys ({known}); record one of them")
 
 
-def _check_blueprint(spec: PipelineSpec, data: LineDict, nodes: list[Node], problems: Problems) -> None:
-    """Every view of the ``rerun:`` section's declared layout matches a key it shows, as the views check when a run
-    starts them."""
+def _check_views(spec: PipelineSpec, data: LineDict, nodes: list[Node], problems: Problems) -> None:
+    """The ``rerun:`` section fits the keys it shows, as the views check when a run starts them: every view of its
+    declared layout matches one, every robot is bound to a JointState key, every trail is a Pose key in a 3-D
+    view."""
     config = spec.rerun.in_namespace(spec.namespace)
-    keys = {key for node in nodes for key in node.output_keys.values()}
-    keys |= {full_key(spec.namespace, key) for key in spec.external}
-    for problem in config.blueprint.unmatched(sorted(key for key in keys if config.shows(key))):
-        problems.add(line_of(data, ("rerun", "blueprint")), problem)
+    types = {full_key(spec.namespace, key): type_name for key, type_name in spec.external.items()}
+    types |= {node.output_keys[port]: node.output_types[port] for node in nodes for port in node.output_keys}
+    shown = {key: types[key] for key in sorted(types) if config.shows(key)}
+    for field, found in (
+        ("blueprint", config.blueprint.unmatched(list(shown))),
+        ("robots", unfit_robots(config.robots, shown)),
+        ("trails", unfit_trails(config.trails, config.blueprint, shown)),
+    ):
+        for problem in found:
+            problems.add(line_of(data, ("rerun", field)), problem)
 
 
 def _check_writes(spec: PipelineSpec, data: LineDict, problems: Problems, replaced: frozenset[str]) -> None:

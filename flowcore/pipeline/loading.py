@@ -12,7 +12,6 @@ from pydantic import BaseModel, ValidationError
 from flowcore import registry
 from flowcore.operator import Operator
 from flowcore.pipeline.checks import (
-    _check_blueprint,
     _check_cpu,
     _check_groups,
     _check_keys,
@@ -20,6 +19,7 @@ from flowcore.pipeline.checks import (
     _check_queue,
     _check_record,
     _check_threads,
+    _check_views,
     _check_writes,
     _usable_key,
 )
@@ -163,7 +163,7 @@ def _resolve(spec: PipelineSpec, data: LineDict, problems: Problems) -> list[Nod
     if spec.record is not None and not unresolved and keys_usable:
         _check_record(spec, data, nodes, problems)
     if spec.rerun is not None and not unresolved and keys_usable:
-        _check_blueprint(spec, data, nodes, problems)
+        _check_views(spec, data, nodes, problems)
     return nodes
 
 

@@ -24,7 +24,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from flowcore.viewer.config import BlueprintSpec, ContainerSpec, ViewSpec, matches
+from flowcore.viewer.config import BlueprintSpec, ContainerSpec, ViewSpec, matches, unfit_trails
 from flowcore.viewer.mapping import SEQUENCE, TIME, Extent, Layout, Mapper, Series, entity_path, trail_path
 
 _EYE_OFFSETS = {"+z": ((0.7, -0.7, 0.45), (0.0, 0.0, 1.0)), "+y": ((0.25, 0.25, -1.0), (0.0, 1.0, 0.0))}
@@ -145,23 +145,9 @@ def check(spec: BlueprintSpec, keys: list[str]) -> None:
 
 
 def check_trails(trails: list[str], spec: BlueprintSpec, keys_types: dict[str, str]) -> None:
-    """Refuse, before any sample, a trail that would never be drawn: its key is not shown, does not carry Pose, or
-    is in no 3-D view of the declared layout."""
-    poses = ", ".join(sorted(key for key, type_name in keys_types.items() if type_name == "Pose")) or "none"
-    scenes = [view for view in spec.views() if view.view == "3d"]
-    for key in trails:
-        if key not in keys_types:
-            raise BlueprintError(f"rerun.trails: key {key!r} is not one of the keys shown; its Pose keys: {poses}")
-        if keys_types[key] != "Pose":
-            raise BlueprintError(
-                f"rerun.trails: key {key!r} carries {keys_types[key]}; a trail is the path of a "
-                f"Pose key (its Pose keys: {poses})"
-            )
-        if spec.layout is not None and not any(matches(view.keys, key) for view in scenes):
-            raise BlueprintError(
-                f"rerun.trails: key {key!r} is in no 3-D view of the declared layout; add it to "
-                f"the keys of a `view: 3d`"
-            )
+    """Refuse, before any sample, a trail that would never be drawn (:func:`~flowcore.viewer.config.unfit_trails`)."""
+    if problems := unfit_trails(trails, spec, keys_types):
+        raise BlueprintError(problems[0])
 
 
 def _declared(part, keys: list[str], layout: Layout, spec: BlueprintSpec, extent: Extent | None):

@@ -50,6 +50,41 @@ def matches(expressions: list[str], key: str) -> bool:
     return any(zenoh.KeyExpr(expression).includes(recorded) for expression in expressions)
 
 
+def unfit_robots(robots: dict[str, str], keys_types: dict[str, str]) -> list[str]:
+    """A problem for each robot bound to a key that is not shown (``keys_types``: the keys shown and their types) or
+    that does not carry JointState: it would never be drawn, or every sample of the key would be left out."""
+    joint_states = ", ".join(sorted(k for k, t in keys_types.items() if t == "JointState")) or "none"
+    return [
+        f"rerun.robots: key {key!r} is not one of the keys shown; its JointState keys: {joint_states}"
+        if key not in keys_types
+        else f"rerun.robots: key {key!r} carries {keys_types[key]}; a robot is drawn from a JointState key"
+        for key in robots
+        if keys_types.get(key) != "JointState"
+    ]
+
+
+def unfit_trails(trails: list[str], spec: BlueprintSpec, keys_types: dict[str, str]) -> list[str]:
+    """A problem for each trail that would never be drawn: its key is not shown (``keys_types``: the keys shown and
+    their types), does not carry Pose, or is in no 3-D view of the declared layout."""
+    poses = ", ".join(sorted(key for key, type_name in keys_types.items() if type_name == "Pose")) or "none"
+    scenes = [view for view in spec.views() if view.view == "3d"]
+    problems = []
+    for key in trails:
+        if key not in keys_types:
+            problems.append(f"rerun.trails: key {key!r} is not one of the keys shown; its Pose keys: {poses}")
+        elif keys_types[key] != "Pose":
+            problems.append(
+                f"rerun.trails: key {key!r} carries {keys_types[key]}; a trail is the path of a Pose key (its Pose "
+                f"keys: {poses})"
+            )
+        elif spec.layout is not None and not any(matches(view.keys, key) for view in scenes):
+            problems.append(
+                f"rerun.trails: key {key!r} is in no 3-D view of the declared layout; add it to the keys of a "
+                f"`view: 3d`"
+            )
+    return problems
+
+
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 

@@ -45,7 +45,7 @@ from typing import Callable
 import rerun as rr
 
 from flowcore import messages
-from flowcore.viewer.config import RerunConfig
+from flowcore.viewer.config import RerunConfig, unfit_robots
 from flowcore.viewer.plots import EventTrack, ImuTrack, JointStateTrack, ScalarTrack, VectorTrack
 from flowcore.viewer.robot import RobotError, RobotShapes, mjcf_path
 from flowcore.viewer.scene import PointsTrack, PoseTrack
@@ -97,18 +97,9 @@ _TRACKS: dict[str, type[Track]] = {
 
 
 def check_robots(robots: dict[str, str], keys_types: dict[str, str]) -> None:
-    """Refuse, before any sample, a robot bound to a key that is not shown or that does not carry JointState:
-    it would never be drawn, or every sample of the key would be left out."""
-    for key in robots:
-        if key not in keys_types:
-            joint_states = ", ".join(sorted(k for k, t in keys_types.items() if t == "JointState")) or "none"
-            raise RobotError(
-                f"rerun.robots: key {key!r} is not one of the keys shown; its JointState keys: {joint_states}"
-            )
-        if keys_types[key] != "JointState":
-            raise RobotError(
-                f"rerun.robots: key {key!r} carries {keys_types[key]}; a robot is drawn from a JointState key"
-            )
+    """Refuse, before any sample, a robot bound to a key it cannot draw (:func:`~flowcore.viewer.config.unfit_robots`)."""
+    if problems := unfit_robots(robots, keys_types):
+        raise RobotError(problems[0])
 
 
 class Mapper:
