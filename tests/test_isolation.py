@@ -271,3 +271,61 @@ def test_a_run_that_would_publish_a_key_another_pipeline_publishes_is_refused_na
         Runtime(replay("y"), log=lambda line: None).stop()
     finally:
         running.stop()
+
+
+def test_a_run_that_meets_an_earlier_run_of_its_pipeline_as_it_runs_stops_naming_it(tmp_path, namespace, router):
+    """Two runs of one pipeline cut off from each other (each meets the others only at a router of its own, as two
+    sessions that each took the rendezvous do) both go; once a third router links the two, the later run stops at
+    once, as a refusal would: exit 2, naming the earlier run, its recording kept; the earlier goes on to its end."""
+    other_router, [other] = bus.open_router([bus.LOOPBACK])
+    recording = tmp_path / "later.mcap"
+
+    def pipe(endpoint: str, record: str, name: str):
+        return load_text(
+            tmp_path,
+            textwrap.dedent(f"""\
+            name: cutoff
+            namespace: {namespace}
+            {record}
+            {meeting_at(endpoint)}
+            operators:
+              - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 400, rate_hz: 100, realtime: true}}, outputs: {{out: x}}}}
+              - {{name: sink, type: print, group: main, params: {{every: 1000}}, inputs: {{in: x}}}}
+            """),
+            name,
+        )
+
+    said: list[str] = []
+    earlier = Runtime(pipe(router, "", "earlier.yaml"), log=lambda line: None)
+    later = Runtime(pipe(other, f"record: {{path: {recording}, keys: [x]}}", "later.yaml"), log=said.append)
+    codes: dict[str, int] = {}
+    threads = [
+        threading.Thread(target=lambda name=name, runtime=runtime: codes.__setitem__(name, runtime.run()))
+        for name, runtime in (("earlier", earlier), ("later", later))
+    ]
+    for thread in threads:
+        thread.start()
+    try:
+        assert wait_for(lambda: later.runners[0].stats.emitted > 0, 20), "the later run did not start"
+        bridge, _ = bus.open_router([bus.LOOPBACK], {"connect": {"endpoints": [router, other]}})
+        try:
+            threads[1].join(20)
+            assert codes.get("later") == 2, (codes, said)
+            threads[0].join(20)
+        finally:
+            bridge.close()
+    finally:
+        for runtime in (earlier, later):
+            runtime.stop()
+        for thread in threads:
+            thread.join(10)
+        other_router.close()
+    assert re.fullmatch(
+        rf"pipeline 'cutoff' .* is running already: run {earlier.announcement.run}, .*this run, started later, "
+        r"stopped\. .*`flow run \S+ --namespace \S+ --record \S+`.*",
+        said[-1],
+    ), said
+    assert codes["earlier"] == 0 and earlier.runners[0].stats.emitted == 400, codes
+    emitted = later.runners[0].stats.emitted
+    assert 0 < emitted < 400
+    assert 0 < len(recorded(recording)) <= emitted  # what it took before it stopped, kept

@@ -27,7 +27,7 @@ from flowcore.viewer import run_views
 STOP_LOOK_S = 0.2  # how often a waiting run looks whether it was stopped
 PRESENCE_LOOK_S = 0.5  # how often a run split over processes looks whether the other groups' operators are there
 CLOSE_WAIT_S = 2.0  # how long a stopped run waits for its operators' threads to return
-REFUSED = 2  # the exit code of a run refused before it started: another run of its groups is there
+REFUSED = 2  # the exit code of a refused run: another run of its groups, or of one of its keys, is there
 SIGNALLED = 128  # the exit code of a run a signal stopped, less the signal's number (the shell's convention)
 
 
@@ -64,7 +64,7 @@ class Runtime:
         self.stop_event, self.go = threading.Event(), threading.Event()
         self.faults: list[Fault] = []
         self.interrupted: int | None = None  # the signal that stopped the run (SIGPIPE: its stdout was closed)
-        self.refused = False  # an earlier run of its groups was seen before its sources went: it stopped, unstarted
+        self.refused = False  # an earlier run of its groups, or of one of its keys, was seen: it stopped
         self._lock = threading.Lock()
         nodes = self._nodes()
         views = run_views.view_config(pipeline, self.groups, rerun, record_path)
@@ -95,6 +95,7 @@ class Runtime:
         self._handed_over = self._wire()
         self.presence = Presence(self.context, self.runners, supervised)
         self.watchdog = Watchdog(self.runners, producers_elsewhere(pipeline, self.groups), log)
+        self.announcement.watch(self._conflicted)
 
     def _open_taps(self, record_path: str | None, views) -> list:
         """The run's taps: its Rerun views and its recorder, each in a process of its own, handed directly what the
@@ -148,6 +149,24 @@ class Runtime:
         self.log(str(fault))
         self.stop()
 
+    def _conflicted(self) -> None:
+        """(Zenoh's thread) An earlier run of these groups, or of one of their keys, is seen after the claim (it
+        was cut off from this one, or slow to meet it): the run is refused as it goes, its stop made on a thread
+        of its own, as it closes the session whose callback this is."""
+        if not self.refused and not self.stop_event.is_set():
+            threading.Thread(target=self._refuse, name="flowcore-refused", daemon=True).start()
+
+    def _refuse(self) -> None:
+        """Say why the run may not go on (:attr:`~flowcore.runtime.runs.Announcement.conflict`) and stop it, once:
+        its exit code is then :data:`REFUSED`."""
+        with self._lock:
+            why = self.announcement.refusal(sent=self.go.is_set())
+            if why is None or self.refused or self.stop_event.is_set():
+                return
+            self.refused = True
+        self.log(why)
+        self.stop()
+
     def stop(self, signum: int | None = None) -> None:
         """Stop every operator: sources return, blocked inputs wake, recordings close. ``signum``: the signal that
         stops it (Ctrl-C's SIGINT, SIGTERM, or SIGPIPE for a closed stdout), which sets the exit code."""
@@ -161,7 +180,8 @@ class Runtime:
 
     def run(self) -> int:
         """Run to the end; return the exit code: 0 done, 1 an operator, the recorder or the views failed, 2 refused
-        (an earlier run of these groups was seen before anything was sent), 128 + the
+        (an earlier run of these groups, or of one of their keys, was seen: before anything was sent, or as it ran,
+        when it stops at once as a stop does, its recording kept), 128 + the
         signal's number when one stopped it (130 Ctrl-C, 143 SIGTERM, 141 a closed stdout), as a shell reports a
         command a signal ended."""
         for thread in dict.fromkeys(runner.thread for runner in self.runners):  # a shared thread once
@@ -170,9 +190,8 @@ class Runtime:
             tap.start()
         if not self.presence.wait_ready():
             return self._close()
-        if conflict := self.announcement.conflict:  # an earlier run, seen only since the claim: nothing sent yet
-            self.log(conflict)
-            self.refused = True
+        if self.announcement.conflict:  # an earlier run, seen only since the claim: nothing sent yet
+            self._refuse()
             return self._close()
         for tap in self.taps:  # before any sample: what they write is kept from now on
             tap.went()

@@ -7,7 +7,8 @@ the groups it starts (and starts anew); a group started alone (``flow run P --gr
 with ``--connect``) makes its own. Groups of one pipeline meet on the pipeline's keys whatever their run ids; what a
 run may not meet is another run of one of its own groups: two producers on one key, whose streams would mix. So each
 process, before it opens a recording or starts an operator, says which groups it runs (a ``process`` token) and
-looks for another run's process that runs one of them; if one started earlier, this run is refused, saying what
+looks for another run's process that runs one of them; if one started earlier, this run is refused (and stopped
+if that run is seen only as it runs: the two were cut off from each other until Zenoh linked them), saying what
 runs and how to run both (``flow run P --namespace NAME``, :func:`in_namespace`: every key under another
 namespace). Each operator's ports are announced too (``io`` tokens: port, message type, key), for
 :mod:`flowcore.discover`, and for the same look across pipelines: a run that would publish a key an earlier run of
@@ -33,6 +34,7 @@ import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import zenoh
 
@@ -186,6 +188,7 @@ class Announcement:
         }
         self.processes: dict[str, Process] = {}  # token key -> a process of any pipeline, for the ports' runs
         self.producers: dict[str, Port] = {}  # token key -> an output port on a key published here (ours too)
+        self._conflicted: Callable[[], None] | None = None  # what :meth:`watch` was given
 
     def claim(self) -> None:
         """Declare the tokens, then refuse (:class:`RunConflict`) if an earlier run of the pipeline runs one of
@@ -223,26 +226,44 @@ class Announcement:
     def _token(self, token: zenoh.Sample) -> None:
         """(Zenoh's thread, or the claim's) a token came or went: note, while it is there, a process of an earlier
         run of the pipeline that runs one of these groups; every process; and each port that publishes one of
-        these groups' keys (:attr:`conflict` leaves out those of this run)."""
+        these groups' keys (:attr:`conflict` leaves out those of this run); then, watched, what :meth:`watch` says."""
         key = str(token.key_expr)
         found = parse(key)
         if token.kind == zenoh.SampleKind.DELETE:
             for noted in (self.earlier, self.processes, self.producers):
                 noted.pop(key, None)
-        elif isinstance(found, Process):
+            return
+        if isinstance(found, Process):
             self.processes[key] = found
             if found.pipeline == self.presence_prefix and found.run < self.run and set(found.groups) & set(self.groups):
                 self.earlier[key] = found
         elif isinstance(found, Port) and found.direction == "out" and found.key in self.published:
             self.producers[key] = found
+        else:
+            return
+        if (conflicted := self._conflicted) is not None and self.conflict is not None:
+            conflicted()
+
+    def watch(self, conflicted: Callable[[], None]) -> None:
+        """From now on, call ``conflicted()`` (on Zenoh's thread, or this one if it is so already) when an earlier
+        run that :attr:`conflict` refuses this one for is seen after the claim: one the two sessions did not meet
+        in time for, or that they could not reach then (cut off from each other, they meet once Zenoh links them
+        again). It may be called more than once, and must not block."""
+        self._conflicted = conflicted
+        if self.conflict is not None:
+            conflicted()
 
     @property
     def conflict(self) -> str | None:
         """Why this run may not go on (an earlier run of one of its groups is there, or one that publishes one of
-        its keys), or None."""
+        its keys), or None: the refusal of a run that has sent nothing yet."""
+        return self.refusal(sent=False)
+
+    def refusal(self, sent: bool) -> str | None:
+        """:attr:`conflict`, said of a run that has (``sent``) or has not yet begun to send."""
         earlier = sorted(dict(self.earlier).values(), key=lambda process: (process.run, process.role != "supervisor"))
         if earlier:
-            return self._refusal(self._running(earlier))
+            return self._refusal(self._running(earlier), sent)
         processes = {(process.pipeline, process.zid): process for process in dict(self.processes).values()}
         clashes = sorted(
             (
@@ -252,7 +273,7 @@ class Announcement:
             ),
             key=lambda clash: clash[0],
         )
-        return self._refusal(self._publishing(clashes)) if clashes else None
+        return self._refusal(self._publishing(clashes), sent) if clashes else None
 
     def _running(self, earlier: list[Process]) -> str:
         spec = self.pipeline.spec
@@ -274,11 +295,12 @@ class Announcement:
             for key, port, process in clashes
         )
 
-    def _refusal(self, what: str) -> str:
+    def _refusal(self, what: str, sent: bool) -> str:
         spec = self.pipeline.spec
         other = f"{spec.namespace or spec.name}2"
+        stopped = "this run, started later, stopped" if sent else "nothing was started"
         return (
-            what + ". A second run on the same keys would mix its streams with that run's; nothing was started. "
+            what + f". A second run on the same keys would mix its streams with that run's; {stopped}. "
             "Wait for it to end (`flow ps` shows what runs)"
             + (
                 f", or run this one apart under another namespace: `flow run {self.pipeline.path} --namespace {other}"
