@@ -359,6 +359,7 @@ def run(
     of another pipeline publishes one of its keys.
     """
     from flowcore.runtime.process import run_to_end
+    from flowcore.runtime.runs import PYTHON
 
     loaded = prepare(
         pipeline,
@@ -376,6 +377,7 @@ def run(
         groups,
         record_path=None if record is None else str(record),
         log=log or (lambda line: print(line, file=sys.stderr, flush=True)),
+        started_by=PYTHON,
     )
     return RunResult.of(code, runtime, _recorded(loaded, runtime.groups, record), started)
 

@@ -8,12 +8,14 @@ import re
 import subprocess
 import textwrap
 import threading
+from contextlib import contextmanager
 from pathlib import Path
 
 import orjson
 import pytest
 from test_groups import FLOW, ROOT, Spawned, recorded, three_groups
 
+import flowcore
 from conftest import client_of, load_text, meeting_at, run_groups, wait_for
 from flowcore import bus
 from flowcore.recording import RecordingWriter
@@ -95,7 +97,8 @@ def test_a_second_spawn_groups_run_of_a_pipeline_is_refused_and_the_first_keeps_
         timeout=60,
     )
     assert second.returncode == 2, second.stderr
-    assert "is running already" in second.stderr and f"--namespace {namespace}2" in second.stderr, second.stderr
+    advice = f"`flow run {path} --spawn-groups --namespace {namespace}2 --record {namespace}2.mcap`"
+    assert "is running already" in second.stderr and advice in second.stderr, second.stderr
     assert "group: started" not in second.stderr and not second_recording.exists()
     err = first.finish()
     assert first.process.returncode == 0, err
@@ -210,10 +213,10 @@ def test_a_recorder_given_a_keys_samples_by_a_second_producer_leaves_them_out_sa
     assert f"left out 5 samples on '{namespace}/x' of Zenoh session {intruder_zid} (no run of this pipeline)" in report
 
 
-def test_the_command_a_refusal_advises_runs_beside_the_first_run_and_records_apart(tmp_path, namespace, router):
-    """The refusal's advice, run as it is written, from where the refused run was started: the second run goes
-    beside the first, under the other namespace, its recording another file than the pipeline's `record:` one,
-    which the first still writes."""
+@contextmanager
+def first_run(tmp_path: Path, namespace: str, router: str):
+    """Within the block, a run of pipeline ``advised`` meeting at ``router`` (its generator's 100 samples on x at
+    50 Hz) records x to first.mcap; it is stopped after. Yields its pipeline and that recording's path."""
     first_recording = tmp_path / "first.mcap"
     sink = "{name: sink, type: print, group: main, params: {every: 1000}, inputs: {in: x}}"
     pipe = generating(tmp_path, namespace, router, "advised", sink, record=first_recording)
@@ -221,6 +224,17 @@ def test_the_command_a_refusal_advises_runs_beside_the_first_run_and_records_apa
     running = threading.Thread(target=first.run)
     running.start()
     try:
+        yield pipe, first_recording
+    finally:
+        first.stop()
+        running.join(30)
+
+
+def test_the_command_a_refusal_advises_runs_beside_the_first_run_and_records_apart(tmp_path, namespace, router):
+    """The refusal's advice, run as it is written, from where the refused run was started: the second run goes
+    beside the first, under the other namespace, its recording another file than the pipeline's `record:` one,
+    which the first still writes."""
+    with first_run(tmp_path, namespace, router) as (pipe, first_recording):
         try:
             Runtime(pipe, log=lambda line: None).stop()
         except RunConflict as error:
@@ -232,12 +246,26 @@ def test_the_command_a_refusal_advises_runs_beside_the_first_run_and_records_apa
         second = subprocess.run(
             [*FLOW, *advice[1].split()[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=60
         )
-    finally:
-        first.stop()
-        running.join(30)
     assert second.returncode == 0, (advice[1], second.stderr)
     assert {key for key, _, _ in recorded(tmp_path / f"{namespace}2.mcap")} == {f"{namespace}2/x"}
     assert {key for key, _, _ in recorded(first_recording)} == {f"{namespace}/x"}  # the first's, apart
+
+
+def test_a_refused_flowcore_run_is_advised_in_its_own_words_and_the_advice_runs(
+    tmp_path, namespace, router, monkeypatch
+):
+    """A ``flowcore.run`` caller refused beside a running run is told the call to make, not ``flow run`` flags,
+    and the call, made as written, runs beside the first with a recording of its own."""
+    with first_run(tmp_path, namespace, router) as (pipe, _):
+        with pytest.raises(RunConflict) as refused:
+            flowcore.run(pipe.path, views=False)
+        advice = f"`flowcore.run({str(pipe.path)!r}, namespace='{namespace}2', record='{namespace}2.mcap')`"
+        assert advice in str(refused.value) and "isolated=True" in str(refused.value), refused.value
+        assert "flow run" not in str(refused.value), refused.value
+        monkeypatch.chdir(tmp_path)  # where the advice's relative recording goes, as from the caller's own folder
+        second = flowcore.run(pipe.path, namespace=f"{namespace}2", record=f"{namespace}2.mcap")
+    assert second.exit_code == 0
+    assert {key for key, _, _ in recorded(tmp_path / f"{namespace}2.mcap")} == {f"{namespace}2/x"}
 
 
 def test_a_run_that_would_publish_a_key_another_pipeline_publishes_is_refused_naming_it(tmp_path, namespace, router):

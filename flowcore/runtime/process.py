@@ -18,7 +18,7 @@ from flowcore.runtime.handoff import Handoff
 from flowcore.runtime.inputs import Input
 from flowcore.runtime.presence import Presence, producers_elsewhere
 from flowcore.runtime.runner import Runner
-from flowcore.runtime.runs import Announcement, RunConflict, new_run_id, presence_prefix
+from flowcore.runtime.runs import FLOW_RUN, SPAWN_GROUPS, Announcement, RunConflict, new_run_id, presence_prefix
 from flowcore.runtime.shared_thread import shared_threads
 from flowcore.runtime.stats import Fault, table
 from flowcore.runtime.watchdog import Watchdog
@@ -51,12 +51,14 @@ class Runtime:
         supervised: bool = False,
         rejoin: bool = False,
         run_id: str | None = None,
+        started_by: str = FLOW_RUN,
     ):
         """``record_path`` records every key of the pipeline there, in place of its ``record:`` section;
         ``rerun`` (mode, path or URL) sends its Rerun views there, in place of its ``rerun:`` destination;
         ``supervised``: the groups run under ``flow run --spawn-groups`` (:mod:`~flowcore.runtime.supervisor`);
         ``rejoin``: these groups were started anew there, and take the running streams from where they join;
-        ``run_id``: the run these groups belong to (the supervisor's; a run of its own by default). Before anything
+        ``run_id``: the run these groups belong to (the supervisor's; a run of its own by default); ``started_by``:
+        how it was started, for a refusal's advice (:class:`~flowcore.runtime.runs.Announcement`). Before anything
         starts, a run of these groups that another process of the pipeline began earlier refuses this one
         (:class:`~flowcore.runtime.runs.RunConflict`, :mod:`~flowcore.runtime.runs`)."""
         self.pipeline, self.log = pipeline, log
@@ -70,7 +72,10 @@ class Runtime:
         views = run_views.view_config(pipeline, self.groups, rerun, record_path)
         self.session = bus.open_session(bus.merge(lease(pipeline, self.groups), pipeline.spec.zenoh))
         try:
-            self.announcement = Announcement(self.session, pipeline, self.groups, run_id or new_run_id())
+            started_by = SPAWN_GROUPS if supervised else started_by
+            self.announcement = Announcement(
+                self.session, pipeline, self.groups, run_id or new_run_id(), "group", started_by
+            )
             self.announcement.claim()
         except RunConflict:
             self.session.close()

@@ -46,6 +46,7 @@ PROCESS_ARITY, IO_ARITY = 6, 6  # the chunks of each kind of token after the pip
 LOOK_TIMEOUT_S = 1.0  # how long a look at the tokens may wait for replies
 SETTLE_S = 0.1  # how long a process that claims its groups looks for an earlier run before it goes on
 RECORDER = "(recorder)"  # the operator of the recorder's io tokens: a name no operator can have (NAME_PATTERN)
+FLOW_RUN, SPAWN_GROUPS, PYTHON = "flow run", "flow run --spawn-groups", "flowcore.run"  # how a run was started
 
 
 class RunConflict(RuntimeError):
@@ -178,8 +179,19 @@ def run_of(session: zenoh.Session, presence_prefix: str, zid: str) -> tuple[str,
 class Announcement:
     """This process's tokens: which run and groups it is, and its operators' ports (:meth:`claim` declares them)."""
 
-    def __init__(self, session: zenoh.Session, pipeline: Pipeline, groups: list[str], run: str, role: str = "group"):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        pipeline: Pipeline,
+        groups: list[str],
+        run: str,
+        role: str = "group",
+        started_by: str = FLOW_RUN,
+    ):
+        """``started_by``: how the run was started (:data:`FLOW_RUN`, :data:`SPAWN_GROUPS`, :data:`PYTHON`), which
+        its refusal's advice, how to run it apart, is written for."""
         self.session, self.pipeline, self.groups, self.run, self.role = session, pipeline, list(groups), run, role
+        self.started_by = started_by
         self.presence_prefix = presence_prefix(pipeline)
         self.tokens: list = []
         self.earlier: dict[str, Process] = {}  # token key -> a process of an earlier run that runs one of the groups
@@ -303,12 +315,25 @@ class Announcement:
             what + f". A second run on the same keys would mix its streams with that run's; {stopped}. "
             "Wait for it to end (`flow ps` shows what runs)"
             + (
-                f", or run this one apart under another namespace: `flow run {self.pipeline.path} --namespace {other}"
-                + (f" --record {other}.mcap`, its recording another file than the first's" if spec.record else "`")
+                f", or run this one apart under another namespace: {self._apart(other)}"
                 if Path(self.pipeline.path).is_file()
                 else ""  # a command's own pipeline (`flow replay`'s), which no --namespace moves
             )
         )
+
+    def _apart(self, other: str) -> str:
+        """How to run the pipeline again under namespace ``other`` (and another recording file, if it records), as
+        it was started."""
+        path, records = self.pipeline.path, self.pipeline.spec.record is not None
+        also = ", its recording another file than the first's" if records else ""
+        if self.started_by == PYTHON:
+            record = f", record={f'{other}.mcap'!r}" if records else ""
+            return (
+                f"`flowcore.run({str(path)!r}, namespace={other!r}{record})`{also} (or `isolated=True`, a Zenoh "
+                "session that meets no other process, in place of namespace=)"
+            )
+        spawn = " --spawn-groups" if self.started_by == SPAWN_GROUPS else ""
+        return f"`flow run {path}{spawn} --namespace {other}{f' --record {other}.mcap' if records else ''}`{also}"
 
     def close(self) -> None:
         """Undeclare the tokens and the watch (closing the session does too)."""

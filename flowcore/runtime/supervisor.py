@@ -38,7 +38,7 @@ from flowcore import bus
 from flowcore.pipeline import Pipeline
 from flowcore.recorder import recording_group_of
 from flowcore.runtime.process import SIGNALLED, SUMMARY_HEADER, lease, stopped_by_signals
-from flowcore.runtime.runs import Announcement, RunConflict, new_run_id, presence_prefix
+from flowcore.runtime.runs import SPAWN_GROUPS, Announcement, RunConflict, new_run_id, presence_prefix
 from flowcore.runtime.stats import table
 
 LOOK_S = 0.05  # how often the supervisor looks at its groups' processes
@@ -122,7 +122,9 @@ class Supervisor:
         SIGTERM."""
         session = bus.open_session(bus.merge(lease(self.pipeline, self.pipeline.groups), self.pipeline.spec.zenoh))
         try:  # before any group starts: a second run of the pipeline is refused here, once
-            announcement = Announcement(session, self.pipeline, self.pipeline.groups, self.run_id, role="supervisor")
+            announcement = Announcement(
+                session, self.pipeline, self.pipeline.groups, self.run_id, "supervisor", SPAWN_GROUPS
+            )
             announcement.claim()
         except RunConflict:
             session.close()
