@@ -412,11 +412,14 @@ def test_flow_replay_publishes_the_recording_for_outside_subscribers(tmp_path, n
     assert got == [(m.key, "application/json;Scalar", m.payload) for m in read(source, [f"{namespace}/arm/a"])]
 
 
-def test_a_second_flow_replay_beside_one_running_is_refused_in_one_line_with_exit_2(tmp_path, namespace):
-    """Every `flow replay` is a run of one pipeline, so a second beside one running is refused, as a second `flow
-    run` is: one line naming the running replay, with no advice of a `flow run --namespace` it cannot take. Both
-    run in a network namespace of their own, where the first is the only process that can hold the rendezvous
-    (another program's session there, going away, would leave the two apart)."""
+def test_flow_replays_of_disjoint_keys_run_side_by_side_and_one_of_the_same_key_is_refused_in_one_line(
+    tmp_path, namespace
+):
+    """Every `flow replay` is a run of one pipeline, `replay`, but what a second replay could mix is only the keys
+    it plays: one of other keys beside one running goes, one of a key the first plays is refused, as a second `flow
+    run` is: one line naming the key and the running replay, with no advice of a `flow run --namespace` it cannot
+    take, exit 2. All run in a network namespace of their own, where the first is the only process that can hold the
+    rendezvous (another program's session there, going away, would leave them apart)."""
     if os.geteuid() != 0:
         unavailable("a network namespace of its own needs root")
     first_file, second_file = tmp_path / "first.mcap", tmp_path / "second.mcap"
@@ -434,15 +437,21 @@ def test_a_second_flow_replay_beside_one_running_is_refused_in_one_line_with_exi
         until ss -ltn | grep -q '127.0.0.1:7447 ' || [ $tries -ge 3000 ]; do tries=$((tries + 1)); done
         {flow_command} replay {second_file} --quiet 2> second.err
         echo $? > second.code
+        {flow_command} replay {first_file} --quiet 2> third.err
+        echo $? > third.code
         kill -TERM $first  # not Ctrl-C's SIGINT, which a script's background commands ignore
         wait $first
     """
     done = subprocess.run(["unshare", "--net", "sh", "-c", script], cwd=tmp_path, env=ENV, timeout=120)
-    if done.returncode and not (tmp_path / "second.code").exists():
+    if done.returncode and not (tmp_path / "third.code").exists():
         unavailable(f"this machine does not allow network namespaces (unshare --net exited {done.returncode})")
-    err, first_pid = (tmp_path / "second.err").read_text(), (tmp_path / "first.pid").read_text().strip()
-    assert (tmp_path / "second.code").read_text().strip() == "2", (err, (tmp_path / "first.err").read_text())
-    assert err.startswith("flow replay: pipeline 'replay' (no namespace) is running already: run ")
+    first_err, first_pid = (tmp_path / "first.err").read_text(), (tmp_path / "first.pid").read_text().strip()
+    assert (tmp_path / "second.code").read_text().strip() == "0", ((tmp_path / "second.err").read_text(), first_err)
+    err = (tmp_path / "third.err").read_text()
+    assert (tmp_path / "third.code").read_text().strip() == "2", (err, first_err)
+    assert err.startswith(
+        f"flow replay: key {namespace}/arm is published already by operator 'replay' of pipeline 'replay' (run "
+    ), err
     assert f"(process {first_pid} on " in err and "--namespace" not in err and len(err.splitlines()) == 1, err
 
 

@@ -7,13 +7,14 @@ the groups it starts (and starts anew); a group started alone (``flow run P --gr
 with ``--connect``) makes its own. Groups of one pipeline meet on the pipeline's keys whatever their run ids; what a
 run may not meet is another run of one of its own groups: two producers on one key, whose streams would mix. So each
 process, before it opens a recording or starts an operator, says which groups it runs (a ``process`` token) and
-looks for another run's process that runs one of them; if one started earlier, this run is refused (and stopped
+looks for another run's process that runs one of them (unless they run replays only: see below); if one started earlier, this run is refused (and stopped
 if that run is seen only as it runs: the two were cut off from each other until Zenoh linked them), saying what
 runs and how to run both (``flow run P --namespace NAME``, :func:`in_namespace`: every key under another
 namespace). Each operator's ports are announced too (``io`` tokens: port, message type, key), for
 :mod:`flowcore.discover`, and for the same look across pipelines: a run that would publish a key an earlier run of
 any pipeline publishes (a copy of the pipeline under another name, a ``flow replay`` of its recording) is refused
-too.
+too. That look is all that keeps a run of replays only (every ``flow replay`` is pipeline ``replay``) to itself:
+two replays of disjoint keys both go.
 
 The tokens, under the pipeline's presence prefix ``@flowcore/NAMESPACE/NAME`` (:func:`presence_prefix`), which
 wildcard subscribers of the pipeline's keys do not see:
@@ -195,9 +196,11 @@ class Announcement:
         self.presence_prefix = presence_prefix(pipeline)
         self.tokens: list = []
         self.earlier: dict[str, Process] = {}  # token key -> a process of an earlier run that runs one of the groups
-        self.published = {
-            key for node in pipeline.nodes if node.spec.group in self.groups for key in node.output_keys.values()
-        }
+        nodes = [node for node in pipeline.nodes if node.spec.group in self.groups]
+        self.published = {key for node in nodes for key in node.output_keys.values()}
+        # Groups of replays only claim no group: all that another run of them could mix is the recording's keys
+        # they publish, which the keys' claim keeps to one run (two `flow replay`s of disjoint keys both go).
+        self.claims_groups = any(node.spec.type != "replay" for node in nodes)
         self.processes: dict[str, Process] = {}  # token key -> a process of any pipeline, for the ports' runs
         self.producers: dict[str, Port] = {}  # token key -> an output port on a key published here (ours too)
         self._conflicted: Callable[[], None] | None = None  # what :meth:`watch` was given
@@ -247,7 +250,8 @@ class Announcement:
             return
         if isinstance(found, Process):
             self.processes[key] = found
-            if found.pipeline == self.presence_prefix and found.run < self.run and set(found.groups) & set(self.groups):
+            same = found.pipeline == self.presence_prefix and set(found.groups) & set(self.groups)
+            if same and found.run < self.run and self.claims_groups:
                 self.earlier[key] = found
         elif isinstance(found, Port) and found.direction == "out" and found.key in self.published:
             self.producers[key] = found
