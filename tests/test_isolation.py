@@ -301,31 +301,34 @@ def test_a_run_that_would_publish_a_key_another_pipeline_publishes_is_refused_na
         running.stop()
 
 
+def cut_off(tmp_path: Path, namespace: str, endpoint: str, name: str, record: str = "", every: int = 1000):
+    """Pipeline ``cutoff`` in file ``name``, meeting only at ``endpoint``: group sensors' generator of 400 Scalars
+    at 100 Hz on x, printed by group main's sink (every ``every``-th); ``record``: its record: line, if any."""
+    return load_text(
+        tmp_path,
+        textwrap.dedent(f"""\
+        name: cutoff
+        namespace: {namespace}
+        {record}
+        {meeting_at(endpoint)}
+        operators:
+          - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 400, rate_hz: 100, realtime: true}}, outputs: {{out: x}}}}
+          - {{name: sink, type: print, group: main, params: {{every: {every}}}, inputs: {{in: x}}}}
+        """),
+        name,
+    )
+
+
 def test_a_run_that_meets_an_earlier_run_of_its_pipeline_as_it_runs_stops_naming_it(tmp_path, namespace, router):
     """Two runs of one pipeline cut off from each other (each meets the others only at a router of its own, as two
     sessions that each took the rendezvous do) both go; once a third router links the two, the later run stops at
     once, as a refusal would: exit 2, naming the earlier run, its recording kept; the earlier goes on to its end."""
     other_router, [other] = bus.open_router([bus.LOOPBACK])
     recording = tmp_path / "later.mcap"
-
-    def pipe(endpoint: str, record: str, name: str):
-        return load_text(
-            tmp_path,
-            textwrap.dedent(f"""\
-            name: cutoff
-            namespace: {namespace}
-            {record}
-            {meeting_at(endpoint)}
-            operators:
-              - {{name: gen, type: generator, group: sensors, params: {{message: Scalar, count: 400, rate_hz: 100, realtime: true}}, outputs: {{out: x}}}}
-              - {{name: sink, type: print, group: main, params: {{every: 1000}}, inputs: {{in: x}}}}
-            """),
-            name,
-        )
-
     said: list[str] = []
-    earlier = Runtime(pipe(router, "", "earlier.yaml"), log=lambda line: None)
-    later = Runtime(pipe(other, f"record: {{path: {recording}, keys: [x]}}", "later.yaml"), log=said.append)
+    earlier = Runtime(cut_off(tmp_path, namespace, router, "earlier.yaml"), log=lambda line: None)
+    record = f"record: {{path: {recording}, keys: [x]}}"
+    later = Runtime(cut_off(tmp_path, namespace, other, "later.yaml", record), log=said.append)
     codes: dict[str, int] = {}
     threads = [
         threading.Thread(target=lambda name=name, runtime=runtime: codes.__setitem__(name, runtime.run()))
@@ -357,3 +360,36 @@ def test_a_run_that_meets_an_earlier_run_of_its_pipeline_as_it_runs_stops_naming
     emitted = later.runners[0].stats.emitted
     assert 0 < emitted < 400
     assert 0 < len(recorded(recording)) <= emitted  # what it took before it stopped, kept
+
+
+def test_a_spawn_groups_run_that_meets_an_earlier_run_as_it_runs_stops_every_group_once(tmp_path, namespace, router):
+    """A `--spawn-groups` run cut off from an earlier run of its pipeline, once a third router links the two: its
+    supervisor says so once and stops its groups (none is started anew, though on_failure: restart would), exit 2;
+    the earlier run goes on to its end."""
+    other_router, [other] = bus.open_router([bus.LOOPBACK])
+    earlier = Runtime(cut_off(tmp_path, namespace, router, "earlier.yaml"), log=lambda line: None)  # claimed first
+    restarting = "groups: {main: {on_failure: restart}, sensors: {on_failure: restart}}"
+    later = Spawned(cut_off(tmp_path, namespace, other, "later.yaml", restarting, every=1).path)
+    codes: list[int] = []
+    running = threading.Thread(target=lambda: codes.append(earlier.run()))
+    try:
+        later.wait_line(later.out, f"^{namespace}/x @ ")  # its groups run: the sink prints what it takes
+        running.start()
+        assert wait_for(lambda: earlier.runners[0].stats.emitted > 0, 20), "the earlier run did not start"
+        bridge, _ = bus.open_router([bus.LOOPBACK], {"connect": {"endpoints": [router, other]}})
+        try:
+            err = later.finish()
+        finally:
+            bridge.close()
+        running.join(20)
+    finally:
+        earlier.stop()
+        if running.ident:
+            running.join(10)
+        other_router.close()
+    assert later.process.returncode == 2, err
+    refusals = [line for line in err.splitlines() if "is running already" in line]
+    assert len(refusals) == 1 and f"run {earlier.announcement.run}," in refusals[0], err
+    assert "this run, started later, stopped" in refusals[0] and "--spawn-groups --namespace" in refusals[0], err
+    assert "started anew" not in err and "exited with code" not in err, err
+    assert codes == [0] and earlier.runners[0].stats.emitted == 400, codes

@@ -100,7 +100,8 @@ class Runtime:
         self._handed_over = self._wire()
         self.presence = Presence(self.context, self.runners, supervised)
         self.watchdog = Watchdog(self.runners, producers_elsewhere(pipeline, self.groups), log)
-        self.announcement.watch(self._conflicted)
+        if not supervised:  # the supervisor watches for the run, and stops its groups
+            self.announcement.watch(self._conflicted)
 
     def _open_taps(self, record_path: str | None, views) -> list:
         """The run's taps: its Rerun views and its recorder, each in a process of its own, handed directly what the

@@ -37,7 +37,7 @@ import zenoh
 from flowcore import bus
 from flowcore.pipeline import Pipeline
 from flowcore.recorder import recording_group_of
-from flowcore.runtime.process import SIGNALLED, SUMMARY_HEADER, lease, stopped_by_signals
+from flowcore.runtime.process import REFUSED, SIGNALLED, SUMMARY_HEADER, lease, stopped_by_signals
 from flowcore.runtime.runs import SPAWN_GROUPS, Announcement, RunConflict, new_run_id, presence_prefix
 from flowcore.runtime.stats import table
 
@@ -113,13 +113,14 @@ class Supervisor:
         self.folder = tempfile.TemporaryDirectory(prefix="flowcore-groups-")
         self.interrupted: int | None = None
         self.failed = False  # a group failed and was not brought back
+        self.refused = False  # an earlier run of the pipeline, cut off from this one as it started, was met
         self._lock = threading.Lock()
         self._ended: set[str] = set()  # operators that said they had ended (in their group's current process)
 
     def run(self) -> int:
         """Start every group, watch them until all have ended, print the pipeline's summary; the exit code: 0 every
-        group finished, 1 a group failed (and was not brought back), 128 + the signal's number of a Ctrl-C or
-        SIGTERM."""
+        group finished, 1 a group failed (and was not brought back), 2 refused (as it ran: an earlier run it was
+        cut off from was met), 128 + the signal's number of a Ctrl-C or SIGTERM."""
         session = bus.open_session(bus.merge(lease(self.pipeline, self.pipeline.groups), self.pipeline.spec.zenoh))
         try:  # before any group starts: a second run of the pipeline is refused here, once
             announcement = Announcement(
@@ -142,6 +143,8 @@ class Supervisor:
                     self._start(group)
                 while not all(group.done for group in self.groups.values()):
                     self._look()
+                    if not self.refused and self.interrupted is None and (why := announcement.refusal(sent=True)):
+                        self._refuse(why)
                     time.sleep(LOOK_S)
         finally:
             for watcher in watchers:
@@ -152,7 +155,17 @@ class Supervisor:
         self.folder.cleanup()
         if self.interrupted is not None:
             return SIGNALLED + self.interrupted
+        if self.refused:
+            return REFUSED
         return 1 if self.failed else 0
+
+    def _refuse(self, why: str) -> None:
+        """An earlier run of the pipeline (or of one of its keys) is seen as this one runs: the two were cut off
+        from each other as they started, and Zenoh has linked them. Say ``why`` once and stop every group, as
+        a refusal would have (none is started anew); the run exits :data:`~flowcore.runtime.process.REFUSED`."""
+        self.refused = True
+        self.log(why)
+        self._stop_all(signal.SIGTERM)
 
     def _token(self, token: zenoh.Sample) -> None:
         """(Zenoh's thread) an operator's ready or ended token came or went. One whose ready token goes before it
@@ -203,12 +216,13 @@ class Supervisor:
             if group.done:
                 continue
             if group.restart_at is not None:
-                if now >= group.restart_at and self.interrupted is None and not self.failed:
+                if now >= group.restart_at and self.interrupted is None and not self.failed and not self.refused:
                     self._start(group)
                 continue
             code = group.process.poll()
             if code is None:
-                stopping = self.interrupted is not None or self.failed  # told to stop: it closes its session first
+                # Told to stop, it closes its session first.
+                stopping = self.interrupted is not None or self.failed or self.refused
                 silent = group.silent_since is not None and (
                     now - group.silent_since >= HUNG_GRACE_S or _stopped(group.process.pid)
                 )
@@ -227,7 +241,7 @@ class Supervisor:
             self._read_summary(group)
             if code == SIGNALLED + signal.SIGPIPE and self.interrupted is None:  # its stdout's reader had enough
                 self._interrupt(signal.SIGPIPE)
-            if code == 0 or self.interrupted is not None or self.failed:
+            if code == 0 or self.interrupted is not None or self.failed or self.refused:
                 group.done = True  # finished, or stopped with the run
             else:
                 self._failed(group, f"killed by signal {-code}" if code < 0 else f"exited with code {code}")
