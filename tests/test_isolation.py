@@ -334,10 +334,11 @@ def test_a_run_that_meets_an_earlier_run_of_its_pipeline_as_it_runs_stops_naming
         threading.Thread(target=lambda name=name, runtime=runtime: codes.__setitem__(name, runtime.run()))
         for name, runtime in (("earlier", earlier), ("later", later))
     ]
-    for thread in threads:
-        thread.start()
+    threads[1].start()
     try:
         assert wait_for(lambda: later.runners[0].stats.emitted > 0, 20), "the later run did not start"
+        threads[0].start()  # claimed first, it runs from now: the two run side by side, apart
+        assert wait_for(lambda: earlier.runners[0].stats.emitted > 0, 20), "the earlier run did not start"
         bridge, _ = bus.open_router([bus.LOOPBACK], {"connect": {"endpoints": [router, other]}})
         try:
             threads[1].join(20)
@@ -349,7 +350,8 @@ def test_a_run_that_meets_an_earlier_run_of_its_pipeline_as_it_runs_stops_naming
         for runtime in (earlier, later):
             runtime.stop()
         for thread in threads:
-            thread.join(10)
+            if thread.ident:
+                thread.join(10)
         other_router.close()
     assert re.fullmatch(
         rf"pipeline 'cutoff' .* is running already: run {earlier.announcement.run}, .*this run, started later, "
