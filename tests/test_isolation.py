@@ -354,7 +354,8 @@ def test_a_run_that_meets_an_earlier_run_of_its_pipeline_as_it_runs_stops_naming
                 thread.join(10)
         other_router.close()
     assert re.fullmatch(
-        rf"pipeline 'cutoff' .* is running already: run {earlier.announcement.run}, .*this run, started later, "
+        rf"{later.pipeline.path}: pipeline 'cutoff' .* is running already: run {earlier.announcement.run}, .*"
+        r"this run, started later, "
         r"stopped\. .*`flow run \S+ --namespace \S+ --record \S+`.*",
         said[-1],
     ), said
@@ -391,7 +392,8 @@ def test_a_spawn_groups_run_that_meets_an_earlier_run_as_it_runs_stops_every_gro
         other_router.close()
     assert later.process.returncode == 2, err
     refusals = [line for line in err.splitlines() if "is running already" in line]
-    assert len(refusals) == 1 and f"run {earlier.announcement.run}," in refusals[0], err
+    assert len(refusals) == 1 and refusals[0].startswith(f"{tmp_path / 'later.yaml'}: pipeline 'cutoff' "), err
+    assert f"run {earlier.announcement.run}," in refusals[0], err
     assert "this run, started later, stopped" in refusals[0] and "--spawn-groups --namespace" in refusals[0], err
     assert "started anew" not in err and "exited with code" not in err, err
     assert codes == [0] and earlier.runners[0].stats.emitted == 400, codes

@@ -170,7 +170,7 @@ class Runtime:
             if why is None or self.refused or self.stop_event.is_set():
                 return
             self.refused = True
-        self.log(why)
+        self.log(f"{self.pipeline.path}: {why}")  # as `flow run` and `flow replay` say a refusal at the start
         self.stop()
 
     def stop(self, signum: int | None = None) -> None:

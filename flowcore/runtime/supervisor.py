@@ -164,7 +164,7 @@ class Supervisor:
         from each other as they started, and Zenoh has linked them. Say ``why`` once and stop every group, as
         a refusal would have (none is started anew); the run exits :data:`~flowcore.runtime.process.REFUSED`."""
         self.refused = True
-        self.log(why)
+        self.log(f"{self.pipeline.path}: {why}")
         self._stop_all(signal.SIGTERM)
 
     def _token(self, token: zenoh.Sample) -> None:
