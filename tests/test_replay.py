@@ -417,8 +417,8 @@ def test_flow_replays_of_disjoint_keys_run_side_by_side_and_one_of_the_same_key_
 ):
     """Every `flow replay` is a run of one pipeline, `replay`, but what a second replay could mix is only the keys
     it plays: one of other keys beside one running goes, one of a key the first plays is refused, as a second `flow
-    run` is: one line naming the key and the running replay, with no advice of a `flow run --namespace` it cannot
-    take, exit 2. All run in a network namespace of their own, where the first is the only process that can hold the
+    run` is: one line naming the key and the running replay and advising `flow replay FILE --namespace NAME`, exit 2;
+    the advice, followed, goes. All run in a network namespace of their own, where the first is the only process that can hold the
     rendezvous (another program's session there, going away, would leave them apart)."""
     if os.geteuid() != 0:
         unavailable("a network namespace of its own needs root")
@@ -439,6 +439,8 @@ def test_flow_replays_of_disjoint_keys_run_side_by_side_and_one_of_the_same_key_
         echo $? > second.code
         {flow_command} replay {first_file} --quiet 2> third.err
         echo $? > third.code
+        {flow_command} replay {first_file} --quiet --namespace replay2 2> fourth.err
+        echo $? > fourth.code
         kill -TERM $first  # not Ctrl-C's SIGINT, which a script's background commands ignore
         wait $first
     """
@@ -452,7 +454,11 @@ def test_flow_replays_of_disjoint_keys_run_side_by_side_and_one_of_the_same_key_
     assert err.startswith(
         f"flow replay: key {namespace}/arm is published already by operator 'replay' of pipeline 'replay' (run "
     ), err
-    assert f"(process {first_pid} on " in err and "--namespace" not in err and len(err.splitlines()) == 1, err
+    assert f"(process {first_pid} on " in err and len(err.splitlines()) == 1, err
+    assert err.endswith(
+        f"play this one apart under another namespace: `flow replay {first_file} --namespace replay2`\n"
+    )
+    assert (tmp_path / "fourth.code").read_text().strip() == "0", (tmp_path / "fourth.err").read_text()  # as advised
 
 
 def test_flow_replay_inspect_and_recover_refuse_bad_files_with_exit_2(tmp_path):

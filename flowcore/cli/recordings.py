@@ -34,7 +34,10 @@ def cmd_replay(args) -> int:
     if refused := _flag_refused(params):
         print(f"flow replay: {refused}; `flow replay --help` lists the flags", file=sys.stderr)
         return INVALID
-    text = yaml.safe_dump({"name": "replay", "operators": [{"name": "replay", "type": "replay", "params": params}]})
+    spec = {"name": "replay", "operators": [{"name": "replay", "type": "replay", "params": params}]}
+    if args.namespace:
+        spec["namespace"] = args.namespace
+    text = yaml.safe_dump(spec)
     try:
         loaded = pipeline.loads(
             text, "flow replay"
@@ -46,8 +49,9 @@ def cmd_replay(args) -> int:
         return INVALID
     try:
         return run_pipeline(loaded, summary=not args.quiet)
-    except RunConflict as error:  # another `flow replay` runs: every replay is a run of this one pipeline
-        print(f"flow replay: {error}", file=sys.stderr)
+    except RunConflict as error:  # another run publishes one of its keys
+        apart = f"`flow replay {args.file} --namespace {args.namespace or 'replay'}2`"
+        print(f"flow replay: {error}, or play this one apart under another namespace: {apart}", file=sys.stderr)
         return INVALID
     except bus.BusError as error:
         print(error, file=sys.stderr)
@@ -252,6 +256,10 @@ def add_commands(sub) -> None:
     replay.add_argument("--start", type=float, default=0.0, help="skip this many seconds of the recording")
     replay.add_argument("--end", type=float, help="stop this many seconds after its start")
     replay.add_argument("--quiet", action="store_true", help="no summary table at the end")
+    replay.add_argument(
+        "--namespace",
+        help="publish every key under this namespace (NAME/KEY), as flow run --namespace moves a pipeline's",
+    )
     replay.set_defaults(func=cmd_replay)
 
     inspect = sub.add_parser(

@@ -321,7 +321,7 @@ class Announcement:
             + (
                 f", or run this one apart under another namespace: {self._apart(other)}"
                 if Path(self.pipeline.path).is_file()
-                else ""  # a command's own pipeline (`flow replay`'s), which no --namespace moves
+                else ""  # a command's own pipeline (`flow replay`'s), whose command gives its own advice
             )
         )
 
