@@ -36,6 +36,7 @@ from pydantic import ValidationError
 from flowcore import bus, files, registry
 from flowcore import pipeline as pipelines
 from flowcore.arrays import Recording, Samples
+from flowcore.errors import view_errors
 from flowcore.pipeline import LineDict, Pipeline, Problem, line_of
 
 __all__ = ["OperatorSummary", "Recording", "RunRefused", "RunResult", "Samples", "load", "prepare", "run"]
@@ -48,7 +49,8 @@ that no one finds (multicast scouting is off; gossip passes on only the peers it
 
 class RunRefused(ValueError):
     """A run cannot start as asked (a group the pipeline lacks, a namespace that is no key, a record target that
-    must not be written); nothing was started."""
+    must not be written, views that cannot be shown: spawn without a display, no viewer at the URL); nothing was
+    started, and an earlier recording at its path is as it was."""
 
 
 # ---------------------------------------------------------------------------------------------------- overrides
@@ -354,7 +356,8 @@ def run(
     log
         Where the run's lines go (stderr by default).
 
-    Raises :class:`~flowcore.pipeline.PipelineError` and :class:`RunRefused` before anything starts;
+    Raises :class:`~flowcore.pipeline.PipelineError` and :class:`RunRefused` (views that cannot be shown among
+    them) before anything starts;
     :class:`~flowcore.runtime.runs.RunConflict` when another run of the pipeline runs on the same keys, or a run
     of another pipeline publishes one of its keys.
     """
@@ -372,13 +375,18 @@ def run(
         views=views,
     )
     started = time.time()
-    code, runtime = run_to_end(
-        loaded,
-        groups,
-        record_path=None if record is None else str(record),
-        log=log or (lambda line: print(line, file=sys.stderr, flush=True)),
-        started_by=PYTHON,
-    )
+    try:
+        code, runtime = run_to_end(
+            loaded,
+            groups,
+            record_path=None if record is None else str(record),
+            log=log or (lambda line: print(line, file=sys.stderr, flush=True)),
+            started_by=PYTHON,
+        )
+    except Exception as error:
+        if isinstance(error, view_errors()):  # raised as the views start, before any operator does
+            raise RunRefused(f"{loaded.path}: {error}") from error
+        raise
     return RunResult.of(code, runtime, _recorded(loaded, runtime.groups, record), started)
 
 

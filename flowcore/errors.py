@@ -2,11 +2,21 @@
 
 :class:`RecordingError`: the runtime tells a recording it cannot read (bad input, not a bug) from an operator's
 fault without importing the MCAP stack of :mod:`flowcore.recording`, which raises it and from which it is imported.
-:func:`errors_read_as_from`: a package's errors read, in tracebacks, as where they are imported from."""
+:func:`view_errors`: what the Rerun views raise where they cannot be shown, for the CLI and :func:`flowcore.run`
+alike. :func:`errors_read_as_from`: a package's errors read, in tracebacks, as where they are imported from."""
 
 
 class RecordingError(ValueError):
     """A recording that cannot be read: missing, not MCAP, or holding channels flowcore cannot decode."""
+
+
+def view_errors() -> tuple[type[Exception], ...]:
+    """What the Rerun views raise where the pipeline's or the recording's views cannot be shown (no display to spawn
+    on, no viewer at the URL, a blueprint that fits no key), loaded on first use: importing rerun-sdk takes most of a
+    second."""
+    from flowcore.viewer import BlueprintError, RerunError, RobotError
+
+    return BlueprintError, RerunError, RobotError
 
 
 def errors_read_as_from(package: dict, names) -> None:

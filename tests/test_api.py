@@ -216,3 +216,23 @@ def test_flow_run_set_reaches_every_group_spawn_groups_starts(tmp_path, namespac
     assert flow.returncode == 0, flow.stderr
     recorded = flowcore.Recording(record)
     np.testing.assert_allclose(recorded[f"{namespace}/doubled"].values, 7 * recorded[f"{namespace}/signal"].values)
+
+
+def test_views_that_cannot_be_shown_are_refused_as_a_run_refused_before_anything_starts(
+    tmp_path, namespace, monkeypatch
+):
+    """python_api.md: a refused run raises before anything starts, as `flow run` exits 2; views that cannot be shown
+    (spawn on a machine without a display) are such a refusal, and the earlier recording at the path stays."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    spawning = tmp_path / "spawning.yaml"
+    spawning.write_text(HELLO.read_text() + "rerun: {mode: spawn}\n")
+    record = tmp_path / "run.mcap"
+    record.write_bytes(
+        flowcore.run(HELLO, FAST, record=tmp_path / "first.mcap", namespace=namespace, log=quiet).recording.read_bytes()
+    )
+    earlier = record.read_bytes()
+    with pytest.raises(flowcore.api.RunRefused, match="rerun spawn needs a display") as refused:
+        flowcore.run(spawning, FAST, record=record, namespace=namespace, log=quiet)
+    assert str(refused.value).startswith(f"{spawning}: "), refused.value
+    assert record.read_bytes() == earlier and not Path(f"{record}.partial").exists()

@@ -1,4 +1,4 @@
-"""What the ``flow`` commands share: their exit codes, the types of their arguments, and the errors of the views."""
+"""What the ``flow`` commands share: their exit codes and the types of their arguments."""
 
 from __future__ import annotations
 
@@ -9,14 +9,6 @@ import signal
 OK, FAILED, INVALID = 0, 1, 2
 CLOSED_OUTPUT = 128 + signal.SIGPIPE  # a command whose reader closed its output, as a shell reports SIGPIPE
 STOP_LOOK_S = 0.2  # how often a command that runs until Ctrl-C looks whether it was stopped
-
-
-def view_errors() -> tuple[type[Exception], ...]:
-    """What the Rerun views raise where the pipeline's or the recording's views cannot be shown (loaded on first
-    use: importing rerun-sdk takes most of a second)."""
-    from flowcore.viewer import BlueprintError, RerunError, RobotError
-
-    return BlueprintError, RerunError, RobotError
 
 
 def seconds(text: str) -> float:

@@ -12,7 +12,8 @@ from pathlib import Path
 import yaml
 
 from flowcore import bus, files, pipeline, recording, registry
-from flowcore.cli.common import FAILED, INVALID, OK, seconds, view_errors
+from flowcore.cli.common import FAILED, INVALID, OK, seconds
+from flowcore.errors import view_errors
 from flowcore.progress import ProgressBar
 from flowcore.recording import RecordingError
 

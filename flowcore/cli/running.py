@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Callable
 
 from flowcore import bus, pipeline, registry
-from flowcore.cli.common import FAILED, INVALID, OK, endpoint, view_errors
+from flowcore.cli.common import FAILED, INVALID, OK, endpoint
+from flowcore.errors import view_errors
 from flowcore.recording import RecordingError
 
 
