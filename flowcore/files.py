@@ -116,7 +116,7 @@ def check(target, kind: Kind, inputs: Mapping[str, object] | None = None, *, wha
             if stat.S_ISCHR(mode) or stat.S_ISFIFO(mode):
                 return path  # a device or a pipe: written in place
             raise WriteRefused(f"{said}: exists and is not a file; give the path of a file to write")
-        if not _is(path, kind):
+        if not is_kind(path, kind):
             raise WriteRefused(
                 f"{said}: exists and is not {kind.name} (flowcore writes over no file it did not "
                 f"make); give another path, or move that file away first"
@@ -175,7 +175,7 @@ def _same(path: Path, other: Path) -> bool:
         return path.resolve() == other.resolve()
 
 
-def _is(path: Path, kind: Kind) -> bool:
+def is_kind(path: Path, kind: Kind) -> bool:
     """Whether ``path`` holds what ``kind`` writes (by its first bytes), or nothing at all."""
     with open(path, "rb") as file:
         return _holds(file.read(len(kind.magic)), kind)

@@ -18,7 +18,8 @@ A sweep file (``flow sweep SWEEP.yaml``; ``pipelines/sweeps/hello_sweep.yaml``):
 Each run is :func:`flowcore.run` in a Ray task of its own process (``max_calls=1``: a worker is never reused) with
 Ray's retries off (``max_retries=0``), isolated: a Zenoh session of its own on loopback that meets no other
 process, so runs of one pipeline on one machine never see each other's samples, and its keys stay the pipeline's
-(every run's recording has the same keys); its recording in a folder of its own. Every run's overrides are checked
+(every run's recording has the same keys); its recording in a folder of its own, ``OUTPUT/runs/N``, which with the
+table replaces an earlier sweep's in the folder whole, once every run is done. Every run's overrides are checked
 before any starts. A run that fails is a row with its status, its error and its overrides; the others go on.
 Ctrl-C cancels every run (exit 130), and so does SIGTERM, as a cluster's scheduler stops a job (143). Ray runs
 locally by default (``ray.init()``); ``address`` is an existing cluster's (``HOST:PORT``), whose nodes see the same
@@ -31,9 +32,11 @@ import fcntl
 import importlib
 import itertools
 import os
+import shutil
 import signal
 import socket
 import sys
+import tempfile
 import threading
 import time
 from contextlib import contextmanager
@@ -49,6 +52,8 @@ from flowcore.pipeline import PipelineError, Problem, line_of
 from flowcore.sweep_table import PARQUET, Progress, SweepResult, write_table
 
 RESULTS = "results.parquet"
+RUNS = "runs"  # OUTPUT/runs/N/recording.mcap: the runs of the sweep whose table is OUTPUT/results.parquet
+STAGED = "runs.partial"  # the runs of the sweep going on, which take the place of OUTPUT/runs with its table
 INSTALL = 'pip install -e ".[cluster]"'
 LOOK_S = 0.5  # how often the progress line is redrawn while runs go on
 ANSWER_S = 5.0  # how long a cluster's address has to accept a connection before flow sweep gives up on it
@@ -330,7 +335,11 @@ def execute(
     go on cancels those not done: they are rows ``cancelled`` whose error is ``cancelled_by()`` (what raised it: Ray
     raises a KeyboardInterrupt of its own for a signal handler's exception), and the result is ``interrupted``.
     The output folder is held until the table is written (:func:`_held`): a second sweep into it meanwhile is
-    :class:`~flowcore.files.WriteRefused` before anything starts."""
+    :class:`~flowcore.files.WriteRefused` before anything starts. The runs record into ``OUTPUT/runs.partial``,
+    which takes the place of an earlier sweep's ``runs`` and table only once every run is done
+    (:func:`_put_in_place`): the folder never holds the runs of two sweeps, and the earlier stays whole until then.
+    A sweep cut short replaces no earlier sweep: its table is written beside its runs in ``runs.partial``.
+    What the earlier sweep left that is not its own, or is to be recovered, is refused first (:func:`_earlier`)."""
     with _held(checked.output):
         return _execute(checked, address, progress, stream, cancelled_by)
 
@@ -359,12 +368,85 @@ def _held(output: Path):
         os.close(descriptor)
 
 
+def _earlier(output: Path) -> int:
+    """How many runs of an earlier sweep ``output/runs`` holds (a new sweep replaces them with its own once its table
+    is written). WriteRefused, naming the file, where the folder holds what a sweep would lose or did not make: a
+    non-empty ``runs.partial`` (the runs of a sweep cut short: with an earlier sweep there, or killed), a run's
+    recording cut short (``recording.mcap.partial``, which ``flow recover`` saves), anything in ``runs`` but a run's
+    folder of its MCAP ``recording.mcap``."""
+    staged = output / STAGED
+    if os.path.lexists(staged) and (not staged.is_dir() or staged.is_symlink() or any(staged.iterdir())):
+        raise files.WriteRefused(
+            f"{staged}: holds the runs of a sweep cut short, which did not take the place of the earlier sweep's (its "
+            f"table beside them, where it was written); save what they recorded (`flow recover "
+            f"RUN/recording.mcap.partial RUN/recording.mcap` where a run was cut short), then move the folder away "
+            f"and sweep again"
+        )
+    runs = output / RUNS
+    if not os.path.lexists(runs):
+        return 0
+    if runs.is_symlink() or not runs.is_dir():
+        raise files.WriteRefused(f"{runs}: {_NOT_RUNS}")
+    count = 0
+    for run in sorted(runs.iterdir()):
+        if run.is_symlink() or not run.is_dir() or not run.name.isdigit():
+            raise files.WriteRefused(f"{run}: {_NOT_RUNS}")
+        count += 1
+        for made in sorted(run.iterdir()):
+            if made.name == f"recording.mcap{files.PARTIAL}":
+                raise files.WriteRefused(
+                    f"{made}: a run of the earlier sweep was cut short there; save what it recorded with `flow "
+                    f"recover {made} {made.with_name('recording.mcap')}`, then remove it and sweep again"
+                )
+            if (
+                made.name != "recording.mcap"
+                or made.is_symlink()
+                or not made.is_file()
+                or not files.is_kind(made, files.MCAP)
+            ):
+                raise files.WriteRefused(f"{made}: {_NOT_RUNS}")
+    return count
+
+
+_NOT_RUNS = (
+    "is not what a sweep made (a folder per run, each with its recording.mcap), and a sweep replaces the earlier "
+    "sweep's runs only where all of them are its own; move it away, or give the sweep another output"
+)
+
+
+def _put_in_place(output: Path, rows: list[dict[str, Any]], target: Path) -> Path | None:
+    """Put the sweep's runs (``output/runs.partial``) and its table (``rows``, written to ``target``) in the place
+    of the earlier sweep's, if any; the table's path (None without pandas). The earlier runs and table move aside
+    first, then the runs come in, then the table is written: stopped at any point, the folder holds one sweep's
+    runs and table, or runs without a table, never runs beside another sweep's table. The rows' paths follow their
+    runs from ``runs.partial`` to ``runs``."""
+    staged, runs = (output / STAGED).resolve(), (output / RUNS).resolve()
+    aside = Path(tempfile.mkdtemp(dir=output, prefix=".replaced-"))
+    for earlier in (runs, output / RESULTS):
+        if os.path.lexists(earlier):
+            os.rename(earlier, aside / earlier.name)
+    os.rename(staged, runs)
+    for row in rows:
+        row.update(
+            {name: value.replace(str(staged), str(runs)) for name, value in row.items() if isinstance(value, str)}
+        )
+    table = write_table(rows, target)
+    shutil.rmtree(aside)
+    return table
+
+
 def _execute(checked: Sweep, address, progress, stream, cancelled_by) -> SweepResult:
     """:func:`execute`, its output held."""
     ray = ray_module()
     target = files.check(
         checked.output / RESULTS, PARQUET, {checked.pipeline: "the pipeline the sweep runs"}, what="the sweep's table"
     )
+    earlier = _earlier(checked.output)
+    held = [f"{earlier} run{'s' * (earlier != 1)}"] * bool(earlier) + ["its table"] * files.replaces(target)
+    if held:
+        stream.write(
+            f"sweep: replaces the earlier sweep in {checked.output} ({' and '.join(held)}) once this sweep's runs are done\n"
+        )
     started_here = not ray.is_initialized()
     if started_here:
         try:
@@ -384,6 +466,7 @@ def _execute(checked: Sweep, address, progress, stream, cancelled_by) -> SweepRe
                 ) from None
             raise ConnectionError(f"cannot start Ray on this machine: {_first_line(error)}") from None
     task = ray.remote(num_cpus=1, max_retries=0, max_calls=1)(run_one)
+    (checked.output / STAGED).mkdir(exist_ok=True)
     width = len(str(len(checked.runs) - 1))
     cwd = os.getcwd()
     rows: list[dict[str, Any]] = [{"run": index, **run} for index, run in enumerate(checked.runs)]
@@ -392,7 +475,7 @@ def _execute(checked: Sweep, address, progress, stream, cancelled_by) -> SweepRe
             checked.pipeline,
             {**checked.common, **run},
             checked.metrics,
-            str((checked.output / "runs" / f"{index:0{width}d}").resolve()),
+            str((checked.output / STAGED / f"{index:0{width}d}").resolve()),
             cwd,
         ): index
         for index, run in enumerate(checked.runs)
@@ -420,7 +503,10 @@ def _execute(checked: Sweep, address, progress, stream, cancelled_by) -> SweepRe
         bar.close(rows)
         if started_here:
             ray.shutdown()
-    return SweepResult(rows, write_table(rows, target), interrupted)
+    if interrupted and (earlier or files.replaces(target)):  # the earlier sweep stays: cut short, this one is less
+        stream.write(f"sweep: cut short, it replaces nothing: {_runs_in(checked)} holds its runs and table\n")
+        return SweepResult(rows, write_table(rows, checked.output / STAGED / RESULTS), interrupted)
+    return SweepResult(rows, _put_in_place(checked.output, rows, target), interrupted)
 
 
 def _answers(address: str) -> None:
@@ -524,11 +610,16 @@ def _kill_local_ray() -> None:
             continue
 
 
+def _runs_in(checked: Sweep) -> Path:
+    """The folder of the sweep's runs: ``runs``, or ``runs.partial`` where they did not take the place of an
+    earlier sweep's (cut short while an earlier sweep is there, or stopped before its table)."""
+    staged = checked.output / STAGED
+    return staged if staged.is_dir() else checked.output / RUNS
+
+
 def _cut_short(checked: Sweep) -> str:
     """Where a run cut short by Ctrl-C or SIGTERM left what it recorded."""
-    return (
-        f"a cut-short run's recording is {checked.output / 'runs'}/RUN/recording.mcap.partial (`flow recover` saves it)"
-    )
+    return f"a cut-short run's recording is {_runs_in(checked)}/RUN/recording.mcap.partial (`flow recover` saves it)"
 
 
 def cmd_sweep(args) -> int:
@@ -567,7 +658,7 @@ def _report(checked: Sweep, result: SweepResult, signum: int) -> int:
     signal that cancelled the runs, where one did)."""
     print(result)
     if result.table_path is not None:
-        print(f"table: {result.table_path}; recordings: {checked.output / 'runs'}")
+        print(f"table: {result.table_path}; recordings: {_runs_in(checked)}")
     for row in result.failed:
         own = {name: value for name, value in row.items() if name in checked.runs[row["run"]]}
         print(f"run {row['run']} {own}: {row['status']}: {row['error']}", file=sys.stderr)

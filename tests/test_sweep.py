@@ -168,12 +168,38 @@ def _long_sweep_recording(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     deadline = time.monotonic() + 90
-    while not list(output.glob("runs/*/recording.mcap.partial")) and time.monotonic() < deadline:
+    while not list(output.glob("runs.partial/*/recording.mcap.partial")) and time.monotonic() < deadline:
         time.sleep(0.1)  # until a run records: it has started
-    if not list(output.glob("runs/*/recording.mcap.partial")):
+    if not list(output.glob("runs.partial/*/recording.mcap.partial")):
         flow.kill()
         pytest.fail(f"no run started within 90 s: {flow.communicate()[1]}")
     return flow, output
+
+
+def test_a_sweep_cut_short_leaves_the_earlier_sweep_in_its_folder_whole(tmp_path):
+    """Ctrl-C of a second sweep into an earlier's folder replaced the earlier's table with one of cancelled rows:
+    the cut sweep replaces nothing, its table beside its runs in runs.partial, where the next sweep says to look."""
+    output = tmp_path / "out"
+    earlier = flowcore.sweep(HELLO, runs=[{"gain.gain": 1.0}], overrides=FAST, output=output, progress=False)
+    assert [row["status"] for row in earlier.rows] == ["ok"]
+    before = _listing(output)
+    flow, output = _long_sweep_recording(tmp_path)
+    try:
+        flow.send_signal(signal.SIGINT)
+        out, err = flow.communicate(timeout=60)
+    finally:
+        flow.kill()
+    assert flow.returncode == 130, err
+    assert "sweep: replaces the earlier sweep in" in err and "(1 run and its table)" in err, err
+    assert f"sweep: cut short, it replaces nothing: {output / 'runs.partial'} holds its runs and table" in err, err
+    assert f"table: {output / 'runs.partial' / 'results.parquet'}; recordings: {output / 'runs.partial'}" in out, out
+    assert f"recording is {output / 'runs.partial'}/RUN/recording.mcap.partial" in err, err
+    _assert_nothing_writes_into(output)
+    assert {name: data for name, data in _listing(output).items() if not name.startswith("runs.partial/")} == before
+    cut = __import__("pandas").read_parquet(output / "runs.partial" / "results.parquet")
+    assert set(cut["status"]) == {"cancelled"} and len(cut) == 4, cut
+    with pytest.raises(files.WriteRefused, match=f"{output / 'runs.partial'}: holds the runs of a sweep cut short"):
+        flowcore.sweep(HELLO, runs=[{}], overrides=FAST, output=output, progress=False)
 
 
 def _assert_nothing_writes_into(output: Path) -> None:
@@ -220,6 +246,7 @@ def test_a_second_ctrl_c_or_sigterm_while_the_runs_are_cancelled_stops_the_sweep
         flow.kill()
     assert flow.returncode == code, err
     assert f"{said} while the runs were cancelled: stopped at once" in err, err
+    assert f"recording is {output / 'runs.partial'}/RUN/recording.mcap.partial" in err, err  # where they are
     assert not out, out  # no table: it did not wait for one
     _assert_nothing_writes_into(output)
 
@@ -407,7 +434,7 @@ def test_a_second_sweep_into_the_folder_of_one_going_on_is_refused_at_its_start(
     )
     first.start()
     try:
-        assert wait_for(lambda: (output / "runs").is_dir(), 60)
+        assert wait_for(lambda: (output / "runs.partial").is_dir(), 60)
         with pytest.raises(files.WriteRefused, match=f"{output}: another sweep is writing into it now"):
             flowcore.sweep(HELLO, runs=[{"gain.gain": 7.0}], overrides=FAST, output=output, progress=False)
         assert first.is_alive()  # refused while the first went on, not after it
@@ -427,3 +454,75 @@ def test_a_sweep_whose_output_is_a_file_is_refused_at_its_start(tmp_path):
     with pytest.raises(files.WriteRefused, match=f"{notes}: is a file, not a folder; give the folder"):
         flowcore.sweep(HELLO, runs=[{}], overrides=FAST, output=notes, progress=False)
     assert notes.read_text() == "my notes\n"
+
+
+def _listing(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder`` (hidden ones too), by its path in it, with its bytes."""
+    return {str(path.relative_to(folder)): path.read_bytes() for path in sorted(folder.rglob("*")) if path.is_file()}
+
+
+def test_a_sweep_into_the_folder_of_an_earlier_one_replaces_it_whole_once_its_runs_are_done(tmp_path, monkeypatch):
+    """A second sweep into an earlier's folder wrote its runs over the earlier's one by one: the earlier's third run
+    stayed beside the later's two (and a failed run's folder kept the earlier's recording) under the later's table.
+    The later's runs record apart, the earlier untouched meanwhile, and take its place whole at the end."""
+    monkeypatch.chdir(ROOT)
+    output, done = tmp_path / "sweep", {}
+    earlier = flowcore.sweep(HELLO, runs=[{"gain.gain": g} for g in (1.0, 2.0, 3.0)], overrides=FAST, output=output)
+    assert [row["status"] for row in earlier.rows] == ["ok"] * 3
+    before = _listing(output)
+    assert sorted(name for name in before if name.endswith(".mcap")) == [f"runs/{n}/recording.mcap" for n in "012"]
+    live = {"source.realtime": True, "source.rate_hz": 40, "source.count": 80, "sink.every": 1000}
+    said = io.StringIO()
+    later = threading.Thread(
+        target=lambda: done.update(
+            result=sweeps.execute(
+                sweeps.check(HELLO, [{"gain.gain": 7.0}], live, {"peak": METRICS["peak"]}, output), stream=said
+            )
+        )
+    )
+    later.start()
+    try:
+        assert wait_for(lambda: list(output.glob("runs.partial/0/recording.mcap.partial")), 60)
+        assert _listing(output / "runs") == {
+            name.removeprefix("runs/"): data for name, data in before.items() if name.startswith("runs/")
+        }  # the earlier sweep whole while the later goes on
+        assert (output / "results.parquet").read_bytes() == before["results.parquet"]
+    finally:
+        later.join(120)
+    assert f"sweep: replaces the earlier sweep in {output} (3 runs and its table) once" in said.getvalue()
+    (row,) = done["result"].rows
+    assert row["status"] == "ok" and row["peak"] == pytest.approx(7.0), row
+    assert row["recording"] == str((output / "runs" / "0" / "recording.mcap").resolve())
+    assert sorted(path.name for path in output.iterdir()) == ["results.parquet", "runs"]  # nothing left aside
+    assert [path.name for path in (output / "runs").iterdir()] == ["0"]
+    assert {channel.key: channel.count for channel in channels(row["recording"])}["hello/signal"] == 80
+    assert list(__import__("pandas").read_parquet(output / "results.parquet")["gain.gain"]) == [7.0]
+
+
+@pytest.mark.parametrize(
+    "left, named, said",
+    [
+        ("runs.partial/0/recording.mcap.partial", "runs.partial", "holds the runs of a sweep cut short, which did"),
+        (
+            "runs/1/recording.mcap.partial",
+            None,
+            "a run of the earlier sweep was cut short there; save what it recorded",
+        ),
+        ("runs/1/notes.md", None, "is not what a sweep made"),
+        ("runs/analysis.ipynb", None, "is not what a sweep made"),
+        ("runs/1/recording.mcap", None, "is not what a sweep made"),  # not an MCAP recording
+    ],
+    ids=["killed-sweep", "cut-short-run", "user-file-in-a-run", "user-file-in-runs", "not-mcap"],
+)
+def test_a_sweep_refuses_at_its_start_a_folder_holding_what_it_would_lose(tmp_path, left, named, said):
+    """What an earlier sweep left to recover, and a user's own file among its runs, would be lost when the new
+    sweep's runs take the place of the earlier's: refused before anything starts, naming it, nothing there touched."""
+    output = tmp_path / "sweep"
+    (output / "runs" / "0").mkdir(parents=True)
+    (output / "runs" / "0" / "recording.mcap").write_bytes(files.MCAP.magic + b"0\r\n")
+    (output / left).parent.mkdir(parents=True, exist_ok=True)
+    (output / left).write_bytes(files.MCAP.magic + b"0\r\n" if left.endswith(".partial") else b"my own words\n")
+    before = _listing(output)
+    with pytest.raises(files.WriteRefused, match=re.escape(f"{output / (named or left)}: {said}")):
+        flowcore.sweep(HELLO, runs=[{}], overrides=FAST, output=output, progress=False)
+    assert _listing(output) == before
