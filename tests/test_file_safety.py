@@ -46,12 +46,15 @@ def flow(*args: str, timeout: float = 60, **kwargs) -> subprocess.CompletedProce
 
 
 def start(*args: str) -> subprocess.Popen:
+    """A flow command in a process of its own, with SIGHUP's default action (a terminal's closing ends it), also
+    where the tests run under nohup, which ignores SIGHUP for every process it starts."""
     return subprocess.Popen(
         [sys.executable, "-m", "flowcore.cli", *map(str, args)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL),
     )
 
 
