@@ -333,6 +333,25 @@ def test_a_group_killed_under_restart_rejoins_and_what_it_missed_is_counted(tmp_
     assert 0 < int(taken) < 600 and (dropped, invalid, errors) == ("0", "0", "0"), err
 
 
+def test_a_group_killed_under_restart_as_its_stream_ends_is_sent_the_end_again_and_the_run_ends(tmp_path, namespace):
+    """The learner is killed in the last tenth of a second of its input's stream, which ends before it is back (a
+    restart waits half a second): its producer ended, did not wait for a consumer that was gone, and exited, and
+    the learner started anew waited for ever for an end of stream sent before it subscribed (and the sink for it).
+    The producer waits for a consumer its supervisor starts anew and sends it the end again once it is back."""
+    path, recording_path = live_groups(tmp_path, namespace, "restart")
+    run = Spawned(path)
+    learner = run.pid("learner")
+    run.wait_line(run.out, rf"^{namespace}/y @ .*value\":2\.9")  # 10 of 300 samples left, at 100 Hz
+    os.kill(learner, signal.SIGKILL)
+    err = run.finish()
+    assert run.process.returncode == 0, err
+    assert "group learner: started, pid" in err.split("restart 1 of 3, on_failure")[1]
+    assert re.search(r"^learner +map +0 +0 +0 +0 +0 ", err, re.M), err  # started anew, it took only the end
+    kept = [message.time_ns for message in recording.read(recording_path)]
+    assert kept == sorted(set(kept)) and len(kept) < 300 and len(kept) + missed(err) >= 300, err  # none uncounted
+    assert "did not come back" not in err, err
+
+
 def test_a_group_that_fails_more_often_than_max_restarts_stops_the_pipeline(tmp_path, namespace):
     path, _ = live_groups(tmp_path, namespace, "restart", more=", max_restarts: 1")
     run = Spawned(path)

@@ -140,6 +140,8 @@ class Outputs:
         self.since_punctuation = 0
         self.lock = threading.Lock()  # an operator may emit from a thread of its own (a wall-clock simulation)
         self.ended: set[str] = set()  # the ports that have sent their end of stream
+        self.ends: dict[str, tuple[Output, bytes]] = {}  # key -> its output and the header of the end of stream sent
+        self.ended_at: float | None = None  # when (time.monotonic()) the ends of stream went
         self.held_back: Hold | None = None
         self.own_threads: set[threading.Thread] = set()  # threads the operator started, or that emitted for it
         self.handler_thread: int | None = None  # the ident of the thread that runs the operator's handlers
@@ -268,14 +270,35 @@ class Outputs:
         """Send every output's end of stream, the last it sends (after a thread of the operator's own that still
         emits, never before it)."""
         with self.lock:
+            self.ended_at = time.monotonic()
             for port, output in self.outputs.items():
-                self._put_control(output, END, self.watermark)
+                if header := self._put_control(output, END, self.watermark):
+                    self.ends[output.key] = output, header
                 self.ended.add(port)
 
-    def _put_control(self, output: Output, kind: int, time_ns: int) -> None:
+    def end_again(self, keys: set[str]) -> None:
+        """Send again, as they went, the ends of stream sent on ``keys``: for a consumer that subscribed only after
+        they went, a group started anew (:meth:`~flowcore.runtime.presence.Presence.wait_consumers`). An input
+        takes the first end of stream it gets; the recorder and other consumers see the same sequence number again,
+        which is no loss. Its credit tokens' changes are taken in first, as a send would: the consumer came back,
+        having missed what went while it was away."""
+        with self.lock:
+            for key in keys & self.ends.keys():
+                output, header = self.ends[key]
+                if output.consumers is not None:
+                    output.consumers.refresh(output.next_seq - 1)  # as the end of stream, sent as next_seq - 1, did
+                try:
+                    output.publisher.put(b"", attachment=header)
+                except zenoh.ZError:
+                    if not self.stop.is_set():
+                        raise
+
+    def _put_control(self, output: Output, kind: int, time_ns: int) -> bytes | None:
+        """Send a watermark or an end of stream on ``output`` (once it has the credit); the header sent, or None
+        where none went (the run stopped)."""
         seq = output.next_seq
         if seq > output.limit and not self._await_credit(output, time_ns):
-            return
+            return None
         header = HEADER.pack(kind, time_ns, seq, time_ns)
         for observe in output.observers:  # the recorder counts gaps in sequence numbers as losses: it sees these too
             observe(header, b"")
@@ -284,8 +307,9 @@ class Outputs:
         except zenoh.ZError:
             if not self.stop.is_set():  # as in emit: a stopped run's closed session ends it quietly
                 raise
-            return
+            return None
         output.next_seq = seq + 1
+        return header
 
     def _grown(self, output: Output, size: int) -> None:
         """An output is about to send a payload of ``size`` bytes, larger than any before: its block consumers may

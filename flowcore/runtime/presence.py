@@ -41,6 +41,8 @@ class Presence:
         self.tokens: list = []
         self._up: set[str] = set()  # the tokens up now, as "state/name"
         self._up_lock = threading.Lock()
+        self._said_ended: set[str] = set()  # the operators whose "ended" token has been up, even if gone since
+        self._ready_at: dict[str, float] = {}  # when (time.monotonic()) each operator's "ready" token last came up
         self._subscriber = None  # told of the tokens' puts and deletes, where other groups run some operators
         if self.here != {node.name for node in self.pipeline.nodes}:
             self._subscriber = self.session.liveliness().declare_subscriber(
@@ -83,21 +85,42 @@ class Presence:
     def wait_consumers(self) -> None:
         """Once this group's operators have ended, say so (an "ended" token each) and wait until the operators of
         other groups that take this group's keys have ended too (or their process has gone). Closing the session
-        sooner could drop samples, and the end of stream, still on their way."""
+        sooner could drop samples, and the end of stream, still on their way.
+
+        Under ``flow run --spawn-groups`` a consumer gone whose group has ``on_failure: restart`` is waited for: the
+        supervisor starts it anew (or, its restarts spent, stops the run). One whose "ready" token comes up after
+        this group's ends of stream went subscribed after them: they are sent again for it
+        (:meth:`~flowcore.runtime.outputs.Outputs.end_again`). Without both, the group started anew waited for ever
+        for the end of a stream that had ended while it was away."""
         if not self.tokens or self.stop.is_set():
             return  # the whole pipeline runs in this process, or the run is stopping (its session is closed)
         liveliness = self.session.liveliness()
         self.tokens += [
             liveliness.declare_token(f"{self.presence_prefix}/ended/{runner.name}") for runner in self.runners
         ]
+        nodes = {node.name: node for node in self.pipeline.nodes}
         consumers = {
-            node.name
-            for node in self.pipeline.nodes
-            if node.name not in self.here and self.local_keys & set(node.input_keys.values())
+            name
+            for name, node in nodes.items()
+            if name not in self.here and self.local_keys & set(node.input_keys.values())
         }
+        ends_again: dict[tuple[str, str], float] = {}  # (consumer, operator here) -> the ready token sent for
         last_notice = time.monotonic()
         while consumers and not self.stop.is_set():
-            consumers = (consumers - self.present("ended")) & self.present("ready")
+            ready = self.present("ready")
+            consumers = {
+                name
+                for name in consumers - self._said_ended
+                if name in ready
+                or (self.supervised and self.pipeline.group(nodes[name].spec.group).on_failure == "restart")
+            }
+            for name in consumers & ready:
+                came = self._ready_at.get(name, 0.0)
+                for runner in self.runners:
+                    sent = runner.outputs.ended_at
+                    if sent is not None and came > sent and ends_again.get((name, runner.name)) != came:
+                        ends_again[name, runner.name] = came
+                        runner.outputs.end_again(set(nodes[name].input_keys.values()))
             if not consumers:
                 return
             if time.monotonic() - last_notice > NOTICE_EVERY_S:
@@ -182,6 +205,11 @@ class Presence:
         with self._up_lock:
             if sample.kind == zenoh.SampleKind.PUT:
                 self._up.add(token)
+                state, _, name = token.partition("/")
+                if state == "ready":
+                    self._ready_at[name] = time.monotonic()
+                elif state == "ended":
+                    self._said_ended.add(name)
             else:
                 self._up.discard(token)
 
