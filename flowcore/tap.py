@@ -305,8 +305,10 @@ class TapProcess:
             self._child.wait()
 
     def report(self) -> str:
-        """The child's report, and a line per other run whose samples of a key it left out."""
-        return "\n".join([self._report] + (self.streams.lines() if self.streams is not None else []))
+        """The child's report (where it gave none, having died or been killed, what it was and why it failed), and a
+        line per other run whose samples of a key it left out."""
+        said = self._report if self.final or not self.failure else f"{self._report}: {self.failure}"
+        return "\n".join([said] + (self.streams.lines() if self.streams is not None else []))
 
 
 # --- in the child ------------------------------------------------------------------------------------------

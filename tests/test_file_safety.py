@@ -425,6 +425,26 @@ def test_a_recover_that_fails_at_its_last_write_leaves_no_temporary_file(tmp_pat
     assert sorted(path.name for path in tmp_path.iterdir()) == ["out.mcap", "x.mcap"]
 
 
+def test_a_runs_rrd_that_meets_a_full_disk_says_why_and_leaves_the_earlier_one_whole(tmp_path, namespace):
+    """A run's views saved to an .rrd that cannot be written whole: the run exited 1 with no word of why, its last
+    line saying the samples were shown (save PATH); it names the file, the failure and where the part written is.
+    Rerun's file writer, failing, sometimes leaves its flush waiting for ever: then the views' process is killed
+    after 30 s, and that is said."""
+    rrd = tmp_path / "views.rrd"
+    rrd.write_bytes(b"RRF2 earlier views")
+    pipe = pipeline_file(tmp_path, namespace, count=100_000)
+    result = flow("run", pipe, "--rerun", "save", rrd, timeout=120, preexec_fn=no_bigger_files_than(500_000))
+    assert result.returncode == 1, result.stderr
+    said = result.stderr.splitlines()[-1]
+    assert said in (
+        f"rerun: 100000 samples on 1 key fed to the views; the Rerun sink stopped: {rrd}: the .rrd could not be "
+        f"written whole (File-writer thread shut down prematurely); what was there is as it was, and what was written "
+        f"before the failure is in {rrd}.partial",
+        f"rerun: views of 1 key (save {rrd}): the views' process did not finish within 30.0 s and was killed",
+    ), said
+    assert rrd.read_bytes() == b"RRF2 earlier views" and partial_of(rrd).stat().st_size == 500_000
+
+
 @pytest.mark.parametrize("leftover", ["link", "hard link", "file"])
 def test_a_streamed_write_never_writes_through_a_partial_file_it_did_not_make(tmp_path, leftover):
     """TARGET.partial, where a run's .rrd is written, may be a link to another of the user's .rrd files (truncated

@@ -103,9 +103,9 @@ def main() -> None:
     except RerunError as error:
         failure = failure or str(error)
     where = config.path or sink.url or config.url or config.mode
+    taken = f"{sink.fed} sample{'s' * (sink.fed != 1)} on {len(keys)} key{'s' * (len(keys) != 1)}"
     lines = [
-        f"rerun: {sink.fed} sample{'s' * (sink.fed != 1)} on {len(keys)} key{'s' * (len(keys) != 1)} shown "
-        f"({config.mode} {where})"
+        f"rerun: {taken} fed to the views; {failure}" if failure else f"rerun: {taken} shown ({config.mode} {where})"
     ]
     lines += [f"rerun: {problem}" for problem in sink.problems.values()] + [f"rerun: {note}" for note in sink.notes]
     say({"report": "\n".join(lines), "failure": failure})

@@ -97,7 +97,8 @@ def close_stream(
         if output is None:
             raise
         raise RuntimeError(
-            f"{output.target}: the .rrd could not be written whole ({error}); what was there is as it was"
+            f"{output.target}: the .rrd could not be written whole ({error}); what was there is as it was, and "
+            f"what was written before the failure is in {output.path}"
         ) from None
     finally:
         stream.disconnect()
@@ -191,10 +192,11 @@ class RerunSink:
                 self._send_blueprint()
             try:
                 close_stream(self.stream, self._output, complete=self._error is None, kept=kept)
-            except RuntimeError as error:  # the viewer went away
+            except RuntimeError as error:  # the viewer went away, or the .rrd could not be written whole
                 self._error = error
         if self._error is not None:
-            raise RerunError(f"the Rerun sink stopped: {self._error!r}") from self._error
+            said = str(self._error) if isinstance(self._error, RuntimeError) else repr(self._error)
+            raise RerunError(f"the Rerun sink stopped: {said}") from self._error
 
     def _run(self) -> None:
         try:
