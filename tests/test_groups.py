@@ -350,6 +350,7 @@ def test_a_group_killed_under_restart_as_its_stream_ends_is_sent_the_end_again_a
     kept = [message.time_ns for message in recording.read(recording_path)]
     assert kept == sorted(set(kept)) and len(kept) < 300 and len(kept) + missed(err) >= 300, err  # none uncounted
     assert "did not come back" not in err, err
+    assert "group learner: killed by signal 9, restarted 1 time (its operators' rows above count its last" in err
 
 
 def test_a_group_that_fails_more_often_than_max_restarts_stops_the_pipeline(tmp_path, namespace):

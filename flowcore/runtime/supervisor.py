@@ -343,7 +343,12 @@ def pipeline_summary(pipeline: Pipeline, groups: list[Group]) -> str:
             lines += group.summary["lines"]
     for group in groups:
         if group.failures:
-            restarted = f", restarted {group.restarts} time{'s' * (group.restarts != 1)}" if group.restarts else ""
+            restarted = (
+                f", restarted {group.restarts} time{'s' * (group.restarts != 1)} (its operators' rows above count "
+                f"its last process only)"
+                if group.restarts
+                else ""
+            )
             lines.append(f"group {group.name}: {'; '.join(group.failures)}{restarted}")
     order = {node.name: index for index, node in enumerate(pipeline.nodes)}
     rows.sort(key=lambda row: order.get(row[0], len(order)))
