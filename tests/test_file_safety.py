@@ -46,15 +46,21 @@ def flow(*args: str, timeout: float = 60, **kwargs) -> subprocess.CompletedProce
 
 
 def start(*args: str) -> subprocess.Popen:
-    """A flow command in a process of its own, with SIGHUP's default action (a terminal's closing ends it), also
-    where the tests run under nohup, which ignores SIGHUP for every process it starts."""
+    """A flow command in a process of its own, with the default actions of SIGHUP (a terminal's closing ends it)
+    and SIGINT (Ctrl-C), also where the tests run under nohup, which ignores SIGHUP for every process it starts, or
+    in the background of a shell, which ignores SIGINT."""
+
+    def defaults() -> None:
+        for signum in (signal.SIGHUP, signal.SIGINT):
+            signal.signal(signum, signal.SIG_DFL)
+
     return subprocess.Popen(
         [sys.executable, "-m", "flowcore.cli", *map(str, args)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
-        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL),
+        preexec_fn=defaults,
     )
 
 
@@ -601,3 +607,24 @@ def test_an_rrd_that_fails_at_its_last_write_leaves_the_earlier_one_whole(tmp_pa
     result = flow("view", source, "-o", rrd, timeout=120, preexec_fn=no_bigger_files_than(500_000))
     assert result.returncode == 2 and f"{rrd}: the .rrd could not be written whole" in result.stderr, result.stderr
     assert "Traceback" not in result.stderr and rrd.read_bytes() == b"RRF2 earlier views"
+    assert "nothing is left of it" in result.stderr and not partial_of(rrd).exists()  # the recording holds it all
+
+
+def test_flow_view_stopped_by_ctrl_c_says_so_and_leaves_the_earlier_rrd_alone(tmp_path):
+    """Ctrl-C while flow view converts: it ended in a traceback and left VIEWS.rrd.partial, a half conversion
+    that the recording it came from holds whole; it says it stopped, exits 130, and leaves the folder as it was."""
+    rrd = tmp_path / "views.rrd"
+    rrd.write_bytes(b"RRF2 earlier views")
+    source = recording(tmp_path / "x.mcap", count=1_500_000)
+    view = start("view", source, "-o", rrd)
+    try:
+        assert wait_for(lambda: partial_of(rrd).exists(), 60), "the conversion never began"
+        view.send_signal(signal.SIGINT)
+        _, err = view.communicate(timeout=60)
+    finally:
+        view.kill()
+    assert view.returncode == 130 and err.splitlines()[-1] == "flow view: stopped by Ctrl-C", err
+    assert rrd.read_bytes() == b"RRF2 earlier views" and sorted(path.name for path in tmp_path.iterdir()) == [
+        "views.rrd",
+        "x.mcap",
+    ]

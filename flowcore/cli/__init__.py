@@ -4,7 +4,8 @@ import, sweep.
 Exit codes: 0 success, 1 runtime failure, 2 invalid pipeline or usage; 128 + the signal's number for a run a
 signal cut short, as a shell reports it: 130 Ctrl-C, 143 SIGTERM (``flow run``, ``flow replay``, which end by
 themselves); and 141 (SIGPIPE) for any command whose reader closed its output (``flow inspect FILE | head -1``),
-which ends it quietly, as it ends a Unix tool. The commands that run until Ctrl-C (echo, hz, record, router) end
+which ends it quietly, as it ends a Unix tool. Any other command cut short by Ctrl-C (``flow view``'s conversion,
+``flow recover``) says so in one line and exits 130, what it was writing given up and the file there as it was. The commands that run until Ctrl-C (echo, hz, record, router) end
 with 0 on it or on SIGTERM, as tcpdump does: that is how they are meant to end.
 
 Each group of commands is a module that adds its own subcommands to the parser: :mod:`~flowcore.cli.running`
@@ -21,7 +22,7 @@ import sys
 
 from flowcore import __version__, importing, sweeps
 from flowcore.cli import live, network, recordings, running
-from flowcore.cli.common import CLOSED_OUTPUT
+from flowcore.cli.common import CLOSED_OUTPUT, INTERRUPTED
 
 
 def parser() -> argparse.ArgumentParser:
@@ -42,6 +43,9 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()
     except BrokenPipeError:
         code = CLOSED_OUTPUT
+    except KeyboardInterrupt:  # a command that does not end on Ctrl-C by itself: what it wrote is given up
+        print(f"flow {args.command}: stopped by Ctrl-C", file=sys.stderr)
+        code = INTERRUPTED
     if code == CLOSED_OUTPUT:  # what is still buffered for the closed pipe goes nowhere, not into a traceback at exit
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return code

@@ -70,7 +70,8 @@ def view(
     beside the recording); ``progress`` is told how far it got. Raises RecordingError for a file that is not a
     readable recording, BlueprintError or RobotError for a configuration that does not fit it, RerunError for an
     .rrd it must not write (the recording itself, a file other than an .rrd: :mod:`flowcore.files`) or could not
-    write whole (a full disk). The .rrd is written beside its target and renamed once complete."""
+    write whole (a full disk). The .rrd is written beside its target and renamed once complete; cut short (a
+    failure, Ctrl-C), it is removed, and the target stays as it was."""
     started = time.perf_counter()
     mcap_path = Path(mcap_path)
     config = config or RerunConfig()
@@ -84,9 +85,9 @@ def view(
     mapper = Mapper(config)
     read_report = recording.ReadReport()
     blocks = _blocks(mcap_path, shown, read_report)  # a damaged file is refused here, before any .rrd is written
-    stream, url, output = open_stream(config, mcap_path.stem, {str(mcap_path): "the recording it converts"})
     total, done = sum(channel.count for channel in shown), 0
     complete = False
+    stream, url, output = open_stream(config, mcap_path.stem, {str(mcap_path): "the recording it converts"})
     try:
         for channel, times, payloads in blocks:
             mapper.add_many(channel.key, channel.type_name, payloads, times)
@@ -100,7 +101,7 @@ def view(
         complete = True
     finally:
         try:
-            close_stream(stream, output, complete)
+            close_stream(stream, output, complete, keep_partial=False)  # cut short: the recording holds it all
         except RuntimeError as error:  # a full disk, a viewer gone: one line
             raise RerunError(str(error)) from None
     skipped = {channel.key: channel.problem for channel in channels if channel.problem}

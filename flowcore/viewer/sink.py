@@ -61,6 +61,18 @@ def open_stream(
             raise RerunError(f"rerun: {error}") from None
         except OSError as error:
             raise RerunError(f"rerun: {config.path}: cannot write the .rrd: {error.strerror}") from None
+    try:
+        stream, url = _stream_to(config, name, output)
+    except BaseException:  # Ctrl-C among them: the .rrd begun is given up, the target as it was
+        if output is not None:
+            output.discard()
+        raise
+    return stream, url, output
+
+
+def _stream_to(config: RerunConfig, name: str, output: files.Output | None) -> tuple[rr.RecordingStream, str | None]:
+    """A recording stream named ``name`` sent to ``output`` (mode save) or where ``config`` says; the URL to open
+    in mode serve."""
     stream = rr.RecordingStream(name)
     url = None
     if output is not None:
@@ -80,30 +92,40 @@ def open_stream(
         _check_listening(url)
         stream.connect_grpc(url)
     stream.send_recording_name(name)
-    return stream, url, output
+    return stream, url
 
 
 def close_stream(
-    stream: rr.RecordingStream, output: files.Output | None, complete: bool = True, kept: bool = True
+    stream: rr.RecordingStream,
+    output: files.Output | None,
+    complete: bool = True,
+    kept: bool = True,
+    keep_partial: bool = True,
 ) -> None:
     """Send what is left and let go of the stream; the .rrd of :func:`open_stream`, ``complete``, replaces its
-    target (else it stays beside it, as ``PATH.partial``; not ``kept``, it is removed: the target stays as it was).
-    Raises RuntimeError when the viewer went away, or the .rrd could not be written whole (a full disk: it is not
-    complete then, and replaces nothing)."""
+    target (else it stays beside it, as ``PATH.partial``, unless not ``keep_partial``: ``flow view``'s, whose
+    recording holds it all; not ``kept``, it is removed: the target stays as it was). Raises RuntimeError when the
+    viewer went away, or the .rrd could not be written whole (a full disk: it is not complete then, and replaces
+    nothing)."""
     try:
         stream.flush()
     except RuntimeError as error:
         complete = False
         if output is None:
             raise
+        left = f"what was written before the failure is in {output.path}" if keep_partial else "nothing is left of it"
         raise RuntimeError(
-            f"{output.target}: the .rrd could not be written whole ({error}); what was there is as it was, and "
-            f"what was written before the failure is in {output.path}"
+            f"{output.target}: the .rrd could not be written whole ({error}); what was there is as it was, and {left}"
         ) from None
     finally:
         stream.disconnect()
         if output is not None:
-            output.commit() if complete and kept else output.abandon() if kept else output.discard()
+            if complete and kept:
+                output.commit()
+            elif kept and keep_partial:
+                output.abandon()
+            else:
+                output.discard()
 
 
 def _check_listening(url: str) -> None:
