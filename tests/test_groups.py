@@ -353,6 +353,23 @@ def test_a_group_killed_under_restart_as_its_stream_ends_is_sent_the_end_again_a
     assert "group learner: killed by signal 9, restarted 1 time (its operators' rows above count its last" in err
 
 
+def test_a_group_refused_as_it_starts_anew_is_not_started_again_and_the_run_is_refused(tmp_path, namespace):
+    """The learner, killed, is started anew from its pipeline file, which has been edited meanwhile and no longer
+    loads: it exits 2, as any refused run. That was taken for a failure and started anew until no restarts were
+    left (each refused the same way), and the run said it failed; it is not started again, and the run is refused."""
+    path, _ = live_groups(tmp_path, namespace, "restart", count=3000)
+    run = Spawned(path)
+    learner = run.pid("learner")
+    run.wait_line(run.out, rf"^{namespace}/y @ ")
+    path.write_text(path.read_text().replace("type: map", "type: no_such_operator"))
+    os.kill(learner, signal.SIGKILL)
+    err = run.finish()
+    assert run.process.returncode == 2, err
+    assert "group learner: refused (exit 2, why is said above); not started anew, the pipeline stops" in err, err
+    assert "no_such_operator" in err, err  # why, in the group's own words
+    assert len(re.findall(r"^group learner: started, pid", err, re.M)) == 2, err  # the first, and one anew
+
+
 def test_a_group_that_fails_more_often_than_max_restarts_stops_the_pipeline(tmp_path, namespace):
     path, _ = live_groups(tmp_path, namespace, "restart", more=", max_restarts: 1")
     run = Spawned(path)

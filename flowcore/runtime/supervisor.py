@@ -163,9 +163,24 @@ class Supervisor:
         """An earlier run of the pipeline (or of one of its keys) is seen as this one runs: the two were cut off
         from each other as they started, and Zenoh has linked them. Say ``why`` once and stop every group, as
         a refusal would have (none is started anew); the run exits :data:`~flowcore.runtime.process.REFUSED`."""
-        self.refused = True
         self.log(f"{self.pipeline.path}: {why}")
+        self._refuse_all()
+
+    def _refuse_all(self) -> None:
+        """Stop every group, none started anew; the run exits refused."""
+        self.refused = True
         self._stop_all(signal.SIGTERM)
+
+    def _refused_group(self, group: Group) -> None:
+        """``group`` exited :data:`~flowcore.runtime.process.REFUSED` (it said why): it met another run of its keys
+        before this supervisor did, or its pipeline file, read anew at a restart, is no longer valid. Started anew
+        it would be refused again, so it is not, whatever its on_failure: the run stops, refused."""
+        group.done = True
+        group.failures.append(f"refused (exit {REFUSED}: why is said above)")
+        self.log(
+            f"group {group.name}: refused (exit {REFUSED}, why is said above); not started anew, the pipeline stops"
+        )
+        self._refuse_all()
 
     def _token(self, token: zenoh.Sample) -> None:
         """(Zenoh's thread) an operator's ready or ended token came or went. One whose ready token goes before it
@@ -243,6 +258,8 @@ class Supervisor:
                 self._interrupt(signal.SIGPIPE)
             if code == 0 or self.interrupted is not None or self.failed or self.refused:
                 group.done = True  # finished, or stopped with the run
+            elif code == REFUSED:
+                self._refused_group(group)
             else:
                 self._failed(group, f"killed by signal {-code}" if code < 0 else f"exited with code {code}")
 
