@@ -382,7 +382,12 @@ def _earlier(output: Path) -> int:
             f"RUN/recording.mcap.partial RUN/recording.mcap` where a run was cut short), then move the folder away "
             f"and sweep again"
         )
-    runs = output / RUNS
+    return _runs_made(output / RUNS)
+
+
+def _runs_made(runs: Path) -> int:
+    """How many runs' folders ``runs`` holds (none where it is not there); WriteRefused, naming the file, where it
+    holds a run's recording cut short or anything a sweep did not make."""
     if not os.path.lexists(runs):
         return 0
     if runs.is_symlink() or not runs.is_dir():
@@ -414,23 +419,41 @@ _NOT_RUNS = (
 )
 
 
-def _put_in_place(output: Path, rows: list[dict[str, Any]], target: Path) -> Path | None:
+def _put_in_place(output: Path, rows: list[dict[str, Any]], target: Path, stream) -> Path | None:
     """Put the sweep's runs (``output/runs.partial``) and its table (``rows``, written to ``target``) in the place
     of the earlier sweep's, if any; the table's path (None without pandas). The earlier runs and table move aside
-    first, then the runs come in, then the table is written: stopped at any point, the folder holds one sweep's
-    runs and table, or runs without a table, never runs beside another sweep's table. The rows' paths follow their
-    runs from ``runs.partial`` to ``runs``."""
+    (to ``runs.replaced-*``) first, then the runs come in, then the table is written: killed at any point, the
+    folder holds one sweep's runs and table, or runs without a table, never runs beside another sweep's table. A
+    failure or Ctrl-C on the way puts everything back where it was (and is raised). The rows' paths follow their
+    runs from ``runs.partial`` to ``runs``. The earlier sweep is removed last, unless something a sweep did not
+    make came into its runs meanwhile: then it is kept where it was put aside, and ``stream`` is told so."""
     staged, runs = (output / STAGED).resolve(), (output / RUNS).resolve()
-    aside = Path(tempfile.mkdtemp(dir=output, prefix=".replaced-"))
-    for earlier in (runs, output / RESULTS):
-        if os.path.lexists(earlier):
-            os.rename(earlier, aside / earlier.name)
-    os.rename(staged, runs)
-    for row in rows:
-        row.update(
-            {name: value.replace(str(staged), str(runs)) for name, value in row.items() if isinstance(value, str)}
-        )
-    table = write_table(rows, target)
+    aside = Path(tempfile.mkdtemp(dir=output, prefix=f"{RUNS}.replaced-"))
+    earlier = [path for path in (runs, output / RESULTS) if os.path.lexists(path)]
+    said = [dict(row) for row in rows]
+    try:
+        for path in earlier:
+            os.rename(path, aside / path.name)
+        os.rename(staged, runs)
+        for row in rows:
+            row.update(
+                {name: value.replace(str(staged), str(runs)) for name, value in row.items() if isinstance(value, str)}
+            )
+        table = write_table(rows, target)
+    except BaseException:
+        if os.path.lexists(runs) and not os.path.lexists(staged):
+            os.rename(runs, staged)
+        for path in earlier:
+            if os.path.lexists(aside / path.name):
+                os.rename(aside / path.name, path)
+        aside.rmdir()
+        rows[:] = said
+        raise
+    try:
+        _runs_made(aside / RUNS)
+    except files.WriteRefused as error:
+        stream.write(f"sweep: the earlier sweep's runs, replaced, are kept in {aside}, not removed: {error}\n")
+        return table
     shutil.rmtree(aside)
     return table
 
@@ -506,7 +529,7 @@ def _execute(checked: Sweep, address, progress, stream, cancelled_by) -> SweepRe
     if interrupted and (earlier or files.replaces(target)):  # the earlier sweep stays: cut short, this one is less
         stream.write(f"sweep: cut short, it replaces nothing: {_runs_in(checked)} holds its runs and table\n")
         return SweepResult(rows, write_table(rows, checked.output / STAGED / RESULTS), interrupted)
-    return SweepResult(rows, _put_in_place(checked.output, rows, target), interrupted)
+    return SweepResult(rows, _put_in_place(checked.output, rows, target, stream), interrupted)
 
 
 def _answers(address: str) -> None:

@@ -228,8 +228,8 @@ class TapProcess:
         code = self._child.wait()
         if last:
             self.final = json.loads(last[-1])
-            self._report, self.failure = self.final["report"], self.final["failure"]
-        elif code:
+            self._report, self.failure = self.final["report"], self.failure or self.final["failure"]
+        elif code and not self.failure:  # killed by close(), which said why
             self.failure = f"{self._what} exited with code {code} (its error is above)"
 
     @property
@@ -300,7 +300,7 @@ class TapProcess:
             self._watcher.start()
         self._watcher.join(timeout)
         if self._watcher.is_alive():
-            self.failure = f"{self._what} did not finish within {timeout} s and was killed"
+            self.failure = f"{self._what} did not finish within {timeout} s and was killed"  # kept by _watch
             self._child.kill()
             self._child.wait()
 

@@ -353,6 +353,27 @@ def test_a_group_killed_under_restart_as_its_stream_ends_is_sent_the_end_again_a
     assert "group learner: killed by signal 9, restarted 1 time (its operators' rows above count its last" in err
 
 
+def test_a_group_started_anew_waits_for_no_group_that_has_finished_beside_it(tmp_path, namespace):
+    """A fourth group takes the generator's stream too and has finished with it when the learner, killed as the
+    stream ends, is started anew: the learner, which waits for every operator to be ready, would wait for that one
+    for ever, but its own ready token, up as it waits, brings it the end of stream again, and it ends."""
+    path, recording_path = live_groups(tmp_path, namespace, "restart")
+    path.write_text(
+        path.read_text().replace(
+            "operators:\n",
+            "operators:\n  - {name: tap, type: print, group: other, params: {every: 100000}, inputs: {in: x}}\n",
+        )
+    )
+    run = Spawned(path)
+    learner = run.pid("learner")
+    run.wait_line(run.out, rf"^{namespace}/y @ .*value\":2\.9")  # 10 of 300 samples left: the tap ends meanwhile
+    os.kill(learner, signal.SIGKILL)
+    err = run.finish()
+    assert run.process.returncode == 0, err
+    assert re.search(r"^tap +print +300 ", err, re.M) and re.search(r"^learner +map +0 +0 +0 +0 +0 ", err, re.M), err
+    assert "waiting for operators tap" not in err, err
+
+
 def test_a_group_refused_as_it_starts_anew_is_not_started_again_and_the_run_is_refused(tmp_path, namespace):
     """The learner, killed, is started anew from its pipeline file, which has been edited meanwhile and no longer
     loads: it exits 2, as any refused run. That was taken for a failure and started anew until no restarts were

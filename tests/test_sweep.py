@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import io
 import os
 import re
@@ -493,7 +494,7 @@ def test_a_sweep_into_the_folder_of_an_earlier_one_replaces_it_whole_once_its_ru
     (row,) = done["result"].rows
     assert row["status"] == "ok" and row["peak"] == pytest.approx(7.0), row
     assert row["recording"] == str((output / "runs" / "0" / "recording.mcap").resolve())
-    assert sorted(path.name for path in output.iterdir()) == ["results.parquet", "runs"]  # nothing left aside
+    assert sorted(path.name for path in output.iterdir()) == ["results.parquet", "runs"]  # the earlier removed
     assert [path.name for path in (output / "runs").iterdir()] == ["0"]
     assert {channel.key: channel.count for channel in channels(row["recording"])}["hello/signal"] == 80
     assert list(__import__("pandas").read_parquet(output / "results.parquet")["gain.gain"]) == [7.0]
@@ -526,3 +527,44 @@ def test_a_sweep_refuses_at_its_start_a_folder_holding_what_it_would_lose(tmp_pa
     with pytest.raises(files.WriteRefused, match=re.escape(f"{output / (named or left)}: {said}")):
         flowcore.sweep(HELLO, runs=[{}], overrides=FAST, output=output, progress=False)
     assert _listing(output) == before
+
+
+def test_a_file_put_among_the_earlier_runs_while_a_sweep_replaces_them_is_kept(tmp_path, monkeypatch):
+    """The earlier sweep's runs were checked at the start and removed at the end: notes written into one of them
+    meanwhile went with them. They are looked at again before they go; with the notes, they are kept aside."""
+    monkeypatch.chdir(ROOT)
+    output, done = tmp_path / "sweep", {}
+    flowcore.sweep(HELLO, runs=[{"gain.gain": 1.0}], overrides=FAST, output=output, progress=False)
+    live = {"source.realtime": True, "source.rate_hz": 40, "source.count": 40, "sink.every": 1000}
+    said = io.StringIO()
+    later = threading.Thread(
+        target=lambda: done.update(result=sweeps.execute(sweeps.check(HELLO, [{}], live, {}, output), stream=said))
+    )
+    later.start()
+    try:
+        assert wait_for(lambda: list(output.glob("runs.partial/0/recording.mcap.partial")), 60)
+        (output / "runs" / "0" / "notes.md").write_text("my notes\n")
+    finally:
+        later.join(120)
+    assert [row["status"] for row in done["result"].rows] == ["ok"]
+    (kept,) = output.glob("runs.replaced-*/runs/0/notes.md")
+    assert kept.read_text() == "my notes\n" and f"are kept in {kept.parents[2]}, not removed" in said.getvalue()
+
+
+def test_a_sweep_whose_table_cannot_be_written_puts_the_earlier_sweep_back(tmp_path, monkeypatch):
+    """The earlier runs and table move aside before the new table is written: a table that fails (a full disk)
+    left the earlier sweep put aside and the new runs without a table; everything goes back where it was."""
+    monkeypatch.chdir(ROOT)
+    output = tmp_path / "sweep"
+    flowcore.sweep(HELLO, runs=[{"gain.gain": 1.0}, {"gain.gain": 2.0}], overrides=FAST, output=output, progress=False)
+    before = _listing(output)
+
+    def full_disk(rows, target):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(sweeps, "write_table", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        flowcore.sweep(HELLO, runs=[{"gain.gain": 7.0}], overrides=FAST, output=output, progress=False)
+    assert {name: data for name, data in _listing(output).items() if not name.startswith("runs.partial/")} == before
+    assert sorted(path.name for path in output.iterdir()) == ["results.parquet", "runs", "runs.partial"]
+    assert [path.name for path in (output / "runs.partial").iterdir()] == ["0"]  # the new run, as a cut sweep's
