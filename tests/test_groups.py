@@ -374,6 +374,29 @@ def test_a_group_started_anew_waits_for_no_group_that_has_finished_beside_it(tmp
     assert "waiting for operators tap" not in err, err
 
 
+def test_a_group_is_started_anew_after_another_has_failed_under_continue(tmp_path, namespace):
+    """A group with on_failure: continue fails, and the run goes on without it; then the learner is killed. Its
+    restart waited for no failure at all to have happened, so it never came, and the run waited for it for ever."""
+    path, _ = live_groups(tmp_path, namespace, "restart", count=600)
+    text = path.read_text().replace("groups: {learner:", "groups: {other: {on_failure: continue}, learner:")
+    path.write_text(
+        text.replace(
+            "operators:\n",
+            "operators:\n  - {name: tap, type: print, group: other, params: {every: 100000}, inputs: {in: x}}\n",
+        )
+    )
+    run = Spawned(path)
+    tap, learner = run.pid("other"), run.pid("learner")
+    run.wait_line(run.out, rf"^{namespace}/y @ .*value\":0\.[1-9]")
+    os.kill(tap, signal.SIGKILL)
+    run.wait_line(run.err, r"^group other: killed by signal 9; the others run on without it")
+    os.kill(learner, signal.SIGKILL)
+    err = run.finish()
+    assert run.process.returncode == 1, err  # the tap's group did not run to its end
+    assert re.search(r"^group learner: started, pid \d+ \(restart 1 of 3\)", err, re.M), err
+    assert re.search(r"^sink +print +\d+ ", err, re.M), err
+
+
 def test_a_group_refused_as_it_starts_anew_is_not_started_again_and_the_run_is_refused(tmp_path, namespace):
     """The learner, killed, is started anew from its pipeline file, which has been edited meanwhile and no longer
     loads: it exits 2, as any refused run. That was taken for a failure and started anew until no restarts were

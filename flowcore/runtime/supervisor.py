@@ -114,6 +114,8 @@ class Supervisor:
         self.interrupted: int | None = None
         self.failed = False  # a group failed and was not brought back
         self.refused = False  # an earlier run of the pipeline, cut off from this one as it started, was met
+        self.stopping = False  # every group was told to stop: a failure under stop, a refusal, a signal; not one
+        # under continue, after which the others run on, and are started anew as their on_failure says
         self._lock = threading.Lock()
         self._ended: set[str] = set()  # operators that said they had ended (in their group's current process)
 
@@ -231,20 +233,18 @@ class Supervisor:
             if group.done:
                 continue
             if group.restart_at is not None:
-                if now >= group.restart_at and self.interrupted is None and not self.failed and not self.refused:
+                if now >= group.restart_at and not self.stopping:
                     self._start(group)
                 continue
             code = group.process.poll()
             if code is None:
-                # Told to stop, it closes its session first.
-                stopping = self.interrupted is not None or self.failed or self.refused
                 silent = group.silent_since is not None and (
                     now - group.silent_since >= HUNG_GRACE_S or _stopped(group.process.pid)
                 )
-                # A stopped group cannot close its session: when another group's failure (often its own silence,
-                # seen there first) stops the run, it is still the hung one.
-                if (silent and not stopping) or (
-                    self.failed and self.interrupted is None and _stopped(group.process.pid)
+                # Told to stop, it closes its session first. A stopped group cannot close its session: when another
+                # group's failure (often its own silence, seen there first) stops the run, it is still the hung one.
+                if (silent and not self.stopping) or (
+                    self.stopping and self.interrupted is None and _stopped(group.process.pid)
                 ):
                     self._kill(group)
                     self._failed(
@@ -256,7 +256,7 @@ class Supervisor:
             self._read_summary(group)
             if code == SIGNALLED + signal.SIGPIPE and self.interrupted is None:  # its stdout's reader had enough
                 self._interrupt(signal.SIGPIPE)
-            if code == 0 or self.interrupted is not None or self.failed or self.refused:
+            if code == 0 or self.stopping:
                 group.done = True  # finished, or stopped with the run
             elif code == REFUSED:
                 self._refused_group(group)
@@ -327,6 +327,7 @@ class Supervisor:
 
     def _stop_all(self, signum: int) -> None:
         """Send ``signum`` to every group still running; kill those that have not exited after STOP_WAIT_S."""
+        self.stopping = True
         running = [group for group in self.groups.values() if group.process and group.process.poll() is None]
         for group in running:
             group.process.send_signal(signum)
