@@ -430,7 +430,6 @@ def _put_in_place(output: Path, rows: list[dict[str, Any]], target: Path, stream
     staged, runs = (output / STAGED).resolve(), (output / RUNS).resolve()
     aside = Path(tempfile.mkdtemp(dir=output, prefix=f"{RUNS}.replaced-"))
     earlier = [path for path in (runs, output / RESULTS) if os.path.lexists(path)]
-    said = [dict(row) for row in rows]
     try:
         for path in earlier:
             os.rename(path, aside / path.name)
@@ -447,7 +446,6 @@ def _put_in_place(output: Path, rows: list[dict[str, Any]], target: Path, stream
             if os.path.lexists(aside / path.name):
                 os.rename(aside / path.name, path)
         aside.rmdir()
-        rows[:] = said
         raise
     try:
         _runs_made(aside / RUNS)
