@@ -53,12 +53,24 @@ def _cell(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-def write_table(rows: list[dict[str, Any]], target: Path) -> Path | None:
-    """The rows as Parquet at ``target`` (written beside it, renamed at the end), or None without pandas/pyarrow."""
+TABLE_NEEDS = "pandas and pyarrow (pip install 'flowcore[cluster]')"  # what writing the table takes
+
+
+def table_writer():
+    """pandas where it and pyarrow (its Parquet engine) are installed, so that a table can be written; else None."""
     try:
         import pandas as pd
         import pyarrow  # noqa: F401  (pandas' Parquet engine)
     except ImportError:
+        return None
+    return pd
+
+
+def write_table(rows: list[dict[str, Any]], target: Path) -> Path | None:
+    """The rows as Parquet at ``target`` (written beside it, renamed at the end), or None without
+    :data:`TABLE_NEEDS`."""
+    pd = table_writer()
+    if pd is None:
         return None
     frame = pd.DataFrame(rows)
     for column in frame.columns:  # a column of mixed kinds (a list beside a number) as text, which Parquet holds

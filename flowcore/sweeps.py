@@ -49,7 +49,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from flowcore import api, files
 from flowcore import pipeline as pipelines
 from flowcore.pipeline import PipelineError, Problem, line_of
-from flowcore.sweep_table import PARQUET, Progress, SweepResult, write_table
+from flowcore.sweep_table import PARQUET, TABLE_NEEDS, Progress, SweepResult, table_writer, write_table
 
 RESULTS = "results.parquet"
 RUNS = "runs"  # OUTPUT/runs/N/recording.mcap: the runs of the sweep whose table is OUTPUT/results.parquet
@@ -464,6 +464,11 @@ def _execute(checked: Sweep, address, progress, stream, cancelled_by) -> SweepRe
     )
     earlier = _earlier(checked.output)
     held = [f"{earlier} run{'s' * (earlier != 1)}"] * bool(earlier) + ["its table"] * files.replaces(target)
+    if held and table_writer() is None:  # the earlier table would go and none take its place
+        raise files.WriteRefused(
+            f"{target}: this sweep would replace the earlier sweep's runs and table, but cannot write a table without "
+            f"{TABLE_NEEDS}; install them, or give the sweep another output"
+        )
     if held:
         stream.write(
             f"sweep: replaces the earlier sweep in {checked.output} ({' and '.join(held)}) once this sweep's runs are done\n"

@@ -568,3 +568,16 @@ def test_a_sweep_whose_table_cannot_be_written_puts_the_earlier_sweep_back(tmp_p
     assert {name: data for name, data in _listing(output).items() if not name.startswith("runs.partial/")} == before
     assert sorted(path.name for path in output.iterdir()) == ["results.parquet", "runs", "runs.partial"]
     assert [path.name for path in (output / "runs.partial").iterdir()] == ["0"]  # the new run, as a cut sweep's
+
+
+def test_a_sweep_that_cannot_write_a_table_is_refused_where_it_would_replace_one(tmp_path, monkeypatch):
+    """Without pandas or pyarrow a sweep writes no table: into the folder of an earlier sweep it removed the earlier
+    table and left the new runs without one; it is refused at its start, the earlier sweep untouched."""
+    monkeypatch.chdir(ROOT)
+    output = tmp_path / "sweep"
+    flowcore.sweep(HELLO, runs=[{"gain.gain": 1.0}], overrides=FAST, output=output, progress=False)
+    before = _listing(output)
+    monkeypatch.setattr(sweeps, "table_writer", lambda: None)
+    with pytest.raises(files.WriteRefused, match=r"results\.parquet: .*cannot write a table without pandas"):
+        flowcore.sweep(HELLO, runs=[{"gain.gain": 7.0}], overrides=FAST, output=output, progress=False)
+    assert _listing(output) == before and sorted(path.name for path in output.iterdir()) == ["results.parquet", "runs"]
