@@ -56,6 +56,7 @@ RUNS = "runs"  # OUTPUT/runs/N/recording.mcap: the runs of the sweep whose table
 STAGED = "runs.partial"  # the runs of the sweep going on, which take the place of OUTPUT/runs with its table
 INSTALL = 'pip install -e ".[cluster]"'
 LOOK_S = 0.5  # how often the progress line is redrawn while runs go on
+CANCELLED_S = 10.0  # how long a sweep cut short waits for its cancelled runs' workers to be killed
 ANSWER_S = 5.0  # how long a cluster's address has to accept a connection before flow sweep gives up on it
 WORKERS = {"worker_niceness": 0}
 REPLACED = ("record", "rerun")  # a run records to its own folder, with no views: the sections' files are not its
@@ -267,7 +268,7 @@ def run_one(pipeline: str, overrides: dict[str, Any], metrics: dict[str, str], f
     recording in ``folder``; its row: status, error, metrics, wall time, and the lines the run logged (a fault's
     traceback among them)."""
     os.chdir(cwd)
-    Path(folder).mkdir(parents=True, exist_ok=True)
+    Path(folder).mkdir(exist_ok=True)  # not its parent: the sweep's runs.partial, gone once the sweep put it in place
     lines: list[str] = []
     started = time.time()
     row = {"status": "ok", "error": "", "exit_code": 0}
@@ -525,6 +526,7 @@ def _execute(checked: Sweep, address, progress, stream, cancelled_by) -> SweepRe
         for ref, index in pending.items():
             ray.cancel(ref, force=True)
             rows[index].update(status="cancelled", error=cancelled_by())
+        ray.wait(list(pending), num_returns=len(pending), timeout=CANCELLED_S)  # their workers gone, writing nothing
     finally:
         bar.close(rows)
         if started_here:
