@@ -154,13 +154,12 @@ def _convert(args, source: Path, inputs: dict[str, str]) -> int:
         inputs[config.path] = "the .rrd it writes"
     if args.screenshot and _screenshot_refused(args.screenshot, inputs):  # before anything is converted
         return INVALID
-    progress = _Progress(source.name)
     try:
-        report = view(source, config, progress=progress)
+        with _Progress(source.name) as progress:
+            report = view(source, config, progress=progress)
     except (RecordingError, *view_errors()) as error:
         print(error, file=sys.stderr)
         return INVALID
-    progress.close()
     print(report)
     if not args.screenshot:
         return OK
@@ -195,7 +194,10 @@ class _Progress:
         if self.bar is not None:
             self.bar.update(done, done, time.monotonic())
 
-    def close(self) -> None:
+    def __enter__(self) -> _Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:  # the bar's line ended before anything else is said: an error's, a Ctrl-C's
         if self.bar is not None:
             self.bar.close()
 
