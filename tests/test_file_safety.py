@@ -628,3 +628,28 @@ def test_flow_view_stopped_by_ctrl_c_says_so_and_leaves_the_earlier_rrd_alone(tm
         "views.rrd",
         "x.mcap",
     ]
+
+
+def test_a_ctrl_c_while_the_views_stream_is_made_leaves_no_half_made_stream(tmp_path, monkeypatch):
+    """A Ctrl-C that lands inside Rerun's RecordingStream constructor left a half-made stream, whose finaliser
+    printed a traceback under flow view's one line; it is raised once the stream is whole, the .rrd begun given up."""
+    import gc
+
+    import rerun as rr
+
+    from flowcore.viewer import sink
+    from flowcore.viewer.config import RerunConfig
+
+    class CtrlCInside(rr.RecordingStream):
+        def __init__(self, *args, **kwargs):
+            signal.raise_signal(signal.SIGINT)  # its handler runs here, before the stream is made
+            super().__init__(*args, **kwargs)
+
+    unraisable = []
+    monkeypatch.setattr(sys, "unraisablehook", unraisable.append)
+    monkeypatch.setattr(sink.rr, "RecordingStream", CtrlCInside)
+    rrd = tmp_path / "views.rrd"
+    with pytest.raises(KeyboardInterrupt):
+        sink.open_stream(RerunConfig(path=str(rrd)), "views")
+    gc.collect()
+    assert unraisable == [] and list(tmp_path.iterdir()) == []

@@ -19,6 +19,7 @@ viewer side is slower than the feeder), so nothing is dropped.
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import threading
 import time
@@ -70,10 +71,29 @@ def open_stream(
     return stream, url, output
 
 
+def _recording_stream(name: str) -> rr.RecordingStream:
+    """``rr.RecordingStream(name)``, a Ctrl-C that comes while it is made raised once it is whole: one raised inside
+    its constructor leaves a half-made stream whose finaliser prints a traceback as the process exits."""
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        return rr.RecordingStream(name)
+    came: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: came.append(signum))
+    try:
+        stream = rr.RecordingStream(name)
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if came:
+        raise KeyboardInterrupt
+    return stream
+
+
 def _stream_to(config: RerunConfig, name: str, output: files.Output | None) -> tuple[rr.RecordingStream, str | None]:
     """A recording stream named ``name`` sent to ``output`` (mode save) or where ``config`` says; the URL to open
     in mode serve."""
-    stream = rr.RecordingStream(name)
+    stream = _recording_stream(name)
     url = None
     if output is not None:
         stream.save(output.path)
