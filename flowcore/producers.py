@@ -33,6 +33,8 @@ class Stream:
     """Another run that publishes its key -> its samples left out."""
     replaced: set[tuple[str, str]] = field(default_factory=set, init=False)
     """The producers whose stream gave way to another's, taken for gone: one that sends again had not gone."""
+    next_seq: int = field(default=0, init=False)
+    """The sequence number its next sample should have, where :class:`Streams` reads it (an input keeps its own)."""
 
     def other_run(
         self, zsample: zenoh.Sample, run_of: Callable[[str], tuple[str, str] | None], nobody: str = NOBODY
@@ -96,13 +98,12 @@ class Streams:
     ):
         self.what, self.run_of, self.log, self.nobody = what, run_of, log, nobody
         self.streams: dict[str, Stream] = {}
-        self._next_seq: dict[str, int] = {}  # key -> the sequence number of its stream's next sample
 
     def left_out(self, key: str, zsample: zenoh.Sample, seq: int) -> bool:
         """Whether the sample of ``key`` numbered ``seq`` is another run's than the one whose stream is taken
         (looked at for the first and for one out of sequence, as an input does)."""
         stream = self.streams.get(key) or self.streams.setdefault(key, Stream())
-        expected, self._next_seq[key] = self._next_seq.get(key, 0), seq + 1
+        expected, stream.next_seq = stream.next_seq, seq + 1
         if not (stream.checking or seq != expected):
             return False
         if (run := stream.other_run(zsample, self.run_of, self.nobody)) is None:
