@@ -179,7 +179,10 @@ class InvalidPayload(ValueError):
 def _first_error(error: ValidationError) -> str:
     first = error.errors()[0]
     where = ".".join(str(part) for part in first["loc"]) or "payload"
-    return f"{where}: {first['msg']} (got {first.get('input')!r:.60})"
+    said = f"{where}: {first['msg']} (got {first.get('input')!r:.60}"
+    if first["type"] == "float_type" and first.get("input", ...) is None:  # JSON's null, what orjson makes of NaN
+        said += ": JSON's null, which is what a NaN or infinity emitted becomes on the wire"
+    return said + ")"
 
 
 class TensorType(MessageType):

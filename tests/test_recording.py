@@ -271,7 +271,9 @@ def test_a_ros2_message_that_converts_to_an_invalid_payload_goes_on_for_its_cons
         bag.finish()
     got = list(read(path))
     assert [m.time_ns for m in got] == [1000, 2000, 3000]
-    with pytest.raises(messages.InvalidPayload, match=r"not a valid JointState: position.0: .*\(got None\)"):
+    with pytest.raises(
+        messages.InvalidPayload, match=r"position.0: .*\(got None: JSON's null, which is what a NaN or infinity"
+    ):
         messages.get("JointState").decode(got[1].payload)  # NaN is null in JSON
 
 
