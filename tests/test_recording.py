@@ -361,6 +361,28 @@ def test_a_truncated_copy_reads_up_to_the_cut(tmp_path):
     assert f"INCOMPLETE: cut at byte {info.stopped_at}" in str(info)
 
 
+def test_a_file_cut_inside_a_chunk_keeps_the_messages_whole_before_the_cut(tmp_path):
+    """A chunk holds up to a second of samples, compressed: a file cut inside it (a full disk, a copy cut short)
+    lost all of them, and one cut in its first chunk read as empty; the records whole before the cut are kept, in
+    a chunk of their own, by every reader and by flow recover."""
+    path = write_demo(tmp_path / "demo.mcap", flush_interval_s=3600, count=2000)
+    (chunk,) = _index(path).summary.chunk_indexes
+    full, data, cut = list(read(path)), path.read_bytes(), tmp_path / "cut.mcap"
+    kept = []
+    for fraction in (0.3, 0.6, 0.99):  # zstd gives its output a block (128 KiB of records) at a time
+        cut.write_bytes(data[: chunk.chunk_start_offset + round(fraction * chunk.chunk_length)])
+        got = list(read(cut))
+        assert got == full[: len(got)], fraction
+        info = inspect(cut)
+        assert not info.complete and info.message_count == len(got)
+        if got:
+            assert info.reason.endswith(f"bytes are in the file; its first {len(got)} messages, whole, kept")
+        recover(cut, tmp_path / "fixed.mcap")
+        assert list(read(tmp_path / "fixed.mcap")) == got and inspect(tmp_path / "fixed.mcap").complete
+        kept.append(len(got))
+    assert kept == sorted(kept) and kept[1] > 0 and kept[2] > len(full) / 2
+
+
 def test_a_damaged_chunk_under_an_intact_footer_is_found_not_trusted(tmp_path):
     """Bytes flipped on disk inside a chunk: the footer and summary still say the file is whole."""
     path = write_demo(tmp_path / "demo.mcap", flush_interval_s=0, count=60)  # a chunk per message

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import io
 import struct
+import zlib
 
 import zstandard
-from mcap.data_stream import ReadDataStream
+from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Chunk
+from mcap.records import Channel, Chunk, Schema
 from mcap.stream_reader import get_chunk_data_stream
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -46,6 +47,70 @@ def _chunk_records(body: bytes) -> tuple[Chunk, bytes]:
     if len(data) != chunk.uncompressed_size:  # the CRC covers the records, not the size (Rerun's reader loops on it)
         raise McapError(f"its records are {len(data)} bytes, not the {chunk.uncompressed_size} it announces")
     return chunk, data
+
+
+_MESSAGE_HEAD = 2 + 4 + 8 + 8  # a message record's channel id, sequence, log time and publish time
+_SALVAGE_STEP = 1 << 16  # how much of a cut chunk's compressed records is fed to the decompressor at a time
+
+
+def _salvaged_chunk(body: bytes) -> tuple[bytes, int] | None:
+    """The records of a chunk cut short (``body``, what of its record the file holds) that are whole before the cut,
+    as a chunk record of their own (uncompressed, its CRC theirs), and how many of them there are; None where none
+    is whole. A compressed chunk's records are decompressed up to the cut: what a cut stream gives is the start of
+    what the whole one would; a record that does not parse (damage at the cut) ends them."""
+    import lz4.frame
+
+    try:
+        header = _stream(body)
+        header.read(8 + 8 + 8 + 4)  # the times, size and CRC of the whole chunk, which its start cannot match
+        compression = str(header.read(header.read4()), "utf-8")
+        header.read(8)
+        cut = body[8 + 8 + 8 + 4 + 4 + len(compression.encode()) + 8 :]
+        decompressor = {
+            "zstd": lambda: zstandard.ZstdDecompressor().decompressobj(),
+            "lz4": lz4.frame.LZ4FrameDecompressor,
+            "": lambda: None,
+        }[compression]()
+    except (*_DAMAGE, KeyError):
+        return None
+    data = b""
+    for start in range(0, len(cut), _SALVAGE_STEP) if decompressor is not None else ():
+        try:
+            data += decompressor.decompress(cut[start : start + _SALVAGE_STEP])
+        except _DAMAGE:
+            break
+    if decompressor is None:
+        data = cut
+    offset, times, count = 0, [], 0
+    while offset + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, offset)
+        if offset + 9 + length > len(data) or opcode not in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
+            break
+        record = data[offset + 9 : offset + 9 + length]
+        if opcode == Opcode.MESSAGE:
+            if length < _MESSAGE_HEAD:
+                break
+            times.append(struct.unpack_from("<Q", record, 2 + 4)[0])
+            count += 1
+        else:
+            try:
+                (Schema if opcode == Opcode.SCHEMA else Channel).read(_stream(record))
+            except _DAMAGE:
+                break
+        offset += 9 + length
+    if not count:
+        return None
+    records = data[:offset]
+    builder = RecordBuilder()
+    Chunk(
+        compression="",
+        data=records,
+        message_end_time=max(times),
+        message_start_time=min(times),
+        uncompressed_crc=zlib.crc32(records),
+        uncompressed_size=len(records),
+    ).write(builder)
+    return builder.end(), count
 
 
 def _damaged(opcode: int, position: int, error: Exception) -> str:

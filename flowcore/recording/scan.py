@@ -29,6 +29,7 @@ from flowcore.recording.format import (
     _chunk_records,
     _damaged,
     _opcode_name,
+    _salvaged_chunk,
     _stream,
 )
 from flowcore.recording.summary import _Recording
@@ -51,6 +52,7 @@ class _Scan:
         self.reason = ""
         self.kept: list[tuple[int, int]] = []
         self.damaged: list[tuple[int, int, str]] = []  # start, end and what was wrong, of each part skipped
+        self.salvaged = b""  # a chunk record of what is whole of a chunk cut at the end, kept in its place
         self.data_end = self._walk()
 
     @property
@@ -75,6 +77,9 @@ class _Scan:
                     f"{_opcode_name(opcode)} record at byte {position} is cut: "
                     f"{self.size - position - 9} of its {length} bytes are in the file"
                 )
+                if opcode == Opcode.CHUNK and (salvaged := self._salvage(position)):
+                    self.complete, self.reason = False, f"{problem}; its first {salvaged} messages, whole, kept"
+                    return position
             else:
                 try:
                     self._take(opcode, self.file.read(length), position - self.removed)
@@ -91,6 +96,17 @@ class _Scan:
                 return position
             self.damaged.append((position, resumed, problem))
             position = resumed
+
+    def _salvage(self, position: int) -> int:
+        """Keep what is whole of the chunk cut at ``position`` (:func:`_salvaged_chunk`), in its place; how many
+        messages that is (0: none is whole)."""
+        self.file.seek(position + 9)
+        salvaged = _salvaged_chunk(self.file.read())
+        if salvaged is None:
+            return 0
+        self.salvaged, count = salvaged
+        self._take(Opcode.CHUNK, self.salvaged[9:], position - self.removed)
+        return count
 
     def _next_chunk(self, start: int) -> int | None:
         """Where the next whole chunk from byte ``start`` begins (its opcode, a length within the file, its records
@@ -240,4 +256,5 @@ class _Scan:
             self.metadata,
             self.kept,
             self.removed,
+            self.salvaged,
         )

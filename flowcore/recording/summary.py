@@ -40,6 +40,7 @@ class _Recording:
     metadata: list[Metadata] = field(default_factory=list)
     kept: list[tuple[int, int]] | None = None  # when scanned: the byte ranges of the whole records it keeps
     skipped: int = 0  # when scanned: bytes of damaged records it skipped, reading on at the next whole chunk
+    salvaged: bytes = b""  # when scanned: a chunk record of what is whole of a chunk cut at the end, after the kept
 
     @property
     def stopped_at(self) -> int | None:
@@ -47,14 +48,15 @@ class _Recording:
 
     def open(self, rebuilt: bool = False):
         """The file as a complete MCAP stream: as it is, or its whole records (the file's magic, then every record
-        the scan kept) followed by a rebuilt summary. ``rebuilt`` (for a scanned file) rebuilds a complete file's
+        the scan kept, then what is whole of a chunk cut at the end) followed by a rebuilt summary. ``rebuilt`` (for a scanned file) rebuilds a complete file's
         summary too: the scan reads the data section, not the file's own summary, which may be damaged."""
         file = open(self.path, "rb")
         if self.complete and not rebuilt:
             return file
         parts = [(0, len(MAGIC))] + (self.kept if self.kept is not None else [(len(MAGIC), self.intact)])
         end = sum(stop - start for start, stop in parts)
-        return io.BufferedReader(_Spliced(file, parts, _summary_section(self.summary, end, end > len(MAGIC))))
+        summary = _summary_section(self.summary, end + len(self.salvaged), end > len(MAGIC))
+        return io.BufferedReader(_Spliced(file, parts, self.salvaged + summary))
 
 
 def _summary_section(summary: Summary, data_end: int, has_header: bool) -> bytes:
