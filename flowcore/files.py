@@ -201,6 +201,24 @@ def in_place(path: Path) -> bool:
     return stat.S_ISCHR(mode) or stat.S_ISFIFO(mode)
 
 
+def being_written(path) -> bool:
+    """Whether a command writes ``path`` now: a streamed output's ``TARGET.partial`` while its :class:`Output` holds
+    its lock (a recorder that runs). False for any other file, and for one that cannot be opened."""
+    try:
+        descriptor = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(descriptor)  # its lock with it
+    return False
+
+
 class Output:
     """The file a command writes to ``target`` (checked by :func:`check`) until it is complete: ``file`` (binary,
     open) or ``path`` (for a writer that opens it itself: Rerun's); :meth:`commit` renames it over the target,

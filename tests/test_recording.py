@@ -512,6 +512,22 @@ def test_recover_refuses_to_overwrite_its_input(tmp_path):
         recover(path, path)
 
 
+def test_recover_refuses_the_partial_file_of_a_recording_going_on(tmp_path):
+    """flow recover of the RECORDING.partial a running recorder writes saved what was flushed so far and said to
+    remove the partial: removed, the recorder's end failed and lost what came after; it is refused, and recovers
+    once the recording is given up."""
+    target = tmp_path / "live.mcap"
+    writer = RecordingWriter(target, flush_interval_s=0)
+    writer.write("arm/cost", "Scalar", messages.encode({"value": 1.0}), time_ns=1)
+    writer.flush()
+    partial = partial_of(target)
+    with pytest.raises(RecordingError, match=r"live\.mcap\.partial: a command that runs is recording into it now"):
+        recover(partial, tmp_path / "saved.mcap")
+    assert not (tmp_path / "saved.mcap").exists()
+    writer.close(complete=False)  # killed, as far as the file can tell: its lock let go, the partial kept
+    assert recover(partial, tmp_path / "saved.mcap").recovered == 1
+
+
 def damaged_copy(path: Path, at: int, value: bytes) -> Path:
     """A copy of the recording ``path`` with ``value`` written over its bytes from ``at``."""
     data = bytearray(path.read_bytes())

@@ -35,11 +35,17 @@ def recover(src, dst) -> ReadReport:
     """Write ``src`` (typically cut short) to ``dst`` as a complete file: its intact records as they are,
     then a rebuilt summary and index (a complete file's too: its own may be damaged). Returns what was saved.
     ``dst`` is checked and written as :mod:`flowcore.files` says: never ``src`` itself, never a file other than a
-    recording, through a temporary file renamed at the end."""
+    recording, through a temporary file renamed at the end. A ``src`` that a running command records into is
+    refused: what it recovered would be told to be removed, under the recorder that writes it."""
     try:
         target = files.check(dst, files.RECOVERED, {src: "the recording it recovers"})
     except files.WriteRefused as error:
         raise RecordingError(str(error)) from None
+    if files.being_written(src):
+        raise RecordingError(
+            f"{src}: a command that runs is recording into it now (it holds its lock): stop that command (Ctrl-C) "
+            f"and it completes its recording itself; nothing to recover"
+        )
     recording = _index(src, scan=True)  # a file that ends with its footer may still hold a damaged record
     with recording.open(rebuilt=True) as stream, files.Output(target, files.RECOVERED) as out:
         shutil.copyfileobj(stream, out.file)
