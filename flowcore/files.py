@@ -110,7 +110,12 @@ def check(target, kind: Kind, inputs: Mapping[str, object] | None = None, *, wha
                 f"{said}: is {description} ({source}); this command never writes over its own "
                 f"input: give another path to write"
             )
-    if path.is_symlink() or path.exists():
+    if path.is_symlink() and not path.exists():
+        raise WriteRefused(
+            f"{said}: is a link to {os.readlink(path)}, which does not exist (flowcore writes over no file it did not "
+            f"make); give another path, or remove the link first"
+        )
+    if path.exists():
         mode = path.stat().st_mode
         if not stat.S_ISREG(mode):
             if stat.S_ISCHR(mode) or stat.S_ISFIFO(mode):

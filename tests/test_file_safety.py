@@ -124,6 +124,15 @@ def test_flow_view_refuses_a_hard_link_of_its_input_as_the_rrd(tmp_path):
     assert unchanged(mcap, before)
 
 
+def test_flow_view_refuses_an_output_that_is_a_link_to_nothing_in_one_line(tmp_path):
+    mcap = recording(tmp_path / "x.mcap", count=10)
+    (tmp_path / "views.rrd").symlink_to(tmp_path / "gone.rrd")
+    result = flow("view", mcap, "-o", tmp_path / "views.rrd")
+    assert result.returncode == 2 and one_line(result.stderr), result.stderr
+    assert f"views.rrd: is a link to {tmp_path / 'gone.rrd'}, which does not exist" in result.stderr
+    assert os.readlink(tmp_path / "views.rrd") == str(tmp_path / "gone.rrd")
+
+
 def test_flow_view_screenshot_refuses_the_rrd_it_pictures(tmp_path):
     rrd = tmp_path / "x.rrd"
     rrd.write_bytes(b"RRF2 not really")
@@ -160,14 +169,17 @@ def test_a_record_or_rerun_section_naming_the_pipeline_itself_is_refused(tmp_pat
         ("p.yaml", "is the pipeline run"),
         ("notes.txt", "exists and is not an MCAP recording"),
         ("folder", "is a folder; name the file to write in it"),
+        ("dangling.mcap", "is a link to {tmp_path}/gone/x.mcap, which does not exist"),
     ],
-    ids=["the pipeline itself", "a file of another kind", "a folder"],
+    ids=["the pipeline itself", "a file of another kind", "a folder", "a link to nothing (a traceback before)"],
 )
 def test_validating_a_pipeline_refuses_a_record_path_the_recorder_would_refuse(tmp_path, namespace, target, why):
     """The pipeline's check of its record: path is the one rule of flowcore.files: what a run would refuse to
     write, `flow validate` refuses at the line (its own copy compared the path with parameters only)."""
     (tmp_path / "notes.txt").write_text("my notes\n")
     (tmp_path / "folder").mkdir()
+    (tmp_path / "dangling.mcap").symlink_to(tmp_path / "gone" / "x.mcap")
+    why = why.format(tmp_path=tmp_path)
     pipe = tmp_path / "p.yaml"
     pipe.write_text(
         PIPELINE.format(
