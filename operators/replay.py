@@ -19,7 +19,7 @@ from pydantic import field_validator, model_validator
 
 from flowcore import Field, Operator, Params
 from flowcore.progress import ProgressBar
-from flowcore.recording import RecordingError, channels, inspect, key_matcher, read, time_range
+from flowcore.recording import ReadReport, RecordingError, channels, inspect, key_matcher, read, time_range
 
 NS = 1_000_000_000
 SLOWEST_RATE = 0.001  # a thousandth of real time; far slower, the waits between messages overflow a timeout
@@ -270,6 +270,13 @@ class ReplayOperator(Operator):
         p = self.params
         self.player = RecordingPlayer(p.path, p.keys, None if p.rate == "max" else p.rate, p.loop, p.start_s, p.end_s)
         self.port_of = remap_ports(p.path, self.player.types, p.remap).port_of
+        read(p.path, p.keys, report=(report := ReadReport()))
+        if not report.complete:  # what it plays is what is whole: said, as flow view says it
+            print(
+                f"{self.name}: {p.path} is cut short at byte {report.stopped_at} ({report.reason}); its intact part "
+                f"is played (`flow recover` saves it as a complete file)",
+                file=sys.stderr,
+            )
 
     def run(self) -> None:
         bar = self._progress_bar()

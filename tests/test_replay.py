@@ -521,6 +521,29 @@ def test_flow_inspect_and_recover_a_cut_recording(tmp_path, capsys):
     assert recorded(tmp_path / "fixed.mcap") == recorded(source)[: info.message_count]
 
 
+def test_flow_replay_and_flow_view_of_a_cut_recording_say_it_is_cut(tmp_path):
+    """A replay of a cut file played its intact part and said nothing of the cut; flow view of one cut before its
+    first channel wrote an empty .rrd, exit 0, and said nothing either."""
+    source = tmp_path / "in.mcap"
+    with RecordingWriter(source, flush_interval_s=0) as recording:  # a chunk per message
+        for i in range(50):
+            recording.write("arm/a", "Scalar", messages.encode({"value": i}), i * MS)
+    data, cut, early = source.read_bytes(), tmp_path / "cut.mcap", tmp_path / "early.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    early.write_bytes(data[:100])  # in the header, before any channel
+    played = flow("replay", str(cut), "--rate", "max", "--namespace", f"cut{os.getpid()}", stderr=subprocess.PIPE)
+    assert played.wait(60) == 0
+    assert f"replay: {cut} is cut short at byte " in played.stderr.read()
+    viewed = subprocess.run(
+        [sys.executable, "-m", "flowcore.cli", "view", str(early), "-o", str(tmp_path / "v.rrd")],
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert "the recording is cut short (at byte " in viewed.stdout + viewed.stderr, viewed
+
+
 def progress_output(source: Path, env: dict) -> str:
     """What `flow replay` writes on stderr when stderr is a terminal."""
     leader, follower = pty.openpty()

@@ -126,7 +126,8 @@ def _blocks(path: Path, channels: list[ChannelInfo], report: recording.ReadRepor
     """(channel, event times, payloads) blocks of ``channels``: the JSON ones of a complete file by Rerun's
     reader, the others by flowcore's; ``report`` tells whether the file is complete. The file is checked at the
     call, the blocks read as they are taken."""
-    if not channels:
+    if not channels:  # nothing to show; whether the file is whole is still said
+        recording.read(path, report=report)
         return iter(())
     everything = recording.read(path, keys=[channel.key for channel in channels], report=report)
     fast = [channel for channel in channels if channel.message_encoding == "json"] if report.complete else []
