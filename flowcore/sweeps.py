@@ -49,6 +49,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from flowcore import api, files
 from flowcore import pipeline as pipelines
 from flowcore.pipeline import PipelineError, Problem, line_of
+from flowcore.runtime.process import SIGNALLED
 from flowcore.sweep_table import PARQUET, TABLE_NEEDS, Progress, SweepResult, table_writer, write_table
 
 RESULTS = "results.parquet"
@@ -587,9 +588,6 @@ def add_command(sub) -> None:
         "--output", metavar="DIR", help="the folder of the runs and the table, in place of the sweep's output:"
     )
     command.set_defaults(func=cmd_sweep)
-
-
-SIGNALLED = 128  # the exit code of a command a signal cut short, less the signal's number (the shell's convention)
 
 
 @contextmanager

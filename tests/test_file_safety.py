@@ -622,24 +622,70 @@ def test_an_rrd_that_fails_at_its_last_write_leaves_the_earlier_one_whole(tmp_pa
     assert "nothing is left of it" in result.stderr and not partial_of(rrd).exists()  # the recording holds it all
 
 
-def test_flow_view_stopped_by_ctrl_c_says_so_and_leaves_the_earlier_rrd_alone(tmp_path):
+@pytest.mark.parametrize(
+    "signum, said",
+    [(signal.SIGINT, "Ctrl-C"), (signal.SIGTERM, "SIGTERM"), (signal.SIGHUP, "SIGHUP (its terminal closed)")],
+    ids=["Ctrl-C", "SIGTERM", "its terminal closed"],
+)
+def test_flow_view_stopped_by_ctrl_c_says_so_and_leaves_the_earlier_rrd_alone(tmp_path, signum, said):
     """Ctrl-C while flow view converts: it ended in a traceback and left VIEWS.rrd.partial, a half conversion
-    that the recording it came from holds whole; it says it stopped, exits 130, and leaves the folder as it was."""
+    that the recording it came from holds whole; it says it stopped, exits 130, and leaves the folder as it was.
+    SIGTERM (timeout, a CI's cancel) and SIGHUP killed it, the partial left behind: they stop it as Ctrl-C does."""
     rrd = tmp_path / "views.rrd"
     rrd.write_bytes(b"RRF2 earlier views")
     source = recording(tmp_path / "x.mcap", count=1_500_000)
     view = start("view", source, "-o", rrd)
     try:
         assert wait_for(lambda: partial_of(rrd).exists(), 60), "the conversion never began"
-        view.send_signal(signal.SIGINT)
+        view.send_signal(signum)
         _, err = view.communicate(timeout=60)
     finally:
         view.kill()
-    assert view.returncode == 130 and err.splitlines()[-1] == "flow view: stopped by Ctrl-C", err
+    assert view.returncode == 128 + signum and err.splitlines()[-1] == f"flow view: stopped by {said}", err
     assert rrd.read_bytes() == b"RRF2 earlier views" and sorted(path.name for path in tmp_path.iterdir()) == [
         "views.rrd",
         "x.mcap",
     ]
+
+
+@pytest.mark.parametrize("content, said", [(b"garbage\n", "it does not begin as one"), (b"", "empty")])
+def test_a_screenshot_of_a_file_that_is_not_an_rrd_is_refused_at_once(tmp_path, content, said):
+    """The headless viewer drew nothing of it, and the screenshot waited its 120 s, then blamed a slow machine."""
+    (tmp_path / "g.rrd").write_bytes(content)
+    result = flow("view", tmp_path / "g.rrd", "--screenshot", tmp_path / "g.png", timeout=30)
+    assert result.returncode == 1 and f"g.rrd: not a Rerun .rrd ({said})" in result.stderr, result.stderr
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["g.rrd"]
+
+
+def test_a_screenshot_stopped_by_sigterm_leaves_no_picture_and_no_viewer(tmp_path):
+    """SIGTERM (timeout, a CI's cancel) killed flow view --screenshot: its hidden picture stayed, and the headless
+    viewer, in a session of its own, ran on for ever; they go as on Ctrl-C."""
+    source = recording(tmp_path / "x.mcap", count=2000)
+    assert flow("view", source, "-o", tmp_path / "x.rrd").returncode == 0
+    shot = start("view", tmp_path / "x.rrd", "--screenshot", tmp_path / "x.png")
+    try:
+        assert wait_for(lambda: list(tmp_path.glob(".x.png.*")), 60), "the screenshot never began"
+        assert wait_for(lambda: _viewers_of(tmp_path / "x.rrd"), 60), "no viewer started"
+        shot.send_signal(signal.SIGTERM)
+        _, err = shot.communicate(timeout=60)
+    finally:
+        shot.kill()
+    assert shot.returncode == 143 and err.splitlines()[-1] == "flow view: stopped by SIGTERM", err
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["x.mcap", "x.rrd"] and not _viewers_of(tmp_path)
+
+
+def _viewers_of(path: Path) -> list[int]:
+    """The headless viewers (not zombies) whose command line names ``path``."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            command = (proc / "cmdline").read_bytes().decode(errors="replace")
+            state = (proc / "stat").read_text().rpartition(")")[2].split()[0]
+            if "--headless" in command and str(path) in command and state != "Z":
+                found.append(int(proc.name))
+        except (OSError, ValueError):
+            continue
+    return found
 
 
 def test_a_ctrl_c_while_the_views_stream_is_made_leaves_no_half_made_stream(tmp_path, monkeypatch):

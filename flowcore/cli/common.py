@@ -6,9 +6,11 @@ import argparse
 import math
 import signal
 
+from flowcore.runtime.process import SIGNALLED
+
 OK, FAILED, INVALID = 0, 1, 2
 CLOSED_OUTPUT = 128 + signal.SIGPIPE  # a command whose reader closed its output, as a shell reports SIGPIPE
-INTERRUPTED = 128 + signal.SIGINT  # a command Ctrl-C cut short, as a shell reports it
+INTERRUPTED = SIGNALLED + signal.SIGINT  # a command Ctrl-C cut short, as a shell reports it
 STOP_LOOK_S = 0.2  # how often a command that runs until Ctrl-C looks whether it was stopped
 
 
