@@ -399,6 +399,12 @@ def test_a_value_that_overflows_an_event_time_later_is_refused_at_its_line(tmp_p
     assert found.startswith(f"{tmp_path / 'p.yaml'}:5: operator 'gen' (generator): ") and message in found, found
 
 
+def test_a_refused_value_that_is_not_a_path_is_not_told_what_it_is_relative_to(tmp_path):
+    """Every string a problem named was told to be relative to the working directory: a waveform's 'square' too."""
+    found = only(tmp_path, GOOD.replace("params: {count: 3}", "params: {count: 3, waveform: square}"))
+    assert "'square'" in found and "relative to the working directory" not in found, found
+
+
 def test_a_relative_path_that_is_not_there_says_what_it_is_relative_to(tmp_path, monkeypatch):
     """Paths in a pipeline are relative to the working directory, as the README's commands (run from the
     repository's root) use them; from another folder a replayed recording is not found, and the problem says why

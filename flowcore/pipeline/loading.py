@@ -239,13 +239,17 @@ def relative_paths_told(params: dict[str, Any], file: str, message: str) -> str:
     """``message`` (a problem of an operator with these ``params``) with, for each relative path among the
     parameters that it names and that is not there, what the path is relative to: the working directory, where
     ``flow`` runs, as a command's arguments are, not the pipeline's folder; and where the path is when it is
-    relative to the pipeline's folder or the one above it."""
+    relative to the pipeline's folder or the one above it. A value is taken for a path where it has a folder or a
+    file's suffix in it (``recordings/x.mcap``, ``x.mcap``), not a word (``square``); and only in a pipeline
+    that is a file (``file`` names one, not a command's own: ``flow replay``)."""
     told = []
+    if not Path(file).is_file():
+        return message
     for value in params.values():
         if not (isinstance(value, str) and value and "\0" not in value and value in message):
             continue
         path = Path(value)
-        if path.is_absolute() or path.exists():
+        if path.is_absolute() or path.exists() or not (len(path.parts) > 1 or path.suffix):
             continue
         hint = f"'{value}' is relative to the working directory {Path.cwd()}, not to the pipeline's folder"
         folder = Path(file).resolve().parent
