@@ -5,8 +5,9 @@ recover``) asks :func:`check` first and writes through :class:`Output`. The rule
 
 - never over one of the command's own inputs (the same file, by path or by inode: a hard link, a symlink);
 - never over an existing file of another kind than the command writes: an MCAP recording may replace an earlier
-  MCAP recording, an .rrd an .rrd, a PNG a PNG (told by the file's first bytes, not its name), and an empty file
-  holds nothing to lose; a YAML, a script, anything else is refused, named, with what to do;
+  recording of flowcore's (its header names flowcore as its writer: a ROS 2 bag is never replaced), an .rrd an
+  .rrd, a PNG a PNG (told by the file's first bytes, not its name), and an empty file holds nothing to lose; a YAML,
+  a script, anything else is refused, named, with what to do;
 - never into a folder named as the file (``--record out/``): the file's name is asked for; nor below a file
   (``notes.txt/run.mcap``);
 - the bytes go to a temporary file beside the target, renamed over it only once complete, so a write that fails
@@ -81,6 +82,7 @@ PNG = Kind("PNG picture", b"\x89PNG\r\n\x1a\n", False, ".png")
 RECOVERED = Kind("MCAP recording", b"\x89MCAP", False, ".mcap", "an")  # flow recover: written at once, not streamed
 
 PARTIAL = ".partial"
+_HEADER_READ = 4096  # what of an MCAP file is read for its header's library
 
 
 def partial_of(target) -> Path:
@@ -126,7 +128,30 @@ def check(target, kind: Kind, inputs: Mapping[str, object] | None = None, *, wha
                 f"{said}: exists and is not {kind.name} (flowcore writes over no file it did not "
                 f"make); give another path, or move that file away first"
             )
+        if kind.magic == MCAP.magic and (writer := mcap_writer(path)) is not None and not writer.startswith("flowcore"):
+            raise WriteRefused(
+                f"{said}: exists and is {kind.name} another program wrote (its header says {writer!r}: a ROS 2 bag, "
+                f"a Foxglove file; flowcore writes over no file it did not make); give another path, or move that "
+                f"file away first"
+            )
     return path
+
+
+def mcap_writer(path: Path) -> str | None:
+    """The library an MCAP file's header names (``flowcore 0.1.0``, ``rosbag2``...): what wrote it; None where the
+    file is empty or its header cannot be read (a file cut inside it)."""
+    with open(path, "rb") as file:
+        head = file.read(_HEADER_READ)
+    at = 8 + 1 + 8  # past the magic (\x89MCAP0\r\n), the header's opcode and its length
+    try:
+        profile = int.from_bytes(head[at : at + 4], "little")
+        size = int.from_bytes(head[at + 4 + profile : at + 8 + profile], "little")
+        library = head[at + 8 + profile : at + 8 + profile + size]
+    except IndexError:
+        return None
+    if len(head) < at + 8 + profile + size or head[8:9] != b"\x01":
+        return None
+    return library.decode(errors="replace")
 
 
 def replaces(target) -> bool:

@@ -86,6 +86,27 @@ def unchanged(path: Path, before: bytes) -> bool:
     return path.is_file() and path.read_bytes() == before
 
 
+def ros2_bag(path: Path) -> Path:
+    """An MCAP file another program wrote, as rosbag2 does: its header's library is not flowcore's."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as file:
+        writer = Writer(file)
+        writer.start(profile="ros2", library="rosbag2")
+        writer.finish()
+    return path
+
+
+def test_a_ros2_bag_is_not_replaced_by_a_recording_nor_a_recovered_file(tmp_path, namespace):
+    """A recording replaced any MCAP file: a ROS 2 bag given as --record (or as flow recover's output) was gone."""
+    bag = ros2_bag(tmp_path / "session1.mcap")
+    before = bag.read_bytes()
+    source = recording(tmp_path / "x.mcap", count=10)
+    for result in (flow("recover", source, bag), flow("run", pipeline_file(tmp_path, namespace), "--record", bag)):
+        assert result.returncode == 2 and "another program wrote (its header says 'rosbag2'" in result.stderr, result
+    assert unchanged(bag, before) and recording(tmp_path / "x.mcap", count=3)  # a flowcore recording still is
+
+
 def one_line(text: str) -> bool:
     return len(text.strip().splitlines()) == 1 and "Traceback" not in text
 
@@ -170,8 +191,15 @@ def test_a_record_or_rerun_section_naming_the_pipeline_itself_is_refused(tmp_pat
         ("notes.txt", "exists and is not an MCAP recording"),
         ("folder", "is a folder; name the file to write in it"),
         ("dangling.mcap", "is a link to {tmp_path}/gone/x.mcap, which does not exist"),
+        ("bag.mcap", "exists and is an MCAP recording another program wrote (its header says 'rosbag2'"),
     ],
-    ids=["the pipeline itself", "a file of another kind", "a folder", "a link to nothing (a traceback before)"],
+    ids=[
+        "the pipeline itself",
+        "a file of another kind",
+        "a folder",
+        "a link to nothing (a traceback before)",
+        "a ROS 2 bag (replaced before)",
+    ],
 )
 def test_validating_a_pipeline_refuses_a_record_path_the_recorder_would_refuse(tmp_path, namespace, target, why):
     """The pipeline's check of its record: path is the one rule of flowcore.files: what a run would refuse to
@@ -179,6 +207,7 @@ def test_validating_a_pipeline_refuses_a_record_path_the_recorder_would_refuse(t
     (tmp_path / "notes.txt").write_text("my notes\n")
     (tmp_path / "folder").mkdir()
     (tmp_path / "dangling.mcap").symlink_to(tmp_path / "gone" / "x.mcap")
+    ros2_bag(tmp_path / "bag.mcap")
     why = why.format(tmp_path=tmp_path)
     pipe = tmp_path / "p.yaml"
     pipe.write_text(
