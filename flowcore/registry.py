@@ -79,7 +79,11 @@ def resolve(name: str) -> type[Operator]:
 def _load_entry_point(name: str) -> type[Operator]:
     entries = _entry_points().get(name)
     if not entries:
-        raise UnknownOperator(f"unknown operator type '{name}'; {suggest(name)}")
+        raise UnknownOperator(
+            f"unknown operator type '{name}'; {suggest(name)}; an operator of your own package is known once the "
+            f'package, with its [project.entry-points."{GROUP}"], is installed in this environment (pip install -e '
+            f"PACKAGE_FOLDER: docs/operators.md, 'Packaging and registering')"
+        )
     if len(entries) > 1:
         raise UnknownOperator(
             f"operator type '{name}' is registered by {len(entries)} distributions: "

@@ -63,6 +63,7 @@ def test_validate_reports_every_problem_and_exits_2(tmp_path):
     result = flow("validate", str(bad), "pipelines/hello.yaml")
     assert result.returncode == 2
     assert f"{bad}:3: operator 'a': unknown operator type 'generatr'" in result.stderr
+    assert "an operator of your own package is known once the package" in result.stderr  # its likely cause
     assert f"{bad}:4: operator 'b' input 'in': nothing publishes key 'z'" in result.stderr
     assert "pipelines/hello.yaml: ok" in result.stdout
 
