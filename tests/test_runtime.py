@@ -283,6 +283,7 @@ operators:
     assert time.monotonic() - started < 5
     message = "\n".join(lines)
     assert "operator 'fragile'" in message and "ValueError('boom')" in message
+    assert "the run stops (on_error: stop; `on_error: skip` or `restart` on the operator goes on" in message
     assert f"input 'in' key '{namespace}/x' at event time 300000000" in message
     assert "Traceback (most recent call last)" in message and "ValueError: boom" in message  # where it raised
     fragile = next(runner for runner in runtime.runners if runner.name == "fragile")

@@ -199,7 +199,12 @@ class Runner:
                 f"{restarts + 1} of {most}, on_error: restart)\n{trace}"
             )
             return self._restart()
-        spent = f"; no restarts left (max_restarts: {most})" if policy == "restart" else ""
+        spent = (
+            f"; no restarts left (max_restarts: {most})"
+            if policy == "restart"
+            else "; the run stops (on_error: stop; `on_error: skip` or `restart` on the operator goes on: "
+            "docs/pipelines.md, 'Faults')"
+        )
         self.stats.errors += 1
         self.context.fail(Fault(self.name, f"raised {error!r} {where}{spent}\n{trace}"))
         raise Stopped from None
