@@ -554,7 +554,8 @@ def _answers(address: str) -> None:
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=ANSWER_S).close()
     except OSError as error:
-        raise ConnectionError(f"nothing answers at {resolved} ({error})") from None
+        said = resolved if resolved == address else f"{resolved} (what Ray resolves {address} to)"
+        raise ConnectionError(f"nothing answers at {said}: {error}") from None
 
 
 @contextmanager
