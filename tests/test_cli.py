@@ -362,6 +362,13 @@ def test_echo_and_hz_on_a_key_nobody_publishes_say_so_and_listen_on(namespace, c
     )
 
 
+def test_record_on_a_key_nobody_publishes_says_so_as_echo_does(namespace, tmp_path):
+    """flow record heard nothing and said nothing until its end's '0 samples on 0 keys'."""
+    result = flow("record", f"{namespace}/nobody", "-o", str(tmp_path / "r.mcap"), "--duration", "1.5", timeout=30)
+    assert result.returncode == 0, result.stderr
+    assert f"flow record: nothing on '{namespace}/nobody' for 1 s: nobody publishes it yet" in result.stderr
+
+
 def test_hz_reports_a_key_once_it_was_heard_for_a_whole_window(namespace):
     """A key put at 50 Hz from half a second after `flow hz` subscribes: its first rate comes a whole window (1 s)
     after its first sample, and every rate is over a window it was heard for (before, the first came at the end of

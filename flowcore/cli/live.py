@@ -64,19 +64,21 @@ def _listen(args, on_sample) -> int:
         if not heard.wait(SILENT_S if deadline is None else min(SILENT_S, args.duration)) and (
             deadline is None or time.monotonic() < deadline
         ):
-            print(
-                f"flow {args.command}: nothing on '{args.keyexpr}' for {SILENT_S:g} s: nobody publishes it yet (a "
-                f"pipeline's keys begin with its namespace; `flow echo '**'` shows every key); still listening, "
-                f"Ctrl-C stops",
-                file=sys.stderr,
-                flush=True,
-            )
+            print(_nothing_on(args.command, args.keyexpr), file=sys.stderr, flush=True)
         done.wait(None if deadline is None else max(0.0, deadline - time.monotonic()))
     except KeyboardInterrupt:  # how a listener is meant to end
         pass
     subscriber.undeclare()
     session.close()
     return code[0]
+
+
+def _nothing_on(command: str, keys: str) -> str:
+    """What a listener says once when ``keys`` have brought nothing for :data:`SILENT_S`."""
+    return (
+        f"flow {command}: nothing on '{keys}' for {SILENT_S:g} s: nobody publishes it yet (a pipeline's keys begin "
+        f"with its namespace; `flow echo '**'` shows every key); still listening, Ctrl-C stops"
+    )
 
 
 def cmd_echo(args) -> int:
@@ -167,9 +169,14 @@ def cmd_record(args) -> int:
         print(
             f"recording {' '.join(args.keyexpr)} to {args.output}{replaced}; Ctrl-C stops", file=sys.stderr, flush=True
         )
+        silent_after = time.monotonic() + SILENT_S
         while not recorder.done.wait(0.1):
             if deadline is not None and time.monotonic() >= deadline:
                 recorder.stop()
+            if silent_after is not None and time.monotonic() >= silent_after:
+                if not recorder.recorded:
+                    print(_nothing_on(args.command, " ".join(args.keyexpr)), file=sys.stderr, flush=True)
+                silent_after = None
     recorder.close()
     session.close()
     print(recorder.report(), file=sys.stderr)
