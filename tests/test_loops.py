@@ -183,7 +183,7 @@ def test_the_halving_loop_gives_exactly_the_closed_form_trajectory_and_ends_with
     assert controller.stats.received == 20 + len(states) and controller.stats.emitted == len(commands)
     summary = runtime.summary()
     assert "loop at 'controller': round trip p50" in summary and f"over {len(commands)} outputs answered" in summary
-    assert "1 feedback samples after the end of the other inputs, dropped" in summary
+    assert "1 feedback sample after the end of the other inputs, dropped" in summary
 
 
 def test_a_loop_driven_by_10k_targets_gives_the_same_recording_on_every_run_in_one_process_or_two(tmp_path, namespace):

@@ -83,11 +83,11 @@ class Loop:
                 f"round trip p50 {percentile(trips, 0.5) / 1e3:.1f} us, p99 "
                 f"{percentile(trips, 0.99) / 1e3:.1f} us over {self.answered} outputs answered"
             )
-        for count, what in (
-            (self.late_emits, "emits refused, earlier than the sample handled"),
-            (self.early_feedback, "feedback samples refused, no later than the output they answer"),
-            (self.after_end, "feedback samples after the end of the other inputs, dropped"),
+        for count, noun, what in (
+            (self.late_emits, "emit", "refused, earlier than the sample handled"),
+            (self.early_feedback, "feedback sample", "refused, no later than the output it answers"),
+            (self.after_end, "feedback sample", "after the end of the other inputs, dropped"),
         ):
             if count:
-                parts.append(f"{count} {what}")
+                parts.append(f"{count} {noun}{'s' * (count != 1)} {what}")
         return f"loop at '{operator}': " + "; ".join(parts) if parts else None
