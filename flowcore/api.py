@@ -259,7 +259,7 @@ class OperatorSummary:
     p99_us: float
     counters: dict[str, int] = field(default_factory=dict)
 
-    FIGURES = {"in": "received", "out": "emitted"}  # the summary table's column names for two of the fields
+    FIGURES = {"in": "received", "out": "emitted", "mean us": "mean_us", "p99 us": "p99_us"}  # the table's names
 
     def figure(self, name: str) -> float:
         """A figure by the summary's column name (``in``, ``out``, ``dropped``, ...) or a counter's name."""

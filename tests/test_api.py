@@ -76,6 +76,7 @@ def test_overrides_set_the_run_and_flow_run_set_is_the_same_run(tmp_path, namesp
     result = flowcore.run(HELLO, {**FAST, "gain.gain": 3.0}, record=ours, namespace=namespace, log=quiet)
     assert result.ok and result.recording == ours
     assert result.figure("gain.in") == result.figure("sink.in") == 12 and result.figure("source.out") == 12
+    assert result.figure("sink.mean us") == result.figure("sink.mean_us") == result.operators["sink"].mean_us
     assert result.operators["gain"].type == "map" and result.operators["gain"].dropped == 0
     signal, doubled = (flowcore.Recording(ours)[f"{namespace}/{key}"] for key in ("signal", "doubled"))
     np.testing.assert_allclose(doubled.values, 3.0 * signal.values)

@@ -195,6 +195,7 @@ def test_the_pipeline_tour_runs(tmp_path, namespace):
     """The README's first pipeline is one: it validates and runs, its sink getting the generator's 40 samples."""
     block = blocks("README.md", "yaml")[0]
     assert "namespace: hello " in block
+    assert yaml.safe_load(block) == yaml.safe_load((ROOT / "pipelines" / "hello.yaml").read_text())  # as it says
     code, ops, runtime = run(load_text(tmp_path, block.replace("namespace: hello ", f"namespace: {namespace} ")))
     assert code == 0
     sink = next(runner for runner in runtime.runners if runner.name == "sink")
