@@ -93,6 +93,9 @@ class Operator:
     inputs: ClassVar[dict[str, str]] = {}
     outputs: ClassVar[dict[str, str]] = {}
     Params: ClassVar[type[Params]] = Params
+    counts: ClassVar[dict[str, str]] = {}
+    """What the names it :meth:`count` s mean (name -> meaning), for ``flow operators NAME``: the run summary shows
+    them as ``NAME=N``."""
 
     def __init__(
         self,

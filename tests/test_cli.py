@@ -17,6 +17,7 @@ import pytest
 import flowcore
 from conftest import client_of, pip_install, wait_for
 from flowcore import bus, cli, pipeline, registry
+from flowcore.cli import running
 from flowcore.runtime.runs import presence_prefix
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -170,7 +171,7 @@ def test_the_operator_listing_imports_no_operator_module_nor_torch_or_mujoco():
     listed = dict(line.split(None, 1) for line in result.stdout.splitlines())
     assert listed.keys() == {entry.name for entry in entry_points(group=registry.GROUP)}  # (this process has more)
     for name, line in listed.items():  # the line the class itself gives
-        assert line == (registry.resolve(name).__doc__ or "").strip().splitlines()[0], name
+        assert line == running.first_sentence(registry.resolve(name).__doc__), name
 
 
 def test_operators_lists_and_describes():
@@ -180,6 +181,9 @@ def test_operators_lists_and_describes():
     assert detail.returncode == 0
     assert "rate_hz" in detail.stdout and "default 100.0" in detail.stdout and "sample rate, Hz" in detail.stdout
     assert "outputs: out (Vector)" in detail.stdout
+    assert "rate_hz: float, > 0, <= 10000000.0, default 100.0" in detail.stdout  # its limits, which it refuses past
+    for line in listing.stdout.splitlines():  # each a whole sentence, or whole clauses of one: never cut mid-clause
+        assert line.endswith((".", " ...")) and len(line) <= 17 + 100 + 4, line
     missing = flow("operators", "generatr")
     assert missing.returncode == 2 and "did you mean 'generator'" in missing.stderr
 

@@ -4,9 +4,13 @@ list the operator types they are made of."""
 from __future__ import annotations
 
 import argparse
+import inspect
+import re
 import sys
 from pathlib import Path
 from typing import Callable
+
+import annotated_types
 
 from flowcore import bus, pipeline, registry
 from flowcore.cli.common import FAILED, INVALID, OK, endpoint
@@ -146,7 +150,7 @@ def cmd_operators(args) -> int:
         print(error, file=sys.stderr)
         return INVALID
     print(f"{args.name}: {cls.__module__}.{cls.__qualname__}\n")
-    print((cls.__doc__ or "").strip().split("\n\n")[0] + "\n")
+    print(inspect.cleandoc(cls.__doc__ or "").split("\n\n")[0] + "\n")
     try:
         inputs, outputs = cls.ports(cls.Params())
     except Exception:  # required parameters (a replay's path): its ports depend on them
@@ -157,12 +161,40 @@ def cmd_operators(args) -> int:
     print("parameters:")
     for name, info in cls.Params.model_fields.items():
         default = "required" if info.is_required() else f"default {info.default!r}"
-        print(f"  {name}: {_type_name(info.annotation)}, {default}\n      {info.description or ''}")
+        bounds = "".join(
+            f", {_BOUNDS[type(limit)]} {_limit(limit)}" for limit in info.metadata if type(limit) in _BOUNDS
+        )
+        print(f"  {name}: {_type_name(info.annotation)}{bounds}, {default}\n      {info.description or ''}")
+    if cls.counts:
+        print("\ncounts (in the run summary, as NAME=N):")
+        for name, meaning in cls.counts.items():
+            print(f"  {name}: {meaning}")
     return OK
 
 
+_BOUNDS = {
+    annotated_types.Gt: ">",
+    annotated_types.Ge: ">=",
+    annotated_types.Lt: "<",
+    annotated_types.Le: "<=",
+    annotated_types.MinLen: "at least",
+    annotated_types.MaxLen: "at most",
+}  # a parameter's limits, in words
+
+
+def _limit(limit) -> str:
+    """The value of one of a parameter's limits (``Gt(0)``: 0; ``MinLen(3)``: 3 items)."""
+    for field in ("gt", "ge", "lt", "le"):
+        if hasattr(limit, field):
+            return repr(getattr(limit, field))
+    return f"{getattr(limit, 'min_length', None) or getattr(limit, 'max_length', None)} items"
+
+
+SUMMARY_WIDTH = 100  # the most of an operator's first sentence that `flow operators` shows, cut at a clause
+
+
 def _summary(name: str) -> str:
-    """The first line of operator ``name``'s docstring, read from its module's source where one entry point names
+    """The :func:`first_sentence` of operator ``name``'s docstring, read from its module's source where one entry point names
     it, without importing the module (so the listing imports no operator, nor what they need: torch, MuJoCo);
     from the class itself otherwise (one registered in this process, a class its module imports from elsewhere)."""
     import ast
@@ -177,8 +209,18 @@ def _summary(name: str) -> str:
     except (ImportError, OSError, SyntaxError, UnicodeDecodeError, ValueError):
         tree = None
     found = [node for node in (tree.body if tree else []) if isinstance(node, ast.ClassDef) and node.name == qualname]
-    doc = (ast.get_docstring(found[0]) if found else None) or registry.resolve(name).__doc__
-    return (doc or "").strip().partition("\n")[0]
+    return first_sentence((ast.get_docstring(found[0]) if found else None) or registry.resolve(name).__doc__)
+
+
+def first_sentence(doc: str | None) -> str:
+    """A docstring's first sentence on one line, cut at its last clause within :data:`SUMMARY_WIDTH` (and `` ...``)
+    where it is longer."""
+    paragraph = " ".join(inspect.cleandoc(doc or "").split("\n\n")[0].split())
+    sentence = re.split(r"(?<=\.) (?=[A-Z])", paragraph)[0]
+    if len(sentence) <= SUMMARY_WIDTH:
+        return sentence
+    cut = max(sentence.rfind(mark, 0, SUMMARY_WIDTH) for mark in (", ", "; ", ": ", " ("))
+    return (sentence[:cut] if cut > 0 else sentence[: sentence.rfind(" ", 0, SUMMARY_WIDTH)]) + " ..."
 
 
 def _type_name(annotation) -> str:
