@@ -307,7 +307,11 @@ def test_a_queue_takes_its_size_from_its_policy_and_refuses_a_max_bytes_below_on
     dropping = load_text(tmp_path, GOOD.replace("inputs: {in: x}", queue + "{policy: drop_oldest}"))
     assert dropping.nodes[1].spec.queue.size == 1024
     message = only(tmp_path, GOOD.replace("inputs: {in: x}", queue + "{max_bytes: 0}"))
-    assert ":10:" in message and "'operators.1.queue.max_bytes'" in message and "greater than or equal to 1" in message
+    assert (
+        ":10:" in message
+        and "operator 'sink': 'queue.max_bytes'" in message
+        and "greater than or equal to 1" in message
+    )
 
 
 def test_max_bytes_on_a_drop_oldest_queue_is_refused(tmp_path):

@@ -49,6 +49,19 @@ def describe_error(error: dict, fields: list[str] | None = None, noun: str = "fi
     return f"'{loc}': {error['msg'].removeprefix('Value error, ')} (got {error.get('input')!r:.60})"
 
 
+def _of_operator(data, error: dict, fields: list[str]) -> str:
+    """:func:`describe_error` of a pipeline's validation error, named by its operator where it is in one
+    (``operator 'sink': 'queue.size': ...``, not ``'operators.1.queue.size'``)."""
+    loc = error["loc"]
+    if len(loc) > 2 and loc[0] == "operators" and isinstance(loc[1], int):
+        operators = data.get("operators") if isinstance(data, dict) else None
+        operator = operators[loc[1]] if isinstance(operators, list) and loc[1] < len(operators) else None
+        name = operator.get("name") if isinstance(operator, dict) else None
+        if isinstance(name, str):
+            return f"operator '{name}': {describe_error({**error, 'loc': loc[2:]}, fields)}"
+    return describe_error(error, fields)
+
+
 def fields_at(model: type[BaseModel], loc: tuple) -> list[str]:
     """The field names ``model`` allows where a validation error's ``loc`` points (an unknown field's siblings),
     for :func:`describe_error`'s "did you mean"; ``[]`` where that place holds no model."""
@@ -121,7 +134,7 @@ def loads(
         spec = PipelineSpec.model_validate(data)
     except ValidationError as error:
         for e in error.errors():
-            problems.add(line_of(data, e["loc"]), describe_error(e, fields_at(PipelineSpec, e["loc"])))
+            problems.add(line_of(data, e["loc"]), _of_operator(data, e, fields_at(PipelineSpec, e["loc"])))
         raise problems.error() from None
     nodes = _resolve(spec, data, problems)
     _check_writes(spec, data, problems, frozenset(replaced))
