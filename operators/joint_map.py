@@ -70,6 +70,10 @@ class JointMapOperator(Operator):
     inputs = {"in": "JointState"}
     outputs = {"out": "JointState"}
     Params = JointMapParams
+    counts = {
+        "missing_joint": "samples refused: a source joint was missing: not mapped",
+        "malformed": "samples refused: not one position per joint name: not mapped",
+    }
 
     def setup(self) -> None:
         self.map = JointMap(self.params.sources, self.params.scale, self.params.offset)

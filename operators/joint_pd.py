@@ -250,6 +250,15 @@ class JointPDOperator(Operator):
     inputs = {"target": "JointState", "state": "JointState"}
     outputs = {"command": "JointState"}
     Params = JointPDParams
+    counts = {
+        "refused_malformed": "input samples refused: a target or state without position, with missing or unknown "
+        "joints or a wrong number of values, or a state without velocity",
+        "refused_nan": "input samples refused: a position or velocity was NaN or infinite",
+        "clipped_effort": "commands whose joint torques were clipped to the robot's torque limits",
+        "waited_for_target": "states that came before any target, answered when the first target came",
+        "dropped_before_target": "states that came before any target and were never answered: a later state "
+        "replaced them, or no target came",
+    }
 
     def setup(self) -> None:
         p = self.params

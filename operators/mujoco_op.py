@@ -188,6 +188,21 @@ class MujocoOperator(Operator):
     inputs = {"command": "JointState"}
     outputs = {"state": "JointState", "ee_pose": "Pose"}
     Params = MujocoParams
+    counts = {
+        "refused_malformed": "commands refused: missing or unknown joints, a wrong number of values, or no position "
+        "(position control) or effort (effort control): not applied",
+        "refused_nan": "commands refused: a position, velocity or effort to apply was NaN or infinite: not applied, "
+        "the command before stays in force",
+        "clipped_position": "position control: commands whose joint positions were clipped to the robot's limits",
+        "clipped_velocity": "position control: commands whose joint velocities were clipped to the robot's velocity "
+        "limits",
+        "clipped_effort": "effort control: commands whose joint torques were clipped to the joints' torque limits "
+        "(actuatorfrcrange)",
+        "late": "lockstep: commands whose event time the simulation had already passed: applied at once",
+        "jumped": "lockstep: commands more than max_gap_s ahead of the simulated time: the clock moved there, the "
+        "gap not simulated",
+        "overrun": "wallclock: batches of steps that finished after the next batch was due",
+    }
 
     def setup(self) -> None:
         from operators.mujoco_sim import ArmSimulator  # MuJoCo: imported to simulate, not to check a pipeline

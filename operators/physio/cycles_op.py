@@ -40,6 +40,15 @@ class CycleOperator(Operator):
     a closed loop, where the reference's next cycle waits for this cycle's result)."""
 
     inputs = {"reference": "JointState", "subject": "JointState"}
+    counts = {
+        "refused_reference": "reference samples refused: a joint missing, names and positions of unequal length, or "
+        "a position NaN or infinite: dropped",
+        "refused_subject": "subject samples refused: a joint missing, names and positions of unequal length, or a "
+        "position NaN or infinite: dropped",
+        "unplaced_subject": "subject samples no segment took (before the first reference sample or the cycle under "
+        "way, past a cycle's samples, or in a cycle a trial left unfinished): not used",
+        "segments": "segments (a reference cycle and the subject's samples over it) cut, each given one set of outputs",
+    }
 
     def setup(self) -> None:
         self.joints = tuple(self.params.joints)

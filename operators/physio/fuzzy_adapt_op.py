@@ -109,6 +109,14 @@ class FuzzyAdaptOperator(Operator):
     inputs = {"cost": "Scalar", "relative_range": "Scalar", "features": "Vector"}
     outputs = {"adapted": "Vector", "amplitude": "Scalar", "frequency": "Scalar", "decision": "Event"}
     Params = FuzzyAdaptParams
+    counts = {
+        "unpaired": "cycles dropped: not all three inputs of their event time came before a later time's did",
+        "refused": "cycles refused: features without names, or without /range and /speed entries, or names and "
+        "values of unequal length, or a negative cost or range",
+        "harder": "cycles adapted to a harder exercise: a frequency scaling below 1 (slower)",
+        "easier": "cycles adapted to an easier exercise: a frequency scaling above 1 (faster)",
+        "same": "cycles whose frequency scaling was 1: the exercise's speed kept",
+    }
 
     def setup(self) -> None:
         p = self.params

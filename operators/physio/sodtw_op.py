@@ -103,6 +103,7 @@ class SODTWOperator(CycleOperator):
 
     outputs = dict(FIXED_OUTPUTS)
     Params = SODTWParams
+    counts = {**CycleOperator.counts, "samples": "subject samples scored, summed over the segments"}
 
     @classmethod
     def ports(cls, params: SODTWParams):

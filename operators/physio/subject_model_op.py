@@ -106,6 +106,11 @@ class SubjectModelOperator(Operator):
     inputs = {"reference": "JointState"}
     outputs = {"subject": "JointState"}
     Params = SubjectModelParams
+    counts = {
+        "refused_reference": "reference samples refused: a robot joint missing, names and positions of unequal "
+        "length, or a position NaN or infinite: not answered",
+        "refused_out_of_order": "reference samples no later than the one before: not answered",
+    }
 
     def setup(self) -> None:
         p = self.params

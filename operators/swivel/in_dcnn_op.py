@@ -193,6 +193,18 @@ class INDCNNOperator(Operator):
     inputs = {"pose": "Vector", "swivel": "Scalar"}
     outputs = {"predicted_swivel": "Scalar", "swivel_error": "Scalar", "drift": "Event"}
     Params = INDCNNParams
+    counts = {
+        "refused_pose": "poses refused: not 6 values",
+        "before_training": "poses given no prediction: they came before the model was trained (train_samples)",
+        "served_by_old_model": "update paper: predictions made by the old model while an update trained",
+        "unmatched": "measured swivel angles with no pose at their event time: dropped",
+        "took_over": "update guarded: times the challenger FC layer took over as the one served",
+        "returned": "update guarded: times an earlier FC layer of the pool took over again",
+        "dropped": "update guarded: challenger FC layers given up, not served after max_samples samples",
+        "updates": "update paper: retrained FC layers that took over",
+        "updates_skipped": "update paper: updates that came due while one trained: skipped",
+        "training_ms": "update paper: wall-clock time spent training the FC layers that took over, summed (ms)",
+    }
 
     def setup(self) -> None:
         p = self.params

@@ -150,6 +150,19 @@ class SwivelControlOperator(Operator):
     inputs = {"hand": "Vector", "swivel": "Scalar", "state": "JointState"}
     outputs = {"command": "JointState", "robot_swivel": "Scalar", "ee_error": "Scalar"}
     Params = SwivelControlParams
+    counts = {
+        "refused_malformed": "input samples refused: a hand pose not of 6 values (or not named x, y, z, theta_x, "
+        "theta_y, theta_z), a swivel angle not a number, or a state without position, with missing or unknown "
+        "joints or a wrong number of positions",
+        "refused_nan": "input samples refused: a hand pose, swivel angle or joint position was NaN or infinite",
+        "scaled_velocity": "commands whose joint velocities were past the robot's velocity limits: all scaled "
+        "down by one factor into them",
+        "clipped_position": "commands whose joint positions were clipped to the robot's limits",
+        "waited_for_target": "states that came before a hand pose and a swivel angle had both come, answered when "
+        "the last of them came",
+        "dropped_before_target": "states that came before the targets and were never answered: a later state "
+        "replaced them, or the targets never came",
+    }
 
     def setup(self) -> None:
         p = self.params

@@ -73,6 +73,14 @@ class _TrajectoryOperator(Operator):
 
     inputs = {"demonstrations": "Event", "aligned": "JointState"}  # at equal times, the Event first
     outputs = {"learned": "JointState", "reference": "JointState", "summary": "Event"}
+    counts = {
+        "refused_joints": "aligned samples refused: joint names other than the first sample's, or not one position "
+        "per name: left out",
+        "before_any_demonstration": "aligned samples before any demonstration's Event: left out",
+        "refused_length": "demonstrations left out: not of the reference demonstration's length",
+        "no_demonstrations": "1 when the inputs ended with no demonstration's samples: nothing learned or emitted",
+        "too_short": "1 when the reference demonstration had fewer than 2 samples: nothing learned or emitted",
+    }
 
     def setup(self) -> None:
         self.names: list[str] | None = None
@@ -207,6 +215,11 @@ class BroadNetOperator(_TrajectoryOperator):
     )
 
     Params = BroadNetParams
+    counts = {
+        **_TrajectoryOperator.counts,
+        "fallbacks": "enhancement groups inserted while growing whose incremental update the conditioning guard "
+        "refused: solved in full instead",
+    }
 
     def make_model(self) -> BroadNet:
         p = self.params
@@ -251,6 +264,10 @@ class ELMOperator(_TrajectoryOperator):
     )
 
     Params = ELMParams
+    counts = {
+        **_TrajectoryOperator.counts,
+        "fallbacks": "always 0: an ELM is solved in one step, with no incremental update for the guard to refuse",
+    }
 
     def make_model(self) -> ELM:
         p = self.params

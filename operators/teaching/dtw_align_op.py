@@ -95,6 +95,18 @@ class DTWAlignOperator(Operator):
     inputs = {"events": "Event", "joints": "JointState"}
     outputs = {"aligned": "JointState", "demonstrations": "Event"}
     Params = DTWAlignParams
+    counts = {
+        "refused": "joint samples refused: no position, joint names other than the first sample's, or not one "
+        "position per name",
+        "outside": "joint samples outside any demonstration (segment_by events: not between a start Event and its "
+        "end): not used",
+        "unended": "demonstrations whose start Event came before the end Event of the one before: that one ended there",
+        "too_short": "demonstrations of fewer than min_samples samples: dropped",
+        "after_alignment": "input samples that came after the demonstrations were aligned (demonstrations: N "
+        "complete): not used",
+        "no_demonstrations": "1 when no demonstration was complete to align: nothing emitted",
+        "demonstrations": "demonstrations aligned and emitted",
+    }
 
     @classmethod
     def ports(cls, params: DTWAlignParams) -> tuple[dict[str, str], dict[str, str]]:

@@ -102,6 +102,15 @@ class KalmanFusionOperator(Operator):
     inputs = {"angles": "JointState", "velocity": "JointState"}
     outputs = {"fused": "JointState"}
     Params = KalmanFusionParams
+    counts = {
+        "late_angles": "angle samples earlier than the filters' time (inputs taken in arrival order): dropped",
+        "late_velocity": "velocity samples earlier than the filters' time (inputs taken in arrival order): dropped",
+        "refused_position": "angle samples refused: no position, or not one position per name",
+        "refused_velocity": "velocity samples refused: no velocity, or not one velocity per name",
+        "joints_missing": "joints missing from a sample, one per joint and sample: a missing angle is predicted "
+        "only, a missing velocity keeps the one held",
+        "before_first_angle": "fused states not emitted: a joint had had no angle yet",
+    }
 
     def setup(self) -> None:
         # The filter's loops are compiled (or loaded from numba's cache) here, not at the first sample; checking a
