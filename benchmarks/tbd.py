@@ -13,9 +13,10 @@ Sensor Fusion" (Front. Neurorobot. 2020), Figs. 10-12 and Sec. 4.
   shipped pipeline; its first seed's run, Rerun included, is the speed run); 3, fused + ELM (``type: elm``, 11
   hidden neurons); each with the learner seeded 0 .. ``seeds`` - 1 (the fusion and alignment draw nothing), and
   each on both of dtw_align's time bases (``time_base: reference``, the shipped one, and ``path``). The learned
-  trajectory's RMSE and MAE (degrees) per joint against the ground truth: the true angles of the reference
-  demonstration (the one dtw_align aligns the others onto) at its samples' times, i.e. the truth of what the
-  aligned demonstrations are the time base of; on the ``path`` time base, the learned steps that stand for one
+  trajectory's RMSE and MAE (degrees) per joint, mean over the seeds, and over the joints with their spread over
+  the seeds (± std [min, max] of each seed's mean over the joints), against the ground truth: the true angles of
+  the reference demonstration (the one dtw_align aligns the others onto) at its samples' times, i.e. the truth of
+  what the aligned demonstrations are the time base of; on the ``path`` time base, the learned steps that stand for one
   reference sample (the reference's event's ``reference_index``) are averaged first, so both are scored on the
   same samples. The paper scores against the executed robot's joints instead (Fig. 12, as areas, without
   numbers). The start-to-end distance of the executed end-effector path (m): first to last ``robot/ee_pose``.
@@ -355,8 +356,14 @@ def insertion_rows(channels: dict, sizes=SIZES) -> list[dict]:
     return rows
 
 
+def spread(values) -> str:
+    """The spread of one score over the seeds: `` ± std [min, max]`` (the population standard deviation)."""
+    return f" ± {np.std(values):.2f} [{min(values):.2f}, {max(values):.2f}]"
+
+
 def print_conditions(scores: dict[int, list[dict]], names) -> None:
-    """Per joint, the mean over the seeds; the distance's mean with its range over the seeds."""
+    """Per joint, the mean over the seeds; over the joints, the mean with its spread over the seeds (each seed's
+    mean over the joints: ± std [min, max]); the distance's mean with its range over the seeds."""
     seeds = len(scores[1])
     print(f"| condition | joint | RMSE (deg) | MAE (deg) |   (mean over {seeds} seeds)")
     print("|---|---|---|---|")
@@ -364,7 +371,11 @@ def print_conditions(scores: dict[int, list[dict]], names) -> None:
         rmse, mae = (np.mean([result[key] for result in results], axis=0) for key in ("rmse", "mae"))
         for j, name in enumerate(names):
             print(f"| {condition}: {CONDITIONS[condition]} | {name} | {rmse[j]:.2f} | {mae[j]:.2f} |")
-        print(f"| {condition}: {CONDITIONS[condition]} | mean | {rmse.mean():.2f} | {mae.mean():.2f} |")
+        each = {key: [float(np.mean(result[key])) for result in results] for key in ("rmse", "mae")}
+        print(
+            f"| {condition}: {CONDITIONS[condition]} | mean ± std [min, max] over the seeds | "
+            f"{rmse.mean():.2f}{spread(each['rmse'])} | {mae.mean():.2f}{spread(each['mae'])} |"
+        )
     print()
     print(
         "| condition | ee start-to-end distance (m), mean [min, max] | paper | nodes | training RMSE (deg) | "
