@@ -12,7 +12,9 @@ Models (``operators.swivel.in_dcnn.MODELS``): IN-DCNN guarded (ours, ``update="g
 eqs. 14-16's subset masks), DCNN (the paper's, Fig. 5 and eq. 8:
 the same network learning online, every parameter, one Adam step a sample), the CNN that never updates, DCNN
 retrained (from scratch on everything seen, at IN-DCNN's triggers: not the paper's, an extra row), LSTM, FFNN,
-CFNN. For each seed 0..N-1 (the model's ``seed``, which it passes to ``seeded``):
+CFNN; and two rows not in the paper: RLS every sample (our guarded update less its trigger and guard: the FC layer
+learns every sample by recursive least squares and is always served) and the previous angle (each prediction the
+angle measured just before: persistence, the first baseline of a stream, which the prequential protocol allows). For each seed 0..N-1 (the model's ``seed``, which it passes to ``seeded``):
 
 - trained with ``learn_many`` on the ``train`` trajectory (timed);
 - streamed over test1-4 with ``evaluate``: predict each sample, then ``update`` with the measured angle, each
@@ -24,7 +26,7 @@ CFNN. For each seed 0..N-1 (the model's ``seed``, which it passes to ``seeded``)
   so that test3's update is carried into test4 (IN-DCNN guarded and the CNN that never updates).
 
 Triggers (``QueryStrategy``: paper, adwin, page_hinkley) on the errors of the CNN that never updates: false alarms
-over 12,000 stationary samples (subject A throughout, reaching and tracking in turn, drawn by the recording's
+over 12,000 of one subject's samples (subject A throughout, reaching and tracking in turn, drawn by the recording's
 generator with seeds of its own), and on test3 and test4 the delay of the first detection after the subject change
 (samples) and the detections before it.
 
@@ -66,7 +68,7 @@ PIPELINE = ROOT / "pipelines" / "swivel_imitation.yaml"
 TESTS = ("test1", "test2", "test3", "test4")
 STREAM = ("train",) + TESTS
 DRIFTED = ("test3", "test4")
-OURS, NONE, PAPERS = "IN-DCNN guarded", "no-update CNN", "IN-DCNN"
+OURS, NONE, PAPERS, PREVIOUS = "IN-DCNN guarded", "no-update CNN", "IN-DCNN", "previous angle"
 TRIGGERS = ("paper", "adwin", "page_hinkley")
 STATIONARY = 12_000  # samples of subject A for the false alarms
 TARGET_SETTLED = {"test3": 0.10, "test4": 0.22}
@@ -231,6 +233,14 @@ def print_model_tables(results: dict[str, dict], seeds: int) -> None:
                 f"  {t} after the drift: IN-DCNN {ours:.4f}, {baseline} {theirs:.4f} rad: IN-DCNN "
                 f"{'better' if ours < theirs else 'NOT better'}"
             )
+    print("\nThe last measured angle (persistence), which the prequential stream gives every model (means over seeds)")
+    for name in (OURS, PAPERS):
+        for t in TESTS:
+            model, previous = (float(np.mean(results[n][t]["rmse"])) for n in (name, PREVIOUS))
+            print(
+                f"  {t}: {name} {model:.4f}, previous angle {previous:.4f} rad: {name} "
+                f"{'better' if model < previous else f'NOT better ({model / previous:.1f}x its RMSE)'}"
+            )
     for name in (PAPERS, OURS):
         for t in TESTS:
             incremental, online = (float(np.mean(results[n][t]["seconds"])) for n in (name, "DCNN"))
@@ -325,7 +335,7 @@ def print_trigger_table(models: list) -> None:
             found[trigger]["early"].append(early)
     print(
         f"\nDrift triggers on the never-updated CNN's errors, {len(models)} seeds: false alarms in {STATIONARY:,} "
-        f"stationary samples (subject A), delay of the first detection after the subject change (samples), "
+        f"samples of one subject (A), delay of the first detection after the subject change (samples), "
         f"detections before it on test3 + test4"
     )
     row = "{:<14}{:>26}{:>22}{:>22}{:>16}"

@@ -27,14 +27,18 @@ by all of capture B (test2.bvh): the drift is B's first sample, sample 1500. Eac
 ``operators.swivel.in_dcnn.evaluate`` (predict each sample, then ``update`` with the measured angle) from a copy
 of the trained model.
 
-**Models** (``operators.swivel.in_dcnn``): the CNN that never updates (``NoUpdateCNN``); IN-DCNN with the paper's
+**Models** (``operators.swivel.in_dcnn``): the previous angle (``PreviousAngle``: each prediction the angle
+measured just before, persistence, which the prequential stream allows); the CNN that never updates
+(``NoUpdateCNN``); IN-DCNN with the paper's
 update (``INDCNN(update="paper", trigger="paper")``: eq. 13's query strategy, the FC layer retrained); IN-DCNN as
-the ``in_dcnn`` operator's defaults configure it (its update and trigger). The same three on the synthetic
+the ``in_dcnn`` operator's defaults configure it (its update and trigger); that update less its trigger and
+guard (``RLSHeadCNN``: the FC layer learns every sample by recursive least squares, always served). The same five
+on the synthetic
 recording (``recordings/swivel.mcap``: train, test1-4) in the same run.
 
 Reported, mean +- std over seeds 0..N-1: the RMSE (rad) of each trajectory, before and after its drift, and from
 the 150th sample after the drift on; the updates; and whether each update rule is below the never-updated
-model, on each trajectory and before and after its drift.
+model and the previous angle, on each trajectory and before and after its drift.
 
 ``--quick``: one seed, 1000 training samples, the synthetic table left out: a smoke run. The seeds' models run as
 Ray tasks (``benchmarks.seeds``), ``--sequential`` one after another in this process (the same numbers),
@@ -57,7 +61,7 @@ import numpy as np
 from benchmarks.seeds import add_arguments, run_seeds
 from flowcore import importing, messages
 from flowcore.recording import RecordingWriter
-from operators.swivel.in_dcnn import INDCNN, SETTLE, NoUpdateCNN, evaluate, load_trajectories
+from operators.swivel.in_dcnn import INDCNN, SETTLE, NoUpdateCNN, PreviousAngle, RLSHeadCNN, evaluate, load_trajectories
 from operators.swivel.in_dcnn_op import INDCNNParams, configured
 
 PACKAGE, VERSION = "bvhTools", "1.6.0"
@@ -73,9 +77,11 @@ def default_update(seed: int) -> INDCNN:
 
 
 MODELS = {
+    "previous angle": lambda seed: PreviousAngle(seed=seed),  # persistence: the angle measured just before
     "no updates": lambda seed: NoUpdateCNN(seed=seed),
     "paper's update": lambda seed: INDCNN(update="paper", trigger="paper", seed=seed),
     "default update": default_update,
+    "RLS every sample": lambda seed: RLSHeadCNN(seed=seed),  # the default update less its trigger and guard
 }
 
 
@@ -243,18 +249,18 @@ def print_table(title: str, results: dict, drifted: tuple[str, ...], recording: 
             )
         )
     print(row.format("angle's std", *(spread(recording, t, part) for t, part, _ in columns)))
-    never = results["no updates"]
-    for name in ("paper's update", "default update"):
-        for t in trajectories:
-            for part, label in (("rmse", "whole"), ("rmse_before", "before the drift"), ("rmse_after", "after it")):
-                if None in never[t][part]:
-                    continue
-                ours, base = float(np.mean(results[name][t][part])), float(np.mean(never[t][part]))
-                verdict = "below" if ours < base else "NOT below"
-                print(
-                    f"  {name}, {t} {label}: RMSE {ours:.4f} vs never updated {base:.4f} rad ({verdict}, ratio "
-                    f"{ours / base:.2f})"
-                )
+    for baseline, said in (("no updates", "never updated"), ("previous angle", "the previous angle")):
+        for name in ("paper's update", "default update", "RLS every sample"):
+            for t in trajectories:
+                for part, label in (("rmse", "whole"), ("rmse_before", "before the drift"), ("rmse_after", "after it")):
+                    if None in results[baseline][t][part]:
+                        continue
+                    ours, base = (float(np.mean(results[n][t][part])) for n in (name, baseline))
+                    verdict = "below" if ours < base else "NOT below"
+                    print(
+                        f"  {name}, {t} {label}: RMSE {ours:.4f} vs {said} {base:.4f} rad ({verdict}, ratio "
+                        f"{ours / base:.2f})"
+                    )
 
 
 def main(argv=None) -> None:

@@ -7,7 +7,7 @@ baselines it is compared with (Su et al., Table I).
 - :mod:`~operators.swivel.in_dcnn.query`: when an update is due (:class:`QueryStrategy`: eq. 13, or a detector).
 - :mod:`~operators.swivel.in_dcnn.guarded`: our update rule of the FC layer (:class:`GuardedHead`).
 - :mod:`~operators.swivel.in_dcnn.baselines`: the comparison's other models (:class:`DCNN`,
-  :class:`RetrainedDCNN`, :class:`FFNN`, :class:`CFNN`, :class:`LSTMRegressor`).
+  :class:`RetrainedDCNN`, :class:`FFNN`, :class:`CFNN`, :class:`LSTMRegressor`, :class:`PreviousAngle`, :class:`RLSHeadCNN`).
 - :mod:`~operators.swivel.in_dcnn.evaluation`: Table I's models, data and prequential RMSE.
 - ``python -m operators.swivel.in_dcnn`` (:mod:`~operators.swivel.in_dcnn.__main__`): ``train`` regenerates the
   shipped weights (:data:`WEIGHTS`) byte for byte, ``evaluate`` prints Table I.
@@ -16,7 +16,7 @@ Their public names are importable from here. The ``in_dcnn`` operator (:mod:`ope
 :class:`INDCNN` to a stream.
 """
 
-from operators.swivel.in_dcnn.baselines import CFNN, DCNN, FFNN, LSTMRegressor, RetrainedDCNN
+from operators.swivel.in_dcnn.baselines import CFNN, DCNN, FFNN, LSTMRegressor, PreviousAngle, RetrainedDCNN, RLSHeadCNN
 from operators.swivel.in_dcnn.evaluation import MODELS, SETTLE, evaluate, load_trajectories
 from operators.swivel.in_dcnn.guarded import GuardedHead
 from operators.swivel.in_dcnn.method import INDCNN
@@ -36,6 +36,8 @@ __all__ = [
     "LSTMRegressor",
     "NoUpdateCNN",
     "QueryStrategy",
+    "PreviousAngle",
+    "RLSHeadCNN",
     "RetrainedDCNN",
     "Squeezed",
     "SwivelModel",

@@ -1,5 +1,7 @@
 """The baselines IN-DCNN is compared with (Su et al., Table I): the paper's DCNN learning online, a DCNN trained
-again from scratch at IN-DCNN's triggers, and the FFNN, CFNN and LSTM regressors. Each is a
+again from scratch at IN-DCNN's triggers, and the FFNN, CFNN and LSTM regressors; and two not in the paper: the
+last measured angle (:class:`PreviousAngle`), a stream's first baseline, and our guarded update less its trigger
+and guard (:class:`RLSHeadCNN`). Each is a
 :class:`operators.swivel.in_dcnn.network.SwivelModel`, with its verbs (``learn_many``, ``predict_one``,
 ``update``); only :class:`DCNN` and :class:`RetrainedDCNN` learn from the stream. The CNN that never updates,
 the reference of every update, is the method's :class:`operators.swivel.in_dcnn.network.NoUpdateCNN`.
@@ -13,8 +15,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from operators.swivel.in_dcnn.guarded import rls_step
 from operators.swivel.in_dcnn.method import INDCNN
 from operators.swivel.in_dcnn.network import NoUpdateCNN, Squeezed, SwivelModel, seeded
+from operators.swivel.in_dcnn_settings import DEFAULTS
 
 
 class DCNN(NoUpdateCNN):
@@ -62,6 +66,78 @@ class DCNN(NoUpdateCNN):
         self.optimizer.step()
         self.net.eval()
         return True
+
+
+class RLSHeadCNN(NoUpdateCNN):
+    """Our guarded update less its trigger and its guard: the FC layer of the trained CNN learns every measured
+    sample by recursive least squares from its trained weights (prior precision ``prior``, as the guarded update's
+    challenger does from a detection on) and is always served. What the guarded update owes to updating at all,
+    apart from when it updates and whether it serves the result.
+
+    Parameters are :class:`NoUpdateCNN`'s, and ``prior`` (:class:`~operators.swivel.in_dcnn.guarded.GuardedHead`'s).
+
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, (300, 6)); y = 0.3 * X[:, 2]
+    >>> model = RLSHeadCNN(epochs=3)
+    >>> model.learn_many(X[:200], y[:200])
+    >>> before = abs(model.predict_one(X[200]) - y[200] - 0.5)
+    >>> all(model.update(x, t + 0.5) for x, t in zip(X[200:], y[200:]))
+    True
+    >>> bool(abs(model.predict_one(X[200]) - y[200] - 0.5) < before)
+    True
+    """
+
+    def __init__(self, prior: float = DEFAULTS.prior, **network):
+        if prior <= 0:
+            raise ValueError(f"prior must be > 0, not {prior}")
+        super().__init__(**network)
+        self.prior = prior
+
+    def _net_changed(self) -> None:
+        super()._net_changed()
+        third, third_bias = self._layers[2]
+        self.weights = np.r_[third[0], third_bias].astype(np.float64)
+        self.P = np.eye(len(self.weights)) / self.prior
+
+    def predict_one(self, pose) -> float:
+        return float(self.weights @ np.r_[self._hidden(pose), 1.0]) * self.y_std + self.y_mean
+
+    def update(self, pose, measured_swivel: float) -> bool:
+        features = np.r_[self._hidden(pose), 1.0]
+        error = self.weights @ features - (measured_swivel - self.y_mean) / self.y_std
+        self.P = rls_step(self.weights, self.P, features, error)
+        return True
+
+
+class PreviousAngle:
+    """The first baseline of a stream: each swivel angle predicted as the last measured one (persistence), the
+    pose not looked at. In the prequential protocol of :func:`~operators.swivel.in_dcnn.evaluation.evaluate` every
+    model is told each sample's measured angle before the next is predicted, so this uses no more than they do; it
+    needs the angle measured up to the sample before, where the other models predict from the hand pose alone
+    (what a robot needs once the human's elbow is not measured). The first prediction is the training set's last
+    angle. Its verbs are :class:`~operators.swivel.in_dcnn.network.SwivelModel`'s; ``seed`` is taken and unused.
+
+    >>> model = PreviousAngle(seed=0)
+    >>> model.learn_many(np.zeros((3, 6)), np.array([0.1, 0.2, 0.3]))
+    >>> model.predict_one(np.zeros(6)), model.update(np.zeros(6), 0.5), model.predict_one(np.zeros(6))
+    (0.3, False, 0.5)
+    """
+
+    def __init__(self, *, seed: int = 0):
+        self.seed, self.last = seed, None
+
+    def learn_many(self, X, y) -> None:
+        self.last = float(np.asarray(y, dtype=np.float64)[-1])
+
+    def predict_one(self, pose) -> float:
+        if self.last is None:
+            raise RuntimeError("PreviousAngle has no angle yet: call learn_many first")
+        return self.last
+
+    def update(self, pose, measured_swivel: float) -> bool:
+        """Keep ``measured_swivel`` for the next prediction; False: nothing is learnt."""
+        self.last = float(measured_swivel)
+        return False
 
 
 class RetrainedDCNN(INDCNN):

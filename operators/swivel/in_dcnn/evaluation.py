@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from operators.swivel.in_dcnn.baselines import CFNN, DCNN, FFNN, LSTMRegressor, RetrainedDCNN
+from operators.swivel.in_dcnn.baselines import CFNN, DCNN, FFNN, LSTMRegressor, PreviousAngle, RetrainedDCNN, RLSHeadCNN
 from operators.swivel.in_dcnn.method import INDCNN
 from operators.swivel.in_dcnn.network import NoUpdateCNN
 
@@ -20,16 +20,19 @@ MODELS = {
     "IN-DCNN": INDCNN,
     "IN-DCNN eq. 12": functools.partial(INDCNN, incremental_loss=True),
     "IN-DCNN eqs. 14-16": functools.partial(INDCNN, subset_dropout=(0.9, 0.5, 0.1)),
+    "RLS every sample": RLSHeadCNN,
     "DCNN": DCNN,
     "no-update CNN": NoUpdateCNN,
     "DCNN retrained": RetrainedDCNN,
     "LSTM": LSTMRegressor,
     "FFNN": FFNN,
     "CFNN": CFNN,
+    "previous angle": PreviousAngle,
 }
 """Table I's models by name; beside them our guarded update (the ``in_dcnn`` operator's default), the paper's
 update with eq. 12's closed form and with eqs. 14-16's masks (probabilities 0.9, 0.5, 0.1 from the smallest
-weights to the largest), the CNN that never updates, and a DCNN retrained from scratch at IN-DCNN's triggers."""
+weights to the largest), our update less its trigger and guard (:class:`RLSHeadCNN`), the CNN that never updates, a DCNN retrained from scratch at IN-DCNN's triggers, and
+the last measured angle (:class:`PreviousAngle`: persistence, which the prequential protocol allows)."""
 
 
 def load_trajectories(recording_path) -> dict[str, dict]:

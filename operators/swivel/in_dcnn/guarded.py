@@ -9,6 +9,15 @@ import numpy as np
 from operators.swivel.in_dcnn_settings import DEFAULTS
 
 
+def rls_step(weights: np.ndarray, P: np.ndarray, features: np.ndarray, error: float) -> np.ndarray:
+    """One step of recursive least squares: ``weights`` moved in place by the sample of ``features`` whose
+    prediction missed by ``error`` (prediction - target), so that they minimise the loss over the samples so far;
+    returns the new inverse precision ``P``."""
+    gain = P @ features / (1.0 + features @ P @ features)
+    weights -= gain * error
+    return P - np.outer(gain, features @ P)
+
+
 class GuardedHead:
     """A linear output layer over fixed features, recalibrated online under a guard, with a pool of earlier layers
     to return to: the update rule of ``INDCNN(update="guarded")``.
@@ -27,9 +36,10 @@ class GuardedHead:
     pool and is served once it has learnt ``min_samples`` samples and its squared errors since it started sum to
     less than ``1 - margin`` times those of the layers served meanwhile, on samples it had not yet learnt when it
     predicted them (held back: test, then train); it then goes on learning, served or not, until the next
-    challenge. A challenger not served after ``max_samples`` is dropped:
-    a false alarm costs arithmetic, never accuracy. When the pool is full the layer served least recently leaves it
-    (never the first, the trained one).
+    challenge. A challenger not served after ``max_samples`` is dropped. A false alarm costs arithmetic, and
+    the challenger it starts is served only if it predicted better (by ``margin``) than the layers served meanwhile
+    on samples held back from it, which is no promise about the samples after it takes over. When the pool is full
+    the layer served least recently leaves it (never the first, the trained one).
 
     Parameters
     ----------
@@ -146,9 +156,7 @@ class GuardedHead:
         learning["score"] += self.alpha * (error**2 - learning["score"])
         learning["sse"] += error**2
         learning["served_sse"] += (self.pool[self.served] @ features - target) ** 2
-        gain = P @ features / (1.0 + features @ P @ features)
-        weights -= gain * error  # recursive least squares: the minimiser of the loss over the samples so far
-        learning["P"] = P - np.outer(gain, features @ P)
+        learning["P"] = rls_step(weights, P, features, error)
         learning["samples"] += 1
         if learning["index"] is not None:
             return None
