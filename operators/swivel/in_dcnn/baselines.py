@@ -76,15 +76,16 @@ class RLSHeadCNN(NoUpdateCNN):
 
     Parameters are :class:`NoUpdateCNN`'s, and ``prior`` (:class:`~operators.swivel.in_dcnn.guarded.GuardedHead`'s).
 
-    >>> rng = np.random.default_rng(0)
-    >>> X = rng.uniform(-1, 1, (300, 6)); y = 0.3 * X[:, 2]
+    A constant offset of the target, learnt from the stream (every update changes the layer served):
+
+    >>> rng = np.random.default_rng(1)
+    >>> poses = rng.uniform(-1, 1, (400, 6))
     >>> model = RLSHeadCNN(epochs=3)
-    >>> model.learn_many(X[:200], y[:200])
-    >>> before = abs(model.predict_one(X[200]) - y[200] - 0.5)
-    >>> all(model.update(x, t + 0.5) for x, t in zip(X[200:], y[200:]))
-    True
-    >>> bool(abs(model.predict_one(X[200]) - y[200] - 0.5) < before)
-    True
+    >>> model.learn_many(poses[:200], 0.3 * poses[:200, 2])
+    >>> sum(model.update(pose, 0.3 * pose[2] + 0.5) for pose in poses[200:])
+    200
+    >>> round(float(model.predict_one(poses[0]) - 0.3 * poses[0, 2]), 1)
+    0.5
     """
 
     def __init__(self, prior: float = DEFAULTS.prior, **network):
