@@ -24,7 +24,9 @@ RMSE of the generated reference per task variation, LSTM against GRU).
 3. **MIRA's Table 2** (from ``benchmarks.physio_rnn``): the error of the generated reference on the test
    subjects' deviation trials per task variation, LSTM and GRU beside a mean cycle and the robot's own cycle,
    normalised and in rad, mean +- std over ``seeds`` seeds.
-4. **The closed loop** (``pipelines/physio_adaptation.yaml``): the SODTW cost and the fuzzy decision per cycle.
+4. **The closed loop** (``pipelines/physio_adaptation.yaml``): the SODTW cost and the fuzzy decision per cycle;
+   beside it, per simulated subject seed (:data:`SUBJECT_SEEDS`), the same loop not adapting (:data:`UNADAPTED`:
+   steps of 0.1% a cycle, the exercise as it started), in the same run.
 5. **The replay pipeline** (``pipelines/physio_replay.yaml``) timed (``benchmarks.timed``): the recording's span
    over the run's wall time; target at least 20 times real time.
 
@@ -36,6 +38,9 @@ Its seeds run as Ray tasks (``benchmarks.seeds``), ``--sequential`` one after an
 from __future__ import annotations
 
 import argparse
+import atexit
+import shutil
+import tempfile
 from collections import defaultdict
 from pathlib import Path
 
@@ -233,20 +238,43 @@ def print_rnn_table(seeds: int, quick: bool, options) -> None:
 
 
 def run_pipeline(name: str, edits: dict[str, str]) -> tuple[float, Path]:
-    """The shipped pipeline ``name`` with ``edits`` (text -> replacement), without Rerun views, timed; its wall
-    time and recording."""
+    """The shipped pipeline ``name`` with ``edits`` (text -> replacement), without Rerun views, recording into a
+    folder of the benchmark's own (the shipped ``out/`` recording is left alone), timed; its wall time and
+    recording."""
     text = (ROOT / "pipelines" / name).read_text()
     for old, new in edits.items():
         text = text.replace(old, new)
     lines = text.splitlines()
     start = lines.index("rerun:")
     end = next(i for i in range(start + 1, len(lines)) if not lines[i].startswith(" "))
-    path = ROOT / "out" / f"benchmark_{name}"
-    path.parent.mkdir(exist_ok=True)
-    path.write_text("\n".join(lines[:start] + lines[end:]))
-    pipe = pipeline.load(path)
-    seconds, _ = timed_run(pipe)
-    return seconds, ROOT / pipe.spec.record.path
+    folder = Path(tempfile.mkdtemp(prefix="flowcore-benchmark-"))
+    atexit.register(shutil.rmtree, folder, True)
+    recording = folder / f"{Path(name).stem}.mcap"
+    kept = [f"record: {{path: '{recording}'}}" if line.startswith("record:") else line for line in lines]
+    path = folder / name
+    path.write_text("\n".join(kept[:start] + kept[end:]))
+    seconds, _ = timed_run(pipeline.load(path))
+    return seconds, recording
+
+
+SUBJECT_SEEDS = (3, 0, 1, 2, 4)  # the simulated subject's seeds of section 4: the pipeline's own (3) first
+UNADAPTED = {
+    "amplitude_scales: [0.9, 1.0, 1.1]": "amplitude_scales: [0.999, 1.0, 1.001]",
+    "frequency_scales: [0.9, 1.0, 1.1]": "frequency_scales: [0.999, 1.0, 1.001]",
+}
+"""Section 4's baseline: the same loop, its adaptation's steps a hundredth of the shipped ones (0.1% a cycle where
+the pipeline takes 10%; the engine refuses scales that are all 1), so that the exercise stays as it started, within
+3% over the session."""
+
+
+def closed_loop_costs(edits: dict[str, str]) -> tuple[float, list[float], list[dict]]:
+    """pipelines/physio_adaptation.yaml with ``edits``: its wall time, SODTW cost per cycle and decisions."""
+    seconds, recording = run_pipeline("physio_adaptation.yaml", edits)
+    costs, decisions = [], []
+    for message in read(recording, ["*/sodtw/cost", "*/adaptation/decision"]):
+        data = orjson.loads(message.payload)
+        (costs if message.key.endswith("cost") else decisions).append(data)
+    return seconds, [cost["value"] for cost in costs], decisions
 
 
 def print_closed_loop() -> None:
@@ -254,17 +282,12 @@ def print_closed_loop() -> None:
     if not path.exists():
         print("\n4. The closed loop: pipelines/physio_adaptation.yaml is not there yet")
         return
-    seconds, recording = run_pipeline("physio_adaptation.yaml", {})
-    costs, decisions = [], []
-    for message in read(recording, ["*/sodtw/cost", "*/adaptation/decision"]):
-        data = orjson.loads(message.payload)
-        (costs if message.key.endswith("cost") else decisions).append(data)
+    seconds, values, decisions = closed_loop_costs({})
     print(f"\n4. The closed loop (pipelines/physio_adaptation.yaml, {seconds:.1f} s): cost and decision per cycle")
     print("| cycle | SODTW cost (rad) | decision |")
     print("|---|---|---|")
-    for cycle, (cost, decision) in enumerate(zip(costs, decisions), start=1):
-        print(f"| {cycle} | {cost['value']:.4f} | {decision['text']} |")
-    values = [cost["value"] for cost in costs]
+    for cycle, (cost, decision) in enumerate(zip(values, decisions), start=1):
+        print(f"| {cycle} | {cost:.4f} | {decision['text']} |")
     if len(values) >= 6:
         start, settled = values[:3], values[3:]
         print(f"first three cycles {mean_std(start)}, the {len(settled)} after them {mean_std(settled)} rad")
@@ -273,6 +296,27 @@ def print_closed_loop() -> None:
             np.mean(settled) < np.mean(start),
             f"{np.mean(start):.4f} -> {np.mean(settled):.4f}",
         )
+    print(
+        "\nThe same loop, adapted or not (not: steps of 0.1% a cycle in place of 10%, the exercise as it started), per "
+        "simulated subject seed: the mean SODTW cost (rad) of the first three cycles and of those after"
+    )
+    print("| subject seed | adapted: first 3 | adapted: after | not adapted: first 3 | not adapted: after |")
+    print("|---|---|---|---|---|")
+    after = {"adapted": [], "not adapted": []}
+    for seed in SUBJECT_SEEDS:
+        row = []
+        for name, edits in (("adapted", {}), ("not adapted", UNADAPTED)):
+            _, costs, _ = closed_loop_costs({**edits, "params: {seed: 3,": f"params: {{seed: {seed},"})
+            row += [np.mean(costs[:3]), np.mean(costs[3:])]
+            after[name].append(np.mean(costs[3:]))
+        print(f"| {seed} | " + " | ".join(f"{value:.4f}" for value in row) + " |")
+    lower = sum(a < b for a, b in zip(after["adapted"], after["not adapted"]))
+    check(
+        "adapting lowers the cost after the first three cycles against not adapting, on every subject seed",
+        lower == len(SUBJECT_SEEDS),
+        f"lower on {lower} of {len(SUBJECT_SEEDS)}; means {np.mean(after['adapted']):.4f} against "
+        f"{np.mean(after['not adapted']):.4f} rad",
+    )
 
 
 def print_replay_speed(quick: bool) -> None:
