@@ -383,6 +383,48 @@ def test_a_file_cut_inside_a_chunk_keeps_the_messages_whole_before_the_cut(tmp_p
     assert kept == sorted(kept) and kept[1] > 0 and kept[2] > len(full) / 2
 
 
+def test_a_chunk_whose_length_runs_past_the_file_is_damage_the_whole_chunks_after_it_kept(tmp_path):
+    """A damaged length looks like a cut: the salvage of a cut chunk took it for the file's last record and lost
+    every whole chunk after it (3 messages kept of 41); the chunks after it are read on, as before the salvage."""
+    path = write_demo(tmp_path / "demo.mcap", flush_interval_s=0, count=20)  # a chunk per message
+    third = _index(path).summary.chunk_indexes[2]
+    data = bytearray(path.read_bytes())
+    struct.pack_into("<Q", data, third.chunk_start_offset + 1, 1 << 40)
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    info = inspect(damaged)
+    assert info.message_count == len(list(read(path))) - 1 and "the whole chunks after it kept" in info.reason
+
+
+def test_a_cut_chunk_whose_channel_no_record_gives_is_not_salvaged_and_reads(tmp_path):
+    """The salvaged records of a cut chunk whose channel was in a skipped damaged part, with no footer to lend it:
+    a traceback (McapError) from inspect, read and recover; the cut chunk is left out, as before."""
+    from mcap.writer import CompressionType, Writer
+
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as file:
+        writer = Writer(file, compression=CompressionType.NONE, chunk_size=50)
+        writer.start(profile="", library="another")
+        schema = writer.register_schema("Scalar", "jsonschema", b"{}")
+        rare = writer.register_channel("rare", "json", schema)
+        writer.add_message(rare, 0, b'{"value": 0}', 0)
+        often = writer.register_channel("arm/cost", "json", schema)
+        for i in range(1, 100):
+            writer.add_message(often, i * 1000, b'{"value": %d}' % i, i * 1000)
+        writer._Writer__chunk_size = 100_000  # the last chunk holds the rare channel's message again
+        for i in range(100, 104):
+            writer.add_message(often if i % 2 else rare, i * 1000, b'{"value": %d}' % i, i * 1000)
+        writer.finish()
+    chunks = _index(path).summary.chunk_indexes
+    data = bytearray(path.read_bytes())
+    data[chunks[0].chunk_start_offset + chunks[0].chunk_length - 5] ^= 0x55  # the chunk of the rare channel's record
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(bytes(data[: chunks[-1].chunk_start_offset + chunks[-1].chunk_length - 30]))
+    info = inspect(cut)
+    assert not info.complete and info.reason.endswith("bytes are in the file")
+    assert recover(cut, tmp_path / "fixed.mcap").recovered == info.message_count
+
+
 def test_a_damaged_chunk_under_an_intact_footer_is_found_not_trusted(tmp_path):
     """Bytes flipped on disk inside a chunk: the footer and summary still say the file is whole."""
     path = write_demo(tmp_path / "demo.mcap", flush_interval_s=0, count=60)  # a chunk per message

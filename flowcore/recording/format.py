@@ -73,14 +73,13 @@ def _salvaged_chunk(body: bytes) -> tuple[bytes, int] | None:
         }[compression]()
     except (*_DAMAGE, KeyError):
         return None
-    data = b""
+    pieces = []
     for start in range(0, len(cut), _SALVAGE_STEP) if decompressor is not None else ():
         try:
-            data += decompressor.decompress(cut[start : start + _SALVAGE_STEP])
+            pieces.append(decompressor.decompress(cut[start : start + _SALVAGE_STEP]))
         except _DAMAGE:
             break
-    if decompressor is None:
-        data = cut
+    data = cut if decompressor is None else b"".join(pieces)
     offset, times, count = 0, [], 0
     while offset + 9 <= len(data):
         opcode, length = struct.unpack_from("<BQ", data, offset)

@@ -72,14 +72,12 @@ class _Scan:
                 if not self.damaged:
                     self.reason = f"the data section is whole; the summary or footer after byte {position} is cut"
                 return position
-            if position + 9 + length > self.size:
+            cut = position + 9 + length > self.size
+            if cut:
                 problem = (
                     f"{_opcode_name(opcode)} record at byte {position} is cut: "
                     f"{self.size - position - 9} of its {length} bytes are in the file"
                 )
-                if opcode == Opcode.CHUNK and (salvaged := self._salvage(position)):
-                    self.complete, self.reason = False, f"{problem}; its first {salvaged} messages, whole, kept"
-                    return position
             else:
                 try:
                     self._take(opcode, self.file.read(length), position - self.removed)
@@ -91,8 +89,9 @@ class _Scan:
                     continue
             self.complete = False  # a footer after a cut or a damaged record does not make the file whole
             resumed = None if position == len(MAGIC) else self._next_chunk(position + 1)
-            if resumed is None:
-                self.reason = problem
+            if resumed is None:  # the file's last record: a chunk cut there keeps what is whole of it
+                salvaged = self._salvage(position) if cut and opcode == Opcode.CHUNK else 0
+                self.reason = f"{problem}; its first {salvaged} messages, whole, kept" if salvaged else problem
                 return position
             self.damaged.append((position, resumed, problem))
             position = resumed
@@ -104,8 +103,11 @@ class _Scan:
         salvaged = _salvaged_chunk(self.file.read())
         if salvaged is None:
             return 0
+        try:  # its records noted as a whole chunk's are (a message whose channel no record gives is damage)
+            self._take(Opcode.CHUNK, salvaged[0][9:], position - self.removed)
+        except _DAMAGE:
+            return 0
         self.salvaged, count = salvaged
-        self._take(Opcode.CHUNK, self.salvaged[9:], position - self.removed)
         return count
 
     def _next_chunk(self, start: int) -> int | None:
