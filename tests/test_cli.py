@@ -510,3 +510,13 @@ def test_a_third_party_package_adds_an_operator(tmp_path, namespace):
         '{"value":-10.0}',
         '{"value":-20.0}',
     ]
+
+
+def test_the_flow_command_run_in_a_program_puts_back_the_signal_handlers_it_set(tmp_path):
+    """flow view, recover and import stop on SIGTERM and SIGHUP as on Ctrl-C; run as cli.main() inside another
+    program (a test, a notebook) they left their handler, and the program's next SIGTERM raised in it."""
+    import signal
+
+    held = {signum: signal.getsignal(signum) for signum in (signal.SIGTERM, signal.SIGHUP)}
+    assert cli.main(["recover", str(tmp_path / "none.mcap"), str(tmp_path / "out.mcap")]) == 2
+    assert {signum: signal.getsignal(signum) for signum in held} == held

@@ -59,10 +59,11 @@ def _stop(signum, frame) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    held = {}  # the handlers put back at the end: main() may run inside another program (a test, a notebook)
     if args.command in WRITERS and threading.current_thread() is threading.main_thread():
         for signum in (signal.SIGTERM, signal.SIGHUP):
             if signal.getsignal(signum) == signal.SIG_DFL:  # one ignored (nohup) stays ignored
-                signal.signal(signum, _stop)
+                held[signum] = signal.signal(signum, _stop)
     try:
         code = args.func(args)
         sys.stdout.flush()
@@ -72,6 +73,9 @@ def main(argv: list[str] | None = None) -> int:
         signum = stop.signum if isinstance(stop, Stopped) else signal.SIGINT
         print(f"flow {args.command}: stopped by {STOPS[signum]}", file=sys.stderr)
         code = INTERRUPTED if signum == signal.SIGINT else SIGNALLED + signum
+    finally:
+        for signum, handler in held.items():
+            signal.signal(signum, handler)
     if code == CLOSED_OUTPUT:  # what is still buffered for the closed pipe goes nowhere, not into a traceback at exit
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return code

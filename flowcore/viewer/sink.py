@@ -71,22 +71,27 @@ def open_stream(
     return stream, url, output
 
 
+STOPPING = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # what a command stops on: Ctrl-C, flow's SIGTERM and SIGHUP
+
+
 def _recording_stream(name: str) -> rr.RecordingStream:
-    """``rr.RecordingStream(name)``, a Ctrl-C that comes while it is made raised once it is whole: one raised inside
-    its constructor leaves a half-made stream whose finaliser prints a traceback as the process exits."""
-    if (
-        threading.current_thread() is not threading.main_thread()
-        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
-    ):
+    """``rr.RecordingStream(name)``, a stop (Ctrl-C, or a SIGTERM or SIGHUP that the command handles) that comes
+    while it is made handled once it is whole: one raised inside its constructor leaves a half-made stream whose
+    finaliser prints a traceback as the process exits."""
+    if threading.current_thread() is not threading.main_thread():
         return rr.RecordingStream(name)
+    held = {signum: signal.getsignal(signum) for signum in STOPPING}
+    handled = {signum: handler for signum, handler in held.items() if callable(handler)}
     came: list[int] = []
-    signal.signal(signal.SIGINT, lambda signum, frame: came.append(signum))
+    for signum in handled:
+        signal.signal(signum, lambda received, frame: came.append(received))
     try:
         stream = rr.RecordingStream(name)
     finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        for signum, handler in handled.items():
+            signal.signal(signum, handler)
     if came:
-        raise KeyboardInterrupt
+        handled[came[0]](came[0], None)  # raises, as it would have
     return stream
 
 
