@@ -82,7 +82,7 @@ PNG = Kind("PNG picture", b"\x89PNG\r\n\x1a\n", False, ".png")
 RECOVERED = Kind("MCAP recording", b"\x89MCAP", False, ".mcap", "an")  # flow recover: written at once, not streamed
 
 PARTIAL = ".partial"
-_HEADER_READ = 4096  # what of an MCAP file is read for its header's library
+_HEADER_READ = 1 << 20  # the most of an MCAP file's header record read for its library
 
 
 def partial_of(target) -> Path:
@@ -139,19 +139,17 @@ def check(target, kind: Kind, inputs: Mapping[str, object] | None = None, *, wha
 
 def mcap_writer(path: Path) -> str | None:
     """The library an MCAP file's header names (``flowcore 0.1.0``, ``rosbag2``...): what wrote it; None where the
-    file is empty or its header cannot be read (a file cut inside it)."""
+    file is empty or holds no whole header record after its magic (a file cut inside it)."""
     with open(path, "rb") as file:
-        head = file.read(_HEADER_READ)
-    at = 8 + 1 + 8  # past the magic (\x89MCAP0\r\n), the header's opcode and its length
-    try:
-        profile = int.from_bytes(head[at : at + 4], "little")
-        size = int.from_bytes(head[at + 4 + profile : at + 8 + profile], "little")
-        library = head[at + 8 + profile : at + 8 + profile + size]
-    except IndexError:
+        head = file.read(8 + 9)  # the magic (\x89MCAP0\r\n), then the header record's opcode and length
+        if len(head) < 17 or head[8] != 0x01:
+            return None
+        body = file.read(min(int.from_bytes(head[9:17], "little"), _HEADER_READ))
+    profile = int.from_bytes(body[:4], "little")
+    size = int.from_bytes(body[4 + profile : 8 + profile], "little")
+    if len(body) < 8 + profile + size:
         return None
-    if len(head) < at + 8 + profile + size or head[8:9] != b"\x01":
-        return None
-    return library.decode(errors="replace")
+    return body[8 + profile : 8 + profile + size].decode(errors="replace")
 
 
 def replaces(target) -> bool:
