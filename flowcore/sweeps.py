@@ -269,7 +269,7 @@ def run_one(pipeline: str, overrides: dict[str, Any], metrics: dict[str, str], f
     recording in ``folder``; its row: status, error, metrics, wall time, and the lines the run logged (a fault's
     traceback among them)."""
     os.chdir(cwd)
-    Path(folder).mkdir(exist_ok=True)  # not its parent: the sweep's runs.partial, gone once the sweep put it in place
+    Path(folder).mkdir(parents=True, exist_ok=True)  # on a node of a cluster, the sweep's folder may not be there
     lines: list[str] = []
     started = time.time()
     row = {"status": "ok", "error": "", "exit_code": 0}

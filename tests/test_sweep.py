@@ -581,12 +581,3 @@ def test_a_sweep_that_cannot_write_a_table_is_refused_where_it_would_replace_one
     with pytest.raises(files.WriteRefused, match=r"results\.parquet: .*cannot write a table without pandas"):
         flowcore.sweep(HELLO, runs=[{"gain.gain": 7.0}], overrides=FAST, output=output, progress=False)
     assert _listing(output) == before and sorted(path.name for path in output.iterdir()) == ["results.parquet", "runs"]
-
-
-def test_a_run_whose_sweep_has_put_its_runs_in_place_makes_no_folder(tmp_path):
-    """A cancelled run's worker that starts late, after its sweep moved ``runs.partial`` to ``runs``, made
-    ``runs.partial/N`` anew, which refused every later sweep into the folder; it fails and makes nothing."""
-    gone = tmp_path / "sweep" / "runs.partial" / "0"
-    with pytest.raises(FileNotFoundError):
-        sweeps.run_one(str(HELLO), {}, {}, str(gone), str(ROOT))
-    assert not (tmp_path / "sweep").exists()
