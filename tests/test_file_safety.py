@@ -736,7 +736,11 @@ def test_a_ctrl_c_while_the_views_stream_is_made_leaves_no_half_made_stream(tmp_
     monkeypatch.setattr(sys, "unraisablehook", unraisable.append)
     monkeypatch.setattr(sink.rr, "RecordingStream", CtrlCInside)
     rrd = tmp_path / "views.rrd"
-    with pytest.raises(KeyboardInterrupt):
-        sink.open_stream(RerunConfig(path=str(rrd)), "views")
+    held = signal.signal(signal.SIGINT, signal.default_int_handler)  # Python's, also where a shell's & ignores SIGINT
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            sink.open_stream(RerunConfig(path=str(rrd)), "views")
+    finally:
+        signal.signal(signal.SIGINT, held)
     gc.collect()
     assert unraisable == [] and list(tmp_path.iterdir()) == []

@@ -33,7 +33,7 @@ pipeline's rates (docs/performance.md, "Rerun"). Each key is a track: the plotte
 >>> [series.entity for series in mapper.layout().series]
 ['/arm/state/position/a1', '/arm/state/position/a2']
 >>> print(mapper.problems["arm/cost"])
-arm/cost: 1 sample not shown; the first, at 5 ns: not a valid Scalar: value: Input should be a valid number (got None)
+arm/cost: 1 sample not shown; the first, at 5 ns: not a valid Scalar: value: Input should be a valid number (got None: JSON's null, which is what a NaN or infinity emitted becomes on the wire)
 >>> mapper.send(rr.RecordingStream("doctest"))  # a stream without a sink: the columns go nowhere
 """
 
