@@ -42,12 +42,17 @@ from __future__ import annotations
 
 import errno
 import fcntl
+import io
 import os
 import stat
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
+
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.records import Header
 
 
 class WriteRefused(Exception):
@@ -144,12 +149,14 @@ def mcap_writer(path: Path) -> str | None:
         head = file.read(8 + 9)  # the magic (\x89MCAP0\r\n), then the header record's opcode and length
         if len(head) < 17 or head[8] != 0x01:
             return None
-        body = file.read(min(int.from_bytes(head[9:17], "little"), _HEADER_READ))
-    profile = int.from_bytes(body[:4], "little")
-    size = int.from_bytes(body[4 + profile : 8 + profile], "little")
-    if len(body) < 8 + profile + size:
+        length = int.from_bytes(head[9:17], "little")
+        body = file.read(length) if length <= _HEADER_READ else b""
+    if len(body) != length:  # cut inside its header, or a length no header has
         return None
-    return body[8 + profile : 8 + profile + size].decode(errors="replace")
+    try:
+        return Header.read(ReadDataStream(io.BytesIO(body))).library
+    except (McapError, UnicodeDecodeError):
+        return None
 
 
 def replaces(target) -> bool:
