@@ -60,7 +60,9 @@ class RecordingPlayer:
         end_s: float | None = None,
     ):
         self.path, self.keys, self.rate, self.loop = str(path), keys, rate, loop
-        self.types = played_types(path, keys)
+        self.report = ReadReport()
+        """Whether the recording is whole: where a cut one stops, and why (what is played is what is whole)."""
+        self.types = played_types(path, keys, self.report)
         first_last = time_range(path)
         self.origin_ns = first_last[0] if first_last else 0  # offsets count from the first message, whatever is played
         self.start_ns = self.origin_ns + round(start_s * NS)
@@ -102,10 +104,11 @@ class RecordingPlayer:
         return read(self.path, self.keys, self.start_ns, self.end_ns)
 
 
-def played_types(path, keys: list[str] | None) -> dict[str, str]:
+def played_types(path, keys: list[str] | None, report: ReadReport | None = None) -> dict[str, str]:
     """Recorded key -> message type of the channels of ``path`` that ``keys`` choose; bad input raises a
-    :class:`RecordingError` naming the file (missing, not MCAP, no channel matching, unreadable channel)."""
-    read(path, keys)  # refuses what cannot be played, before anything is read
+    :class:`RecordingError` naming the file (missing, not MCAP, no channel matching, unreadable channel).
+    ``report`` is told whether the file is whole."""
+    read(path, keys, report=report)  # refuses what cannot be played, before anything is read
     matches = key_matcher(keys)
     return {info.key: info.type_name for info in channels(path) if matches(info.key)}
 
@@ -270,7 +273,7 @@ class ReplayOperator(Operator):
         p = self.params
         self.player = RecordingPlayer(p.path, p.keys, None if p.rate == "max" else p.rate, p.loop, p.start_s, p.end_s)
         self.port_of = remap_ports(p.path, self.player.types, p.remap).port_of
-        read(p.path, p.keys, report=(report := ReadReport()))
+        report = self.player.report
         if not report.complete:  # what it plays is what is whole: said, as flow view says it
             print(
                 f"{self.name}: {p.path} is cut short at byte {report.stopped_at} ({report.reason}); its intact part "
