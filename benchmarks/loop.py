@@ -43,9 +43,8 @@ from flowcore import messages, pipeline
 from flowcore.runtime import Runtime
 from flowcore.runtime.stats import TIMING_WINDOW, percentile
 from flowcore.wire import DATA, HEADER, Sample
-from operators.joint_pd import JointPDController, JointPDOperator
+from operators.joint_pd import JointPDController
 from operators.joint_targets import sinusoid_targets
-from operators.mujoco_op import MujocoOperator
 from operators.mujoco_sim import ArmSimulator
 from tests.conftest import Halver, Integrator, closed_loop_text  # also registers test_halver and test_integrator
 
@@ -192,12 +191,9 @@ def pd_floor_iterations(seconds: float, hop: bool) -> float:
     def take(key: str, given: tuple) -> Sample:
         return taken(key, *given) if hop else Sample(key, key, *given, b"")
 
-    controller = JointPDOperator(JointPDOperator.Params(robot="kuka_lwr4"), emit=emit)
-    arm = MujocoOperator(
-        MujocoOperator.Params(robot="kuka_lwr4", control="effort", rate_hz=1000, initial_state=True),
-        emit=emit,
-        wanted=lambda port: port == "state",
-    )
+    nodes = {node.name: node for node in closed_loop_pipeline(seconds, "floor").nodes}  # the shipped parameters
+    controller = nodes["controller"].cls(nodes["controller"].params, emit=emit)
+    arm = nodes["arm"].cls(nodes["arm"].params, emit=emit, wanted=lambda port: port == "state")
     controller.setup(), arm.setup()  # the arm's setup emits its initial state
     steps, every = round(seconds * 1000), round(1000 / 30)
     positions, velocities = sinusoid_targets(arm.sim.robot, np.arange(0, steps, every) / 1000, amplitude=0.4)
