@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import functools
 import shutil
 import tempfile
 from collections import defaultdict
@@ -237,6 +238,14 @@ def print_rnn_table(seeds: int, quick: bool, options) -> None:
     physio_rnn.print_table(physio_rnn.table_2(seeds=seeds, quick=quick, options=options))
 
 
+@functools.cache
+def _own_folder() -> Path:
+    """The benchmark's folder for the pipelines it runs, removed when it exits."""
+    folder = Path(tempfile.mkdtemp(prefix="flowcore-benchmark-"))
+    atexit.register(shutil.rmtree, folder, True)
+    return folder
+
+
 def run_pipeline(name: str, edits: dict[str, str]) -> tuple[float, Path]:
     """The shipped pipeline ``name`` with ``edits`` (text -> replacement), without Rerun views, recording into a
     folder of the benchmark's own (the shipped ``out/`` recording is left alone), timed; its wall time and
@@ -247,8 +256,7 @@ def run_pipeline(name: str, edits: dict[str, str]) -> tuple[float, Path]:
     lines = text.splitlines()
     start = lines.index("rerun:")
     end = next(i for i in range(start + 1, len(lines)) if not lines[i].startswith(" "))
-    folder = Path(tempfile.mkdtemp(prefix="flowcore-benchmark-"))
-    atexit.register(shutil.rmtree, folder, True)
+    folder = Path(tempfile.mkdtemp(prefix=name.removesuffix(".yaml") + "-", dir=_own_folder()))
     recording = folder / f"{Path(name).stem}.mcap"
     kept = [f"record: {{path: '{recording}'}}" if line.startswith("record:") else line for line in lines]
     path = folder / name
