@@ -61,11 +61,12 @@ def _salvaged_chunk(body: bytes) -> tuple[bytes, int] | None:
     import lz4.frame
 
     try:
-        header = _stream(body)
+        fields = _Body(body)
+        header = ReadDataStream(fields)
         header.read(8 + 8 + 8 + 4)  # the times, size and CRC of the whole chunk, which its start cannot match
-        compression = str(header.read(header.read4()), "utf-8")
-        header.read(8)
-        cut = body[8 + 8 + 8 + 4 + 4 + len(compression.encode()) + 8 :]
+        compression = header.read_prefixed_string()
+        header.read8()  # the length of its records, which the cut leaves short
+        cut = body[fields.tell() :]
         decompressor = {
             "zstd": lambda: zstandard.ZstdDecompressor().decompressobj(),
             "lz4": lz4.frame.LZ4FrameDecompressor,

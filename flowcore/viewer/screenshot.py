@@ -88,10 +88,11 @@ def screenshot(
     png_path = check_target(png_path, {str(rrd_path): "the .rrd it pictures", **(inputs or {})})
     if not rrd_path.is_file():
         raise ScreenshotError(f"{rrd_path}: no such .rrd file")
-    if not rrd_path.stat().st_size or not files.is_kind(rrd_path, files.RRD):  # else the viewer waits, drawing nothing
+    empty = not rrd_path.stat().st_size
+    if empty or not files.is_kind(rrd_path, files.RRD):  # else the viewer waits, drawing nothing
         raise ScreenshotError(
-            f"{rrd_path}: not a Rerun .rrd ({'empty' if not rrd_path.stat().st_size else 'it does not begin as one'}); "
-            f"give one that `flow view` or Rerun wrote"
+            f"{rrd_path}: not a Rerun .rrd ({'empty' if empty else 'it does not begin as one'}); give one that "
+            f"`flow view` or Rerun wrote"
         )
     if not vulkan_drivers():
         raise ScreenshotError(f"no Vulkan driver to render {rrd_path} without a display; {INSTALL_HINT}")
