@@ -27,6 +27,8 @@ class Stream:
     """The run whose samples it takes (run id, in words)."""
     producer_zid: str = field(default="", init=False)
     """And the Zenoh session of its process that sent them last."""
+    producer_id: zenoh.ZenohId | None = field(default=None, init=False)
+    """The same session's id as Zenoh gives it: what every sample's stamp is compared with (:meth:`theirs`)."""
     producers: dict[str, tuple[str, str]] = field(default_factory=dict, init=False)
     """Zenoh session id -> the run of the process it is."""
     foreign: dict[tuple[str, str], int] = field(default_factory=dict, init=False)
@@ -42,9 +44,10 @@ class Stream:
         """None when ``zsample`` is of the run whose stream is taken (or the first, or a plain client's); else the
         other run it is of (id, in words), its sample counted in :attr:`foreign`. ``run_of``: the run of a Zenoh
         session's process (:func:`flowcore.runtime.runs.run_of`), None if there is none now; ``nobody``: what a
-        session of no run is, in words. Looked at for the first sample and for one out of sequence (:attr:`checking`
-        says whether every one must be). A sample that no look can place, its session closed (the run is stopping),
-        is taken as it would have been without the check, not lost."""
+        session of no run is, in words. Looked at for the first sample, for one out of sequence (:attr:`checking`
+        says whether every one must be) and for one that another session stamped (:meth:`theirs`): a second producer
+        whose numbers follow on from the first's is not taken for it. A sample that no look can place, its session
+        closed (the run is stopping), is taken as it would have been without the check, not lost."""
         stamp = zsample.timestamp
         if stamp is None or zsample.attachment is None:
             return None
@@ -63,11 +66,17 @@ class Stream:
             return None
         if self.producer is None or run[0] == self.producer[0]:
             # its producer's process, or one of its run; or a new run's, the first having gone (a group started anew)
-            self.producer, self.producer_zid, self.checking = run, zid, False
+            self.producer, self.producer_zid, self.producer_id, self.checking = run, zid, stamp.get_id(), False
             return None
         self.checking = True
         self.foreign[run] = self.foreign.get(run, 0) + 1
         return run
+
+    def theirs(self, zsample: zenoh.Sample) -> bool:
+        """Whether ``zsample`` was stamped by another Zenoh session than the one whose samples were taken last (a
+        plain client's, unstamped, is not): the look on every sample that is in sequence, one comparison of ids."""
+        stamp = zsample.timestamp
+        return stamp is not None and stamp.get_id() != self.producer_id
 
     def _look_again(self, run_of: Callable[[str], tuple[str, str] | None]) -> None:
         """Look at the producer whose stream is taken once more: one whose run an earlier look missed (its token
@@ -101,10 +110,10 @@ class Streams:
 
     def left_out(self, key: str, zsample: zenoh.Sample, seq: int) -> bool:
         """Whether the sample of ``key`` numbered ``seq`` is another run's than the one whose stream is taken
-        (looked at for the first and for one out of sequence, as an input does)."""
+        (looked at for the first, for one out of sequence and for one another session stamped, as an input does)."""
         stream = self.streams.get(key) or self.streams.setdefault(key, Stream())
         expected, stream.next_seq = stream.next_seq, seq + 1
-        if not (stream.checking or seq != expected):
+        if not (stream.checking or seq != expected or stream.theirs(zsample)):
             return False
         if (run := stream.other_run(zsample, self.run_of, self.nobody)) is None:
             return False

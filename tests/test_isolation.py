@@ -184,6 +184,46 @@ def test_an_input_given_a_keys_samples_by_a_second_producer_leaves_them_out_says
     )
 
 
+def test_a_second_producer_whose_numbers_follow_on_from_the_firsts_is_left_out_not_taken_for_it(
+    tmp_path, namespace, router
+):
+    """The producer was looked at for a stream's first sample and for one out of sequence only: a program that puts
+    a sample numbered as the generator's next, each time the generator's comes, had it taken as the generator's (28
+    of a recording's 68 samples were another program's, "0 lost", nothing said). Every sample's stamp is looked at:
+    the consumer takes the generator's 100 and none of the program's, left out, counted and said."""
+    path = tmp_path / "recorded.mcap"
+    pipe = generating(
+        tmp_path, namespace, router, "followon", "{name: sink, type: test_collect, group: main, inputs: {a: x}}", path
+    )
+    lines: list[str] = []
+    producer, consumer = Runtime(pipe, ["sensors"], log=lambda line: None), Runtime(pipe, ["main"], log=lines.append)
+    sink = consumer.runners[0]
+    intruder = client_of(router)
+    intruder_zid = str(intruder.zid())
+
+    def follow_on(zsample) -> None:  # on a Zenoh thread of the intruder's
+        kind, time_ns, seq, watermark = HEADER.unpack(zsample.attachment.to_bytes())
+        if kind == DATA and str(zsample.timestamp.get_id()) != intruder_zid:
+            intruder.put(
+                f"{namespace}/x",
+                b'{"value": 99.0}',
+                encoding=bus.encoding("Scalar"),
+                attachment=HEADER.pack(DATA, time_ns, seq + 1, watermark),
+            )
+
+    subscriber = intruder.declare_subscriber(f"{namespace}/x", follow_on)
+    codes = run_groups(producer, consumer, seconds=30, hung="the run with a second producer did not end")
+    subscriber.undeclare()
+    intruder.close()
+    assert codes == [0, 1], lines
+    seen = [data["value"] for _, _, data in sink.operator.seen]
+    assert len(seen) == 100 and 99.0 not in seen
+    assert sink.stats.received == 100 and sink.stats.dropped == 0 and sink.stats.foreign >= 1
+    assert b'{"value": 99.0}' not in {payload for _, _, payload in recorded(path)} and len(recorded(path)) == 100
+    said = "\n".join(lines)
+    assert f"and Zenoh session {intruder_zid} (no run of this pipeline)" in said, said
+
+
 def test_a_recorder_given_a_keys_samples_by_a_second_producer_leaves_them_out_says_so_and_fails_the_run(
     tmp_path, namespace, router
 ):

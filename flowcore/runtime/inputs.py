@@ -230,7 +230,11 @@ class Inputs:
                     )
                     yield None
                     continue
-                if (seq != last + 1 or source.checking) and self._foreign(source, zsample):
+                if (
+                    seq != last + 1
+                    or source.checking
+                    or ((stamp := zsample.timestamp) is not None and stamp.get_id() != source.producer_id)
+                ) and self._foreign(source, zsample):  # Stream.theirs, inlined: a call less on every sample
                     yield None
                     continue
             if seq > last + 1 and not (last < 0 and source.joins_late):  # its producer counts what it missed
@@ -263,7 +267,8 @@ class Inputs:
                 return
 
     def _foreign(self, source: Input, zsample: zenoh.Sample) -> bool:
-        """Whether a sample out of sequence (or the first) comes from another run than the one whose samples the
+        """Whether a sample out of sequence (or the first, or one another session stamped) comes from another run
+        than the one whose samples the
         input takes (:meth:`~flowcore.producers.Stream.other_run`): another run of the pipeline, or another
         program, that publishes its key. Such samples are left out and counted apart, not taken for drops; the
         first of each other run's is said."""
