@@ -4,10 +4,12 @@ Every writer of flowcore (the recorder, the Rerun .rrd of a run or of ``flow vie
 recover``) asks :func:`check` first and writes through :class:`Output`. The rules:
 
 - never over one of the command's own inputs (the same file, by path or by inode: a hard link, a symlink);
-- never over an existing file of another kind than the command writes: an MCAP recording may replace an earlier
-  recording of flowcore's (its header names flowcore as its writer: a ROS 2 bag is never replaced), an .rrd an
-  .rrd, a PNG a PNG (told by the file's first bytes, not its name), and an empty file holds nothing to lose; a YAML,
-  a script, anything else is refused, named, with what to do;
+- never over an existing file of another kind than the command writes (told by the file's first bytes, not its
+  name), nor over one of the same kind that flowcore did not write, as the file itself says (:attr:`Kind.not_ours`):
+  an MCAP recording replaces only a recording whose header names flowcore as its writer (a ROS 2 bag, a Foxglove
+  file is never replaced), an .rrd only one whose recording id flowcore gave (:func:`rrd_recording_id`), a PNG only
+  one whose ``Software`` text says flowcore (:data:`PNG_SOFTWARE`); an empty file holds nothing to lose; a YAML, a
+  script, anything else is refused, named, with what to do;
 - never into a folder named as the file (``--record out/``): the file's name is asked for; nor below a file
   (``notes.txt/run.mcap``);
 - the bytes go to a temporary file beside the target, renamed over it only once complete, so a write that fails
@@ -44,11 +46,13 @@ import errno
 import fcntl
 import io
 import os
+import shutil
 import stat
 import tempfile
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
+from typing import Callable, Mapping
 
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
@@ -62,8 +66,10 @@ class WriteRefused(Exception):
 @dataclass(frozen=True)
 class Kind:
     """What a command writes: what messages call it (``noun``, after ``article``), the bytes such a file starts
-    with, whether it streams (a recording written as it arrives, whose ``.partial`` is kept when cut short), and its
-    suffix.
+    with, whether it streams (a recording written as it arrives, whose ``.partial`` is kept when cut short), its
+    suffix, and ``not_ours``: why a file of this kind (not empty) is not one flowcore wrote, in words, or None where
+    flowcore wrote it, as the file itself says (a mark flowcore puts in each one it writes); a kind without it
+    replaces any file of its kind.
 
     >>> MCAP.name, MCAP.noun
     ('an MCAP recording', 'MCAP recording')
@@ -74,6 +80,7 @@ class Kind:
     streamed: bool
     suffix: str
     article: str = "a"
+    not_ours: Callable[[Path], str | None] | None = None
 
     @property
     def name(self) -> str:
@@ -81,13 +88,80 @@ class Kind:
         return f"{self.article} {self.noun}"
 
 
-MCAP = Kind("MCAP recording", b"\x89MCAP", True, ".mcap", "an")
-RRD = Kind("Rerun .rrd", b"RRF", True, ".rrd")
-PNG = Kind("PNG picture", b"\x89PNG\r\n\x1a\n", False, ".png")
-RECOVERED = Kind("MCAP recording", b"\x89MCAP", False, ".mcap", "an")  # flow recover: written at once, not streamed
-
 PARTIAL = ".partial"
 _HEADER_READ = 1 << 20  # the most of an MCAP file's header record read for its library
+RRD_MARK = "flowcore-"  # how the recording id of every .rrd flowcore writes begins
+PNG_SOFTWARE = "flowcore"  # how the PNG ``Software`` text (a keyword of the PNG standard) of flowcore's pictures begins
+
+
+def _mcap_not_ours(path: Path) -> str | None:
+    """An MCAP file whose header names another library than flowcore (an MCAP file cut inside its header says
+    nothing, and holds no message: it may be replaced)."""
+    writer = mcap_writer(path)
+    if writer is None or writer.startswith("flowcore"):
+        return None
+    return f"its header names {writer!r} as its writer: a ROS 2 bag, a Foxglove file"
+
+
+def _png_not_ours(path: Path) -> str | None:
+    software = png_software(path)
+    if software is not None and software.startswith(PNG_SOFTWARE):
+        return None
+    return f"its Software text is {software!r}" if software else "it has no Software text saying flowcore"
+
+
+def _rrd_not_ours(path: Path) -> str | None:
+    recording_id = rrd_recording_id_of(path)
+    if recording_id is not None and recording_id.startswith(RRD_MARK):
+        return None
+    if recording_id is None:
+        return "Rerun cannot read a recording in it"
+    return f"its recording id {recording_id!r} does not begin {RRD_MARK!r}, as every .rrd flowcore writes does since 2026-12-25"
+
+
+MCAP = Kind("MCAP recording", b"\x89MCAP", True, ".mcap", "an", _mcap_not_ours)
+RRD = Kind("Rerun .rrd", b"RRF", True, ".rrd", not_ours=_rrd_not_ours)
+PNG = Kind("PNG picture", b"\x89PNG\r\n\x1a\n", False, ".png", not_ours=_png_not_ours)
+RECOVERED = Kind("MCAP recording", b"\x89MCAP", False, ".mcap", "an", _mcap_not_ours)  # flow recover: written at once
+
+
+def png_software(path: Path) -> str | None:
+    """A PNG file's ``Software`` text (what wrote it, where its writer says); None where it has none, or is no
+    whole PNG."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path, formats=["PNG"]) as picture:
+            software = picture.info.get("Software")
+    except (UnidentifiedImageError, OSError, SyntaxError):  # a PNG cut short, or damaged
+        return None
+    return software if isinstance(software, str) else None
+
+
+def rrd_recording_id_of(path: Path) -> str | None:
+    """The recording id of an .rrd file's first recording, by Rerun's own reader (its footer, else a scan of a file
+    cut short); None where Rerun reads none."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    try:
+        with warnings.catch_warnings():  # a file without its footer (cut short) is read by a scan: no warning needed
+            warnings.simplefilter("ignore")
+            stores = RrdReader(path).recordings()
+    except (RuntimeError, OSError):
+        return None
+    return stores[0].recording_id if stores else None
+
+
+def rrd_recording_id() -> str:
+    """A new recording id for a Rerun stream that flowcore saves: unique (a run's views never merge with another's
+    in a viewer), and marked, so :func:`check` tells an .rrd flowcore wrote from one that a user's script wrote.
+
+    >>> rrd_recording_id().startswith(RRD_MARK), rrd_recording_id() != rrd_recording_id()
+    (True, True)
+    """
+    return RRD_MARK + uuid.uuid4().hex
 
 
 def partial_of(target) -> Path:
@@ -133,11 +207,10 @@ def check(target, kind: Kind, inputs: Mapping[str, object] | None = None, *, wha
                 f"{said}: exists and is not {kind.name} (flowcore writes over no file it did not "
                 f"make); give another path, or move that file away first"
             )
-        if kind.magic == MCAP.magic and (writer := mcap_writer(path)) is not None and not writer.startswith("flowcore"):
+        if kind.not_ours is not None and path.stat().st_size and (not_ours := kind.not_ours(path)):
             raise WriteRefused(
-                f"{said}: exists and is {kind.name} another program wrote (its header says {writer!r}: a ROS 2 bag, "
-                f"a Foxglove file; flowcore writes over no file it did not make); give another path, or move that "
-                f"file away first"
+                f"{said}: exists and is {kind.name} that flowcore did not write ({not_ours}; flowcore writes over no "
+                f"file it did not make); give another path, or move that file away first"
             )
     return path
 
@@ -214,6 +287,12 @@ def is_kind(path: Path, kind: Kind) -> bool:
     """Whether ``path`` holds what ``kind`` writes (by its first bytes), or nothing at all."""
     with open(path, "rb") as file:
         return _holds(file.read(len(kind.magic)), kind)
+
+
+def ours(path: Path, kind: Kind) -> bool:
+    """Whether ``path`` holds what ``kind`` writes, as flowcore wrote it (:attr:`Kind.not_ours`), or nothing at all:
+    a file a command that writes ``kind`` may replace."""
+    return is_kind(path, kind) and not (kind.not_ours and path.stat().st_size and kind.not_ours(path))
 
 
 def _holds(head: bytes, kind: Kind) -> bool:
@@ -324,17 +403,53 @@ class Output:
     def commit(self) -> Path:
         """The file is complete: rename it over the target (the lock is held until then) and close it. When its
         last bytes cannot be written (a full disk), it is abandoned and the error raised: the target stays as it
-        was."""
+        was. Where the temporary file was removed or moved away meanwhile (a cleanup's ``rm *.partial``), what it
+        holds is read back from the file still open here, written beside the target and renamed over it, and
+        :attr:`rescued` says so: nothing written is lost, and no file that took the partial's name is renamed."""
         try:
             if not self.file.closed:
                 self.file.flush()
             if self.path != self.target:
-                os.replace(self.path, self.target)
+                if self._still_named():
+                    os.replace(self.path, self.target)
+                else:
+                    self._rescue()
         except BaseException:
             self.abandon()
             raise
         self.file.close()
         return self.target
+
+    rescued: str | None = None
+    """What :meth:`commit` did where the temporary file was gone from its path, in words; None where it was there."""
+
+    def _still_named(self) -> bool:
+        """Whether the file written is still the one at :attr:`path`."""
+        try:
+            named, written = os.stat(self.path), os.fstat(self.file.fileno())
+        except FileNotFoundError:
+            return False
+        return (named.st_dev, named.st_ino) == (written.st_dev, written.st_ino)
+
+    def _rescue(self) -> None:
+        """Copy the file still open here, whose name went while it was written, over the target by a temporary
+        file beside it (never through the name it had: what is there now is not this file)."""
+        descriptor, name = tempfile.mkstemp(
+            dir=self.target.parent, prefix=f".{self.target.name}.", suffix=f".tmp{self.target.suffix}"
+        )
+        try:
+            os.fchmod(descriptor, mode_for(self.target))
+            with open(self.file.fileno(), "rb", closefd=False) as source, os.fdopen(descriptor, "wb") as copy:
+                source.seek(0)
+                shutil.copyfileobj(source, copy, 1 << 20)
+            os.replace(name, self.target)
+        except BaseException:
+            Path(name).unlink(missing_ok=True)
+            raise
+        self.rescued = (
+            f"{self.path} was removed or moved away while it was written; what it held is saved to {self.target} "
+            f"all the same"
+        )
 
     def abandon(self) -> None:
         """The write failed: the target stays as it was. A streamed recording's partial file stays (what it holds

@@ -11,7 +11,24 @@ from typing import Any
 from flowcore import files
 from flowcore.runtime.stats import table
 
-PARQUET = files.Kind("Parquet table", b"PAR1", False, ".parquet")
+MARK = (b"flowcore", b"sweep table")  # the key and value in the metadata of every table a sweep writes
+
+
+def _not_a_sweeps(path: Path) -> str | None:
+    """Why the Parquet file at ``path`` is not a table a sweep wrote (no :data:`MARK` in its metadata); None where
+    it is one."""
+    try:
+        import pyarrow.parquet as parquet
+    except ImportError:
+        return f"without pyarrow its metadata cannot be read to tell; {TABLE_NEEDS}"
+    try:
+        metadata = parquet.read_schema(path).metadata or {}
+    except Exception as error:  # pyarrow's ArrowInvalid and OSError: a damaged file
+        return f"pyarrow cannot read it ({error})"
+    return None if metadata.get(MARK[0]) == MARK[1] else "its metadata has no mark of a flowcore sweep"
+
+
+PARQUET = files.Kind("Parquet table", b"PAR1", False, ".parquet", not_ours=_not_a_sweeps)
 
 
 @dataclass
@@ -81,8 +98,13 @@ def write_table(rows: list[dict[str, Any]], target: Path) -> Path | None:
         }
         if frame[column].dtype == object and len(kinds) > 1:
             frame[column] = frame[column].map(repr)
+    import pyarrow as pa
+    import pyarrow.parquet as parquet
+
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), MARK[0]: MARK[1]})
     with files.Output(target, PARQUET) as out:
-        frame.to_parquet(out.file, index=False)
+        parquet.write_table(table, out.file)
     return target
 
 

@@ -16,7 +16,8 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from flowcore import messages
+from flowcore import files, messages
+from flowcore.errors import RecordingError
 from flowcore.recording import RecordingWriter
 from operators.physio.subject import SimulatedSubject, SmoothNoise
 from operators.swivel.human_arm import (
@@ -552,7 +553,15 @@ def main(argv=None) -> None:
     unknown = sorted(set(args.names) - set(GENERATORS))
     if unknown:
         parser.error(f"unknown recording {', '.join(unknown)}; known: {', '.join(GENERATORS)}")
-    for path in generate(args.out, args.names):
+    try:  # every target checked before the first is written (a YAML named teaching.mcap, --out naming a file)
+        for name in args.names:
+            files.check(args.out / f"{name}.mcap", files.MCAP, what="--out")
+        paths = generate(args.out, args.names)
+    except (files.WriteRefused, RecordingError) as error:
+        parser.error(str(error))
+    except OSError as error:
+        parser.error(f"--out {args.out}: cannot write the recordings there: {error.strerror}")
+    for path in paths:
         print(f"{path}  {path.stat().st_size / 1e6:.2f} MB")
 
 

@@ -322,3 +322,18 @@ def test_physio_imitation_error_grows_for_slower_motion(streams, task):
     rmse = np.sqrt(((subject - reference) ** 2).mean(axis=(1, 2)))
     by_speed = {speed: rmse[[t["speed"] == speed for t in starts]].mean() for speed in ("slow", "normal", "fast")}
     assert by_speed["slow"] > 1.3 * by_speed["normal"] > 1.3 * by_speed["fast"]
+
+
+def test_generate_refuses_a_file_it_did_not_make_before_writing_any(tmp_path, capsys):
+    """A YAML named teaching.mcap in --out ended the generator in a WriteRefused traceback after it had written the
+    recordings before it, and --out naming a file in a FileExistsError's: one line, nothing written."""
+    (tmp_path / "teaching.mcap").write_text("a: 1\n")
+    with pytest.raises(SystemExit) as refused:
+        generate.main(["--out", str(tmp_path), "swivel", "teaching"])
+    error = capsys.readouterr().err
+    assert refused.value.code == 2 and "Traceback" not in error
+    assert f"--out {tmp_path / 'teaching.mcap'}: exists and is not an MCAP recording" in error, error
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["teaching.mcap"]
+    with pytest.raises(SystemExit):
+        generate.main(["--out", str(tmp_path / "teaching.mcap"), "swivel"])
+    assert f"{tmp_path / 'teaching.mcap'} is a file, not a folder" in capsys.readouterr().err

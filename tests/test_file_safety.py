@@ -82,6 +82,19 @@ def recording(path: Path, count: int = 5) -> Path:
     return path
 
 
+def rrd_of(path: Path, recording_id: str | None = None) -> bytes:
+    """A small .rrd at ``path``, written by Rerun with ``recording_id`` (flowcore's mark by default: an earlier
+    .rrd of flowcore's), and its bytes."""
+    import rerun as rr
+
+    stream = rr.RecordingStream("earlier", recording_id=recording_id or files.rrd_recording_id())
+    stream.save(path)
+    stream.log("x", rr.Scalars(1.0))
+    stream.flush()
+    stream.disconnect()
+    return path.read_bytes()
+
+
 def unchanged(path: Path, before: bytes) -> bool:
     return path.is_file() and path.read_bytes() == before
 
@@ -103,7 +116,10 @@ def test_a_ros2_bag_is_not_replaced_by_a_recording_nor_a_recovered_file(tmp_path
     before = bag.read_bytes()
     source = recording(tmp_path / "x.mcap", count=10)
     for result in (flow("recover", source, bag), flow("run", pipeline_file(tmp_path, namespace), "--record", bag)):
-        assert result.returncode == 2 and "another program wrote (its header says 'rosbag2'" in result.stderr, result
+        assert (
+            result.returncode == 2
+            and "that flowcore did not write (its header names 'rosbag2' as its writer" in result.stderr
+        ), result
     assert unchanged(bag, before) and recording(tmp_path / "x.mcap", count=3)  # a flowcore recording still is
 
 
@@ -191,7 +207,10 @@ def test_a_record_or_rerun_section_naming_the_pipeline_itself_is_refused(tmp_pat
         ("notes.txt", "exists and is not an MCAP recording"),
         ("folder", "is a folder; name the file to write in it"),
         ("dangling.mcap", "is a link to {tmp_path}/gone/x.mcap, which does not exist"),
-        ("bag.mcap", "exists and is an MCAP recording another program wrote (its header says 'rosbag2'"),
+        (
+            "bag.mcap",
+            "exists and is an MCAP recording that flowcore did not write (its header names 'rosbag2' as its writer",
+        ),
     ],
     ids=[
         "the pipeline itself",
@@ -324,7 +343,7 @@ def test_an_earlier_recording_is_replaced_as_said_at_the_start(tmp_path, namespa
 def test_an_earlier_rrd_is_replaced_as_said_at_the_start(tmp_path, namespace, command):
     """flow view -o and flow run --rerun save name the .rrd they replace by its kind's noun."""
     rrd = tmp_path / "views.rrd"
-    rrd.write_bytes(b"RRF2 an earlier one")
+    earlier = rrd_of(rrd)
     if command == "view":
         result = flow("view", recording(tmp_path / "x.mcap"), "-o", rrd)
     else:
@@ -332,7 +351,102 @@ def test_an_earlier_rrd_is_replaced_as_said_at_the_start(tmp_path, namespace, co
     assert result.returncode == 0, result.stderr
     said = "; it replaces the earlier Rerun .rrd there once complete"
     assert f"{rrd}{')' * (command == 'run')}{said}" in result.stderr, result.stderr
-    assert rrd.read_bytes() != b"RRF2 an earlier one"
+    assert rrd.read_bytes() != earlier
+
+
+@pytest.mark.parametrize("command", ["view", "run"])
+def test_an_rrd_another_program_wrote_is_never_replaced(tmp_path, namespace, command):
+    """flow view -o and a run's views replaced any .rrd, a user's own script's among them (an .rrd carries no
+    writer's name): flowcore's carry a recording id of its own, and an .rrd without one is refused, kept as it was."""
+    rrd = tmp_path / "views.rrd"
+    theirs = rrd_of(rrd, recording_id="my-experiment-3")
+    if command == "view":
+        result = flow("view", recording(tmp_path / "x.mcap"), "-o", rrd)
+    else:
+        result = flow("run", pipeline_file(tmp_path, namespace, count=5), "--rerun", "save", rrd)
+    assert result.returncode == 2 and one_line(result.stderr), result.stderr
+    assert (
+        f"{rrd}: exists and is a Rerun .rrd that flowcore did not write (its recording id 'my-experiment-3' does not "
+        f"begin 'flowcore-'" in result.stderr
+    ), result.stderr
+    assert unchanged(rrd, theirs)
+
+
+@pytest.mark.parametrize("software", [None, "GIMP 2.10"], ids=["no Software text", "another program's"])
+def test_a_png_another_program_wrote_is_never_replaced_by_a_screenshot(tmp_path, software):
+    """A screenshot replaced any PNG (a figure of the user's paper at the path given): flowcore's pictures say
+    flowcore in their Software text, and a PNG that does not is refused before the viewer starts."""
+    from PIL import Image, PngImagePlugin
+
+    text = PngImagePlugin.PngInfo()
+    if software:
+        text.add_text("Software", software)
+    figure = tmp_path / "figure.png"
+    Image.new("RGB", (4, 4)).save(figure, pnginfo=text)
+    before = figure.read_bytes()
+    rrd_of(tmp_path / "x.rrd")
+    result = flow("view", tmp_path / "x.rrd", "--screenshot", figure, timeout=30)
+    said = f"its Software text is {software!r}" if software else "it has no Software text saying flowcore"
+    assert result.returncode == 2 and one_line(result.stderr), result.stderr
+    assert f"{figure}: exists and is a PNG picture that flowcore did not write ({said}" in result.stderr
+    assert unchanged(figure, before)
+
+
+def test_a_picture_flowcore_wrote_may_be_replaced(tmp_path):
+    """The mark a screenshot puts on its picture is the one the check reads: a second screenshot to the same path
+    replaces the first."""
+    from PIL import Image
+
+    from flowcore.viewer.screenshot import _marked
+
+    plain, picture = tmp_path / "plain.png", tmp_path / "shot.png"
+    Image.new("RGB", (4, 4)).save(plain)
+    picture.write_bytes(_marked(plain.read_bytes()))
+    assert files.check(picture, files.PNG) == picture
+    assert Image.open(picture).tobytes() == Image.open(plain).tobytes()  # the same picture, only marked
+    with pytest.raises(files.WriteRefused, match="no Software text"):
+        files.check(plain, files.PNG)
+
+
+@pytest.mark.parametrize("gone", ["removed", "moved, another file in its place"])
+def test_a_recording_whose_partial_file_went_while_it_was_written_is_saved_all_the_same(tmp_path, gone):
+    """A cleanup's `rm *.partial` while a recorder wrote: its end failed with a FileNotFoundError after saying it had
+    recorded every sample to the target, which did not exist. What it wrote is read back from the file still open
+    and saved to the target; a file that took the partial's name is not renamed over it."""
+    target = tmp_path / "run.mcap"
+    writer = RecordingWriter(target)
+    for index in range(100):
+        writer.write("lab/x", "Scalar", b'{"value": %d}' % index, index)
+    if gone == "removed":
+        partial_of(target).unlink()
+    else:
+        partial_of(target).rename(tmp_path / "elsewhere.mcap")
+        partial_of(target).write_text("my notes\n")
+    writer.close()
+    assert [message.payload for message in read(target)] == [b'{"value": %d}' % index for index in range(100)]
+    assert (
+        writer.rescued == f"{partial_of(target)} was removed or moved away while it was written; what it held is "
+        f"saved to {target} all the same"
+    )
+    left = sorted(path.name for path in tmp_path.iterdir())
+    if gone == "removed":
+        assert left == ["run.mcap"]
+    else:
+        assert left == ["elsewhere.mcap", "run.mcap", "run.mcap.partial"]
+        assert partial_of(target).read_text() == "my notes\n"
+
+
+def test_a_recording_written_in_a_with_block_that_raises_leaves_the_earlier_one_whole(tmp_path):
+    """`with RecordingWriter(path)` renamed what was written over the earlier recording whatever ended the block: a
+    Ctrl-C in `python -m recordings.generate` replaced a shipped recording with a third of it, which read as whole.
+    Ended by an exception, it keeps what it wrote at PATH.partial and the earlier recording as it was."""
+    target = recording(tmp_path / "run.mcap", count=50)
+    before = target.read_bytes()
+    with pytest.raises(KeyboardInterrupt):
+        with RecordingWriter(target) as writer:
+            writer.write("lab/x", "Scalar", b'{"value": 1}', 1)
+            raise KeyboardInterrupt
+    assert unchanged(target, before) and partial_of(target).stat().st_size > 0
 
 
 # --- folders --------------------------------------------------------------------------------------------------
@@ -478,7 +592,7 @@ def test_a_runs_rrd_that_meets_a_full_disk_says_why_and_leaves_the_earlier_one_w
     Rerun's file writer, failing, sometimes leaves its flush waiting for ever: then the views' process is killed
     after 30 s, and that is said."""
     rrd = tmp_path / "views.rrd"
-    rrd.write_bytes(b"RRF2 earlier views")
+    earlier = rrd_of(rrd)
     pipe = pipeline_file(tmp_path, namespace, count=100_000)
     result = flow("run", pipe, "--rerun", "save", rrd, timeout=120, preexec_fn=no_bigger_files_than(500_000))
     assert result.returncode == 1, result.stderr
@@ -489,7 +603,7 @@ def test_a_runs_rrd_that_meets_a_full_disk_says_why_and_leaves_the_earlier_one_w
         f"before the failure is in {rrd}.partial",
         f"rerun: views of 1 key (save {rrd}): the views' process did not finish within 30.0 s and was killed",
     ), said
-    assert rrd.read_bytes() == b"RRF2 earlier views" and partial_of(rrd).stat().st_size == 500_000
+    assert rrd.read_bytes() == earlier and partial_of(rrd).stat().st_size == 500_000
 
 
 @pytest.mark.parametrize("leftover", ["link", "hard link", "file"])
@@ -542,7 +656,7 @@ def test_a_run_that_stops_before_its_sources_go_keeps_the_earlier_recording_and_
     their paths stays as it was (the stop closed the session, and the taps, their subscriptions ended, replaced
     them by empty files)."""
     mcap, rrd = recording(tmp_path / "run.mcap"), tmp_path / "run.rrd"
-    rrd.write_bytes(b"RRF2 earlier views")
+    earlier = rrd_of(rrd)
     before = mcap.read_bytes()
     second = "{name: broken, type: test_fails_in_setup, outputs: {out: y}}"
     if stop.startswith("Ctrl-C"):
@@ -566,7 +680,7 @@ operators:
     code = run_within(runtime, 60, "the run did not end")
     assert code == (130 if stop.startswith("Ctrl-C") else 1), lines
     assert "nothing recorded, the run did not start" in runtime.summary(), runtime.summary()
-    assert unchanged(mcap, before) and rrd.read_bytes() == b"RRF2 earlier views"
+    assert unchanged(mcap, before) and rrd.read_bytes() == earlier
     assert sorted(path.name for path in tmp_path.iterdir()) == ["p.yaml", "run.mcap", "run.rrd"]
 
 
@@ -643,11 +757,11 @@ def test_an_rrd_that_fails_at_its_last_write_leaves_the_earlier_one_whole(tmp_pa
     """Rerun writes the .rrd on a thread of its own, and says that it failed (a full disk) only at the last flush:
     flow view renamed the .rrd cut short over the earlier one all the same, and ended in a traceback."""
     rrd = tmp_path / "views.rrd"
-    rrd.write_bytes(b"RRF2 earlier views")
+    earlier = rrd_of(rrd)
     source = recording(tmp_path / "x.mcap", count=200_000)
     result = flow("view", source, "-o", rrd, timeout=120, preexec_fn=no_bigger_files_than(500_000))
     assert result.returncode == 2 and f"{rrd}: the .rrd could not be written whole" in result.stderr, result.stderr
-    assert "Traceback" not in result.stderr and rrd.read_bytes() == b"RRF2 earlier views"
+    assert "Traceback" not in result.stderr and rrd.read_bytes() == earlier
     assert "nothing is left of it" in result.stderr and not partial_of(rrd).exists()  # the recording holds it all
 
 
@@ -661,7 +775,7 @@ def test_flow_view_stopped_by_ctrl_c_says_so_and_leaves_the_earlier_rrd_alone(tm
     that the recording it came from holds whole; it says it stopped, exits 130, and leaves the folder as it was.
     SIGTERM (timeout, a CI's cancel) and SIGHUP killed it, the partial left behind: they stop it as Ctrl-C does."""
     rrd = tmp_path / "views.rrd"
-    rrd.write_bytes(b"RRF2 earlier views")
+    earlier = rrd_of(rrd)
     source = recording(tmp_path / "x.mcap", count=1_500_000)
     view = start("view", source, "-o", rrd)
     try:
@@ -671,7 +785,7 @@ def test_flow_view_stopped_by_ctrl_c_says_so_and_leaves_the_earlier_rrd_alone(tm
     finally:
         view.kill()
     assert view.returncode == 128 + signum and err.splitlines()[-1] == f"flow view: stopped by {said}", err
-    assert rrd.read_bytes() == b"RRF2 earlier views" and sorted(path.name for path in tmp_path.iterdir()) == [
+    assert rrd.read_bytes() == earlier and sorted(path.name for path in tmp_path.iterdir()) == [
         "views.rrd",
         "x.mcap",
     ]

@@ -22,8 +22,9 @@ from pydantic import ValidationError
 from rerun.chunk import RrdReader
 from test_cli import flow
 
+import flowcore
 from conftest import load_text, unavailable
-from flowcore import cli, messages
+from flowcore import cli, files, messages
 from flowcore.recording import RecordingError, RecordingWriter, read
 from flowcore.runtime import Runtime
 from flowcore.viewer import BlueprintError, Mapper, RerunConfig, RerunError, RerunSink, RobotError, ScreenshotError
@@ -781,6 +782,7 @@ def test_screenshot_shows_the_end_of_the_recording(tmp_path):
     png = screenshot(view(tmp_path / "camera.mcap").rrd, tmp_path / "camera.png", width=800, height=600)
     grey = np.asarray(Image.open(png).convert("L"))
     assert (grey > 240).mean() > 0.3, (grey > 240).mean()  # the white picture fills much of the window
+    assert files.png_software(png) == f"flowcore {flowcore.__version__}"  # replaced by a later screenshot
 
 
 def test_screenshot_without_vulkan_says_what_to_install(lab, tmp_path, monkeypatch):

@@ -218,7 +218,10 @@ class Recorder:
 
     def report(self) -> str:
         """What was recorded, lost and refused, for the end of a run."""
-        lines = [report_of(self.path, self._tracks.values(), self.failure, self._open), *self._streams.lines()]
+        lines = [
+            report_of(self.path, self._tracks.values(), self.failure, self._open, self._writer.rescued),
+            *self._streams.lines(),
+        ]
         return "\n".join(lines)
 
 

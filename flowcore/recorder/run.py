@@ -127,7 +127,7 @@ def main() -> None:
             failure = failure or f"{type(error).__name__}: {error}"
     say(
         {
-            "report": report_of(path, tracks, failure, unended),
+            "report": report_of(path, tracks, failure, unended, writer.rescued),
             "failure": failure,
             "lost": sum(track.lost for track in tracks),
         }

@@ -53,9 +53,12 @@ def open_writer(target: str | Path, **options) -> RecordingWriter:
         raise RecordingError(f"{path}: cannot write the recording: {error.strerror}") from None
 
 
-def report_of(path: Path, tracks: Iterable[Track], failure: str | None, unended: set[str]) -> str:
+def report_of(
+    path: Path, tracks: Iterable[Track], failure: str | None, unended: set[str], rescued: str | None = None
+) -> str:
     """A recorder's report: what it recorded on how many keys, lost and refused; why it stopped early, and then
-    where what it recorded is kept and how to save it."""
+    where what it recorded is kept and how to save it; ``rescued``: how the file was saved though its partial file
+    went meanwhile (:attr:`~flowcore.recording.RecordingWriter.rescued`)."""
     tracks = list(tracks)
     recorded, keys = sum(track.recorded for track in tracks), sum(1 for track in tracks if track.recorded)
     lines = [
@@ -76,4 +79,6 @@ def report_of(path: Path, tracks: Iterable[Track], failure: str | None, unended:
             )
     elif unended:
         lines.append(f"recorder: stopped before the end of stream of {', '.join(sorted(unended))}")
+    if rescued:
+        lines.append(f"recorder: {rescued}")
     return "\n".join(lines)

@@ -129,6 +129,12 @@ class RecordingWriter:
             else:
                 self._output.abandon()
 
+    @property
+    def rescued(self) -> str | None:
+        """Where the file being written was removed or moved away before :meth:`close` saved it all the same
+        (:attr:`flowcore.files.Output.rescued`), what happened, in words; else None."""
+        return self._output.rescued
+
     def discard(self) -> None:
         """Keep nothing (the run it recorded never started): the file is removed unfinished, ``path`` stays as it
         was; calling it after :meth:`close` does nothing."""
@@ -158,8 +164,10 @@ class RecordingWriter:
     def __enter__(self) -> RecordingWriter:
         return self
 
-    def __exit__(self, *exc_info) -> None:
-        self.close()
+    def __exit__(self, kind, error, traceback) -> None:
+        """Close the file: complete where the block ended normally; where it raised (Ctrl-C among them), the
+        recording written so far stays at ``PATH.partial`` and ``path`` as it was."""
+        self.close(complete=error is None)
 
 
 def _media_type(name: str) -> str:

@@ -16,6 +16,7 @@ state), it shows the end of the recording, and so does the picture.
 from __future__ import annotations
 
 import glob
+import io
 import itertools
 import os
 import shutil
@@ -27,6 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import flowcore
 from flowcore import files
 
 INSTALL_HINT = (
@@ -160,9 +162,22 @@ def _settled_picture(client, folder: Path, png_path: Path, deadline: float, same
         same = same + 1 if picture == last else 1
         last = picture
         if same >= same_in_a_row:
-            png_path.write_bytes(picture)
+            png_path.write_bytes(_marked(picture))
             return
         time.sleep(0.5)
+
+
+def _marked(picture: bytes) -> bytes:
+    """``picture``, a PNG, with the ``Software`` text that tells a picture flowcore wrote (:func:`flowcore.files.check`
+    replaces no other PNG)."""
+    from PIL import Image, PngImagePlugin
+
+    text = PngImagePlugin.PngInfo()
+    text.add_text("Software", f"{files.PNG_SOFTWARE} {flowcore.__version__}")
+    marked = io.BytesIO()
+    with Image.open(io.BytesIO(picture), formats=["PNG"]) as image:
+        image.save(marked, format="PNG", pnginfo=text)
+    return marked.getvalue()
 
 
 def _free_port() -> int:

@@ -75,18 +75,19 @@ STOPPING = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # what a command stop
 
 
 def _recording_stream(name: str) -> rr.RecordingStream:
-    """``rr.RecordingStream(name)``, a stop (Ctrl-C, or a SIGTERM or SIGHUP that the command handles) that comes
+    """``rr.RecordingStream(name)`` with a recording id of flowcore's (:func:`flowcore.files.rrd_recording_id`), a stop (Ctrl-C, or a SIGTERM or SIGHUP that the command handles) that comes
     while it is made handled once it is whole: one raised inside its constructor leaves a half-made stream whose
     finaliser prints a traceback as the process exits."""
+    recording_id = files.rrd_recording_id()  # marked: an .rrd saved is then one flowcore may replace
     if threading.current_thread() is not threading.main_thread():
-        return rr.RecordingStream(name)
+        return rr.RecordingStream(name, recording_id=recording_id)
     held = {signum: signal.getsignal(signum) for signum in STOPPING}
     handled = {signum: handler for signum, handler in held.items() if callable(handler)}
     came: list[int] = []
     for signum in handled:
         signal.signal(signum, lambda received, frame: came.append(received))
     try:
-        stream = rr.RecordingStream(name)
+        stream = rr.RecordingStream(name, recording_id=recording_id)
     finally:
         for signum, handler in handled.items():
             signal.signal(signum, handler)
