@@ -6,11 +6,23 @@ recordings from Python, :func:`run`, :class:`Recording` and :func:`sweep` (:mod:
 :mod:`flowcore.sweeps`), loaded when first used.
 """
 
+from flowcore.errors import InputError
 from flowcore.messages import InvalidPayload, MessageType
 from flowcore.operator import Field, Operator, Params
 from flowcore.wire import Sample
 
-__all__ = ["Field", "InvalidPayload", "MessageType", "Operator", "Params", "Recording", "Sample", "run", "sweep"]
+__all__ = [
+    "Field",
+    "InputError",
+    "InvalidPayload",
+    "MessageType",
+    "Operator",
+    "Params",
+    "Recording",
+    "Sample",
+    "run",
+    "sweep",
+]
 __version__ = "0.1.0"
 
 

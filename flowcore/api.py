@@ -261,17 +261,29 @@ class OperatorSummary:
 
     FIGURES = {"in": "received", "out": "emitted", "mean us": "mean_us", "p99 us": "p99_us"}  # the table's names
 
+    STANDARD = ("received", "emitted", "dropped", "invalid", "errors", "mean_us", "p99_us")  # every operator's
+    NAMES = ("in", "out", "dropped", "invalid", "errors", "mean_us", "p99_us")  # the same, as a figure is named
+
     def figure(self, name: str) -> float:
-        """A figure by the summary's column name (``in``, ``out``, ``dropped``, ...) or a counter's name."""
+        """A figure by the summary's column name (``in``, ``out``, ``dropped``, ...) or a counter's name (one its
+        operator declares in ``counts`` and never counted is 0)."""
         attribute = self.FIGURES.get(name, name)
-        if attribute in ("received", "emitted", "dropped", "invalid", "errors", "mean_us", "p99_us"):
+        if attribute in self.STANDARD:
             return getattr(self, attribute)
         if name in self.counters:
             return self.counters[name]
-        known = ["in", "out", "dropped", "invalid", "errors", "mean_us", "p99_us", *sorted(self.counters)]
+        raise KeyError(self.no_figure(self.name, name, self.counters))
+
+    @classmethod
+    def no_figure(cls, operator: str, name: str, counters) -> str | None:
+        """What is wrong with ``name`` as a figure of ``operator``, whose counters are ``counters`` (names), in words;
+        None where it is one."""
+        if cls.FIGURES.get(name, name) in cls.STANDARD or name in counters:
+            return None
+        known = [*cls.NAMES, *sorted(counters)]
         close = difflib.get_close_matches(name, known, 1)
-        raise KeyError(
-            f"operator '{self.name}' has no figure '{name}'"
+        return (
+            f"operator '{operator}' has no figure '{name}'"
             + (f"; did you mean '{close[0]}'?" if close else "")
             + f" its figures: {', '.join(known)}"
         )
@@ -403,7 +415,7 @@ def _operators(runtime) -> dict[str, OperatorSummary]:
             runner.stats.errors,
             runner.stats.mean_us(),
             runner.stats.p99_us(),
-            dict(runner.operator.counters),
+            {**dict.fromkeys(runner.operator.counts, 0), **runner.operator.counters},  # a declared count not made: 0
         )
         for runner in runtime.runners
     }

@@ -1,12 +1,20 @@
 """Errors that more than one layer names, apart from the code that raises them.
 
-:class:`RecordingError`: the runtime tells a recording it cannot read (bad input, not a bug) from an operator's
-fault without importing the MCAP stack of :mod:`flowcore.recording`, which raises it and from which it is imported.
+:class:`InputError`, and :class:`RecordingError` among them: the runtime tells an operator's bad input (a recording
+it cannot read, a weights file of another model: not a bug) from its fault without importing the MCAP stack of
+:mod:`flowcore.recording`, which raises RecordingError and from which it is imported.
 :func:`view_errors`: what the Rerun views raise where they cannot be shown, for the CLI and :func:`flowcore.run`
 alike. :func:`errors_read_as_from`: a package's errors read, in tracebacks, as where they are imported from."""
 
 
-class RecordingError(ValueError):
+class InputError(ValueError):
+    """A file or value an operator was given that it cannot use (bad input, not a bug): a run's fault says it by
+    its message alone, which names the file or parameter and what to give instead, with no traceback. Raise it from
+    ``setup`` (or a source's ``run``) where what the pipeline gives is wrong in a way its parameters' checks could
+    not see before the run (a weights file of another model)."""
+
+
+class RecordingError(InputError):
     """A recording that cannot be read: missing, not MCAP, or holding channels flowcore cannot decode."""
 
 

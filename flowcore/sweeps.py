@@ -28,6 +28,7 @@ files at the same paths (the working directory is each run's).
 
 from __future__ import annotations
 
+import difflib
 import fcntl
 import importlib
 import itertools
@@ -186,7 +187,7 @@ def check(
     said = dict(said or {})
     problems: list[Problem] = []
     try:
-        operators = [node.name for node in api.load(pipeline, replaced=REPLACED).nodes]
+        nodes = {node.name: node for node in api.load(pipeline, replaced=REPLACED).nodes}
     except PipelineError as error:
         raise SweepError(error.problems) from None
     for run in runs or [{}]:
@@ -215,21 +216,34 @@ def check(
                 metric_function(source)
             except (ImportError, AttributeError, TypeError, ValueError) as error:
                 problems.append(Problem(file, line, f"metric '{name}': {error}"))
-        elif source.partition(".")[0] not in operators:
+        elif (operator := source.partition(".")[0]) not in nodes:
             problems.append(
                 Problem(
                     file,
                     line,
                     f"metric '{name}': '{source}' names no operator of the pipeline; "
-                    f"write OPERATOR.FIGURE (its operators: {', '.join(operators)}) or "
+                    f"write OPERATOR.FIGURE (its operators: {', '.join(nodes)}) or "
                     f"module:function",
                 )
             )
+        elif wrong := _no_figure(nodes[operator], source.partition(".")[2]):
+            problems.append(Problem(file, line, f"metric '{name}': {wrong}"))
     if problems:
         raise SweepError(problems)
     return Sweep(
         str(pipeline), [dict(run) for run in runs or [{}]], dict(common or {}), dict(metrics or {}), Path(output)
     )
+
+
+def _no_figure(node, figure: str) -> str | None:
+    """What is wrong with ``figure`` as a summary figure of ``node``'s operator, known before it runs: one that
+    declares its counts has no figure besides them and every operator's; one that declares none may count any name,
+    so only a name a letter or two from one of every operator's (``inn``) is taken for a slip."""
+    counts = node.cls.counts
+    wrong = api.OperatorSummary.no_figure(node.name, figure, counts)
+    if wrong is None or counts or difflib.get_close_matches(figure, api.OperatorSummary.NAMES, 1, 0.6):
+        return wrong
+    return None
 
 
 def metric_function(source: str) -> Callable:
@@ -315,9 +329,33 @@ def sweep(
     """Run ``pipeline`` once for each of :func:`runs_of` ``(grid, runs)``, with ``overrides`` in every run, on Ray
     (this machine's unless ``address``), and collect ``metrics`` (column -> ``OPERATOR.FIGURE`` or
     ``module:function``) into a table: :class:`SweepResult`, also written to ``output/results.parquet``.
-    Raises :class:`SweepError` before anything starts when an override or a metric is wrong."""
+    Raises :class:`SweepError` before anything starts when an argument, an override or a metric is wrong."""
+    arguments = {"grid": grid, "runs": runs, "overrides": overrides, "metrics": metrics}
+    try:  # the sweep file's own model: a grid of one value, not a list of them, named as a file's would be
+        SweepSpec.model_validate(
+            {"pipeline": str(pipeline), "output": str(output)}
+            | {SECTION_OF.get(name, name): value for name, value in arguments.items() if value is not None}
+        )
+    except ValidationError as error:
+        raise SweepError(
+            [
+                Problem(
+                    "flowcore.sweep",
+                    None,
+                    pipelines.describe_error(
+                        {**e, "loc": (ARGUMENT_OF.get(e["loc"][0], e["loc"][0]), *e["loc"][1:])},
+                        pipelines.fields_at(SweepSpec, e["loc"]),
+                    ),
+                )
+                for e in error.errors()
+            ]
+        ) from None
     checked = check(pipeline, runs_of(grid, runs), overrides, metrics, output)
     return execute(checked, address=address, progress=progress)
+
+
+SECTION_OF = {"overrides": "set"}  # flowcore.sweep's argument -> the sweep file's section of the same
+ARGUMENT_OF = {section: argument for argument, section in SECTION_OF.items()}
 
 
 def _first_line(error: BaseException) -> str:
@@ -409,7 +447,7 @@ def _runs_made(runs: Path) -> int:
                 made.name != "recording.mcap"
                 or made.is_symlink()
                 or not made.is_file()
-                or not files.is_kind(made, files.MCAP)
+                or not files.ours(made, files.MCAP)
             ):
                 raise files.WriteRefused(f"{made}: {_NOT_RUNS}")
     return count

@@ -11,7 +11,8 @@ import orjson
 import pytest
 
 import flowcore
-from flowcore import cli
+from conftest import load_text
+from flowcore import Operator, cli, registry
 from flowcore.pipeline import PipelineError
 from flowcore.recording import RecordingWriter
 
@@ -94,6 +95,38 @@ def test_overrides_set_the_run_and_flow_run_set_is_the_same_run(tmp_path, namesp
     )
     assert code == 0
     np.testing.assert_array_equal(flowcore.Recording(theirs)[f"{namespace}/doubled"].values, doubled.values)
+
+
+class CountsRefusals(Operator):
+    inputs = {"in": "Scalar"}
+    counts = {"seen": "samples taken", "refused": "samples that were not finite"}
+
+    def on_sample(self, port, sample) -> None:
+        if np.isfinite(sample.data["value"]):
+            self.count("seen")
+        else:
+            self.count("refused")
+
+
+registry.register("test_counts_refusals", CountsRefusals)
+
+
+def test_a_count_its_operator_declares_and_never_made_is_a_figure_of_zero(tmp_path, namespace):
+    """A run's figure of a declared count that nothing made raised KeyError: a sweep's metric on it failed every
+    run in which it stayed 0. A name not declared is still refused, with the names there are."""
+    pipe = load_text(
+        tmp_path,
+        f"""name: counting
+namespace: {namespace}
+operators:
+  - {{name: source, type: generator, params: {{message: Scalar, count: 5}}, outputs: {{out: x}}}}
+  - {{name: check, type: test_counts_refusals, inputs: {{in: x}}}}
+""",
+    )
+    result = flowcore.run(pipe, log=quiet)
+    assert result.ok and result.figure("check.seen") == 5 and result.figure("check.refused") == 0
+    with pytest.raises(KeyError, match="operator 'check' has no figure 'refusd'; did you mean 'refused'?"):
+        result.figure("check.refusd")
 
 
 def test_the_recording_keeps_the_pipeline_as_it_ran(tmp_path, namespace):

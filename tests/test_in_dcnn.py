@@ -2,6 +2,7 @@
 
 import dataclasses
 import inspect
+import re
 import shutil
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 import torch
 from pydantic import ValidationError
 
+from flowcore import InputError
 from flowcore.files import WriteRefused
 from flowcore.testing import OperatorHarness
 from operators.swivel.in_dcnn import (
@@ -139,6 +141,41 @@ def test_saved_weights_load_back(tmp_path):
         NoUpdateCNN(expansion="training").load(tmp_path / "a.pt")
 
 
+def test_a_weights_file_that_is_not_this_models_is_refused_naming_it(tmp_path):
+    """A wrong weights path went unchecked until the run, which ended in torch's traceback, advising to load the
+    file with weights_only=False (running any code in it); another model's weights in a bare KeyError. The
+    parameter is checked with the pipeline, and another model's state is an InputError naming the file."""
+    notes = tmp_path / "notes.pt"
+    notes.write_text("mine")
+    for given, said in [
+        (notes, "not a model saved by INDCNN.save (not torch.save's archive)"),
+        (tmp_path / "none.pt", "no such file; give a model saved by INDCNN.save"),
+        (tmp_path, "is a folder; give a model saved by INDCNN.save"),
+    ]:
+        with pytest.raises(ValidationError, match=re.escape(f"{given}: {said}")):
+            INDCNNParams(weights=str(given))
+    other = tmp_path / "other.pt"
+    torch.save({"w": torch.zeros(2)}, other)
+    assert INDCNNParams(weights=str(other)).weights == str(other)  # weights of torch's: read once it runs
+    with pytest.raises(InputError, match=re.escape(f"{other}: not a model saved by INDCNN.save (it has no expansion")):
+        NoUpdateCNN().load(other)
+
+
+@pytest.mark.parametrize(
+    "recording, said",
+    [("nowhere.mcap", "nowhere.mcap: no such recording"), ("teaching.mcap", "teaching.mcap: no channel matches")],
+    ids=["missing", "not-a-swivel-recording"],
+)
+def test_training_on_a_recording_it_cannot_use_is_a_one_line_error(tmp_path, capsys, recording, said):
+    """A missing recording, or one of another system, ended `train` in a RecordingError's traceback."""
+    given = WEIGHTS.parents[3] / "recordings" / recording
+    with pytest.raises(SystemExit) as refused:
+        train_or_evaluate(["train", str(given), str(tmp_path / "w.pt")])
+    error = capsys.readouterr().err
+    assert refused.value.code == 2 and said in error and "Traceback" not in error, error
+    assert list(tmp_path.iterdir()) == []
+
+
 def _run(**params):
     op = OperatorHarness(INDCNNOperator, **params)
     for i, (pose, angle) in enumerate(zip(X, Y + 0.4 * (np.arange(len(Y)) >= 250))):
@@ -186,7 +223,7 @@ def test_operator_starts_from_the_shipped_weights():
         (dict(trigger="cusum"), "trigger"),
         (dict(takeover="soon"), "takeover"),
         (dict(train_samples=1), "train_samples"),
-        (dict(weights="w.pt", train_samples=100), "weights or train_samples"),
+        (dict(weights=str(WEIGHTS), train_samples=100), "weights or train_samples"),
         (dict(update="later"), "update"),
         (dict(min_samples=50, max_samples=20), "max_samples"),
         (dict(subset_dropout=(0.5, 2, 0.1)), "subset_dropout"),
@@ -343,6 +380,25 @@ def test_training_writes_over_neither_its_recording_nor_a_file_it_did_not_make_a
     INDCNN().load(tmp_path / "earlier.pt")
     assert recording.read_bytes() == b"\x89MCAP0\r\n a recording" and mine.read_text() == "mine"
     assert sorted(path.name for path in tmp_path.iterdir()) == ["earlier.pt", "notes.pt", "swivel.mcap"]
+
+
+def test_training_refuses_a_models_weights_another_program_saved(tmp_path, capsys):
+    """Any torch.save archive at the weights path was taken for earlier weights and replaced: `train rec.mcap
+    my_pretrained.pt` wrote over a user's own model. Weights flowcore saves carry its mark; others are refused
+    before the training, kept as they were."""
+    theirs = tmp_path / "my_pretrained.pt"
+    torch.save({"encoder": torch.ones(3)}, theirs)
+    before = theirs.read_bytes()
+    with pytest.raises(SystemExit) as refused:
+        train_or_evaluate(["train", str(WEIGHTS.parents[3] / "recordings" / "swivel.mcap"), str(theirs)])
+    error = capsys.readouterr().err
+    assert refused.value.code == 2 and "that flowcore did not write (its state has no 'written_by'" in error, error
+    assert theirs.read_bytes() == before
+    shipped = tmp_path / "shipped.pt"
+    shutil.copy(WEIGHTS, shipped)  # flowcore's own: replaced
+    model = NoUpdateCNN()
+    model.load(WEIGHTS)
+    model.save(shipped)
 
 
 def test_the_documented_train_command_makes_the_shipped_weights_again(tmp_path):

@@ -4,6 +4,7 @@ shipped weights, and the rnn_reference operator's cycles and refusals."""
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -123,6 +124,15 @@ def test_training_is_seeded_the_same_seed_gives_the_same_bytes(hammer, tmp_path)
         (
             lambda: RNNReferenceParams(centres=HAMMER_CENTRES, weights="/missing.pt"),
             "weights\n.*/missing.pt: no such file; .* leave weights out for the shipped weights",
+        ),
+        (
+            lambda: RNNReferenceParams(centres=HAMMER_CENTRES, weights=__file__),
+            "weights\n.*test_physio_rnn_reference.py: not a model saved by RNNReference.save \\(not torch.save's "
+            "archive\\), or leave weights out",
+        ),
+        (
+            lambda: RNNReference.load(Path(__file__).parents[1] / "operators/swivel/weights/in_dcnn.pt"),
+            "in_dcnn.pt: not a model saved by RNNReference.save \\(it has no settings, feature_mean, feature_std",
         ),
         (lambda: RNNReferenceParams(centres=HAMMER_CENTRES, initial_features=[1.0] * 5), "not a whole number of rows"),
         (lambda: _operator(initial_features=[1.0, 1.0, -1.0, 0.1] * 4), "speed factors > 0"),

@@ -125,6 +125,29 @@ def test_a_bad_sweep_is_refused_with_file_and_line_before_anything_starts(tmp_pa
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize(
+    "arguments, said",
+    [
+        ({"grid": {"gain.gain": 2.0}}, "flowcore.sweep: 'grid.gain.gain': Input should be a valid list (got 2.0)"),
+        ({"runs": {"gain.gain": 2}}, "flowcore.sweep: 'runs': Input should be a valid list"),
+        ({"metrics": {"x": 3}}, "flowcore.sweep: 'metrics.x': Input should be a valid string (got 3)"),
+        ({"overrides": [1]}, "flowcore.sweep: 'overrides': Input should be a valid dictionary"),
+        (
+            {"metrics": {"x": "sink.inn"}},
+            "flowcore.sweep: metric 'x': operator 'sink' has no figure 'inn'; did you mean 'in'?",
+        ),
+    ],
+    ids=["grid-of-one-value", "runs-a-mapping", "metric-a-number", "overrides-a-list", "figure-misspelt"],
+)
+def test_a_wrong_argument_or_figure_of_flowcore_sweep_is_refused_before_anything_starts(tmp_path, arguments, said):
+    """flowcore.sweep's arguments went unchecked: a grid of one value was a bare TypeError ("'float' object is not
+    iterable"), and a misspelt figure ran every run, each failed by a KeyError. Each is a SweepError naming it."""
+    with pytest.raises(sweeps.SweepError) as refused:
+        flowcore.sweep(HELLO, output=tmp_path / "o", progress=False, **arguments)
+    assert said in str(refused.value), str(refused.value)
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_sweep_of_a_pipeline_whose_record_section_names_a_users_file_is_not_refused_for_it(tmp_path):
     """A sweep's runs record to their own folders with no views, so the pipeline's record: and rerun: paths are
     none of theirs: a record: path naming a user's notes (which a run of the pipeline itself would refuse to write
@@ -525,6 +548,31 @@ def test_a_sweep_refuses_at_its_start_a_folder_holding_what_it_would_lose(tmp_pa
     (output / left).write_bytes(files.MCAP.magic + b"0\r\n" if left.endswith(".partial") else b"my own words\n")
     before = _listing(output)
     with pytest.raises(files.WriteRefused, match=re.escape(f"{output / (named or left)}: {said}")):
+        flowcore.sweep(HELLO, runs=[{}], overrides=FAST, output=output, progress=False)
+    assert _listing(output) == before
+
+
+@pytest.mark.parametrize("theirs", ["results.parquet", "runs/0/recording.mcap"], ids=["users-table", "ros2-bag"])
+def test_a_sweep_refuses_at_its_start_a_table_or_recording_another_program_wrote(tmp_path, theirs):
+    """A Parquet file was taken for the earlier sweep's table by its first bytes alone, and any MCAP file for a run's
+    recording: a user's results.parquet, or a ROS 2 bag put in a run's folder, was removed with the earlier sweep.
+    A sweep's table carries a mark in its metadata, a recording its writer in its header: refused, nothing touched."""
+    from mcap.writer import Writer
+
+    output = tmp_path / "sweep"
+    (output / "runs" / "0").mkdir(parents=True)
+    (output / "runs" / "0" / "recording.mcap").write_bytes(files.MCAP.magic + b"0\r\n")
+    if theirs == "results.parquet":
+        __import__("pandas").DataFrame({"subject": [1, 2], "score": [0.5, 0.7]}).to_parquet(output / theirs)
+        said = "exists and is a Parquet table that flowcore did not write (its metadata has no mark of a flowcore sweep"
+    else:
+        with open(output / theirs, "wb") as file:
+            bag = Writer(file)
+            bag.start(profile="ros2", library="rosbag2")
+            bag.finish()
+        said = "is not what a sweep made"
+    before = _listing(output)
+    with pytest.raises(files.WriteRefused, match=re.escape(f"{output / theirs}: {said}")):
         flowcore.sweep(HELLO, runs=[{}], overrides=FAST, output=output, progress=False)
     assert _listing(output) == before
 

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import zenoh
 
-from flowcore.errors import RecordingError
+from flowcore.errors import InputError
 from flowcore.operator import Operator
 from flowcore.pipeline import Node, allowed_cpu
 from flowcore.runtime import merge
@@ -337,10 +337,10 @@ def inputs_of(context: RunContext, node: Node, shared: SharedThread | None) -> l
 
 
 def _what_raised(error: Exception) -> str:
-    """A fault's account of ``error``, which an operator raised outside a handler: a :class:`RecordingError` (a
-    recording it was given cannot be read: bad input, not a bug) by its message, which names the file and the fix;
-    any other error, a bug, by its repr and its traceback."""
-    if isinstance(error, RecordingError):
+    """A fault's account of ``error``, which an operator raised outside a handler: an :class:`InputError` (what it
+    was given cannot be used, a recording that cannot be read among them: bad input, not a bug) by its message, which
+    names the file and the fix; any other error, a bug, by its repr and its traceback."""
+    if isinstance(error, InputError):
         return str(error)
     return f"raised {error!r}\n{''.join(traceback.format_exception(error))}"
 

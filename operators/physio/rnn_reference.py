@@ -22,12 +22,13 @@ import numpy as np
 import torch
 from torch import nn
 
+from flowcore.errors import RecordingError
 from flowcore.files import WriteRefused
 from operators.physio.dft_features import DFTFeatures, fundamental_frequency
 from operators.physio.rnn_cells import Cell, weights_path
 from operators.physio.trials import trials
 from operators.swivel.in_dcnn import seeded
-from operators.weights_file import check_weights, save_weights
+from operators.weights_file import check_weights, load_weights, save_weights
 
 
 def normalised(cycles: np.ndarray) -> np.ndarray:
@@ -233,7 +234,7 @@ class RNNReference:
     @classmethod
     def load(cls, path) -> RNNReference:
         """A model as :meth:`save` wrote it."""
-        state = torch.load(path, weights_only=True)
+        state = load_weights(path, "RNNReference.save", ("settings", "feature_mean", "feature_std", "net"))
         model = cls(**state["settings"])
         model.feature_mean, model.feature_std = state["feature_mean"].numpy(), state["feature_std"].numpy()
         model.net = model._network(*model.feature_mean.shape)
@@ -297,12 +298,20 @@ def main(argv=None) -> None:
         }
     except WriteRefused as error:
         parser.error(str(error))
-    features, cycles, _ = subject_cycles(trial for trial in trials(args.recording) if trial.truth["split"] == "train")
+    try:
+        training = [trial for trial in trials(args.recording) if trial.truth["split"] == "train"]
+    except RecordingError as error:  # not there, not MCAP: one line, not a traceback
+        parser.error(str(error))
+    if not training:
+        parser.error(f"{args.recording}: holds no trial of the train split; give recordings/physio.mcap or one like it")
+    features, cycles, _ = subject_cycles(training)
     for cell, target in targets.items():
         model = RNNReference(cell)
         model.learn_many(features, cycles)
         try:
             model.save(target)
+        except WriteRefused as error:  # a file put there during the training
+            parser.error(str(error))
         except OSError as error:  # a full disk: one line, not a traceback
             parser.error(f"{target}: cannot write the weights: {error.strerror}")
 

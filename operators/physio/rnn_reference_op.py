@@ -3,8 +3,6 @@ LSTM or GRU generator (the method: :class:`operators.physio.rnn_reference.RNNRef
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 from pydantic import field_validator, model_validator
 
@@ -12,6 +10,7 @@ from flowcore import Field, Operator, Params, Sample
 from operators.physio.dft_features import feature_names
 from operators.physio.rnn_cells import Cell, weights_path
 from operators.physio.segments import ZENO_JOINTS
+from operators.weights_file import readable_weights
 
 
 class RNNReferenceParams(Params):
@@ -39,13 +38,11 @@ class RNNReferenceParams(Params):
 
     @field_validator("weights")
     @classmethod
-    def _weights_exist(cls, weights: str | None) -> str | None:
-        if weights is not None and not Path(weights).is_file():
-            raise ValueError(
-                f"{weights}: no such file; give a model saved by RNNReference.save, or leave weights out "
-                "for the shipped weights of cell"
-            )
-        return weights
+    def _weights_readable(cls, weights: str | None) -> str | None:
+        try:
+            return weights if weights is None else readable_weights(weights, "RNNReference.save")
+        except ValueError as error:
+            raise ValueError(f"{error}, or leave weights out for the shipped weights of cell") from None
 
     @model_validator(mode="after")
     def _one_per_joint(self) -> RNNReferenceParams:

@@ -9,10 +9,11 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from pydantic import model_validator
+from pydantic import field_validator, model_validator
 
 from flowcore import Field, Operator, Params, Sample
 from operators.swivel.in_dcnn_settings import DEFAULTS, WEIGHTS, Expansion, Trigger, Update
+from operators.weights_file import readable_weights
 
 
 class INDCNNParams(Params):
@@ -80,6 +81,11 @@ class INDCNNParams(Params):
         "trigger; live: once trained",
     )
     takeover_samples: int = Field(30, ge=0, description="event_time: measured samples from trigger to takeover")
+
+    @field_validator("weights")
+    @classmethod
+    def _weights_readable(cls, weights: str | None) -> str | None:
+        return weights if weights is None else readable_weights(weights, "INDCNN.save")
 
     @model_validator(mode="after")
     def _one_start(self):

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from flowcore.errors import RecordingError
 from flowcore.files import WriteRefused
 from operators.swivel.in_dcnn.evaluation import MODELS, evaluate, load_trajectories
 from operators.swivel.in_dcnn.method import INDCNN
@@ -33,12 +34,22 @@ def main(argv=None) -> None:
             check_weights(args.weights, {args.recording: "the recording trained on"})
         except WriteRefused as error:
             parser.error(str(error))
-    train_set = load_trajectories(args.recording)["train"]
+    try:
+        train_set = load_trajectories(args.recording)["train"]
+    except RecordingError as error:  # not there, not MCAP: one line, not a traceback
+        parser.error(str(error))
+    except KeyError:
+        parser.error(
+            f"{args.recording}: holds no train trajectory (keys swivel/train/hand_pose and swivel/train/swivel_angle); "
+            f"give a swivel recording, such as recordings/swivel.mcap"
+        )
     if args.command == "train":
         model = INDCNN()
         model.learn_many(train_set["X"], train_set["y"])
         try:
             model.save(args.weights)
+        except WriteRefused as error:  # a file put there during the training
+            parser.error(str(error))
         except OSError as error:  # a full disk: one line, not a traceback
             parser.error(f"{args.weights}: cannot write the weights: {error.strerror}")
         return

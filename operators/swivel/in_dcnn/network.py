@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from operators.swivel.in_dcnn_settings import DEFAULTS, Expansion
-from operators.weights_file import save_weights
+from operators.weights_file import load_weights, save_weights
 
 
 def seeded(seed: int) -> torch.Generator:
@@ -331,7 +331,7 @@ class NoUpdateCNN(SwivelModel):
 
     def load(self, path) -> None:
         """Read what :meth:`save` wrote; its ``expansion`` must be this model's."""
-        state = torch.load(path, weights_only=True)
+        state = load_weights(path, "INDCNN.save", ("expansion", "net", *self._STATS))
         if state["expansion"] != self.expansion:
             raise ValueError(f"expansion is {self.expansion!r} but {path} was trained with {state['expansion']!r}")
         for name in self._STATS:
