@@ -413,8 +413,8 @@ def _joint_lines(text: str) -> dict[str, int]:
 
 
 def _motion_problem(path: Path, text: str) -> str | None:
-    """Where the MOTION section of ``text`` goes wrong (a frame cut short, fewer frames than declared), with its
-    line; None if it does not."""
+    """Where the MOTION section of ``text`` goes wrong (a frame cut short, a value that is not a number, fewer frames
+    than declared), with its line; None if it does not."""
     lines = text.splitlines()
     header = next((number for number, line in enumerate(lines, 1) if line.split()[:2] == ["Frame", "Time:"]), None)
     if header is None:
@@ -427,12 +427,24 @@ def _motion_problem(path: Path, text: str) -> str | None:
             f"{path}:{cut[0]}: truncated or malformed motion: this frame has {cut[1]} values, the frames before "
             f"it {rows[0][1]}"
         )
+    for number in (number for number, _ in rows):
+        value = next((value for value in lines[number - 1].split() if not _is_number(value)), None)
+        if value is not None:
+            return f"{path}:{number}: motion value {value[:40]!r} is not a number"
     if declared.isdigit() and len(rows) < int(declared):
         return (
             f"{path}:{rows[-1][0] + 1 if rows else header + 1}: truncated: Frames: {declared} declared, "
             f"{len(rows)} frames of motion in the file"
         )
     return None
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _find(nodes: dict, names: tuple[str, ...]):

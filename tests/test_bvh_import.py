@@ -145,6 +145,14 @@ def truncated(text: str) -> str:
     return text[: start + (len(text) - start) // 2]
 
 
+def with_a_word(text: str) -> str:
+    """``text`` with the second value of its last frame a word."""
+    lines = text.rstrip("\n").split("\n")
+    values = lines[-1].split()
+    values[1] = "abc"
+    return "\n".join([*lines[:-1], " ".join(values)]) + "\n"
+
+
 @pytest.mark.parametrize(
     "content, message",
     [
@@ -159,6 +167,10 @@ def truncated(text: str) -> str:
             f"notes.bvh:{bvh_text().count(chr(10))}: truncated or malformed motion: this frame has",
         ),
         (HIERARCHY, f"notes.bvh:{HIERARCHY.count(chr(10))}: truncated: no MOTION section"),
+        (
+            with_a_word(bvh_text()),
+            f"notes.bvh:{bvh_text().rstrip(chr(10)).count(chr(10)) + 1}: motion value 'abc' is not a number",
+        ),
         (
             bvh_text().replace("RightHand", "Tail").replace("RightForeArm", "Spine").replace("RightArm", "Neck"),
             "notes.bvh:2: no right arm wrist: no joint named RightHand or RightWrist",
