@@ -160,8 +160,11 @@ class Operator:
         return self._wanted(port)
 
     def count(self, what: str, n: int = 1) -> None:
-        """Add ``n`` to a named counter reported in the run summary (``clipped``, ``refused``...)."""
-        self.counters[what] += n
+        """Add ``n`` to a named counter reported in the run summary (``clipped``, ``refused``...); a count of 0
+        adds no name: the summary shows what happened, and a declared count never made reads as 0 through
+        :meth:`flowcore.api.RunResult.figure`."""
+        if n:
+            self.counters[what] += n
 
     @property
     def stopping(self) -> bool:

@@ -55,6 +55,10 @@ DYNAMIC = {
     ("CycleOperator", "f'refused_{port}'"): lambda cls: {f"refused_{port}" for port in cls.inputs},
     ("FuzzyAdaptOperator", "decision.direction"): lambda cls: DIRECTIONS,
     ("INDCNNOperator", "self.model.event"): lambda cls: GUARDED_EVENTS,
+    # for what, total in self.model.strategy.counts.items()
+    ("INDCNNOperator", "what"): lambda cls: _counts_keys(
+        _class_node(_module_tree("operators.swivel.in_dcnn.query"), "QueryStrategy")
+    ),
     ("SwivelControlOperator", "what"): _controller_counts,  # for what, total in self.controller.counts.items()
     ("MujocoOperator", "what"): _controller_counts,  # for what, total in self.sim.counts.items()
 }

@@ -198,6 +198,7 @@ def test_operator_trains_from_the_stream_predicts_and_updates_deterministically(
     assert update["data"]["duration_s"] == 5e-9  # event time: five samples 1 ns apart, from trigger to takeover
     assert counters["updates"] >= 1 and counters["served_by_old_model"] >= 5 * counters["updates"]
     assert "training_ms" in counters  # the wall-clock time goes to the summary, not into the outputs
+    assert counters["hard"] > params["zeta"] and counters["detections"] >= counters["updates"]  # the trigger's own
     assert _run(**params)[0] == out
 
 

@@ -210,6 +210,8 @@ class INDCNNOperator(Operator):
         "updates": "update paper: retrained FC layers that took over",
         "updates_skipped": "update paper: updates that came due while one trained: skipped",
         "training_ms": "update paper: wall-clock time spent training the FC layers that took over, summed (ms)",
+        "hard": "trigger paper: hard samples stored, their error above xi times the error quantile (eq. 13)",
+        "detections": "drifts the trigger detected (trigger paper: the store of hard samples overflowing zeta)",
     }
 
     def setup(self) -> None:
@@ -221,6 +223,7 @@ class INDCNNOperator(Operator):
         self.pending: dict[int, tuple[np.ndarray, float | None]] = {}  # event time -> pose, prediction
         self.measured = 0
         self.training: Training | None = None
+        self.queried = dict.fromkeys(self.model.strategy.counts, 0)  # the trigger's counts told the summary so far
 
     def on_sample(self, port: str, sample: Sample) -> None:
         if port == "pose":
@@ -257,6 +260,9 @@ class INDCNNOperator(Operator):
         self.emit("swivel_error", {"value": predicted - measured}, sample.time_ns)
         self._take_over(sample.time_ns)
         training_set = self.model.query(pose, measured, predicted)
+        for what, total in self.model.strategy.counts.items():  # the trigger's own (QueryStrategy.counts)
+            self.count(what, total - self.queried[what])
+            self.queried[what] = total
         if self.model.strategy.detected or training_set is not None:
             self._event(
                 "drift", f"drift detected by {self.params.trigger}", sample.time_ns, due=training_set is not None
