@@ -79,9 +79,40 @@ def open_session(overrides: dict | None = None) -> zenoh.Session:
         return _open(merge(merge(DEFAULTS, {"listen": {"endpoints": [LOOPBACK]}}), overrides))
     try:
         return _open(merge(merge(DEFAULTS, {"listen": {"endpoints": [RENDEZVOUS]}}), overrides))
-    except BusError:
+    except BusError:  # another process holds the rendezvous: meet it there
         fallback = {"listen": {"endpoints": [LOOPBACK]}, "connect": {"endpoints": [RENDEZVOUS]}}
-        return _open(merge(merge(DEFAULTS, fallback), overrides))
+        session = _open(merge(merge(DEFAULTS, fallback), overrides))
+    if not list(session.info.peers_zid()) and (holder := stopped_holder()):
+        _abandoned.append(session)  # its close would wait about 10 s on the link nothing answers: left open
+        raise BusError(
+            f"cannot meet the other flowcore processes of this machine: {holder}, which holds {RENDEZVOUS} where "
+            f"they meet, is stopped (Ctrl-Z, or a debugger), and nothing answers there; resume it (`fg`, `bg`, or "
+            f"`kill -CONT {holder.split()[1]}`) or end it. Unmet, this command could not see whether another run "
+            f"of its pipeline is going on"
+        )
+    return session
+
+
+_abandoned: list[zenoh.Session] = []  # sessions that met a stopped rendezvous, left open (never closed)
+
+
+def stopped_holder() -> str | None:
+    """The process that listens on the rendezvous port, as "process PID (its command line)", where it is stopped
+    (a shell's Ctrl-Z, SIGSTOP, a debugger): it holds the port, so no later session takes it, and it answers
+    nothing there, so a later session meets no one, not even another run of its own pipeline, until it is resumed
+    and meets it then. None where no such process is found (it runs, or it is another user's)."""
+    import psutil  # only once a session found no one at the rendezvous
+
+    port = int(RENDEZVOUS.rsplit(":", 1)[1])
+    try:
+        for connection in psutil.net_connections(kind="tcp"):
+            if connection.status == psutil.CONN_LISTEN and connection.laddr.port == port and connection.pid:
+                process = psutil.Process(connection.pid)
+                if process.status() in (psutil.STATUS_STOPPED, psutil.STATUS_TRACING_STOP):
+                    return f"process {connection.pid} ({' '.join(process.cmdline())[:100]})"
+    except (psutil.Error, OSError):
+        return None
+    return None
 
 
 def open_router(listen: list[str] | None = None, overrides: dict | None = None) -> tuple[zenoh.Session, list[str]]:

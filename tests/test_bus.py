@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import os
 import socket
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
+from conftest import unavailable
 from flowcore import bus
 
 pytestmark = pytest.mark.skipif(not os.path.exists("/proc/net/tcp"), reason="reads Linux's socket tables")
@@ -62,3 +66,36 @@ def test_a_session_listens_on_loopback_only_and_scouts_no_multicast(overrides):
 def test_a_pipeline_that_names_where_to_listen_is_heard_there():
     opened = opened_by({"listen": {"endpoints": ["tcp/0.0.0.0:0"]}})
     assert {address for _, address, _ in opened} == {"0.0.0.0"}
+
+
+def test_a_command_that_finds_the_rendezvous_held_by_a_stopped_process_says_which_and_how_to_resume_it(tmp_path):
+    """A process holding 7447, where the machine's flowcore processes meet, was stopped (Ctrl-Z): a later run took
+    the port as held, met no one there, and ran as if no run of its pipeline were going on; resumed, the stopped one
+    met it and stopped it, or mixed with it. The later command is refused, naming the stopped process and how to
+    resume it (in a network namespace of its own: no other test's session holds 7447 there)."""
+    repo = Path(__file__).resolve().parents[1]
+    flow = f"{sys.executable} -m flowcore.cli"
+    script = f"""
+        ip link set lo up
+        {flow} echo 'nobody/**' > echo.out 2>&1 &
+        holder=$!
+        echo $holder > holder.pid
+        tries=0
+        until ss -ltn | grep -q '127.0.0.1:7447 ' || [ $tries -ge 3000 ]; do tries=$((tries + 1)); done
+        kill -STOP $holder
+        {flow} run {repo / "pipelines" / "hello.yaml"} --set source.count=5 --set source.realtime=false 2> run.err
+        echo $? > run.code
+        kill -CONT $holder
+        kill -TERM $holder
+        wait $holder
+    """
+    env = {**os.environ, "PYTHONPATH": str(repo)}
+    done = subprocess.run(["unshare", "--net", "sh", "-c", script], cwd=tmp_path, env=env, timeout=120)
+    if done.returncode and not (tmp_path / "run.code").exists():
+        unavailable(f"this machine does not allow network namespaces (unshare --net exited {done.returncode})")
+    holder, err = (tmp_path / "holder.pid").read_text().strip(), (tmp_path / "run.err").read_text()
+    assert (tmp_path / "run.code").read_text().strip() == "1", err
+    assert f"cannot meet the other flowcore processes of this machine: process {holder} (" in err, err
+    assert "is stopped (Ctrl-Z, or a debugger), and nothing answers there; resume it (`fg`, `bg`, or `kill -CONT "
+    f"{holder}`) or end it" in err, err
+    assert len(err.splitlines()) == 1, err
