@@ -243,6 +243,9 @@ def prepare(
     return loaded
 
 
+RUNTIME_COUNTS = ("restarts",)  # what the runtime counts for an operator (on_error: restart), declared or not
+
+
 @dataclass(frozen=True)
 class OperatorSummary:
     """One operator's row of a run's summary: samples received and emitted, dropped, invalid, handler errors,
@@ -278,14 +281,14 @@ class OperatorSummary:
     def no_figure(cls, operator: str, name: str, counters) -> str | None:
         """What is wrong with ``name`` as a figure of ``operator``, whose counters are ``counters`` (names), in words;
         None where it is one."""
-        if cls.FIGURES.get(name, name) in cls.STANDARD or name in counters:
+        if cls.FIGURES.get(name, name) in cls.STANDARD or name in counters or name in RUNTIME_COUNTS:
             return None
-        known = [*cls.NAMES, *sorted(counters)]
+        known = list(dict.fromkeys([*cls.NAMES, *sorted(counters)]))
         close = difflib.get_close_matches(name, known, 1)
         return (
             f"operator '{operator}' has no figure '{name}'"
             + (f"; did you mean '{close[0]}'?" if close else "")
-            + f" its figures: {', '.join(known)}"
+            + f" (its figures: {', '.join(known)})"
         )
 
 

@@ -103,11 +103,15 @@ def _mcap_not_ours(path: Path) -> str | None:
     return f"its header names {writer!r} as its writer: a ROS 2 bag, a Foxglove file"
 
 
+BEFORE_MARKS = "a picture, an .rrd, a sweep's table or weights that flowcore wrote before 2026-12-25 carries no mark"
+
+
 def _png_not_ours(path: Path) -> str | None:
     software = png_software(path)
     if software is not None and software.startswith(PNG_SOFTWARE):
         return None
-    return f"its Software text is {software!r}" if software else "it has no Software text saying flowcore"
+    said = f"its Software text is {software!r}" if software else "it has no Software text saying flowcore"
+    return f"{said}; {BEFORE_MARKS}"
 
 
 def _rrd_not_ours(path: Path) -> str | None:
@@ -116,7 +120,7 @@ def _rrd_not_ours(path: Path) -> str | None:
         return None
     if recording_id is None:
         return "Rerun cannot read a recording in it"
-    return f"its recording id {recording_id!r} does not begin {RRD_MARK!r}, as every .rrd flowcore writes does since 2026-12-25"
+    return f"its recording id {recording_id!r} does not begin {RRD_MARK!r}; {BEFORE_MARKS}"
 
 
 MCAP = Kind("MCAP recording", b"\x89MCAP", True, ".mcap", "an", _mcap_not_ours)
@@ -128,12 +132,16 @@ RECOVERED = Kind("MCAP recording", b"\x89MCAP", False, ".mcap", "an", _mcap_not_
 def png_software(path: Path) -> str | None:
     """A PNG file's ``Software`` text (what wrote it, where its writer says); None where it has none, or is no
     whole PNG."""
+    import warnings
+
     from PIL import Image, UnidentifiedImageError
 
     try:
-        with Image.open(path, formats=["PNG"]) as picture:
-            software = picture.info.get("Software")
-    except (UnidentifiedImageError, OSError, SyntaxError):  # a PNG cut short, or damaged
+        with warnings.catch_warnings():  # a picture of many pixels: its text is read, not its pixels
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path, formats=["PNG"]) as picture:
+                software = picture.info.get("Software")
+    except (UnidentifiedImageError, OSError, SyntaxError, Image.DecompressionBombError):  # cut short, damaged, huge
         return None
     return software if isinstance(software, str) else None
 

@@ -25,7 +25,9 @@ def _not_a_sweeps(path: Path) -> str | None:
         metadata = parquet.read_schema(path).metadata or {}
     except Exception as error:  # pyarrow's ArrowInvalid and OSError: a damaged file
         return f"pyarrow cannot read it ({error})"
-    return None if metadata.get(MARK[0]) == MARK[1] else "its metadata has no mark of a flowcore sweep"
+    if metadata.get(MARK[0]) == MARK[1]:
+        return None
+    return f"its metadata has no mark of a flowcore sweep; {files.BEFORE_MARKS}: give the sweep another output"
 
 
 PARQUET = files.Kind("Parquet table", b"PAR1", False, ".parquet", not_ours=_not_a_sweeps)

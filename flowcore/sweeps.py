@@ -43,7 +43,7 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -330,6 +330,9 @@ def sweep(
     (this machine's unless ``address``), and collect ``metrics`` (column -> ``OPERATOR.FIGURE`` or
     ``module:function``) into a table: :class:`SweepResult`, also written to ``output/results.parquet``.
     Raises :class:`SweepError` before anything starts when an argument, an override or a metric is wrong."""
+    if isinstance(grid, Mapping):  # a generator given would be used up by the check below: taken once, here
+        grid = {name: list(values) if isinstance(values, Iterator) else values for name, values in grid.items()}
+    runs = list(runs) if isinstance(runs, Iterator) else runs
     arguments = {"grid": grid, "runs": runs, "overrides": overrides, "metrics": metrics}
     try:  # the sweep file's own model: a grid of one value, not a list of them, named as a file's would be
         SweepSpec.model_validate(

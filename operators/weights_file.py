@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Mapping
 
 from flowcore import InputError
-from flowcore.files import Kind, Output, WriteRefused, check
+from flowcore.files import BEFORE_MARKS, Kind, Output, WriteRefused, check
 
 MARK = ("written_by", "flowcore")  # the key and value that every state save_weights writes holds, last
 
@@ -44,13 +44,13 @@ def _not_ours(path: Path) -> str | None:
         return "a zip archive that torch.save did not write"
     import torch
 
-    try:
-        state = torch.load(path, weights_only=True, map_location="cpu")
+    try:  # mapped, not read: a large state is not copied to look at one key
+        state = torch.load(path, weights_only=True, map_location="cpu", mmap=True)
     except Exception as error:  # torch's UnpicklingError, RuntimeError: not ours to say more of
         return f"torch cannot read it: {str(error).splitlines()[0]}"
     if isinstance(state, dict) and state.get(MARK[0]) == MARK[1]:
         return None
-    return f"its state has no {MARK[0]!r}: {MARK[1]!r} in it, as every model flowcore saves has: another program's"
+    return f"its state has no {MARK[0]!r}: {MARK[1]!r} in it, as every model flowcore saves has; {BEFORE_MARKS}"
 
 
 WEIGHTS = Kind("PyTorch weights file (torch.save's archive)", b"PK\x03\x04", False, ".pt", not_ours=_not_ours)

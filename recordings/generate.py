@@ -555,7 +555,12 @@ def main(argv=None) -> None:
         parser.error(f"unknown recording {', '.join(unknown)}; known: {', '.join(GENERATORS)}")
     try:  # every target checked before the first is written (a YAML named teaching.mcap, --out naming a file)
         for name in args.names:
-            files.check(args.out / f"{name}.mcap", files.MCAP, what="--out")
+            target = files.check(args.out / f"{name}.mcap", files.MCAP, what="--out")
+            if (partial := files.partial_of(target)).exists():
+                raise files.WriteRefused(
+                    f"--out {target}: {partial} is left by a generation that was cut short; remove it, then generate "
+                    f"again"
+                )
         paths = generate(args.out, args.names)
     except (files.WriteRefused, RecordingError) as error:
         parser.error(str(error))

@@ -352,6 +352,7 @@ def test_an_earlier_rrd_is_replaced_as_said_at_the_start(tmp_path, namespace, co
     said = "; it replaces the earlier Rerun .rrd there once complete"
     assert f"{rrd}{')' * (command == 'run')}{said}" in result.stderr, result.stderr
     assert rrd.read_bytes() != earlier
+    assert files.rrd_recording_id_of(rrd).startswith(files.RRD_MARK)  # flowcore's own: a later write replaces it
 
 
 @pytest.mark.parametrize("command", ["view", "run"])
@@ -447,6 +448,20 @@ def test_a_recording_written_in_a_with_block_that_raises_leaves_the_earlier_one_
             writer.write("lab/x", "Scalar", b'{"value": 1}', 1)
             raise KeyboardInterrupt
     assert unchanged(target, before) and partial_of(target).stat().st_size > 0
+
+
+def test_every_file_the_repository_ships_of_a_kind_flowcore_writes_is_marked_as_flowcores():
+    """The shipped pictures and weights were written before the marks: regenerating them as the docs say
+    (`flow view ... --screenshot docs/images/...png`, `python -m operators.swivel.in_dcnn train ...`) was refused as
+    writing over a file flowcore did not make."""
+    from operators.weights_file import WEIGHTS
+
+    root = Path(__file__).resolve().parents[1]
+    shipped = subprocess.run(["git", "ls-files"], cwd=root, capture_output=True, text=True, check=True).stdout.split()
+    kinds = {".png": files.PNG, ".rrd": files.RRD, ".pt": WEIGHTS, ".mcap": files.MCAP}
+    checked = [name for name in shipped if Path(name).suffix in kinds]
+    assert len([name for name in checked if not name.endswith(".mcap")]) >= 6, checked  # 3 pictures, 3 weights
+    assert [name for name in checked if not files.ours(root / name, kinds[Path(name).suffix])] == []
 
 
 # --- folders --------------------------------------------------------------------------------------------------

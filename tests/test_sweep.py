@@ -148,6 +148,33 @@ def test_a_wrong_argument_or_figure_of_flowcore_sweep_is_refused_before_anything
     assert not (tmp_path / "o").exists()
 
 
+def test_a_grid_and_runs_given_as_generators_are_each_run(tmp_path, monkeypatch):
+    """The arguments' check used a generator up: the sweep then ran once, with no overrides, and replaced the
+    earlier sweep with that one run."""
+    checked = []
+    monkeypatch.setattr(sweeps, "execute", lambda sweep, **options: checked.append(sweep))
+    grid = {"gain.gain": (gain for gain in (1.0, 2.0))}
+    flowcore.sweep(HELLO, grid, ({"source.count": n} for n in (5, 6)), overrides=FAST, output=tmp_path, progress=False)
+    assert [(run["source.count"], run["gain.gain"]) for run in checked[0].runs] == [
+        (5, 1.0),
+        (5, 2.0),
+        (6, 1.0),
+        (6, 2.0),
+    ]
+
+
+def test_a_metric_on_a_count_is_checked_against_what_its_operator_declares_and_the_runtime_counts(tmp_path):
+    """in_dcnn declares its counts: a misspelt one is refused before the runs, its figures listed once each, and
+    restarts, which the runtime counts for any operator with on_error: restart, is taken."""
+    swivel = ROOT / "pipelines" / "swivel_imitation.yaml"
+    assert sweeps.check(swivel, [{}], None, {"r": "predictor.restarts", "u": "predictor.updates"}, tmp_path)
+    with pytest.raises(sweeps.SweepError) as refused:
+        sweeps.check(swivel, [{}], None, {"x": "predictor.refused_poses"}, tmp_path)
+    said = str(refused.value)
+    assert "operator 'predictor' has no figure 'refused_poses'; did you mean 'refused_pose'? (its figures: in," in said
+    assert said.count("dropped") == 1, said
+
+
 def test_a_sweep_of_a_pipeline_whose_record_section_names_a_users_file_is_not_refused_for_it(tmp_path):
     """A sweep's runs record to their own folders with no views, so the pipeline's record: and rerun: paths are
     none of theirs: a record: path naming a user's notes (which a run of the pipeline itself would refuse to write

@@ -141,7 +141,7 @@ class _TrajectoryOperator(Operator):
         period = max(1, round(float(np.mean(periods))))
         times = [self.last_ns + (k + 1) * period for k in range(length)]
         branches = dict(getattr(model, "branches", {}))
-        self.count("fallbacks", branches.get("full_solve", 0))  # shown even when 0: the guard's record
+        self.count("fallbacks", branches.get("full_solve", 0))  # 0 shows no name; the trained event says it always
         self.emit(
             "summary",
             {

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from flowcore import InputError
 from operators.swivel.in_dcnn_settings import DEFAULTS, Expansion
 from operators.weights_file import load_weights, save_weights
 
@@ -333,7 +334,10 @@ class NoUpdateCNN(SwivelModel):
         """Read what :meth:`save` wrote; its ``expansion`` must be this model's."""
         state = load_weights(path, "INDCNN.save", ("expansion", "net", *self._STATS))
         if state["expansion"] != self.expansion:
-            raise ValueError(f"expansion is {self.expansion!r} but {path} was trained with {state['expansion']!r}")
+            raise InputError(
+                f"{path}: trained with expansion {state['expansion']!r}, and this model's is {self.expansion!r}; give "
+                f"weights trained with it, or set expansion: {state['expansion']}"
+            )
         for name in self._STATS:
             value = state[name].numpy().astype(np.float64)
             setattr(self, name, float(value) if value.ndim == 0 else value)
