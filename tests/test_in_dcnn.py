@@ -20,7 +20,9 @@ from operators.swivel.in_dcnn import (
     WEIGHTS,
     GuardedHead,
     NoUpdateCNN,
+    PreviousAngle,
     QueryStrategy,
+    evaluate,
     load_trajectories,
 )
 from operators.swivel.in_dcnn.__main__ import main as train_or_evaluate
@@ -400,6 +402,27 @@ def test_training_refuses_a_models_weights_another_program_saved(tmp_path, capsy
     model = NoUpdateCNN()
     model.load(WEIGHTS)
     model.save(shipped)
+
+
+def test_evaluate_gives_a_model_the_angle_measured_on_every_nth_sample_only():
+    """The sparse protocol of benchmarks.swivel_sparse: persistence measured every 10th sample predicts, between,
+    the angle of the last measured one; never measured, the training set's last; every sample, the paper's."""
+    recording = WEIGHTS.parents[3] / "recordings" / "swivel.mcap"
+    data = load_trajectories(recording)
+    model = PreviousAngle()
+    model.learn_many(data["train"]["X"], data["train"]["y"])
+    y = data["test1"]["y"]
+
+    def rmse(predicted) -> float:
+        return float(np.sqrt(np.mean((predicted - y) ** 2)))
+
+    held = np.concatenate([[data["train"]["y"][-1]], y[:-1]])  # each sample's prediction: the angle before it
+    every_tenth = np.concatenate([[data["train"]["y"][-1]], y[(np.arange(1, len(y)) - 1) // 10 * 10]])
+    scored = {every: evaluate(model, recording, ("test1",), measured_every=every)["test1"] for every in (1, 10, None)}
+    assert scored[1]["rmse"] == pytest.approx(rmse(held)) == evaluate(model, recording, ("test1",))["test1"]["rmse"]
+    assert scored[10]["rmse"] == pytest.approx(rmse(every_tenth))
+    assert scored[None]["rmse"] == pytest.approx(rmse(np.full(len(y), data["train"]["y"][-1])))
+    assert scored[1]["rmse"] < scored[10]["rmse"] < scored[None]["rmse"]
 
 
 def test_the_documented_train_command_makes_the_shipped_weights_again(tmp_path):

@@ -1,6 +1,7 @@
 """Table I of Su et al. as this package runs it: the models compared (:data:`MODELS`), the trajectories of a
 swivel recording (:func:`load_trajectories`), and the prequential RMSE of a trained model on them
-(:func:`evaluate`: predict each sample, then update with its measured angle).
+(:func:`evaluate`: predict each sample, then update with its measured angle; or with the angle measured only now and
+then).
 """
 
 from __future__ import annotations
@@ -66,9 +67,17 @@ SETTLE = 150
 """Samples after a drift that an update is given before its RMSE counts (``rmse_settled`` of :func:`evaluate`)."""
 
 
-def evaluate(model, recording_path, trajectories=("test1", "test2", "test3", "test4")) -> dict[str, dict]:
+def evaluate(
+    model, recording_path, trajectories=("test1", "test2", "test3", "test4"), measured_every: int | None = 1
+) -> dict[str, dict]:
     """Table I's RMSE of a trained ``model`` on each test trajectory, streamed sample by sample: predict, then
     :meth:`update` with the measured angle. Each trajectory starts from a copy of ``model`` as trained.
+
+    ``measured_every``: the elbow is measured on every such sample only (the first of a trajectory, then every
+    ``measured_every``-th), and the model updated with those alone; None, never after training. 1 is the paper's
+    prequential protocol, where a model is told every angle before it predicts the next; larger is a robot that
+    meets the human's elbow only now and then, where a model must predict from the hand pose alone in between.
+    The RMSE is over every sample, measured or not.
 
     Returns trajectory -> ``{"rmse", "rmse_before", "rmse_after"`` (around the drift sample, None without one),
     ``"rmse_settled"`` (from the :data:`SETTLE`-th sample after the drift on), ``"updates", "seconds"}`` (seconds:
@@ -82,7 +91,8 @@ def evaluate(model, recording_path, trajectories=("test1", "test2", "test3", "te
         start, errors, updates = time.perf_counter(), np.empty(len(y)), 0
         for i, (pose, angle) in enumerate(zip(X, y)):
             errors[i] = streamed.predict_one(pose) - angle
-            updates += streamed.update(pose, angle)
+            if measured_every is not None and i % measured_every == 0:
+                updates += streamed.update(pose, angle)
 
         def rmse(part):
             return float(np.sqrt(np.mean(part**2))) if len(part) and change is not None else None
