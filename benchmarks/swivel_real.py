@@ -1,7 +1,10 @@
 """Table I of Su et al. on real motion capture: two BVH captures of a person, imported with ``flow import``, the
 change of capture as the drift; beside it the same models on the synthetic recording, in one run.
 
-    python -m benchmarks.swivel_real [--seeds 5] [--cache DIR] [--quick] [--sequential | --compare-sequential]
+    python -m benchmarks.swivel_real [--seeds 5] [--cache DIR] [--quick] [--measured-every K]
+                                     [--sequential | --compare-sequential]
+
+``--measured-every K``: the angle measured on every K-th sample only (``benchmarks.swivel_sparse``'s protocol).
 
 Su et al., "An Incremental Learning Framework for Human-like Redundancy Optimization of Anthropomorphic
 Manipulators", IEEE (Table I: RMSE of the swivel angle predicted from the 6-D hand pose, with incremental
@@ -174,9 +177,14 @@ def table_recording(data: dict[str, dict], train: int, path: Path) -> dict[str, 
     return {name: drift for name, (_, _, drift) in parts.items() if drift is not None}
 
 
-def run(recording: Path, trajectories: tuple[str, ...], seeds: int, train: int | None, options=None) -> dict:
-    """model -> trajectory -> quantity -> [per seed]; the seeds as ``options`` ask (:mod:`benchmarks.seeds`)."""
-    per_seed = run_seeds(seed_models, range(seeds), recording, trajectories, train, options=options, numbers=untimed)
+def run(
+    recording: Path, trajectories: tuple[str, ...], seeds: int, train: int | None, options=None, every: int | None = 1
+) -> dict:
+    """model -> trajectory -> quantity -> [per seed]; the seeds as ``options`` ask (:mod:`benchmarks.seeds`); the
+    angle measured on every ``every``-th sample (:func:`~operators.swivel.in_dcnn.evaluate`'s ``measured_every``)."""
+    per_seed = run_seeds(
+        seed_models, range(seeds), recording, trajectories, train, every, options=options, numbers=untimed
+    )
     results = {}
     for name in MODELS:
         collected = {trajectory: {} for trajectory in trajectories}
@@ -189,14 +197,16 @@ def run(recording: Path, trajectories: tuple[str, ...], seeds: int, train: int |
     return results
 
 
-def seed_models(seed: int, recording: Path, trajectories: tuple[str, ...], train: int | None) -> dict:
+def seed_models(
+    seed: int, recording: Path, trajectories: tuple[str, ...], train: int | None, every: int | None = 1
+) -> dict:
     """One seed's models, each trained and streamed over ``trajectories``: model -> trajectory -> quantity."""
     data = load_trajectories(recording)["train"]
     results = {}
     for name, make in MODELS.items():
         model = make(seed)
         model.learn_many(data["X"][:train], data["y"][:train])
-        results[name] = evaluate(model, recording, trajectories)
+        results[name] = evaluate(model, recording, trajectories, measured_every=every)
     return results
 
 
@@ -273,8 +283,17 @@ def main(argv=None) -> None:
         help="where the downloaded package and the captures are kept",
     )
     parser.add_argument("--quick", action="store_true", help="1 seed, 1000 training samples, no synthetic table")
+    parser.add_argument(
+        "--measured-every",
+        type=int,
+        default=1,
+        metavar="K",
+        help="the angle measured on every K-th sample only, as benchmarks.swivel_sparse (default 1: every sample)",
+    )
     add_arguments(parser)
     args = parser.parse_args(argv)
+    if args.measured_every < 1:
+        parser.error("--measured-every must be at least 1")
     if args.seeds < 1:
         parser.error("--seeds must be at least 1")
     seeds, train = (1, 1000) if args.quick else (args.seeds, TRAIN)
@@ -288,11 +307,11 @@ def main(argv=None) -> None:
             f"  split: train A[:{train}], heldout A[{train}:{train + HELD_OUT}], drift A[{train + HELD_OUT}:"
             f"{train + HELD_OUT + BEFORE_DRIFT}] + B (drift at sample {drifts['drift']}); seeds 0..{seeds - 1}"
         )
-        real = run(recording, ("heldout", "drift"), seeds, None, args)
+        real = run(recording, ("heldout", "drift"), seeds, None, args, args.measured_every)
         print_table(f"Real captures (rad), mean ± std over {seeds} seeds", real, ("drift",), recording)
     if not args.quick:
         print("\nsynthetic recording (recordings/swivel.mcap), the same models")
-        synthetic = run(SYNTHETIC, ("test1", "test2", "test3", "test4"), seeds, None, args)
+        synthetic = run(SYNTHETIC, ("test1", "test2", "test3", "test4"), seeds, None, args, args.measured_every)
         print_table(
             f"Synthetic recording (rad), mean ± std over {seeds} seeds", synthetic, ("test3", "test4"), SYNTHETIC
         )
