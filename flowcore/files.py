@@ -56,6 +56,7 @@ from typing import Callable, Mapping
 
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.records import Header
 
 
@@ -100,6 +101,8 @@ def _mcap_not_ours(path: Path) -> str | None:
     writer = mcap_writer(path)
     if writer is None or writer.startswith("flowcore"):
         return None
+    if writer == UNREADABLE_HEADER:
+        return f"it begins with {UNREADABLE_HEADER}, so no writer is named"
     return f"its header names {writer!r} as its writer: a ROS 2 bag, a Foxglove file"
 
 
@@ -223,21 +226,30 @@ def check(target, kind: Kind, inputs: Mapping[str, object] | None = None, *, wha
     return path
 
 
+UNREADABLE_HEADER = "an MCAP header that cannot be read"  # what mcap_writer says of one: no writer it can name
+
+
 def mcap_writer(path: Path) -> str | None:
     """The library an MCAP file's header names (``flowcore 0.1.0``, ``rosbag2``...): what wrote it; None where the
-    file is empty or holds no whole header record after its magic (a file cut inside it)."""
+    file ends before a whole header record after its magic (a file cut inside it, which holds no message);
+    :data:`UNREADABLE_HEADER` where the record is there and does not read as a header (another opcode, a length past
+    ``_HEADER_READ``, fields that do not decode): no file flowcore wrote."""
     with open(path, "rb") as file:
         head = file.read(8 + 9)  # the magic (\x89MCAP0\r\n), then the header record's opcode and length
-        if len(head) < 17 or head[8] != 0x01:
+        if len(head) < 17:
             return None
+        if head[8] != Opcode.HEADER:
+            return UNREADABLE_HEADER
         length = int.from_bytes(head[9:17], "little")
-        body = file.read(length) if length <= _HEADER_READ else b""
-    if len(body) != length:  # cut inside its header, or a length no header has
+        if length > _HEADER_READ:
+            return UNREADABLE_HEADER
+        body = file.read(length)
+    if len(body) != length:  # cut inside its header
         return None
     try:
         return Header.read(ReadDataStream(io.BytesIO(body))).library
     except (McapError, UnicodeDecodeError):
-        return None
+        return UNREADABLE_HEADER
 
 
 def replaces(target) -> bool:

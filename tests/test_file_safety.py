@@ -123,6 +123,26 @@ def test_a_ros2_bag_is_not_replaced_by_a_recording_nor_a_recovered_file(tmp_path
     assert unchanged(bag, before) and recording(tmp_path / "x.mcap", count=3)  # a flowcore recording still is
 
 
+@pytest.mark.parametrize("header", ["a library name not UTF-8", "a header past 1 MiB"])
+def test_an_mcap_file_whose_header_names_no_writer_that_can_be_read_is_not_replaced(tmp_path, header):
+    """A header that did not read as one (a writer's name not UTF-8, a header longer than the check reads) was taken
+    for a file cut inside its header, which holds nothing, and replaced: another program's bag went with it."""
+    from mcap.writer import Writer
+
+    bag = tmp_path / "session1.mcap"
+    with open(bag, "wb") as file:
+        writer = Writer(file)
+        writer.start(profile="ros2" if header.startswith("a library") else "x" * (1 << 20), library="rosbag2")
+        writer.finish()
+    if header.startswith("a library"):
+        bag.write_bytes(bag.read_bytes().replace(b"rosbag2", b"ros\xffbag", 1))
+    before = bag.read_bytes()
+    result = flow("recover", recording(tmp_path / "x.mcap", count=3), bag)
+    assert result.returncode == 2 and one_line(result.stderr), result.stderr
+    assert "that flowcore did not write (it begins with an MCAP header that cannot be read" in result.stderr
+    assert unchanged(bag, before)
+
+
 def one_line(text: str) -> bool:
     return len(text.strip().splitlines()) == 1 and "Traceback" not in text
 
