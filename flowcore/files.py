@@ -218,7 +218,7 @@ def check(target, kind: Kind, inputs: Mapping[str, object] | None = None, *, wha
                 f"{said}: exists and is not {kind.name} (flowcore writes over no file it did not "
                 f"make); give another path, or move that file away first"
             )
-        if kind.not_ours is not None and path.stat().st_size and (not_ours := kind.not_ours(path)):
+        if not_ours := _not_ours(path, kind):
             raise WriteRefused(
                 f"{said}: exists and is {kind.name} that flowcore did not write ({not_ours}; flowcore writes over no "
                 f"file it did not make); give another path, or move that file away first"
@@ -312,7 +312,13 @@ def is_kind(path: Path, kind: Kind) -> bool:
 def ours(path: Path, kind: Kind) -> bool:
     """Whether ``path`` holds what ``kind`` writes, as flowcore wrote it (:attr:`Kind.not_ours`), or nothing at all:
     a file a command that writes ``kind`` may replace."""
-    return is_kind(path, kind) and not (kind.not_ours and path.stat().st_size and kind.not_ours(path))
+    return is_kind(path, kind) and _not_ours(path, kind) is None
+
+
+def _not_ours(path: Path, kind: Kind) -> str | None:
+    """Why ``path``, a file of ``kind``, is not one flowcore wrote (:attr:`Kind.not_ours`); None where it is, where
+    it is empty, or where the kind has no mark."""
+    return kind.not_ours(path) if kind.not_ours is not None and path.stat().st_size else None
 
 
 def _holds(head: bytes, kind: Kind) -> bool:
@@ -353,6 +359,14 @@ def being_written(path) -> bool:
     return False
 
 
+def _beside(target: Path) -> tuple[Path, io.BufferedWriter]:
+    """A hidden temporary file beside ``target``, open to write, with the permissions the target gets
+    (:func:`mode_for`; mkstemp's file is the owner's alone)."""
+    descriptor, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{target.suffix}")
+    os.fchmod(descriptor, mode_for(target))
+    return Path(name), os.fdopen(descriptor, "wb")
+
+
 class Output:
     """The file a command writes to ``target`` (checked by :func:`check`) until it is complete: ``file`` (binary,
     open) or ``path`` (for a writer that opens it itself: Rerun's); :meth:`commit` renames it over the target,
@@ -372,11 +386,7 @@ class Output:
             return
         self.target.parent.mkdir(parents=True, exist_ok=True)
         if not kind.streamed:
-            descriptor, name = tempfile.mkstemp(
-                dir=self.target.parent, prefix=f".{self.target.name}.", suffix=f".tmp{self.target.suffix}"
-            )
-            os.fchmod(descriptor, mode_for(self.target))  # mkstemp's file is the owner's alone
-            self.path, self.file = Path(name), os.fdopen(descriptor, "wb")
+            self.path, self.file = _beside(self.target)
             return
         self.path = partial_of(self.target)
         while True:
@@ -454,17 +464,14 @@ class Output:
     def _rescue(self) -> None:
         """Copy the file still open here, whose name went while it was written, over the target by a temporary
         file beside it (never through the name it had: what is there now is not this file)."""
-        descriptor, name = tempfile.mkstemp(
-            dir=self.target.parent, prefix=f".{self.target.name}.", suffix=f".tmp{self.target.suffix}"
-        )
+        name, copy = _beside(self.target)
         try:
-            os.fchmod(descriptor, mode_for(self.target))
-            with open(self.file.fileno(), "rb", closefd=False) as source, os.fdopen(descriptor, "wb") as copy:
+            with open(self.file.fileno(), "rb", closefd=False) as source, copy:
                 source.seek(0)
                 shutil.copyfileobj(source, copy, 1 << 20)
             os.replace(name, self.target)
         except BaseException:
-            Path(name).unlink(missing_ok=True)
+            name.unlink(missing_ok=True)
             raise
         self.rescued = (
             f"{self.path} was removed or moved away while it was written; what it held is saved to {self.target} "

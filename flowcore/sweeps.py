@@ -136,17 +136,7 @@ def load(path: str | Path) -> Sweep:
     try:
         spec = SweepSpec.model_validate(data)
     except ValidationError as error:
-        raise SweepError(
-            problems
-            + [
-                Problem(
-                    str(path),
-                    line_of(data, e["loc"]),
-                    pipelines.describe_error(e, pipelines.fields_at(SweepSpec, e["loc"])),
-                )
-                for e in error.errors()
-            ]
-        ) from None
+        raise SweepError(problems + _spec_problems(error, str(path), lambda loc: line_of(data, loc))) from None
     if problems:
         raise SweepError(problems)
 
@@ -341,20 +331,28 @@ def sweep(
         )
     except ValidationError as error:
         raise SweepError(
-            [
-                Problem(
-                    "flowcore.sweep",
-                    None,
-                    pipelines.describe_error(
-                        {**e, "loc": (ARGUMENT_OF.get(e["loc"][0], e["loc"][0]), *e["loc"][1:])},
-                        pipelines.fields_at(SweepSpec, e["loc"]),
-                    ),
-                )
-                for e in error.errors()
-            ]
+            _spec_problems(error, "flowcore.sweep", named=lambda loc: (ARGUMENT_OF.get(loc[0], loc[0]), *loc[1:]))
         ) from None
     checked = check(pipeline, runs_of(grid, runs), overrides, metrics, output)
     return execute(checked, address=address, progress=progress)
+
+
+def _spec_problems(
+    error: ValidationError,
+    file: str,
+    line: Callable[[tuple], int | None] = lambda loc: None,
+    named: Callable[[tuple], tuple] = lambda loc: loc,
+) -> list[Problem]:
+    """What :class:`SweepSpec` refused, a Problem each: in ``file`` at the ``line`` of its place, which is
+    ``named`` as the user wrote it (a sweep file's section, or flowcore.sweep's argument)."""
+    return [
+        Problem(
+            file,
+            line(e["loc"]),
+            pipelines.describe_error({**e, "loc": named(e["loc"])}, pipelines.fields_at(SweepSpec, e["loc"])),
+        )
+        for e in error.errors()
+    ]
 
 
 SECTION_OF = {"overrides": "set"}  # flowcore.sweep's argument -> the sweep file's section of the same

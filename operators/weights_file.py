@@ -81,14 +81,15 @@ def save_weights(state: dict, path, inputs: Mapping[str, object] | None = None) 
 
 
 def readable_weights(path, saved_by: str) -> str:
-    """``path`` where it is weights of torch.save's, else ValueError saying what it is and what to give (a model
-    ``saved_by``, ``INDCNN.save``): an operator's ``weights`` parameter, checked with the pipeline, before it runs."""
+    """``path`` where it is weights of torch.save's, else :class:`~flowcore.InputError` (a ValueError, as a parameter's
+    validator raises) saying what it is and what to give (a model ``saved_by``, ``INDCNN.save``): an operator's
+    ``weights`` parameter, checked with the pipeline, before it runs."""
     where = Path(path)
     if not where.is_file():
         what = "is a folder" if where.is_dir() else "no such file"
-        raise ValueError(f"{path}: {what}; give a model saved by {saved_by}")
+        raise InputError(f"{path}: {what}; give a model saved by {saved_by}")
     if not _written_by_torch(where):
-        raise ValueError(f"{path}: not a model saved by {saved_by} (not torch.save's archive)")
+        raise InputError(f"{path}: not a model saved by {saved_by} (not torch.save's archive)")
     return path
 
 
@@ -99,10 +100,7 @@ def load_weights(path, saved_by: str, keys: tuple[str, ...]) -> dict:
     that meets it says so in a line, not as a bug."""
     import torch  # only what reads weights needs torch
 
-    try:
-        readable_weights(path, saved_by)
-    except ValueError as error:
-        raise InputError(str(error)) from None
+    readable_weights(path, saved_by)
     try:
         state = torch.load(path, weights_only=True)
     except Exception as error:  # torch's UnpicklingError and RuntimeError; its advice to load unsafely is not ours

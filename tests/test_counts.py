@@ -23,10 +23,10 @@ from pathlib import Path
 
 import pytest
 
-from flowcore import registry
+from flowcore import api, registry
 from flowcore.operator import Operator
 
-RUNTIME_COUNTS = {"restarts"}
+RUNTIME_COUNTS = set(api.RUNTIME_COUNTS)
 """Counted by the runtime, not the operator: ``restarts`` (flowcore/runtime/runner.py, ``on_error: restart``)."""
 
 CONTROLLERS = {
