@@ -252,6 +252,8 @@ def run_pipeline(name: str, edits: dict[str, str]) -> tuple[float, Path]:
     recording."""
     text = (ROOT / "pipelines" / name).read_text()
     for old, new in edits.items():
+        if old not in text:  # a pipeline that changed: an edit that did nothing would measure the shipped loop
+            raise RuntimeError(f"pipelines/{name} has no {old!r} to replace; the benchmark's edits need updating")
         text = text.replace(old, new)
     lines = text.splitlines()
     start = lines.index("rerun:")
@@ -314,7 +316,10 @@ def print_closed_loop() -> None:
     for seed in SUBJECT_SEEDS:
         row = []
         for name, edits in (("adapted", {}), ("not adapted", UNADAPTED)):
-            _, costs, _ = closed_loop_costs({**edits, "params: {seed: 3,": f"params: {{seed: {seed},"})
+            if seed == 3 and not edits:  # the pipeline as shipped, run above
+                costs = values
+            else:
+                _, costs, _ = closed_loop_costs({**edits, "params: {seed: 3,": f"params: {{seed: {seed},"})
             row += [np.mean(costs[:3]), np.mean(costs[3:])]
             after[name].append(np.mean(costs[3:]))
         print(f"| {seed} | " + " | ".join(f"{value:.4f}" for value in row) + " |")
