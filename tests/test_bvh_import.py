@@ -198,10 +198,12 @@ def test_a_bad_file_is_refused_naming_the_file_and_line_and_nothing_is_written(t
 
 def test_an_existing_output_or_the_input_itself_is_refused_and_left_as_it_was(tmp_path, capture_file, capsys):
     existing = tmp_path / "earlier.mcap"
-    existing.write_bytes(b"\x89MCAP0\r\n an earlier recording")
+    with recording.RecordingWriter(existing) as earlier:  # a recording of flowcore's, which a recording could replace
+        earlier.write("lab/x", "Scalar", b'{"value": 1}', 0)
+    before = existing.read_bytes()
     assert cli.main(["import", str(capture_file), "-o", str(existing)]) == 2
     assert "exists; an import writes a new recording and replaces no file" in capsys.readouterr().err
-    assert existing.read_bytes() == b"\x89MCAP0\r\n an earlier recording"
+    assert existing.read_bytes() == before
     original = capture_file.read_bytes()
     assert cli.main(["import", str(capture_file), "-o", str(capture_file)]) == 2
     assert "is the file imported" in capsys.readouterr().err
