@@ -84,6 +84,7 @@ MODELS = {
     "no updates": lambda seed: NoUpdateCNN(seed=seed),
     "paper's update": lambda seed: INDCNN(update="paper", trigger="paper", seed=seed),
     "default update": default_update,
+    "default, challenger on drift": lambda seed: configured(INDCNNParams(seed=seed, challenger="on_drift")),
     "RLS every sample": lambda seed: RLSHeadCNN(seed=seed),  # the default update less its trigger and guard
 }
 

@@ -28,7 +28,7 @@ import numpy as np
 from benchmarks.swivel import DRIFTED, RECORDING, TESTS
 from operators.swivel.in_dcnn import MODELS, evaluate, load_trajectories
 
-COMPARED = ("previous angle", "no-update CNN", "RLS every sample", "IN-DCNN guarded")
+COMPARED = ("previous angle", "no-update CNN", "RLS every sample", "IN-DCNN guarded on drift", "IN-DCNN guarded")
 OURS, PERSISTENCE = "IN-DCNN guarded", "previous angle"
 
 
@@ -69,10 +69,10 @@ def main(argv=None) -> None:
     said = {every: f"every {every}" if every else "never" for every in args.every}
     print(f"swivel RMSE (rad), the elbow measured on a trajectory's first sample and then {', '.join(said.values())};")
     print(f"mean over {args.seeds} seeds (min-max); test1-4 together | test3-4 after their subject change")
-    print(f"{'model':20s} " + " ".join(f"{said[every]:>40s}" for every in args.every))
+    print(f"{'model':24s} " + " ".join(f"{said[every]:>40s}" for every in args.every))
     for name in COMPARED:
         cells = [f"{cell(results[(name, e)]['all'])} | {cell(results[(name, e)]['after'])}" for e in args.every]
-        print(f"{name:20s} " + " ".join(f"{c:>40s}" for c in cells))
+        print(f"{name:24s} " + " ".join(f"{c:>40s}" for c in cells))
     for every in args.every:
         ours, persistence = (np.mean(results[(name, every)]["all"]) for name in (OURS, PERSISTENCE))
         verdict = "better" if ours < persistence else "NOT better"

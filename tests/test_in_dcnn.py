@@ -232,6 +232,7 @@ def test_operator_starts_from_the_shipped_weights():
         (dict(subset_dropout=(0.5, 2, 0.1)), "subset_dropout"),
         (dict(margin=1.0), "margin"),
         (dict(pool_size=1), "pool_size"),
+        (dict(challenger="sometimes"), "challenger"),
     ],
 )
 def test_bad_params_name_the_parameter(params, name):
@@ -284,6 +285,22 @@ def test_guarded_recalibration_learns_the_new_concept_and_returns_to_the_old():
     events, errors = _guarded_stream(head, lambda i, u: 1 - 2 * u if 200 <= i < 400 else u)
     assert [(i, event) for i, event in enumerate(events) if event] == [(219, "took_over"), (403, "returned")]
     assert errors[300:400].max() < 0.05 and errors[404:].max() < 1e-12  # the old layer as it was
+
+
+def test_an_always_learning_challenger_follows_a_change_no_detector_saw():
+    """No challenge() is called. With challenger="always" the challenger learning from the start takes over soon
+    after the change (its memory of the old concept makes it a compromise until a detection would restart it) and
+    the trained layer comes back with the old concept; with "on_drift" nothing learns and the trained layer
+    mispredicts the whole change."""
+    results = {}
+    for challenger in ("always", "on_drift"):
+        head = GuardedHead(np.array([1.0, 0.0]), challenger=challenger)
+        events, errors = _guarded_stream(head, lambda i, u: 1 - 2 * u if 200 <= i < 400 else u, challenge_at=())
+        results[challenger] = [(i, event) for i, event in enumerate(events) if event], errors
+    (always, always_errors), (on_drift, on_drift_errors) = results["always"], results["on_drift"]
+    assert [event for _, event in always] == ["took_over", "returned"] and 200 < always[0][0] < 250
+    assert always_errors[300:400].mean() < 0.3 * on_drift_errors[300:400].mean() and always_errors[450:].max() < 1e-12
+    assert on_drift == [] and on_drift_errors[300:400].mean() > 2
 
 
 def test_guarded_pool_keeps_the_trained_layer_when_full():

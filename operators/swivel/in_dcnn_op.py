@@ -12,7 +12,7 @@ import numpy as np
 from pydantic import field_validator, model_validator
 
 from flowcore import Field, Operator, Params, Sample
-from operators.swivel.in_dcnn_settings import DEFAULTS, WEIGHTS, Expansion, Trigger, Update
+from operators.swivel.in_dcnn_settings import DEFAULTS, WEIGHTS, Challenger, Expansion, Trigger, Update
 from operators.weights_file import readable_weights
 
 
@@ -70,6 +70,11 @@ class INDCNNParams(Params):
     )
     pool_size: int = Field(
         DEFAULTS.pool_size, ge=2, description="update guarded: most FC layers kept, the trained one included"
+    )
+    challenger: Challenger = Field(
+        DEFAULTS.challenger,
+        description="update guarded: always: a challenger learns from the start, a detection restarts it; "
+        "on_drift: only a detection starts one",
     )
     seed: int = Field(DEFAULTS.seed, description="seeds the initial training (train_samples) and every update")
     expansion: Expansion = Field(DEFAULTS.expansion, description="over what eq. 1's mean and deviation are taken")
@@ -172,7 +177,7 @@ class INDCNNOperator(Operator):
     ----------
     update, trigger, xi, zeta, quantile, drift_window, fc_epochs, incremental_loss, subset_dropout, seed, expansion
         The method's (:class:`operators.swivel.in_dcnn.INDCNN`).
-    prior, span, margin, min_samples, max_samples, pool_size
+    prior, span, margin, min_samples, max_samples, pool_size, challenger
         The guarded update's (:class:`operators.swivel.in_dcnn.GuardedHead`).
     weights
         Path of a model saved by :meth:`INDCNN.save`; its ``expansion`` must be this one.

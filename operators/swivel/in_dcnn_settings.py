@@ -18,6 +18,7 @@ WEIGHTS = Path(__file__).parent / "weights" / "in_dcnn.pt"
 Trigger = Literal["paper", "adwin", "page_hinkley"]
 Expansion = Literal["sample", "training"]
 Update = Literal["paper", "guarded"]
+Challenger = Literal["always", "on_drift"]
 
 
 @dataclass(frozen=True)
@@ -27,7 +28,7 @@ class INDCNNSettings:
     parameters, so that a default changed here changes everywhere. What each means is said by the part that takes
     it: ``update``, ``fc_epochs``, ``incremental_loss``, ``subset_dropout`` by ``INDCNN``; ``trigger``, ``xi``,
     ``zeta``, ``quantile``, ``drift_window`` by ``QueryStrategy``; ``prior``, ``span``, ``margin``,
-    ``min_samples``, ``max_samples``, ``pool_size`` by ``GuardedHead``; ``expansion``, ``epochs``, ``batch_size``,
+    ``min_samples``, ``max_samples``, ``pool_size``, ``challenger`` by ``GuardedHead``; ``expansion``, ``epochs``, ``batch_size``,
     ``lr``, ``seed`` by ``NoUpdateCNN``.
 
     >>> DEFAULTS.update, DEFAULTS.trigger, DEFAULTS.zeta
@@ -49,6 +50,7 @@ class INDCNNSettings:
     min_samples: int = 20
     max_samples: int = 400
     pool_size: int = 8
+    challenger: Challenger = "always"
     expansion: Expansion = "sample"
     epochs: int = 30
     batch_size: int = 32

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from operators.swivel.in_dcnn_settings import DEFAULTS
+from operators.swivel.in_dcnn_settings import DEFAULTS, Challenger
 
 
 def rls_step(weights: np.ndarray, P: np.ndarray, features: np.ndarray, error: float) -> np.ndarray:
@@ -28,8 +28,9 @@ class GuardedHead:
     only when that one scores below ``1 - margin`` times the served one, so when an earlier concept comes back, its
     layer does within a few samples.
 
-    :meth:`challenge` (called when a drift is detected) starts a challenger from the served layer. It learns each
-    sample after it has predicted it, by recursive least squares from its start ``w0`` with prior precision
+    A challenger starts from the served layer: at :meth:`challenge` (called when a drift is detected), and with
+    ``challenger="always"`` also at the first measured sample and whenever none learns (one was dropped). It
+    learns each sample after it has predicted it, by recursive least squares from its start ``w0`` with prior precision
     ``prior``: after n samples it is the exact minimiser of ``prior / 2 |w - w0|^2 + 1/2 sum (phi_i w - psi_i)^2``,
     our reading of Su et al.'s incremental loss (eqs. 9-11: a preservation term on the change of the parameters
     plus the squared error on the new samples) solved as eq. 12 asks, ``dL/dw = 0``, for the FC layer. It joins the
@@ -57,6 +58,12 @@ class GuardedHead:
         A challenger not served after this many samples is dropped.
     pool_size
         Most layers kept, the trained one included.
+    challenger
+        ``"always"``: a challenger learns from the first measured sample on, and a detection restarts it from the
+        served layer. ``"on_drift"``: only a detection starts one, and no layer learns between a challenger's end
+        and the next detection. A detector fed with few measurements (an elbow measured now and then) needs many
+        samples of time to fire, and its challenger as many to learn ``min_samples``, so that on_drift may learn
+        nothing at all there (docs/performance.md, "The elbow measured now and then").
 
     Examples
     --------
@@ -64,7 +71,7 @@ class GuardedHead:
     comes back with the old concept.
 
     >>> rng = np.random.default_rng(0)
-    >>> head = GuardedHead(np.array([1.0, 0.0]))
+    >>> head = GuardedHead(np.array([1.0, 0.0]), challenger="on_drift")
     >>> events = []
     >>> for i, u in enumerate(rng.uniform(-1, 1, 600)):
     ...     if i == 200:
@@ -72,6 +79,14 @@ class GuardedHead:
     ...     events.append(head.learn(np.array([u, 1.0]), 1 - u if 200 <= i < 400 else u))
     >>> [(i, event) for i, event in enumerate(events) if event]
     [(219, 'took_over'), (401, 'returned')]
+
+    With the default ``challenger="always"`` the challenger learning from the start follows the change unasked:
+
+    >>> head, events = GuardedHead(np.array([1.0, 0.0])), []
+    >>> for i, u in enumerate(np.random.default_rng(0).uniform(-1, 1, 600)):
+    ...     events.append(head.learn(np.array([u, 1.0]), 1 - u if 200 <= i < 400 else u))
+    >>> [(i, event) for i, event in enumerate(events) if event]
+    [(221, 'took_over'), (402, 'returned')]
 
     References
     ----------
@@ -91,6 +106,7 @@ class GuardedHead:
         min_samples: int = DEFAULTS.min_samples,
         max_samples: int = DEFAULTS.max_samples,
         pool_size: int = DEFAULTS.pool_size,
+        challenger: Challenger = DEFAULTS.challenger,
     ):
         if (
             prior <= 0
@@ -99,14 +115,16 @@ class GuardedHead:
             or min_samples < 1
             or max_samples < min_samples
             or pool_size < 2
+            or challenger not in ("always", "on_drift")
         ):
             raise ValueError(
-                f"prior must be > 0, span >= 1, margin in [0, 1), 1 <= min_samples <= max_samples and "
-                f"pool_size >= 2 (got {prior}, {span}, {margin}, {min_samples}, {max_samples}, "
-                f"{pool_size})"
+                f"prior must be > 0, span >= 1, margin in [0, 1), 1 <= min_samples <= max_samples, "
+                f"pool_size >= 2 and challenger 'always' or 'on_drift' (got {prior}, {span}, {margin}, "
+                f"{min_samples}, {max_samples}, {pool_size}, {challenger!r})"
             )
         self.prior, self.alpha, self.margin = prior, 2.0 / (span + 1), margin
         self.min_samples, self.max_samples, self.pool_size = min_samples, max_samples, pool_size
+        self.challenger = challenger
         self.pool = [np.array(weights, dtype=np.float64)]
         self.scores = [0.0]
         self.last_served = [0]
@@ -138,6 +156,8 @@ class GuardedHead:
         gave up) or None."""
         features = np.asarray(features, dtype=np.float64)
         self.samples += 1
+        if self.learning is None and self.challenger == "always":
+            self.challenge()
         for index, weights in enumerate(self.pool):
             self.scores[index] += self.alpha * ((weights @ features - target) ** 2 - self.scores[index])
         event = self._learn_challenger(features, target)

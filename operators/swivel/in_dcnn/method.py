@@ -82,7 +82,7 @@ class INDCNN(NoUpdateCNN):
         Keywords, each passed to the part it names, whose defaults are that part's own (all of them written once,
         in :data:`operators.swivel.in_dcnn_settings.DEFAULTS`): ``trigger``, ``xi``,
         ``zeta``, ``quantile`` and ``drift_window`` to the query strategy (:class:`QueryStrategy`); ``prior``,
-        ``span``, ``margin``, ``min_samples``, ``max_samples`` and ``pool_size`` to the guarded update
+        ``span``, ``margin``, ``min_samples``, ``max_samples``, ``pool_size`` and ``challenger`` to the guarded update
         (:class:`GuardedHead`; ``prior`` is also ``incremental_loss``'s); ``expansion``, ``epochs``,
         ``batch_size``, ``lr`` and ``seed`` to the network (:class:`NoUpdateCNN`).
 
