@@ -181,6 +181,9 @@ def partial_of(target) -> Path:
     return target.with_name(target.name + PARTIAL)
 
 
+_MOVE_IT = "; give another path, or move that file away first"
+
+
 def check(target, kind: Kind, inputs: Mapping[str, object] | None = None, *, what: str = "") -> Path:
     """``target`` as a Path, once it is safe for a command that writes ``kind`` to write it; else WriteRefused.
 
@@ -215,13 +218,12 @@ def check(target, kind: Kind, inputs: Mapping[str, object] | None = None, *, wha
             raise WriteRefused(f"{said}: exists and is not a file; give the path of a file to write")
         if not is_kind(path, kind):
             raise WriteRefused(
-                f"{said}: exists and is not {kind.name} (flowcore writes over no file it did not "
-                f"make); give another path, or move that file away first"
+                f"{said}: exists and is not {kind.name} (flowcore writes over no file it did not make){_MOVE_IT}"
             )
         if not_ours := _not_ours(path, kind):
             raise WriteRefused(
                 f"{said}: exists and is {kind.name} that flowcore did not write ({not_ours}; flowcore writes over no "
-                f"file it did not make); give another path, or move that file away first"
+                f"file it did not make){_MOVE_IT}"
             )
     return path
 
@@ -435,15 +437,33 @@ class Output:
         last bytes cannot be written (a full disk), it is abandoned and the error raised: the target stays as it
         was. Where the temporary file was removed or moved away meanwhile (a cleanup's ``rm *.partial``), what it
         holds is read back from the file still open here, written beside the target and renamed over it, and
-        :attr:`rescued` says so: nothing written is lost, and no file that took the partial's name is renamed."""
+        :attr:`rescued` says so: nothing written is lost, and no file that took the partial's name is renamed.
+
+        The target is checked again first (:func:`check`): where a file flowcore did not write was put there while
+        this one was written, WriteRefused says so, that file stays, and so does what was written, at the path the
+        message names (between the check and the rename a file can still come there unseen: microseconds, not a
+        run's length)."""
         try:
             if not self.file.closed:
                 self.file.flush()
             if self.path != self.target:
-                if self._still_named():
+                named = self._still_named()
+                try:
+                    check(self.target, self.kind)
+                except WriteRefused as refused:
+                    kept = self.path if named else self._rescue(into=None)
+                    self._close(remove=False)
+                    found = str(refused).removesuffix(_MOVE_IT)
+                    raise WriteRefused(
+                        f"{found}: it was put there while this command wrote, and is kept; what this command wrote "
+                        f"is whole in {kept}"
+                    ) from None
+                if named:
                     os.replace(self.path, self.target)
                 else:
-                    self._rescue()
+                    self._rescue(into=self.target)
+        except WriteRefused:
+            raise
         except BaseException:
             self.abandon()
             raise
@@ -461,15 +481,18 @@ class Output:
             return False
         return (named.st_dev, named.st_ino) == (written.st_dev, written.st_ino)
 
-    def _rescue(self) -> None:
-        """Copy the file still open here, whose name went while it was written, over the target by a temporary
-        file beside it (never through the name it had: what is there now is not this file)."""
+    def _rescue(self, into: Path | None) -> Path:
+        """Copy the file still open here, whose name went while it was written, to a temporary file beside the
+        target (never through the name it had: what is there now is not this file) and rename that ``into`` the
+        target; None: leave it there. Returns where the copy is."""
         name, copy = _beside(self.target)
         try:
             with open(self.file.fileno(), "rb", closefd=False) as source, copy:
                 source.seek(0)
                 shutil.copyfileobj(source, copy, 1 << 20)
-            os.replace(name, self.target)
+            if into is None:
+                return name
+            os.replace(name, into)
         except BaseException:
             name.unlink(missing_ok=True)
             raise
@@ -477,6 +500,7 @@ class Output:
             f"{self.path} was removed or moved away while it was written; what it held is saved to {self.target} "
             f"all the same"
         )
+        return into
 
     def abandon(self) -> None:
         """The write failed: the target stays as it was. A streamed recording's partial file stays (what it holds

@@ -457,6 +457,39 @@ def test_a_recording_whose_partial_file_went_while_it_was_written_is_saved_all_t
         assert partial_of(target).read_text() == "my notes\n"
 
 
+def test_a_file_put_at_the_target_while_a_recording_was_written_is_not_replaced(tmp_path):
+    """A ROS 2 bag copied to a recording's path while it was written (checked only at the start) was replaced at
+    its end, silently (review). The bag stays, the recording stays whole in its partial file, and the refusal names
+    both."""
+    target = tmp_path / "session.mcap"
+    writer = RecordingWriter(target)
+    for index in range(100):
+        writer.write("lab/x", "Scalar", b'{"value": %d}' % index, index)
+    before = ros2_bag(target).read_bytes()
+    with pytest.raises(files.WriteRefused, match="rosbag2") as refused:
+        writer.close()
+    assert f"what this command wrote is whole in {partial_of(target)}" in str(refused.value)
+    assert unchanged(target, before)
+    assert [message.payload for message in read(partial_of(target))] == [
+        b'{"value": %d}' % index for index in range(100)
+    ]
+
+
+def test_a_file_put_at_the_target_of_a_picture_while_it_was_written_is_not_replaced(tmp_path):
+    """The same for a file written beside its target: the user's picture stays, and so does the one written."""
+    from PIL import Image
+
+    target = tmp_path / "figure.png"
+    output = files.Output(target, files.PNG)
+    output.file.write(b"\x89PNG\r\n\x1a\n flowcore's")
+    Image.new("RGB", (4, 4)).save(target)
+    before = target.read_bytes()
+    with pytest.raises(files.WriteRefused, match="no Software text") as refused:
+        output.commit()
+    kept = Path(str(refused.value).rpartition("what this command wrote is whole in ")[2])
+    assert unchanged(target, before) and kept.read_bytes() == b"\x89PNG\r\n\x1a\n flowcore's"
+
+
 def test_a_recording_written_in_a_with_block_that_raises_leaves_the_earlier_one_whole(tmp_path):
     """`with RecordingWriter(path)` renamed what was written over the earlier recording whatever ended the block: a
     Ctrl-C in `python -m recordings.generate` replaced a shipped recording with a third of it, which read as whole.

@@ -13,7 +13,7 @@ import zenoh
 
 from flowcore import bus
 from flowcore.producers import Streams
-from flowcore.recorder.tracks import Track, open_writer, report_of
+from flowcore.recorder.tracks import Track, close_writer, open_writer, report_of
 from flowcore.recording import RecordingError
 from flowcore.wire import DATA, END, received, type_of_encoding
 
@@ -70,6 +70,7 @@ class Recorder:
         ]
         self.recorded = 0
         self.failure: str | None = None  # why the writer stopped, when it failed (a full disk)
+        self._refused = False  # the failure is the target's refusal at the end: close_writer
         self._stop = threading.Event()
         self.done = threading.Event()
         self._thread = threading.Thread(target=self._main, name="flowcore:recorder", daemon=True)
@@ -137,7 +138,8 @@ class Recorder:
 
     def _finish(self) -> None:
         try:
-            self._writer.close(complete=self.failure is None)
+            closing, self._refused = close_writer(self._writer, complete=self.failure is None)
+            self.failure = self.failure or closing
         except Exception as error:
             self.failure = self.failure or f"{type(error).__name__}: {error}"
         finally:
@@ -219,7 +221,7 @@ class Recorder:
     def report(self) -> str:
         """What was recorded, lost and refused, for the end of a run."""
         lines = [
-            report_of(self.path, self._tracks.values(), self.failure, self._open, self._writer.rescued),
+            report_of(self.path, self._tracks.values(), self.failure, self._open, self._writer.rescued, self._refused),
             *self._streams.lines(),
         ]
         return "\n".join(lines)

@@ -14,7 +14,7 @@ import zenoh
 
 from flowcore.files import MCAP, replaced_note
 from flowcore.pipeline import Pipeline, recording_group_among, run_inputs
-from flowcore.recorder.tracks import Track, open_writer, report_of
+from flowcore.recorder.tracks import Track, close_writer, open_writer, report_of
 from flowcore.recording import RecordingError, RecordingWriter, versions_metadata
 from flowcore.tap import TapProcess, frames, leave, say
 from flowcore.wire import DATA, END
@@ -121,13 +121,11 @@ def main() -> None:
         say({"report": f"recorder: nothing recorded, the run did not start; {path} is as it was", "failure": None})
         leave()
     with writing:
-        try:
-            writer.close(complete=failure is None)
-        except OSError as error:
-            failure = failure or f"{type(error).__name__}: {error}"
+        closing, refused = close_writer(writer, complete=failure is None)
+        failure = failure or closing
     say(
         {
-            "report": report_of(path, tracks, failure, unended, writer.rescued),
+            "report": report_of(path, tracks, failure, unended, writer.rescued, refused),
             "failure": failure,
             "lost": sum(track.lost for track in tracks),
         }

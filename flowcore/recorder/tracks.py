@@ -53,24 +53,45 @@ def open_writer(target: str | Path, **options) -> RecordingWriter:
         raise RecordingError(f"{path}: cannot write the recording: {error.strerror}") from None
 
 
+def close_writer(writer: RecordingWriter, complete: bool) -> tuple[str | None, bool]:
+    """Close ``writer`` (its file replaces the target when ``complete``): (None, False), or why that failed and
+    whether the target refused it, a file flowcore did not write having been put there meanwhile (the recording is
+    then whole in its partial file, as the reason says), or a full disk."""
+    try:
+        writer.close(complete=complete)
+    except WriteRefused as refused:
+        return str(refused), True
+    except OSError as error:
+        return f"{type(error).__name__}: {error}", False
+    return None, False
+
+
 def report_of(
-    path: Path, tracks: Iterable[Track], failure: str | None, unended: set[str], rescued: str | None = None
+    path: Path,
+    tracks: Iterable[Track],
+    failure: str | None,
+    unended: set[str],
+    rescued: str | None = None,
+    refused: bool = False,
 ) -> str:
     """A recorder's report: what it recorded on how many keys, lost and refused; why it stopped early, and then
     where what it recorded is kept and how to save it; ``rescued``: how the file was saved though its partial file
-    went meanwhile (:attr:`~flowcore.recording.RecordingWriter.rescued`)."""
+    went meanwhile (:attr:`~flowcore.recording.RecordingWriter.rescued`); ``refused``: the ``failure`` is the
+    target's refusal at the end (:func:`close_writer`), and what was recorded is whole in the partial file."""
     tracks = list(tracks)
     recorded, keys = sum(track.recorded for track in tracks), sum(1 for track in tracks if track.recorded)
     lines = [
-        f"recorder: {recorded} sample{'s' * (recorded != 1)} on {keys} key{'s' * (keys != 1)} to {path}, "
-        f"{sum(track.lost for track in tracks)} lost"
+        f"recorder: {recorded} sample{'s' * (recorded != 1)} on {keys} key{'s' * (keys != 1)} to "
+        f"{partial_of(path) if refused else path}, {sum(track.lost for track in tracks)} lost"
     ]
     lines += [
         f"recorder: not recorded: {track.skipped} samples on '{track.key}': {track.why}"
         for track in tracks
         if track.skipped
     ]
-    if failure:
+    if refused:
+        lines.append(f"recorder: not saved to {path}: {failure}")
+    elif failure:
         lines.append(f"recorder: failed and stopped taking samples: {failure}")
         if (partial := partial_of(path)).is_file() and partial.stat().st_size:
             lines.append(
