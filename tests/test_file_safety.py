@@ -821,6 +821,29 @@ operators:
     assert "did not start" not in result.stderr and inspect(mcap).message_count == 0
 
 
+def test_an_rrd_another_program_put_at_the_target_while_flow_view_wrote_is_kept(tmp_path, monkeypatch):
+    """An .rrd of another program's moved to flow view's output while it converts stays, and the conversion's .rrd
+    is kept beside it, said in one line (the commit's refusal went past the view's handlers: a traceback)."""
+    from flowcore.viewer import convert
+    from flowcore.viewer.config import RerunConfig
+    from flowcore.viewer.sink import RerunError
+
+    rrd, source, theirs = tmp_path / "views.rrd", recording(tmp_path / "x.mcap", count=50), tmp_path / "theirs.rrd"
+    before = rrd_of(theirs, recording_id="someone-else")
+    opened = convert.open_stream
+
+    def opened_then_replaced(*args, **kwargs):
+        stream = opened(*args, **kwargs)
+        os.replace(theirs, rrd)  # while the conversion writes its partial file
+        return stream
+
+    monkeypatch.setattr(convert, "open_stream", opened_then_replaced)
+    with pytest.raises(RerunError, match="someone-else") as refused:
+        convert.view(source, RerunConfig(mode="save", path=str(rrd)))
+    assert unchanged(rrd, before) and f"what this command wrote is whole in {partial_of(rrd)}" in str(refused.value)
+    assert partial_of(rrd).stat().st_size > 0
+
+
 def test_an_rrd_that_fails_at_its_last_write_leaves_the_earlier_one_whole(tmp_path):
     """Rerun writes the .rrd on a thread of its own, and says that it failed (a full disk) only at the last flush:
     flow view renamed the .rrd cut short over the earlier one all the same, and ended in a traceback."""

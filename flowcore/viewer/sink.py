@@ -131,8 +131,9 @@ def close_stream(
     """Send what is left and let go of the stream; the .rrd of :func:`open_stream`, ``complete``, replaces its
     target (else it stays beside it, as ``PATH.partial``, unless not ``keep_partial``: ``flow view``'s, whose
     recording holds it all; not ``kept``, it is removed: the target stays as it was). Raises RuntimeError when the
-    viewer went away, or the .rrd could not be written whole (a full disk: it is not complete then, and replaces
-    nothing)."""
+    viewer went away, the .rrd could not be written whole (a full disk: it is not complete then, and replaces
+    nothing), or a file flowcore did not write came to the target while it was written (it stays, and so does the
+    .rrd, where the error says)."""
     try:
         stream.flush()
     except RuntimeError as error:
@@ -147,7 +148,10 @@ def close_stream(
         stream.disconnect()
         if output is not None:
             if complete and kept:
-                output.commit()
+                try:
+                    output.commit()
+                except files.WriteRefused as refused:  # a file not flowcore's came to the target meanwhile
+                    raise RuntimeError(str(refused)) from None
             elif kept and keep_partial:
                 output.abandon()
             else:
