@@ -49,13 +49,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from flowcore import api, files
 from flowcore import pipeline as pipelines
-from flowcore.pipeline import PipelineError, Problem, line_of
+from flowcore.pipeline import Pipeline, PipelineError, Problem, line_of
 from flowcore.runtime.process import SIGNALLED
 from flowcore.sweep_table import PARQUET, TABLE_NEEDS, Progress, SweepResult, table_writer, write_table
 
 RESULTS = "results.parquet"
 RUNS = "runs"  # OUTPUT/runs/N/recording.mcap: the runs of the sweep whose table is OUTPUT/results.parquet
 STAGED = "runs.partial"  # the runs of the sweep going on, which take the place of OUTPUT/runs with its table
+REPLACED_PREFIX = "runs.replaced-"  # OUTPUT/runs.replaced-*: an earlier sweep's runs and table, put aside to go
 INSTALL = 'pip install -e ".[cluster]"'
 LOOK_S = 0.5  # how often the progress line is redrawn while runs go on
 CANCELLED_S = 10.0  # how long a sweep cut short waits for its cancelled runs' workers to be killed
@@ -183,7 +184,9 @@ def check(
     for run in runs or [{}]:
         overrides = {**(common or {}), **run}
         try:
-            api.load(pipeline, overrides, lambda name: said.get(name, (f"overrides[{name!r}]", None))[0], REPLACED)
+            loaded = api.load(
+                pipeline, overrides, lambda name: said.get(name, (f"overrides[{name!r}]", None))[0], REPLACED
+            )
         except PipelineError as error:
             for problem in error.problems:  # an override's problem at its line in the sweep, the pipeline's beside
                 name = next(
@@ -197,6 +200,10 @@ def check(
                 if name is not None:
                     at = f" ({problem.file}:{problem.line})" if problem.line else ""
                     problem = Problem(file, said.get(name, ("", None))[1], problem.message + at)
+                if problem not in problems:
+                    problems.append(problem)
+        else:
+            for problem in _reads_what_it_replaces(loaded, Path(output), file, said):
                 if problem not in problems:
                     problems.append(problem)
     for name, source in (metrics or {}).items():
@@ -223,6 +230,38 @@ def check(
     return Sweep(
         str(pipeline), [dict(run) for run in runs or [{}]], dict(common or {}), dict(metrics or {}), Path(output)
     )
+
+
+def _reads_what_it_replaces(
+    loaded: Pipeline, output: Path, file: str, said: Mapping[str, tuple[str, int | None]]
+) -> list[Problem]:
+    """A Problem for each file a run of ``loaded`` reads (:func:`flowcore.pipeline.run_inputs`) in ``output``'s runs,
+    which the sweep replaces with its own (a replay of an earlier sweep's run): at the line of the override that
+    names it in the sweep ``file``, else in the pipeline."""
+    folders = [(output / RUNS).resolve(), (output / STAGED).resolve()]
+    problems = []
+    for source, description in pipelines.run_inputs(loaded.spec, loaded.path).items():
+        if not any(Path(source).resolve().is_relative_to(folder) for folder in folders):
+            continue
+        name = next(
+            (
+                f"{op.name}.{param}"
+                for op in loaded.spec.operators
+                for param, value in op.params.items()
+                if value == source
+            ),
+            None,
+        )
+        where, line = said.get(name, (None, None)) if name else (None, None)
+        problems.append(
+            Problem(
+                file if where else loaded.path,
+                line,
+                f"{where or description}: {source} is in {output / RUNS}, whose runs this sweep replaces with its "
+                f"own; copy it out of there first, or give the sweep another output",
+            )
+        )
+    return problems
 
 
 def _no_figure(node, figure: str) -> str | None:
@@ -414,8 +453,16 @@ def _earlier(output: Path) -> int:
     is written). WriteRefused, naming the file, where the folder holds what a sweep would lose or did not make: a
     non-empty ``runs.partial`` (the runs of a sweep cut short: with an earlier sweep there, or killed), a run's
     recording cut short (``recording.mcap.partial``, which ``flow recover`` saves), anything in ``runs`` but a run's
-    folder of its MCAP ``recording.mcap``."""
+    folder of its MCAP ``recording.mcap``, and what a sweep stopped as it replaced another put aside
+    (``runs.replaced-*``)."""
     staged = output / STAGED
+    for aside in sorted(output.glob(f"{REPLACED_PREFIX}*")):
+        raise files.WriteRefused(
+            f"{aside}: holds what a sweep put aside as it replaced an earlier sweep's runs and table, and did not "
+            f"remove (it was stopped or killed meanwhile, or something else came into those runs); where {output} "
+            f"holds runs and a table, they are the later sweep's and this folder can go; else move its runs and "
+            f"table back into {output}. Then sweep again"
+        )
     if os.path.lexists(staged) and (not staged.is_dir() or staged.is_symlink() or any(staged.iterdir())):
         raise files.WriteRefused(
             f"{staged}: holds the runs of a sweep cut short, which did not take the place of the earlier sweep's (its "
@@ -462,39 +509,57 @@ _NOT_RUNS = (
 
 def _put_in_place(output: Path, rows: list[dict[str, Any]], target: Path, stream) -> Path | None:
     """Put the sweep's runs (``output/runs.partial``) and its table (``rows``, written to ``target``) in the place
-    of the earlier sweep's, if any; the table's path (None without pandas). The earlier runs and table move aside
-    (to ``runs.replaced-*``) first, then the runs come in, then the table is written: killed at any point, the
-    folder holds one sweep's runs and table, or runs without a table, never runs beside another sweep's table. A
-    failure or Ctrl-C on the way puts everything back where it was (and is raised). The rows' paths follow their
-    runs from ``runs.partial`` to ``runs``. The earlier sweep is removed last, unless something a sweep did not
-    make came into its runs meanwhile: then it is kept where it was put aside, and ``stream`` is told so."""
+    of the earlier sweep's, if any; the table's path (None without pandas). The earlier table and then its runs
+    move aside (to ``runs.replaced-*``) first, then the runs come in, then the table is written: killed at any
+    point, the folder holds one sweep's runs and table, runs without a table, or neither (both sweeps then in their
+    folders beside it, which the next sweep names: :func:`_earlier`), never runs beside another sweep's table. A
+    failure or Ctrl-C on the way puts everything back where it was, this sweep's table written beside its runs in
+    ``runs.partial``, and is raised. The rows' paths follow their runs from ``runs.partial`` to ``runs``. The
+    earlier sweep is removed last, unless something a sweep did not make came into its runs meanwhile: then it is
+    kept where it was put aside, and ``stream`` is told so; so it is where a Ctrl-C stops its removal, which comes
+    once this sweep is in place: the sweep is done."""
     staged, runs = (output / STAGED).resolve(), (output / RUNS).resolve()
-    aside = Path(tempfile.mkdtemp(dir=output, prefix=f"{RUNS}.replaced-"))
-    earlier = [path for path in (runs, output / RESULTS) if os.path.lexists(path)]
+    aside = Path(tempfile.mkdtemp(dir=output, prefix=REPLACED_PREFIX))
+    earlier = [path for path in (output / RESULTS, runs) if os.path.lexists(path)]
     try:
         for path in earlier:
             os.rename(path, aside / path.name)
         os.rename(staged, runs)
-        for row in rows:
-            row.update(
-                {name: value.replace(str(staged), str(runs)) for name, value in row.items() if isinstance(value, str)}
-            )
+        _moved(rows, staged, runs)
         table = write_table(rows, target)
     except BaseException:
         if os.path.lexists(runs) and not os.path.lexists(staged):
             os.rename(runs, staged)
-        for path in earlier:
+        for path in reversed(earlier):
             if os.path.lexists(aside / path.name):
                 os.rename(aside / path.name, path)
         aside.rmdir()
+        _moved(rows, runs, staged)
+        try:
+            kept = write_table(rows, staged / RESULTS)
+        except Exception:  # what is put back from may be the table's own failure (a full disk)
+            kept = None
+        stream.write(
+            f"sweep: stopped as it replaced the earlier sweep, which is as it was; this sweep's "
+            f"{'runs and table are' if kept else 'runs are'} in {staged}\n"
+        )
         raise
     try:
         _runs_made(aside / RUNS)
+        shutil.rmtree(aside)
     except files.WriteRefused as error:
         stream.write(f"sweep: the earlier sweep's runs, replaced, are kept in {aside}, not removed: {error}\n")
-        return table
-    shutil.rmtree(aside)
+    except KeyboardInterrupt:
+        stream.write(f"sweep: stopped as it removed the earlier sweep it replaced; what is left of it is in {aside}\n")
     return table
+
+
+def _moved(rows: list[dict[str, Any]], source: Path, target: Path) -> None:
+    """The rows' paths in ``source`` (a run's recording), from there to ``target``."""
+    for row in rows:
+        row.update(
+            {name: value.replace(str(source), str(target)) for name, value in row.items() if isinstance(value, str)}
+        )
 
 
 def _execute(checked: Sweep, address, progress, stream, cancelled_by) -> SweepResult:

@@ -656,3 +656,82 @@ def test_a_sweep_that_cannot_write_a_table_is_refused_where_it_would_replace_one
     with pytest.raises(files.WriteRefused, match=r"results\.parquet: .*cannot write a table without pandas"):
         flowcore.sweep(HELLO, runs=[{"gain.gain": 7.0}], overrides=FAST, output=output, progress=False)
     assert _listing(output) == before and sorted(path.name for path in output.iterdir()) == ["results.parquet", "runs"]
+
+
+def test_a_sweep_that_replays_a_run_of_the_sweep_it_replaces_is_refused_at_its_start(tmp_path):
+    """A sweep whose runs replay an earlier sweep's run from the same output replaced that recording with its own run
+    0 (exit 0), and a second sweep then replayed its own output (review). Refused before anything starts, at the
+    line of the override that names it."""
+    output = tmp_path / "sweep"
+    earlier = output / "runs" / "0" / "recording.mcap"
+    earlier.parent.mkdir(parents=True)
+    for path in (earlier, tmp_path / "elsewhere.mcap"):
+        with flowcore.recording.RecordingWriter(path) as writer:
+            writer.write("lab/x", "Scalar", b'{"value": 1.0}', 0)
+    pipeline = tmp_path / "replay.yaml"
+    pipeline.write_text(
+        f"name: replay\noperators:\n  - {{name: replay, type: replay, params: {{path: '{tmp_path}/elsewhere.mcap', "
+        f"rate: max}}}}\n"
+    )
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text(f"pipeline: {pipeline}\noutput: {output}\nruns:\n  - {{replay.path: '{earlier}'}}\n")
+    before = _listing(output)
+    with pytest.raises(sweeps.SweepError) as refused:
+        sweeps.load(sweep)
+    assert str(refused.value).startswith(f"{sweep}:4: runs replay.path: {earlier} is in {output / 'runs'}, whose runs")
+    assert _listing(output) == before
+
+
+def test_a_sweep_puts_the_earlier_table_aside_before_its_runs(tmp_path, monkeypatch):
+    """Killed between the two, the earlier table was left without its runs, the paths it holds pointing at nothing
+    (review); the table goes first, so a kill there leaves runs without a table, which a table never describes."""
+    monkeypatch.chdir(ROOT)
+    output = tmp_path / "sweep"
+    flowcore.sweep(HELLO, runs=[{"gain.gain": 1.0}], overrides=FAST, output=output, progress=False)
+    renamed, rename = [], os.rename
+    monkeypatch.setattr(
+        sweeps.os, "rename", lambda source, target: (renamed.append(Path(source)), rename(source, target))
+    )
+    flowcore.sweep(HELLO, runs=[{"gain.gain": 2.0}], overrides=FAST, output=output, progress=False)
+    assert [path.name for path in renamed] == ["results.parquet", "runs", "runs.partial"]
+
+
+def test_a_ctrl_c_as_a_sweep_removes_the_one_it_replaced_leaves_it_done_and_the_rest_named(tmp_path, monkeypatch):
+    """A Ctrl-C in the last step, the removal of the earlier sweep once this one is in place: the sweep said it was
+    stopped, printed no table, and left the earlier sweep's remains where no later sweep named them (review)."""
+    monkeypatch.chdir(ROOT)
+    output, said = tmp_path / "sweep", io.StringIO()
+    flowcore.sweep(HELLO, runs=[{"gain.gain": 1.0}], overrides=FAST, output=output, progress=False)
+
+    def interrupted(path, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweeps.shutil, "rmtree", interrupted)
+    result = sweeps.execute(sweeps.check(HELLO, [{"gain.gain": 2.0}], FAST, {}, output), stream=said)
+    (aside,) = output.glob("runs.replaced-*")
+    assert [row["status"] for row in result.rows] == ["ok"] and result.table_path == output / "results.parquet"
+    assert f"what is left of it is in {aside}" in said.getvalue()
+    with pytest.raises(files.WriteRefused, match=re.escape(f"{aside}: holds what a sweep put aside")):
+        flowcore.sweep(HELLO, runs=[{}], overrides=FAST, output=output, progress=False)
+
+
+def test_a_ctrl_c_while_a_sweeps_table_is_written_leaves_its_table_beside_its_runs(tmp_path, monkeypatch):
+    """The earlier sweep is put back; the new sweep's table, lost before, is written beside its runs as a sweep cut
+    short writes it, their paths in runs.partial."""
+    monkeypatch.chdir(ROOT)
+    output, said = tmp_path / "sweep", io.StringIO()
+    flowcore.sweep(HELLO, runs=[{"gain.gain": 1.0}], overrides=FAST, output=output, progress=False)
+    before, write_table = _listing(output), sweeps.write_table
+
+    def ctrl_c_in_place(rows, target):
+        if Path(target).parent == output:
+            raise KeyboardInterrupt
+        return write_table(rows, target)
+
+    monkeypatch.setattr(sweeps, "write_table", ctrl_c_in_place)
+    with pytest.raises(KeyboardInterrupt):
+        sweeps.execute(sweeps.check(HELLO, [{"gain.gain": 2.0}], FAST, {}, output), stream=said)
+    assert {name: data for name, data in _listing(output).items() if not name.startswith("runs.partial/")} == before
+    table = __import__("pandas").read_parquet(output / "runs.partial" / "results.parquet")
+    assert list(table["recording"]) == [str((output / "runs.partial" / "0" / "recording.mcap").resolve())]
+    assert f"this sweep's runs and table are in {(output / 'runs.partial').resolve()}" in said.getvalue()
