@@ -194,7 +194,7 @@ def parts(errors: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
 
 def print_model_tables(results: dict[str, dict], seeds: int) -> None:
     drifts = {name: load_trajectories(RECORDING)[name]["drift"] for name in DRIFTED}
-    row = "{:<20}{:<20}" + "{:>18}" * len(TESTS)
+    row = "{:<26}{:<20}" + "{:>18}" * len(TESTS)
     print(f"\nTable I: RMSE (rad) and cumulative time per trajectory (s), mean ± std over {seeds} seeds")
     print(row.format("model", "quantity", *TESTS))
     for name, collected in results.items():
@@ -208,7 +208,7 @@ def print_model_tables(results: dict[str, dict], seeds: int) -> None:
         print(row.format("", "training (s)", mean_std(collected["train"], 2), "", "", ""))
 
     columns = [f"{t} {part}" for t in DRIFTED for part in ("before", "after", "settled")]
-    row = "{:<20}" + "{:>17}" * len(columns)
+    row = "{:<26}" + "{:>17}" * len(columns)
     print(
         f"\nRMSE (rad) before / after the subject change (test3 at {drifts['test3']}, test4 at {drifts['test4']}) "
         f"and from its {SETTLE}th sample on (settled), mean ± std (not in the paper)"

@@ -248,7 +248,7 @@ def print_table(title: str, results: dict, drifted: tuple[str, ...], recording: 
         for t in drifted
         for part, label in (("rmse_before", "before"), ("rmse_after", "after"), ("rmse_settled", f"from +{SETTLE}"))
     ]
-    row = "{:<16}" + "{:>21}" * len(columns)
+    row = "{:<30}" + "{:>21}" * len(columns)
     print(row.format("model", *(f"{t} {label}" for t, _, label in columns)))
     for name, collected in results.items():
         print(row.format(name, *(mean_std(collected[t].get(part, [None])) for t, part, _ in columns)))
