@@ -10,7 +10,8 @@ handed to Zenoh's own configuration unchanged.
 
 Local discovery without multicast: the first flowcore process on a machine
 listens on Zenoh's standard port, ``tcp/127.0.0.1:7447``; later ones find that
-port taken, listen on a free loopback port instead and connect to 7447. So
+port taken, listen on a free loopback port instead and connect to 7447 (tried again every RECONNECT_MS at most
+while no one holds it, so when its holder ends, the next process to take it is met within that time). So
 ``flow echo``, a second group or a plain zenoh-python client configured with
 ``connect/endpoints: ["tcp/127.0.0.1:7447"]`` meets a running pipeline.
 
@@ -42,6 +43,7 @@ from flowcore import messages
 
 RENDEZVOUS = "tcp/127.0.0.1:7447"
 LOOPBACK = "tcp/127.0.0.1:0"  # a free loopback port
+RECONNECT_MS = 250  # at most this long between a session's tries to reach the rendezvous once its holder is gone
 DEFAULTS: dict[str, Any] = {
     "mode": "peer",
     "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
@@ -78,10 +80,14 @@ def open_session(overrides: dict | None = None) -> zenoh.Session:
     if any(isinstance(overrides.get(part), dict) and "endpoints" in overrides[part] for part in ("listen", "connect")):
         return _open(merge(merge(DEFAULTS, {"listen": {"endpoints": [LOOPBACK]}}), overrides))
     try:
-        return _open(merge(merge(DEFAULTS, {"listen": {"endpoints": [RENDEZVOUS]}}), overrides))
+        session = _open(merge(merge(DEFAULTS, {"listen": {"endpoints": [RENDEZVOUS]}}), overrides))
     except BusError:  # another process holds the rendezvous: meet it there
-        fallback = {"listen": {"endpoints": [LOOPBACK]}, "connect": {"endpoints": [RENDEZVOUS]}}
+        retry = {"period_init_ms": 50, "period_max_ms": RECONNECT_MS, "period_increase_factor": 2}
+        fallback = {"listen": {"endpoints": [LOOPBACK]}, "connect": {"endpoints": [RENDEZVOUS], "retry": retry}}
         session = _open(merge(merge(DEFAULTS, fallback), overrides))
+    else:
+        _holders.add(str(session.zid()))
+        return session
     if not list(session.info.peers_zid()) and (holder := stopped_holder()):
         _abandoned.append(session)  # its close would wait about 10 s on the link nothing answers: left open
         raise BusError(
@@ -94,6 +100,14 @@ def open_session(overrides: dict | None = None) -> zenoh.Session:
 
 
 _abandoned: list[zenoh.Session] = []  # sessions that met a stopped rendezvous, left open (never closed)
+_holders: set[str] = set()  # the ids of this process's sessions that took the rendezvous
+
+
+def holds_rendezvous(session: zenoh.Session) -> bool:
+    """Whether ``session`` took the rendezvous itself, meeting no one there: where the process that held it before
+    has just ended, the machine's other sessions come back to it only at their next try, within
+    :data:`RECONNECT_MS`, so it must look that long for whom it would otherwise miss."""
+    return str(session.zid()) in _holders
 
 
 def stopped_holder() -> str | None:

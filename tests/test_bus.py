@@ -99,3 +99,38 @@ def test_a_command_that_finds_the_rendezvous_held_by_a_stopped_process_says_whic
     assert "is stopped (Ctrl-Z, or a debugger), and nothing answers there; resume it (`fg`, `bg`, or `kill -CONT "
     f"{holder}`) or end it" in err, err
     assert len(err.splitlines()) == 1, err
+
+
+def test_a_run_started_as_the_rendezvous_holder_ends_is_refused_beside_a_run_of_its_pipeline(tmp_path):
+    """The process holding 7447 ends while a run goes on; a second run of the same pipeline takes 7447 and met no
+    one: the first tried 7447 again only after a second (then 2 s, 4 s), so the second went on beside it, exit 0 in
+    2 of 10 tries, or was stopped mid-run once they met (review). Now the first is back within 250 ms and a run that
+    took the rendezvous looks that long: each of three runs, one after another as the last ends, is refused before
+    it starts (in a network namespace of its own: no other test's session holds 7447 there)."""
+    repo = Path(__file__).resolve().parents[1]
+    flow, hello = f"{sys.executable} -m flowcore.cli", repo / "pipelines" / "hello.yaml"
+    script = f"""
+        ip link set lo up
+        {flow} echo 'nobody/**' > echo.out 2>&1 &
+        holder=$!
+        until ss -ltn | grep -q '127.0.0.1:7447 '; do :; done
+        {flow} run {hello} --set source.count=1000000 --set sink.every=1000000 > first.out 2>&1 &
+        first=$!
+        until ss -tnH state established '( dport = :7447 )' | grep -q .; do :; done
+        kill -TERM $holder
+        wait $holder
+        for attempt in 1 2 3; do
+            {flow} run {hello} --set source.count=5 2> $attempt.err
+            echo $? > $attempt.code
+        done
+        kill -TERM $first
+        wait $first
+    """
+    env = {**os.environ, "PYTHONPATH": str(repo)}
+    done = subprocess.run(["unshare", "--net", "sh", "-c", script], cwd=tmp_path, env=env, timeout=120)
+    if done.returncode and not (tmp_path / "3.code").exists():
+        unavailable(f"this machine does not allow network namespaces (unshare --net exited {done.returncode})")
+    for attempt in (1, 2, 3):
+        err = (tmp_path / f"{attempt}.err").read_text()
+        assert (tmp_path / f"{attempt}.code").read_text().strip() == "2", err
+        assert "is running already" in err and "nothing was started" in err, err

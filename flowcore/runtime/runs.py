@@ -46,6 +46,8 @@ PROCESS, IO = "process", "io"
 PROCESS_ARITY, IO_ARITY = 6, 6  # the chunks of each kind of token after the pipeline's prefix
 LOOK_TIMEOUT_S = 1.0  # how long a look at the tokens may wait for replies
 SETTLE_S = 0.1  # how long a process that claims its groups looks for an earlier run before it goes on
+# as long, where its session took the rendezvous: the others' next try reaches it (bus.holds_rendezvous)
+HOLDER_SETTLE_S = bus.RECONNECT_MS / 1000 + 0.15
 RECORDER = "(recorder)"  # the operator of the recorder's io tokens: a name no operator can have (NAME_PATTERN)
 FLOW_RUN, SPAWN_GROUPS, PYTHON = "flow run", "flow run --spawn-groups", "flowcore.run"  # how a run was started
 
@@ -209,8 +211,9 @@ class Announcement:
         """Declare the tokens, then refuse (:class:`RunConflict`) if an earlier run of the pipeline runs one of
         these groups, or an earlier run of any pipeline publishes one of the keys they publish (a copy of the
         pipeline under another name, a ``flow replay`` of its recording). A new session meets the others' tokens
-        over links it makes as it learns of them, within milliseconds: it looks for SETTLE_S, and goes on watching
-        (:attr:`conflict`). Declared first and looked after, two runs started at once cannot both miss each other:
+        over links it makes as it learns of them, within milliseconds: it looks for SETTLE_S (HOLDER_SETTLE_S where
+        it took the rendezvous: the others reach it only at their next try, :func:`flowcore.bus.holds_rendezvous`),
+        and goes on watching (:attr:`conflict`). Declared first and looked after, two runs started at once cannot both miss each other:
         each one's look reaches the other after its token."""
         liveliness, zid = self.session.liveliness(), str(self.session.zid())
         process = f"{self.run}/{self.role}/{zid}/{os.getpid()}/{_host()}/{','.join(self.groups)}"
@@ -228,7 +231,7 @@ class Announcement:
                         self.tokens.append(liveliness.declare_token(token))
         everything = "@flowcore/**"  # every pipeline's processes and ports
         self.tokens.append(liveliness.declare_subscriber(everything, self._token, history=True))
-        deadline = time.monotonic() + SETTLE_S
+        deadline = time.monotonic() + (HOLDER_SETTLE_S if bus.holds_rendezvous(self.session) else SETTLE_S)
         while self.conflict is None and time.monotonic() < deadline:
             for reply in self.session.liveliness().get(everything, timeout=LOOK_TIMEOUT_S):
                 if reply.ok is not None:
