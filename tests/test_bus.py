@@ -68,6 +68,15 @@ def test_a_pipeline_that_names_where_to_listen_is_heard_there():
     assert {address for _, address, _ in opened} == {"0.0.0.0"}
 
 
+def in_a_network_of_its_own(script: str, folder: Path, made: str) -> None:
+    """Run the shell ``script`` in ``folder`` in a network namespace of its own (no other test's session holds 7447
+    there), flowcore importable; skipped (failed under CI) where the machine allows none: ``made`` not written."""
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    done = subprocess.run(["unshare", "--net", "sh", "-c", script], cwd=folder, env=env, timeout=120)
+    if done.returncode and not (folder / made).exists():
+        unavailable(f"this machine does not allow network namespaces (unshare --net exited {done.returncode})")
+
+
 def test_a_command_that_finds_the_rendezvous_held_by_a_stopped_process_says_which_and_how_to_resume_it(tmp_path):
     """A process holding 7447, where the machine's flowcore processes meet, was stopped (Ctrl-Z): a later run took
     the port as held, met no one there, and ran as if no run of its pipeline were going on; resumed, the stopped one
@@ -89,10 +98,7 @@ def test_a_command_that_finds_the_rendezvous_held_by_a_stopped_process_says_whic
         kill -TERM $holder
         wait $holder
     """
-    env = {**os.environ, "PYTHONPATH": str(repo)}
-    done = subprocess.run(["unshare", "--net", "sh", "-c", script], cwd=tmp_path, env=env, timeout=120)
-    if done.returncode and not (tmp_path / "run.code").exists():
-        unavailable(f"this machine does not allow network namespaces (unshare --net exited {done.returncode})")
+    in_a_network_of_its_own(script, tmp_path, made="run.code")
     holder, err = (tmp_path / "holder.pid").read_text().strip(), (tmp_path / "run.err").read_text()
     assert (tmp_path / "run.code").read_text().strip() == "1", err
     assert f"cannot meet the other flowcore processes of this machine: process {holder} (" in err, err
@@ -126,10 +132,7 @@ def test_a_run_started_as_the_rendezvous_holder_ends_is_refused_beside_a_run_of_
         kill -TERM $first
         wait $first
     """
-    env = {**os.environ, "PYTHONPATH": str(repo)}
-    done = subprocess.run(["unshare", "--net", "sh", "-c", script], cwd=tmp_path, env=env, timeout=120)
-    if done.returncode and not (tmp_path / "3.code").exists():
-        unavailable(f"this machine does not allow network namespaces (unshare --net exited {done.returncode})")
+    in_a_network_of_its_own(script, tmp_path, made="3.code")
     for attempt in (1, 2, 3):
         err = (tmp_path / f"{attempt}.err").read_text()
         assert (tmp_path / f"{attempt}.code").read_text().strip() == "2", err
