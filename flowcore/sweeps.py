@@ -257,8 +257,8 @@ def _reads_what_it_replaces(
             Problem(
                 file if where else loaded.path,
                 line,
-                f"{where or description}: {source} is in {output / RUNS}, whose runs this sweep replaces with its "
-                f"own; copy it out of there first, or give the sweep another output",
+                f"{where or description}: {source} is among the runs in {output}, which this sweep replaces with "
+                f"its own; copy it out of there first, or give the sweep another output",
             )
         )
     return problems
@@ -457,6 +457,9 @@ def _earlier(output: Path) -> int:
     (``runs.replaced-*``)."""
     staged = output / STAGED
     for aside in sorted(output.glob(f"{REPLACED_PREFIX}*")):
+        if aside.is_dir() and not aside.is_symlink() and not any(aside.iterdir()):
+            aside.rmdir()  # made by a sweep killed before it put anything there: nothing to lose
+            continue
         raise files.WriteRefused(
             f"{aside}: holds what a sweep put aside as it replaced an earlier sweep's runs and table, and did not "
             f"remove (it was stopped or killed meanwhile, or something else came into those runs); where {output} "
@@ -519,31 +522,44 @@ def _put_in_place(output: Path, rows: list[dict[str, Any]], target: Path, stream
     kept where it was put aside, and ``stream`` is told so; so it is where a Ctrl-C stops its removal, which comes
     once this sweep is in place: the sweep is done."""
     staged, runs = (output / STAGED).resolve(), (output / RUNS).resolve()
-    aside = Path(tempfile.mkdtemp(dir=output, prefix=REPLACED_PREFIX))
     earlier = [path for path in (output / RESULTS, runs) if os.path.lexists(path)]
+    aside = Path(tempfile.mkdtemp(dir=output, prefix=REPLACED_PREFIX)) if earlier else None
+    moved = False  # whether the rows' paths name runs/ yet
     try:
         for path in earlier:
             os.rename(path, aside / path.name)
         os.rename(staged, runs)
         _moved(rows, staged, runs)
+        moved = True
         table = write_table(rows, target)
     except BaseException:
         if os.path.lexists(runs) and not os.path.lexists(staged):
             os.rename(runs, staged)
+        if moved:
+            _moved(rows, runs, staged)
+        taken = [path for path in earlier if os.path.lexists(aside / path.name) and os.path.lexists(path)]
         for path in reversed(earlier):
-            if os.path.lexists(aside / path.name):
+            if os.path.lexists(aside / path.name) and path not in taken:
                 os.rename(aside / path.name, path)
-        aside.rmdir()
-        _moved(rows, runs, staged)
+        if aside is not None and not taken:
+            aside.rmdir()
         try:
             kept = write_table(rows, staged / RESULTS)
         except Exception:  # what is put back from may be the table's own failure (a full disk)
             kept = None
+        earlier_said = (
+            f"the earlier sweep's {' and '.join(path.name for path in taken)} stay in {aside} (a file was put in "
+            f"their place meanwhile, and is kept)"
+            if taken
+            else "the earlier sweep is as it was"
+        )
         stream.write(
-            f"sweep: stopped as it replaced the earlier sweep, which is as it was; this sweep's "
+            f"sweep: stopped as it replaced the earlier sweep; {earlier_said}; this sweep's "
             f"{'runs and table are' if kept else 'runs are'} in {staged}\n"
         )
         raise
+    if aside is None:
+        return table
     try:
         _runs_made(aside / RUNS)
         shutil.rmtree(aside)
@@ -555,11 +571,10 @@ def _put_in_place(output: Path, rows: list[dict[str, Any]], target: Path, stream
 
 
 def _moved(rows: list[dict[str, Any]], source: Path, target: Path) -> None:
-    """The rows' paths in ``source`` (a run's recording), from there to ``target``."""
+    """The rows' paths in the folder ``source`` (a run's recording), from there to the folder ``target``."""
+    inside, there = f"{source}{os.sep}", f"{target}{os.sep}"
     for row in rows:
-        row.update(
-            {name: value.replace(str(source), str(target)) for name, value in row.items() if isinstance(value, str)}
-        )
+        row.update({name: value.replace(inside, there) for name, value in row.items() if isinstance(value, str)})
 
 
 def _execute(checked: Sweep, address, progress, stream, cancelled_by) -> SweepResult:

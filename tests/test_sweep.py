@@ -678,7 +678,9 @@ def test_a_sweep_that_replays_a_run_of_the_sweep_it_replaces_is_refused_at_its_s
     before = _listing(output)
     with pytest.raises(sweeps.SweepError) as refused:
         sweeps.load(sweep)
-    assert str(refused.value).startswith(f"{sweep}:4: runs replay.path: {earlier} is in {output / 'runs'}, whose runs")
+    assert str(refused.value).startswith(
+        f"{sweep}:4: runs replay.path: {earlier} is among the runs in {output}, which this sweep replaces"
+    )
     assert _listing(output) == before
 
 
@@ -735,3 +737,50 @@ def test_a_ctrl_c_while_a_sweeps_table_is_written_leaves_its_table_beside_its_ru
     table = __import__("pandas").read_parquet(output / "runs.partial" / "results.parquet")
     assert list(table["recording"]) == [str((output / "runs.partial" / "0" / "recording.mcap").resolve())]
     assert f"this sweep's runs and table are in {(output / 'runs.partial').resolve()}" in said.getvalue()
+
+
+def test_a_ctrl_c_as_the_earlier_runs_move_aside_leaves_a_table_that_names_the_runs_where_they_are(
+    tmp_path, monkeypatch
+):
+    """Stopped before the rows' paths were moved to runs/, the rollback moved them back all the same: runs.partial
+    became runs.partial.partial in the table kept beside the runs (review)."""
+    monkeypatch.chdir(ROOT)
+    output, said = tmp_path / "sweep", io.StringIO()
+    flowcore.sweep(HELLO, runs=[{"gain.gain": 1.0}], overrides=FAST, output=output, progress=False)
+    renames, rename = [], os.rename
+
+    def ctrl_c_at_the_second(source, target):
+        renames.append(source)
+        if len(renames) == 2:  # the earlier runs, after the earlier table
+            raise KeyboardInterrupt
+        rename(source, target)
+
+    monkeypatch.setattr(sweeps.os, "rename", ctrl_c_at_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        sweeps.execute(sweeps.check(HELLO, [{"gain.gain": 2.0}], FAST, {}, output), stream=said)
+    table = __import__("pandas").read_parquet(output / "runs.partial" / "results.parquet")
+    assert list(table["recording"]) == [str((output / "runs.partial" / "0" / "recording.mcap").resolve())]
+    assert "the earlier sweep is as it was" in said.getvalue()
+
+
+def test_a_file_put_at_the_table_while_a_sweep_writes_it_is_kept_and_so_is_the_earlier_table(tmp_path, monkeypatch):
+    """The table's commit refuses a file that came to its path meanwhile and keeps it; the rollback then renamed the
+    earlier table over it (review). The earlier table stays put aside, said, and the earlier runs come back."""
+    monkeypatch.chdir(ROOT)
+    output, said = tmp_path / "sweep", io.StringIO()
+    flowcore.sweep(HELLO, runs=[{"gain.gain": 1.0}], overrides=FAST, output=output, progress=False)
+    earlier_runs, write_table = _listing(output / "runs"), sweeps.write_table
+    theirs = b"PAR1 a user's own table"
+
+    def theirs_put_there(rows, target):
+        if Path(target).parent == output:
+            Path(target).write_bytes(theirs)
+        return write_table(rows, target)
+
+    monkeypatch.setattr(sweeps, "write_table", theirs_put_there)
+    with pytest.raises(files.WriteRefused, match="it was put there while this command wrote"):
+        sweeps.execute(sweeps.check(HELLO, [{"gain.gain": 2.0}], FAST, {}, output), stream=said)
+    (aside,) = output.glob("runs.replaced-*")
+    assert (output / "results.parquet").read_bytes() == theirs and (aside / "results.parquet").is_file()
+    assert _listing(output / "runs") == earlier_runs
+    assert f"the earlier sweep's results.parquet stay in {aside}" in said.getvalue()
