@@ -63,6 +63,9 @@ from mcap.records import Header
 class WriteRefused(Exception):
     """A command would write over one of its inputs, over a file it did not make, or where another writes now."""
 
+    kept: Path | None = None
+    """Refused as it was to be renamed over its target (:meth:`Output.commit`): where what was written is kept."""
+
 
 @dataclass(frozen=True)
 class Kind:
@@ -453,11 +456,12 @@ class Output:
                 except WriteRefused as refused:
                     kept = self.path if named else self._rescue(into=None)
                     self._close(remove=False)
-                    found = str(refused).removesuffix(_MOVE_IT)
-                    raise WriteRefused(
-                        f"{found}: it was put there while this command wrote, and is kept; what this command wrote "
-                        f"is whole in {kept}"
-                    ) from None
+                    refusal = WriteRefused(
+                        f"{str(refused).removesuffix(_MOVE_IT)} (it was put there while this command wrote, and is "
+                        f"kept); what this command wrote is whole in {kept}"
+                    )
+                    refusal.kept = kept
+                    raise refusal from None
                 if named:
                     os.replace(self.path, self.target)
                 else:

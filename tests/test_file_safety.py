@@ -20,7 +20,7 @@ from conftest import load_text, run_within, wait_for
 from flowcore import Operator, files, registry
 from flowcore.files import partial_of
 from flowcore.pipeline import PipelineError, load
-from flowcore.recording import RecordingWriter, inspect, read
+from flowcore.recording import RecordingError, RecordingWriter, inspect, read
 from flowcore.runtime import Runtime
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -475,6 +475,28 @@ def test_a_file_put_at_the_target_while_a_recording_was_written_is_not_replaced(
     ]
 
 
+def test_a_recorders_report_of_a_target_that_refused_it_names_where_the_recording_is(tmp_path):
+    """Its partial removed as well, the recording is kept in the rescue's copy, not in PATH.partial: the report's
+    first line names that (it said PATH.partial), and a stream that did not end is still said."""
+    from flowcore.recorder.tracks import Track, close_writer, report_of
+
+    target = tmp_path / "session.mcap"
+    writer = RecordingWriter(target)
+    for index in range(5):
+        writer.write("lab/x", "Scalar", b'{"value": %d}' % index, index)
+    partial_of(target).unlink()
+    before = ros2_bag(target).read_bytes()
+    failure, kept = close_writer(writer, complete=True)
+    assert kept is not None and kept.parent == tmp_path and kept != partial_of(target) and unchanged(target, before)
+    assert [message.payload for message in read(kept)] == [b'{"value": %d}' % index for index in range(5)]
+    track = Track("lab/x", 0, "Scalar")
+    track.recorded = 5
+    lines = report_of(target, [track], failure, {"lab/y"}, writer.rescued, kept).splitlines()
+    assert lines[0] == f"recorder: 5 samples on 1 key to {kept}, 0 lost"
+    assert lines[1].startswith(f"recorder: not saved to {target}: ") and f"is whole in {kept}" in lines[1]
+    assert lines[2] == "recorder: stopped before the end of stream of lab/y"
+
+
 def test_a_file_put_at_the_target_of_a_picture_while_it_was_written_is_not_replaced(tmp_path):
     """The same for a file written beside its target: the user's picture stays, and so does the one written."""
     from PIL import Image
@@ -842,6 +864,34 @@ def test_an_rrd_another_program_put_at_the_target_while_flow_view_wrote_is_kept(
         convert.view(source, RerunConfig(mode="save", path=str(rrd)))
     assert unchanged(rrd, before) and f"what this command wrote is whole in {partial_of(rrd)}" in str(refused.value)
     assert partial_of(rrd).stat().st_size > 0
+
+
+def test_a_file_put_at_flow_recovers_or_a_screenshots_target_meanwhile_is_a_one_line_refusal(tmp_path, monkeypatch):
+    """The commit's refusal of a file that came to the target went past flow recover's and the screenshot's
+    handlers: a traceback (review). Each says it as its own error, the file there and the one written both kept."""
+    from flowcore.recording import recovery
+    from flowcore.viewer import screenshot
+
+    source, bag = recording(tmp_path / "x.mcap", count=20), tmp_path / "saved.mcap"
+    theirs, copy = ros2_bag(tmp_path / "theirs.mcap").read_bytes(), recovery.shutil.copyfileobj
+    monkeypatch.setattr(recovery.shutil, "copyfileobj", lambda *args: (bag.write_bytes(theirs), copy(*args)))
+    with pytest.raises(RecordingError, match="rosbag2.*it was put there while this command wrote"):
+        recovery.recover(source, bag)
+    assert unchanged(bag, theirs)
+
+    from PIL import Image
+
+    figure, rrd = tmp_path / "figure.png", tmp_path / "x.rrd"
+    rrd_of(rrd)
+    monkeypatch.setattr(screenshot, "vulkan_drivers", lambda: True)
+    monkeypatch.setattr(
+        screenshot,
+        "_render",
+        lambda rrd_path, png, *args: (Image.new("RGB", (4, 4)).save(figure), png.write_bytes(b"rendered")),
+    )
+    with pytest.raises(screenshot.ScreenshotError, match="no Software text.*it was put there while this command"):
+        screenshot.screenshot(rrd, figure)
+    assert Image.open(figure).size == (4, 4)
 
 
 def test_an_rrd_that_fails_at_its_last_write_leaves_the_earlier_one_whole(tmp_path):

@@ -70,7 +70,7 @@ class Recorder:
         ]
         self.recorded = 0
         self.failure: str | None = None  # why the writer stopped, when it failed (a full disk)
-        self._refused = False  # the failure is the target's refusal at the end: close_writer
+        self._kept: Path | None = None  # where the recording is, the target having refused it: close_writer
         self._stop = threading.Event()
         self.done = threading.Event()
         self._thread = threading.Thread(target=self._main, name="flowcore:recorder", daemon=True)
@@ -138,7 +138,7 @@ class Recorder:
 
     def _finish(self) -> None:
         try:
-            closing, self._refused = close_writer(self._writer, complete=self.failure is None)
+            closing, self._kept = close_writer(self._writer, complete=self.failure is None)
             self.failure = self.failure or closing
         except Exception as error:
             self.failure = self.failure or f"{type(error).__name__}: {error}"
@@ -221,7 +221,7 @@ class Recorder:
     def report(self) -> str:
         """What was recorded, lost and refused, for the end of a run."""
         lines = [
-            report_of(self.path, self._tracks.values(), self.failure, self._open, self._writer.rescued, self._refused),
+            report_of(self.path, self._tracks.values(), self.failure, self._open, self._writer.rescued, self._kept),
             *self._streams.lines(),
         ]
         return "\n".join(lines)

@@ -121,11 +121,11 @@ def main() -> None:
         say({"report": f"recorder: nothing recorded, the run did not start; {path} is as it was", "failure": None})
         leave()
     with writing:
-        closing, refused = close_writer(writer, complete=failure is None)
+        closing, kept = close_writer(writer, complete=failure is None)
         failure = failure or closing
     say(
         {
-            "report": report_of(path, tracks, failure, unended, writer.rescued, refused),
+            "report": report_of(path, tracks, failure, unended, writer.rescued, kept),
             "failure": failure,
             "lost": sum(track.lost for track in tracks),
         }

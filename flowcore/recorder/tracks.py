@@ -53,17 +53,17 @@ def open_writer(target: str | Path, **options) -> RecordingWriter:
         raise RecordingError(f"{path}: cannot write the recording: {error.strerror}") from None
 
 
-def close_writer(writer: RecordingWriter, complete: bool) -> tuple[str | None, bool]:
-    """Close ``writer`` (its file replaces the target when ``complete``): (None, False), or why that failed and
-    whether the target refused it, a file flowcore did not write having been put there meanwhile (the recording is
-    then whole in its partial file, as the reason says), or a full disk."""
+def close_writer(writer: RecordingWriter, complete: bool) -> tuple[str | None, Path | None]:
+    """Close ``writer`` (its file replaces the target when ``complete``): (None, None), or why that failed and,
+    where the target refused it (a file flowcore did not write was put there meanwhile), where the recording is
+    kept whole (:attr:`~flowcore.files.WriteRefused.kept`); a full disk, (why, None)."""
     try:
         writer.close(complete=complete)
     except WriteRefused as refused:
-        return str(refused), True
+        return str(refused), refused.kept
     except OSError as error:
-        return f"{type(error).__name__}: {error}", False
-    return None, False
+        return f"{type(error).__name__}: {error}", None
+    return None, None
 
 
 def report_of(
@@ -72,24 +72,24 @@ def report_of(
     failure: str | None,
     unended: set[str],
     rescued: str | None = None,
-    refused: bool = False,
+    kept: Path | None = None,
 ) -> str:
     """A recorder's report: what it recorded on how many keys, lost and refused; why it stopped early, and then
     where what it recorded is kept and how to save it; ``rescued``: how the file was saved though its partial file
-    went meanwhile (:attr:`~flowcore.recording.RecordingWriter.rescued`); ``refused``: the ``failure`` is the
-    target's refusal at the end (:func:`close_writer`), and what was recorded is whole in the partial file."""
+    went meanwhile (:attr:`~flowcore.recording.RecordingWriter.rescued`); ``kept``: the ``failure`` is the
+    target's refusal at the end (:func:`close_writer`), and what was recorded is whole there."""
     tracks = list(tracks)
     recorded, keys = sum(track.recorded for track in tracks), sum(1 for track in tracks if track.recorded)
     lines = [
         f"recorder: {recorded} sample{'s' * (recorded != 1)} on {keys} key{'s' * (keys != 1)} to "
-        f"{partial_of(path) if refused else path}, {sum(track.lost for track in tracks)} lost"
+        f"{kept or path}, {sum(track.lost for track in tracks)} lost"
     ]
     lines += [
         f"recorder: not recorded: {track.skipped} samples on '{track.key}': {track.why}"
         for track in tracks
         if track.skipped
     ]
-    if refused:
+    if kept:
         lines.append(f"recorder: not saved to {path}: {failure}")
     elif failure:
         lines.append(f"recorder: failed and stopped taking samples: {failure}")
@@ -98,7 +98,7 @@ def report_of(
                 f"recorder: {path} is as it was; what was written before the failure is in {partial} (`flow "
                 f"recover {partial} {path}` saves its whole chunks)"
             )
-    elif unended:
+    if unended and (kept or not failure):
         lines.append(f"recorder: stopped before the end of stream of {', '.join(sorted(unended))}")
     if rescued:
         lines.append(f"recorder: {rescued}")

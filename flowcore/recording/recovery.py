@@ -47,7 +47,10 @@ def recover(src, dst) -> ReadReport:
             f"and it completes its recording itself; nothing to recover"
         )
     recording = _index(src, scan=True)  # a file that ends with its footer may still hold a damaged record
-    with recording.open(rebuilt=True) as stream, files.Output(target, files.RECOVERED) as out:
-        shutil.copyfileobj(stream, out.file)
+    try:
+        with recording.open(rebuilt=True) as stream, files.Output(target, files.RECOVERED) as out:
+            shutil.copyfileobj(stream, out.file)
+    except files.WriteRefused as error:  # a file not flowcore's came to dst meanwhile: both kept
+        raise RecordingError(str(error)) from None
     saved = recording.summary.statistics.message_count
     return ReadReport(recording.complete, saved, recording.stopped_at, recording.reason)

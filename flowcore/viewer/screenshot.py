@@ -98,10 +98,13 @@ def screenshot(
         )
     if not vulkan_drivers():
         raise ScreenshotError(f"no Vulkan driver to render {rrd_path} without a display; {INSTALL_HINT}")
-    with files.Output(png_path, files.PNG) as picture:
-        _render(rrd_path, picture.path, width, height, timeout_s)
-        if not picture.path.stat().st_size:
-            raise ScreenshotError(f"the viewer did not write {png_path}")
+    try:
+        with files.Output(png_path, files.PNG) as picture:
+            _render(rrd_path, picture.path, width, height, timeout_s)
+            if not picture.path.stat().st_size:
+                raise ScreenshotError(f"the viewer did not write {png_path}")
+    except files.WriteRefused as error:  # a file not flowcore's came to png_path meanwhile: both kept
+        raise ScreenshotError(str(error)) from None
     return png_path
 
 
