@@ -34,9 +34,10 @@ of the trained model.
 measured just before, persistence, which the prequential stream allows); the CNN that never updates
 (``NoUpdateCNN``); IN-DCNN with the paper's
 update (``INDCNN(update="paper", trigger="paper")``: eq. 13's query strategy, the FC layer retrained); IN-DCNN as
-the ``in_dcnn`` operator's defaults configure it (its update and trigger); that update less its trigger and
-guard (``RLSHeadCNN``: the FC layer learns every sample by recursive least squares, always served). The same five
-on the synthetic
+the ``in_dcnn`` operator's defaults configure it (its update and trigger), and with its challenger started at a
+detection only (``challenger="on_drift"``, the default until 2026-12-25); that update less its trigger and guard
+(``RLSHeadCNN``: the FC layer learns every sample by recursive least squares, always served). The same six on the
+synthetic
 recording (``recordings/swivel.mcap``: train, test1-4) in the same run.
 
 Reported, mean +- std over seeds 0..N-1: the RMSE (rad) of each trajectory, before and after its drift, and from

@@ -119,10 +119,14 @@ def test_a_run_started_as_the_rendezvous_holder_ends_is_refused_beside_a_run_of_
         ip link set lo up
         {flow} echo 'nobody/**' > echo.out 2>&1 &
         holder=$!
-        until ss -ltn | grep -q '127.0.0.1:7447 '; do :; done
+        tries=0
+        until ss -ltn | grep -q '127.0.0.1:7447 ' || [ $tries -ge 3000 ]; do tries=$((tries + 1)); done
         {flow} run {hello} --set source.count=1000000 --set sink.every=1000000 > first.out 2>&1 &
         first=$!
-        until ss -tnH state established '( dport = :7447 )' | grep -q .; do :; done
+        tries=0
+        until ss -tnH state established '( dport = :7447 )' | grep -q . || [ $tries -ge 3000 ]; do
+            tries=$((tries + 1))
+        done
         kill -TERM $holder
         wait $holder
         for attempt in 1 2 3; do

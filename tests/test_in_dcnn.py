@@ -303,6 +303,15 @@ def test_an_always_learning_challenger_follows_a_change_no_detector_saw():
     assert on_drift == [] and on_drift_errors[300:400].mean() > 2
 
 
+def test_an_always_learning_challenger_starts_again_after_one_is_dropped():
+    """On a stationary stream with noise each challenger is dropped after max_samples; another starts at once, so a
+    change after the drops is still learnt without a detection (one started only at the stream's start is not)."""
+    noise = np.random.default_rng(2).normal(0, 0.3, 600)
+    head = GuardedHead(np.array([1.0, 0.0]), max_samples=100)
+    events, errors = _guarded_stream(head, lambda i, u: (1 - 2 * u if i >= 350 else u) + noise[i], challenge_at=())
+    assert events[:300].count("dropped") == 3 and errors[450:].mean() < 0.5 * errors[350:450].mean()
+
+
 def test_guarded_pool_keeps_the_trained_layer_when_full():
     head = GuardedHead(np.array([1.0, 0.0]), pool_size=2)
     events, _ = _guarded_stream(

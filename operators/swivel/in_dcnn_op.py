@@ -152,7 +152,8 @@ class INDCNNOperator(Operator):
     Event, ``kind: "drift"``).
 
     With ``update: guarded`` (the default, :class:`operators.swivel.in_dcnn.GuardedHead`) every measured sample
-    scores the pool of FC layers and teaches the challenger a detection started, at once and on the operator's
+    scores the pool of FC layers and teaches the challenger (learning from the start, restarted at each detection;
+    ``challenger: on_drift``, started by a detection only), at once and on the operator's
     thread (microseconds); an Event ``kind: "update"`` marks each change of the FC layer served (the challenger
     taking over, or an earlier layer coming back), ``kind: "dropped"`` a challenger given up; the counts go to the
     summary (``took_over``, ``returned``, ``dropped``). The outputs are the same on every run.

@@ -71,7 +71,7 @@ class DCNN(NoUpdateCNN):
 class RLSHeadCNN(NoUpdateCNN):
     """Our guarded update less its trigger and its guard: the FC layer of the trained CNN learns every measured
     sample by recursive least squares from its trained weights (prior precision ``prior``, as the guarded update's
-    challenger does from a detection on) and is always served. What the guarded update owes to updating at all,
+    challenger does from its start) and is always served. What the guarded update owes to updating at all,
     apart from when it updates and whether it serves the result.
 
     Parameters are :class:`NoUpdateCNN`'s, and ``prior`` (:class:`~operators.swivel.in_dcnn.guarded.GuardedHead`'s).

@@ -37,9 +37,11 @@ class GuardedHead:
     pool and is served once it has learnt ``min_samples`` samples and its squared errors since it started sum to
     less than ``1 - margin`` times those of the layers served meanwhile, on samples it had not yet learnt when it
     predicted them (held back: test, then train); it then goes on learning, served or not, until the next
-    challenge. A challenger not served after ``max_samples`` is dropped. A false alarm costs arithmetic, and
-    the challenger it starts is served only if it predicted better (by ``margin``) than the layers served meanwhile
-    on samples held back from it, which is no promise about the samples after it takes over. When the pool is full
+    challenge. A challenger not served after ``max_samples`` is dropped. A false alarm restarts the challenger (with
+    ``challenger="always"``, one that may have been learning, or the served layer that goes on learning, stops
+    learning then), and the challenger it starts is served only if it predicted better (by ``margin``) than the
+    layers served meanwhile on samples held back from it, which is no promise about the samples after it takes
+    over. When the pool is full
     the layer served least recently leaves it (never the first, the trained one).
 
     Parameters
