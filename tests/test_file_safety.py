@@ -643,11 +643,17 @@ def test_rerun_serve_says_a_viewer_must_connect_before_the_run_ends(tmp_path, na
 
 @pytest.mark.parametrize("kind", [files.MCAP, files.PNG], ids=["streamed", "written at once"])
 def test_a_written_file_is_as_readable_as_a_plain_open_would_make_it_and_a_replaced_one_keeps_its_mode(tmp_path, kind):
-    target = tmp_path / f"out{kind.suffix}"
+    from PIL import Image
+
+    from flowcore.viewer.screenshot import _marked
+
+    target, picture = tmp_path / f"out{kind.suffix}", tmp_path / "picture.png"
+    Image.new("RGB", (4, 4)).save(picture)
+    ours = kind.magic if kind is files.MCAP else _marked(picture.read_bytes())  # what flowcore writes: its mark
     mask = os.umask(0o027)
     try:
         with files.Output(target, kind) as output:
-            output.file.write(kind.magic)
+            output.file.write(ours)
     finally:
         os.umask(mask)
     assert target.stat().st_mode & 0o777 == 0o640  # the umask's (mkstemp alone gives 0o600: no group could read it)
@@ -655,14 +661,14 @@ def test_a_written_file_is_as_readable_as_a_plain_open_would_make_it_and_a_repla
     mask = os.umask(0o022)
     try:
         with files.Output(target, kind) as output:
-            output.file.write(kind.magic)
+            output.file.write(ours)
     finally:
         os.umask(mask)
     assert target.stat().st_mode & 0o777 == 0o644
     target.chmod(0o604)
     with files.Output(target, kind) as output:
-        output.file.write(kind.magic + b"again")
-    assert target.read_bytes() == kind.magic + b"again" and target.stat().st_mode & 0o777 == 0o604
+        output.file.write(ours + b"again")
+    assert target.read_bytes() == ours + b"again" and target.stat().st_mode & 0o777 == 0o604
 
 
 def test_a_recover_that_fails_at_its_last_write_leaves_no_temporary_file(tmp_path):
@@ -740,6 +746,23 @@ class FailsInSetup(Operator):
 registry.register("test_fails_in_setup", FailsInSetup)
 
 
+ANOTHER_GROUP = "{name: gain, type: map, group: other, inputs: {in: x}, outputs: {out: y}}"  # never started here
+
+
+def unready(folder: Path, namespace: str, second: str):
+    """A pipeline of a generator and ``second``, an operator that fails its setup or one of another group."""
+    return load_text(
+        folder,
+        f"""
+name: unready
+namespace: {namespace}
+operators:
+  - {{name: gen, type: generator, params: {{count: 5}}, outputs: {{out: x}}}}
+  - {second}
+""",
+    )
+
+
 @pytest.mark.parametrize("stop", ["an operator fails its setup", "Ctrl-C while it waits for another group"])
 def test_a_run_that_stops_before_its_sources_go_keeps_the_earlier_recording_and_rrd(tmp_path, namespace, stop):
     """A run stopped before any source goes: the recorder and the views, both started, keep nothing; what was at
@@ -750,17 +773,8 @@ def test_a_run_that_stops_before_its_sources_go_keeps_the_earlier_recording_and_
     before = mcap.read_bytes()
     second = "{name: broken, type: test_fails_in_setup, outputs: {out: y}}"
     if stop.startswith("Ctrl-C"):
-        second = "{name: gain, type: map, group: other, inputs: {in: x}, outputs: {out: y}}"
-    pipe = load_text(
-        tmp_path,
-        f"""
-name: unready
-namespace: {namespace}
-operators:
-  - {{name: gen, type: generator, params: {{count: 5}}, outputs: {{out: x}}}}
-  - {second}
-""",
-    )
+        second = ANOTHER_GROUP
+    pipe = unready(tmp_path, namespace, second)
     lines: list[str] = []
     runtime = Runtime(pipe, ["main"], log=lines.append, record_path=str(mcap), rerun=("save", str(rrd)))
     if stop.startswith("Ctrl-C"):
@@ -772,6 +786,28 @@ operators:
     assert "nothing recorded, the run did not start" in runtime.summary(), runtime.summary()
     assert unchanged(mcap, before) and rrd.read_bytes() == earlier
     assert sorted(path.name for path in tmp_path.iterdir()) == ["p.yaml", "run.mcap", "run.rrd"]
+
+
+def test_a_ctrl_c_as_a_group_says_it_is_ready_ends_the_run_as_a_ctrl_c_does(tmp_path, namespace):
+    """Ctrl-C closes the session; one that came as the group declared its ready tokens raised Zenoh's "session
+    closed" out of run() (the test above, once in CI). Made to come exactly then, the run ends 130, nothing kept."""
+    mcap = recording(tmp_path / "run.mcap")
+    before = mcap.read_bytes()
+    pipe = unready(tmp_path, namespace, ANOTHER_GROUP)
+    runtime = Runtime(pipe, ["main"], log=lambda line: None, record_path=str(mcap))
+    session = runtime.presence.session
+
+    class StoppedAsItDeclares:
+        def liveliness(self):
+            runtime.stop(signal.SIGINT)  # closes the session the tokens are declared on
+            return session.liveliness()
+
+        def __getattr__(self, name):
+            return getattr(session, name)
+
+    runtime.presence.session = StoppedAsItDeclares()
+    assert run_within(runtime, 60, "the run did not end") == 130
+    assert unchanged(mcap, before)
 
 
 def test_the_soak_benchmark_refuses_a_series_over_a_file_it_did_not_make_at_its_start(tmp_path, capsys):

@@ -65,6 +65,15 @@ class Presence:
         everyone = {node.name for node in self.pipeline.nodes}
         if self.here == everyone:
             return True
+        try:
+            return self._wait_others(everyone)
+        except zenoh.ZError:
+            if self.stop.is_set():  # stopped meanwhile (Ctrl-C), which closed the session under the wait
+                return False
+            raise
+
+    def _wait_others(self, everyone: set[str]) -> bool:
+        """:meth:`wait_ready` once the operators here can take samples: say so, and wait for the other groups'."""
         liveliness = self.session.liveliness()
         self.tokens = [liveliness.declare_token(f"{self.presence_prefix}/ready/{name}") for name in self.here]
         last_notice = time.monotonic()
