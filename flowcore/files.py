@@ -364,6 +364,24 @@ def being_written(path) -> bool:
     return False
 
 
+def _put(source: Path, target: Path, existed: bool) -> bool:
+    """Rename ``source`` to ``target``; where no file was at ``target`` (``existed``) when it was checked, by a hard
+    link and the unlink of ``source``, which fails where a file came since: False then, both left as they are. Where
+    the file system has no hard links, a rename."""
+    if not existed:
+        try:
+            os.link(source, target, follow_symlinks=False)
+        except FileExistsError:
+            return False
+        except OSError:  # no hard links on this file system (EPERM, ENOTSUP): the rename below
+            pass
+        else:
+            os.unlink(source)
+            return True
+    os.replace(source, target)
+    return True
+
+
 def _beside(target: Path) -> tuple[Path, io.BufferedWriter]:
     """A hidden temporary file beside ``target``, open to write, with the permissions the target gets
     (:func:`mode_for`; mkstemp's file is the owner's alone)."""
@@ -444,28 +462,27 @@ class Output:
 
         The target is checked again first (:func:`check`): where a file flowcore did not write was put there while
         this one was written, WriteRefused says so, that file stays, and so does what was written, at the path the
-        message names (between the check and the rename a file can still come there unseen: microseconds, not a
-        run's length)."""
+        message names (:attr:`WriteRefused.kept`). Where no file was there, what was written comes in by a hard link,
+        which fails where one came since the check, rather than replace it (a rename where the file system has no
+        hard links)."""
         try:
             if not self.file.closed:
                 self.file.flush()
             if self.path != self.target:
                 named = self._still_named()
+                existed = os.path.lexists(self.target)
+                written = self.path if named else self._rescue()
                 try:
                     check(self.target, self.kind)
                 except WriteRefused as refused:
-                    kept = self.path if named else self._rescue(into=None)
-                    self._close(remove=False)
-                    refusal = WriteRefused(
-                        f"{str(refused).removesuffix(_MOVE_IT)} (it was put there while this command wrote, and is "
-                        f"kept); what this command wrote is whole in {kept}"
+                    raise self._kept(written, str(refused).removesuffix(_MOVE_IT)) from None
+                if not _put(written, self.target, existed):
+                    raise self._kept(written, f"{self.target}: a file came there as this command saved what it wrote")
+                if not named:
+                    self.rescued = (
+                        f"{self.path} was removed or moved away while it was written; what it held is saved to "
+                        f"{self.target} all the same"
                     )
-                    refusal.kept = kept
-                    raise refusal from None
-                if named:
-                    os.replace(self.path, self.target)
-                else:
-                    self._rescue(into=self.target)
         except WriteRefused:
             raise
         except BaseException:
@@ -473,6 +490,17 @@ class Output:
             raise
         self.file.close()
         return self.target
+
+    def _kept(self, written: Path, found: str) -> WriteRefused:
+        """The refusal of a target that a file took while this one was written (``found``: what is there): both are
+        kept, this one at ``written``, and the file is closed."""
+        self._close(remove=False)
+        refusal = WriteRefused(
+            f"{found} (it was put there while this command wrote, and is kept); what this command wrote is whole in "
+            f"{written}"
+        )
+        refusal.kept = written
+        return refusal
 
     rescued: str | None = None
     """What :meth:`commit` did where the temporary file was gone from its path, in words; None where it was there."""
@@ -485,26 +513,18 @@ class Output:
             return False
         return (named.st_dev, named.st_ino) == (written.st_dev, written.st_ino)
 
-    def _rescue(self, into: Path | None) -> Path:
+    def _rescue(self) -> Path:
         """Copy the file still open here, whose name went while it was written, to a temporary file beside the
-        target (never through the name it had: what is there now is not this file) and rename that ``into`` the
-        target; None: leave it there. Returns where the copy is."""
+        target (never through the name it had: what is there now is not this file); where the copy is."""
         name, copy = _beside(self.target)
         try:
             with open(self.file.fileno(), "rb", closefd=False) as source, copy:
                 source.seek(0)
                 shutil.copyfileobj(source, copy, 1 << 20)
-            if into is None:
-                return name
-            os.replace(name, into)
         except BaseException:
             name.unlink(missing_ok=True)
             raise
-        self.rescued = (
-            f"{self.path} was removed or moved away while it was written; what it held is saved to {self.target} "
-            f"all the same"
-        )
-        return into
+        return name
 
     def abandon(self) -> None:
         """The write failed: the target stays as it was. A streamed recording's partial file stays (what it holds

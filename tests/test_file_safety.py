@@ -475,6 +475,26 @@ def test_a_file_put_at_the_target_while_a_recording_was_written_is_not_replaced(
     ]
 
 
+def test_a_file_that_comes_to_a_new_target_after_its_last_check_is_not_replaced(tmp_path, monkeypatch):
+    """Between the commit's check and its rename a file could still come, and was replaced. Where no file was
+    there, the recording comes in by a hard link, which fails on one that came: both kept, said."""
+    target, theirs = tmp_path / "session.mcap", ros2_bag(tmp_path / "theirs.mcap").read_bytes()
+    writer = RecordingWriter(target)
+    writer.write("lab/x", "Scalar", b'{"value": 1}', 0)
+    checked = files.check
+
+    def checked_then_theirs(path, kind, *args, **kwargs):
+        said = checked(path, kind, *args, **kwargs)
+        Path(path).write_bytes(theirs)  # in the microseconds after the check
+        return said
+
+    monkeypatch.setattr(files, "check", checked_then_theirs)
+    with pytest.raises(files.WriteRefused, match="a file came there as this command saved what it wrote") as refused:
+        writer.close()
+    assert unchanged(target, theirs) and refused.value.kept == partial_of(target)
+    assert [message.payload for message in read(partial_of(target))] == [b'{"value": 1}']
+
+
 def test_a_recorders_report_of_a_target_that_refused_it_names_where_the_recording_is(tmp_path):
     """Its partial removed as well, the recording is kept in the rescue's copy, not in PATH.partial: the report's
     first line names that (it said PATH.partial), and a stream that did not end is still said."""
