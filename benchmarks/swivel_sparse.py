@@ -34,8 +34,8 @@ OURS, PERSISTENCE = "IN-DCNN guarded", "previous angle"
 
 def run(seeds: int, spacings: list[int]) -> dict[tuple[str, int], dict[str, list[float]]]:
     """(model, spacing) -> {"all": RMSE per seed over test1-4, "after": over test3-4 after their drift}."""
-    train = load_trajectories(RECORDING)["train"]
     data = load_trajectories(RECORDING)
+    train = data["train"]
     results: dict[tuple[str, int], dict[str, list[float]]] = {}
     for seed in range(seeds):
         for name in COMPARED:

@@ -524,19 +524,16 @@ def _put_in_place(output: Path, rows: list[dict[str, Any]], target: Path, stream
     staged, runs = (output / STAGED).resolve(), (output / RUNS).resolve()
     earlier = [path for path in (output / RESULTS, runs) if os.path.lexists(path)]
     aside = Path(tempfile.mkdtemp(dir=output, prefix=REPLACED_PREFIX)) if earlier else None
-    moved = False  # whether the rows' paths name runs/ yet
     try:
         for path in earlier:
             os.rename(path, aside / path.name)
         os.rename(staged, runs)
         _moved(rows, staged, runs)
-        moved = True
         table = write_table(rows, target)
     except BaseException:
         if os.path.lexists(runs) and not os.path.lexists(staged):
             os.rename(runs, staged)
-        if moved:
-            _moved(rows, runs, staged)
+        _moved(rows, runs, staged)  # where they were not moved yet, none names runs/: nothing changes
         taken = [path for path in earlier if os.path.lexists(aside / path.name) and os.path.lexists(path)]
         for path in reversed(earlier):
             if os.path.lexists(aside / path.name) and path not in taken:

@@ -4,6 +4,8 @@ online under a guard, with a pool of earlier layers to return to (:class:`Guarde
 
 from __future__ import annotations
 
+from typing import get_args
+
 import numpy as np
 
 from operators.swivel.in_dcnn_settings import DEFAULTS, Challenger
@@ -29,8 +31,8 @@ class GuardedHead:
     layer does within a few samples.
 
     A challenger starts from the served layer: at :meth:`challenge` (called when a drift is detected), and with
-    ``challenger="always"`` also at the first measured sample and whenever none learns (one was dropped). It
-    learns each sample after it has predicted it, by recursive least squares from its start ``w0`` with prior precision
+    ``challenger="always"`` also at the first measured sample and whenever none learns (one was dropped). It learns
+    each sample after it has predicted it, by recursive least squares from its start ``w0`` with prior precision
     ``prior``: after n samples it is the exact minimiser of ``prior / 2 |w - w0|^2 + 1/2 sum (phi_i w - psi_i)^2``,
     our reading of Su et al.'s incremental loss (eqs. 9-11: a preservation term on the change of the parameters
     plus the squared error on the new samples) solved as eq. 12 asks, ``dL/dw = 0``, for the FC layer. It joins the
@@ -41,8 +43,7 @@ class GuardedHead:
     ``challenger="always"``, one that may have been learning, or the served layer that goes on learning, stops
     learning then), and the challenger it starts is served only if it predicted better (by ``margin``) than the
     layers served meanwhile on samples held back from it, which is no promise about the samples after it takes
-    over. When the pool is full
-    the layer served least recently leaves it (never the first, the trained one).
+    over. When the pool is full the layer served least recently leaves it (never the first, the trained one).
 
     Parameters
     ----------
@@ -117,11 +118,11 @@ class GuardedHead:
             or min_samples < 1
             or max_samples < min_samples
             or pool_size < 2
-            or challenger not in ("always", "on_drift")
+            or challenger not in get_args(Challenger)
         ):
             raise ValueError(
                 f"prior must be > 0, span >= 1, margin in [0, 1), 1 <= min_samples <= max_samples, "
-                f"pool_size >= 2 and challenger 'always' or 'on_drift' (got {prior}, {span}, {margin}, "
+                f"pool_size >= 2 and challenger one of {get_args(Challenger)} (got {prior}, {span}, {margin}, "
                 f"{min_samples}, {max_samples}, {pool_size}, {challenger!r})"
             )
         self.prior, self.alpha, self.margin = prior, 2.0 / (span + 1), margin
