@@ -13,8 +13,8 @@ eqs. 14-16's subset masks), DCNN (the paper's, Fig. 5 and eq. 8:
 the same network learning online, every parameter, one Adam step a sample), the CNN that never updates, DCNN
 retrained (from scratch on everything seen, at IN-DCNN's triggers: not the paper's, an extra row), LSTM, FFNN,
 CFNN; and three rows not in the paper: IN-DCNN guarded on drift (ours with a challenger started at a detection
-only, ``challenger="on_drift"``: its default until 2026-12-25), RLS every sample (our guarded update less its trigger and guard: the FC layer
-learns every sample by recursive least squares and is always served) and the previous angle (each prediction the
+only, ``challenger="on_drift"``: its default until 2026-12-25), RLS every sample (our guarded update less its
+trigger and guard: the FC layer learns every sample by recursive least squares and is always served) and the previous angle (each prediction the
 angle measured just before: persistence, the first baseline of a stream, which the prequential protocol allows). For each seed 0..N-1 (the model's ``seed``, which it passes to ``seeded``):
 
 - trained with ``learn_many`` on the ``train`` trajectory (timed);

@@ -269,8 +269,8 @@ class Inputs:
     def _foreign(self, source: Input, zsample: zenoh.Sample) -> bool:
         """Whether a sample out of sequence (or the first, or one another session stamped) comes from another run
         than the one whose samples the input takes (:meth:`~flowcore.producers.Stream.other_run`): another run of
-        the pipeline, or another program, that publishes its key. Such samples are left out and counted apart, not taken for drops; the
-        first of each other run's is said."""
+        the pipeline, or another program, that publishes its key. Such samples are left out and counted apart, not
+        taken for drops; the first of each other run's is said."""
         run = source.other_run(zsample, self.context.run_of)
         if run is None:
             return False

@@ -213,8 +213,8 @@ class Announcement:
         pipeline under another name, a ``flow replay`` of its recording). A new session meets the others' tokens
         over links it makes as it learns of them, within milliseconds: it looks for SETTLE_S (HOLDER_SETTLE_S where
         it took the rendezvous: the others reach it only at their next try, :func:`flowcore.bus.holds_rendezvous`),
-        and goes on watching (:attr:`conflict`). Declared first and looked after, two runs started at once cannot both miss each other:
-        each one's look reaches the other after its token."""
+        and goes on watching (:attr:`conflict`). Declared first and looked after, two runs started at once cannot
+        both miss each other: each one's look reaches the other after its token."""
         liveliness, zid = self.session.liveliness(), str(self.session.zid())
         process = f"{self.run}/{self.role}/{zid}/{os.getpid()}/{_host()}/{','.join(self.groups)}"
         self.tokens.append(liveliness.declare_token(f"{self.presence_prefix}/{PROCESS}/{process}"))

@@ -28,8 +28,8 @@ class INDCNNSettings:
     parameters, so that a default changed here changes everywhere. What each means is said by the part that takes
     it: ``update``, ``fc_epochs``, ``incremental_loss``, ``subset_dropout`` by ``INDCNN``; ``trigger``, ``xi``,
     ``zeta``, ``quantile``, ``drift_window`` by ``QueryStrategy``; ``prior``, ``span``, ``margin``,
-    ``min_samples``, ``max_samples``, ``pool_size``, ``challenger`` by ``GuardedHead``; ``expansion``, ``epochs``, ``batch_size``,
-    ``lr``, ``seed`` by ``NoUpdateCNN``.
+    ``min_samples``, ``max_samples``, ``pool_size``, ``challenger`` by ``GuardedHead``; ``expansion``, ``epochs``,
+    ``batch_size``, ``lr``, ``seed`` by ``NoUpdateCNN``.
 
     >>> DEFAULTS.update, DEFAULTS.trigger, DEFAULTS.zeta
     ('paper', 'paper', 500)

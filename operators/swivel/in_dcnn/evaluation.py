@@ -34,10 +34,10 @@ MODELS = {
     "previous angle": PreviousAngle,
 }
 """Table I's models by name; beside them our guarded update (the ``in_dcnn`` operator's default) and the same with
-a challenger started at a detection only (its default until 2026-12-25), the paper's
-update with eq. 12's closed form and with eqs. 14-16's masks (probabilities 0.9, 0.5, 0.1 from the smallest
-weights to the largest), our update less its trigger and guard (:class:`RLSHeadCNN`), the CNN that never updates, a DCNN retrained from scratch at IN-DCNN's triggers, and
-the last measured angle (:class:`PreviousAngle`: persistence, which the prequential protocol allows)."""
+a challenger started at a detection only (its default until 2026-12-25), the paper's update with eq. 12's closed
+form and with eqs. 14-16's masks (probabilities 0.9, 0.5, 0.1 from the smallest weights to the largest), our
+update less its trigger and guard (:class:`RLSHeadCNN`), the CNN that never updates, a DCNN retrained from scratch
+at IN-DCNN's triggers, and the last measured angle (:class:`PreviousAngle`: persistence, which the prequential protocol allows)."""
 
 
 def load_trajectories(recording_path) -> dict[str, dict]:
